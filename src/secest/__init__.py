@@ -1,0 +1,25 @@
+"""secest — secure state estimation for LTI systems and UAVs under sparse sensor attacks.
+
+The public API: ``LTISystem``, ``SecureDecoder`` (with ``DecodeResult``), ``analyze`` (with
+``CorrectabilityReport``) and ``max_correctable``. Subpackages hold the rest.
+"""
+
+from ._validation import InputError, SecestWarning
+from .analysis import CorrectabilityReport, analyze, max_correctable
+from .decoders import BatchDecodeResult, DecodeResult, DecodeStatus, SecureDecoder
+from .systems import LTISystem
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BatchDecodeResult",
+    "CorrectabilityReport",
+    "DecodeResult",
+    "DecodeStatus",
+    "InputError",
+    "LTISystem",
+    "SecestWarning",
+    "SecureDecoder",
+    "analyze",
+    "max_correctable",
+]

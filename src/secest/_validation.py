@@ -1,0 +1,128 @@
+"""Input checks shared by every public boundary.
+
+Each check names the argument, says what was expected and what came, and returns a clean
+float64 array (or int) so that the code behind the boundary never re-checks.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+
+class InputError(ValueError):
+    """Bad input to a secest function: the message names the argument and what was wrong."""
+
+
+class SecestWarning(UserWarning):
+    """Warnings issued by secest."""
+
+
+_AXIS_WORDS = {1: ("entries",), 2: ("rows", "columns"), 3: ("windows", "rows", "columns")}
+
+
+def _shape_text(shape: tuple[int | None, ...]) -> str:
+    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+
+
+def as_array(
+    name: str,
+    value: object,
+    ndim: int,
+    shape: tuple[int | None, ...] | None = None,
+    *,
+    allow_nan: bool = False,
+    labels: tuple[str, ...] | None = None,
+) -> np.ndarray:
+    """Return ``value`` as a float64 array of ``ndim`` dimensions, checked.
+
+    ``shape`` entries that are not None must match; ``labels`` give the name of each
+    dimension's expected size for the message (e.g. ``"n_sensors=5"``). NaN is allowed only
+    with ``allow_nan`` (it then means a missing value); infinities never are.
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be a numeric array; got {type(value).__name__}") from err
+    if arr.ndim != ndim:
+        raise InputError(f"{name} must be a {ndim}-D array; got shape {arr.shape}")
+    if shape is not None:
+        for axis, (want, got) in enumerate(zip(shape, arr.shape, strict=True)):
+            if want is not None and want != got:
+                what = _AXIS_WORDS[ndim][axis] if ndim in _AXIS_WORDS else f"entries on axis {axis}"
+                label = labels[axis] if labels and labels[axis] else str(want)
+                raise InputError(
+                    f"{name} has {got} {what}; expected {label} (shape {_shape_text(shape)}, "
+                    f"got {arr.shape})"
+                )
+    if allow_nan:
+        if np.isinf(arr).any():
+            raise InputError(f"{name} contains infinite entries; expected finite values or NaN")
+    elif not np.isfinite(arr).all():
+        bad = int((~np.isfinite(arr)).sum())
+        raise InputError(f"{name} contains {bad} non-finite entries; expected finite values")
+    return np.ascontiguousarray(arr)
+
+
+def as_int(name: str, value: object, *, low: int | None = None, high: int | None = None) -> int:
+    """Return ``value`` as an int in ``[low, high]``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise InputError(f"{name} must be an integer; got {value!r}")
+    value = int(value)
+    if low is not None and value < low or high is not None and value > high:
+        lo = "-inf" if low is None else low
+        hi = "inf" if high is None else high
+        raise InputError(f"{name} must be in [{lo}, {hi}]; got {value}")
+    return value
+
+
+def as_positive_float(name: str, value: object) -> float:
+    """Return ``value`` as a finite float > 0."""
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be a positive number; got {value!r}") from err
+    if not np.isfinite(out) or out <= 0:
+        raise InputError(f"{name} must be a positive finite number; got {value!r}")
+    return out
+
+
+def as_names(name: str, value: object, count: int, default_prefix: str) -> tuple[str, ...]:
+    """Return ``count`` distinct string names, or defaults ``prefix0, prefix1, ...``."""
+    if value is None:
+        return tuple(f"{default_prefix}{i}" for i in range(count))
+    if isinstance(value, str) or not all(isinstance(v, str) for v in value):  # type: ignore[union-attr]
+        raise InputError(f"{name} must be a sequence of strings; got {value!r}")
+    names = tuple(value)  # type: ignore[arg-type]
+    if len(names) != count:
+        raise InputError(f"{name} has {len(names)} names; expected {count}")
+    if len(set(names)) != count:
+        raise InputError(f"{name} has repeated names: {names}")
+    return names
+
+
+def readonly(arr: np.ndarray) -> np.ndarray:
+    """Mark ``arr`` read-only and return it (used in frozen dataclasses' ``__post_init__``)."""
+    arr.setflags(write=False)
+    return arr
+
+
+def freeze_arrays(obj: object, *names: str) -> None:
+    """Make the named array attributes of a frozen dataclass read-only copies-if-needed."""
+    for attr in names:
+        value = getattr(obj, attr)
+        if isinstance(value, np.ndarray):
+            if value.flags.writeable and value.base is not None:
+                value = value.copy()
+            value.setflags(write=False)
+            object.__setattr__(obj, attr, value)
+
+
+def as_rng(rng: object) -> np.random.Generator:
+    """Normalise ``rng`` (a Generator, an int seed, a SeedSequence or None) once."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or isinstance(rng, (numbers.Integral, np.random.SeedSequence)):
+        return np.random.default_rng(rng)  # type: ignore[arg-type]
+    raise InputError(f"rng must be a numpy Generator, an int seed or None; got {type(rng).__name__}")

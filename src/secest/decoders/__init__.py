@@ -1,0 +1,27 @@
+"""Secure decoders: one ``Method`` interface, one ``DecodeResult``, the public ``SecureDecoder``.
+
+Importing this package registers every method in ``METHODS``.
+"""
+
+from . import lad, qr_lp  # noqa: F401  (register the methods)
+from .base import METHODS, Method, Solution, Window, register_method
+from .certificate import CERT_RTOL, Certificate, certify_l1
+from .result import BatchDecodeResult, DecodeResult, DecodeStatus
+from .secure import ATTACK_RTOL, DEFAULT_METHOD, SecureDecoder
+
+__all__ = [
+    "ATTACK_RTOL",
+    "CERT_RTOL",
+    "DEFAULT_METHOD",
+    "METHODS",
+    "BatchDecodeResult",
+    "Certificate",
+    "DecodeResult",
+    "DecodeStatus",
+    "Method",
+    "SecureDecoder",
+    "Solution",
+    "Window",
+    "certify_l1",
+    "register_method",
+]

@@ -1,0 +1,118 @@
+"""What a decoder returns: one ``DecodeResult`` per window, ``BatchDecodeResult`` for many."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validation import freeze_arrays
+
+__all__ = ["DecodeStatus", "DecodeResult", "BatchDecodeResult", "SUCCESS_STATUSES"]
+
+
+class DecodeStatus(enum.StrEnum):
+    """Outcome of decoding one window (compares equal to its string value)."""
+
+    #: The answer is the certified optimum of the method's program (for l1 methods: primal and
+    #: dual feasible with zero gap to tolerance; for ``l0``: the unique sparsest explanation).
+    OPTIMAL = "optimal"
+    #: An iterative heuristic (``irl1``, ``group``) converged; no optimality claim is made.
+    CONVERGED = "converged"
+    #: ``l0``: more than one sparsest explanation fits the window; x0 is not identifiable.
+    NOT_UNIQUE = "not_unique"
+    #: The window's rows (after dropping missing entries) do not determine x0: rank(Φ) < n.
+    UNOBSERVABLE = "unobservable"
+    #: The solver stopped without an optimal answer (iteration limit, numerical trouble).
+    SOLVER_FAILED = "solver_failed"
+    #: The solver returned an answer that failed secest's own optimality check.
+    UNCERTIFIED = "uncertified"
+    #: An iterative heuristic hit its iteration limit.
+    MAX_ITER = "max_iter"
+
+
+SUCCESS_STATUSES = frozenset({DecodeStatus.OPTIMAL, DecodeStatus.CONVERGED})
+
+
+@dataclass(frozen=True, slots=True)
+class DecodeResult:
+    """The decoded window.
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (n_states,)
+        Estimated state at the first step of the window.
+    attack : ndarray, shape (T, n_sensors)
+        Estimated attack ``Ê = Y − ΓU − Φ x0`` (reshaped); zero at missing entries.
+    attacked : ndarray of bool, shape (T, n_sensors)
+        Entries judged attacked: ``|Ê| > attack_tol`` (see ``SecureDecoder``).
+    objective : float
+        ``‖Ê‖₁``.
+    success : bool
+        Whether ``status`` is ``optimal`` or ``converged``.
+    status : DecodeStatus
+    message : str
+        Human-readable account of the status, with the certificate's figures.
+    method : str
+        The method that was asked for.
+    path : str
+        What actually produced the answer (e.g. ``"highs-dual"``, ``"warm-basis"``,
+        ``"highs-fallback"``).
+    missing : ndarray of bool, shape (T, n_sensors)
+        Entries that were NaN in the input and left out of the program.
+    gap : float
+        Relative duality gap of the certificate (NaN when the method has none).
+    """
+
+    x0: np.ndarray
+    attack: np.ndarray
+    attacked: np.ndarray
+    objective: float
+    success: bool
+    status: DecodeStatus
+    message: str
+    method: str
+    path: str
+    missing: np.ndarray
+    gap: float = float("nan")
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "x0", "attack", "attacked", "missing")
+
+    @property
+    def last_attack(self) -> np.ndarray:
+        """``ê(T−1)``: the attack estimate at the newest step (what Algorithm 1 subtracts)."""
+        return self.attack[-1]
+
+
+@dataclass(frozen=True, slots=True)
+class BatchDecodeResult:
+    """Many windows decoded at once; axis 0 indexes the window.
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (N, n_states)
+    attack : ndarray, shape (N, T, n_sensors)
+    attacked : ndarray of bool, shape (N, T, n_sensors)
+    objective : ndarray, shape (N,)
+    success : ndarray of bool, shape (N,)
+    status : tuple of DecodeStatus, length N
+    path : tuple of str, length N
+    method : str
+    """
+
+    x0: np.ndarray
+    attack: np.ndarray
+    attacked: np.ndarray
+    objective: np.ndarray
+    success: np.ndarray
+    status: tuple[DecodeStatus, ...]
+    path: tuple[str, ...]
+    method: str
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "x0", "attack", "attacked", "objective", "success")
+
+    def __len__(self) -> int:
+        return self.x0.shape[0]

@@ -1,0 +1,126 @@
+"""Files in and out: model files (TOML) and atomic writes of results.
+
+Every result file is written to a temporary file in the same folder and moved into place with
+``os.replace``, so an interrupted run never leaves a half-written file behind.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from ._validation import InputError
+from .systems import LTISystem
+
+__all__ = [
+    "ModelFileError",
+    "load_toml",
+    "load_model",
+    "system_from_mapping",
+    "write_bytes_atomic",
+    "write_text_atomic",
+    "write_json_atomic",
+    "save_npz_atomic",
+]
+
+MODEL_KEYS = {"A", "C", "B", "dt", "sensors", "states", "inputs", "name", "description"}
+
+
+class ModelFileError(InputError):
+    """A model or scenario file that cannot be read, or lacks or misspells a key."""
+
+
+def load_toml(path: str | os.PathLike) -> dict:
+    """Read a TOML file; errors name the file and what is wrong."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError as err:
+        raise ModelFileError(f"{path}: no such file") from err
+    except IsADirectoryError as err:
+        raise ModelFileError(f"{path}: is a directory; expected a TOML file") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ModelFileError(f"{path}: not valid TOML ({err})") from err
+
+
+def system_from_mapping(data: dict, source: str = "model") -> LTISystem:
+    """Build an ``LTISystem`` from a mapping with keys ``A``, ``C`` and optional ``B``, ``dt``,
+    ``sensors``, ``states``, ``inputs`` (matrices as lists of rows)."""
+    unknown = sorted(set(data) - MODEL_KEYS)
+    if unknown:
+        raise ModelFileError(f"{source}: unknown key(s) {unknown}; expected some of {sorted(MODEL_KEYS)}")
+    for key in ("A", "C"):
+        if key not in data:
+            raise ModelFileError(f"{source}: missing key {key!r} (a matrix as an array of rows)")
+    try:
+        return LTISystem(
+            _matrix(data["A"], "A", source),
+            _matrix(data["C"], "C", source),
+            None if data.get("B") is None else _matrix(data["B"], "B", source),
+            data.get("dt"),
+            sensor_names=data.get("sensors"),
+            state_names=data.get("states"),
+            input_names=data.get("inputs"),
+        )
+    except ModelFileError:
+        raise
+    except InputError as err:
+        raise ModelFileError(f"{source}: {err}") from err
+
+
+def _matrix(value: object, key: str, source: str) -> np.ndarray:
+    if not isinstance(value, list) or not all(isinstance(row, list) for row in value):
+        raise ModelFileError(f"{source}: {key} must be an array of rows (e.g. [[1, 0], [0, 1]])")
+    lengths = {len(row) for row in value}
+    if len(lengths) > 1:
+        raise ModelFileError(f"{source}: {key} has rows of different lengths {sorted(lengths)}")
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ModelFileError(f"{source}: {key} must hold numbers only") from err
+
+
+def load_model(path: str | os.PathLike) -> LTISystem:
+    """Load a model file (TOML with ``A``, ``C``, optional ``B``, ``dt``, ``sensors``)."""
+    return system_from_mapping(load_toml(path), source=str(path))
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file + ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_json_atomic(path: str | os.PathLike, obj: object) -> Path:
+    """Write ``obj`` as indented JSON to ``path`` atomically."""
+    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def save_npz_atomic(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
+    """``np.savez_compressed`` to ``path`` atomically."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return write_bytes_atomic(path, buf.getvalue())

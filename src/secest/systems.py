@@ -1,0 +1,197 @@
+"""Linear time-invariant systems and the stacked matrices of a decoding window.
+
+``LTISystem`` is the one system type of secest: frozen, validated, with read-only arrays. It
+builds the stacked observability matrix Φ = [C; CA; …; CA^(T-1)] of a window and the response
+of the outputs to known inputs, which every decoder subtracts before decoding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._validation import InputError, as_array, as_int, as_names, as_positive_float, freeze_arrays
+
+__all__ = ["LTISystem"]
+
+
+@dataclass(frozen=True, slots=True)
+class LTISystem:
+    """Discrete-time LTI system ``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k)``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n_states, n_states)
+        State matrix.
+    C : array_like, shape (n_sensors, n_states)
+        Output matrix; one row per sensor.
+    B : array_like, shape (n_states, n_inputs), optional
+        Input matrix. ``None`` means an autonomous system (no known inputs).
+    dt : float, optional
+        Sampling time in seconds (metadata; the model is already discrete).
+    sensor_names, state_names, input_names : sequence of str, optional
+        Names used in reports and plots; default ``y0, y1, …`` / ``x0, …`` / ``u0, …``.
+
+    Raises
+    ------
+    InputError
+        If a matrix has the wrong shape or non-finite entries, or ``dt`` is not positive.
+
+    Examples
+    --------
+    >>> import numpy as np, secest
+    >>> sys = secest.LTISystem(np.diag([0.5, 0.9]), np.ones((3, 2)))
+    >>> sys.n_states, sys.n_sensors, sys.observability(4).shape
+    (2, 3, (12, 2))
+    """
+
+    A: np.ndarray
+    C: np.ndarray
+    B: np.ndarray | None = None
+    dt: float | None = None
+    sensor_names: tuple[str, ...] | None = field(default=None)
+    state_names: tuple[str, ...] | None = field(default=None)
+    input_names: tuple[str, ...] | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        A = as_array("A", self.A, 2)
+        if A.shape[0] != A.shape[1] or A.shape[0] == 0:
+            raise InputError(f"A must be a non-empty square matrix; got shape {A.shape}")
+        n = A.shape[0]
+        C = as_array("C", self.C, 2, (None, n), labels=(None, f"n_states={n}"))
+        if C.shape[0] == 0:
+            raise InputError("C must have at least one row (sensor); got 0 rows")
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "C", C)
+        if self.B is not None:
+            B = as_array("B", self.B, 2, (n, None), labels=(f"n_states={n}", None))
+            object.__setattr__(self, "B", B)
+        if self.dt is not None:
+            object.__setattr__(self, "dt", as_positive_float("dt", self.dt))
+        object.__setattr__(
+            self, "sensor_names", as_names("sensor_names", self.sensor_names, C.shape[0], "y")
+        )
+        object.__setattr__(self, "state_names", as_names("state_names", self.state_names, n, "x"))
+        m = 0 if self.B is None else self.B.shape[1]
+        object.__setattr__(self, "input_names", as_names("input_names", self.input_names, m, "u"))
+        freeze_arrays(self, "A", "C", "B")
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def n_sensors(self) -> int:
+        return self.C.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return 0 if self.B is None else self.B.shape[1]
+
+    def observability(self, horizon: int) -> np.ndarray:
+        """Stacked observability matrix Φ of a window of ``horizon`` steps.
+
+        Returns
+        -------
+        Phi : ndarray, shape (horizon * n_sensors, n_states)
+            Rows ``k*p … k*p+p-1`` are ``C A^k``, so ``Phi @ x0`` flattened row-major is the
+            window's noise-free output ``Y`` of shape (horizon, n_sensors).
+        """
+        T = as_int("horizon", horizon, low=1)
+        p, n = self.C.shape
+        Phi = np.empty((T * p, n))
+        block = self.C.copy()
+        for k in range(T):
+            Phi[k * p : (k + 1) * p] = block
+            block = block @ self.A  # C A^(k+1)
+        return Phi
+
+    def forced_response(self, U: object) -> np.ndarray:
+        """Output response to known inputs from a zero initial state.
+
+        Parameters
+        ----------
+        U : array_like, shape (T, n_inputs)
+            Row ``k`` is ``u(k)``. ``y(k)`` depends on ``u(0) … u(k-1)``, so the last row only
+            matters for the next window.
+
+        Returns
+        -------
+        ndarray, shape (T, n_sensors)
+            ``Γ U``: row ``k`` is ``Σ_{j<k} C A^(k-1-j) B u(j)``.
+        """
+        if self.B is None:
+            raise InputError("U was given but the system has no input matrix B; pass U=None")
+        m = self.B.shape[1]
+        U = as_array("U", U, 2, (None, m), labels=(None, f"n_inputs={m}"))
+        T = U.shape[0]
+        out = np.empty((T, self.n_sensors))
+        x = np.zeros(self.n_states)
+        for k in range(T):
+            out[k] = self.C @ x  # y(k) = C x(k)
+            x = self.A @ x + self.B @ U[k]  # x(k+1) = A x(k) + B u(k)
+        return out
+
+    def forced_response_many(self, Us: np.ndarray) -> np.ndarray:
+        """Vectorised :meth:`forced_response` for ``Us`` of shape (N, T, n_inputs)."""
+        if self.B is None:
+            raise InputError("Us was given but the system has no input matrix B; pass Us=None")
+        m = self.B.shape[1]
+        Us = as_array("Us", Us, 3, (None, None, m), labels=(None, None, f"n_inputs={m}"))
+        N, T, _ = Us.shape
+        out = np.empty((N, T, self.n_sensors))
+        X = np.zeros((N, self.n_states))
+        for k in range(T):
+            out[:, k] = X @ self.C.T
+            X = X @ self.A.T + Us[:, k] @ self.B.T
+        return out
+
+    def with_sensors(self, rows: object) -> LTISystem:
+        """The same system measured only by the sensors ``rows`` (indices or names)."""
+        idx = []
+        for r in rows:  # type: ignore[union-attr]
+            if isinstance(r, str):
+                if r not in self.sensor_names:  # type: ignore[operator]
+                    raise InputError(f"rows names unknown sensor {r!r}; known: {self.sensor_names}")
+                idx.append(self.sensor_names.index(r))  # type: ignore[union-attr]
+            else:
+                idx.append(as_int("rows entry", r, low=0, high=self.n_sensors - 1))
+        return LTISystem(
+            self.A,
+            self.C[idx],
+            self.B,
+            self.dt,
+            sensor_names=tuple(self.sensor_names[i] for i in idx),  # type: ignore[index]
+            state_names=self.state_names,
+            input_names=self.input_names,
+        )
+
+    @classmethod
+    def from_statespace(cls, ss: object, *, sensor_names=None, state_names=None) -> LTISystem:
+        """Build from a python-control ``StateSpace`` (discrete time; D must be zero).
+
+        Raises
+        ------
+        InputError
+            If ``ss`` is continuous-time or has a non-zero feedthrough ``D``.
+        """
+        try:
+            A, B, C, D = (np.asarray(getattr(ss, k), dtype=float) for k in ("A", "B", "C", "D"))
+        except AttributeError as err:
+            raise InputError(
+                f"ss must be a python-control StateSpace; got {type(ss).__name__}"
+            ) from err
+        dt = getattr(ss, "dt", None)
+        if dt is None or dt is False or dt == 0:
+            raise InputError(f"ss must be discrete-time (dt > 0 or True); got dt={dt!r}")
+        if np.any(D != 0):
+            raise InputError("ss has a non-zero feedthrough D; secest models y = C x only")
+        return cls(
+            A,
+            C,
+            B if B.size else None,
+            None if dt is True else float(dt),
+            sensor_names=sensor_names,
+            state_names=state_names,
+        )

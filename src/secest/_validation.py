@@ -109,14 +109,12 @@ def readonly(arr: np.ndarray) -> np.ndarray:
 
 
 def freeze_arrays(obj: object, *names: str) -> None:
-    """Make the named array attributes of a frozen dataclass read-only copies-if-needed."""
+    """Make the named array attributes of a frozen dataclass read-only (in place: callers pass
+    arrays the object owns)."""
     for attr in names:
         value = getattr(obj, attr)
         if isinstance(value, np.ndarray):
-            if value.flags.writeable and value.base is not None:
-                value = value.copy()
             value.setflags(write=False)
-            object.__setattr__(obj, attr, value)
 
 
 def as_rng(rng: object) -> np.random.Generator:

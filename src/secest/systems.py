@@ -62,11 +62,11 @@ class LTISystem:
         C = as_array("C", self.C, 2, (None, n), labels=(None, f"n_states={n}"))
         if C.shape[0] == 0:
             raise InputError("C must have at least one row (sensor); got 0 rows")
-        object.__setattr__(self, "A", A)
-        object.__setattr__(self, "C", C)
+        object.__setattr__(self, "A", A.copy())  # own the data: the caller keeps theirs
+        object.__setattr__(self, "C", C.copy())
         if self.B is not None:
             B = as_array("B", self.B, 2, (n, None), labels=(f"n_states={n}", None))
-            object.__setattr__(self, "B", B)
+            object.__setattr__(self, "B", B.copy())
         if self.dt is not None:
             object.__setattr__(self, "dt", as_positive_float("dt", self.dt))
         object.__setattr__(

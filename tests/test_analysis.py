@@ -1,0 +1,127 @@
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+import secest
+from secest import InputError, LTISystem, analyze
+from secest.analysis import min_support_over_window, theorem1_horizon
+
+from .helpers import random_system
+
+
+@pytest.mark.parametrize(("p", "q"), [(1, 0), (2, 0), (3, 1), (4, 1), (5, 2), (8, 3), (9, 4)])
+def test_max_correctable_is_ceil_half_minus_one(p, q):
+    assert secest.max_correctable(p) == q
+
+
+def test_worked_horizons_for_full_support():
+    # ARCHITECTURE.md: n = 10, p = 5, full supports -> 16 for q = 1 and 46 for q = 2
+    s = np.full(10, 5)
+    assert theorem1_horizon(s, 5, 1) == 16
+    assert theorem1_horizon(s, 5, 2) == 46
+    sys = random_system(np.random.default_rng(3))
+    assert analyze(sys).horizon == 46 and analyze(sys, q=1).horizon == 16
+    assert analyze(sys).max_correctable == 2 and analyze(sys).theorem_applies
+
+
+def test_horizon_formula_by_hand_for_mixed_supports():
+    # supports 2, 3, 5 with p = 5, q = 0: runs m=2: (0+2)/3, (0+3)/5 -> T2 = 1;
+    # m=3: (5 + 2)/5 = 1.4 -> T3 = 2; T = max(n=3, 1, 2) = 3
+    assert theorem1_horizon([5, 2, 3], 5, 0) == 3
+    # q = 1 needs min support 3 > 2: rejected
+    with pytest.raises(InputError, match="supports must all exceed 2q=2; got min 2"):
+        theorem1_horizon([5, 2, 3], 5, 1)
+
+
+def test_supports_margins_and_tolerance():
+    # eigenvectors e1, e2; C v1 = (1, 0, 1e-12) has numerical support 1, C v2 = (1, 1, 1)
+    A = np.diag([0.5, 0.8])
+    C = np.array([[1.0, 1.0], [0.0, 1.0], [1e-12, 1.0]])
+    rep = analyze(LTISystem(A, C))
+    np.testing.assert_array_equal(rep.supports, [1, 3])
+    assert rep.margins[0] == 0.0
+    assert rep.margins[1] == pytest.approx(1 / np.sqrt(3))
+    assert rep.max_correctable == 0 and rep.upper_bound == 0
+    assert rep.theorem_applies and rep.q == 0
+    assert rep.horizon == theorem1_horizon([1, 3], 3, 0)
+
+
+def test_repeated_and_complex_eigenvalues_are_flagged():
+    rot = np.array([[0.9, -0.2], [0.2, 0.9]])
+    rep = analyze(LTISystem(rot, np.eye(2)))
+    assert not rep.theorem_applies and rep.horizon is None
+    assert "A has complex eigenvalues" in rep.reasons
+    rep = analyze(LTISystem(np.diag([0.5, 0.5, 0.7]), np.ones((5, 3)) + np.eye(5, 3)))
+    assert "A has repeated eigenvalues" in rep.reasons and rep.max_correctable is None
+    rep = analyze(LTISystem(np.diag([-0.5, 0.7]), np.ones((3, 2))))
+    assert "A has non-positive eigenvalues" in rep.reasons
+
+
+def test_unobservable_pair_is_reported():
+    rep = analyze(LTISystem(np.diag([0.5, 0.7]), [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]))
+    assert rep.upper_bound == -1 and rep.max_correctable is None and not rep.theorem_applies
+    assert any("not observable" in r for r in rep.reasons)
+
+
+def test_q_above_eigenvector_bound_gives_no_horizon():
+    A = np.diag([0.5, 0.8])
+    C = np.array([[1.0, 1.0], [0.0, 1.0], [0.0, 1.0], [1.0, 1.0], [0.0, 1.0]])  # C e1 support 2
+    rep = analyze(LTISystem(A, C), q=1)
+    assert rep.max_correctable == 0 and rep.horizon is None
+    assert any("q=1 is not correctable" in r for r in rep.reasons)
+
+
+def test_bad_q_and_system_are_rejected():
+    sys = LTISystem(np.diag([0.5, 0.8]), np.ones((3, 2)))
+    with pytest.raises(InputError, match=r"q must be in \[0, 1\]; got 2"):
+        analyze(sys, q=2)
+    with pytest.raises(InputError, match="q must be an integer; got 0.5"):
+        analyze(sys, q=0.5)
+    with pytest.raises(InputError, match="system must be an LTISystem; got ndarray"):
+        analyze(np.eye(2))
+    with pytest.raises(InputError, match="p must be in"):
+        secest.max_correctable(0)
+
+
+def test_report_is_frozen_and_serialisable():
+    rep = analyze(random_system(np.random.default_rng(0), n=3, p=3))
+    with pytest.raises(ValueError, match="read-only"):
+        rep.supports[0] = 0
+    d = rep.to_dict()
+    assert set(d) >= {"supports", "margins", "max_correctable", "horizon", "theorem_applies", "reasons"}
+
+
+def _system_with_supports(rng, n, p, zeros_per_mode):
+    """Distinct positive real eigenvalues; C v_i has exactly zeros_per_mode[i] zero entries."""
+    lam = np.sort(rng.uniform(0.3, 0.95, n))
+    V = rng.normal(size=(n, n))
+    CV = rng.normal(size=(p, n))
+    for i, z in enumerate(zeros_per_mode):
+        CV[rng.choice(p, size=z, replace=False), i] = 0.0
+    A = V @ np.diag(lam) @ np.linalg.solve(V, np.eye(n))
+    C = CV @ np.linalg.solve(V, np.eye(n))  # C V = CV
+    return LTISystem(A, C)
+
+
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 3), data=st.data())
+def test_eigenvector_test_agrees_with_exact_check_of_condition_iii(seed, n, data):
+    """Theorem 1: (i) every support > 2q  <=>  (iii) every z has |supp(Φz)| > 2qT, at T = horizon."""
+    rng = np.random.default_rng(seed)
+    p = 3
+    zeros = data.draw(st.lists(st.integers(0, 1), min_size=n, max_size=n))
+    sys = _system_with_supports(rng, n, p, zeros)
+    rep = analyze(sys)
+    assume(rep.theorem_applies)  # zeros in one row of C V can make C rank-deficient
+    np.testing.assert_array_equal(np.sort(rep.supports), np.sort(p - np.array(zeros)))
+    q = 1  # ⌈3/2 − 1⌉
+    T = theorem1_horizon(np.maximum(rep.supports, 2 * q + 1), p, q)  # horizon as if (i) held
+    condition_i = bool(np.all(rep.supports > 2 * q))
+    condition_iii = min_support_over_window(sys, T) > 2 * q * T
+    assert condition_i == condition_iii
+
+
+def test_exact_check_refuses_large_systems():
+    sys = random_system(np.random.default_rng(0), n=10, p=5)
+    with pytest.raises(InputError, match="row subsets for n=10"):
+        min_support_over_window(sys, 46)

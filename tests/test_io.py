@@ -1,0 +1,38 @@
+import json
+import os
+
+import numpy as np
+import pytest
+
+from secest.io import load_model, save_npz_atomic, write_json_atomic, write_text_atomic
+
+
+def test_atomic_writes_leave_no_temporary_files(tmp_path):
+    write_json_atomic(tmp_path / "a.json", {"x": 1})
+    write_text_atomic(tmp_path / "sub" / "b.txt", "hello")
+    save_npz_atomic(tmp_path / "c.npz", x=np.arange(3))
+    assert json.loads((tmp_path / "a.json").read_text()) == {"x": 1}
+    assert (tmp_path / "sub" / "b.txt").read_text() == "hello"
+    assert np.load(tmp_path / "c.npz")["x"].tolist() == [0, 1, 2]
+    assert sorted(p.name for p in tmp_path.rglob("*.tmp")) == []
+
+
+def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
+    target = tmp_path / "r.json"
+    write_json_atomic(target, {"old": True})
+
+    def boom(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", boom)
+    with pytest.raises(OSError, match="disk full"):
+        write_json_atomic(target, {"new": True})
+    assert json.loads(target.read_text()) == {"old": True}
+    assert list(tmp_path.glob("*.tmp")) == [] and len(list(tmp_path.iterdir())) == 1
+
+
+def test_load_model_reads_names_and_dt(tmp_path):
+    path = tmp_path / "m.toml"
+    path.write_text('dt = 0.5\nsensors = ["a", "b"]\nA = [[0.5]]\nC = [[1.0], [2.0]]\nB = [[1.0]]\n')
+    sys = load_model(path)
+    assert sys.dt == 0.5 and sys.sensor_names == ("a", "b") and sys.n_inputs == 1

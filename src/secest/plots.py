@@ -19,6 +19,7 @@ __all__ = [
     "plot_attack_heatmaps",
     "plot_mitm_trajectories",
     "plot_gps_grid",
+    "plot_phase",
 ]
 
 _DPI = 130
@@ -186,5 +187,51 @@ def plot_gps_grid(
             ax.set_aspect("equal", adjustable="datalim")
             ax.legend(fontsize=7, loc="upper right")
     fig.suptitle("GPS spoofing: desired vs actual path (horizontal plane)", fontsize=11)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_phase(
+    path: str | Path,
+    rate: Mapping[tuple[int, str, int], float],
+    time_ms: Mapping[tuple[int, str, int], float],
+    *,
+    title: str = "Phase transition",
+) -> Path:
+    """The sweep's phase-transition figure: exact-recovery rate against ``q`` for each decoder,
+    one panel per horizon ``T``, and a last panel with the median time per window.
+
+    ``rate`` and ``time_ms`` map ``(T, decoder, q)`` to the cell's rate (0–1) and milliseconds.
+    """
+    plt = _pyplot()
+    Ts = sorted({k[0] for k in rate})
+    decs = list(dict.fromkeys(k[1] for k in rate))
+    qs = sorted({k[2] for k in rate})
+    fig, axes = plt.subplots(1, len(Ts) + 1, figsize=(3.6 * (len(Ts) + 1), 3.4), squeeze=False)
+    markers = "osD^vP*X"
+    for j, T in enumerate(Ts):
+        ax = axes[0, j]
+        for i, d in enumerate(decs):
+            pts = [(q, rate[(T, d, q)]) for q in qs if (T, d, q) in rate]
+            if pts:
+                x, y = zip(*pts, strict=True)
+                ax.plot(x, 100 * np.asarray(y), marker=markers[i % len(markers)], label=d)
+        ax.set_title(f"T = {T}", fontsize=10)
+        ax.set_xlabel("attacked sensors per step q")
+        ax.set_ylabel("exact recovery (%)")
+        ax.set_xticks(qs)
+        ax.set_ylim(-3, 103)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc="lower left")
+    ax = axes[0, -1]
+    for i, d in enumerate(decs):
+        vals = [time_ms[k] for k in time_ms if k[1] == d]
+        ax.bar(i, np.median(vals) if vals else np.nan, color=f"C{i}")
+    ax.set_xticks(range(len(decs)), decs, rotation=30, fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("median time per window (ms)")
+    ax.set_title("time per window", fontsize=10)
+    ax.grid(alpha=0.3, axis="y")
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return _save(fig, path)

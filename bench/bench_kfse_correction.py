@@ -1,0 +1,79 @@
+"""KF vs KF+SE and the three ways of using ê(k) (``correction=``), on random systems.
+
+A 3-state, 5-sensor system with distinct positive real eigenvalues (full supports, q = 1
+correctable), a growing ramp on sensor 0 plus Gaussian noise on one random other sensor each
+step, measurement noise σ. Prints the state RMSE (after the window fills) of each filter, as
+medians over seeds, and each correction's ratio to ``subtract-flagged``.
+
+    .venv/bin/python bench/bench_kfse_correction.py [n_seeds]
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+import secest
+from secest.attacks import gaussian_noise, ramp
+from secest.filters import CORRECTIONS, GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
+from secest.simulate import simulate_receiver
+
+
+def random_system(rng: np.random.Generator, n: int = 3, p: int = 5) -> secest.LTISystem:
+    lam = np.sort(rng.uniform(0.6, 0.99, n))
+    V = rng.normal(size=(n, n))
+    A = V @ np.diag(lam) @ np.linalg.solve(V, np.eye(n))
+    return secest.LTISystem(A, rng.normal(size=(p, n)))
+
+
+def main(n_seeds: int = 10) -> None:
+    N, sigma, q_noise = 200, 0.05, 0.01
+    rows: dict[str, list[float]] = {}
+    for seed in range(n_seeds):
+        rng = np.random.default_rng(seed)
+        system = random_system(rng)
+        T = secest.analyze(system).horizon
+        p = system.n_sensors
+        attack = ramp(N, p, 0, 0.05, start=20) + gaussian_noise(
+            N, p, range(1, p), 1.0, rng=rng
+        )
+        filters = {
+            "kf": KalmanFilter(system, q_noise**2, sigma**2, P0=10.0),
+            "gated": GatedKalmanFilter(system, q_noise**2, sigma**2, P0=10.0),
+        }
+        for corr in CORRECTIONS:
+            filters[corr] = SecureKalmanFilter(
+                system, q_noise**2, sigma**2, T, P0=10.0, correction=corr
+            )
+        filters["subtract-flagged + gate 5σ"] = SecureKalmanFilter(
+            system, q_noise**2, sigma**2, T, P0=10.0, gate=5.0
+        )
+        filters["drop-flagged + gate 5σ"] = SecureKalmanFilter(
+            system, q_noise**2, sigma**2, T, P0=10.0, gate=5.0, correction="drop-flagged"
+        )
+        for corr in ("drop-flagged", "subtract-flagged"):
+            for sig in (3.0, 5.0):
+                filters[f"{corr} {sig:g}σ"] = SecureKalmanFilter(
+                    system, q_noise**2, sigma**2, T, P0=10.0, attack_tol=sig * sigma,
+                    correction=corr,
+                )
+        run = simulate_receiver(
+            system, rng.normal(size=3) * 5, N, estimators=filters,
+            process_cov=q_noise**2, meas_cov=sigma**2, attack=attack, rng=rng,
+        )
+        for name, tr in run.estimates.items():
+            err = tr.x[T:] - run.states[T:]
+            rows.setdefault(name, []).append(float(np.sqrt(np.mean(err**2))))
+        se = run.estimates["subtract-flagged"].x_secure[T:] - run.states[T:]
+        rows.setdefault("SE alone", []).append(float(np.sqrt(np.nanmean(se**2))))
+    ref = np.array(rows["subtract-flagged"])
+    print(f"N={N}, sigma={sigma}, seeds={n_seeds}; state RMSE after the window fills")
+    print(f"{'filter':28s} {'median RMSE':>12s} {'median ratio to subtract-flagged':>34s}")
+    for name, vals in rows.items():
+        v = np.array(vals)
+        print(f"{name:28s} {np.median(v):12.4g} {np.median(v / ref):34.3f}")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 10)

@@ -1,0 +1,424 @@
+"""Tests of secest.filters: Kalman filter, gated Kalman filter and KF+SE (Algorithm 1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import secest
+from secest.attacks import ramp
+from secest.filters import (
+    ATTACK_SIGMAS,
+    CORRECTIONS,
+    Estimate,
+    FilterTrace,
+    GatedKalmanFilter,
+    KalmanFilter,
+    SecureKalmanFilter,
+    as_covariance,
+)
+
+
+def random_system(seed: int, n: int = 3, p: int = 5, m: int = 0) -> secest.LTISystem:
+    """Distinct positive real eigenvalues and generic C: full supports, Theorem 1 applies."""
+    rng = np.random.default_rng(seed)
+    lam = np.array([0.7, 0.85, 0.97, 0.6, 0.9][:n])
+    V = rng.normal(size=(n, n))
+    A = V @ np.diag(lam) @ np.linalg.solve(V, np.eye(n))
+    B = rng.normal(size=(n, m)) if m else None
+    return secest.LTISystem(A, rng.normal(size=(p, n)), B)
+
+
+def outputs(system: secest.LTISystem, x0, N, U=None, rng=None, Q=0.0):
+    """True states and noise-free outputs of ``system`` (row k = step k)."""
+    rng = np.random.default_rng(rng)
+    X = np.empty((N, system.n_states))
+    x = np.asarray(x0, dtype=float)
+    for k in range(N):
+        X[k] = x
+        x = system.A @ x + (0 if U is None else system.B @ U[k])
+        if Q:
+            x = x + rng.normal(scale=np.sqrt(Q), size=x.size)
+    return X, X @ system.C.T
+
+
+# -- Kalman filter ------------------------------------------------------------------------------
+def scalar_riccati_prior(a, c, q, r):
+    """Closed form of the scalar DARE  P = a² P r / (c² P + r) + q  (positive root)."""
+    # c² P² + (r − a² r − q c²) P − q r = 0
+    b = r - a * a * r - q * c * c
+    return (-b + np.sqrt(b * b + 4 * c * c * q * r)) / (2 * c * c)
+
+
+@pytest.mark.parametrize("a,c,q,r", [(0.9, 1.0, 0.1, 1.0), (1.0, 2.0, 0.5, 0.3), (1.2, 0.7, 0.01, 2.0)])
+def test_scalar_steady_state_matches_closed_form(a, c, q, r):
+    sys = secest.LTISystem([[a]], [[c]])
+    kf = KalmanFilter(sys, Q=q, R=r, P0=5.0)
+    ss = kf.steady_state()
+    P_prior = scalar_riccati_prior(a, c, q, r)
+    assert ss.P_prior[0, 0] == pytest.approx(P_prior, rel=1e-10)
+    assert ss.gain[0, 0] == pytest.approx(P_prior * c / (c * c * P_prior + r), rel=1e-10)
+    assert ss.P[0, 0] == pytest.approx(P_prior * r / (c * c * P_prior + r), rel=1e-10)
+    assert kf.steady_state_gain()[0, 0] == pytest.approx(ss.gain[0, 0])
+    # the time-varying filter converges to it, whatever the data
+    for y in np.random.default_rng(0).normal(size=200):
+        est = kf.step([y])
+    assert est.P_prior[0, 0] == pytest.approx(P_prior, rel=1e-9)
+
+
+def test_scalar_time_varying_covariance_and_mean_match_closed_form():
+    """Q = 0, A = C = 1: x̂(k) is the precision-weighted mean of the prior and the data."""
+    sys = secest.LTISystem([[1.0]], [[1.0]])
+    x0, P0, r = 3.0, 2.0, 0.5
+    ys = np.random.default_rng(1).normal(1.0, 1.0, size=30)
+    kf = KalmanFilter(sys, Q=0.0, R=r, x0=[x0], P0=P0)
+    for k, y in enumerate(ys):
+        est = kf.step([y])
+        info = 1 / P0 + (k + 1) / r  # 1/P(k) = 1/P0 + (k+1)/r
+        assert est.P[0, 0] == pytest.approx(1 / info, rel=1e-12)
+        assert est.x[0] == pytest.approx((x0 / P0 + ys[: k + 1].sum() / r) / info, rel=1e-12)
+        assert est.innovation[0] == pytest.approx(y - est.x_prior[0])
+        assert est.innovation_std[0] == pytest.approx(np.sqrt(est.P_prior[0, 0] + r))
+
+
+def test_multivariate_filter_converges_to_dare_gain_and_stays_symmetric():
+    sys = random_system(2)
+    kf = KalmanFilter(sys, Q=np.diag([0.1, 0.2, 0.05]), R=0.3, P0=10.0)
+    _, Y = outputs(sys, [1.0, -2.0, 0.5], 300)
+    tr = kf.filter(Y)
+    ss = kf.steady_state()
+    np.testing.assert_allclose(kf.P, ss.P, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(tr.P, np.swapaxes(tr.P, 1, 2), atol=0)
+    assert np.all(np.linalg.eigvalsh(tr.P) > 0)
+    # DARE residual of the steady prior
+    A, C, Q, R = sys.A, sys.C, kf.Q, kf.R
+    P = ss.P_prior
+    rhs = A @ P @ A.T - A @ P @ C.T @ np.linalg.solve(C @ P @ C.T + R, C @ P @ A.T) + Q
+    np.testing.assert_allclose(P, rhs, atol=1e-10)
+
+
+def test_filter_batch_equals_stepping_and_uses_input_convention():
+    sys = random_system(3, m=2)
+    rng = np.random.default_rng(3)
+    U = rng.normal(size=(40, 2))
+    X, Y = outputs(sys, [0.5, 1.0, -1.0], 40, U)
+    kf = KalmanFilter(sys, Q=1e-6, R=1e-4, x0=X[0], P0=1e-8)
+    tr = kf.filter(Y, U)
+    # with the exact prior and exact inputs (row k applied between k and k+1) x̂ = x
+    np.testing.assert_allclose(tr.x, X, atol=1e-8)
+    kf2 = KalmanFilter(sys, Q=1e-6, R=1e-4, x0=X[0], P0=1e-8)
+    xs = [kf2.step(Y[k], None if k == 0 else U[k - 1]).x for k in range(40)]
+    np.testing.assert_array_equal(np.array(xs), tr.x)
+    assert isinstance(tr, FilterTrace) and len(tr) == 40
+    # N-1 rows of Us are accepted (the last input is never used)
+    np.testing.assert_array_equal(kf.filter(Y, U[:-1]).x, tr.x)
+    # a wrongly shifted input sequence gives a visibly wrong estimate
+    shifted = kf.filter(Y, np.roll(U, 1, axis=0))
+    assert np.abs(shifted.x - X).max() > 1e-3
+
+
+def test_missing_entries_are_dropped_from_the_update():
+    sys = random_system(4)
+    rng = np.random.default_rng(4)
+    _, Y = outputs(sys, [1.0, 2.0, 3.0], 25)
+    Y = Y + rng.normal(scale=0.1, size=Y.shape)
+    R = np.diag([0.1, 0.2, 0.3, 0.4, 0.5])
+    Ym = Y.copy()
+    Ym[:, 2] = np.nan
+    tr = KalmanFilter(sys, Q=0.01, R=R).filter(Ym)
+    # same as the filter that never had sensor 2
+    keep = [0, 1, 3, 4]
+    ref = KalmanFilter(sys.with_sensors(keep), Q=0.01, R=R[np.ix_(keep, keep)]).filter(Y[:, keep])
+    np.testing.assert_allclose(tr.x, ref.x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(tr.P, ref.P, rtol=1e-12, atol=1e-14)
+    assert tr.missing[:, 2].all() and not tr.used[:, 2].any()
+    assert np.all(tr.innovation[:, 2] == 0) and np.isfinite(tr.x).all()
+    assert not tr.rejected.any()
+
+
+def test_all_missing_step_keeps_the_prediction():
+    sys = random_system(5)
+    kf = KalmanFilter(sys, Q=0.01, R=0.1)
+    kf.step(np.ones(5))
+    est = kf.step(np.full(5, np.nan))
+    np.testing.assert_array_equal(est.x, est.x_prior)
+    np.testing.assert_array_equal(est.P, est.P_prior)
+    assert est.missing.all() and not est.used.any() and est.k == 1
+
+
+def test_estimate_arrays_are_read_only():
+    est = KalmanFilter(random_system(6), Q=0.1, R=0.1).step(np.ones(5))
+    assert isinstance(est, Estimate)
+    with pytest.raises(ValueError, match="read-only"):
+        est.x[0] = 1.0
+    with pytest.raises(AttributeError):
+        est.k = 3  # type: ignore[misc]
+
+
+def test_reset_restores_the_prior():
+    kf = KalmanFilter(random_system(7), Q=0.1, R=0.1, x0=[1.0, 2.0, 3.0], P0=2.0)
+    a = kf.step(np.ones(5)).x
+    kf.step(np.zeros(5))
+    kf.reset()
+    assert kf.k == 0
+    np.testing.assert_array_equal(kf.step(np.ones(5)).x, a)
+
+
+# -- gated Kalman filter --------------------------------------------------------------------------
+def constant_velocity(dt: float = 0.1) -> secest.LTISystem:
+    """One position sensor sees the position: the situation of a GPS axis."""
+    return secest.LTISystem([[1.0, dt], [0.0, 1.0]], [[1.0, 0.0]])
+
+
+def test_gate_rejects_an_outlier_spike():
+    sys = constant_velocity()
+    sigma = 0.1
+    rng = np.random.default_rng(8)
+    X, Y = outputs(sys, [0.0, 1.0], 100)
+    Y = Y + rng.normal(scale=sigma, size=Y.shape)
+    spiked = Y.copy()
+    spiked[60, 0] += 100 * sigma
+    gated = GatedKalmanFilter(sys, Q=np.diag([1e-6, 1e-4]), R=sigma**2, P0=1.0)
+    tr = gated.filter(spiked)
+    assert tr.rejected[60, 0] and tr.rejected.sum() == 1
+    assert not tr.used[60, 0]
+    assert tr.innovation[60, 0] / tr.innovation_std[60, 0] > 5
+    # same as if the spike had been missing
+    holed = Y.copy()
+    holed[60, 0] = np.nan
+    ref = KalmanFilter(sys, Q=np.diag([1e-6, 1e-4]), R=sigma**2, P0=1.0).filter(holed)
+    np.testing.assert_allclose(tr.x, ref.x, rtol=1e-12, atol=1e-12)
+    # the plain filter is thrown off by it
+    plain = KalmanFilter(sys, Q=np.diag([1e-6, 1e-4]), R=sigma**2, P0=1.0).filter(spiked)
+    assert abs(plain.x[60, 0] - X[60, 0]) > 5 * abs(tr.x[60, 0] - X[60, 0])
+
+
+def test_gate_follows_a_slow_ramp():
+    """Each step's innovation stays inside the gate, so the estimate is dragged along."""
+    sys = constant_velocity()
+    sigma = 0.1
+    rng = np.random.default_rng(9)
+    N = 300
+    X, Y = outputs(sys, [0.0, 1.0], N)
+    attack = ramp(N, 1, 0, 0.2 * sigma, start=50)
+    Ya = attack.apply(Y + rng.normal(scale=sigma, size=Y.shape))
+    tr = GatedKalmanFilter(sys, Q=np.diag([1e-6, 1e-4]), R=sigma**2, P0=1.0).filter(Ya)
+    assert not tr.rejected.any()
+    final_error = tr.x[-1, 0] - X[-1, 0]
+    assert final_error == pytest.approx(attack.values[-1, 0], rel=0.2)  # followed the lie
+
+
+def test_gate_width_is_respected():
+    sys = secest.LTISystem([[1.0]], [[1.0]])
+    kf = GatedKalmanFilter(sys, Q=0.0, R=1.0, P0=3.0, gate=2.0)  # S = 4, sqrt(S) = 2
+    assert kf.step([3.9]).rejected[0] == False  # noqa: E712  (|ν|/σ = 1.95)
+    kf.reset()
+    assert kf.step([4.1]).rejected[0] == True  # noqa: E712  (|ν|/σ = 2.05)
+
+
+# -- KF + SE (Algorithm 1) --------------------------------------------------------------------------
+@pytest.mark.parametrize("correction", CORRECTIONS)
+def test_secure_filter_without_attack_is_the_kalman_filter(correction):
+    sys = random_system(10)
+    T = secest.analyze(sys, q=1).horizon
+    _, Y = outputs(sys, [2.0, -1.0, 0.5], 3 * T)
+    kf = KalmanFilter(sys, Q=0.01, R=0.01, P0=4.0).filter(Y)
+    skf = SecureKalmanFilter(sys, Q=0.01, R=0.01, P0=4.0, horizon=T, correction=correction)
+    tr = skf.filter(Y)
+    assert not tr.decoded[: T - 1].any() and tr.decoded[T - 1 :].all()
+    assert not tr.flagged.any()
+    assert all(s == "optimal" for s in tr.decode_status[T - 1 :])
+    assert tr.decode_status[0] is None
+    np.testing.assert_allclose(tr.x, kf.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.abs(tr.attack_estimate).max(), 0.0, atol=1e-8)
+
+
+def test_secure_filter_without_attack_does_no_harm_under_noise():
+    sys = random_system(11)
+    T = secest.analyze(sys, q=1).horizon
+    rng = np.random.default_rng(11)
+    N, sigma = 150, 0.05
+    X, Y = outputs(sys, [2.0, -1.0, 0.5], N, rng=rng, Q=1e-4)
+    Y = Y + rng.normal(scale=sigma, size=Y.shape)
+    kf = KalmanFilter(sys, Q=1e-4, R=sigma**2).filter(Y)
+    tr = SecureKalmanFilter(sys, Q=1e-4, R=sigma**2, horizon=T).filter(Y)
+    assert tr.flagged.mean() < 0.01  # false alarms at 4 σ are rare
+    rmse = lambda x: np.sqrt(np.mean((x[T:] - X[T:]) ** 2))  # noqa: E731
+    assert rmse(tr.x) <= 1.05 * rmse(kf.x)
+
+
+def test_secure_filter_removes_a_large_ramp_the_kalman_filter_cannot():
+    sys = random_system(12)
+    T = secest.analyze(sys, q=1).horizon
+    rng = np.random.default_rng(12)
+    N, sigma = 120, 0.02
+    X, Y = outputs(sys, [1.0, 1.0, -1.0], N, rng=rng, Q=1e-5)
+    attack = ramp(N, 5, 0, 1.0, start=T)  # grows to ~100 (thousands of σ)
+    noisy = Y + rng.normal(scale=sigma, size=Y.shape)
+    Ya = attack.apply(noisy)
+    kf = KalmanFilter(sys, Q=1e-5, R=sigma**2).filter(Ya)
+    skf = SecureKalmanFilter(sys, Q=1e-5, R=sigma**2, horizon=T).filter(Ya)
+    clean = KalmanFilter(sys, Q=1e-5, R=sigma**2).filter(noisy)
+    err = lambda tr: np.abs(tr.x[T:] - X[T:]).max()  # noqa: E731
+    assert err(kf) > 10.0
+    assert err(skf) < 5 * err(clean) + 5 * sigma
+    # the decoder found the attack where it was and flagged nothing else
+    attacked = attack.mask[T:]
+    assert tr_flag_rate(skf.flagged[T:], attacked) > 0.97
+    assert skf.flagged[T:][~attacked].mean() < 0.01
+    np.testing.assert_allclose(
+        skf.attack_estimate[T:, 0], attack.values[T:, 0], atol=10 * sigma
+    )
+    # the secure estimator's own estimate is good too, and NaN before the window fills
+    assert np.isnan(skf.x_secure[: T - 1]).all()
+    assert np.abs(skf.x_secure[T:] - X[T:]).max() < 1.0
+
+
+def tr_flag_rate(flagged: np.ndarray, mask: np.ndarray) -> float:
+    return float(flagged[mask].mean())
+
+
+def test_secure_filter_window_uses_known_inputs():
+    """Noise-free with known inputs: ê = 0 and the window's own estimate is x(k) exactly."""
+    sys = random_system(13, m=2)
+    T = secest.analyze(sys, q=1).horizon
+    rng = np.random.default_rng(13)
+    N = 2 * T + 3
+    U = rng.normal(size=(N, 2))
+    X, Y = outputs(sys, [0.3, -0.2, 1.0], N, U)
+    tr = SecureKalmanFilter(sys, Q=0.01, R=0.01, horizon=T).filter(Y, U)
+    np.testing.assert_allclose(tr.attack_estimate, 0.0, atol=1e-7)
+    np.testing.assert_allclose(tr.x_secure[T - 1 :], X[T - 1 :], atol=1e-7)
+    assert not tr.flagged.any()
+
+
+def test_secure_filter_with_inputs_removes_a_bias():
+    sys = random_system(14, m=1)
+    T = secest.analyze(sys, q=1).horizon
+    rng = np.random.default_rng(14)
+    N = 3 * T
+    U = rng.normal(size=(N, 1))
+    X, Y = outputs(sys, [0.3, -0.2, 1.0], N, U)
+    from secest.attacks import bias
+
+    attack = bias(N, 5, 3, 50.0, start=T)  # after the window fills: ê(k) = 0 before
+    tr = SecureKalmanFilter(sys, Q=1e-6, R=1e-4, horizon=T).filter(attack.apply(Y), U)
+    assert tr.flagged[T:, 3].all() and not tr.flagged[:, [0, 1, 2, 4]].any()
+    clean = KalmanFilter(sys, Q=1e-6, R=1e-4).filter(Y, U)
+    np.testing.assert_allclose(tr.x[:T], clean.x[:T])
+    assert np.abs(tr.x[T:] - X[T:]).max() < 2 * np.abs(clean.x[T:] - X[T:]).max() + 1e-3
+
+
+def test_secure_filter_handles_missing_entries():
+    sys = random_system(15)
+    T = secest.analyze(sys, q=1).horizon
+    N = 3 * T
+    X, Y = outputs(sys, [1.0, 0.0, -1.0], N)
+    attack = ramp(N, 5, 1, 2.0, start=T)
+    Ya = attack.apply(Y)
+    Ya[::3, 4] = np.nan
+    Ya[T + 2, :] = np.nan  # a whole step lost
+    tr = SecureKalmanFilter(sys, Q=1e-6, R=1e-4, horizon=T).filter(Ya)
+    assert np.isfinite(tr.x).all() and np.isfinite(tr.attack_estimate).all()
+    assert tr.missing[::3, 4].all() and not tr.used[::3, 4].any()
+    assert np.all(tr.attack_estimate[np.isnan(Ya)] == 0)
+    assert all(s == "optimal" for s in tr.decode_status[T - 1 :])
+    assert tr.flagged[T:, 1][~np.isnan(Ya[T:, 1])].all()
+    assert np.abs(tr.x[-T:] - X[-T:]).max() < 0.05
+
+
+def test_unobservable_window_falls_back_to_the_kalman_step():
+    sys = random_system(16)
+    T = secest.analyze(sys, q=1).horizon
+    skf = SecureKalmanFilter(sys, Q=0.01, R=0.01, horizon=T)
+    for _ in range(T):
+        est = skf.step(np.full(5, np.nan))
+    assert est.decoded and est.decode_status == "unobservable"
+    assert est.x_secure is None and not est.flagged.any()
+    np.testing.assert_array_equal(est.x, est.x_prior)
+
+
+def test_secure_filter_default_threshold_and_gate_option():
+    sys = random_system(17)
+    R = np.diag([0.01, 0.04, 0.09, 0.16, 0.25])
+    skf = SecureKalmanFilter(sys, Q=0.01, R=R, horizon=8)
+    np.testing.assert_allclose(skf.attack_tol, ATTACK_SIGMAS * np.sqrt(np.diag(R)))
+    assert isinstance(SecureKalmanFilter(sys, 0.01, R, 8, gate=3.0).kf, GatedKalmanFilter)
+    assert SecureKalmanFilter(sys, 0.01, R, 8, attack_tol=0.5).attack_tol.tolist() == [0.5] * 5
+    np.testing.assert_allclose(skf.steady_state_gain(), KalmanFilter(sys, 0.01, R).steady_state_gain())
+    assert "horizon=8" in repr(skf) and "KalmanFilter(" in repr(KalmanFilter(sys, 0.01, R))
+
+
+# -- validation -------------------------------------------------------------------------------------
+def test_bad_inputs_raise_clear_errors():
+    sys = random_system(18)
+    with pytest.raises(secest.InputError, match="system must be an LTISystem; got ndarray"):
+        KalmanFilter(np.eye(3), 0.1, 0.1)
+    with pytest.raises(secest.InputError, match="Q must be positive semi-definite"):
+        KalmanFilter(sys, -np.eye(3), 0.1)
+    with pytest.raises(secest.InputError, match="R must be positive definite"):
+        KalmanFilter(sys, 0.1, np.zeros(5))
+    with pytest.raises(secest.InputError, match="R must be symmetric"):
+        KalmanFilter(sys, 0.1, np.eye(5) + np.triu(np.ones((5, 5)), 1))
+    with pytest.raises(secest.InputError, match=r"Q has 2 rows; expected size=3"):
+        KalmanFilter(sys, np.eye(2), 0.1)
+    with pytest.raises(secest.InputError, match=r"R has 4 entries; expected size=5"):
+        KalmanFilter(sys, 0.1, np.ones(4))
+    with pytest.raises(secest.InputError, match="Q must be a number or a numeric array; got None"):
+        KalmanFilter(sys, None, 0.1)
+    with pytest.raises(secest.InputError, match="R must be a number or a numeric array"):
+        KalmanFilter(sys, 0.1, "big")
+    with pytest.raises(secest.InputError, match="Q contains 1 non-finite"):
+        KalmanFilter(sys, np.inf, 0.1)
+    with pytest.raises(secest.InputError, match=r"x0 has 2 entries; expected n_states=3"):
+        KalmanFilter(sys, 0.1, 0.1, x0=[1.0, 2.0])
+    with pytest.raises(secest.InputError, match="P0 must be positive semi-definite"):
+        KalmanFilter(sys, 0.1, 0.1, P0=-1.0)
+    kf = KalmanFilter(sys, 0.1, 0.1)
+    with pytest.raises(secest.InputError, match=r"y has 4 entries; expected n_sensors=5"):
+        kf.step(np.ones(4))
+    with pytest.raises(secest.InputError, match="y contains infinite entries"):
+        kf.step([1, 1, np.inf, 1, 1])
+    with pytest.raises(secest.InputError, match="u was given but the system has no input matrix B"):
+        kf.step(np.ones(5), [1.0])
+    with pytest.raises(secest.InputError, match="Us was given but the system has no input matrix B"):
+        kf.filter(np.ones((3, 5)), np.ones((3, 1)))
+    with pytest.raises(secest.InputError, match=r"Ys has 4 columns; expected n_sensors=5"):
+        kf.filter(np.ones((3, 4)))
+    sysu = random_system(18, m=2)
+    kfu = KalmanFilter(sysu, 0.1, 0.1)
+    with pytest.raises(secest.InputError, match=r"u has 3 entries; expected n_inputs=2"):
+        kfu.step(np.ones(5), np.ones(3))
+    with pytest.raises(secest.InputError, match=r"Us has 5 rows; expected N=3 or N-1=2"):
+        kfu.filter(np.ones((3, 5)), np.ones((5, 2)))
+    with pytest.raises(secest.InputError, match=r"Us has 5 rows; expected N=3 or N-1=2"):
+        SecureKalmanFilter(sysu, 0.1, 0.1, 8).filter(np.ones((3, 5)), np.ones((5, 2)))
+    with pytest.raises(secest.InputError, match="gate must be a positive finite number; got 0"):
+        GatedKalmanFilter(sys, 0.1, 0.1, gate=0)
+    with pytest.raises(secest.InputError, match="correction must be one of"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, correction="subtract")
+    with pytest.raises(secest.InputError, match="attack_tol must be >= 0"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, attack_tol=-1.0)
+    with pytest.raises(secest.InputError, match=r"attack_tol has 2 entries; expected n_sensors=5"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, attack_tol=[1.0, 2.0])
+    with pytest.raises(secest.InputError, match="attack_tol must be a number or a numeric array"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, attack_tol="x")
+    one = sys.with_sensors([0])
+    with pytest.raises(secest.InputError, match=r"horizon=1 gives rank\(Phi\)=1; expected n_states=3"):
+        SecureKalmanFilter(one, 0.1, 0.1, 1)
+    with pytest.raises(secest.InputError, match="method must be one of"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, method="magic")
+
+
+def test_steady_state_without_stabilising_solution_raises():
+    # the unstable mode 2.0 is not seen by C: not detectable
+    sys = secest.LTISystem(np.diag([2.0, 0.5]), [[0.0, 1.0]])
+    with pytest.raises(secest.InputError, match="no stabilising solution"):
+        KalmanFilter(sys, 0.1, 0.1).steady_state()
+
+
+def test_as_covariance_forms():
+    np.testing.assert_array_equal(as_covariance("Q", 2.0, 2, definite=True), 2 * np.eye(2))
+    np.testing.assert_array_equal(as_covariance("Q", [1.0, 3.0], 2, definite=True), np.diag([1, 3]))
+    with pytest.raises(secest.InputError, match="Q must be a 2-D array"):
+        as_covariance("Q", np.ones((2, 2, 2)), 2, definite=False)

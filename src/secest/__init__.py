@@ -8,6 +8,7 @@ from ._validation import InputError, SecestWarning
 from .analysis import CorrectabilityReport, analyze, max_correctable
 from .decoders import BatchDecodeResult, DecodeResult, DecodeStatus, SecureDecoder
 from .systems import LTISystem
+from . import design, models  # noqa: E402,F401,I001  (subpackages: secest.design, secest.models)
 
 __version__ = "0.1.0"
 

@@ -1,0 +1,451 @@
+"""Attack signals with their true support: ramp, sinusoid, bias, random-sensor noise, replay,
+and a stealthy attack in the range of Φ.
+
+Every generator returns an :class:`Attack` of shape ``(N, p)`` (time on axis 0): the values and
+the mask of entries the attacker controls. Attacks compose with ``a + b`` or :func:`combine`;
+random ones take ``rng`` (a Generator, an int seed or None).
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validation import InputError, as_array, as_int, as_positive_float, as_rng, freeze_arrays
+from .systems import LTISystem
+
+__all__ = [
+    "Attack",
+    "bias",
+    "combine",
+    "gaussian_noise",
+    "no_attack",
+    "ramp",
+    "replay",
+    "sinusoid",
+    "stealthy",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class Attack:
+    """An attack on ``p`` sensors over ``N`` steps.
+
+    Attributes
+    ----------
+    values : ndarray, shape (N, n_sensors)
+        The additive attack ``e(k)`` on entries that are not ``replaced``; the value the
+        measurement is replaced by on entries that are. Zero outside ``mask``.
+    mask : ndarray of bool, shape (N, n_sensors)
+        The true support: entries the attacker controls. A controlled entry may happen to be 0
+        (a sinusoid's zero crossing, a replayed value equal to the truth).
+    replaced : ndarray of bool, shape (N, n_sensors)
+        Entries whose measurement is replaced outright (replay) rather than added to; a subset of
+        ``mask``. Use :meth:`apply` to get attacked measurements, :meth:`additive` for ``e``.
+
+    Raises
+    ------
+    InputError
+        If the arrays' shapes differ, ``values`` is non-zero outside ``mask``, or ``replaced`` is
+        not inside ``mask``.
+    """
+
+    values: np.ndarray
+    mask: np.ndarray
+    replaced: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        values = as_array("values", self.values, 2)
+        mask = np.asarray(self.mask)
+        if mask.shape != values.shape:
+            raise InputError(f"mask has shape {mask.shape}; expected values' shape {values.shape}")
+        mask = mask.astype(bool)
+        if np.any(values[~mask] != 0):
+            raise InputError("values is non-zero outside mask; expected zeros where mask is False")
+        if self.replaced is None:
+            replaced = np.zeros_like(mask)
+        else:
+            replaced = np.asarray(self.replaced)
+            if replaced.shape != values.shape:
+                raise InputError(
+                    f"replaced has shape {replaced.shape}; expected values' shape {values.shape}"
+                )
+            replaced = replaced.astype(bool)
+            if np.any(replaced & ~mask):
+                raise InputError("replaced has entries outside mask; expected a subset of mask")
+        object.__setattr__(self, "values", values)
+        object.__setattr__(self, "mask", mask)
+        object.__setattr__(self, "replaced", replaced)
+        freeze_arrays(self, "values", "mask", "replaced")
+
+    @property
+    def n_steps(self) -> int:
+        return self.values.shape[0]
+
+    @property
+    def n_sensors(self) -> int:
+        return self.values.shape[1]
+
+    @property
+    def max_per_step(self) -> int:
+        """Largest number of attacked sensors at one step (the ``q`` the attack needs)."""
+        return int(self.mask.sum(axis=1).max(initial=0))
+
+    def apply(self, Y: object, k: int | None = None) -> np.ndarray:
+        """Attacked measurements: ``Y + e`` on additive entries, the attack's value on replaced.
+
+        Parameters
+        ----------
+        Y : array_like, shape (N, n_sensors), or (n_sensors,) with ``k``
+            Clean measurements (all steps, or step ``k`` alone).
+        k : int, optional
+            Step of a single measurement ``Y``.
+
+        Raises
+        ------
+        InputError
+            If ``Y`` has the wrong shape or ``k`` is out of range.
+        """
+        N, p = self.values.shape
+        if k is None:
+            Y = as_array("Y", Y, 2, (N, p), allow_nan=True, labels=(f"n_steps={N}", f"n_sensors={p}"))
+            return np.where(self.replaced, self.values, Y + self.values)
+        k = as_int("k", k, low=0, high=N - 1)
+        y = as_array("y", Y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
+        return np.where(self.replaced[k], self.values[k], y + self.values[k])
+
+    def additive(self, Y: object) -> np.ndarray:
+        """The additive attack ``e = apply(Y) − Y`` on clean measurements ``Y`` (N, n_sensors)."""
+        Y = np.asarray(Y, dtype=float)
+        return self.apply(Y) - Y
+
+    def __add__(self, other: object) -> Attack:
+        if not isinstance(other, Attack):
+            return NotImplemented
+        return combine(self, other)
+
+
+def combine(*attacks: Attack) -> Attack:
+    """Sum of attacks: values add, masks unite.
+
+    Additive attacks may overlap (a ramp plus noise on the same sensor); a replaced entry may
+    not be touched by any other attack, since the order would then matter.
+
+    Raises
+    ------
+    InputError
+        If no attack is given, one is not an ``Attack``, the shapes differ, or a replaced entry
+        overlaps another attack.
+    """
+    if not attacks:
+        raise InputError("combine needs at least one Attack; got none")
+    for i, a in enumerate(attacks):
+        if not isinstance(a, Attack):
+            raise InputError(f"attacks[{i}] must be an Attack; got {type(a).__name__}")
+    shape = attacks[0].values.shape
+    for i, a in enumerate(attacks[1:], start=1):
+        if a.values.shape != shape:
+            raise InputError(f"attacks[{i}] has shape {a.values.shape}; expected {shape}")
+    count = np.sum([a.mask for a in attacks], axis=0)
+    replaced = np.any([a.replaced for a in attacks], axis=0)
+    if np.any(replaced & (count > 1)):
+        raise InputError(
+            "a replayed (replaced) entry overlaps another attack; expected replay on its own sensors"
+        )
+    values = np.sum([a.values for a in attacks], axis=0)
+    return Attack(values, count > 0, replaced)
+
+
+# -- helpers -----------------------------------------------------------------------------------
+def _dims(n_steps: object, n_sensors: object) -> tuple[int, int]:
+    return as_int("n_steps", n_steps, low=1), as_int("n_sensors", n_sensors, low=1)
+
+
+def _sensors(value: object, p: int, name: str = "sensors") -> np.ndarray:
+    """Distinct sensor indices in ``[0, p)`` from an int or a sequence of ints."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        value = [value]
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise InputError(f"{name} must be a sensor index or a sequence of them; got {value!r}")
+    idx = [as_int(f"{name} entry", v, low=0, high=p - 1) for v in value]
+    if not idx:
+        raise InputError(f"{name} must name at least one sensor; got {list(value)!r}")
+    if len(set(idx)) != len(idx):
+        raise InputError(f"{name} has repeated sensors: {idx}")
+    return np.array(idx, dtype=int)
+
+
+def _active(N: int, start: object, stop: object) -> np.ndarray:
+    """Boolean (N,) of the steps ``start <= k < stop``."""
+    start = as_int("start", start, low=0, high=N - 1)
+    stop = N if stop is None else as_int("stop", stop, low=start + 1, high=N)
+    active = np.zeros(N, dtype=bool)
+    active[start:stop] = True
+    return active
+
+
+def _finite(name: str, value: object) -> float:
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be a number; got {value!r}") from err
+    if not np.isfinite(out):
+        raise InputError(f"{name} must be finite; got {value!r}")
+    return out
+
+
+def _on_sensors(N: int, p: int, sensors: np.ndarray, active: np.ndarray, signal: np.ndarray):
+    values = np.zeros((N, p))
+    mask = np.zeros((N, p), dtype=bool)
+    for i in sensors:
+        values[active, i] = signal[active]
+        mask[active, i] = True
+    return Attack(values, mask)
+
+
+# -- generators --------------------------------------------------------------------------------
+def no_attack(n_steps: int, n_sensors: int) -> Attack:
+    """The empty attack (zeros, empty support)."""
+    N, p = _dims(n_steps, n_sensors)
+    return Attack(np.zeros((N, p)), np.zeros((N, p), dtype=bool))
+
+
+def ramp(
+    n_steps: int,
+    n_sensors: int,
+    sensors: int | Sequence[int],
+    slope: float,
+    *,
+    start: int = 0,
+    stop: int | None = None,
+) -> Attack:
+    """A growing ramp ``e_i(k) = slope · (k − start + 1)`` on each of ``sensors`` for
+    ``start <= k < stop`` (non-zero from its first step).
+
+    Raises
+    ------
+    InputError
+        For bad sizes, sensors, window or a zero/non-finite slope.
+    """
+    N, p = _dims(n_steps, n_sensors)
+    idx = _sensors(sensors, p)
+    slope = _finite("slope", slope)
+    if slope == 0:
+        raise InputError("slope must be non-zero; got 0 (use no_attack for no attack)")
+    active = _active(N, start, stop)
+    k = np.arange(N)
+    return _on_sensors(N, p, idx, active, slope * (k - k[active][0] + 1))
+
+
+def sinusoid(
+    n_steps: int,
+    n_sensors: int,
+    sensors: int | Sequence[int],
+    amplitude: float,
+    period: float,
+    *,
+    phase: float = 0.0,
+    start: int = 0,
+    stop: int | None = None,
+) -> Attack:
+    """``e_i(k) = amplitude · sin(2π (k − start) / period + phase)`` on ``sensors``.
+
+    ``period`` is in steps (seconds / dt).
+
+    Raises
+    ------
+    InputError
+        For bad sizes, sensors, window, a non-positive period or a non-finite amplitude/phase.
+    """
+    N, p = _dims(n_steps, n_sensors)
+    idx = _sensors(sensors, p)
+    amplitude = _finite("amplitude", amplitude)
+    period = as_positive_float("period", period)
+    phase = _finite("phase", phase)
+    active = _active(N, start, stop)
+    k = np.arange(N) - np.flatnonzero(active)[0]
+    return _on_sensors(N, p, idx, active, amplitude * np.sin(2 * np.pi * k / period + phase))
+
+
+def bias(
+    n_steps: int,
+    n_sensors: int,
+    sensors: int | Sequence[int],
+    value: float,
+    *,
+    start: int = 0,
+    stop: int | None = None,
+) -> Attack:
+    """A constant offset ``e_i(k) = value`` on ``sensors`` for ``start <= k < stop``.
+
+    Raises
+    ------
+    InputError
+        For bad sizes, sensors, window, or a zero/non-finite value.
+    """
+    N, p = _dims(n_steps, n_sensors)
+    idx = _sensors(sensors, p)
+    value = _finite("value", value)
+    if value == 0:
+        raise InputError("value must be non-zero; got 0 (use no_attack for no attack)")
+    active = _active(N, start, stop)
+    return _on_sensors(N, p, idx, active, np.full(N, value))
+
+
+def gaussian_noise(
+    n_steps: int,
+    n_sensors: int,
+    sensors: int | Sequence[int],
+    std: float,
+    *,
+    count: int = 1,
+    start: int = 0,
+    stop: int | None = None,
+    rng: object = None,
+) -> Attack:
+    """Gaussian noise of standard deviation ``std`` on ``count`` sensors per step, drawn anew
+    each step (uniformly, without replacement) from ``sensors``.
+
+    This is the paper's "Gaussian noise on one more, randomly chosen, measurement each step"
+    with ``count=1``.
+
+    Raises
+    ------
+    InputError
+        For bad sizes, sensors or window, a non-positive ``std``, ``count`` outside
+        ``[1, len(sensors)]``, or a bad ``rng``.
+    """
+    N, p = _dims(n_steps, n_sensors)
+    idx = _sensors(sensors, p)
+    std = as_positive_float("std", std)
+    count = as_int("count", count, low=1, high=idx.size)
+    active = _active(N, start, stop)
+    gen = as_rng(rng)
+    values = np.zeros((N, p))
+    mask = np.zeros((N, p), dtype=bool)
+    # draw for every step (active or not) so the stream does not depend on the window
+    for k in range(N):
+        chosen = gen.choice(idx, size=count, replace=False)
+        noise = gen.normal(0.0, std, size=count)
+        if active[k]:
+            values[k, chosen] = noise
+            mask[k, chosen] = True
+    return Attack(values, mask)
+
+
+def replay(
+    recorded: object,
+    sensors: int | Sequence[int],
+    *,
+    n_steps: int | None = None,
+    start: int = 0,
+    stop: int | None = None,
+) -> Attack:
+    """Replace the measurements of ``sensors`` by recorded values (a replay attack).
+
+    Parameters
+    ----------
+    recorded : array_like, shape (N, n_sensors)
+        Values to play back, row ``k`` at step ``k`` (e.g. measurements recorded on an earlier,
+        unattacked stretch, shifted in time by the caller). Only the columns ``sensors`` and the
+        rows ``start <= k < stop`` are used.
+    sensors : int or sequence of int
+    n_steps : int, optional
+        Must equal ``len(recorded)`` if given (a check).
+    start, stop : int, optional
+        Steps during which the replay is on.
+
+    Returns
+    -------
+    Attack
+        With ``replaced`` set on the attacked entries; :meth:`Attack.additive` gives the
+        equivalent additive ``e`` once the clean measurements are known.
+
+    Raises
+    ------
+    InputError
+        If ``recorded`` is not a finite 2-D array, ``n_steps`` disagrees, or sensors or window
+        are bad.
+    """
+    rec = as_array("recorded", recorded, 2)
+    N, p = rec.shape
+    if N == 0 or p == 0:
+        raise InputError(f"recorded must have at least one row and column; got shape {rec.shape}")
+    if n_steps is not None and as_int("n_steps", n_steps, low=1) != N:
+        raise InputError(f"recorded has {N} rows; expected n_steps={n_steps}")
+    idx = _sensors(sensors, p)
+    active = _active(N, start, stop)
+    values = np.zeros((N, p))
+    mask = np.zeros((N, p), dtype=bool)
+    rows = np.flatnonzero(active)
+    values[np.ix_(rows, idx)] = rec[np.ix_(rows, idx)]
+    mask[np.ix_(rows, idx)] = True
+    return Attack(values, mask, mask.copy())
+
+
+def stealthy(
+    system: LTISystem,
+    n_steps: int,
+    q: int,
+    *,
+    z: object = None,
+    scale: float = 1.0,
+    sensors: int | Sequence[int] | None = None,
+    rng: object = None,
+) -> Attack:
+    """Make ``q`` sensors per step agree with the trajectory from ``x0 + z`` instead of ``x0``.
+
+    At step ``k`` the attack is ``e_i(k) = (C A^k z)_i`` on the ``q`` sensors (among ``sensors``)
+    where ``|C A^k z|`` is largest, so on its support it equals ``Φ z`` of any window: the attacked
+    rows tell a consistent story of a different initial state. Above the correctable bound
+    (``q ≥ |supp(Φ z)| / 2``) no decoder can tell the two apart; at the bound it defeats the l1
+    decoder on most windows though ``x0`` stays the unique sparsest explanation (see the
+    design notes). Known inputs do not change ``e``: both trajectories receive them.
+
+    Parameters
+    ----------
+    system : LTISystem
+    n_steps : int
+    q : int
+        Sensors attacked per step, ``1 <= q <= len(sensors)``.
+    z : array_like, shape (n_states,), optional
+        The state offset; default a random direction of norm ``scale``.
+    scale : float, optional
+        Norm of the random ``z`` (ignored when ``z`` is given).
+    sensors : int or sequence of int, optional
+        Sensors the attacker may use; default all.
+    rng : Generator, int or None
+        For the random ``z``.
+
+    Raises
+    ------
+    InputError
+        For a bad system, sizes, ``q``, ``z``, ``scale``, sensors or ``rng``.
+    """
+    if not isinstance(system, LTISystem):
+        raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+    n, p = system.n_states, system.n_sensors
+    N = as_int("n_steps", n_steps, low=1)
+    idx = np.arange(p) if sensors is None else _sensors(sensors, p)
+    q = as_int("q", q, low=1, high=idx.size)
+    if z is None:
+        scale = as_positive_float("scale", scale)
+        v = as_rng(rng).normal(size=n)
+        z = scale * v / np.linalg.norm(v)
+    else:
+        z = as_array("z", z, 1, (n,), labels=(f"n_states={n}",))
+        if not np.any(z):
+            raise InputError("z must be non-zero; got the zero vector")
+    values = np.zeros((N, p))
+    mask = np.zeros((N, p), dtype=bool)
+    xz = z.copy()
+    for k in range(N):
+        out = system.C @ xz  # C A^k z
+        top = idx[np.argsort(-np.abs(out[idx]), kind="stable")[:q]]
+        values[k, top] = out[top]
+        mask[k, top] = True
+        xz = system.A @ xz
+    return Attack(values, mask)

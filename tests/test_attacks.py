@@ -1,0 +1,227 @@
+"""Tests of secest.attacks: supports, composition, seeding, stealthy attacks in range(Φ)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import secest
+from secest.attacks import (
+    Attack,
+    bias,
+    combine,
+    gaussian_noise,
+    no_attack,
+    ramp,
+    replay,
+    sinusoid,
+    stealthy,
+)
+
+
+def random_system(seed: int, n: int = 3, p: int = 5) -> secest.LTISystem:
+    rng = np.random.default_rng(seed)
+    V = rng.normal(size=(n, n))
+    A = V @ np.diag(np.linspace(0.6, 0.95, n)) @ np.linalg.solve(V, np.eye(n))
+    return secest.LTISystem(A, rng.normal(size=(p, n)))
+
+
+def test_ramp_values_and_support():
+    a = ramp(10, 4, [1, 3], 0.5, start=2, stop=7)
+    expect = np.zeros((10, 4))
+    expect[2:7, 1] = expect[2:7, 3] = 0.5 * np.arange(1, 6)
+    np.testing.assert_array_equal(a.values, expect)
+    np.testing.assert_array_equal(a.mask, expect != 0)
+    assert a.n_steps == 10 and a.n_sensors == 4 and a.max_per_step == 2
+    assert not a.replaced.any()
+
+
+def test_sinusoid_values_and_support():
+    a = sinusoid(20, 3, 0, 2.0, period=8, phase=0.3, start=4)
+    k = np.arange(16)
+    np.testing.assert_allclose(a.values[4:, 0], 2.0 * np.sin(2 * np.pi * k / 8 + 0.3))
+    assert a.mask[4:, 0].all() and not a.mask[:4].any() and not a.mask[:, 1:].any()
+
+
+def test_bias_values_and_support():
+    a = bias(6, 2, 1, -3.0, stop=3)
+    np.testing.assert_array_equal(a.values[:, 1], [-3, -3, -3, 0, 0, 0])
+    np.testing.assert_array_equal(a.mask[:, 1], [1, 1, 1, 0, 0, 0])
+
+
+def test_gaussian_noise_draws_count_sensors_per_step_from_the_set():
+    a = gaussian_noise(500, 6, [1, 2, 4, 5], 3.0, count=2, rng=7)
+    assert np.all(a.mask.sum(axis=1) == 2)
+    assert not a.mask[:, [0, 3]].any()
+    # every allowed sensor is used, the choice changes over time
+    assert np.all(a.mask[:, [1, 2, 4, 5]].mean(axis=0) > 0.35)
+    assert len({tuple(r) for r in a.mask}) == 6  # all C(4, 2) pairs occur
+    assert np.std(a.values[a.mask]) == pytest.approx(3.0, rel=0.1)
+    assert np.all(a.values[~a.mask] == 0)
+
+
+def test_seeding_is_reproducible():
+    a = gaussian_noise(50, 5, range(5), 1.0, rng=3)
+    b = gaussian_noise(50, 5, range(5), 1.0, rng=np.random.default_rng(3))
+    c = gaussian_noise(50, 5, range(5), 1.0, rng=4)
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.mask, b.mask)
+    assert not np.array_equal(a.values, c.values)
+    sys = random_system(0)
+    np.testing.assert_array_equal(stealthy(sys, 20, 2, rng=5).values, stealthy(sys, 20, 2, rng=5).values)
+    # the random stream does not depend on the active window
+    full = gaussian_noise(30, 5, range(5), 1.0, rng=8)
+    late = gaussian_noise(30, 5, range(5), 1.0, rng=8, start=10)
+    np.testing.assert_array_equal(full.values[10:], late.values[10:])
+
+
+def test_composition_sums_values_and_unites_supports():
+    r = ramp(30, 5, 0, 1.0)
+    n = gaussian_noise(30, 5, [1, 2, 3, 4], 2.0, rng=1)
+    s = r + n
+    np.testing.assert_array_equal(s.values, r.values + n.values)
+    np.testing.assert_array_equal(s.mask, r.mask | n.mask)
+    assert s.max_per_step == 2
+    c = combine(r, n, bias(30, 5, 0, 1.0))  # overlapping additive attacks sum
+    np.testing.assert_array_equal(c.values[:, 0], r.values[:, 0] + 1.0)
+    assert combine(r).mask.sum() == 30
+    assert no_attack(30, 5).mask.sum() == 0 and (r + no_attack(30, 5)).mask.sum() == 30
+
+
+def test_apply_adds_and_replay_replaces():
+    rng = np.random.default_rng(2)
+    clean = rng.normal(size=(12, 3))
+    recorded = rng.normal(size=(12, 3))
+    rep = replay(recorded, [2], start=4, n_steps=12)
+    att = rep + ramp(12, 3, 0, 1.0)
+    Y = att.apply(clean)
+    np.testing.assert_array_equal(Y[4:, 2], recorded[4:, 2])
+    np.testing.assert_array_equal(Y[:4, 2], clean[:4, 2])
+    np.testing.assert_array_equal(Y[:, 0], clean[:, 0] + np.arange(1, 13))
+    np.testing.assert_array_equal(Y[:, 1], clean[:, 1])
+    np.testing.assert_allclose(att.additive(clean), Y - clean)
+    np.testing.assert_array_equal(att.apply(clean[5], 5), Y[5])
+    assert att.replaced[4:, 2].all() and att.replaced.sum() == 8
+
+
+def test_stealthy_attack_lies_in_the_range_of_phi_on_the_attacked_rows():
+    sys = random_system(3)
+    N, q, T = 40, 2, 8
+    z = np.array([1.0, -2.0, 0.5])
+    a = stealthy(sys, N, q, z=z)
+    assert np.all(a.mask.sum(axis=1) == q)
+    for k0 in (0, 5, N - T):  # any window: its rows are Φ (A^k0 z)
+        E = a.values[k0 : k0 + T].ravel()
+        M = a.mask[k0 : k0 + T].ravel()
+        target = sys.observability(T) @ (np.linalg.matrix_power(sys.A, k0) @ z)
+        np.testing.assert_allclose(E[M], target[M], rtol=1e-12, atol=1e-12)
+        assert np.all(E[~M] == 0)
+    # chosen sensors are where |C A^k z| is largest
+    out = np.array([sys.C @ np.linalg.matrix_power(sys.A, k) @ z for k in range(N)])
+    smallest_chosen = np.where(a.mask, np.abs(out), np.inf).min(axis=1)
+    largest_left = np.where(a.mask, -np.inf, np.abs(out)).max(axis=1)
+    assert np.all(smallest_chosen >= largest_left)
+
+
+def test_stealthy_attack_above_the_bound_fools_the_decoder():
+    """q = 3 of 5 sensors agree with x0 + z: the l1 decoder explains the data by x0 + z."""
+    sys = random_system(4)
+    T = 8
+    x0 = np.array([0.3, 0.1, -0.4])
+    z = np.array([2.0, 1.0, -1.0])
+    a = stealthy(sys, T, 3, z=z)
+    Y = a.apply((sys.observability(T) @ x0).reshape(T, 5))
+    res = secest.SecureDecoder(sys, horizon=T).decode(Y)
+    np.testing.assert_allclose(res.x0, x0 + z, atol=1e-8)
+
+
+def test_stealthy_restricted_sensors_and_random_direction():
+    sys = random_system(5)
+    a = stealthy(sys, 15, 1, sensors=[0, 2], scale=3.0, rng=0)
+    assert not a.mask[:, [1, 3, 4]].any() and np.all(a.mask.sum(axis=1) == 1)
+    # the random z is a Gaussian direction of norm `scale`
+    v = np.random.default_rng(0).normal(size=3)
+    b = stealthy(sys, 15, 1, sensors=[0, 2], z=3.0 * v / np.linalg.norm(v))
+    np.testing.assert_array_equal(a.values, b.values)
+    np.testing.assert_array_equal(a.mask, b.mask)
+
+
+def test_attack_is_frozen_and_read_only():
+    a = ramp(5, 2, 0, 1.0)
+    with pytest.raises(ValueError, match="read-only"):
+        a.values[0, 0] = 3.0
+    with pytest.raises(AttributeError):
+        a.mask = None  # type: ignore[misc]
+
+
+def test_bad_inputs_raise_clear_errors():
+    with pytest.raises(secest.InputError, match=r"sensors entry must be in \[0, 4\]; got 5"):
+        ramp(10, 5, 5, 1.0)
+    with pytest.raises(secest.InputError, match=r"sensors has repeated sensors: \[1, 1\]"):
+        bias(10, 5, [1, 1], 1.0)
+    with pytest.raises(secest.InputError, match="sensors must name at least one sensor"):
+        bias(10, 5, [], 1.0)
+    with pytest.raises(secest.InputError, match="sensors must be a sensor index or a sequence"):
+        bias(10, 5, "x", 1.0)
+    with pytest.raises(secest.InputError, match="slope must be non-zero"):
+        ramp(10, 5, 0, 0.0)
+    with pytest.raises(secest.InputError, match="slope must be finite"):
+        ramp(10, 5, 0, np.nan)
+    with pytest.raises(secest.InputError, match="value must be a number; got 'a'"):
+        bias(10, 5, 0, "a")
+    with pytest.raises(secest.InputError, match="value must be non-zero"):
+        bias(10, 5, 0, 0)
+    with pytest.raises(secest.InputError, match="period must be a positive finite number"):
+        sinusoid(10, 5, 0, 1.0, period=0)
+    with pytest.raises(secest.InputError, match=r"start must be in \[0, 9\]; got 10"):
+        ramp(10, 5, 0, 1.0, start=10)
+    with pytest.raises(secest.InputError, match=r"stop must be in \[4, 10\]; got 3"):
+        ramp(10, 5, 0, 1.0, start=3, stop=3)
+    with pytest.raises(secest.InputError, match=r"n_steps must be in \[1, inf\]; got 0"):
+        no_attack(0, 5)
+    with pytest.raises(secest.InputError, match=r"count must be in \[1, 2\]; got 3"):
+        gaussian_noise(10, 5, [0, 1], 1.0, count=3)
+    with pytest.raises(secest.InputError, match="std must be a positive finite number"):
+        gaussian_noise(10, 5, [0, 1], -1.0)
+    with pytest.raises(secest.InputError, match="rng must be a numpy Generator"):
+        gaussian_noise(10, 5, [0, 1], 1.0, rng="seed")
+    with pytest.raises(secest.InputError, match="recorded has 10 rows; expected n_steps=9"):
+        replay(np.ones((10, 3)), 0, n_steps=9)
+    with pytest.raises(secest.InputError, match="recorded must have at least one row"):
+        replay(np.ones((0, 3)), 0)
+    with pytest.raises(secest.InputError, match="recorded contains 1 non-finite"):
+        replay(np.array([[1.0, np.nan]]), 0)
+    with pytest.raises(secest.InputError, match="replayed .* overlaps another attack"):
+        replay(np.ones((10, 3)), 0) + ramp(10, 3, 0, 1.0)
+    with pytest.raises(secest.InputError, match=r"attacks\[1\] has shape \(10, 4\); expected \(10, 3\)"):
+        combine(ramp(10, 3, 0, 1.0), ramp(10, 4, 0, 1.0))
+    with pytest.raises(secest.InputError, match="combine needs at least one Attack"):
+        combine()
+    with pytest.raises(secest.InputError, match=r"attacks\[0\] must be an Attack; got int"):
+        combine(3)
+    with pytest.raises(TypeError):
+        ramp(10, 3, 0, 1.0) + 1
+    with pytest.raises(secest.InputError, match="values is non-zero outside mask"):
+        Attack(np.ones((2, 2)), np.zeros((2, 2), dtype=bool))
+    with pytest.raises(secest.InputError, match=r"mask has shape \(2, 3\); expected values' shape"):
+        Attack(np.zeros((2, 2)), np.zeros((2, 3), dtype=bool))
+    with pytest.raises(secest.InputError, match="replaced has entries outside mask"):
+        Attack(np.zeros((2, 2)), np.zeros((2, 2), dtype=bool), np.ones((2, 2), dtype=bool))
+    with pytest.raises(secest.InputError, match=r"replaced has shape \(1, 2\)"):
+        Attack(np.zeros((2, 2)), np.zeros((2, 2), dtype=bool), np.ones((1, 2), dtype=bool))
+    a = ramp(10, 3, 0, 1.0)
+    with pytest.raises(secest.InputError, match=r"Y has 9 rows; expected n_steps=10"):
+        a.apply(np.zeros((9, 3)))
+    with pytest.raises(secest.InputError, match=r"k must be in \[0, 9\]; got 10"):
+        a.apply(np.zeros(3), 10)
+    sys = random_system(6)
+    with pytest.raises(secest.InputError, match="system must be an LTISystem; got ndarray"):
+        stealthy(np.eye(3), 10, 1)
+    with pytest.raises(secest.InputError, match=r"q must be in \[1, 5\]; got 0"):
+        stealthy(sys, 10, 0)
+    with pytest.raises(secest.InputError, match="z must be non-zero"):
+        stealthy(sys, 10, 1, z=np.zeros(3))
+    with pytest.raises(secest.InputError, match=r"z has 2 entries; expected n_states=3"):
+        stealthy(sys, 10, 1, z=np.ones(2))
+    with pytest.raises(secest.InputError, match="scale must be a positive finite number"):
+        stealthy(sys, 10, 1, scale=0.0)

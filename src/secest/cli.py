@@ -70,6 +70,90 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+DEFAULT_QUADROTOR_SENSORS = "p_x,p_y,p_z,theta_x,theta_y"
+
+
+def _design_inputs(args: argparse.Namespace):
+    """(A0, B, C, Q, R, sensor names) from ``--quadrotor`` or a model file."""
+    from .io import ModelFileError, load_toml, system_from_mapping
+
+    if (args.model is None) == (not args.quadrotor):
+        raise InputError("design needs a MODEL file or --quadrotor (exactly one of them)")
+    measure = None if args.measure is None else [s.strip() for s in args.measure.split(",")]
+    if args.quadrotor:
+        from .models import quadrotor
+
+        quad = quadrotor()
+        names = tuple(measure or DEFAULT_QUADROTOR_SENSORS.split(","))
+        return quad.A0, quad.B, quad.measure(*names), quad.Q, quad.R, names
+    data = dict(load_toml(args.model))
+    weights = {key: data.pop(key, None) for key in ("Q", "R")}
+    system = system_from_mapping(data, source=str(args.model))
+    if system.B is None:
+        raise ModelFileError(f"{args.model}: missing key 'B' (design needs the input matrix)")
+    if measure is not None:
+        system = system.with_sensors(measure)
+    Q, R = (None if weights[k] is None else np.asarray(weights[k], dtype=float) for k in "QR")
+    return system.A, system.B, system.C, Q, R, system.sensor_names
+
+
+def format_design(design, names: Sequence[str]) -> str:
+    """Side-by-side table of the LQR reference and the secure design."""
+    lq, se = design.lqr_report, design.report
+    rows = [
+        ("theorem 1 applies", "yes" if lq.theorem_applies else "no",
+         "yes" if se.theorem_applies else "no"),
+        ("supports", " ".join(map(str, lq.supports)), " ".join(map(str, se.supports))),
+        ("smallest margin", f"{np.min(lq.margins):.4f}", f"{design.margin:.4f}"),
+        ("max correctable q",
+         str(lq.max_correctable) if lq.max_correctable is not None
+         else f"unknown (bound {lq.upper_bound})",
+         str(se.max_correctable) if se.max_correctable is not None
+         else f"unknown (bound {se.upper_bound})"),
+        ("horizon T", str(lq.horizon) if lq.horizon is not None else "none",
+         str(se.horizon) if se.horizon is not None else "none"),
+        ("cost trace(X)", f"{design.lqr.cost:.6g}", f"{design.cost:.6g}"),
+        ("cost ratio", "1.000", f"{design.cost_ratio:.3f}"),
+        ("gain norm |G|_2", f"{design.lqr.gain_norm:.4g}", f"{design.gain_norm:.4g}"),
+        ("gain ratio", "1.000", f"{design.gain_ratio:.3f}"),
+    ]
+    width = max(len(r[1]) for r in rows) + 2
+    lines = [f"sensors (p={len(names)}): {', '.join(names)}", "",
+             f"{'':<20}{'LQR':<{width}}secure"]
+    lines += [f"{label:<20}{a:<{width}}{b}" for label, a, b in rows]
+    lines.append("")
+    lines.append("LQR poles:    " + ", ".join(
+        f"{z.real:.4f}" if abs(z.imag) < 1e-12 else f"{z.real:.4f}{z.imag:+.4f}j"
+        for z in design.lqr.poles))
+    lines.append("secure poles: " + ", ".join(f"{z:.4f}" for z in design.poles))
+    lines.append(("ok: " if design.success else "FAILED: ") + design.message)
+    return "\n".join(lines)
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from .design import design_secure_gain
+    from .io import write_json_atomic
+
+    A0, B, C, Q, R, names = _design_inputs(args)
+    design = design_secure_gain(
+        A0, B, C, Q, R,
+        cost_budget=args.cost_budget,
+        gain_budget=None if args.gain_budget is not None and args.gain_budget <= 0
+        else args.gain_budget,
+        max_shift=args.max_shift,
+        n_starts=args.starts,
+        rng=args.seed,
+    )
+    summary = {"sensors": list(names), **design.to_dict()}
+    if args.output:
+        write_json_atomic(args.output, summary)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_design(design, names))
+    return 0 if design.success else 1
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="secest", description="Secure state estimation under sparse sensor attacks.")
     parser.add_argument("--version", action="version", version=f"secest {__version__}")
@@ -80,6 +164,23 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--q", type=int, default=None, help="attacked sensors per step for the horizon")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_analyze)
+
+    p = sub.add_parser("design", help="secure feedback gain vs LQR: supports, margin, q, cost")
+    p.add_argument("model", nargs="?", default=None,
+                   help="model file (TOML with A0 as A, B, C; optional Q, R, default identity)")
+    p.add_argument("--quadrotor", action="store_true", help="use the built-in quadrotor model")
+    p.add_argument("--measure", default=None,
+                   help="comma-separated sensors: state names for --quadrotor (default "
+                   f"{DEFAULT_QUADROTOR_SENSORS}), sensor names of a model file (default all)")
+    p.add_argument("--cost-budget", type=float, default=2.0, help="largest cost ratio vs LQR")
+    p.add_argument("--gain-budget", type=float, default=3.0,
+                   help="largest gain-norm ratio vs LQR (0: no limit)")
+    p.add_argument("--max-shift", type=float, default=0.02, help="largest shift of each pole")
+    p.add_argument("--starts", type=int, default=3, help="optimiser starts")
+    p.add_argument("--seed", type=int, default=0, help="seed of the optimiser starts")
+    p.add_argument("--output", default=None, help="also write the JSON summary to this file")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=_cmd_design)
     return parser
 
 

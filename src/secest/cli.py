@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 
@@ -154,6 +155,23 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 0 if design.success else 1
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .experiments.sweep import format_phase_table, load_sweep_config, make_executor, run_sweep
+
+    if args.workers < 0:
+        raise InputError(f"--workers must be >= 0; got {args.workers}")
+    cfg = load_sweep_config(args.config)
+    executor, close = make_executor(args.workers, engine=args.engine, scheduler=args.scheduler)
+    try:
+        result = run_sweep(cfg, args.out, executor=executor, plot=not args.no_plot)
+    finally:
+        close()
+    print(format_phase_table(result.rows))
+    print(f"\n{len(result.rows)} cells ({result.computed} computed, {result.reused} reused) in "
+          f"{result.elapsed:.1f} s; results in {result.results_csv}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="secest", description="Secure state estimation under sparse sensor attacks.")
     parser.add_argument("--version", action="version", version=f"secest {__version__}")
@@ -181,6 +199,18 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", default=None, help="also write the JSON summary to this file")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_design)
+
+    p = sub.add_parser("sweep", help="Monte-Carlo sweep of decoders over a grid (TOML config)")
+    p.add_argument("config", help="sweep config (TOML: [sweep], [grid], [system], [decoders.*])")
+    p.add_argument("--out", required=True, help="output folder (resumes a sweep found there)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="worker processes (default: the CPU count; 0: run in this process)")
+    p.add_argument("--engine", choices=("process", "dask"), default="process",
+                   help="process pool (default) or a Dask LocalCluster")
+    p.add_argument("--scheduler", default=None,
+                   help="address of a running Dask scheduler (implies --engine dask)")
+    p.add_argument("--no-plot", action="store_true", help="do not draw phase.png")
+    p.set_defaults(func=_cmd_sweep)
     return parser
 
 

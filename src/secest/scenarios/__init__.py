@@ -1,0 +1,294 @@
+"""Scenario files: the paper's two attack scenarios as shipped TOML, and their loader.
+
+A scenario file names every parameter explicitly. ``load_scenario`` checks every key against the
+schema below (frozen dataclasses, one per section), so a misspelt or missing key is an error that
+names it, and returns a frozen :class:`Scenario`. ``list_scenarios`` lists the shipped files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from ..io import ModelFileError, load_toml
+
+__all__ = [
+    "Scenario",
+    "ModelSection",
+    "ControllerSection",
+    "EstimatorSection",
+    "NoiseSection",
+    "AttackSection",
+    "ReferenceSection",
+    "load_scenario",
+    "scenario_from_mapping",
+    "list_scenarios",
+    "scenario_path",
+    "to_mapping",
+]
+
+KINDS = ("mitm", "gps_spoofing")
+
+
+@dataclass(frozen=True, slots=True)
+class ModelSection:
+    """The vehicle and what the receiver measures."""
+
+    vehicle: str = "quadrotor"
+    #: states always measured (MITM: the three positions)
+    measure: tuple[str, ...] = ("p_x", "p_y", "p_z")
+    #: MITM: this many more states, drawn from the rest by the scenario seed
+    random_extra: int = 0
+    #: GPS spoofing: the measurement sets compared, by label ("3", "5", "8")
+    measurement_sets: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerSection:
+    """The feedback gain: the secure design (``"secure"``) or plain LQR (``"lqr"``)."""
+
+    design: str = "secure"
+    #: closed-loop LQR cost the secure design may spend, relative to LQR
+    cost_budget: float = 2.0
+    #: seed of the design's multistart
+    design_seed: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorSection:
+    """The secure estimator and the Kalman filter around it."""
+
+    #: attacked sensors per step the window is sized for; -1 = the most the sensors allow
+    q: int = -1
+    #: window length; 0 means Theorem 1's horizon for q
+    horizon: int = 0
+    #: decoding method (any name in secest.decoders.METHODS; "default" = the fastest exact one)
+    method: str = "default"
+    #: GPS spoofing: the estimator's model, "closed-loop" (the paper's) or "open-loop" (exact, known u)
+    model: str = "closed-loop"
+    #: attack threshold in measurement-noise standard deviations for flagging sensors
+    attack_tol_sigmas: float = 6.0
+    #: Kalman filter's assumed measurement std (m or rad); 0 = the true noise std
+    kf_measurement_std: float = 0.0
+    #: Kalman filter's assumed process noise std; 0 = the true process noise std
+    kf_process_std: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseSection:
+    """Gaussian process and measurement noise (standard deviations, SI units)."""
+
+    process_std: float = 0.0
+    measurement_std: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class AttackSection:
+    """The attacker: a structured signal on one sensor plus Gaussian noise on randomly chosen ones.
+
+    ``signal`` is ``"ramp"`` (``slope`` units/s, from ``start`` s) or ``"sinusoid"`` (``amplitude``,
+    ``period`` s). ``noise_count`` more sensors per step, drawn anew each step from ``noise_from``,
+    get Gaussian noise of std ``noise_std``.
+    """
+
+    signal: str = "ramp"
+    target: str = "p_x"
+    start: float = 0.0
+    slope: float = 0.0
+    amplitude: float = 0.0
+    period: float = 1.0
+    noise_std: float = 0.0
+    noise_count: int = 1
+    noise_from: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class ReferenceSection:
+    """MITM: where the UAV starts (it lands at the origin). GPS: the path it must follow."""
+
+    #: start position (m, NED: z negative is up)
+    start: tuple[float, ...] = (0.0, 0.0, 0.0)
+    #: GPS: "circle" in the horizontal plane at altitude start[2], or "hold" (start point)
+    path: str = "hold"
+    radius: float = 0.0
+    period: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """One scenario, resolved: every parameter explicit."""
+
+    name: str
+    kind: str
+    seed: int
+    duration: float
+    description: str = ""
+    model: ModelSection = field(default_factory=ModelSection)
+    controller: ControllerSection = field(default_factory=ControllerSection)
+    estimator: EstimatorSection = field(default_factory=EstimatorSection)
+    noise: NoiseSection = field(default_factory=NoiseSection)
+    attack: AttackSection = field(default_factory=AttackSection)
+    reference: ReferenceSection = field(default_factory=ReferenceSection)
+
+    def replace(self, **changes: object) -> Scenario:
+        """A copy with top-level fields changed (e.g. ``seed``, ``duration``)."""
+        return dataclasses.replace(self, **changes)
+
+
+_SECTIONS = {
+    "model": ModelSection,
+    "controller": ControllerSection,
+    "estimator": EstimatorSection,
+    "noise": NoiseSection,
+    "attack": AttackSection,
+    "reference": ReferenceSection,
+}
+_REQUIRED_TOP = ("name", "kind", "seed", "duration")
+
+
+def _convert(value: object, annotation: object, where: str) -> object:
+    """Check ``value`` against a field annotation (str, int, float, tuple[...], dict[str, tuple])."""
+    if isinstance(annotation, str):
+        annotation = eval(annotation, {"tuple": tuple, "dict": dict, "str": str, "float": float, "int": int})  # noqa: S307
+    origin = typing.get_origin(annotation)
+    if annotation is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ModelFileError(f"{where} must be a number; got {value!r}")
+        return float(value)
+    if annotation is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ModelFileError(f"{where} must be an integer; got {value!r}")
+        return value
+    if annotation is str:
+        if not isinstance(value, str):
+            raise ModelFileError(f"{where} must be a string; got {value!r}")
+        return value
+    if origin is tuple:
+        (item, _) = typing.get_args(annotation)
+        if not isinstance(value, list):
+            raise ModelFileError(f"{where} must be an array; got {value!r}")
+        return tuple(_convert(v, item, f"{where}[{i}]") for i, v in enumerate(value))
+    if origin is dict:
+        _, item = typing.get_args(annotation)
+        if not isinstance(value, dict):
+            raise ModelFileError(f"{where} must be a table; got {value!r}")
+        return {str(k): _convert(v, item, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(annotation, types.UnionType):  # pragma: no cover - not used in the schema
+        raise TypeError(annotation)
+    raise TypeError(f"unsupported annotation {annotation!r}")  # pragma: no cover
+
+
+def _section(cls: type, data: object, where: str) -> object:
+    if not isinstance(data, dict):
+        raise ModelFileError(f"{where} must be a table; got {data!r}")
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ModelFileError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(names)}")
+    kwargs = {k: _convert(v, names[k].type, f"{where}.{k}") for k, v in data.items()}
+    return cls(**kwargs)
+
+
+def scenario_from_mapping(data: dict, source: str = "scenario") -> Scenario:
+    """Build and check a :class:`Scenario` from a parsed TOML mapping."""
+    allowed = set(_REQUIRED_TOP) | {"description"} | set(_SECTIONS)
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ModelFileError(f"{source}: unknown key(s) {unknown}; expected some of {sorted(allowed)}")
+    for key in _REQUIRED_TOP:
+        if key not in data:
+            raise ModelFileError(f"{source}: missing key {key!r}")
+    kind = _convert(data["kind"], str, f"{source}: kind")
+    if kind not in KINDS:
+        raise ModelFileError(f"{source}: kind must be one of {list(KINDS)}; got {kind!r}")
+    duration = _convert(data["duration"], float, f"{source}: duration")
+    if not duration > 0:
+        raise ModelFileError(f"{source}: duration must be > 0 seconds; got {duration}")
+    sections = {
+        name: _section(cls, data.get(name, {}), f"{source}: [{name}]") for name, cls in _SECTIONS.items()
+    }
+    scen = Scenario(
+        name=_convert(data["name"], str, f"{source}: name"),
+        kind=kind,
+        seed=_convert(data["seed"], int, f"{source}: seed"),
+        duration=duration,
+        description=_convert(data.get("description", ""), str, f"{source}: description"),
+        **sections,
+    )
+    _check_values(scen, source)
+    return scen
+
+
+def _check_values(s: Scenario, source: str) -> None:
+    if s.controller.design not in ("secure", "lqr"):
+        raise ModelFileError(
+            f"{source}: [controller].design must be 'secure' or 'lqr'; got {s.controller.design!r}"
+        )
+    if s.attack.signal not in ("ramp", "sinusoid"):
+        raise ModelFileError(
+            f"{source}: [attack].signal must be 'ramp' or 'sinusoid'; got {s.attack.signal!r}"
+        )
+    if s.estimator.model not in ("closed-loop", "open-loop"):
+        raise ModelFileError(
+            f"{source}: [estimator].model must be 'closed-loop' or 'open-loop'; got {s.estimator.model!r}"
+        )
+    if s.reference.path not in ("hold", "circle"):
+        raise ModelFileError(f"{source}: [reference].path must be 'hold' or 'circle'; got {s.reference.path!r}")
+    if len(s.reference.start) != 3:
+        raise ModelFileError(f"{source}: [reference].start must have 3 entries (x, y, z); got {len(s.reference.start)}")
+    if s.kind == "gps_spoofing" and not s.model.measurement_sets:
+        raise ModelFileError(f"{source}: [model].measurement_sets is required for kind 'gps_spoofing'")
+    for key, value in (
+        ("[noise].process_std", s.noise.process_std),
+        ("[noise].measurement_std", s.noise.measurement_std),
+        ("[attack].noise_std", s.attack.noise_std),
+        ("[estimator].kf_measurement_std", s.estimator.kf_measurement_std),
+        ("[estimator].kf_process_std", s.estimator.kf_process_std),
+    ):
+        if value < 0:
+            raise ModelFileError(f"{source}: {key} must be >= 0; got {value}")
+    if s.estimator.q < -1:
+        raise ModelFileError(f"{source}: [estimator].q must be >= -1 (-1: the most correctable); got {s.estimator.q}")
+    if s.estimator.horizon < 0:
+        raise ModelFileError(f"{source}: [estimator].horizon must be >= 0 (0: Theorem 1's); got {s.estimator.horizon}")
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    """Load a scenario file: a path, or the name of a shipped scenario (``"mitm"``)."""
+    p = Path(path)
+    if not p.exists() and not p.suffix and str(path) in list_scenarios():
+        p = scenario_path(str(path))
+    return scenario_from_mapping(load_toml(p), source=str(path))
+
+
+def list_scenarios() -> list[str]:
+    """Names of the shipped scenario files."""
+    root = resources.files(__package__)
+    return sorted(e.name[:-5] for e in root.iterdir() if e.name.endswith(".toml"))
+
+
+def scenario_path(name: str) -> Path:
+    """Path of a shipped scenario file by name."""
+    if name not in list_scenarios():
+        raise ModelFileError(f"no shipped scenario {name!r}; expected one of {list_scenarios()}")
+    return Path(str(resources.files(__package__).joinpath(f"{name}.toml")))
+
+
+def to_mapping(s: Scenario) -> dict:
+    """The resolved scenario as a plain mapping (for JSON / TOML output)."""
+
+    def plain(v):
+        if dataclasses.is_dataclass(v):
+            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple):
+            return [plain(x) for x in v]
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        return v
+
+    return plain(s)

@@ -9,6 +9,8 @@ from .analysis import CorrectabilityReport, analyze, max_correctable
 from .decoders import BatchDecodeResult, DecodeResult, DecodeStatus, SecureDecoder
 from .systems import LTISystem
 from . import design, models  # noqa: E402,F401,I001  (subpackages: secest.design, secest.models)
+from .filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter  # noqa: E402,I001
+from . import attacks, filters, simulate  # noqa: E402,F401,I001  (secest.attacks, .filters, .simulate)
 
 __version__ = "0.1.0"
 
@@ -17,10 +19,13 @@ __all__ = [
     "CorrectabilityReport",
     "DecodeResult",
     "DecodeStatus",
+    "GatedKalmanFilter",
     "InputError",
+    "KalmanFilter",
     "LTISystem",
     "SecestWarning",
     "SecureDecoder",
+    "SecureKalmanFilter",
     "analyze",
     "max_correctable",
 ]

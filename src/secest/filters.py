@@ -553,7 +553,7 @@ class SecureKalmanFilter:
         The model ``(A, C, B)`` of both the decoder's window and the Kalman filter: the window is
         ``Y = Φ x(k−T+1) + Γ U + E`` with the known inputs ``U``. For the paper's autonomous
         closed loop pass ``A = A0 + B G`` and no ``B``; for a reference-tracking loop either the
-        closed loop ``(A0 + BG, C, −BG)`` with the reference as input or the open loop
+        closed loop ``(A0 + BG, C, B)`` with the input ``−G x_r`` or the open loop
         ``(A0, C, B)`` with the applied inputs (see :func:`secest.simulate.simulate_tracking`).
     Q, R, x0, P0
         As for :class:`KalmanFilter`.

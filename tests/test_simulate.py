@@ -1,0 +1,322 @@
+"""Tests of secest.simulate: receiver-side (MITM) and closed-loop tracking (GPS) simulation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+
+import secest
+from secest.attacks import bias, gaussian_noise, ramp, replay
+from secest.filters import Estimate, KalmanFilter, SecureKalmanFilter
+from secest.simulate import Trajectory, simulate_receiver, simulate_tracking
+
+
+def random_system(seed: int, n: int = 3, p: int = 5, m: int = 0, lam=(0.7, 0.85, 0.97)):
+    rng = np.random.default_rng(seed)
+    V = rng.normal(size=(n, n))
+    A = V @ np.diag(lam[:n]) @ np.linalg.solve(V, np.eye(n))
+    return secest.LTISystem(A, rng.normal(size=(p, n)), rng.normal(size=(n, m)) if m else None)
+
+
+def lqr_gain(A, B, Q, R):
+    """``G = −K`` with ``K`` the discrete LQR gain (so ``A + B G`` is stable)."""
+    P = solve_discrete_are(A, B, Q, R)
+    return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+
+
+def quad_matrices():
+    """The quadrotor's (A0, B, g, hover thrust, limits): from secest.models if it exists,
+    otherwise built from the numbers of the design notes."""
+    try:
+        from secest.models import quadrotor
+    except ImportError:
+        dt = 0.025
+        blk = np.array([[1, 0.025, 0.0031, 0], [0, 1, 0.2453, 0], [0, 0, 0.7969, 0.0225],
+                        [0, 0, -1.7976, 0.9767]])  # fmt: skip
+        A0 = np.zeros((10, 10))
+        B = np.zeros((10, 3))
+        A0[:4, :4] = A0[4:8, 4:8] = blk
+        A0[8:, 8:] = [[1, dt], [0, 1]]
+        B[:4, 0] = B[4:8, 1] = [0, 0, 0.01, 0.9921]
+        B[8:, 2] = np.array([dt**2 / 2, dt]) * (-0.91 / 1.3)
+        g = np.zeros(10)
+        g[8:] = np.array([dt**2 / 2, dt]) * 9.81
+        lim = np.radians(35)
+        return A0, B, g, 1.3 * 9.81 / 0.91, np.array([-lim, -lim, 0]), np.array([lim, lim, 18])
+    q = quadrotor()
+    return q.A0, q.B, q.g, q.hover_thrust, q.u_min, q.u_max
+
+
+QUAD_Q = np.diag([20.0, 1, 0.01, 0.01, 20, 1, 0.01, 0.01, 20, 1])
+QUAD_R = 8 * np.diag([1.0, 1, 0.1])
+POSITIONS = np.eye(10)[[0, 4, 8]]
+
+
+# -- receiver side -------------------------------------------------------------------------------
+def test_receiver_shapes_and_noise_free_states():
+    sys = random_system(0)
+    x0 = np.array([1.0, -1.0, 2.0])
+    attack = ramp(30, 5, 0, 0.5)
+    run = simulate_receiver(
+        sys, x0, 30, attack=attack,
+        estimators={"kf": KalmanFilter(sys, 0.01, 0.01), "kf+se": SecureKalmanFilter(sys, 0.01, 0.01, 8)},
+    )
+    assert isinstance(run, Trajectory) and len(run) == 30
+    expect = np.array([np.linalg.matrix_power(sys.A, k) @ x0 for k in range(30)])
+    np.testing.assert_allclose(run.states, expect, atol=1e-12)
+    np.testing.assert_allclose(run.clean, expect @ sys.C.T, atol=1e-12)
+    np.testing.assert_array_equal(run.attack, attack.values)
+    np.testing.assert_array_equal(run.attack_mask, attack.mask)
+    np.testing.assert_allclose(run.measurements, run.clean + attack.values)
+    assert run.inputs is None and run.reference is None and run.saturated is None
+    assert set(run.estimates) == {"kf", "kf+se"}
+    assert run.estimates["kf"].x.shape == (30, 3) and run.estimates["kf+se"].flagged.shape == (30, 5)
+    assert run.estimates["kf+se"].flagged[7:, 0].all()
+    with pytest.raises(TypeError):
+        run.estimates["new"] = None  # type: ignore[index]
+    with pytest.raises(secest.InputError, match="estimate needs exactly one estimator"):
+        run.estimate  # noqa: B018
+
+
+def test_receiver_seeding_and_independent_noise_streams():
+    sys = random_system(1)
+    kw = dict(process_cov=0.01, meas_cov=np.diag([0.1, 0.2, 0.3, 0.4, 0.5]))
+    a = simulate_receiver(sys, np.ones(3), 50, rng=3, **kw)
+    b = simulate_receiver(sys, np.ones(3), 50, rng=np.random.default_rng(3), **kw)
+    c = simulate_receiver(sys, np.ones(3), 50, rng=4, **kw)
+    np.testing.assert_array_equal(a.states, b.states)
+    np.testing.assert_array_equal(a.measurements, b.measurements)
+    assert not np.array_equal(a.measurements, c.measurements)
+    # measurement noise does not depend on whether there is process noise
+    d = simulate_receiver(sys, np.ones(3), 50, rng=3, meas_cov=kw["meas_cov"])
+    np.testing.assert_array_equal(a.measurement_noise, d.measurement_noise)
+    assert not d.process_noise.any()
+    np.testing.assert_allclose(np.var(a.measurement_noise, axis=0), [0.1, 0.2, 0.3, 0.4, 0.5], rtol=0.5)
+
+
+def test_receiver_with_inputs_and_replay():
+    sys = random_system(2, m=2)
+    rng = np.random.default_rng(2)
+    U = rng.normal(size=(20, 2))
+    recorded = rng.normal(size=(20, 5))
+    run = simulate_receiver(sys, np.zeros(3), 20, inputs=U, attack=replay(recorded, [1, 2], start=5))
+    x = np.zeros(3)
+    for k in range(20):
+        np.testing.assert_allclose(run.states[k], x, atol=1e-12)
+        x = sys.A @ x + sys.B @ U[k]
+    np.testing.assert_array_equal(run.measurements[5:, 1:3], recorded[5:, 1:3])
+    np.testing.assert_allclose(run.attack[5:, 1:3], recorded[5:, 1:3] - run.clean[5:, 1:3])
+    np.testing.assert_array_equal(run.inputs, U)
+
+
+def test_receiver_kf_se_beats_kf_under_the_mitm_attack():
+    sys = random_system(3)
+    T = secest.analyze(sys, q=1).horizon
+    N, sigma = 120, 0.02
+    attack = ramp(N, 5, 0, 0.5, start=T) + gaussian_noise(N, 5, [1, 2, 3, 4], 1.0, start=T, rng=1)
+    kf, skf = KalmanFilter(sys, 1e-4, sigma**2), SecureKalmanFilter(sys, 1e-4, sigma**2, T)
+    run = simulate_receiver(
+        sys, [3.0, -2.0, 1.0], N, estimators={"kf": kf, "kf+se": skf},
+        process_cov=1e-4, meas_cov=sigma**2, attack=attack, rng=5,
+    )
+    err = {k: np.sqrt(np.mean((v.x[T:] - run.states[T:]) ** 2)) for k, v in run.estimates.items()}
+    assert err["kf"] > 10 * err["kf+se"]
+
+
+# -- closed-loop tracking ------------------------------------------------------------------------
+def test_tracking_hover_holds_with_gravity_feedforward():
+    A0, B, g, hover, lo, hi = quad_matrices()
+    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    xr = np.zeros(10)
+    xr[[0, 4, 8]] = [1.0, 2.0, -3.0]
+    N = 40
+    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B), 1e-6, 1e-4, x0=xr, P0=1e-6)
+    run = simulate_tracking(A0, B, POSITIONS, G, kf, np.tile(xr, (N, 1)), xr, g=g, u_min=lo, u_max=hi)
+    np.testing.assert_allclose(run.states, np.tile(xr, (N, 1)), atol=1e-9)
+    np.testing.assert_allclose(run.inputs, np.tile([0, 0, hover], (N, 1)), atol=1e-9)
+    assert hover == pytest.approx(14.01, abs=0.01)
+    assert run.inputs.shape == (N, 3) and run.saturated.shape == (N, 3) and not run.saturated.any()
+    assert run.estimate.x.shape == (N, 10) and set(run.estimates) == {"estimate"}
+
+
+def test_tracking_saturates_and_filter_sees_the_applied_input():
+    """A 20 m step saturates the angle command; the open-loop filter fed the clipped input
+    (``filter_input="control"``) still tracks the state exactly."""
+    A0, B, g, hover, lo, hi = quad_matrices()
+    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    N = 120
+    xr = np.zeros((N, 10))
+    xr[:, 0] = 20.0
+    x0 = np.zeros(10)
+    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B), 1e-6, 1e-4, x0=x0, P0=1e-6)
+    run = simulate_tracking(A0, B, POSITIONS, G, kf, xr, x0, g=g, u_min=lo, u_max=hi)
+    assert run.saturated[:5, 0].all()
+    assert np.all(run.inputs >= lo - 1e-12) and np.all(run.inputs <= hi + 1e-12)
+    np.testing.assert_allclose(run.inputs[run.saturated[:, 0], 0], hi[0])
+    np.testing.assert_allclose(run.estimate.x, run.states, atol=1e-8)
+    free = simulate_tracking(A0, B, POSITIONS, G, kf, xr, x0, g=g)
+    assert np.abs(free.inputs[:, 0]).max() > hi[0] and not free.saturated.any()
+    assert not np.allclose(free.states, run.states)
+
+
+def test_tracking_reference_mode_matches_the_closed_loop_model():
+    A0, B, g, hover, lo, hi = quad_matrices()
+    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    N = 60
+    xr = np.zeros((N, 10))
+    xr[:, [0, 4, 8]] = [0.5, -0.5, -1.0]
+    model = secest.LTISystem(A0 + B @ G, POSITIONS, B)
+    kf = KalmanFilter(model, 1e-6, 1e-4, x0=np.zeros(10), P0=1e-6)
+    run = simulate_tracking(A0, B, POSITIONS, G, kf, xr, np.zeros(10), g=g, filter_input="reference")
+    np.testing.assert_allclose(run.estimate.x, run.states, atol=1e-8)
+    # the wrong input convention is visibly wrong (so the test above means something)
+    bad = simulate_tracking(A0, B, POSITIONS, G, kf, xr, np.zeros(10), g=g, filter_input="none")
+    assert np.abs(bad.estimate.x - bad.states).max() > 1e-3
+
+
+def test_a_biased_estimate_bends_the_real_path():
+    A0, B, g, hover, lo, hi = quad_matrices()
+    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    N = 400
+    xr = np.zeros((N, 10))
+    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B), 1e-6, 1e-2, P0=1e-2)
+    spoof = bias(N, 3, 0, 2.0)  # GPS says 2 m further along x than the truth
+    run = simulate_tracking(A0, B, POSITIONS, G, kf, xr, np.zeros(10), g=g, u_min=lo, u_max=hi,
+                            attack=spoof, meas_cov=1e-4, rng=0)
+    assert run.states[-1, 0] == pytest.approx(-2.0, abs=0.1)  # flown to where the lie is at 0
+    assert abs(run.states[-1, 4]) < 0.05 and abs(run.states[-1, 8]) < 0.05
+
+
+def test_tracking_kf_se_keeps_the_path_that_kf_loses():
+    """Regulation to 0 with a ramp on one sensor: the KF's estimate, hence the vehicle, is
+    dragged away; KF+SE (open-loop model with the applied inputs) stays on the reference."""
+    # seed 5: l1 recovers this attack in the window (checked for a constant attack as well;
+    # for some random systems it does not even at q = 1, since l1 is weaker than l0)
+    sys = random_system(5, m=1, lam=(0.8, 0.95, 1.05))  # one unstable mode: feedback is needed
+    A0, B, C = sys.A, sys.B, sys.C
+    G = lqr_gain(A0, B, np.eye(3), np.eye(1))
+    T = secest.analyze(sys).horizon
+    N, sigma = 150, 0.01
+    xr = np.zeros((N, 3))
+    attack = ramp(N, 5, 2, 0.3, start=T)
+    kw = dict(attack=attack, meas_cov=sigma**2, process_cov=1e-6, rng=1)
+    kf = simulate_tracking(A0, B, C, G, KalmanFilter(sys, 1e-6, sigma**2), xr, np.zeros(3), **kw)
+    skf = simulate_tracking(
+        A0, B, C, G, SecureKalmanFilter(sys, 1e-6, sigma**2, T), xr, np.zeros(3), **kw
+    )
+    # same seed, same noise, whichever estimator ran
+    np.testing.assert_array_equal(kf.measurement_noise, skf.measurement_noise)
+    np.testing.assert_array_equal(kf.process_noise, skf.process_noise)
+    dev = lambda run: np.abs(run.states).max()  # noqa: E731
+    assert dev(kf) > 5.0
+    assert dev(skf) < 0.05
+    assert skf.estimate.flagged[T:, 2].all()
+    assert skf.estimate.flagged[T:, [0, 1, 3, 4]].mean() < 0.05
+
+
+def test_tracking_seeding_is_reproducible():
+    sys = random_system(5, m=1)
+    G = lqr_gain(sys.A, sys.B, np.eye(3), np.eye(1))
+    xr = np.zeros((30, 3))
+    kw = dict(meas_cov=0.01, process_cov=0.001)
+    a = simulate_tracking(sys.A, sys.B, sys.C, G, KalmanFilter(sys, 0.001, 0.01), xr, np.ones(3), rng=7, **kw)
+    b = simulate_tracking(sys.A, sys.B, sys.C, G, KalmanFilter(sys, 0.001, 0.01), xr, np.ones(3), rng=7, **kw)
+    c = simulate_tracking(sys.A, sys.B, sys.C, G, KalmanFilter(sys, 0.001, 0.01), xr, np.ones(3), rng=8, **kw)
+    np.testing.assert_array_equal(a.states, b.states)
+    np.testing.assert_array_equal(a.estimate.x, b.estimate.x)
+    assert not np.array_equal(a.states, c.states)
+
+
+def test_time_varying_feedforward_is_used():
+    sys = random_system(6, m=1)
+    G = np.zeros((1, 3))
+    Uff = np.linspace(0, 1, 10)[:, None]
+    run = simulate_tracking(sys.A, sys.B, sys.C, G, KalmanFilter(sys, 0.1, 0.1), np.zeros((10, 3)),
+                            np.zeros(3), u_ff=Uff)
+    np.testing.assert_allclose(run.inputs, Uff)
+    run = simulate_tracking(sys.A, sys.B, sys.C, G, KalmanFilter(sys, 0.1, 0.1), np.zeros((10, 3)),
+                            np.zeros(3), u_ff=[0.5], u_min=-0.2, u_max=0.2)
+    np.testing.assert_allclose(run.inputs, 0.2)
+    assert run.saturated.all()
+
+
+# -- validation ------------------------------------------------------------------------------------
+class NotAFilter:
+    def step(self, y, u=None):
+        return np.zeros(3)
+
+
+def test_bad_inputs_raise_clear_errors():
+    sys = random_system(7, m=1)
+    A, B, C = sys.A, sys.B, sys.C
+    G = np.zeros((1, 3))
+    kf = KalmanFilter(sys, 0.1, 0.1)
+    xr = np.zeros((10, 3))
+    x0 = np.zeros(3)
+    with pytest.raises(secest.InputError, match="system must be an LTISystem; got ndarray"):
+        simulate_receiver(A, x0, 10)
+    with pytest.raises(secest.InputError, match=r"n_steps must be in \[1, inf\]; got 0"):
+        simulate_receiver(sys, x0, 0)
+    with pytest.raises(secest.InputError, match=r"x0 has 2 entries; expected n_states=3"):
+        simulate_receiver(sys, [1.0, 2.0], 10)
+    with pytest.raises(secest.InputError, match="inputs were given but the system has no input matrix B"):
+        simulate_receiver(random_system(7), x0, 10, inputs=np.zeros((10, 1)))
+    with pytest.raises(secest.InputError, match=r"inputs has 9 rows; expected n_steps=10"):
+        simulate_receiver(sys, x0, 10, inputs=np.zeros((9, 1)))
+    with pytest.raises(secest.InputError, match=r"attack has shape \(10, 4\); expected \(n_steps, n_sensors\)"):
+        simulate_receiver(sys, x0, 10, attack=ramp(10, 4, 0, 1.0))
+    with pytest.raises(secest.InputError, match="attack must be a secest.attacks.Attack or None; got ndarray"):
+        simulate_receiver(sys, x0, 10, attack=np.zeros((10, 5)))
+    with pytest.raises(secest.InputError, match="estimator 'x' must have a step"):
+        simulate_receiver(sys, x0, 10, estimators={"x": object()})
+    with pytest.raises(secest.InputError, match="estimator 'x'.step must return a secest.filters.Estimate"):
+        simulate_receiver(sys, x0, 10, estimators={"x": NotAFilter()})
+    with pytest.raises(secest.InputError, match="meas_cov must be positive semi-definite"):
+        simulate_receiver(sys, x0, 10, meas_cov=-1.0)
+    with pytest.raises(secest.InputError, match="rng must be a numpy Generator"):
+        simulate_receiver(sys, x0, 10, rng="x")
+    with pytest.raises(secest.InputError, match="A0 must be a non-empty square matrix"):
+        simulate_tracking(np.ones((3, 2)), B, C, G, kf, xr, x0)
+    with pytest.raises(secest.InputError, match=r"B has 2 rows; expected n_states=3"):
+        simulate_tracking(A, np.ones((2, 1)), C, G, kf, xr, x0)
+    with pytest.raises(secest.InputError, match=r"G has 2 rows; expected n_inputs=1"):
+        simulate_tracking(A, B, C, np.zeros((2, 3)), kf, xr, x0)
+    with pytest.raises(secest.InputError, match=r"C has 2 columns; expected n_states=3"):
+        simulate_tracking(A, B, np.ones((5, 2)), G, kf, xr, x0)
+    with pytest.raises(secest.InputError, match="reference has 0 rows"):
+        simulate_tracking(A, B, C, G, kf, np.zeros((0, 3)), x0)
+    with pytest.raises(secest.InputError, match="g is not in the range of B"):
+        simulate_tracking(A, B, C, G, kf, xr, x0, g=[1.0, 0.0, 0.0])
+    with pytest.raises(secest.InputError, match="u_min must not exceed u_max"):
+        simulate_tracking(A, B, C, G, kf, xr, x0, u_min=1.0, u_max=0.0)
+    with pytest.raises(secest.InputError, match=r"u_max has 2 entries; expected n_inputs=1"):
+        simulate_tracking(A, B, C, G, kf, xr, x0, u_max=[1.0, 2.0])
+    with pytest.raises(secest.InputError, match=r"u_ff has 9 rows; expected n_steps=10"):
+        simulate_tracking(A, B, C, G, kf, xr, x0, u_ff=np.zeros((9, 1)))
+    with pytest.raises(secest.InputError, match="filter_input must be one of"):
+        simulate_tracking(A, B, C, G, kf, xr, x0, filter_input="plant")
+    with pytest.raises(secest.InputError, match="estimator 'estimate' must have a step"):
+        simulate_tracking(A, B, C, G, "kf", xr, x0)
+    with pytest.raises(secest.InputError, match="must return a secest.filters.Estimate"):
+        simulate_tracking(A, B, C, G, NotAFilter(), xr, x0)
+
+
+def test_custom_estimator_returning_an_estimate_is_accepted():
+    sys = random_system(8)
+
+    class Truthful:
+        """Reports the clean measurement's least-squares state; no reset method."""
+
+        def __init__(self):
+            self.k = 0
+
+        def step(self, y, u=None):
+            x = np.linalg.lstsq(sys.C, y, rcond=None)[0]
+            z5, f5 = np.zeros(5), np.zeros(5, dtype=bool)
+            est = Estimate(self.k, x, np.eye(3), x, np.eye(3), z5, z5, ~f5, f5, f5, z5, f5, y)
+            self.k += 1
+            return est
+
+    run = simulate_receiver(sys, np.ones(3), 5, estimators={"ls": Truthful()})
+    np.testing.assert_allclose(run.estimates["ls"].x, run.states, atol=1e-10)

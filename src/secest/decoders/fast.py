@@ -32,8 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import qr
 
+from .._validation import InputError, as_int
 from .base import Method, Solution, Window, register_method
-from .certificate import CERT_RTOL, certify_l1
+from .certificate import CERT_RTOL, Certificate, certify_l1
 from .lad import LAD
 from .result import DecodeStatus
 
@@ -354,6 +355,19 @@ def solve_lad(
     return sol
 
 
+def _load_numba():
+    """The compiled kernels, or None when numba is not installed (the numpy path then runs)."""
+    try:
+        from . import _fast_numba
+    except ImportError:
+        return None
+    return _fast_numba
+
+
+#: ``engine=`` values: ``"auto"`` uses numba when it is installed, else numpy.
+ENGINES = ("auto", "numpy", "numba")
+
+
 @register_method
 class FastLAD(Method):
     """``method="fast"``: exact LAD by predicted basis + dual simplex, certified, HiGHS fallback.
@@ -365,24 +379,49 @@ class FastLAD(Method):
         Dual simplex pivot limit per window before HiGHS takes over (default 100).
     irls_iters : int, optional
         IRLS steps that predict a cold window's zero-residual rows (default 4).
+    engine : {"auto", "numpy", "numba"}, optional
+        ``"numba"`` runs the compiled kernels of :mod:`secest.decoders._fast_numba` (the optional
+        extra ``secest[fast]``); ``"numpy"`` the same algorithm in numpy; ``"auto"`` (default)
+        numba when installed. Both certify every answer the same way.
+
+    Raises
+    ------
+    InputError
+        For a negative option, an unknown engine, or ``engine="numba"`` without numba.
     """
 
     name = "fast"
     exact_l1 = True
-    options = ("max_pivots", "irls_iters")
+    options = ("max_pivots", "irls_iters", "engine")
 
     def __init__(
         self,
         window: Window,
         max_pivots: int = DEFAULT_MAX_PIVOTS,
         irls_iters: int = DEFAULT_IRLS_ITERS,
+        engine: str = "auto",
     ) -> None:
         super().__init__(window)
-        from .._validation import as_int
-
         self.max_pivots = as_int("max_pivots", max_pivots, low=0)
         self.irls_iters = as_int("irls_iters", irls_iters, low=0)
+        if engine not in ENGINES:
+            raise InputError(f"engine must be one of {list(ENGINES)}; got {engine!r}")
+        kernels = _load_numba() if engine != "numpy" else None
+        if engine == "numba" and kernels is None:
+            raise InputError("engine='numba' needs numba: pip install 'secest[fast]'")
+        self._k = kernels
+        self.engine = "numba" if kernels is not None else "numpy"
         self._fallback: LAD | None = None
+        Phi = np.ascontiguousarray(window.Phi)
+        self._Phi = Phi
+        self._col_scale = max(float(np.abs(Phi).sum(axis=0).max(initial=0.0)), _TINY)
+        if kernels is not None:
+            rows, n = Phi.shape
+            self._PT = np.ascontiguousarray(np.einsum("ki,kj->ijk", Phi, Phi).reshape(n * n, rows))
+            self._pert = PERTURB_RTOL * _perturbation(rows)
+            self._iopt = np.array([self.max_pivots, self.irls_iters, _CLAMP_ROUNDS], np.int64)
+            self._fopt = np.array([ZERO_RTOL, BOUND_TOL])
+            self._no_pref = np.empty(0, np.int64)
 
     def _highs(self, r: np.ndarray) -> Solution:
         if self._fallback is None:
@@ -390,17 +429,51 @@ class FastLAD(Method):
         sol = self._fallback.solve(r)
         return Solution(sol.x0, sol.status, sol.message, "highs-fallback", sol.attack, sol.gap)
 
+    def _numba_one(self, r, x_guess, basis_guess) -> FastSolution | None:
+        k = self._k
+        rows, n = self._Phi.shape
+        x = np.empty(n)
+        w = np.empty(rows)
+        basis = np.empty(n, np.int64)
+        use = x_guess is not None
+        xg = np.asarray(x_guess, dtype=float) if use else x
+        pref = self._no_pref if basis_guess is None else np.asarray(basis_guess, np.int64)
+        code, pivots, _ = k.lad_kernel(
+            self._Phi, self._PT, self._pert, r, xg, use, pref, self._iopt, self._fopt, x, w, basis
+        )
+        if code == k.FAILED:
+            return None
+        recon, dual, bound, gap = k.certify_kernel(self._Phi, r, x, w, self._col_scale)
+        cert = Certificate(
+            bool(recon <= CERT_RTOL and dual <= CERT_RTOL and bound <= CERT_RTOL and gap <= CERT_RTOL),
+            gap, dual, bound, recon,
+        )
+        path = "fast-predict" if code == k.PREDICTED else "fast-simplex"
+        if not cert.ok:
+            return None
+        attack = r - self._Phi @ x
+        return FastSolution(x, attack, w, basis, DecodeStatus.OPTIMAL, path, cert.message, gap,
+                            int(pivots))
+
     def solve_warm(
         self,
         r: np.ndarray,
         x_guess: np.ndarray | None = None,
         basis_guess: np.ndarray | None = None,
     ) -> tuple[Solution, FastSolution | None]:
-        """Decode ``r`` from a prediction; also returns the fast path's state (None on fallback)."""
-        fast = solve_lad(
-            self.window.Phi, r, x_guess=x_guess, basis_guess=basis_guess,
-            max_pivots=self.max_pivots, irls_iters=self.irls_iters,
-        )
+        """Decode ``r`` from a prediction; also returns the fast path's state (None on fallback).
+
+        ``x_guess`` is a predicted ``x0``; ``basis_guess`` rows (indices into the window's rows)
+        predicted to be fitted exactly. Both only steer the search: the answer is certified.
+        """
+        fast = None
+        if self._k is not None:
+            fast = self._numba_one(r, x_guess, basis_guess)
+        if fast is None:
+            fast = solve_lad(
+                self._Phi, r, x_guess=x_guess, basis_guess=basis_guess,
+                max_pivots=self.max_pivots, irls_iters=self.irls_iters,
+            )
         if fast is None:
             return self._highs(r), None
         sol = Solution(fast.x0, fast.status, fast.message, fast.path, fast.attack, fast.gap)
@@ -420,12 +493,55 @@ class FastLAD(Method):
         return P
 
     def solve_batch(self, R: np.ndarray, X_guess: np.ndarray | None = None) -> BatchSolution:
-        """Decode rows of ``R`` (N, rows) with stacked numpy operations across windows.
+        """Decode rows of ``R`` (N, rows) at once.
 
-        The prediction (IRLS, or ``X_guess``), the basis solve, the degenerate-aware dual and the
-        certificate run for all windows at once; windows that do not certify there go through
-        :func:`solve_lad`'s dual simplex one by one, and then HiGHS.
+        With numba, one compiled loop runs the whole fast path and the certificate window after
+        window. With numpy, the prediction (IRLS, or ``X_guess``), the basis solve, the
+        degenerate-aware dual and the certificate run as stacked operations over all windows;
+        windows that do not certify there go through :func:`solve_lad`'s dual simplex one by one.
+        Either way, what still fails goes to HiGHS.
         """
+        R = np.ascontiguousarray(R, dtype=float)
+        if self._k is not None:
+            return self._numba_batch(R, X_guess)
+        return self._numpy_batch(R, X_guess)
+
+    def _numba_batch(self, R: np.ndarray, X_guess: np.ndarray | None) -> BatchSolution:
+        k = self._k
+        Phi = self._Phi
+        N, rows = R.shape
+        n = Phi.shape[1]
+        X = np.empty((N, n))
+        W = np.empty((N, rows))
+        bases = np.empty((N, n), np.int64)
+        codes = np.empty(N, np.int64)
+        pivots = np.empty(N, np.int64)
+        zeros = np.empty(N, np.int64)
+        fig = np.full((N, 4), np.inf)
+        use = X_guess is not None
+        XG = np.ascontiguousarray(X_guess, dtype=float) if use else X
+        k.lad_batch_kernel(Phi, self._PT, self._pert, R, XG, use, self._iopt, self._fopt,
+                           self._col_scale, X, W, bases, codes, pivots, zeros, fig)
+        ok = (codes != k.FAILED) & (fig <= CERT_RTOL).all(axis=1)
+        E = R - X @ Phi.T
+        gap = fig[:, 3].copy()
+        status = [DecodeStatus.OPTIMAL] * N
+        path = np.where(codes == k.PREDICTED, "fast-predict", "fast-simplex").tolist()
+        message = [f"certified l1 optimum (tolerance {CERT_RTOL:.0e})"] * N
+        for i in np.flatnonzero(~ok):
+            sol, _ = self.solve_warm(R[i]) if self._k is None else self._numpy_then_highs(R[i])
+            X[i] = sol.x0
+            E[i] = sol.attack if sol.attack is not None else R[i] - Phi @ sol.x0
+            status[i], path[i], message[i], gap[i] = sol.status, sol.path, sol.message, sol.gap
+        return BatchSolution(X, E, tuple(status), tuple(path), tuple(message), gap)
+
+    def _numpy_then_highs(self, r: np.ndarray) -> tuple[Solution, FastSolution | None]:
+        fast = solve_lad(self._Phi, r, max_pivots=self.max_pivots, irls_iters=self.irls_iters)
+        if fast is None:
+            return self._highs(r), None
+        return Solution(fast.x0, fast.status, fast.message, fast.path, fast.attack, fast.gap), fast
+
+    def _numpy_batch(self, R: np.ndarray, X_guess: np.ndarray | None) -> BatchSolution:
         Phi = self.window.Phi
         N, rows = R.shape
         n = Phi.shape[1]

@@ -1,0 +1,194 @@
+"""``StreamingDecoder``: decode the sliding window ending at each new measurement.
+
+One measurement in, the window's :class:`DecodeResult` out (None until ``horizon`` measurements
+have arrived). The window lives in a ring buffer, the known-input response is one product with a
+block-Toeplitz matrix built once, and with ``method="fast"`` the previous window's answer steers
+the next: its ``x0`` propagated one step predicts the zero-residual rows, its basis shifted one
+step seeds the dual simplex. What steers only speeds the search: every answer is certified (or
+re-solved by HiGHS) exactly as :meth:`SecureDecoder.decode` would.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import InputError, as_array
+from ..systems import LTISystem
+from .base import Solution
+from .fast import FastLAD
+from .result import DecodeResult, DecodeStatus
+from .secure import DEFAULT_METHOD, SecureDecoder
+
+__all__ = ["StreamingDecoder"]
+
+
+class StreamingDecoder:
+    """Sliding-window secure decoder for one measurement stream.
+
+    Parameters
+    ----------
+    system : LTISystem
+    horizon : int
+        Window length ``T``.
+    method : str, optional
+        Any ``SecureDecoder`` method; ``"fast"`` (the default) is warm-started from window to window.
+    attack_tol : float, optional
+        As in :class:`SecureDecoder`.
+    **options
+        Method options, as in :class:`SecureDecoder`.
+
+    Examples
+    --------
+    >>> import numpy as np, secest
+    >>> sys = secest.LTISystem(np.diag([0.5, 0.8, 0.9]), np.random.default_rng(0).normal(size=(5, 3)))
+    >>> stream = secest.StreamingDecoder(sys, horizon=8)
+    >>> x = np.ones(3)
+    >>> for k in range(10):
+    ...     y = sys.C @ x; y[k % 5] += 50.0      # one spoofed sensor, a different one each step
+    ...     res = stream.update(y); x = sys.A @ x
+    >>> bool(np.allclose(res.x0, np.diag([0.5, 0.8, 0.9]) ** 2 @ np.ones(3)))
+    True
+    """
+
+    def __init__(
+        self,
+        system: LTISystem,
+        horizon: int,
+        method: str = DEFAULT_METHOD,
+        *,
+        attack_tol: float | None = None,
+        **options: object,
+    ) -> None:
+        self.decoder = SecureDecoder(system, horizon, method, attack_tol=attack_tol, **options)
+        self.system = system
+        self.horizon = T = self.decoder.horizon
+        p, m = system.n_sensors, system.n_inputs
+        self._Y = np.full((T, p), np.nan)
+        self._U = np.zeros((T, m))
+        self._count = 0
+        # ΓU as one product: Γ[k*p:(k+1)*p, j*m:(j+1)*m] = C A^(k-1-j) B for j < k
+        self._Gamma = None
+        if system.B is not None:
+            G = np.zeros((T * p, T * m))
+            blocks = []  # blocks[i] = C A^i B
+            AiB = system.B
+            for _ in range(T - 1):
+                blocks.append(system.C @ AiB)
+                AiB = system.A @ AiB
+            for k in range(1, T):
+                for j in range(k):
+                    G[k * p : (k + 1) * p, j * m : (j + 1) * m] = blocks[k - 1 - j]
+            self._Gamma = G
+        self._warm = isinstance(self.decoder._full, FastLAD)
+        self._x_prev: np.ndarray | None = None  # x0 of the previous window
+        self._basis_prev: np.ndarray | None = None  # its basis, as full-window row indices
+        self._x_track: np.ndarray | None = None  # last exact-fit x0 (many zero rows), propagated
+
+    def __repr__(self) -> str:
+        return f"StreamingDecoder({self.decoder!r}, measurements={self._count})"
+
+    @property
+    def measurements(self) -> int:
+        """How many measurements have arrived since construction or :meth:`reset`."""
+        return self._count
+
+    def reset(self) -> None:
+        """Forget the window and the warm start."""
+        self._Y[:] = np.nan
+        self._U[:] = 0.0
+        self._count = 0
+        self._x_prev = self._basis_prev = self._x_track = None
+
+    def update(self, y: object, u: object = None) -> DecodeResult | None:
+        """Add ``y(k)`` (and the input ``u(k)`` applied after it) and decode the newest window.
+
+        Parameters
+        ----------
+        y : array_like, shape (n_sensors,)
+            The newest measurement; NaN entries are missing and left out of the program.
+        u : array_like, shape (n_inputs,), optional
+            The known input applied at this step (zero when omitted). It affects the next
+            windows' outputs, not this one's.
+
+        Returns
+        -------
+        DecodeResult or None
+            The window of the last ``horizon`` measurements; None while fewer have arrived.
+
+        Raises
+        ------
+        InputError
+            If ``y`` or ``u`` has the wrong length or infinite entries, or ``u`` is given for a
+            system without ``B``.
+        """
+        sys = self.system
+        p = sys.n_sensors
+        y = as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
+        if u is not None:
+            if sys.B is None:
+                raise InputError("u was given but the system has no input matrix B; pass u=None")
+            m = sys.n_inputs
+            u = as_array("u", u, 1, (m,), labels=(f"n_inputs={m}",))
+        T = self.horizon
+        u_first = self._U[0].copy()
+        # ring shift: a window is small (T·p floats); a roll is one copy
+        self._Y[:-1] = self._Y[1:]
+        self._Y[-1] = y
+        if sys.B is not None:
+            self._U[:-1] = self._U[1:]
+            self._U[-1] = 0.0 if u is None else u
+        self._count += 1
+        if self._count < T:
+            return None
+        R = self._Y
+        if self._Gamma is not None:
+            R = R - (self._Gamma @ self._U.ravel()).reshape(T, p)
+        if not self._warm:
+            return self.decoder._decode_residual(R)
+        return self._decode_warm(R, u_first)
+
+    def _propagate(self, x: np.ndarray | None, u_first: np.ndarray) -> np.ndarray | None:
+        """x0 of this window from the previous window's x0: x(k+1) = A x(k) + B u(k)."""
+        if x is None:
+            return None
+        x = self.system.A @ x
+        if self.system.B is not None and self._count > self.horizon:
+            x = x + self.system.B @ u_first
+        return x
+
+    def _decode_warm(self, R: np.ndarray, u_first: np.ndarray) -> DecodeResult:
+        dec = self.decoder
+        T, p, n = self.horizon, self.system.n_sensors, self.system.n_states
+        flat = R.ravel()
+        missing = np.isnan(flat)
+        method = dec._method_for(missing)
+        if method is None:
+            self._x_prev = self._basis_prev = None
+            return dec._decode_residual(R)
+        r = flat[~missing] if missing.any() else flat
+        rows = method.window.rows
+        x_prev = self._propagate(self._x_prev, u_first)
+        self._x_track = self._propagate(self._x_track, u_first)
+        # the exact-fit track is the better guess after a window whose optimum was not an
+        # exact fit of the data (an l1 "spontaneous error" jumps; the true state does not)
+        guess = self._x_track if self._x_track is not None else x_prev
+        basis_guess = None
+        if self._basis_prev is not None:
+            shifted = self._basis_prev[self._basis_prev >= p] - p
+            basis_guess = np.searchsorted(rows, shifted)
+            keep = basis_guess < rows.size
+            basis_guess = basis_guess[keep][rows[basis_guess[keep]] == shifted[keep]]
+        sol, fast = method.solve_warm(r, guess, basis_guess)
+        if fast is None:
+            self._x_prev = sol.x0 if sol.status == DecodeStatus.OPTIMAL else None
+            self._basis_prev = None
+        else:
+            self._x_prev = fast.x0
+            self._basis_prev = rows[fast.basis]
+            scale = max(float(np.abs(r).max(initial=0.0)), np.finfo(float).tiny)
+            if int((np.abs(fast.attack) <= 1e-9 * scale).sum()) > n:
+                self._x_track = fast.x0
+        return dec._result(
+            Solution(sol.x0, sol.status, sol.message, sol.path, sol.attack, sol.gap),
+            r, missing, method,
+        )

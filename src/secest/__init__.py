@@ -7,6 +7,7 @@ The public API: ``LTISystem``, ``SecureDecoder`` (with ``DecodeResult``), ``anal
 from ._validation import InputError, SecestWarning
 from .analysis import CorrectabilityReport, analyze, max_correctable
 from .decoders import BatchDecodeResult, DecodeResult, DecodeStatus, SecureDecoder
+from .decoders import StreamingDecoder
 from .systems import LTISystem
 from . import design, models  # noqa: E402,F401,I001  (subpackages: secest.design, secest.models)
 from .filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter  # noqa: E402,I001
@@ -25,6 +26,7 @@ __all__ = [
     "LTISystem",
     "SecestWarning",
     "SecureDecoder",
+    "StreamingDecoder",
     "SecureKalmanFilter",
     "analyze",
     "max_correctable",

@@ -5,10 +5,12 @@ Importing this package registers every method in ``METHODS``.
 
 from . import lad, qr_lp  # noqa: F401  (register the methods)
 from . import group, irl1, l0  # noqa: F401  (register l0, irl1, group)
+from . import fast  # noqa: F401  (register the fast exact method)
 from .base import METHODS, Method, Solution, Window, register_method
 from .certificate import CERT_RTOL, Certificate, certify_l1
 from .result import BatchDecodeResult, DecodeResult, DecodeStatus
 from .secure import ATTACK_RTOL, DEFAULT_METHOD, SecureDecoder
+from .streaming import StreamingDecoder
 
 __all__ = [
     "ATTACK_RTOL",
@@ -22,6 +24,7 @@ __all__ = [
     "Method",
     "SecureDecoder",
     "Solution",
+    "StreamingDecoder",
     "Window",
     "certify_l1",
     "register_method",

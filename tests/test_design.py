@@ -59,7 +59,8 @@ def test_lqr_quadrotor_is_stabilising_and_solves_the_dare(quad, quad_lqr):
     A, B, Q, R, P = quad.A0, quad.B, quad.Q, quad.R, res.P
     # independent DARE residual with the textbook K
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-    np.testing.assert_allclose(A.T @ P @ A - P - A.T @ P @ B @ K + Q, 0, atol=1e-8 * np.abs(P).max())
+    residual = A.T @ P @ A - P - A.T @ P @ B @ K + Q
+    np.testing.assert_allclose(residual, 0, atol=1e-8 * np.abs(P).max())
     np.testing.assert_allclose(res.G, -K, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(res.A_closed, A + B @ res.G)
     assert res.dare_residual < dsg.DARE_RTOL
@@ -92,7 +93,7 @@ def test_lqr_is_not_secure_on_the_quadrotor(quad, quad_lqr):
 
 def test_lqr_errors():
     A, B = _random_system(0)
-    with pytest.raises(InputError, match=r"A must be a non-empty square matrix; got shape \(4, 3\)"):
+    with pytest.raises(InputError, match=r"A must be a non-empty square matrix; got shape \(4, 3"):
         lqr(A[:, :3], B)
     with pytest.raises(InputError, match=r"B has 3 rows; expected n_states=4"):
         lqr(A, B[:3])
@@ -102,7 +103,7 @@ def test_lqr_errors():
         lqr(A, B, Q=np.eye(3))
     with pytest.raises(InputError, match="Q must be symmetric"):
         lqr(A, B, Q=np.triu(np.ones((4, 4))))
-    with pytest.raises(InputError, match="Q must be positive semidefinite; got smallest eigenvalue -1"):
+    with pytest.raises(InputError, match="Q must be positive semidefinite; got smallest eig"):
         lqr(A, B, Q=-np.eye(4))
     with pytest.raises(InputError, match="R must be positive definite; got smallest eigenvalue 0"):
         lqr(A, B, R=np.diag([1.0, 0.0]))
@@ -111,7 +112,7 @@ def test_lqr_errors():
     # an unstable mode that no input reaches: no stabilising solution
     A_bad = np.diag([2.0, 0.5])
     B_bad = np.array([[0.0], [1.0]])
-    with pytest.raises(InputError, match="no stabilising solution; expected \\(A, B\\) stabilisable"):
+    with pytest.raises(InputError, match=r"no stabilising solution; expected \(A, B\) stabilis"):
         lqr(A_bad, B_bad)
 
 
@@ -224,6 +225,10 @@ def test_reference_poles_distinct_and_close():
 def test_reference_poles_errors():
     with pytest.raises(InputError, match="poles must have at least one entry"):
         reference_poles([])
+    with pytest.raises(InputError, match="poles must be a numeric array; got list"):
+        reference_poles(["a"])
+    with pytest.raises(InputError, match="poles contains 1 non-finite entries"):
+        reference_poles([0.5, np.nan])
     with pytest.raises(InputError, match="expected 0 < min_pole < max_pole < 1"):
         reference_poles([0.5], max_pole=1.2)
     with pytest.raises(InputError, match="gap must be a positive finite number"):

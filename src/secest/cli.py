@@ -143,6 +143,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         else args.gain_budget,
         max_shift=args.max_shift,
         n_starts=args.starts,
+        maxiter=args.maxiter,
         rng=args.seed,
     )
     summary = {"sensors": list(names), **design.to_dict()}
@@ -195,6 +196,7 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="largest gain-norm ratio vs LQR (0: no limit)")
     p.add_argument("--max-shift", type=float, default=0.02, help="largest shift of each pole")
     p.add_argument("--starts", type=int, default=3, help="optimiser starts")
+    p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations per start")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimiser starts")
     p.add_argument("--output", default=None, help="also write the JSON summary to this file")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")

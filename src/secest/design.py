@@ -388,8 +388,11 @@ def reference_poles(
     >>> reference_poles([0.9, 0.9, 0.5], gap=0.01).round(3).tolist()
     [0.5, 0.895, 0.905]
     """
-    mags = np.sort(np.abs(np.asarray(as_array("poles", np.abs(np.asarray(poles, dtype=complex)),
-                                               1))))
+    try:
+        values = np.asarray(poles, dtype=complex)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"poles must be a numeric array; got {type(poles).__name__}") from err
+    mags = np.sort(as_array("poles", np.abs(values), 1))
     if mags.size == 0:
         raise InputError("poles must have at least one entry; got 0")
     gap = as_positive_float("gap", gap)

@@ -180,7 +180,10 @@ class Quadrotor:
         )
 
     def lqr(self) -> LQRResult:
-        """The LQR design with this model's weights :attr:`Q`, :attr:`R` (see :func:`secest.design.lqr`)."""
+        """The LQR design with this model's weights :attr:`Q`, :attr:`R`.
+
+        See :func:`secest.design.lqr`.
+        """
         return lqr(self.A0, self.B, self.Q, self.R)
 
     def design_secure_gain(self, *sensors: str, **options: object) -> SecureDesign:

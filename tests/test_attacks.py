@@ -68,7 +68,9 @@ def test_seeding_is_reproducible():
     np.testing.assert_array_equal(a.mask, b.mask)
     assert not np.array_equal(a.values, c.values)
     sys = random_system(0)
-    np.testing.assert_array_equal(stealthy(sys, 20, 2, rng=5).values, stealthy(sys, 20, 2, rng=5).values)
+    np.testing.assert_array_equal(
+        stealthy(sys, 20, 2, rng=5).values, stealthy(sys, 20, 2, rng=5).values
+    )
     # the random stream does not depend on the active window
     full = gaussian_noise(30, 5, range(5), 1.0, rng=8)
     late = gaussian_noise(30, 5, range(5), 1.0, rng=8, start=10)
@@ -193,7 +195,7 @@ def test_bad_inputs_raise_clear_errors():
         replay(np.array([[1.0, np.nan]]), 0)
     with pytest.raises(secest.InputError, match="replayed .* overlaps another attack"):
         replay(np.ones((10, 3)), 0) + ramp(10, 3, 0, 1.0)
-    with pytest.raises(secest.InputError, match=r"attacks\[1\] has shape \(10, 4\); expected \(10, 3\)"):
+    with pytest.raises(secest.InputError, match=r"attacks\[1\] has shape \(10, 4\); expected"):
         combine(ramp(10, 3, 0, 1.0), ramp(10, 4, 0, 1.0))
     with pytest.raises(secest.InputError, match="combine needs at least one Attack"):
         combine()

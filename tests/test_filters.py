@@ -50,7 +50,9 @@ def scalar_riccati_prior(a, c, q, r):
     return (-b + np.sqrt(b * b + 4 * c * c * q * r)) / (2 * c * c)
 
 
-@pytest.mark.parametrize("a,c,q,r", [(0.9, 1.0, 0.1, 1.0), (1.0, 2.0, 0.5, 0.3), (1.2, 0.7, 0.01, 2.0)])
+@pytest.mark.parametrize(
+    "a,c,q,r", [(0.9, 1.0, 0.1, 1.0), (1.0, 2.0, 0.5, 0.3), (1.2, 0.7, 0.01, 2.0)]
+)
 def test_scalar_steady_state_matches_closed_form(a, c, q, r):
     sys = secest.LTISystem([[a]], [[c]])
     kf = KalmanFilter(sys, Q=q, R=r, P0=5.0)
@@ -216,7 +218,7 @@ def test_gate_width_is_respected():
     assert kf.step([4.1]).rejected[0] == True  # noqa: E712  (|ν|/σ = 2.05)
 
 
-# -- KF + SE (Algorithm 1) --------------------------------------------------------------------------
+# -- KF + SE (Algorithm 1) ----------------------------------------------------------------------
 @pytest.mark.parametrize("correction", CORRECTIONS)
 def test_secure_filter_without_attack_is_the_kalman_filter(correction):
     sys = random_system(10)
@@ -345,11 +347,12 @@ def test_secure_filter_default_threshold_and_gate_option():
     np.testing.assert_allclose(skf.attack_tol, ATTACK_SIGMAS * np.sqrt(np.diag(R)))
     assert isinstance(SecureKalmanFilter(sys, 0.01, R, 8, gate=3.0).kf, GatedKalmanFilter)
     assert SecureKalmanFilter(sys, 0.01, R, 8, attack_tol=0.5).attack_tol.tolist() == [0.5] * 5
-    np.testing.assert_allclose(skf.steady_state_gain(), KalmanFilter(sys, 0.01, R).steady_state_gain())
+    K = KalmanFilter(sys, 0.01, R).steady_state_gain()
+    np.testing.assert_allclose(skf.steady_state_gain(), K)
     assert "horizon=8" in repr(skf) and "KalmanFilter(" in repr(KalmanFilter(sys, 0.01, R))
 
 
-# -- validation -------------------------------------------------------------------------------------
+# -- validation --------------------------------------------------------------------------------
 def test_bad_inputs_raise_clear_errors():
     sys = random_system(18)
     with pytest.raises(secest.InputError, match="system must be an LTISystem; got ndarray"):
@@ -381,7 +384,7 @@ def test_bad_inputs_raise_clear_errors():
         kf.step([1, 1, np.inf, 1, 1])
     with pytest.raises(secest.InputError, match="u was given but the system has no input matrix B"):
         kf.step(np.ones(5), [1.0])
-    with pytest.raises(secest.InputError, match="Us was given but the system has no input matrix B"):
+    with pytest.raises(secest.InputError, match="Us was given but the system has no input"):
         kf.filter(np.ones((3, 5)), np.ones((3, 1)))
     with pytest.raises(secest.InputError, match=r"Ys has 4 columns; expected n_sensors=5"):
         kf.filter(np.ones((3, 4)))
@@ -404,7 +407,7 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(secest.InputError, match="attack_tol must be a number or a numeric array"):
         SecureKalmanFilter(sys, 0.1, 0.1, 8, attack_tol="x")
     one = sys.with_sensors([0])
-    with pytest.raises(secest.InputError, match=r"horizon=1 gives rank\(Phi\)=1; expected n_states=3"):
+    with pytest.raises(secest.InputError, match=r"horizon=1 gives rank\(Phi\)=1; expected n_st"):
         SecureKalmanFilter(one, 0.1, 0.1, 1)
     with pytest.raises(secest.InputError, match="method must be one of"):
         SecureKalmanFilter(sys, 0.1, 0.1, 8, method="magic")
@@ -422,3 +425,21 @@ def test_as_covariance_forms():
     np.testing.assert_array_equal(as_covariance("Q", [1.0, 3.0], 2, definite=True), np.diag([1, 3]))
     with pytest.raises(secest.InputError, match="Q must be a 2-D array"):
         as_covariance("Q", np.ones((2, 2, 2)), 2, definite=False)
+
+
+def test_state_is_not_exposed_for_mutation_and_window_copies_its_input():
+    sys = random_system(19)
+    kf = KalmanFilter(sys, 0.1, 0.1)
+    kf.x[0] = 100.0  # a copy: the filter is unaffected
+    assert kf.x[0] == 0.0
+    T = 6
+    _, Y = outputs(sys, [1.0, 2.0, 3.0], 2 * T)
+    Y = ramp(2 * T, 5, 0, 5.0).apply(Y)
+    ref = SecureKalmanFilter(sys, 0.1, 0.01, T).filter(Y)
+    skf = SecureKalmanFilter(sys, 0.1, 0.01, T)
+    buf = np.empty(5)
+    xs = []
+    for row in Y:
+        buf[:] = row  # one buffer reused for every step
+        xs.append(skf.step(buf).x)
+    np.testing.assert_array_equal(np.array(xs), ref.x)

@@ -60,7 +60,10 @@ def test_receiver_shapes_and_noise_free_states():
     attack = ramp(30, 5, 0, 0.5)
     run = simulate_receiver(
         sys, x0, 30, attack=attack,
-        estimators={"kf": KalmanFilter(sys, 0.01, 0.01), "kf+se": SecureKalmanFilter(sys, 0.01, 0.01, 8)},
+        estimators={
+            "kf": KalmanFilter(sys, 0.01, 0.01),
+            "kf+se": SecureKalmanFilter(sys, 0.01, 0.01, 8),
+        },
     )
     assert isinstance(run, Trajectory) and len(run) == 30
     expect = np.array([np.linalg.matrix_power(sys.A, k) @ x0 for k in range(30)])
@@ -71,7 +74,8 @@ def test_receiver_shapes_and_noise_free_states():
     np.testing.assert_allclose(run.measurements, run.clean + attack.values)
     assert run.inputs is None and run.reference is None and run.saturated is None
     assert set(run.estimates) == {"kf", "kf+se"}
-    assert run.estimates["kf"].x.shape == (30, 3) and run.estimates["kf+se"].flagged.shape == (30, 5)
+    assert run.estimates["kf"].x.shape == (30, 3)
+    assert run.estimates["kf+se"].flagged.shape == (30, 5)
     assert run.estimates["kf+se"].flagged[7:, 0].all()
     with pytest.raises(TypeError):
         run.estimates["new"] = None  # type: ignore[index]
@@ -92,7 +96,8 @@ def test_receiver_seeding_and_independent_noise_streams():
     d = simulate_receiver(sys, np.ones(3), 50, rng=3, meas_cov=kw["meas_cov"])
     np.testing.assert_array_equal(a.measurement_noise, d.measurement_noise)
     assert not d.process_noise.any()
-    np.testing.assert_allclose(np.var(a.measurement_noise, axis=0), [0.1, 0.2, 0.3, 0.4, 0.5], rtol=0.5)
+    variances = np.var(a.measurement_noise, axis=0)
+    np.testing.assert_allclose(variances, [0.1, 0.2, 0.3, 0.4, 0.5], rtol=0.5)
 
 
 def test_receiver_with_inputs_and_replay():
@@ -100,7 +105,8 @@ def test_receiver_with_inputs_and_replay():
     rng = np.random.default_rng(2)
     U = rng.normal(size=(20, 2))
     recorded = rng.normal(size=(20, 5))
-    run = simulate_receiver(sys, np.zeros(3), 20, inputs=U, attack=replay(recorded, [1, 2], start=5))
+    attack = replay(recorded, [1, 2], start=5)
+    run = simulate_receiver(sys, np.zeros(3), 20, inputs=U, attack=attack)
     x = np.zeros(3)
     for k in range(20):
         np.testing.assert_allclose(run.states[k], x, atol=1e-12)
@@ -132,7 +138,8 @@ def test_tracking_hover_holds_with_gravity_feedforward():
     xr[[0, 4, 8]] = [1.0, 2.0, -3.0]
     N = 40
     kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B), 1e-6, 1e-4, x0=xr, P0=1e-6)
-    run = simulate_tracking(A0, B, POSITIONS, G, kf, np.tile(xr, (N, 1)), xr, g=g, u_min=lo, u_max=hi)
+    ref = np.tile(xr, (N, 1))
+    run = simulate_tracking(A0, B, POSITIONS, G, kf, ref, xr, g=g, u_min=lo, u_max=hi)
     np.testing.assert_allclose(run.states, np.tile(xr, (N, 1)), atol=1e-9)
     np.testing.assert_allclose(run.inputs, np.tile([0, 0, hover], (N, 1)), atol=1e-9)
     assert hover == pytest.approx(14.01, abs=0.01)
@@ -168,7 +175,9 @@ def test_tracking_reference_mode_matches_the_closed_loop_model():
     xr[:, [0, 4, 8]] = [0.5, -0.5, -1.0]
     model = secest.LTISystem(A0 + B @ G, POSITIONS, B)
     kf = KalmanFilter(model, 1e-6, 1e-4, x0=np.zeros(10), P0=1e-6)
-    run = simulate_tracking(A0, B, POSITIONS, G, kf, xr, np.zeros(10), g=g, filter_input="reference")
+    run = simulate_tracking(
+        A0, B, POSITIONS, G, kf, xr, np.zeros(10), g=g, filter_input="reference"
+    )
     np.testing.assert_allclose(run.estimate.x, run.states, atol=1e-8)
     # the wrong input convention is visibly wrong (so the test above means something)
     bad = simulate_tracking(A0, B, POSITIONS, G, kf, xr, np.zeros(10), g=g, filter_input="none")
@@ -220,9 +229,11 @@ def test_tracking_seeding_is_reproducible():
     G = lqr_gain(sys.A, sys.B, np.eye(3), np.eye(1))
     xr = np.zeros((30, 3))
     kw = dict(meas_cov=0.01, process_cov=0.001)
-    a = simulate_tracking(sys.A, sys.B, sys.C, G, KalmanFilter(sys, 0.001, 0.01), xr, np.ones(3), rng=7, **kw)
-    b = simulate_tracking(sys.A, sys.B, sys.C, G, KalmanFilter(sys, 0.001, 0.01), xr, np.ones(3), rng=7, **kw)
-    c = simulate_tracking(sys.A, sys.B, sys.C, G, KalmanFilter(sys, 0.001, 0.01), xr, np.ones(3), rng=8, **kw)
+    def run(seed):
+        kf = KalmanFilter(sys, 0.001, 0.01)
+        return simulate_tracking(sys.A, sys.B, sys.C, G, kf, xr, np.ones(3), rng=seed, **kw)
+
+    a, b, c = run(7), run(7), run(8)
     np.testing.assert_array_equal(a.states, b.states)
     np.testing.assert_array_equal(a.estimate.x, b.estimate.x)
     assert not np.array_equal(a.states, c.states)
@@ -260,17 +271,17 @@ def test_bad_inputs_raise_clear_errors():
         simulate_receiver(sys, x0, 0)
     with pytest.raises(secest.InputError, match=r"x0 has 2 entries; expected n_states=3"):
         simulate_receiver(sys, [1.0, 2.0], 10)
-    with pytest.raises(secest.InputError, match="inputs were given but the system has no input matrix B"):
+    with pytest.raises(secest.InputError, match="inputs were given but the system has no input"):
         simulate_receiver(random_system(7), x0, 10, inputs=np.zeros((10, 1)))
     with pytest.raises(secest.InputError, match=r"inputs has 9 rows; expected n_steps=10"):
         simulate_receiver(sys, x0, 10, inputs=np.zeros((9, 1)))
-    with pytest.raises(secest.InputError, match=r"attack has shape \(10, 4\); expected \(n_steps, n_sensors\)"):
+    with pytest.raises(secest.InputError, match=r"attack has shape \(10, 4\); expected \(n_steps"):
         simulate_receiver(sys, x0, 10, attack=ramp(10, 4, 0, 1.0))
-    with pytest.raises(secest.InputError, match="attack must be a secest.attacks.Attack or None; got ndarray"):
+    with pytest.raises(secest.InputError, match="attack must be a secest.attacks.Attack or None"):
         simulate_receiver(sys, x0, 10, attack=np.zeros((10, 5)))
     with pytest.raises(secest.InputError, match="estimator 'x' must have a step"):
         simulate_receiver(sys, x0, 10, estimators={"x": object()})
-    with pytest.raises(secest.InputError, match="estimator 'x'.step must return a secest.filters.Estimate"):
+    with pytest.raises(secest.InputError, match="estimator 'x'.step must return a secest"):
         simulate_receiver(sys, x0, 10, estimators={"x": NotAFilter()})
     with pytest.raises(secest.InputError, match="meas_cov must be positive semi-definite"):
         simulate_receiver(sys, x0, 10, meas_cov=-1.0)

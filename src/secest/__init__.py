@@ -11,7 +11,7 @@ from .decoders import StreamingDecoder
 from .systems import LTISystem
 from . import design, models  # noqa: E402,F401,I001  (subpackages: secest.design, secest.models)
 from .filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter  # noqa: E402,I001
-from . import attacks, filters, simulate  # noqa: E402,F401,I001  (secest.attacks, .filters, .simulate)
+from . import attacks, filters, simulate  # noqa: E402,F401,I001  (subpackages)
 
 __version__ = "0.1.0"
 

@@ -111,7 +111,8 @@ class Attack:
         """
         N, p = self.values.shape
         if k is None:
-            Y = as_array("Y", Y, 2, (N, p), allow_nan=True, labels=(f"n_steps={N}", f"n_sensors={p}"))
+            labels = (f"n_steps={N}", f"n_sensors={p}")
+            Y = as_array("Y", Y, 2, (N, p), allow_nan=True, labels=labels)
             return np.where(self.replaced, self.values, Y + self.values)
         k = as_int("k", k, low=0, high=N - 1)
         y = as_array("y", Y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
@@ -153,7 +154,8 @@ def combine(*attacks: Attack) -> Attack:
     replaced = np.any([a.replaced for a in attacks], axis=0)
     if np.any(replaced & (count > 1)):
         raise InputError(
-            "a replayed (replaced) entry overlaps another attack; expected replay on its own sensors"
+            "a replayed (replaced) entry overlaps another attack; "
+            "expected replay on its own sensors"
         )
     values = np.sum([a.values for a in attacks], axis=0)
     return Attack(values, count > 0, replaced)

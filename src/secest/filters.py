@@ -324,8 +324,18 @@ class KalmanFilter:
     def reset(self) -> None:
         """Return to the prior ``(x0, P0)``; the next :meth:`step` is step 0."""
         self.k = 0
-        self.x = self.x0.copy()
-        self.P = self.P0.copy()
+        self._x = self.x0.copy()
+        self._P = self.P0.copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """Current estimate (the last update's, or the prior before the first step); a copy."""
+        return self._x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """Current covariance; a copy."""
+        return self._P.copy()
 
     # -- steady state -------------------------------------------------------------------------
     def steady_state(self) -> SteadyState:
@@ -372,11 +382,12 @@ class KalmanFilter:
 
     def _predict(self, u: np.ndarray | None) -> None:
         A, B = self.system.A, self.system.B
-        self.x = A @ self.x  # x⁻ = A x (+ B u)
+        x = A @ self._x  # x⁻ = A x (+ B u)
         if u is not None:
-            self.x = self.x + B @ u
-        P = A @ self.P @ A.T + self.Q  # P⁻ = A P Aᵀ + Q
-        self.P = 0.5 * (P + P.T)
+            x = x + B @ u
+        self._x = x
+        P = A @ self._P @ A.T + self.Q  # P⁻ = A P Aᵀ + Q
+        self._P = 0.5 * (P + P.T)
 
     def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray) -> np.ndarray:
         """Sensors to leave out of this update, among ``available`` (none for the plain KF)."""
@@ -395,7 +406,7 @@ class KalmanFilter:
     ) -> Estimate:
         C, R = self.system.C, self.R
         n, p = self.system.n_states, self.system.n_sensors
-        x_prior, P_prior = self.x, self.P
+        x_prior, P_prior = self._x, self._P
         missing = np.isnan(y)
         available = ~missing
         a = np.flatnonzero(available)
@@ -421,7 +432,7 @@ class KalmanFilter:
             P = 0.5 * (P + P.T)
         else:
             x, P = x_prior.copy(), P_prior.copy()
-        self.x, self.P = x, P
+        self._x, self._P = x, P
         est = Estimate(
             k=self.k,
             x=x.copy(),
@@ -726,8 +737,8 @@ class SecureKalmanFilter:
         m, p, T = self.system.n_inputs, self.system.n_sensors, self.horizon
         if m:
             if self._Y:  # u(k−1) belongs to the previous row of the window
-                self._U.append(np.zeros(m) if u is None else u)
-        self._Y.append(y)
+                self._U.append(np.zeros(m) if u is None else u.copy())
+        self._Y.append(y.copy())  # the caller may reuse its buffer
         if kf.k > 0:
             kf._predict(u)
         e_hat = np.zeros(p)
@@ -775,7 +786,7 @@ class SecureKalmanFilter:
         return x
 
     def filter(self, Ys: object, Us: object = None) -> FilterTrace:
-        """Reset, then run :meth:`step` over a batch (conventions of :meth:`KalmanFilter.filter`)."""
+        """Reset, then run :meth:`step` over a batch (as :meth:`KalmanFilter.filter`)."""
         return _run_batch(self, Ys, Us)
 
 

@@ -130,9 +130,13 @@ def _check_attack(attack: object, N: int, p: int) -> Attack | None:
     if attack is None:
         return None
     if not isinstance(attack, Attack):
-        raise InputError(f"attack must be a secest.attacks.Attack or None; got {type(attack).__name__}")
+        raise InputError(
+            f"attack must be a secest.attacks.Attack or None; got {type(attack).__name__}"
+        )
     if attack.values.shape != (N, p):
-        raise InputError(f"attack has shape {attack.values.shape}; expected (n_steps, n_sensors)={(N, p)}")
+        raise InputError(
+            f"attack has shape {attack.values.shape}; expected (n_steps, n_sensors)={(N, p)}"
+        )
     return attack
 
 
@@ -145,8 +149,9 @@ def _measure(C, x, v, attack: Attack | None, k: int):
 def _limits(name: str, value: object, m: int, fill: float) -> np.ndarray:
     if value is None:
         return np.full(m, fill)
-    arr = np.asarray(value, dtype=float) if np.ndim(value) else np.full(m, float(value))  # type: ignore[arg-type]
-    return as_array(name, arr, 1, (m,), labels=(f"n_inputs={m}",))
+    if np.ndim(value) == 0:  # type: ignore[arg-type]
+        value = np.full(m, as_array(name, [value], 1)[0])
+    return as_array(name, value, 1, (m,), labels=(f"n_inputs={m}",))
 
 
 # -- receiver side (MITM) ------------------------------------------------------------------------

@@ -705,6 +705,8 @@ def run_sweep(cfg: SweepConfig, out_dir: str | os.PathLike, *, executor: cf.Exec
             )
     else:
         write_json_atomic(cfg_file, meta)
+    for stale in [*out.glob(".*.tmp"), *cells_dir.glob(".*.tmp")]:
+        stale.unlink(missing_ok=True)  # temp files of a run killed mid-write
     cells = cfg.cells()
     done: dict[int, dict] = {}
     for ci, cell in enumerate(cells):

@@ -1,0 +1,248 @@
+"""Sweeps: reproducible whatever the engine, resumable after a kill, configs checked by key."""
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from secest import InputError
+from secest.cli import main
+from secest.experiments.sweep import (
+    SweepConfigError,
+    attack_windows,
+    format_phase_table,
+    load_sweep_config,
+    make_executor,
+    parse_sweep_config,
+    run_sweep,
+)
+from secest.experiments.sweep import _Progress
+
+SMALL = """
+[sweep]
+name = "small"
+seed = 7
+windows = 8
+systems = 2
+batch = 3
+[system]
+n_states = 4
+[grid]
+q = [0, 1, 2]
+T = [8, 12]
+decoder = ["lad", "l0", "group", "gated-kf"]
+"""
+
+SLOW = """
+[sweep]
+name = "slow"
+seed = 3
+windows = 40
+systems = 1
+batch = 20
+[system]
+n_states = 4
+[grid]
+q = [0, 1, 2, 3]
+T = [10]
+magnitude = [1.0, 100.0]
+noise = [0.0, 0.01]
+decoder = ["irl1"]
+"""
+
+
+def _write(tmp_path, text, name="cfg.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def serial_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("serial")
+    cfg = load_sweep_config(_write(tmp, SMALL))
+    return cfg, run_sweep(cfg, tmp / "out", workers=0)
+
+
+def test_serial_run_writes_every_cell_and_the_plot(serial_run):
+    cfg, res = serial_run
+    assert len(res.rows) == len(cfg.cells()) == 3 * 2 * 4 and res.computed == 24
+    lines = res.results_csv.read_text().splitlines()
+    assert lines[0].startswith("cell,system,measured,T,q,") and len(lines) == 25
+    assert res.phase_png is not None and res.phase_png.read_bytes()[:4] == b"\x89PNG"
+    assert len(list((res.out_dir / "cells").glob("*.json"))) == 24
+    rate = {(r["values"]["decoder"], r["values"]["T"], r["values"]["q"]): r["rate"]
+            for r in res.rows}
+    # no attack: every decoder recovers; l0 recovers everything inside the bound
+    assert all(rate[(d, T, 0)] == 1.0 for d in ("lad", "l0", "group") for T in (8, 12))
+    assert all(rate[("l0", T, q)] == 1.0 for T in (8, 12) for q in (1, 2))
+    table = format_phase_table(res.rows)
+    assert "q=2" in table and "l0" in table and "ms/window" in table
+
+
+def test_two_workers_give_identical_results(serial_run, tmp_path):
+    cfg, res = serial_run
+    two = run_sweep(cfg, tmp_path / "two", workers=2, plot=False)
+    assert two.results_csv.read_bytes() == res.results_csv.read_bytes()
+
+
+def test_dask_local_cluster_gives_identical_results(serial_run, tmp_path):
+    pytest.importorskip("distributed")
+    cfg, res = serial_run
+    executor, close = make_executor(2, engine="dask")
+    try:
+        out = run_sweep(cfg, tmp_path / "dask", executor=executor, plot=False)
+    finally:
+        close()
+    assert out.results_csv.read_bytes() == res.results_csv.read_bytes()
+
+
+def test_resume_after_a_killed_run(tmp_path):
+    cfg_path = _write(tmp_path, SLOW)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "secest.cli", "sweep", str(cfg_path), "--out", str(out),
+           "--workers", "0", "--no-plot"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cells = out / "cells"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if cells.is_dir() and len(list(cells.glob("*.json"))) >= 2:
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the sweep finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = {f.name: f.stat().st_mtime_ns for f in cells.glob("*.json")}
+    assert 2 <= len(before) < 16
+    for f in cells.glob("*.json"):  # what was written is whole (a kill leaves only temp files)
+        assert json.loads(f.read_text())["windows"] == 40
+
+    cfg = load_sweep_config(cfg_path)
+    res = run_sweep(cfg, out, workers=0, plot=False)
+    assert res.reused == len(before) and res.computed == 16 - len(before)
+    for name, mtime in before.items():  # finished cells were not recomputed
+        assert (cells / name).stat().st_mtime_ns == mtime
+    assert not list(out.glob(".*.tmp")) and not list(cells.glob(".*.tmp"))  # leftovers cleared
+    fresh = run_sweep(cfg, tmp_path / "fresh", workers=0, plot=False)
+    assert res.results_csv.read_bytes() == fresh.results_csv.read_bytes()
+
+
+def test_a_partial_run_resumes_without_recomputing(tmp_path):
+    cfg = parse_sweep_config({"sweep": {"windows": 2, "systems": 1},
+                              "system": {"n_states": 3},
+                              "grid": {"q": [0, 1], "T": [6], "decoder": ["lad", "l0"]}})
+    first = run_sweep(cfg, tmp_path, workers=0, plot=False, max_cells=1)
+    assert first.computed == 1 and len(first.rows) == 1
+    second = run_sweep(cfg, tmp_path, workers=0, plot=False)
+    assert second.reused == 1 and second.computed == 3
+
+
+def test_a_different_config_in_the_same_folder_is_refused(tmp_path):
+    a = parse_sweep_config({"sweep": {"windows": 1, "systems": 1}, "system": {"n_states": 3},
+                            "grid": {"q": [0], "T": [6]}})
+    b = parse_sweep_config({"sweep": {"windows": 1, "systems": 1, "seed": 5},
+                            "system": {"n_states": 3}, "grid": {"q": [0], "T": [6]}})
+    run_sweep(a, tmp_path, workers=0, plot=False)
+    with pytest.raises(InputError, match=r"holds a sweep of a different config"):
+        run_sweep(b, tmp_path, workers=0, plot=False)
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ({"grid": {"qq": [1]}}, r"\[grid\] unknown key\(s\) \['qq'\]"),
+        ({"sweeps": {}}, r"unknown table\(s\) \['sweeps'\]"),
+        ({"sweep": {"window": 3}}, r"\[sweep\] unknown key\(s\) \['window'\]"),
+        ({"sweep": {"windows": "many"}}, r"\[sweep\] windows must be an integer; got 'many'"),
+        ({"sweep": {"windows": 0}}, r"\[sweep\] windows must be >= 1; got 0"),
+        ({"sweep": {"seed": -1}}, r"\[sweep\] seed must be >= 0"),
+        ({"sweep": {"windows": 5, "systems": 2}}, r"windows=5 must be a multiple of systems=2"),
+        ({"sweep": {"recovery_rtol": -1.0}}, r"\[sweep\] recovery_rtol must be a finite number"),
+        ({"sweep": []}, r"\[sweep\] must be a table"),
+        ({"grid": {"q": [1.5]}}, r"\[grid\] q entries must be integers; got 1.5"),
+        ({"grid": {"q": []}}, r"\[grid\] q must be a non-empty list"),
+        ({"grid": {"q": [1, 1]}}, r"\[grid\] q has repeated values"),
+        ({"grid": {"q": [-1]}}, r"\[grid\] q entries must be >= 0; got -1"),
+        ({"grid": {"q": [5]}}, r"\[grid\] q=5 must be below measured=5"),
+        ({"grid": {"T": [1]}}, r"\[grid\] T=1 with measured=5 gives 5 rows; expected at least "
+                               r"n_states=10"),
+        ({"grid": {"noise": [-0.1]}}, r"\[grid\] noise entries must be finite numbers >= 0"),
+        ({"grid": {"attack": ["ramp"]}}, r"\[grid\] attack entries must be one of"),
+        ({"grid": {"decoder": ["l2"]}}, r"\[grid\] decoder entries must be one of"),
+        ({"grid": {"system": ["nope.toml"]}}, r"\[grid\] system: model file .*nope.toml"),
+        ({"grid": {"system": [3]}}, r"\[grid\] system entries must be 'random' or a model"),
+        ({"system": {"n_states": 0}}, r"\[system\] n_states must be >= 1"),
+        ({"system": {"lam_range": [0.9, 0.5]}}, r"\[system\] lam_range must be \[low, high\]"),
+        ({"system": {"order": 3}}, r"\[system\] unknown key\(s\) \['order'\]"),
+        ({"decoders": {"l2": {}}}, r"\[decoders.l2\] unknown decoder"),
+        ({"decoders": {"l0": 3}}, r"\[decoders.l0\] must be a table"),
+        ({"decoders": {"l0": {"gate": 3}}}, r"\[decoders.l0\] unknown option\(s\) \['gate'\]"),
+    ],
+)
+def test_bad_configs_are_rejected_with_the_key_named(data, match):
+    with pytest.raises(SweepConfigError, match=match):
+        parse_sweep_config(data, source="cfg.toml")
+
+
+def test_cli_sweep_prints_the_table_and_reports_bad_configs(tmp_path, capsys):
+    cfg = _write(tmp_path, SMALL.replace('decoder = ["lad", "l0", "group", "gated-kf"]',
+                                         'decoder = ["l0"]').replace("T = [8, 12]", "T = [8]"))
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "T=8" in out and "l0" in out and "3 cells (3 computed, 0 reused)" in out
+    assert (tmp_path / "o" / "phase.png").exists()
+    bad = _write(tmp_path, "[grid]\nqq = [1]\n", "bad.toml")
+    assert main(["sweep", str(bad), "--out", str(tmp_path / "b")]) == 2
+    assert "secest: error:" in (err := capsys.readouterr().err) and "['qq']" in err
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "-1"]) == 2
+    assert "--workers must be >= 0; got -1" in capsys.readouterr().err
+
+
+def test_make_executor_rejects_an_unknown_engine():
+    with pytest.raises(InputError, match=r"engine must be 'process' or 'dask'; got 'mpi'"):
+        make_executor(1, engine="mpi")
+
+
+def test_progress_line_only_on_a_terminal():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty, pipe = Tty(), io.StringIO()
+    for stream in (tty, pipe):
+        bar = _Progress(4, stream)
+        bar.update(2, 1, 3)
+        bar.close()
+    assert tty.getvalue().startswith("\rsweep [") and "2/4 tasks, 1/3 cells" in tty.getvalue()
+    assert pipe.getvalue() == ""
+
+
+def test_attack_windows_have_q_attacked_sensors_per_step():
+    rng = np.random.default_rng(0)
+    Phi = rng.normal(size=(6 * 5, 3))
+    for kind in ("random", "fixed", "stealthy"):
+        X0, Y, mask = attack_windows(rng, Phi, 4, 6, 5, 2, kind, 10.0, 0.0)
+        assert (mask.sum(axis=2) == 2).all()
+        clean = (X0 @ Phi.T).reshape(4, 6, 5)
+        assert np.array_equal(Y != clean, mask)
+    _, _, mask = attack_windows(rng, Phi, 4, 6, 5, 2, "fixed", 10.0, 0.0)
+    assert (mask == mask[:, :1]).all()  # the same sensors at every step
+    _, _, mask = attack_windows(rng, Phi, 4, 6, 5, 2, "none", 10.0, 0.0)
+    assert not mask.any()
+
+
+def test_shipped_examples_parse():
+    root = Path(__file__).resolve().parents[1] / "examples"
+    for name in ("sweep_quick.toml", "sweep_large.toml"):
+        cfg = load_sweep_config(root / name)
+        assert cfg.cells()
+    quick = load_sweep_config(root / "sweep_quick.toml")
+    assert json.dumps(quick.to_dict())
+    assert os.path.basename(str(root)) == "examples"

@@ -614,9 +614,11 @@ class SecureKalmanFilter:
     ramp on sensor 0 plus 20 σ noise on one random other sensor per step, σ = 0.05, T from
     Theorem 1 at q = 2; median state RMSE after the window fills, relative to
     ``"subtract-flagged"``): ``"drop-flagged"`` 0.69, ``"subtract-all"`` 1.22, plain KF 18.7.
-    ``attack_tol`` of 3, 4 or 5 σ changed the result by under 5 %. On such sensor-rich systems
-    an innovation gate is a strong baseline (``GatedKalmanFilter`` 0.47, and
-    ``"drop-flagged"`` with ``gate=5`` 0.45): the decoder's spontaneous errors at the
+    ``attack_tol`` of 3 / 4 / 5 σ gave 0.73 / 0.69 / 0.62 with ``"drop-flagged"`` and
+    1.03 / 1.00 / 0.99 with ``"subtract-flagged"`` (one run of 10 seeds; a higher threshold
+    trades false alarms for missed small attacks, which this attack hardly has). On such
+    sensor-rich systems an innovation gate is a strong baseline (``GatedKalmanFilter`` 0.47,
+    and ``"drop-flagged"`` with ``gate=5`` 0.45): the decoder's spontaneous errors at the
     correctable bound are what the gate then catches. Gating alone fails where one sensor alone
     sees a mode (the quadrotor's GPS axes), since a slow ramp drags the estimate inside the gate.
 

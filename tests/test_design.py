@@ -245,7 +245,7 @@ def test_secure_design_five_measurements_reaches_q2(designs, quad):
     assert d.report.theorem_applies and (d.report.supports == 5).all()
     assert d.margin >= 0.05
     assert 1.0 <= d.cost_ratio <= 2.0
-    assert d.gain_ratio <= 3.0 + 1e-9
+    assert d.gain_ratio <= 2.0 + 1e-9
     # poles: distinct, positive, real, inside the unit circle, near the references
     lam = np.linalg.eigvals(d.A_closed)
     assert np.abs(lam.imag).max() < 1e-9

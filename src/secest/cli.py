@@ -192,7 +192,7 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="comma-separated sensors: state names for --quadrotor (default "
                    f"{DEFAULT_QUADROTOR_SENSORS}), sensor names of a model file (default all)")
     p.add_argument("--cost-budget", type=float, default=2.0, help="largest cost ratio vs LQR")
-    p.add_argument("--gain-budget", type=float, default=3.0,
+    p.add_argument("--gain-budget", type=float, default=2.0,
                    help="largest gain-norm ratio vs LQR (0: no limit)")
     p.add_argument("--max-shift", type=float, default=0.02, help="largest shift of each pole")
     p.add_argument("--starts", type=int, default=3, help="optimiser starts")

@@ -633,7 +633,7 @@ def design_secure_gain(
     *,
     poles: object = None,
     cost_budget: float = 2.0,
-    gain_budget: float | None = 3.0,
+    gain_budget: float | None = 2.0,
     max_shift: float = 0.02,
     min_separation: float = 0.003,
     pole_gap: float = 0.01,

@@ -160,7 +160,7 @@ def test_decode_many_matches_decode():
         ({"horizon": 0}, InputError, r"horizon must be in \[1, inf\]; got 0"),
         ({"horizon": 5, "method": "magic"}, InputError, "method must be one of .*; got 'magic'"),
         ({"horizon": 5, "attack_tol": -1.0}, InputError, "attack_tol must be a finite number >= 0"),
-        ({"horizon": 5, "bogus": 1}, InputError, r"method 'lad' takes options none; got \['bogus'\]"),
+        ({"horizon": 5, "method": "lad", "bogus": 1}, InputError, r"method 'lad' takes options none; got \['bogus'\]"),
     ],
 )
 def test_bad_decoder_arguments(kwargs, exc, message):

@@ -17,7 +17,7 @@ from .result import SUCCESS_STATUSES, BatchDecodeResult, DecodeResult, DecodeSta
 __all__ = ["SecureDecoder", "DEFAULT_METHOD", "ATTACK_RTOL"]
 
 #: Default method: the fastest exact one available.
-DEFAULT_METHOD = "lad"
+DEFAULT_METHOD = "fast"
 #: Default threshold for ``attacked``: ``|Ê| > ATTACK_RTOL · ‖Y − ΓU‖∞`` of the window.
 ATTACK_RTOL = 1e-6
 _MASK_CACHE_SIZE = 32
@@ -235,6 +235,14 @@ class SecureDecoder:
         results: list[DecodeResult | None] = [None] * N
         complete = ~np.isnan(flat).any(axis=1)
         idx = np.flatnonzero(complete)
+        if hasattr(self._full, "solve_batch"):  # vectorised: complete windows in one call
+            if complete.all():
+                return self._batch_result(self._full.solve_batch(flat), flat)
+            parts = [(i, self._decode_residual(Ys[i])) for i in np.flatnonzero(~complete)]
+            if not idx.size:
+                return _stack([r for _, r in parts], self.method, self.system.n_states, T, p)
+            full = self._batch_result(self._full.solve_batch(flat[idx]), flat[idx])
+            return _merge(full, idx, parts, N)
         if idx.size:
             sols = self._full.solve_many(flat[idx])
             no_missing = np.zeros(T * p, dtype=bool)
@@ -243,6 +251,48 @@ class SecureDecoder:
         for i in np.flatnonzero(~complete):
             results[i] = self._decode_residual(Ys[i])
         return _stack(results, self.method, self.system.n_states, T, p)
+
+
+    def _batch_result(self, sol, flat: np.ndarray) -> BatchDecodeResult:
+        """A vectorised method's batch answer (no missing entries) as a ``BatchDecodeResult``."""
+        N = flat.shape[0]
+        T, p = self.horizon, self.system.n_sensors
+        attack = sol.attack.reshape(N, T, p)
+        if self.attack_tol is None:
+            tol = ATTACK_RTOL * np.maximum(np.abs(flat).max(axis=1), np.finfo(float).tiny)
+            tol = tol[:, None, None]
+        else:
+            tol = self.attack_tol
+        return BatchDecodeResult(
+            x0=sol.x0,
+            attack=attack,
+            attacked=np.abs(attack) > tol,
+            objective=np.abs(sol.attack).sum(axis=1),
+            success=np.array([st in SUCCESS_STATUSES for st in sol.status], dtype=bool),
+            status=sol.status,
+            path=sol.path,
+            method=self.method,
+        )
+
+
+def _merge(full: BatchDecodeResult, idx: np.ndarray, parts, N: int) -> BatchDecodeResult:
+    """Windows ``idx`` from a batch answer, the others from single results."""
+    x0 = np.empty((N,) + full.x0.shape[1:])
+    attack = np.empty((N,) + full.attack.shape[1:])
+    attacked = np.empty(attack.shape, dtype=bool)
+    objective = np.empty(N)
+    success = np.empty(N, dtype=bool)
+    status: list = [None] * N
+    path: list = [None] * N
+    x0[idx], attack[idx], attacked[idx] = full.x0, full.attack, full.attacked
+    objective[idx], success[idx] = full.objective, full.success
+    for j, i in enumerate(idx):
+        status[i], path[i] = full.status[j], full.path[j]
+    for i, r in parts:
+        x0[i], attack[i], attacked[i] = r.x0, r.attack, r.attacked
+        objective[i], success[i], status[i], path[i] = r.objective, r.success, r.status, r.path
+    return BatchDecodeResult(x0, attack, attacked, objective, success, tuple(status), tuple(path),
+                             full.method)
 
 
 def _stack(results, method: str, n: int, T: int, p: int) -> BatchDecodeResult:

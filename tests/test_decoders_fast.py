@@ -1,0 +1,204 @@
+"""The fast exact path (``method="fast"``): same optimum as HiGHS, certified, batched, fallback.
+
+Every answer is compared with ``lad`` (HiGHS on the LAD dual, itself tested against the paper's
+QR form and an independent LP in test_decoders.py): objectives equal to tolerance, and ``x0``
+equal to the truth where the optimum is the true attack (then the optimum is unique).
+"""
+
+import importlib.util
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from secest import DecodeStatus, InputError, SecureDecoder
+from secest.decoders import certify_l1, fast
+from secest.decoders.base import Window
+from secest.decoders.fast import FastLAD, certify_l1_many, solve_lad
+
+from .helpers import attacked_window, random_system
+
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+ENGINES = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
+    not HAVE_NUMBA, reason="numba not installed (optional extra secest[fast])"))]
+FAST_PATHS = {"fast-predict", "fast-simplex"}
+
+
+def _is_truth(res, E):
+    """The optimum is the true attack: its objective is not above ‖E‖₁."""
+    return res.objective >= np.abs(E).sum() * (1 - 1e-9)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@given(seed=st.integers(0, 2**32 - 1), q=st.integers(0, 3), T=st.sampled_from([8, 16]),
+       n=st.sampled_from([4, 10]), scale=st.sampled_from([1.0, 1e2, 1e4]))
+def test_fast_reaches_the_highs_optimum_inside_and_outside_the_bound(engine, seed, q, T, n, scale):
+    rng = np.random.default_rng(seed)
+    sys = random_system(rng, n=n, p=5)
+    if np.linalg.matrix_rank(sys.observability(T)) < n:
+        return
+    x0, Y, E = attacked_window(rng, sys, T, q, scale=scale)
+    res = SecureDecoder(sys, T, method="fast", engine=engine).decode(Y)
+    ref = SecureDecoder(sys, T, method="lad").decode(Y)
+    assert res.success and res.status == DecodeStatus.OPTIMAL
+    assert res.objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-12)
+    assert res.path in FAST_PATHS | {"highs-fallback"}
+    if _is_truth(res, E):
+        np.testing.assert_allclose(res.x0, x0, rtol=1e-6, atol=1e-6 * np.abs(x0).max())
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_paper_setting_every_window_is_the_certified_optimum(engine):
+    """n = 10, p = 5, T = 46, two sensors attacked per step, the pair changing every step."""
+    rng = np.random.default_rng(2016)
+    sys = random_system(rng, n=10, p=5)
+    T = 46
+    dec = SecureDecoder(sys, T, method="fast", engine=engine)
+    ref = SecureDecoder(sys, T, method="lad")
+    windows = [attacked_window(rng, sys, T, 2) for _ in range(12)]
+    paths = set()
+    for x0, Y, E in windows:
+        res = dec.decode(Y)
+        assert res.status == DecodeStatus.OPTIMAL
+        assert res.objective == pytest.approx(ref.decode(Y).objective, rel=1e-7)
+        paths.add(res.path)
+        if _is_truth(res, E):
+            np.testing.assert_allclose(res.x0, x0, rtol=1e-6, atol=1e-6)
+    # both a degenerate exact fit (prediction) and a generic vertex (simplex) occur here
+    assert paths <= FAST_PATHS | {"highs-fallback"}
+    assert "fast-predict" in paths and "fast-simplex" in paths
+
+
+def test_degenerate_exact_fit_is_certified_by_the_prediction():
+    """A sparse true attack: far more than n rows fit exactly; the min-norm dual certifies it."""
+    rng = np.random.default_rng(7)
+    sys = random_system(rng, n=6, p=5)
+    T = 16
+    x0, Y, E = attacked_window(rng, sys, T, 1)
+    Phi = sys.observability(T)
+    sol = solve_lad(Phi, Y.ravel(), x_guess=x0)
+    assert sol is not None and sol.path == "fast-predict" and sol.pivots == 0
+    assert int((np.abs(sol.attack) < 1e-9).sum()) > sys.n_states  # degenerate
+    np.testing.assert_allclose(sol.x0, x0, atol=1e-9)
+    assert certify_l1(Phi, Y.ravel(), sol.x0, sol.attack, sol.w).ok
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_decode_many_equals_decode_per_window(engine):
+    rng = np.random.default_rng(11)
+    sys = random_system(rng, n=8, p=5)
+    T = 20
+    data = [attacked_window(rng, sys, T, q) for q in (0, 1, 2, 3) for _ in range(5)]
+    Ys = np.array([Y for _, Y, _ in data])
+    Ys[3, 5, 1] = np.nan  # a window with a missing entry goes through the single path
+    dec = SecureDecoder(sys, T, method="fast", engine=engine)
+    batch = dec.decode_many(Ys)
+    assert batch.x0.shape == (20, 8) and batch.attack.shape == (20, T, 5)
+    assert batch.objective.shape == (20,) and batch.success.all()
+    ref = SecureDecoder(sys, T, method="lad")
+    for i, Y in enumerate(Ys):
+        one = dec.decode(Y)
+        assert batch.objective[i] == pytest.approx(ref.decode(Y).objective, rel=1e-7)
+        assert batch.objective[i] == pytest.approx(one.objective, rel=1e-7)
+        assert batch.status[i] == DecodeStatus.OPTIMAL
+        assert batch.path[i] in FAST_PATHS | {"highs-fallback"}
+        np.testing.assert_array_equal(batch.attacked[i], one.attacked)
+        if _is_truth(one, data[i][2]):
+            np.testing.assert_allclose(batch.x0[i], data[i][0], rtol=1e-6, atol=1e-6)
+    assert batch.attack[3, 5, 1] == 0.0 and np.isfinite(batch.x0).all()
+
+
+def test_numpy_batch_equals_numba_batch_and_single():
+    rng = np.random.default_rng(3)
+    sys = random_system(rng, n=10, p=5)
+    T = 30
+    Phi = sys.observability(T)
+    R = np.array([attacked_window(rng, sys, T, 2)[1].ravel() for _ in range(15)])
+    win = Window(Phi, np.arange(Phi.shape[0]), T, 5)
+    a = FastLAD(win, engine="numpy").solve_batch(R)
+    b = [FastLAD(win, engine="numpy").solve(r) for r in R]
+    np.testing.assert_allclose(np.abs(a.attack).sum(1), [np.abs(s.attack).sum() for s in b],
+                               rtol=1e-8)
+    if HAVE_NUMBA:
+        c = FastLAD(win, engine="numba").solve_batch(R)
+        np.testing.assert_allclose(np.abs(c.attack).sum(1), np.abs(a.attack).sum(1), rtol=1e-8)
+
+
+def test_fallback_to_highs_is_taken_and_reported(monkeypatch):
+    """When the fast path cannot certify, HiGHS answers and the result says so."""
+    rng = np.random.default_rng(5)
+    sys = random_system(rng, n=6, p=5)
+    T = 12
+    _, Y, _ = attacked_window(rng, sys, T, 3)
+    monkeypatch.setattr(fast, "solve_lad", lambda *a, **k: None)  # the numpy path never certifies
+    dec = SecureDecoder(sys, T, method="fast", engine="numpy")
+    res = dec.decode(Y)
+    assert res.path == "highs-fallback" and res.status == DecodeStatus.OPTIMAL
+    assert res.objective == pytest.approx(SecureDecoder(sys, T, method="lad").decode(Y).objective)
+    batch = dec.decode_many(np.array([Y, Y]))
+    assert batch.path == ("highs-fallback", "highs-fallback") and batch.success.all()
+
+
+def test_fallback_when_the_pivot_limit_is_hit():
+    """No pivots allowed and no IRLS: generic-vertex windows must go to HiGHS, still optimal."""
+    rng = np.random.default_rng(8)
+    sys = random_system(rng, n=6, p=5)
+    T = 12
+    dec = SecureDecoder(sys, T, method="fast", engine="numpy", max_pivots=0, irls_iters=0)
+    ref = SecureDecoder(sys, T, method="lad")
+    paths = []
+    for _ in range(8):
+        _, Y, _ = attacked_window(rng, sys, T, 3)
+        res = dec.decode(Y)
+        paths.append(res.path)
+        assert res.objective == pytest.approx(ref.decode(Y).objective, rel=1e-7)
+    assert "highs-fallback" in paths
+
+
+def test_batched_certificate_matches_certify_l1():
+    rng = np.random.default_rng(1)
+    Phi = rng.normal(size=(30, 4))
+    R = rng.normal(size=(6, 30))
+    X = rng.normal(size=(6, 4))
+    W = rng.uniform(-1.2, 1.2, size=(6, 30))
+    E = R - X @ Phi.T
+    E[2] += 1e-3
+    ok, gap = certify_l1_many(Phi, R, X, E, W)
+    for i in range(6):
+        c = certify_l1(Phi, R[i], X[i], E[i], W[i])
+        assert ok[i] == c.ok and gap[i] == pytest.approx(c.gap)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_numba_certificate_figures_match_certify_l1():
+    from secest.decoders import _fast_numba as k
+
+    rng = np.random.default_rng(2)
+    Phi = rng.normal(size=(40, 5))
+    for _ in range(5):
+        r, x, w = rng.normal(size=40), rng.normal(size=5), rng.uniform(-1.1, 1.1, 40)
+        c = certify_l1(Phi, r, x, r - Phi @ x, w)
+        figs = k.certify_kernel(Phi, r, x, w, float(np.abs(Phi).sum(0).max()))
+        np.testing.assert_allclose(figs[1:], [c.dual_infeasibility, c.bound_violation, c.gap],
+                                   rtol=1e-9, atol=1e-15)
+        assert figs[0] <= 1e-14 and c.reconstruction <= 1e-14
+
+
+def test_bad_options_raise():
+    sys = random_system(np.random.default_rng(0), n=4, p=5)
+    with pytest.raises(InputError, match=r"engine must be one of \['auto', 'numpy', 'numba'\]"):
+        SecureDecoder(sys, 8, method="fast", engine="cuda")
+    with pytest.raises(InputError, match=r"max_pivots must be in \[0, inf\]; got -1"):
+        SecureDecoder(sys, 8, method="fast", max_pivots=-1)
+    with pytest.raises(InputError, match="irls_iters must be an integer"):
+        SecureDecoder(sys, 8, method="fast", irls_iters=1.5)
+    with pytest.raises(InputError, match="takes options"):
+        SecureDecoder(sys, 8, method="fast", pivots=3)
+    with pytest.raises(InputError, match=r"Ys has 7 rows; expected horizon=8"):
+        SecureDecoder(sys, 8, method="fast").decode_many(np.zeros((2, 7, 5)))
+
+
+def test_fast_is_the_default():
+    sys = random_system(np.random.default_rng(0), n=4, p=5)
+    assert SecureDecoder(sys, 8).method == "fast"

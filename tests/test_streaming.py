@@ -1,0 +1,135 @@
+"""StreamingDecoder: each update equals SecureDecoder.decode on the window it ends."""
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+import secest
+from secest import DecodeStatus, InputError, SecureDecoder, StreamingDecoder
+
+from .helpers import random_system
+
+ENGINES = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
+    importlib.util.find_spec("numba") is None, reason="numba not installed"))]
+
+
+def _stream(rng, sys, steps, q, scale=1e2, U=None):
+    """A noise-free trajectory with q attacked sensors per step, drawn anew each step."""
+    n, p = sys.n_states, sys.n_sensors
+    x = rng.normal(size=n)
+    Y = np.empty((steps, p))
+    for k in range(steps):
+        y = sys.C @ x
+        idx = rng.choice(p, size=q, replace=False)
+        y[idx] += rng.normal(size=q) * scale * (1 + np.abs(y).max())
+        Y[k] = y
+        x = sys.A @ x + (sys.B @ U[k] if U is not None else 0.0)
+    return Y
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("q", [1, 2])
+def test_streaming_equals_decode_on_each_window(engine, q):
+    rng = np.random.default_rng(10 + q)
+    sys = random_system(rng, n=8, p=5)
+    T, steps = 20, 60
+    Y = _stream(rng, sys, steps, q)
+    stream = StreamingDecoder(sys, T, engine=engine)
+    ref = SecureDecoder(sys, T, method="lad")
+    paths = set()
+    for k in range(steps):
+        res = stream.update(Y[k])
+        if k < T - 1:
+            assert res is None
+            continue
+        window = Y[k - T + 1 : k + 1]
+        want = ref.decode(window)
+        assert res.status == DecodeStatus.OPTIMAL
+        assert res.objective == pytest.approx(want.objective, rel=1e-7)
+        np.testing.assert_allclose(sys.observability(T) @ res.x0 + res.attack.ravel(),
+                                   window.ravel(), atol=1e-7 * np.abs(window).max())
+        paths.add(res.path)
+    assert stream.measurements == steps
+    assert paths <= {"fast-predict", "fast-simplex", "highs-fallback"}
+
+
+def test_streaming_with_known_inputs_recovers_the_state():
+    rng = np.random.default_rng(4)
+    sys = random_system(rng, n=6, p=5, m=2)
+    T, steps = 16, 50
+    U = rng.normal(size=(steps, 2))
+    Y = _stream(rng, sys, steps, 1, U=U)
+    stream = StreamingDecoder(sys, T)
+    dec = SecureDecoder(sys, T, method="lad")
+    for k in range(steps):
+        res = stream.update(Y[k], U[k])
+        if res is None:
+            continue
+        want = dec.decode(Y[k - T + 1 : k + 1], U[k - T + 1 : k + 1])
+        assert res.objective == pytest.approx(want.objective, rel=1e-7, abs=1e-9)
+        np.testing.assert_allclose(res.x0, want.x0, rtol=1e-6, atol=1e-6)
+
+
+def test_missing_entries_are_dropped_from_the_window():
+    rng = np.random.default_rng(9)
+    sys = random_system(rng, n=6, p=5)
+    T, steps = 16, 40
+    Y = _stream(rng, sys, steps, 1)
+    Y[rng.random(Y.shape) < 0.05] = np.nan
+    stream = StreamingDecoder(sys, T)
+    ref = SecureDecoder(sys, T, method="lad")
+    for k in range(steps):
+        res = stream.update(Y[k])
+        if res is None:
+            continue
+        window = Y[k - T + 1 : k + 1]
+        want = ref.decode(window)
+        np.testing.assert_array_equal(res.missing, np.isnan(window))
+        assert res.objective == pytest.approx(want.objective, rel=1e-7)
+        assert np.isfinite(res.x0).all() and (res.attack[res.missing] == 0).all()
+
+
+def test_unobservable_window_is_reported_and_the_stream_goes_on():
+    rng = np.random.default_rng(1)
+    sys = random_system(rng, n=4, p=5)
+    T = 6
+    stream = StreamingDecoder(sys, T)
+    for _ in range(T):
+        res = stream.update(np.full(5, np.nan))
+    assert res.status == DecodeStatus.UNOBSERVABLE and not res.success
+    Y = _stream(rng, sys, 2 * T, 1)
+    for y in Y:
+        res = stream.update(y)
+    assert res.status == DecodeStatus.OPTIMAL
+
+
+def test_other_methods_stream_too_and_reset_forgets():
+    rng = np.random.default_rng(2)
+    sys = random_system(rng, n=4, p=5)
+    T = 8
+    Y = _stream(rng, sys, 12, 1)
+    stream = StreamingDecoder(sys, T, method="qr-lp")
+    out = [stream.update(y) for y in Y]
+    assert out[-1].method == "qr-lp" and out[-1].path == "highs-qr"
+    stream.reset()
+    assert stream.measurements == 0 and stream.update(Y[0]) is None
+    assert "StreamingDecoder(" in repr(stream)
+
+
+def test_bad_input_raises():
+    rng = np.random.default_rng(0)
+    sys = random_system(rng, n=4, p=5)
+    stream = StreamingDecoder(sys, 8)
+    with pytest.raises(InputError, match=r"y has 4 entries; expected n_sensors=5"):
+        stream.update(np.zeros(4))
+    with pytest.raises(InputError, match="y contains infinite entries"):
+        stream.update(np.array([0, 0, np.inf, 0, 0]))
+    with pytest.raises(InputError, match="u was given but the system has no input matrix B"):
+        stream.update(np.zeros(5), np.zeros(1))
+    with pytest.raises(InputError, match="horizon must be in"):
+        StreamingDecoder(sys, 0)
+    withB = random_system(rng, n=4, p=5, m=2)
+    with pytest.raises(InputError, match=r"u has 3 entries; expected n_inputs=2"):
+        StreamingDecoder(withB, 8).update(np.zeros(5), np.zeros(3))
+    assert secest.StreamingDecoder is StreamingDecoder

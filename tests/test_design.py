@@ -39,8 +39,12 @@ def quad_lqr(quad):
 
 @pytest.fixture(scope="module")
 def designs(quad):
-    """The secure designs for 3, 5 and 8 measurements (default options, seed 0)."""
-    return {len(s): quad.design_secure_gain(*s) for s in (POSITIONS, FIVE, EIGHT)}
+    """Secure designs for 3, 5 and 8 measurements (seed 0; defaults for 5, one start else)."""
+    return {
+        3: quad.design_secure_gain(*POSITIONS, n_starts=1),
+        5: quad.design_secure_gain(*FIVE),
+        8: quad.design_secure_gain(*EIGHT, n_starts=1),
+    }
 
 
 def _random_system(seed, n=4, m=2):

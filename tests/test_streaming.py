@@ -133,3 +133,19 @@ def test_bad_input_raises():
     with pytest.raises(InputError, match=r"u has 3 entries; expected n_inputs=2"):
         StreamingDecoder(withB, 8).update(np.zeros(5), np.zeros(3))
     assert secest.StreamingDecoder is StreamingDecoder
+
+
+def test_u_prev_gives_the_same_windows_as_u():
+    rng = np.random.default_rng(6)
+    sys = random_system(rng, n=5, p=5, m=2)
+    T, steps = 10, 30
+    U = rng.normal(size=(steps, 2))
+    Y = _stream(rng, sys, steps, 1, U=U)
+    a, b = StreamingDecoder(sys, T), StreamingDecoder(sys, T)
+    for k in range(steps):
+        ra = a.update(Y[k], U[k])
+        rb = b.update(Y[k], u_prev=U[k - 1] if k else None)
+        if ra is not None:
+            np.testing.assert_allclose(ra.x0, rb.x0, rtol=1e-9, atol=1e-9)
+    with pytest.raises(InputError, match="u_prev was given but the system has no input matrix B"):
+        StreamingDecoder(random_system(rng, n=4, p=5), T).update(np.zeros(5), u_prev=np.zeros(2))

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
 
 from ._validation import InputError, as_array, as_positive_float, freeze_arrays
-from .decoders import DEFAULT_METHOD, DecodeResult, SecureDecoder
+from .decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from .systems import LTISystem
 
 __all__ = [
@@ -555,8 +555,8 @@ class SecureKalmanFilter:
     """Kalman filter behind a secure decoder: Algorithm 1 of the paper (KF+SE).
 
     Each :meth:`step` appends ``y(k)`` (and ``u(k−1)``) to a window of the last ``horizon``
-    steps. Once the window is full it is decoded with :class:`secest.SecureDecoder`; the newest
-    row of the attack estimate, ``ê(k)``, corrects ``y(k)``, and an ordinary Kalman step follows.
+    steps. Once the window is full it is decoded (by a :class:`secest.StreamingDecoder`, which
+    warm-starts each window from the last); the newest row of the attack estimate, ``ê(k)``, corrects ``y(k)``, and an ordinary Kalman step follows.
 
     Parameters
     ----------
@@ -674,13 +674,14 @@ class SecureKalmanFilter:
             f"k={self.k})"
         )
 
-    # The one place that knows which decoder runs the window (to become StreamingDecoder).
+    # The one place that knows which decoder runs the window: a StreamingDecoder, which keeps
+    # the window and warm-starts each decode from the previous one (same answers as decode).
     @staticmethod
-    def _make_decoder(system: LTISystem, horizon: int, method: str) -> SecureDecoder:
-        return SecureDecoder(system, horizon=horizon, method=method)
+    def _make_decoder(system: LTISystem, horizon: int, method: str) -> StreamingDecoder:
+        return StreamingDecoder(system, horizon=horizon, method=method)
 
-    def _decode_window(self, Y: np.ndarray, U: np.ndarray | None) -> DecodeResult:
-        return self.decoder.decode(Y, U)
+    def _decode_window(self, y: np.ndarray, u_prev: np.ndarray | None) -> DecodeResult | None:
+        return self.decoder.update(y, u_prev=u_prev)
 
     # -- state --------------------------------------------------------------------------------
     @property
@@ -698,6 +699,7 @@ class SecureKalmanFilter:
     def reset(self) -> None:
         """Return to the prior and empty the window."""
         self.kf.reset()
+        self.decoder.reset()
         T = self.horizon
         self._Y: deque[np.ndarray] = deque(maxlen=T)
         self._U: deque[np.ndarray] = deque(maxlen=T)
@@ -737,23 +739,25 @@ class SecureKalmanFilter:
         y = kf._check_y(y)
         u = kf._check_u(u)
         m, p, T = self.system.n_inputs, self.system.n_sensors, self.horizon
+        u_prev = None
         if m:
             if self._Y:  # u(k−1) belongs to the previous row of the window
                 self._U.append(np.zeros(m) if u is None else u.copy())
+                u_prev = self._U[-1]
         self._Y.append(y.copy())  # the caller may reuse its buffer
+        streamed = self._decode_window(y, u_prev)
         if kf.k > 0:
             kf._predict(u)
         e_hat = np.zeros(p)
         flagged = np.zeros(p, dtype=bool)
         decoded, status, x_secure = False, None, None
         if len(self._Y) == T:
-            Y = np.array(self._Y)
             U = None
             if m:
                 U = np.zeros((T, m))  # last row (u(k)) is not known yet and does not matter
                 for j, u_j in enumerate(list(self._U)[len(self._U) - (T - 1) :]):
                     U[j] = u_j  # u(k−T+1) … u(k−1)
-            res = self._decode_window(Y, U)
+            res = streamed
             decoded, status = True, str(res.status)
             if res.success:
                 e_hat = np.where(np.isnan(y), 0.0, res.last_attack)

@@ -99,7 +99,7 @@ class StreamingDecoder:
         self._count = 0
         self._x_prev = self._basis_prev = self._x_track = None
 
-    def update(self, y: object, u: object = None) -> DecodeResult | None:
+    def update(self, y: object, u: object = None, *, u_prev: object = None) -> DecodeResult | None:
         """Add ``y(k)`` (and the input ``u(k)`` applied after it) and decode the newest window.
 
         Parameters
@@ -109,6 +109,10 @@ class StreamingDecoder:
         u : array_like, shape (n_inputs,), optional
             The known input applied at this step (zero when omitted). It affects the next
             windows' outputs, not this one's.
+        u_prev : array_like, shape (n_inputs,), optional
+            ``u(k−1)``, for callers that learn an input only with the next measurement (as
+            :class:`secest.filters.SecureKalmanFilter` does); it replaces the ``u`` given with
+            the previous update.
 
         Returns
         -------
@@ -124,11 +128,16 @@ class StreamingDecoder:
         sys = self.system
         p = sys.n_sensors
         y = as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
+        for name, val in (("u", u), ("u_prev", u_prev)):
+            if val is not None and sys.B is None:
+                raise InputError(
+                    f"{name} was given but the system has no input matrix B; pass {name}=None"
+                )
+        m = sys.n_inputs
         if u is not None:
-            if sys.B is None:
-                raise InputError("u was given but the system has no input matrix B; pass u=None")
-            m = sys.n_inputs
             u = as_array("u", u, 1, (m,), labels=(f"n_inputs={m}",))
+        if u_prev is not None:
+            self._U[-1] = as_array("u_prev", u_prev, 1, (m,), labels=(f"n_inputs={m}",))
         T = self.horizon
         u_first = self._U[0].copy()
         # ring shift: a window is small (T·p floats); a roll is one copy

@@ -246,3 +246,20 @@ def test_shipped_examples_parse():
     quick = load_sweep_config(root / "sweep_quick.toml")
     assert json.dumps(quick.to_dict())
     assert os.path.basename(str(root)) == "examples"
+
+
+def test_decoders_of_a_scenario_see_the_same_windows():
+    """Paired comparison: a cell's windows do not depend on the decoder or on the grid order."""
+    from secest.experiments.sweep import _plan
+
+    base = {"sweep": {"windows": 4, "systems": 2, "batch": 1}, "system": {"n_states": 3},
+            "grid": {"q": [1], "T": [6], "decoder": ["lad", "l0", "irl1"]}}
+    cfg = parse_sweep_config(base)
+    tasks = _plan(cfg, list(enumerate(cfg.cells())))
+    keys = {}
+    for t in tasks:
+        keys.setdefault(t.cell, []).append((t.system_seed.spawn_key, t.window_seed.spawn_key))
+    assert keys[0] == keys[1] == keys[2] and len(set(keys[0])) == 4
+    alone = parse_sweep_config({**base, "grid": {**base["grid"], "decoder": ["irl1"]}})
+    t_alone = _plan(alone, list(enumerate(alone.cells())))
+    assert [(t.system_seed.spawn_key, t.window_seed.spawn_key) for t in t_alone] == keys[2]

@@ -1,15 +1,15 @@
 """Iteratively reweighted l1 (Candès, Wakin & Boyd 2008) for the decoding program.
 
 Each iteration solves a weighted LAD problem ``min_x Σ_j w_j |r_j − φ_j x|`` through its LP dual
-(``max rᵀu s.t. Φᵀu = 0, |u_j| ≤ w_j``, HiGHS), then sets ``w_j = 1 / (|ê_j| + ε_t ‖φ_j‖)`` so
+(``max rᵀu s.t. Φᵀu = 0, |u_j| ≤ w_j``, HiGHS), then sets ``w_j = 1 / (|ê_j| + ε_t)`` so
 rows that look attacked cost less and rows that look clean cost more.
 
 Schedule (fixed, documented)
 ----------------------------
-- iteration 0: ``w_j = 1/‖φ_j‖`` — l1 with every row of Φ scaled to unit norm (which alone raises
-  exact recovery at q = 2 markedly over plain l1);
-- ``ε_0 = mean_j |ê_j| / ‖φ_j‖`` of the iteration-0 answer, then ``ε_{t+1} = ε_t / 10``, floored at
-  ``EPS_FLOOR · ‖r‖∞ / max_j ‖φ_j‖``;
+- iteration 0: ``w_j = 1`` — plain l1, the ``lad`` answer (starting from row-normalised l1
+  instead was measured worse on some systems: 14 failures in 25 windows where plain l1 had 2);
+- ``ε_0 = mean_j |ê_j|`` of the iteration-0 answer, then ``ε_{t+1} = ε_t / 10``, floored at
+  ``EPS_FLOOR · ‖r‖∞``;
 - weights are rescaled to a largest value of 1 and floored at ``W_FLOOR`` (= 1e-6) before each LP;
 - stop with ``CONVERGED`` when the set of rows fitted exactly (to ``FIT_RTOL · ‖r‖∞``) and ``x``
   (to ``X_RTOL`` relative) stop changing; ``MAX_ITER`` after ``max_iter`` LPs (default 8).
@@ -57,7 +57,6 @@ class IRL1(Method):
         self.max_iter = as_int("max_iter", max_iter, low=1)
         self._A_eq = np.ascontiguousarray(window.Phi.T)
         self._b_eq = np.zeros(window.n_states)
-        self._row_norm = np.maximum(np.linalg.norm(window.Phi, axis=1), _TINY)
 
     def _weighted_lad(self, r: np.ndarray, w: np.ndarray) -> np.ndarray | None:
         # max rᵀu s.t. Φᵀu = 0, −w ≤ u ≤ w; x = −(equality duals)
@@ -68,9 +67,9 @@ class IRL1(Method):
         return -res.eqlin.marginals
 
     def solve(self, r: np.ndarray) -> Solution:
-        Phi, norms = self.window.Phi, self._row_norm
+        Phi = self.window.Phi
         scale = max(float(np.abs(r).max(initial=0.0)), _TINY)
-        w = 1.0 / norms
+        w = np.ones_like(r)  # iteration 0: plain l1
         eps = None
         x_prev, fitted_prev = None, None
         for it in range(1, self.max_iter + 1):
@@ -102,11 +101,11 @@ class IRL1(Method):
                         "fitted exactly)",
                     )
             if eps is None:
-                eps = float(np.mean(e / norms))
+                eps = float(np.mean(e))
             else:
                 eps = eps / 10.0
-            eps = max(eps, EPS_FLOOR * scale / norms.max())
-            w = 1.0 / (e + eps * norms)  # w_j = 1 / (|ê_j| + ε ‖φ_j‖)
+            eps = max(eps, EPS_FLOOR * scale)
+            w = 1.0 / (e + eps)  # w_j = 1 / (|ê_j| + ε_t)
             x_prev, fitted_prev = x, fitted
         return Solution(
             x0=x, status=DecodeStatus.MAX_ITER, path="irl1",

@@ -93,6 +93,9 @@ DEFAULTS = {
     "name": "sweep", "seed": 0, "windows": 200, "systems": 4, "batch": 200,
     "recovery_rtol": 1e-6, "recovery_factor": 10.0,
 }
+#: Measurement-noise floor of the gated-KF baseline on noise-free windows (its R must be > 0;
+#: 1e-6 made the innovation covariance lose definiteness on some systems).
+KF_SIGMA_FLOOR = 1e-4
 RESULT_COLUMNS = [
     "cell", "system", "measured", "T", "q", "noise", "attack", "magnitude", "decoder",
     "windows", "recovered", "rate", "success", "not_unique", "failed", "median_error",
@@ -456,13 +459,15 @@ def _run_task(task: _Task) -> dict:
 def _run_filter(system, Y, X0, oracle, values, options):
     """The innovation-gated Kalman filter over each window, judged on ``x(T−1)``.
 
-    Model: ``Q = 0`` (the windows have no process noise), ``R = max(σ, 1e-6)² I``, prior
-    ``N(0, I)`` (the law ``x0`` is drawn from), gate from options (default the filter's).
+    Model: ``Q = 0`` (the windows have no process noise), ``R = max(σ, KF_SIGMA_FLOOR)² I``, prior
+    ``N(0, I)`` (the law ``x0`` is drawn from), gate from options (default the filter's). A
+    window on which the filter breaks down numerically (the innovation covariance loses
+    definiteness with so small an ``R``) counts as ``failed``.
     """
     from ..filters import GatedKalmanFilter  # baseline owned by filters.py
 
     N, T, _ = Y.shape
-    sigma = max(values["noise"], 1e-6)
+    sigma = max(values["noise"], KF_SIGMA_FLOOR)
     kw = {"gate": options["gate"]} if "gate" in options else {}
     kf = GatedKalmanFilter(system, Q=0.0, R=sigma**2, x0=np.zeros(system.n_states), P0=1.0, **kw)
     AT = np.linalg.matrix_power(system.A, T - 1)
@@ -471,9 +476,12 @@ def _run_filter(system, Y, X0, oracle, values, options):
     status = []
     for i in range(N):
         t0 = time.perf_counter()
-        trace = kf.filter(Y[i])
+        try:
+            with np.errstate(all="ignore"):
+                est[i] = kf.filter(Y[i]).x[-1]
+        except (np.linalg.LinAlgError, ValueError):  # S lost definiteness (R is tiny): failed
+            est[i] = np.nan
         times[i] = time.perf_counter() - t0
-        est[i] = trace.x[-1]
         ok = bool(np.all(np.isfinite(est[i])))
         status.append("success" if ok else "failed")
     return est, status, times, X0 @ AT.T, oracle @ AT.T
@@ -645,16 +653,31 @@ class SweepResult:
     elapsed: float
 
 
-def _plan(cfg: SweepConfig, todo: list[dict]) -> list[_Task]:
-    scen_seeds = np.random.SeedSequence(cfg.seed).spawn(len(cfg.scenarios()))
+def _scenario_seeds(cfg: SweepConfig) -> list[list[tuple]]:
+    """Per scenario, per system: ``(system_seed, [batch seeds])``, spawned once each.
+
+    ``SeedSequence.spawn`` is stateful (a second call gives new children), so the seeds are
+    spawned here once and shared by every decoder of the scenario: they see the same windows.
+    """
+    per_system = cfg.windows // cfg.systems
+    n_batches = math.ceil(per_system / cfg.batch)
+    out = []
+    for ss in np.random.SeedSequence(cfg.seed).spawn(len(cfg.scenarios())):
+        systems = []
+        for sys_ss in ss.spawn(cfg.systems):
+            system_seed, windows_ss = sys_ss.spawn(2)
+            systems.append((system_seed, windows_ss.spawn(n_batches)))
+        out.append(systems)
+    return out
+
+
+def _plan(cfg: SweepConfig, todo: list[tuple[int, dict]]) -> list[_Task]:
+    seeds = _scenario_seeds(cfg)
     per_system = cfg.windows // cfg.systems
     tasks = []
     for ci, cell in todo:
-        ss = scen_seeds[cell["scenario"]]
-        for si, sys_ss in enumerate(ss.spawn(cfg.systems)):
-            system_seed, windows_ss = sys_ss.spawn(2)
-            n_batches = math.ceil(per_system / cfg.batch)
-            for bi, b_ss in enumerate(windows_ss.spawn(n_batches)):
+        for si, (system_seed, batch_seeds) in enumerate(seeds[cell["scenario"]]):
+            for bi, b_ss in enumerate(batch_seeds):
                 size = min(cfg.batch, per_system - bi * cfg.batch)
                 tasks.append(_Task(
                     cell=ci, system_index=si, batch_index=bi, n_windows=size,

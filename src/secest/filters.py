@@ -556,7 +556,8 @@ class SecureKalmanFilter:
 
     Each :meth:`step` appends ``y(k)`` (and ``u(k−1)``) to a window of the last ``horizon``
     steps. Once the window is full it is decoded (by a :class:`secest.StreamingDecoder`, which
-    warm-starts each window from the last); the newest row of the attack estimate, ``ê(k)``, corrects ``y(k)``, and an ordinary Kalman step follows.
+    warm-starts each window from the last); the newest row of the attack estimate, ``ê(k)``,
+    corrects ``y(k)``, and an ordinary Kalman step follows.
 
     Parameters
     ----------

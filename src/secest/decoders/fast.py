@@ -444,10 +444,8 @@ class FastLAD(Method):
         if code == k.FAILED:
             return None
         recon, dual, bound, gap = k.certify_kernel(self._Phi, r, x, w, self._col_scale)
-        cert = Certificate(
-            bool(recon <= CERT_RTOL and dual <= CERT_RTOL and bound <= CERT_RTOL and gap <= CERT_RTOL),
-            gap, dual, bound, recon,
-        )
+        ok = max(recon, dual, bound, gap) <= CERT_RTOL
+        cert = Certificate(bool(ok), gap, dual, bound, recon)
         path = "fast-predict" if code == k.PREDICTED else "fast-simplex"
         if not cert.ok:
             return None
@@ -484,7 +482,7 @@ class FastLAD(Method):
 
     # -- many windows at once -------------------------------------------------------------------
     def _products(self) -> np.ndarray:
-        """Row outer products ``φ_i φ_iᵀ`` flattened, (rows, n²): ``Gram(weights) = weights @ P``."""
+        """Row outer products ``φ_i φ_iᵀ`` flattened, (rows, n²): ``Gram(wts) = wts @ P``."""
         P = getattr(self, "_P", None)
         if P is None:
             Phi = self.window.Phi

@@ -31,7 +31,7 @@ class StreamingDecoder:
     horizon : int
         Window length ``T``.
     method : str, optional
-        Any ``SecureDecoder`` method; ``"fast"`` (the default) is warm-started from window to window.
+        Any ``SecureDecoder`` method; ``"fast"`` (the default) is warm-started window to window.
     attack_tol : float, optional
         As in :class:`SecureDecoder`.
     **options
@@ -40,7 +40,8 @@ class StreamingDecoder:
     Examples
     --------
     >>> import numpy as np, secest
-    >>> sys = secest.LTISystem(np.diag([0.5, 0.8, 0.9]), np.random.default_rng(0).normal(size=(5, 3)))
+    >>> C = np.random.default_rng(0).normal(size=(5, 3))
+    >>> sys = secest.LTISystem(np.diag([0.5, 0.8, 0.9]), C)
     >>> stream = secest.StreamingDecoder(sys, horizon=8)
     >>> x = np.ones(3)
     >>> for k in range(10):

@@ -1,0 +1,323 @@
+"""``python -m bench`` (or ``make bench``): per-window decode time of each exact l1 method.
+
+Builds the paper's hardest random setting (n = 10 states, p = 5 sensors, q = 2 attacked sensors
+per step, the pair drawn anew each step, attacks ~100× the signal) for T = 16, 46, 100, and the
+quadrotor with the secure gain when ``secest.models.quadrotor`` exists; decodes the same sliding
+windows of one attacked trajectory with every method, side by side in one run, and prints one
+table: median and p95 µs per window, the ratio of each median to the paper's ``qr-lp``, the share
+of windows at the certified l1 optimum (objective equal to ``lad``'s to 1e-7, status optimal),
+and which path produced the fast answers. Then the memory of one stream and a profile of where
+the streaming path's time goes. The table is also written as JSON (``--out``, default
+``bench/results.json``) with the machine's load average.
+
+BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, set below before
+numpy is imported, for this process only): the figures are per window on one core.
+Timing is never a test: ``make test`` checks exactness only.
+
+    .venv/bin/python -m bench [--windows 300] [--out bench/results.json] [--quick]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import tracemalloc  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import secest  # noqa: E402
+from secest.decoders import fast as fastmod  # noqa: E402
+from secest.io import write_json_atomic  # noqa: E402
+
+N_QR = {16: 30, 46: 10, 100: 3}  # the paper's form is slow: fewer windows at long horizons
+OPT_RTOL = 1e-7
+
+
+def random_system(rng, n=10, p=5, lam_range=(0.5, 0.99)) -> secest.LTISystem:
+    """n distinct positive real eigenvalues, dense random C: full supports (Theorem 1 applies)."""
+    lam = np.sort(rng.uniform(*lam_range, n))
+    V = rng.normal(size=(n, n))
+    A = V @ np.diag(lam) @ np.linalg.solve(V, np.eye(n))
+    return secest.LTISystem(A, rng.normal(size=(p, n)))
+
+
+def attacked_stream(rng, system, steps, q, scale=1e2):
+    """y(k) = C x(k) + e(k), x(k+1) = A x(k); q sensors attacked per step, drawn anew."""
+    x = rng.normal(size=system.n_states)
+    p = system.n_sensors
+    Y = np.empty((steps, p))
+    for k in range(steps):
+        y = system.C @ x
+        idx = rng.choice(p, size=q, replace=False)
+        y[idx] += rng.normal(size=q) * scale * (1 + np.abs(y).max())
+        Y[k] = y
+        x = system.A @ x
+    return Y
+
+
+def quadrotor_case():
+    """(name, system, T) for the quadrotor with the secure gain, or None if not available."""
+    try:
+        from secest.models import quadrotor
+    except ImportError:
+        return None
+    quad = quadrotor()
+    sensors = ("p_x", "p_y", "p_z", "theta_x", "theta_y")
+    design = quad.design_secure_gain(*sensors, n_starts=1)
+    T = design.horizon if design.horizon else 46
+    T = int(min(max(T, 10), 100))
+    system = secest.LTISystem(design.A_closed, quad.measure(*sensors))
+    return f"quadrotor secure gain, {len(sensors)} sensors", system, T, design.margin
+
+
+def _timed(fn, items):
+    out, times = [], []
+    for it in items:
+        t0 = time.perf_counter_ns()
+        out.append(fn(it))
+        times.append(time.perf_counter_ns() - t0)
+    return out, np.array(times) / 1e3
+
+
+def _row(name, times_us, exact, paths=None, note=""):
+    return {
+        "method": name,
+        "windows": int(len(times_us)) if np.ndim(times_us) else None,
+        "median_us": float(np.median(times_us)),
+        "p95_us": float(np.percentile(times_us, 95)),
+        "certified_optimal": float(exact),
+        "paths": paths or {},
+        "note": note,
+    }
+
+
+def _exact(results, ref_obj):
+    ok = [
+        r.status == secest.DecodeStatus.OPTIMAL
+        and abs(r.objective - o) <= OPT_RTOL * max(o, 1e-300)
+        for r, o in zip(results, ref_obj, strict=False)
+    ]
+    return float(np.mean(ok))
+
+
+def _paths(paths):
+    out: dict[str, int] = {}
+    for p in paths:
+        out[p] = out.get(p, 0) + 1
+    return out
+
+
+def bench_case(name, system, T, q, windows, rng, quick):
+    p = system.n_sensors
+    Ys = attacked_stream(rng, system, windows + T - 1, q)
+    W = np.lib.stride_tricks.sliding_window_view(Ys, (T, p))[:, 0]  # (N, T, p), window i = Ys[i:i+T]
+    W = np.ascontiguousarray(W)
+    rows = []
+    lad = secest.SecureDecoder(system, T, method="lad")
+    lad_res, t_lad = _timed(lad.decode, W)
+    ref = [r.objective for r in lad_res]
+    qr = secest.SecureDecoder(system, T, method="qr-lp")
+    n_qr = max(2, N_QR.get(T, 5) // (3 if quick else 1))
+    qr_res, t_qr = _timed(qr.decode, W[:n_qr])
+    rows.append(_row("qr-lp (paper, scipy HiGHS)", t_qr, _exact(qr_res, ref)))
+    rows.append(_row("lad (LAD dual, scipy HiGHS)", t_lad, _exact(lad_res, ref)))
+    fast = secest.SecureDecoder(system, T, method="fast")
+    fast.decode(W[0])  # compile / warm caches outside the timing
+    f_res, t_f = _timed(fast.decode, W)
+    rows.append(_row(f"fast, decode per window ({fast._full.engine})", t_f, _exact(f_res, ref),
+                     _paths(r.path for r in f_res)))
+    if fast._full.engine == "numba":
+        fnp = secest.SecureDecoder(system, T, method="fast", engine="numpy")
+        k = min(len(W), 30 if quick else 60)
+        n_res, t_n = _timed(fnp.decode, W[:k])
+        rows.append(_row("fast, decode per window (numpy)", t_n, _exact(n_res, ref[:k]),
+                         _paths(r.path for r in n_res)))
+    stream = secest.StreamingDecoder(system, T)
+    for y in Ys[: T - 1]:
+        stream.update(y)
+    s_res, t_s = _timed(stream.update, Ys[T - 1 :])
+    rows.append(_row("streaming update", t_s, _exact(s_res, ref), _paths(r.path for r in s_res)))
+    reps = []
+    batch = None
+    for _ in range(2 if quick else 3):
+        t0 = time.perf_counter_ns()
+        batch = fast.decode_many(W)
+        reps.append((time.perf_counter_ns() - t0) / 1e3 / len(W))
+    b_ok = np.mean([
+        st == secest.DecodeStatus.OPTIMAL and abs(o - r) <= OPT_RTOL * max(r, 1e-300)
+        for st, o, r in zip(batch.status, batch.objective, ref, strict=True)
+    ])
+    rows.append(_row(f"batched decode_many (N={len(W)})", np.array(reps), b_ok,
+                     _paths(batch.path), note="per window = batch time / N; p95 over repeats"))
+    base = rows[0]["median_us"]
+    for r in rows:
+        r["ratio_to_qr_lp"] = base / r["median_us"]
+    return {"case": name, "T": T, "q": q, "n": system.n_states, "p": p, "windows": len(W),
+            "rows": rows}, (system, T, Ys)
+
+
+def memory_per_stream(system, T, Ys):
+    """Bytes allocated by one StreamingDecoder (own prepared decoder) after a window of updates."""
+    tracemalloc.start()
+    before = tracemalloc.take_snapshot()
+    s = secest.StreamingDecoder(system, T)
+    for y in Ys[: T + 2]:
+        s.update(y)
+    after = tracemalloc.take_snapshot()
+    tracemalloc.stop()
+    total = sum(st.size_diff for st in after.compare_to(before, "filename"))
+    window = s._Y.nbytes + s._U.nbytes
+    prepared = s.decoder.phi.nbytes + sum(
+        getattr(s.decoder._full, a).nbytes for a in ("_PT", "_Phi", "_pert")
+        if hasattr(s.decoder._full, a)
+    )
+    return {"allocated_bytes": int(total), "window_buffer_bytes": int(window),
+            "prepared_matrices_bytes": int(prepared)}
+
+
+def profile_streaming(system, T, Ys):
+    """Where a streaming update's time goes: kernel (by path), certificate, front end."""
+    k = fastmod._load_numba()
+    if k is None:
+        return {"note": "numba not installed: numpy engine; profile with cProfile instead"}
+    records = []
+    orig = k.lad_kernel
+    cert_orig = k.certify_kernel
+    cert_t = []
+
+    def timed_kernel(*a):
+        t0 = time.perf_counter_ns()
+        out = orig(*a)
+        records.append((time.perf_counter_ns() - t0, out[0], out[1]))
+        return out
+
+    def timed_cert(*a):
+        t0 = time.perf_counter_ns()
+        out = cert_orig(*a)
+        cert_t.append(time.perf_counter_ns() - t0)
+        return out
+
+    k.lad_kernel, k.certify_kernel = timed_kernel, timed_cert
+    try:
+        s = secest.StreamingDecoder(system, T)
+        for y in Ys[: T - 1]:
+            s.update(y)
+        records.clear()
+        cert_t.clear()
+        _, t_upd = _timed(s.update, Ys[T - 1 :])
+    finally:
+        k.lad_kernel, k.certify_kernel = orig, cert_orig
+    rec = np.array(records, dtype=float)
+    kt = rec[:, 0] / 1e3
+    pred = rec[:, 1] == k.PREDICTED
+    simp = rec[:, 1] == k.SIMPLEX
+    piv = rec[simp, 2]
+    out = {
+        "update_mean_us": float(t_upd.mean()),
+        "kernel_mean_us": float(kt.mean()),
+        "certificate_mean_us": float(np.mean(cert_t) / 1e3),
+        "front_end_mean_us": float(t_upd.mean() - kt.mean() - np.mean(cert_t) / 1e3),
+        "share_predicted": float(pred.mean()),
+        "kernel_predicted_median_us": float(np.median(kt[pred])) if pred.any() else None,
+        "share_simplex": float(simp.mean()),
+        "kernel_simplex_median_us": float(np.median(kt[simp])) if simp.any() else None,
+        "simplex_mean_pivots": float(piv.mean()) if piv.size else None,
+    }
+    if piv.size and pred.any():
+        # per pivot: (simplex-path kernel − prediction-path kernel) / pivots
+        out["per_pivot_us"] = float(
+            (np.median(kt[simp]) - np.median(kt[pred])) / max(np.median(piv), 1)
+        )
+    return out
+
+
+def _fmt_table(cases):
+    lines = []
+    head = (f"{'method':44s} {'median µs':>10s} {'p95 µs':>10s} {'× qr-lp':>9s} "
+            f"{'optimal':>8s}  paths")
+    for c in cases:
+        lines.append(f"\n== {c['case']}: n={c['n']} p={c['p']} T={c['T']} q={c['q']}, "
+                     f"{c['windows']} sliding windows of one attacked trajectory")
+        lines.append(head)
+        for r in c["rows"]:
+            paths = ", ".join(f"{k} {v}" for k, v in sorted(r["paths"].items()))
+            lines.append(
+                f"{r['method']:44s} {r['median_us']:10.1f} {r['p95_us']:10.1f} "
+                f"{r['ratio_to_qr_lp']:9.0f} {100 * r['certified_optimal']:7.1f}%  {paths}"
+            )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n")[0])
+    ap.add_argument("--windows", type=int, default=300, help="sliding windows per case")
+    ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
+    ap.add_argument("--quick", action="store_true", help="fewer windows (a smoke run)")
+    ap.add_argument("--seed", type=int, default=2016)
+    args = ap.parse_args(argv)
+    N = 60 if args.quick else args.windows
+    load = os.getloadavg()
+    print(f"secest bench — {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; BLAS threads "
+          f"{os.environ.get('OPENBLAS_NUM_THREADS')}; fast engine "
+          f"{'numba' if fastmod._load_numba() else 'numpy'}")
+    rng = np.random.default_rng(args.seed)
+    cases, extra = [], {}
+    t_start = time.perf_counter()
+    for T in (16, 46, 100):
+        system = random_system(rng)
+        case, data = bench_case("random system", system, T, 2, N, rng, args.quick)
+        cases.append(case)
+        if T == 46:
+            extra["memory_per_stream"] = memory_per_stream(*data)
+            extra["streaming_profile"] = profile_streaming(*data)
+    quad = None
+    try:
+        quad = quadrotor_case()
+    except Exception as err:  # the design may not converge on every version; say so
+        extra["quadrotor"] = f"skipped: {type(err).__name__}: {err}"
+    if quad is None and "quadrotor" not in extra:
+        extra["quadrotor"] = "skipped: secest.models.quadrotor not available"
+    if quad is not None:
+        name, system, T, margin = quad
+        q = secest.analyze(system).max_correctable or 1
+        case, _ = bench_case(name, system, T, q, N, rng, args.quick)
+        case["support_margin"] = margin
+        cases.append(case)
+    for opt in ("highspy", "cvxpy"):
+        try:
+            __import__(opt)
+            extra[opt] = "installed but not benchmarked here"
+        except ImportError:
+            extra[opt] = "not installed: skipped"
+    print(_fmt_table(cases))
+    print("\nmemory per stream (T=46):", extra["memory_per_stream"])
+    print("streaming profile (T=46):", {k: (round(v, 2) if isinstance(v, float) else v)
+                                        for k, v in extra["streaming_profile"].items()})
+    print("optional:", {k: extra[k] for k in ("highspy", "cvxpy", "quadrotor") if k in extra})
+    elapsed = time.perf_counter() - t_start
+    doc = {
+        "machine": {"processor": platform.processor() or platform.machine(),
+                    "cores": os.cpu_count(), "load_average": load,
+                    "python": sys.version.split()[0], "numpy": np.__version__,
+                    "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+                    "fast_engine": "numba" if fastmod._load_numba() else "numpy"},
+        "cases": cases,
+        **extra,
+        "elapsed_s": elapsed,
+    }
+    path = write_json_atomic(args.out, doc)
+    print(f"\nwrote {path} in {elapsed:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

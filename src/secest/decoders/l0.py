@@ -229,7 +229,6 @@ class L0(Method):
 
     # -- per window ---------------------------------------------------------------------------
     def solve(self, r: np.ndarray) -> Solution:
-        Phi = self.window.Phi
         n = self.window.n_states
         tol = self.tol
         if tol is None:

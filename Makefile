@@ -3,6 +3,9 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# Small dense linear algebra: BLAS threads only add overhead (and contention on 2 cores).
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
 
 .PHONY: demo test bench install clean
 
@@ -15,7 +18,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/secest analyze examples/toy_model.toml
+	$(VENV)/bin/secest reproduce --out results
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -173,6 +173,38 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .experiments.scenario import Progress, run_scenario, write_run
+    from .scenarios import list_scenarios, load_scenario
+
+    if args.list:
+        for name in list_scenarios():
+            print(f"{name:14s} {load_scenario(name).description}")
+        return 0
+    if args.scenario is None:
+        raise _UsageError("secest run: give a SCENARIO file or name, or --list")
+    if args.out is None:
+        raise _UsageError("secest run: the following arguments are required: --out")
+    scenario = load_scenario(args.scenario)
+    if args.seed is not None:
+        scenario = scenario.replace(seed=args.seed)
+    run = run_scenario(scenario, Progress())
+    paths = write_run(run, args.out)
+    print(json.dumps(run.metrics, indent=2))
+    print(f"wrote {len(paths)} files to {args.out}")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiments.reproduce import format_results, reproduce
+    from .experiments.scenario import Progress
+
+    results = reproduce(args.out, quick=args.quick, seed=args.seed, progress=Progress())
+    print(format_results(results))
+    print(f"wrote figures, results.json and results.md to {args.out}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="secest", description="Secure state estimation under sparse sensor attacks.")
     parser.add_argument("--version", action="version", version=f"secest {__version__}")
@@ -213,6 +245,19 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="address of a running Dask scheduler (implies --engine dask)")
     p.add_argument("--no-plot", action="store_true", help="do not draw phase.png")
     p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("run", help="run one scenario (TOML file or shipped name); --list lists them")
+    p.add_argument("scenario", nargs="?", help="scenario file, or the name of a shipped one")
+    p.add_argument("--out", help="output folder (config, metrics.json, trajectories.npz, PNGs)")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--list", action="store_true", help="list the shipped scenarios")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("reproduce", help="the paper's two scenarios: four figures and a results table")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quick", action="store_true", help="short runs with the same structure (CI)")
+    p.add_argument("--seed", type=int, default=None, help="override the scenarios' seed")
+    p.set_defaults(func=_cmd_reproduce)
     return parser
 
 
@@ -225,6 +270,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _UsageError as err:
         print(f"{err} (see 'secest --help')", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:
+        # the reader (e.g. `| head`) went away: not an error of ours; keep Python from complaining
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
     except (InputError, ValueError, OSError) as err:
         print(f"secest: error: {err}", file=sys.stderr)
         return EXIT_USAGE

@@ -76,6 +76,8 @@ def plot_attack_heatmaps(
     rows: Sequence[tuple[str, np.ndarray, np.ndarray]],
     sensor_names: Sequence[str],
     dt: float,
+    *,
+    t0: float = 0.0,
 ) -> Path:
     """Estimated attack, true attack and their difference, sensor × time, one row per decoder.
 
@@ -91,7 +93,7 @@ def plot_attack_heatmaps(
         est, true = np.asarray(est, float), np.asarray(true, float)
         err = est - true
         N = est.shape[0]
-        extent = (0.0, N * dt, len(sensor_names) - 0.5, -0.5)
+        extent = (t0, t0 + N * dt, len(sensor_names) - 0.5, -0.5)
         vmax = max(float(np.abs(true).max()), float(np.abs(est).max()), 1e-12)
         emax = max(float(np.abs(err).max()), 1e-12)
         lin = max(vmax * 1e-3, 1e-6)
@@ -165,13 +167,15 @@ def plot_gps_grid(
     actual: Mapping[tuple[str, str], np.ndarray],
     methods: Sequence[str],
     measurement_sets: Sequence[str],
+    *,
+    title: str = "GPS spoofing: desired vs actual path (horizontal plane)",
 ) -> Path:
     """Desired vs actual horizontal path for each (method, number of measurements): a grid with
     methods as rows and measurement sets as columns."""
     plt = _pyplot()
     fig, axes = plt.subplots(
         len(methods), len(measurement_sets), figsize=(4.3 * len(measurement_sets), 4.0 * len(methods)),
-        squeeze=False, sharex=True, sharey=True,
+        squeeze=False,
     )
     desired = np.asarray(desired, float)
     for i, method in enumerate(methods):
@@ -186,7 +190,7 @@ def plot_gps_grid(
             ax.grid(alpha=0.3)
             ax.set_aspect("equal", adjustable="datalim")
             ax.legend(fontsize=7, loc="upper right")
-    fig.suptitle("GPS spoofing: desired vs actual path (horizontal plane)", fontsize=11)
+    fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return _save(fig, path)
 

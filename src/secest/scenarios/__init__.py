@@ -71,6 +71,9 @@ class EstimatorSection:
     method: str = "default"
     #: GPS spoofing: the estimator's model, "closed-loop" (the paper's) or "open-loop" (exact, known u)
     model: str = "closed-loop"
+    #: what KF+SE does with ê(k): "subtract-all" (the paper's Algorithm 1), "subtract-flagged",
+    #: or "drop-flagged" (flagged sensors left out of the update); see SecureKalmanFilter
+    correction: str = "subtract-all"
     #: attack threshold in measurement-noise standard deviations for flagging sensors
     attack_tol_sigmas: float = 6.0
     #: Kalman filter's assumed measurement std (m or rad); 0 = the true noise std
@@ -236,6 +239,11 @@ def _check_values(s: Scenario, source: str) -> None:
     if s.estimator.model not in ("closed-loop", "open-loop"):
         raise ModelFileError(
             f"{source}: [estimator].model must be 'closed-loop' or 'open-loop'; got {s.estimator.model!r}"
+        )
+    if s.estimator.correction not in ("subtract-all", "subtract-flagged", "drop-flagged"):
+        raise ModelFileError(
+            f"{source}: [estimator].correction must be 'subtract-all', 'subtract-flagged' or "
+            f"'drop-flagged'; got {s.estimator.correction!r}"
         )
     if s.reference.path not in ("hold", "circle"):
         raise ModelFileError(f"{source}: [reference].path must be 'hold' or 'circle'; got {s.reference.path!r}")

@@ -133,7 +133,7 @@ def _predict_certify(Phi, PT, r, x, ztol, w, clamp_rounds):
     _residual(Phi, r, x, res)
     Z = np.abs(res) <= ztol
     nz = Z.sum()
-    if nz < n:
+    if nz <= n:  # a non-degenerate vertex: the simplex's basis dual is the one witness
         return False, nz
     G = np.empty((n, n))
     _gram(PT, Z.astype(np.float64), G)
@@ -223,6 +223,7 @@ def _dual_simplex(Phi, r0, perturb, basis, max_pivots, bound_tol, w):
             for a in range(n):
                 g[a] += Phi[i, a] * u[i]
     wB = np.empty(n)
+    z = np.empty(n)
     d = np.empty(n)
     alpha = np.empty(m)
     cand = np.empty(m, dtype=np.int64)
@@ -251,19 +252,20 @@ def _dual_simplex(Phi, r0, perturb, basis, max_pivots, bound_tol, w):
         sigma = 1.0 if wB[l] > 0 else -1.0
         for a in range(n):
             d[a] = -sigma * Binv[a, l]
-        nc = 0
+        # α = Φ d (a dense loop the compiler vectorises), then the breakpoints
         for i in range(m):
-            if u[i] == 0.0:
-                alpha[i] = 0.0
-                continue
             s = 0.0
             for a in range(n):
                 s += Phi[i, a] * d[a]
             alpha[i] = s
-            if u[i] * s > 0.0:
+        nc = 0
+        for i in range(m):
+            if u[i] * alpha[i] > 0.0:  # u = 0 on the basis rows
                 cand[nc] = i
-                tc[nc] = max(res[i] / s, 0.0)
+                tc[nc] = max(res[i] / alpha[i], 0.0)
                 nc += 1
+        for a in range(n):
+            alpha[basis[a]] = 0.0
         if nc == 0:
             return False, pivot
         # long step: pass breakpoints in increasing t while they do not remove the violation
@@ -319,9 +321,15 @@ def _dual_simplex(Phi, r0, perturb, basis, max_pivots, bound_tol, w):
             for a in range(n):
                 res[basis[a]] = 0.0
         else:
-            z = Phi[q] @ Binv
+            zmax = _TINY
+            for b in range(n):
+                s = 0.0
+                for a in range(n):
+                    s += Phi[q, a] * Binv[a, b]
+                z[b] = s
+                zmax = max(zmax, abs(s))
             zl = z[l]
-            if abs(zl) <= 1e-14 * max(np.abs(z).max(), _TINY):
+            if abs(zl) <= 1e-14 * zmax:
                 return False, pivot + 1
             z[l] -= 1.0
             for a in range(n):

@@ -57,7 +57,8 @@ BOUND_TOL = 1e-10
 DEFAULT_MAX_PIVOTS = 100
 #: IRLS steps used to predict the zero-residual rows of a window with no previous solution.
 DEFAULT_IRLS_ITERS = 4
-#: Rounds of the bounded least-squares active set on the zero-residual rows.
+#: Rounds of the bounded least-squares active set on the zero-residual rows (measured at the
+#: paper's setting: 2 rounds certify 19% of windows by prediction, 4 rounds 27%).
 _CLAMP_ROUNDS = 4
 #: The explicit basis inverse of the dual simplex is refactored (re-solved) every this many pivots.
 _REFACTOR_EVERY = 16
@@ -91,6 +92,8 @@ class FastSolution:
     message: str
     gap: float
     pivots: int
+    #: rows fitted exactly (to ``ZERO_RTOL``); -1 when not counted
+    zeros: int = -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -438,7 +441,7 @@ class FastLAD(Method):
         use = x_guess is not None
         xg = np.asarray(x_guess, dtype=float) if use else x
         pref = self._no_pref if basis_guess is None else np.asarray(basis_guess, np.int64)
-        code, pivots, _ = k.lad_kernel(
+        code, pivots, zeros = k.lad_kernel(
             self._Phi, self._PT, self._pert, r, xg, use, pref, self._iopt, self._fopt, x, w, basis
         )
         if code == k.FAILED:
@@ -451,7 +454,7 @@ class FastLAD(Method):
             return None
         attack = r - self._Phi @ x
         return FastSolution(x, attack, w, basis, DecodeStatus.OPTIMAL, path, cert.message, gap,
-                            int(pivots))
+                            int(pivots), int(zeros))
 
     def solve_warm(
         self,

@@ -15,7 +15,7 @@ import numpy as np
 from .._validation import InputError, as_array
 from ..systems import LTISystem
 from .base import Solution
-from .fast import FastLAD
+from .fast import ZERO_RTOL, FastLAD
 from .result import DecodeResult, DecodeStatus
 from .secure import DEFAULT_METHOD, SecureDecoder
 
@@ -185,9 +185,12 @@ class StreamingDecoder:
         basis_guess = None
         if self._basis_prev is not None:
             shifted = self._basis_prev[self._basis_prev >= p] - p
-            basis_guess = np.searchsorted(rows, shifted)
-            keep = basis_guess < rows.size
-            basis_guess = basis_guess[keep][rows[basis_guess[keep]] == shifted[keep]]
+            if rows.size == T * p:  # nothing missing: window rows are full-window rows
+                basis_guess = shifted
+            else:
+                basis_guess = np.searchsorted(rows, shifted)
+                keep = basis_guess < rows.size
+                basis_guess = basis_guess[keep][rows[basis_guess[keep]] == shifted[keep]]
         sol, fast = method.solve_warm(r, guess, basis_guess)
         if fast is None:
             self._x_prev = sol.x0 if sol.status == DecodeStatus.OPTIMAL else None
@@ -195,8 +198,11 @@ class StreamingDecoder:
         else:
             self._x_prev = fast.x0
             self._basis_prev = rows[fast.basis]
-            scale = max(float(np.abs(r).max(initial=0.0)), np.finfo(float).tiny)
-            if int((np.abs(fast.attack) <= 1e-9 * scale).sum()) > n:
+            zeros = fast.zeros
+            if zeros < 0:
+                scale = max(float(np.abs(r).max(initial=0.0)), np.finfo(float).tiny)
+                zeros = int((np.abs(fast.attack) <= ZERO_RTOL * scale).sum())
+            if zeros > n:
                 self._x_track = fast.x0
         return dec._result(
             Solution(sol.x0, sol.status, sol.message, sol.path, sol.attack, sol.gap),

@@ -1,0 +1,98 @@
+"""The paper's reproduction: files written, the schema, and the claims that hold on the shipped seed.
+
+The claims are measured by `secest reproduce`; README "Reproducing the paper" lists which of the
+paper's claims hold with the shipped parameters and which do not. These tests pin the ones that do
+hold (and the l1 failure that is shown rather than hidden), on the shipped seed.
+"""
+
+import json
+
+import pytest
+
+from secest.cli import main
+from secest.experiments.reproduce import reproduce
+
+FIGURES = ["supports.png", "attack_heatmaps.png", "mitm_trajectories.png", "gps_spoofing.png"]
+
+
+@pytest.fixture(scope="module")
+def full(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full")
+    return out, reproduce(out)
+
+
+def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
+    assert main(["reproduce", "--out", str(tmp_path), "--quick"]) == 0
+    for name in FIGURES + ["results.json", "results.md", "config/mitm.toml", "config/gps_spoofing.toml"]:
+        assert (tmp_path / name).is_file(), name
+    with open(tmp_path / "supports.png", "rb") as fh:
+        assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results["mitm"]) >= {"KF", "SE", "KF+SE"}
+    for row in results["mitm"].values():
+        assert set(row) == {"position_rmse", "final_position_error", "attack_estimate_rmse",
+                            "exact_window_fraction", "decode_ms_median"}
+    assert set(results["gps_spoofing"]) == {"3", "5", "8"}
+    for block in results["gps_spoofing"].values():
+        assert set(block) >= {"KF", "KF+SE"}
+        for row in block.values():
+            assert set(row) == {"path_error", "max_deviation"}
+    assert results["info"]["quick"] is True
+    assert "| KF+SE |" in capsys.readouterr().out
+
+
+def test_mitm_kf_is_pulled_away_by_the_ramp(full):
+    kf = full[1]["mitm"]["KF"]
+    assert kf["position_rmse"] > 3.0 and kf["final_position_error"] > 5.0
+
+
+def test_mitm_l1_decoder_fails_on_the_persistent_ramp_and_this_is_shown(full):
+    # l1 is a heuristic at the bound: a ramp on the weakly coupled p_x sensor defeats it on this
+    # vehicle. The paper's "SE is mostly right" does not hold here; the table shows it.
+    assert full[1]["mitm"]["SE"]["exact_window_fraction"] < 0.5
+    assert full[1]["mitm"]["SE"]["position_rmse"] > 1.0
+
+
+def test_mitm_kfse_dropping_flagged_sensors_recovers_the_path(full):
+    row = full[1]["mitm"]["KF+SE (drop-flagged)"]
+    assert row["position_rmse"] < 1.0 and row["final_position_error"] < 0.5
+    assert row["position_rmse"] < full[1]["mitm"]["KF"]["position_rmse"] / 5
+
+
+def test_gps_kf_deviates_and_kfse_does_better_with_3_and_5_measurements(full):
+    gps = full[1]["gps_spoofing"]  # the paper's closed-loop estimator model
+    for label in ("3", "5"):
+        assert gps[label]["KF"]["path_error"] > 10.0
+        assert gps[label]["KF+SE"]["path_error"] < gps[label]["KF"]["path_error"]
+        assert gps[label]["KF+SE (drop-flagged)"]["path_error"] < gps[label]["KF"]["path_error"] / 3
+
+
+def test_full_run_writes_the_figures(full):
+    out, results = full
+    for name in FIGURES + ["gps_spoofing_open_loop.png"]:
+        assert (out / name).stat().st_size > 10_000, name
+    assert results["info"]["mitm"]["horizon"] == 46 and results["info"]["mitm"]["q"] == 2
+
+
+def test_run_lists_and_runs_one_scenario(tmp_path, capsys):
+    assert main(["run", "--list"]) == 0
+    assert "mitm" in capsys.readouterr().out
+    cfg = tmp_path / "short.toml"
+    from secest.experiments.scenario import scenario_toml
+    from secest.scenarios import load_scenario
+
+    cfg.write_text(scenario_toml(load_scenario("mitm").replace(duration=2.0)))
+    assert main(["run", str(cfg), "--out", str(tmp_path / "o"), "--seed", "3"]) == 0
+    for name in ("config.toml", "metrics.json", "trajectories.npz", "supports.png"):
+        assert (tmp_path / "o" / name).is_file()
+    assert "seed = 3" in (tmp_path / "o" / "config.toml").read_text()
+
+
+def test_run_bad_input_is_one_line(tmp_path, capsys):
+    assert main(["run", "mitm"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nkind = "mitm"\nseed = 1\nduration = 1.0\n[attack]\ntarget = "p_q"\n')
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "[attack].target names 'p_q'" in err

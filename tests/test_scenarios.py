@@ -1,0 +1,59 @@
+"""Scenario files: the shipped ones load, every key is checked, errors name the key."""
+
+import pytest
+
+from secest.io import ModelFileError
+from secest.scenarios import list_scenarios, load_scenario, scenario_from_mapping, scenario_path
+
+from secest.experiments.scenario import scenario_toml
+
+
+def test_shipped_scenarios_are_listed_and_load():
+    assert list_scenarios() == ["gps_spoofing", "mitm"]
+    mitm = load_scenario("mitm")
+    assert mitm.kind == "mitm" and mitm.model.random_extra == 2 and mitm.attack.signal == "ramp"
+    gps = load_scenario(scenario_path("gps_spoofing"))
+    assert list(gps.model.measurement_sets) == ["3", "5", "8"]
+    assert gps.estimator.model == "closed-loop" and gps.estimator.correction == "subtract-all"
+
+
+def test_resolved_toml_loads_back_to_the_same_scenario(tmp_path):
+    for name in list_scenarios():
+        s = load_scenario(name)
+        path = tmp_path / f"{name}.toml"
+        path.write_text(scenario_toml(s))
+        assert load_scenario(path) == s
+
+
+BASE = {"name": "x", "kind": "mitm", "seed": 1, "duration": 1.0}
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"kind": "wat"}, r"kind must be one of \['mitm', 'gps_spoofing'\]; got 'wat'"),
+        ({"durration": 2}, r"unknown key\(s\) \['durration'\]"),
+        ({"duration": -1.0}, "duration must be > 0 seconds; got -1.0"),
+        ({"seed": 1.5}, "seed must be an integer; got 1.5"),
+        ({"attack": {"slpoe": 1}}, r"\[attack\]: unknown key\(s\) \['slpoe'\]"),
+        ({"attack": {"signal": "square"}}, r"\[attack\].signal must be 'ramp' or 'sinusoid'; got 'square'"),
+        ({"noise": {"measurement_std": -1}}, r"\[noise\].measurement_std must be >= 0; got -1.0"),
+        ({"noise": {"measurement_std": "big"}}, r"\[noise\].measurement_std must be a number; got 'big'"),
+        ({"reference": {"start": [1, 2]}}, r"\[reference\].start must have 3 entries"),
+        ({"model": {"measure": "p_x"}}, r"\[model\].measure must be an array; got 'p_x'"),
+        ({"controller": {"design": "pid"}}, r"\[controller\].design must be 'secure' or 'lqr'; got 'pid'"),
+        ({"estimator": {"correction": "magic"}}, r"\[estimator\].correction must be"),
+        ({"estimator": {"q": -3}}, r"\[estimator\].q must be >= -1"),
+        ({"kind": "gps_spoofing"}, r"\[model\].measurement_sets is required"),
+    ],
+)
+def test_bad_scenarios_name_the_key(changes, message):
+    with pytest.raises(ModelFileError, match=message):
+        scenario_from_mapping({**BASE, **changes}, source="s.toml")
+
+
+def test_missing_top_level_key_and_unknown_name():
+    with pytest.raises(ModelFileError, match="s.toml: missing key 'seed'"):
+        scenario_from_mapping({"name": "x", "kind": "mitm", "duration": 1.0}, source="s.toml")
+    with pytest.raises(ModelFileError, match="no such file"):
+        load_scenario("nope")

@@ -148,7 +148,9 @@ def test_options_are_validated():
         SecureDecoder(sysm, horizon=4, method="l0", tol=-1)
     with pytest.raises(InputError, match=r"max_leaves must be in \[1, inf\]; got 0"):
         SecureDecoder(sysm, horizon=4, method="l0", max_leaves=0)
-    with pytest.raises(InputError, match=r"method 'l0' takes options \['q', 'tol', 'max_leaves'\]"):
+    with pytest.raises(
+        InputError, match=r"method 'l0' takes options \['q', 'tol', 'max_leaves', 'exhaustive'\]"
+    ):
         SecureDecoder(sysm, horizon=4, method="l0", gate=3)
     for method in ("irl1", "group"):
         with pytest.raises(InputError, match=r"max_iter must be in \[1, inf\]; got 0"):

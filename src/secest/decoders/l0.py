@@ -1,6 +1,6 @@
 """Exact sparsest (l0) decoding for attack sets that change every step.
 
-``method="l0"`` finds every ``x0`` that explains the window with at most ``q`` inconsistent
+``method="l0"`` finds the ``x0`` that explains the window with at most ``q`` inconsistent
 sensors per step, by enumerating candidate clean rows at a few steps, and reports the sparsest
 explanation only when it is unique. Unlike the l1 program it keeps Theorem 1's guarantee at the
 bound ``q = ⌈p/2 − 1⌉`` (and against adversaries that defeat l1 there).
@@ -9,40 +9,76 @@ The search
 ----------
 At every step ``k`` with ``m_k`` observed sensors at least ``m_k − q`` are clean. Pick steps
 ``k1, k2, …`` (greedily, for conditioning) and at each one a subset of ``m_k − q`` of its rows;
-a *leaf* is a combination of such subsets whose stacked rows ``Φ_S`` have rank ``n`` and at least
-``REDUNDANCY`` more rows than ``n``. Every valid ``x0`` is consistent with all rows of at least
-one leaf, and a leaf's rows determine it, so evaluating every leaf finds **all** valid ``x0``:
-exhaustive, hence uniqueness is decided, not guessed.
+a *leaf* is a combination of such subsets whose stacked rows ``Φ_S`` have rank ``n`` and at
+least ``REDUNDANCY`` more rows than ``n``. Every valid ``x0`` is consistent with all rows of at
+least one leaf, and a leaf's rows determine it, so evaluating every leaf finds **all** valid
+``x0``: exhaustive, hence uniqueness is decided, not guessed.
 
 The tree of leaves depends only on the window's shape, so it is built once per ``Window`` and
 level (for ``n = 10, p = 5, q = 2``: 10⁴ leaves of 12 rows). Per window the work is:
 
-1. *leaf test*: ``‖L_S r_S‖∞ ≤ LEAF_FACTOR · tol`` with ``L_S`` an orthonormal basis of the left
-   null space of ``Φ_S`` (precomputed) — one batched matrix–vector product; a leaf holding an
-   attacked row fails it unless the attack happens to be consistent with the others;
-2. *verification* of the few survivors against the whole window: ``x = Φ_S⁺ r_S``, residuals of
-   all rows, refit by least squares on the rows within ``tol``, count inconsistent rows per step;
-3. the survivors whose every step has at most ``q`` inconsistent rows are the explanations; two
-   explanations are the same when their predicted outputs agree within ``2·tol`` on every row.
+1. *leaf test*: ``‖L_S r_S‖∞ ≤ LEAF_FACTOR · tol`` with ``L_S`` an orthonormal basis of the
+   left null space of ``Φ_S`` (precomputed) — one batched matrix–vector product; a leaf
+   holding an attacked row fails it unless the attack happens to be consistent with the others;
+2. *verification* of the survivors, best leaf-test score first: ``x = Φ_S⁺ r_S``, residuals of
+   all rows, refit by least squares on the rows within ``tol``, count inconsistent rows per
+   step; a survivor whose rows a known explanation already fits within ``tol`` is skipped (it
+   shares a rank-``n`` set of clean rows with it: the same explanation, see below);
+3. the survivors whose every step has at most ``q'`` inconsistent rows are the explanations.
 
 Levels ``q' = 0, 1, …, q`` are tried in turn and the first level with an explanation is used
-(cheap levels first; by Theorem 1 no sparser spurious explanation exists inside the bound). The
-answer is the explanation with the fewest inconsistent rows at that level (the sparsest
-explanation, lexicographically: per-step maximum, then total); when two distinct explanations
-tie, the status is ``NOT_UNIQUE`` and ``x0`` is NaN.
+(cheap levels first; by Theorem 1 no sparser spurious explanation exists inside the bound).
+
+Theorem-1 shortcut
+------------------
+When ``secest.analyze`` says Theorem 1 applies to the window's system (``A`` and ``C`` are read
+back from Φ), ``q ≤ max_correctable`` and ``T ≥`` its horizon, condition (iii) holds:
+``|supp(Φz)| > 2qT`` for every ``z ≠ 0``, i.e. every set of ``(p − 2q)T`` rows of Φ has rank
+``n``. Two explanations with at most ``q`` attacked sensors per step both call clean at least
+``p − 2q`` rows of every step, and their difference ``z`` has ``Φz = 0`` there, so ``z = 0``: the
+first explanation verified is the only one, and the search stops there (path unchanged,
+``l0-level{q'}``). With a tolerance the same argument gives ``|Φz| ≤ 2·tol`` on those rows, so
+the explanation is unique *up to the tolerance*: ``‖z‖ ≤ 2·tol·√rows / σ`` with ``σ`` the
+smallest singular value of such a row set. That bound is small on well-conditioned systems
+and large where a state is barely seen by the sensors left clean (the quadrotor's x axis when
+``p_x`` is attacked at every step: no estimator recovers it better than the noise allows, and the
+shortcut then returns one point of that noise-level set). Only complete windows (no missing
+entries) use it; ``exhaustive=True`` turns it off.
+
+Warm start
+----------
+:meth:`L0.solve_guess` refits a guessed ``x0`` (the previous window's ``x0`` propagated one step,
+as ``StreamingDecoder`` passes it) on the rows it explains. If that is an explanation it is the
+answer under the shortcut (path ``l0-guess``), and otherwise it seeds the search so that every
+leaf it explains is skipped; a wrong guess only costs one refit.
+
+Ties and noise (the exhaustive search)
+--------------------------------------
+Two explanations are *the same* when the rows both call clean have rank ``n``: noise-free this
+means they are equal (``Φ_K z = 0`` with ``Φ_K`` of full rank), with a tolerance it means they
+differ only within the tolerance-level ambiguity of those rows. Explanations are grouped so
+(each joins the first group whose common clean rows keep rank ``n`` with it). The answer is the
+group of the sparsest explanation (fewest inconsistent rows at that level); if another group
+ties with it, the status is ``NOT_UNIQUE`` and ``x0`` is NaN — genuinely different explanations,
+whose common clean rows do not determine ``x0``. When the winning group has several members its
+answer is the least-squares fit on the rows *all* of them call clean (none of them then biases
+``x0`` by fitting an attacked row that happens to fall within ``tol``), provided that fit has at
+most ``q'`` rows per step beyond ``2·tol``; the message gives the spread ``2·tol·√rows/σ_min``.
 
 Thresholds
 ----------
 ``tol`` (option, absolute) is the residual below which a row counts as consistent; default
 ``L0_RTOL · ‖r‖∞`` (noise-free data). With measurement noise of standard deviation ``σ`` pass
-``tol ≈ 4σ`` (and ``attack_tol=tol`` to ``SecureDecoder`` so ``attacked`` uses the same cut). The
-leaf test uses ``LEAF_FACTOR · tol`` because ``L_S r_S`` sums several noisy rows.
+``tol ≈ 4σ`` (and ``attack_tol`` a little above it to ``SecureDecoder`` so ``attacked`` uses
+a similar cut). The leaf test uses ``LEAF_FACTOR · tol`` because ``L_S r_S`` sums several
+noisy rows.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -168,6 +204,17 @@ def _step_order(Phi: np.ndarray, groups: list[np.ndarray], n: int) -> list[int]:
     return order
 
 
+@dataclass(frozen=True, slots=True)
+class _Explanation:
+    """An ``x0`` with at most ``level`` inconsistent rows per step (internal)."""
+
+    x: np.ndarray
+    pred: np.ndarray  # Φ x
+    clean: np.ndarray  # bool per row: |r − Φx| ≤ tol
+    worst: int  # most inconsistent rows at one step
+    total: int  # inconsistent rows in all
+
+
 @register_method
 class L0(Method):
     """``method="l0"``: exact sparsest decoding, exhaustive over candidate clean rows.
@@ -182,17 +229,26 @@ class L0(Method):
     max_leaves : int, optional
         Search budget per level (default ``MAX_LEAVES``); a level that needs more is not searched
         and the window gets ``SOLVER_FAILED`` if no cheaper level explains it.
+    exhaustive : bool, optional
+        Search every leaf even where Theorem 1 makes the first explanation found the only one
+        (see the module notes). Default False.
 
-    Statuses: ``OPTIMAL`` (the sparsest explanation is unique), ``NOT_UNIQUE`` (two distinct
-    explanations tie, or a branch leaves ``x0`` undetermined), ``SOLVER_FAILED`` (no explanation
-    with at most ``q`` attacked sensors per step, or the search budget was exceeded).
+    Statuses: ``OPTIMAL`` (the sparsest explanation is unique, up to the tolerance-level
+    ambiguity described in the module notes), ``NOT_UNIQUE`` (two explanations that no set of
+    common clean rows reconciles tie, or a branch leaves ``x0`` undetermined),
+    ``SOLVER_FAILED`` (no explanation with at most ``q`` attacked sensors per step, or the
+    search budget was exceeded).
+
+    :meth:`solve_guess` tries a guessed ``x0`` first (``StreamingDecoder`` passes the previous
+    window's ``x0`` propagated one step); the answer is the one :meth:`solve` would give, up to
+    the tolerance-level ambiguity.
     """
 
     name = "l0"
-    options = ("q", "tol", "max_leaves")
+    options = ("q", "tol", "max_leaves", "exhaustive")
 
     def __init__(self, window: Window, q: object = None, tol: object = None,
-                 max_leaves: object = MAX_LEAVES) -> None:
+                 max_leaves: object = MAX_LEAVES, exhaustive: object = False) -> None:
         super().__init__(window)
         p = window.n_sensors
         if q is None:
@@ -207,6 +263,9 @@ class L0(Method):
                 raise InputError(f"tol must be a finite number >= 0; got {tol!r}")
         self.tol = tol
         self.max_leaves = as_int("max_leaves", max_leaves, low=1)
+        if not isinstance(exhaustive, bool | np.bool_):
+            raise InputError(f"exhaustive must be True or False; got {exhaustive!r}")
+        self.exhaustive = bool(exhaustive)
         steps = window.steps
         self._steps = steps
         self._groups = [np.flatnonzero(steps == k) for k in range(window.horizon)]
@@ -215,6 +274,8 @@ class L0(Method):
         self._starts = np.array([self._groups[k][0] for k in present], dtype=np.intp)
         self._order = _step_order(window.Phi, self._groups, window.n_states)
         self._levels: dict[int, _Level | int] = {}
+        #: why the first explanation found is the only one (None: search every leaf)
+        self.theorem: str | None = None if self.exhaustive else _theorem1(window, self.q)
 
     def _level(self, q: int) -> _Level | int:
         """The tree of level ``q``, built on first use; an int (leaves needed) if over budget."""
@@ -228,18 +289,38 @@ class L0(Method):
         return self._levels[q]
 
     # -- per window ---------------------------------------------------------------------------
+    def _tol(self, r: np.ndarray) -> float:
+        if self.tol is not None:
+            return self.tol
+        return L0_RTOL * max(float(np.abs(r).max(initial=0.0)), _TINY)
+
     def solve(self, r: np.ndarray) -> Solution:
+        return self.solve_guess(r, None)
+
+    def solve_guess(self, r: np.ndarray, x_guess: np.ndarray | None) -> Solution:
+        """Decode ``r``, trying ``x_guess`` (a guessed ``x0``, or None) first.
+
+        The guess is refitted on the rows it explains and, if it is an explanation, seeds the
+        search: under Theorem 1 it is the answer; otherwise every leaf it explains is skipped.
+        """
         n = self.window.n_states
-        tol = self.tol
-        if tol is None:
-            tol = L0_RTOL * max(float(np.abs(r).max(initial=0.0)), _TINY)
+        tol = self._tol(r)
+        seed = None
+        if x_guess is not None and np.all(np.isfinite(x_guess)):
+            seed = self._refit(np.asarray(x_guess, dtype=float), r, tol)
+            if seed is not None and seed.worst > self.q:
+                seed = None
+            if seed is not None and self.theorem is not None:
+                return self._single(seed, r, tol, "l0-guess", "the guessed x0 (refitted)")
         skipped = []
         for q in range(self.q + 1):
             level = self._level(q)
             if isinstance(level, int):
                 skipped.append((q, level))
                 continue
-            found = self._explanations(level, r, tol)
+            found = self._explanations(
+                level, r, tol, seed if seed is not None and seed.worst <= q else None
+            )
             if found is None:
                 continue
             if isinstance(found, str):
@@ -258,15 +339,52 @@ class L0(Method):
             f"(residual tolerance {tol:.3g})",
         )
 
-    def _explanations(self, level: _Level, r: np.ndarray, tol: float) -> Solution | str | None:
+    def _refit(self, x: np.ndarray, r: np.ndarray, tol: float) -> _Explanation | None:
+        """Refit ``x`` by least squares on the rows within ``tol`` until that set settles."""
+        Phi = self.window.Phi
+        n = Phi.shape[1]
+        good = None
+        for _ in range(3):
+            consistent = np.abs(r - Phi @ x) <= tol
+            if good is not None and np.array_equal(consistent, good):
+                break
+            good = consistent
+            if good.sum() < n:
+                break
+            x_new, _, rank, _ = np.linalg.lstsq(Phi[good], r[good], rcond=None)
+            if rank < n:
+                break
+            x = x_new
+        pred = Phi @ x
+        clean = np.abs(r - pred) <= tol
+        if clean.sum() < n:
+            return None
+        per_step = np.add.reduceat((~clean).astype(np.intp), self._starts)
+        return _Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
+
+    def _single(self, e: _Explanation, r: np.ndarray, tol: float, path: str,
+                what: str) -> Solution:
+        """The answer under Theorem 1: the first explanation found is the only one."""
+        msg = (
+            f"sparsest explanation: {e.total} attacked entries, at most {e.worst} per step, from "
+            f"{what}; unique by Theorem 1 ({self.theorem}) up to the residual tolerance "
+            f"{tol:.3g}"
+        )
+        return Solution(x0=e.x, status=DecodeStatus.OPTIMAL, message=msg, path=path,
+                        attack=r - e.pred)
+
+    def _explanations(self, level: _Level, r: np.ndarray, tol: float,
+                      seed: _Explanation | None) -> Solution | str | None:
         """The unique sparsest explanation at this level, a NOT_UNIQUE message, or None."""
         Phi = self.window.Phi
         leaf_tol = LEAF_FACTOR * tol
-        cand_rows: list[np.ndarray] = []
+        # survivors of the leaf test, per leaf size, best (smallest ‖L_S r_S‖∞) first
+        cands: list[np.ndarray] = []
         for rows, L in zip(level.rows, level.nulls, strict=True):
-            z = np.matmul(L, r[rows][:, :, None])[:, :, 0]  # L_S r_S, zero for a clean leaf
-            ok = np.abs(z).max(axis=1) <= leaf_tol
-            cand_rows.extend(rows[ok])
+            z = np.abs(np.matmul(L, r[rows][:, :, None])[:, :, 0]).max(axis=1)
+            ok = np.flatnonzero(z <= leaf_tol)
+            if ok.size:
+                cands.append(rows[ok[np.argsort(z[ok], kind="stable")]])
         for rows, L, in zip(level.deficient_rows, level.deficient_nulls, strict=True):
             if L.shape[1]:
                 z = np.matmul(L, r[rows][:, :, None])[:, :, 0]
@@ -278,55 +396,126 @@ class L0(Method):
                     f"{int(ok.sum())} candidate clean set(s) with at most {level.q} attacked "
                     "sensors per step leave x0 undetermined (rank < n_states over the window)"
                 )
-        if not cand_rows:
+        found: list[_Explanation] = []
+        alive = [np.ones(c.shape[0], dtype=bool) for c in cands]
+
+        def cover(e: _Explanation) -> None:
+            # a leaf whose rows e fits gives e again (up to the tolerance): skip it
+            for c, a in zip(cands, alive, strict=True):
+                a &= ~(np.abs(r[c] - e.pred[c]).max(axis=1) <= tol)
+
+        if seed is not None:
+            if self.theorem is not None:
+                return self._single(seed, r, tol, f"l0-level{level.q}", "the guessed x0")
+            found.append(seed)
+            cover(seed)
+        for c, a in zip(cands, alive, strict=True):
+            for i in range(c.shape[0]):
+                if not a[i]:
+                    continue
+                a[i] = False
+                rows = c[i]
+                x = np.linalg.lstsq(Phi[rows], r[rows], rcond=None)[0]
+                e = self._refit(x, r, tol)
+                if e is None or e.worst > level.q:
+                    continue
+                if self.theorem is not None:
+                    return self._single(e, r, tol, f"l0-level{level.q}", f"level {level.q}")
+                found.append(e)
+                cover(e)
+        if not found:
             return None
-        explanations: list[tuple[int, np.ndarray, np.ndarray]] = []  # (total, x0, predicted)
-        for rows in cand_rows:
-            # a leaf determines x0: if a known explanation fits its rows, it is that one
-            if any(np.abs(r[rows] - pred[rows]).max() <= tol for _, _, pred in explanations):
-                continue
-            x = np.linalg.lstsq(Phi[rows], r[rows], rcond=None)[0]
-            good = None
-            for _ in range(3):  # refit on the consistent rows until the set settles
-                consistent = np.abs(r - Phi @ x) <= tol
-                if good is not None and np.array_equal(consistent, good):
+        return self._decide(found, r, tol, level.q)
+
+    def _decide(self, found: list[_Explanation], r: np.ndarray, tol: float,
+                q: int) -> Solution | str:
+        """Group the explanations (same = their common clean rows determine x0) and choose."""
+        Phi = self.window.Phi
+        n = Phi.shape[1]
+        found = sorted(found, key=lambda e: e.total)
+        groups: list[tuple[np.ndarray, list[_Explanation]]] = []  # (common clean rows, members)
+        for e in found:
+            for g, (common, members) in enumerate(groups):
+                both = common & e.clean
+                if _full_rank(Phi[both], n):
+                    groups[g] = (both, members + [e])
                     break
-                good = consistent
-                if good.sum() < Phi.shape[1]:
-                    break
-                x_new, _, rank, _ = np.linalg.lstsq(Phi[good], r[good], rcond=None)
-                if rank < Phi.shape[1]:
-                    break
-                x = x_new
-            bad = ~(np.abs(r - Phi @ x) <= tol)
-            per_step = np.add.reduceat(bad.astype(np.intp), self._starts)
-            if per_step.max(initial=0) > level.q:
-                continue
-            pred = Phi @ x
-            if any(np.abs(pred - other).max() <= 2 * tol for _, _, other in explanations):
-                continue
-            explanations.append((int(bad.sum()), x, pred))
-        if not explanations:
-            return None
-        explanations.sort(key=lambda e: e[0])
-        best = explanations[0]
-        if len(explanations) > 1 and explanations[1][0] == best[0]:
-            ties = sum(1 for e in explanations if e[0] == best[0])
+            else:
+                groups.append((e.clean.copy(), [e]))
+        best = found[0]
+        ties = [g for g in groups if g[1][0].total == best.total]
+        if len(ties) > 1:
             return (
-                f"{ties} distinct explanations with {best[0]} attacked entries (at most "
-                f"{level.q} per step) fit the window: x0 is not identifiable"
+                f"{len(ties)} distinct explanations with {best.total} attacked entries (at most "
+                f"{q} per step) fit the window: x0 is not identifiable"
             )
-        others = len(explanations) - 1
+        common, members = groups[0]
+        others = len(groups) - 1
+        x, pred = best.x, best.pred
+        note = ""
+        if len(members) > 1:
+            # members differ only along directions their common clean rows hardly see: the
+            # least-squares fit on those rows is the estimate none of them biases
+            x_c = np.linalg.lstsq(Phi[common], r[common], rcond=None)[0]
+            pred_c = Phi @ x_c
+            bad = ~(np.abs(r - pred_c) <= 2 * tol)
+            if np.add.reduceat(bad.astype(np.intp), self._starts).max(initial=0) <= q:
+                x, pred = x_c, pred_c
+                sv = np.linalg.svd(Phi[common], compute_uv=False)
+                spread = 2 * tol * math.sqrt(int(common.sum())) / max(float(sv[-1]), _TINY)
+                note = (
+                    f"; {len(members)} explanations agree up to the tolerance: x0 is the least-"
+                    f"squares fit on the {int(common.sum())} rows all of them call clean, "
+                    f"determined to ±{spread:.3g} (2·tol·√rows/σ_min)"
+                )
         msg = (
-            f"unique sparsest explanation: {best[0]} attacked entries, at most {level.q} per "
+            f"unique sparsest explanation: {best.total} attacked entries, at most {q} per "
             f"step (residual tolerance {tol:.3g}"
+            + note
             + (f"; {others} less sparse explanation(s) also fit" if others else "")
             + ")"
         )
         return Solution(
-            x0=best[1], status=DecodeStatus.OPTIMAL, message=msg, path=f"l0-level{level.q}",
-            attack=r - Phi @ best[1],
+            x0=x, status=DecodeStatus.OPTIMAL, message=msg, path=f"l0-level{q}",
+            attack=r - pred,
         )
+
+
+def _full_rank(M: np.ndarray, n: int) -> bool:
+    if M.shape[0] < n:
+        return False
+    sv = np.linalg.svd(M, compute_uv=False)
+    return bool(sv[-1] > RANK_RTOL * max(float(sv[0]), _TINY))
+
+
+def _theorem1(window: Window, q: int) -> str | None:
+    """Why Theorem 1 makes any explanation with ≤ q attacks per step unique, or None.
+
+    Only for complete windows (missing rows void condition (iii) as stated); ``A`` and ``C`` are
+    read back from Φ: ``C`` is its first block row and ``Φ[:-p] A = Φ[p:]``.
+    """
+    from ..analysis import analyze, max_correctable
+    from ..systems import LTISystem
+
+    T, p, n = window.horizon, window.n_sensors, window.n_states
+    if window.rows.size != T * p or T < 2 or q > max_correctable(p):
+        return None
+    Phi = window.Phi
+    top = Phi[:-p]
+    if not _full_rank(top, n):
+        return None
+    A = np.linalg.lstsq(top, Phi[p:], rcond=None)[0]
+    if np.abs(top @ A - Phi[p:]).max() > 1e-9 * max(float(np.abs(Phi).max()), _TINY):
+        return None
+    try:
+        rep = analyze(LTISystem(A, Phi[:p]), q)
+    except InputError:
+        return None
+    if not rep.theorem_applies or rep.horizon is None or rep.max_correctable is None:
+        return None
+    if q > rep.max_correctable or T < rep.horizon:
+        return None
+    return f"q={q} <= max_correctable={rep.max_correctable}, T={T} >= horizon={rep.horizon}"
 
 
 def _failed(n: int, r: np.ndarray, status: DecodeStatus, message: str) -> Solution:

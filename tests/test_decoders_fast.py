@@ -42,7 +42,8 @@ def test_fast_reaches_the_highs_optimum_inside_and_outside_the_bound(engine, see
     res = SecureDecoder(sys, T, method="fast", engine=engine).decode(Y)
     ref = SecureDecoder(sys, T, method="lad").decode(Y)
     assert res.success and res.status == DecodeStatus.OPTIMAL
-    assert res.objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-12)
+    # zero attack: both objectives are rounding, judged against the data's scale
+    assert res.objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-9 * np.abs(Y).sum())
     assert res.path in FAST_PATHS | {"highs-fallback"}
     if _is_truth(res, E):
         np.testing.assert_allclose(res.x0, x0, rtol=1e-6, atol=1e-6 * np.abs(x0).max())

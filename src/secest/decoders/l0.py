@@ -21,8 +21,8 @@ level (for ``n = 10, p = 5, q = 2``: 10⁴ leaves of 12 rows). Per window the wo
    left null space of ``Φ_S`` (precomputed) — one batched matrix–vector product; a leaf
    holding an attacked row fails it unless the attack happens to be consistent with the others;
 2. *verification* of the survivors, best leaf-test score first: ``x = Φ_S⁺ r_S``, residuals of
-   all rows, refit by least squares on the rows within ``tol``, count inconsistent rows per
-   step; a survivor whose rows a known explanation already fits within ``tol`` is skipped (it
+   all rows, refit by least squares on the rows within a threshold that shrinks to ``tol``
+   (``REFIT_SCHEDULE``), count inconsistent rows per step; a survivor whose rows a known explanation already fits within ``tol`` is skipped (it
    shares a rank-``n`` set of clean rows with it: the same explanation, see below);
 3. the survivors whose every step has at most ``q'`` inconsistent rows are the explanations.
 
@@ -86,7 +86,10 @@ from .._validation import InputError, as_int
 from .base import Method, Solution, Window, register_method
 from .result import DecodeStatus
 
-__all__ = ["L0", "L0_RTOL", "LEAF_FACTOR", "REDUNDANCY", "MAX_LEAVES", "RANK_RTOL"]
+__all__ = [
+    "L0", "L0_RTOL", "LEAF_FACTOR", "REDUNDANCY", "MAX_LEAVES", "RANK_RTOL", "REFIT_SCHEDULE",
+    "REFIT_ITERS",
+]
 
 #: Default consistency threshold relative to the window's ``‖r‖∞`` (noise-free data).
 L0_RTOL = 1e-6
@@ -94,6 +97,12 @@ L0_RTOL = 1e-6
 LEAF_FACTOR = 4.0
 #: Extra rows (beyond ``n``) every leaf carries, so the leaf test can reject attacked rows.
 REDUNDANCY = 2
+#: Thresholds of the refit, in multiples of ``tol`` (the last one repeats until the set settles).
+REFIT_SCHEDULE = (25.0, 8.0, 3.0, 1.0)
+#: Most least-squares refits per candidate.
+REFIT_ITERS = 8
+#: Rounds of the deleted-residual polish of an answer found under Theorem 1.
+POLISH_ROUNDS = 3
 #: Default budget: a level whose tree would need more leaves than this is not searched.
 MAX_LEAVES = 200_000
 #: A stacked ``Φ_S`` counts as rank ``n`` when ``σ_min / σ_max > RANK_RTOL``.
@@ -307,7 +316,9 @@ class L0(Method):
         tol = self._tol(r)
         seed = None
         if x_guess is not None and np.all(np.isfinite(x_guess)):
-            seed = self._refit(np.asarray(x_guess, dtype=float), r, tol)
+            # a guess starts near its explanation: no loose first cut (it could bend x0 along a
+            # weakly seen direction to fit attacked rows)
+            seed = self._refit(np.asarray(x_guess, dtype=float), r, tol, (1.0,))
             if seed is not None and seed.worst > self.q:
                 seed = None
             if seed is not None and self.theorem is not None:
@@ -339,14 +350,22 @@ class L0(Method):
             f"(residual tolerance {tol:.3g})",
         )
 
-    def _refit(self, x: np.ndarray, r: np.ndarray, tol: float) -> _Explanation | None:
-        """Refit ``x`` by least squares on the rows within ``tol`` until that set settles."""
+    def _refit(self, x: np.ndarray, r: np.ndarray, tol: float,
+               schedule: tuple[float, ...] = REFIT_SCHEDULE) -> _Explanation | None:
+        """Refit ``x`` by least squares on the rows within ``REFIT_SCHEDULE · tol``.
+
+        The threshold shrinks to ``tol`` and the refit stops when the set of rows settles: a
+        leaf's ``x`` carries its few rows' noise, amplified along directions the leaf hardly
+        sees, and a first cut at ``tol`` would throw away the clean rows that correct it.
+        """
         Phi = self.window.Phi
         n = Phi.shape[1]
         good = None
-        for _ in range(3):
-            consistent = np.abs(r - Phi @ x) <= tol
-            if good is not None and np.array_equal(consistent, good):
+        last = len(schedule) - 1
+        for it in range(REFIT_ITERS):
+            cut = schedule[min(it, last)] * tol
+            consistent = np.abs(r - Phi @ x) <= cut
+            if it >= last and good is not None and np.array_equal(consistent, good):
                 break
             good = consistent
             if good.sum() < n:
@@ -362,9 +381,43 @@ class L0(Method):
         per_step = np.add.reduceat((~clean).astype(np.intp), self._starts)
         return _Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
 
+    def _polish(self, e: _Explanation, r: np.ndarray, tol: float) -> _Explanation:
+        """Drop the clean rows that the fit leaving them out predicts beyond ``tol``, and refit.
+
+        Such a row is called clean only because it pins ``x0`` itself (its leverage is high): the
+        explanation that leaves it out is as valid and calls it attacked, so it is not a row
+        every explanation calls clean. The deleted residual is ``res_j / (1 − h_jj)``.
+        """
+        Phi = self.window.Phi
+        n = Phi.shape[1]
+        keep = e.clean
+        for _ in range(POLISH_ROUNDS):
+            rows = np.flatnonzero(keep)
+            Q = np.linalg.qr(Phi[rows])[0]
+            h = np.minimum((Q * Q).sum(axis=1), 1.0 - 1e-12)
+            deleted = (r[rows] - e.pred[rows]) / (1.0 - h)
+            drop = np.abs(deleted) > tol
+            if not drop.any():
+                break
+            trial = keep.copy()
+            trial[rows[drop]] = False
+            if not _full_rank(Phi[trial], n):
+                break
+            x = np.linalg.lstsq(Phi[trial], r[trial], rcond=None)[0]
+            pred = Phi @ x
+            clean = np.abs(r - pred) <= tol
+            per_step = np.add.reduceat((~clean).astype(np.intp), self._starts)
+            if per_step.max(initial=0) > e.worst:
+                break
+            keep = trial & clean
+            e = _Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
+        return e
+
     def _single(self, e: _Explanation, r: np.ndarray, tol: float, path: str,
                 what: str) -> Solution:
         """The answer under Theorem 1: the first explanation found is the only one."""
+        if self.tol is not None:  # noise-free, an explanation's clean rows are all clean
+            e = self._polish(e, r, tol)
         msg = (
             f"sparsest explanation: {e.total} attacked entries, at most {e.worst} per step, from "
             f"{what}; unique by Theorem 1 ({self.theorem}) up to the residual tolerance "
@@ -396,6 +449,8 @@ class L0(Method):
                     f"{int(ok.sum())} candidate clean set(s) with at most {level.q} attacked "
                     "sensors per step leave x0 undetermined (rank < n_states over the window)"
                 )
+        # noise-free (default tol) a clean leaf's x is exact: no loose first cuts needed
+        schedule = REFIT_SCHEDULE if self.tol is not None else (1.0,)
         found: list[_Explanation] = []
         alive = [np.ones(c.shape[0], dtype=bool) for c in cands]
 
@@ -416,7 +471,7 @@ class L0(Method):
                 a[i] = False
                 rows = c[i]
                 x = np.linalg.lstsq(Phi[rows], r[rows], rcond=None)[0]
-                e = self._refit(x, r, tol)
+                e = self._refit(x, r, tol, schedule)
                 if e is None or e.worst > level.q:
                     continue
                 if self.theorem is not None:

@@ -5,7 +5,8 @@ have arrived). The window lives in a ring buffer, the known-input response is on
 block-Toeplitz matrix built once, and with ``method="fast"`` the previous window's answer steers
 the next: its ``x0`` propagated one step predicts the zero-residual rows, its basis shifted one
 step seeds the dual simplex. What steers only speeds the search: every answer is certified (or
-re-solved by HiGHS) exactly as :meth:`SecureDecoder.decode` would.
+re-solved by HiGHS) exactly as :meth:`SecureDecoder.decode` would. Methods with a
+``solve_guess(r, x_guess)`` (``"l0"``) are handed the previous ``x0`` propagated one step.
 """
 
 from __future__ import annotations
@@ -154,8 +155,25 @@ class StreamingDecoder:
         if self._Gamma is not None:
             R = R - (self._Gamma @ self._U.ravel()).reshape(T, p)
         if not self._warm:
+            if hasattr(self.decoder._full, "solve_guess"):
+                return self._decode_guess(R, u_first)
             return self.decoder._decode_residual(R)
         return self._decode_warm(R, u_first)
+
+    def _decode_guess(self, R: np.ndarray, u_first: np.ndarray) -> DecodeResult:
+        """Methods with ``solve_guess(r, x_guess)`` (``l0``) try the propagated x0 first."""
+        dec = self.decoder
+        flat = R.ravel()
+        missing = np.isnan(flat)
+        method = dec._method_for(missing)
+        guess = self._propagate(self._x_prev, u_first)
+        if method is None:
+            self._x_prev = None
+            return dec._decode_residual(R)
+        r = flat[~missing] if missing.any() else flat
+        sol = method.solve_guess(r, guess)
+        self._x_prev = sol.x0 if sol.status == DecodeStatus.OPTIMAL else None
+        return dec._result(sol, r, missing, method)
 
     def _propagate(self, x: np.ndarray | None, u_first: np.ndarray) -> np.ndarray | None:
         """x0 of this window from the previous window's x0: x(k+1) = A x(k) + B u(k)."""

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from secest import DecodeStatus, InputError, LTISystem, SecureDecoder
+from secest import DecodeStatus, InputError, LTISystem, SecureDecoder, StreamingDecoder
 from secest.experiments.sweep import attack_windows
 
 from .helpers import attacked_window, random_system
@@ -188,3 +188,139 @@ def test_group_reaches_its_optimum_on_fixed_supports():
         assert res.status == DecodeStatus.CONVERGED
         ref = minimize(obj, np.zeros(4), args=(r, 1e-14), method="BFGS").x
         assert obj(res.x0, r) <= obj(ref, r) * (1 + 1e-6)
+
+
+# -- Theorem-1 shortcut, warm start, streaming, noise ------------------------------------------
+@pytest.fixture(scope="module")
+def noisy_quadrotor():
+    """The paper's quadrotor under a secure gain, 5 sensors, with the ramp-on-p_x attack."""
+    from secest.models import quadrotor
+
+    quad = quadrotor()
+    sens = ("p_x", "p_y", "p_z", "theta_y", "v_z")
+    design = quad.design_secure_gain(*sens)
+    sysm = LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*sens))
+    dec = SecureDecoder(sysm, 46, method="l0", tol=0.04, attack_tol=0.06)
+    return sysm, dec
+
+
+def _ramp_window(rng, Phi, T=46, sigma=0.01):
+    """Persistent ramp on p_x plus a large error on one more random sensor at every step."""
+    x0 = rng.normal(size=10) * 3
+    Y = (Phi @ x0).reshape(T, 5) + rng.normal(size=(T, 5)) * sigma
+    E = np.zeros((T, 5))
+    E[:, 0] = 0.025 * np.arange(1, T + 1) + 5 * rng.random()
+    for k in range(T):
+        E[k, rng.integers(1, 5)] = rng.normal() * 5
+    return x0, Y + E, E
+
+
+def test_theorem1_shortcut_is_used_only_where_it_holds(bound_setting):
+    _, dec = bound_setting
+    assert dec._full.theorem == "q=2 <= max_correctable=2, T=46 >= horizon=46"
+    assert SecureDecoder(bound_setting[0], 45, method="l0")._full.theorem is None  # T < horizon
+    assert SecureDecoder(_two_sensor_system(), 6, method="l0", q=1)._full.theorem is None
+    assert SecureDecoder(bound_setting[0], 46, method="l0", exhaustive=True)._full.theorem is None
+    Y = np.random.default_rng(0).normal(size=(46, 5))
+    Y[0, 0] = np.nan  # a window with missing entries: condition (iii) is not claimed
+    dec.decode(Y)
+    assert all(m is None or m.theorem is None for m in dec._by_mask.values())
+    with pytest.raises(InputError, match=r"exhaustive must be True or False; got 1"):
+        SecureDecoder(bound_setting[0], 46, method="l0", exhaustive=1)
+
+
+def test_shortcut_equals_the_exhaustive_search_noise_free(bound_setting):
+    sysm, dec = bound_setting
+    full = SecureDecoder(sysm, horizon=46, method="l0", exhaustive=True)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        x0, Y, E = attacked_window(rng, sysm, 46, 2)
+        a, b = dec.decode(Y), full.decode(Y)
+        assert a.status == b.status == DecodeStatus.OPTIMAL
+        np.testing.assert_allclose(a.x0, b.x0, atol=1e-8 * np.abs(x0).max())
+        assert "Theorem 1" in a.message and "Theorem 1" not in b.message
+
+
+def test_warm_start_equals_the_cold_path(bound_setting):
+    sysm, dec = bound_setting
+    method = dec._full
+    rng = np.random.default_rng(12)
+    for guess_kind in ("near", "wrong", "nan"):
+        x0, Y, E = attacked_window(rng, sysm, 46, 2)
+        r = Y.ravel()
+        guess = {"near": x0 + 1e-3 * rng.normal(size=10), "wrong": rng.normal(size=10) * 5,
+                 "nan": np.full(10, np.nan)}[guess_kind]
+        cold, warm = method.solve(r), method.solve_guess(r, guess)
+        assert cold.status == warm.status == DecodeStatus.OPTIMAL
+        np.testing.assert_allclose(warm.x0, cold.x0, atol=1e-8 * np.abs(x0).max())
+        np.testing.assert_allclose(warm.x0, x0, atol=1e-8 * np.abs(x0).max())
+        assert (warm.path == "l0-guess") == (guess_kind == "near")
+
+
+def test_noisy_quadrotor_ramp_attack(noisy_quadrotor):
+    """Plain l1 is pulled off on every window; l0 stays at noise level on the identifiable part.
+
+    The x axis is seen by the four unattacked sensors only at ~1e-4 (p_x is attacked at every
+    step), so no estimator, not even least squares on the true clean rows, recovers it at
+    noise level; the y and z axes (states 4-9) and the outputs of the clean rows it does."""
+    sysm, dec = noisy_quadrotor
+    lad = SecureDecoder(sysm, 46, method="lad")
+    rng = np.random.default_rng(13)
+    for _ in range(8):
+        x0, Y, E = _ramp_window(rng, dec.phi)
+        res = dec.decode(Y)
+        assert res.status == DecodeStatus.OPTIMAL, res.message
+        keep = (E == 0).ravel()
+        assert np.abs(dec.phi[keep] @ (res.x0 - x0)).max() <= 2 * 0.04  # no wrong answer
+        assert np.abs(res.x0 - x0)[4:].max() < 0.5
+        assert np.abs(lad.decode(Y).x0 - x0)[4:].max() > 0.5
+    # the exhaustive search groups its many tolerance-level explanations into one answer
+    res = SecureDecoder(sysm, 46, method="l0", tol=0.04, exhaustive=True).decode(Y)
+    assert res.status == DecodeStatus.OPTIMAL and "agree up to the tolerance" in res.message
+    assert np.abs(res.x0 - x0)[4:].max() < 0.5
+
+
+def test_streaming_l0_equals_decode_noise_free(bound_setting):
+    sysm, dec = bound_setting
+    rng = np.random.default_rng(14)
+    T, steps = 46, 70
+    stream = StreamingDecoder(sysm, T, method="l0")
+    x = rng.normal(size=10)
+    Y, paths = [], set()
+    for k in range(steps):
+        y = sysm.C @ x
+        idx = rng.choice(5, size=2, replace=False)
+        y[idx] += rng.normal(size=2) * 100
+        x = sysm.A @ x
+        Y.append(y)
+        res = stream.update(y)
+        if res is None:
+            continue
+        want = dec.decode(np.array(Y[k - T + 1 : k + 1]))
+        assert res.status == want.status == DecodeStatus.OPTIMAL, res.message
+        np.testing.assert_allclose(res.x0, want.x0, atol=1e-8 * np.abs(want.x0).max())
+        np.testing.assert_array_equal(res.attacked, want.attacked)
+        paths.add(res.path)
+    assert "l0-guess" in paths
+
+
+def test_streaming_l0_on_the_noisy_quadrotor(noisy_quadrotor):
+    sysm, dec = noisy_quadrotor
+    rng = np.random.default_rng(15)
+    T = 46
+    stream = StreamingDecoder(sysm, T, method="l0", tol=0.04, attack_tol=0.06)
+    x = rng.normal(size=10) * 3
+    xs, guessed = [], 0
+    for k in range(T + 20):
+        y = sysm.C @ x + rng.normal(size=5) * 0.01
+        y[0] += 0.025 * (k + 1) + 2.0
+        y[rng.integers(1, 5)] += rng.normal() * 5
+        xs.append(x)
+        x = sysm.A @ x
+        res = stream.update(y)
+        if res is None:
+            continue
+        assert res.status == DecodeStatus.OPTIMAL, res.message
+        assert np.abs(res.x0 - xs[k - T + 1])[4:].max() < 0.5
+        guessed += res.path == "l0-guess"
+    assert guessed >= 15

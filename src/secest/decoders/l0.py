@@ -22,8 +22,9 @@ level (for ``n = 10, p = 5, q = 2``: 10⁴ leaves of 12 rows). Per window the wo
    holding an attacked row fails it unless the attack happens to be consistent with the others;
 2. *verification* of the survivors, best leaf-test score first: ``x = Φ_S⁺ r_S``, residuals of
    all rows, refit by least squares on the rows within a threshold that shrinks to ``tol``
-   (``REFIT_SCHEDULE``), count inconsistent rows per step; a survivor whose rows a known explanation already fits within ``tol`` is skipped (it
-   shares a rank-``n`` set of clean rows with it: the same explanation, see below);
+   (``REFIT_SCHEDULE``, with a user ``tol``), count inconsistent rows per step; a survivor
+   whose rows a known explanation already fits within ``tol`` is skipped (it shares a
+   rank-``n`` set of clean rows with it: the same explanation, see below);
 3. the survivors whose every step has at most ``q'`` inconsistent rows are the explanations.
 
 Levels ``q' = 0, 1, …, q`` are tried in turn and the first level with an explanation is used
@@ -42,8 +43,12 @@ the explanation is unique *up to the tolerance*: ``‖z‖ ≤ 2·tol·√rows /
 smallest singular value of such a row set. That bound is small on well-conditioned systems
 and large where a state is barely seen by the sensors left clean (the quadrotor's x axis when
 ``p_x`` is attacked at every step: no estimator recovers it better than the noise allows, and the
-shortcut then returns one point of that noise-level set). Only complete windows (no missing
-entries) use it; ``exhaustive=True`` turns it off.
+shortcut then returns one point of that noise-level set). With a user ``tol`` that point is
+polished: clean rows whose deleted residual ``res_j / (1 − h_jj)`` exceeds ``tol`` (rows that pin
+``x0`` themselves, which an equally valid explanation calls attacked) are dropped and ``x0`` is
+refitted, which approximates the exhaustive search's fit on the rows *all* explanations call
+clean (below). Only complete windows (no missing entries) use the shortcut; ``exhaustive=True``
+turns it off.
 
 Warm start
 ----------

@@ -9,7 +9,7 @@ before an ordinary Kalman update. All three filters share the streaming interfac
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -582,6 +582,9 @@ class SecureKalmanFilter:
         If given, the inner filter is a :class:`GatedKalmanFilter` with this gate, applied to
         the corrected measurements (a second line of defence against the decoder's spontaneous
         errors). Default None: a plain Kalman filter, as in the paper.
+    decoder_options : mapping, optional
+        Options of the decoding method, passed to :class:`secest.StreamingDecoder` (e.g.
+        ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
 
     Raises
     ------
@@ -641,6 +644,7 @@ class SecureKalmanFilter:
         correction: str = "drop-flagged",
         attack_tol: object = None,
         gate: float | None = None,
+        decoder_options: Mapping[str, object] | None = None,
     ) -> None:
         if gate is None:
             self.kf: KalmanFilter = KalmanFilter(system, Q, R, x0=x0, P0=P0)
@@ -662,7 +666,7 @@ class SecureKalmanFilter:
             if np.any(tol < 0):
                 raise InputError(f"attack_tol must be >= 0; got {attack_tol!r}")
         self.attack_tol = _readonly(tol)
-        self.decoder = self._make_decoder(system, horizon, method)
+        self.decoder = self._make_decoder(system, horizon, method, dict(decoder_options or {}))
         self.horizon = self.decoder.horizon
         self.method = method
         self.reset()
@@ -678,8 +682,10 @@ class SecureKalmanFilter:
     # The one place that knows which decoder runs the window: a StreamingDecoder, which keeps
     # the window and warm-starts each decode from the previous one (same answers as decode).
     @staticmethod
-    def _make_decoder(system: LTISystem, horizon: int, method: str) -> StreamingDecoder:
-        return StreamingDecoder(system, horizon=horizon, method=method)
+    def _make_decoder(
+        system: LTISystem, horizon: int, method: str, options: dict
+    ) -> StreamingDecoder:
+        return StreamingDecoder(system, horizon=horizon, method=method, **options)
 
     def _decode_window(self, y: np.ndarray, u_prev: np.ndarray | None) -> DecodeResult | None:
         return self.decoder.update(y, u_prev=u_prev)

@@ -64,9 +64,9 @@ def plot_supports(
     ax.set_xticks(idx)
     ax.set_xlabel("eigenvector index i (eigenvalues sorted)")
     ax.set_ylabel("|supp(C v_i)|  (sensors)")
-    ax.set_ylim(0, n_sensors + 1)
+    ax.set_ylim(0, n_sensors + 1.6)
     ax.set_title(title)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper center", fontsize=8, ncol=len(names) + 1)
     ax.grid(axis="y", alpha=0.3)
     return _save(fig, path)
 

@@ -141,11 +141,19 @@ def _attack_tol(s: Scenario) -> float:
     return s.estimator.attack_tol_sigmas * r_std
 
 
-def _secure_stream(system, T, method, tol, Ys, E_true):
+def _method_options(s: Scenario, method: str) -> dict:
+    """Options a compared method needs under noise (l0: its consistency threshold)."""
+    if method == "l0":
+        r_std = s.estimator.kf_measurement_std or s.noise.measurement_std
+        return {"tol": s.estimator.l0_tol_sigmas * r_std} if r_std > 0 else {}
+    return {}
+
+
+def _secure_stream(system, T, method, tol, Ys, E_true, options=None):
     """The SE alone: decode the window ending at each step; x̂(k) = A^(T−1) x0 of that window."""
     N, p = Ys.shape
     n = system.n_states
-    stream = StreamingDecoder(system, horizon=T, method=method, attack_tol=tol)
+    stream = StreamingDecoder(system, horizon=T, method=method, attack_tol=tol, **(options or {}))
     shift = np.linalg.matrix_power(system.A, T - 1)
     x_hat = np.full((N, n), np.nan)
     e_hat = np.full((N, p), np.nan)
@@ -221,6 +229,11 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         estimators[name] = SecureKalmanFilter(
             system, Qf, Rf, T, method=method, attack_tol=tol, correction=correction, **prior
         )
+    for m in s.estimator.compare_methods:
+        estimators[f"KF+SE ({m})"] = SecureKalmanFilter(
+            system, Qf, Rf, T, method=m, attack_tol=tol, correction=s.estimator.correction,
+            decoder_options=_method_options(s, m), **prior,
+        )
     progress(f"MITM: simulating {N} steps (T={T}, q={q}) with {', '.join(estimators)}")
     traj = simulate_receiver(
         system, x0, N, estimators=estimators,
@@ -229,7 +242,13 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         attack=attack, rng=noise_rng,
     )
     progress("MITM: SE alone on every window")
-    x_se, e_se, exact_se, decode_s = _secure_stream(system, T, method, tol, traj.measurements, traj.attack)
+    se = {"SE": _secure_stream(system, T, method, tol, traj.measurements, traj.attack)}
+    for m in s.estimator.compare_methods:
+        progress(f"MITM: SE with method {m!r} on every window")
+        se[f"SE ({m})"] = _secure_stream(
+            system, T, m, tol, traj.measurements, traj.attack, _method_options(s, m)
+        )
+    x_se, e_se, exact_se, decode_s = se["SE"]
 
     # The decoder on the LQR loop, for the paper's heatmap comparison: the UAV flies the LQR loop
     # through the same attack; the window length is the secure design's (LQR gives none).
@@ -249,20 +268,27 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     valid = np.arange(N) >= T - 1  # every method scored where the SE has an estimate
     true_pos = traj.states[:, pos]
     kf_implied = traj.measurements - traj.estimates["KF"].x @ C.T  # what the KF leaves unexplained
-    x_est = {"KF": traj.estimates["KF"].x, "SE": x_se}
-    e_est = {"KF": kf_implied, "SE": e_se}
-    for name, _ in _corrections(s):
+    x_est = {"KF": traj.estimates["KF"].x}
+    e_est = {"KF": kf_implied}
+    decoder_of = {"KF": None}
+    for name, (xs, es, _, _) in se.items():
+        x_est[name], e_est[name], decoder_of[name] = xs, es, name
+    kfse = [name for name, _ in _corrections(s)] + [f"KF+SE ({m})" for m in s.estimator.compare_methods]
+    for name in kfse:
         x_est[name] = traj.estimates[name].x
         e_est[name] = traj.estimates[name].attack_estimate
+        # KF+SE decodes the same windows as the SE with the same method
+        decoder_of[name] = f"SE ({name[7:-1]})" if name[7:-1] in s.estimator.compare_methods else "SE"
     metrics = {}
     for name, xs in x_est.items():
         d = position_error(xs[:, pos], true_pos)
+        dec = se.get(decoder_of[name])
         metrics[name] = {
             "position_rmse": rmse(xs[valid][:, pos] - true_pos[valid]),
             "final_position_error": float(d[-1]),
             "attack_estimate_rmse": attack_estimate_rmse(e_est[name][valid], traj.attack[valid]),
-            "exact_window_fraction": None if name == "KF" else float(exact_se.mean()),
-            "decode_ms_median": None if name == "KF" else float(np.median(decode_s) * 1e3),
+            "exact_window_fraction": None if dec is None else float(dec[2].mean()),
+            "decode_ms_median": None if dec is None else float(np.median(dec[3]) * 1e3),
         }
     info = {
         "sensors": list(sensors),
@@ -273,10 +299,7 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         "attack_tol": tol,
         "flown_design": fly,
         "report": report,
-        "designs": {
-            "secure": design.to_dict(),
-            "lqr": analyze(systems["lqr"]).to_dict(),
-        },
+        "designs": design.to_dict(),  # the secure design and its LQR reference
         f"exact_window_fraction_{other}_loop": float(exact_other.mean()),
     }
     arrays = {
@@ -285,9 +308,7 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         "measurements": traj.measurements,
         "attack": traj.attack,
         "attack_mask": traj.attack_mask,
-        "x_KF": x_est["KF"],
-        "x_SE": x_se,
-        **{f"x_{_tag(name)}": x_est[name] for name, _ in _corrections(s)},
+        **{f"x_{_tag(name)}": xs for name, xs in x_est.items()},
         f"attack_estimate_{fly}": e_se,
         f"attack_estimate_{other}": e_other,
         f"attack_{other}": traj_other.attack,
@@ -349,6 +370,11 @@ def run_gps(s: Scenario, progress: Callable[[str], None] = _silent, *, model: st
         for name, correction in _corrections(s):
             estimators[name] = SecureKalmanFilter(
                 est_system, Qf, Rf, T, method=method, attack_tol=tol, correction=correction, **prior
+            )
+        for m in s.estimator.compare_methods:
+            estimators[f"KF+SE ({m})"] = SecureKalmanFilter(
+                est_system, Qf, Rf, T, method=m, attack_tol=tol, correction=s.estimator.correction,
+                decoder_options=_method_options(s, m), **prior,
             )
         metrics[label] = {}
         info["sets"][label] = {"sensors": list(sensors), "q": q, "horizon": T, "report": report,
@@ -440,7 +466,11 @@ def figures(run: ScenarioRun, out: Path) -> list[Path]:
         return [
             plots.plot_supports(
                 out / "supports.png",
-                {"LQR": a["supports_lqr"], "secure design": a["supports_secure"]},
+                {
+                    "LQR (q = 0)": a["supports_lqr"],
+                    f"secure design (q = {info['designs']['secure']['max_correctable']}, "
+                    f"min margin {info['designs']['secure']['margin']:.2f})": a["supports_secure"],
+                },
                 len(info["sensors"]),
                 title=f"|supp(C v_i)| with sensors {', '.join(info['sensors'])}",
             ),

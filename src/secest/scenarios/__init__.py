@@ -76,6 +76,10 @@ class EstimatorSection:
     correction: str = "subtract-all"
     #: attack threshold in measurement-noise standard deviations for flagging sensors
     attack_tol_sigmas: float = 6.0
+    #: more decoding methods run beside ``method`` (rows "SE (m)" and "KF+SE (m)")
+    compare_methods: tuple[str, ...] = ()
+    #: l0's consistency threshold in measurement-noise standard deviations
+    l0_tol_sigmas: float = 4.0
     #: Kalman filter's assumed measurement std (m or rad); 0 = the true noise std
     kf_measurement_std: float = 0.0
     #: Kalman filter's assumed process noise std; 0 = the true process noise std

@@ -125,3 +125,21 @@ def test_exact_check_refuses_large_systems():
     sys = random_system(np.random.default_rng(0), n=10, p=5)
     with pytest.raises(InputError, match="row subsets for n=10"):
         min_support_over_window(sys, 46)
+
+
+def test_sensor_loss_conditioning_finds_the_sensor_that_sees_a_state_alone():
+    from secest.analysis import sensor_loss_conditioning
+
+    # state 0 is seen strongly by sensor "a" and weakly (1e-3) by "b"; state 1 by "b" and "c"
+    A = np.diag([0.9, 0.8])
+    C = np.array([[1.0, 0.0], [1e-3, 1.0], [0.0, 1.0]])
+    rep = sensor_loss_conditioning(LTISystem(A, C, sensor_names=["a", "b", "c"]), 10, 1)
+    assert rep.worst_sensors == ("a",)
+    assert abs(rep.worst_direction[0]) == pytest.approx(1.0, abs=1e-3)
+    rows = [[1e-3 * 0.9**k, 0.8**k] for k in range(10)] + [[0.0, 0.8**k] for k in range(10)]
+    expected = np.linalg.svd(np.array(rows), compute_uv=False)[-1]  # Φ without sensor "a"
+    assert expected < 2e-3
+    assert rep.sigma_min == pytest.approx(expected, rel=1e-2)
+    assert sensor_loss_conditioning(LTISystem(A, C), 10, 0).sigma_min > rep.sigma_min
+    with pytest.raises(InputError, match=r"q must be in \[0, 2\]; got 3"):
+        sensor_loss_conditioning(LTISystem(A, C), 10, 3)

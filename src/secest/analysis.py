@@ -24,6 +24,8 @@ __all__ = [
     "max_correctable",
     "theorem1_horizon",
     "min_support_over_window",
+    "SensorLossReport",
+    "sensor_loss_conditioning",
 ]
 
 #: An entry of ``C v_i`` counts as non-zero when ``|(C v_i)_j| > SUPPORT_RTOL * ‖C v_i‖₂``.
@@ -271,3 +273,60 @@ def min_support_over_window(system: LTISystem, horizon: int, *, max_subsets: int
         support = int((np.abs(Phi @ z) > SUPPORT_RTOL * row_norms).sum())
         best = min(best, support)
     return best
+
+
+@dataclass(frozen=True, slots=True)
+class SensorLossReport:
+    """How well a window determines ``x0`` when ``q`` sensors are lost for the whole window.
+
+    Attributes
+    ----------
+    q : int
+    horizon : int
+    sigma_min : float
+        ``min_S σ_min(Φ_{−S})`` over sensor sets ``S`` of size ``q``: with measurement noise of
+        standard deviation ``σ`` on the remaining rows, ``x0`` is determined only to about
+        ``σ / sigma_min`` along the worst direction, whatever the decoder.
+    worst_sensors : tuple of str
+        The set ``S`` that attains it.
+    worst_direction : ndarray, shape (n_states,)
+        The unit state direction seen least by the other sensors.
+    """
+
+    q: int
+    horizon: int
+    sigma_min: float
+    worst_sensors: tuple[str, ...]
+    worst_direction: np.ndarray
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "worst_direction")
+
+
+def sensor_loss_conditioning(system: LTISystem, horizon: int, q: int) -> SensorLossReport:
+    """Noise sensitivity of ``x0`` when the attacker holds the same ``q`` sensors all window long.
+
+    Theorem 1's supports say whether ``x0`` is identifiable; this says how well, under noise: an
+    attacked sensor carries no information, so what is left is Φ without those sensors' rows.
+    A full-support design whose cross-couplings are tiny is secure on paper and blind in practice.
+
+    Raises
+    ------
+    InputError
+        If ``q`` is not in ``[0, n_sensors − 1]`` or ``horizon`` is not a positive integer.
+    """
+    if not isinstance(system, LTISystem):
+        raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+    p, n = system.n_sensors, system.n_states
+    q = as_int("q", q, low=0, high=p - 1)
+    T = as_int("horizon", horizon, low=1)
+    blocks = system.observability(T).reshape(T, p, n)
+    best = (np.inf, (), np.zeros(n))
+    for lost in itertools.combinations(range(p), q):
+        keep = [i for i in range(p) if i not in lost]
+        _, sv, vt = np.linalg.svd(blocks[:, keep, :].reshape(-1, n), full_matrices=False)
+        smin = float(sv[-1]) if sv.size == n else 0.0
+        if smin < best[0]:
+            best = (smin, lost, vt[-1].copy())
+    names = tuple(system.sensor_names[i] for i in best[1])  # type: ignore[index]
+    return SensorLossReport(q, T, best[0], names, best[2])

@@ -56,6 +56,19 @@ def format_results(results: dict) -> str:
         f"Windows decoded exactly by the SE on the LQR loop (same attack, same T): "
         f"{_fmt(info['exact_window_fraction_lqr_loop'])}."
     )
+    loss = info["sensor_loss_sigma_min"]
+    lines.append("")
+    lines.append(
+        "How well the window determines x0 when the attacker holds the same sensors all window "
+        "long (min over sensor sets of σ_min of Φ without them; x0 is known to ≈ noise / σ_min): "
+        + "; ".join(
+            f"{design}: " + ", ".join(
+                f"{k} lost {_fmt(v['sigma_min'])} ({'+'.join(v['worst_sensors'])})" for k, v in row.items()
+            )
+            for design, row in loss.items()
+        )
+        + "."
+    )
     for key, title in (("gps_spoofing", "closed-loop estimator model (the paper's)"),
                        ("gps_spoofing_open_loop", "open-loop estimator model (exact, known u)")):
         if key not in results:

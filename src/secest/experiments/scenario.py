@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import attacks
 from .._validation import InputError
-from ..analysis import analyze, max_correctable
+from ..analysis import analyze, max_correctable, sensor_loss_conditioning
 from ..decoders import StreamingDecoder
 from ..decoders.secure import DEFAULT_METHOD
 from ..filters import KalmanFilter, SecureKalmanFilter
@@ -301,6 +301,15 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         "report": report,
         "designs": design.to_dict(),  # the secure design and its LQR reference
         f"exact_window_fraction_{other}_loop": float(exact_other.mean()),
+        # how well x0 is determined when the attacker holds the same sensors all window long
+        "sensor_loss_sigma_min": {
+            name: {
+                str(k): {"sigma_min": r.sigma_min, "worst_sensors": list(r.worst_sensors)}
+                for k in (1, q)
+                for r in [sensor_loss_conditioning(sys_, T, k)]
+            }
+            for name, sys_ in systems.items()
+        },
     }
     arrays = {
         "time": np.arange(N) * dt,

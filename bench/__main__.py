@@ -145,18 +145,31 @@ def bench_case(name, system, T, q, windows, rng, quick):
         stream.update(y)
     s_res, t_s = _timed(stream.update, Ys[T - 1 :])
     rows.append(_row("streaming update", t_s, _exact(s_res, ref), _paths(r.path for r in s_res)))
-    reps = []
-    batch = None
-    for _ in range(2 if quick else 3):
-        t0 = time.perf_counter_ns()
-        batch = fast.decode_many(W)
-        reps.append((time.perf_counter_ns() - t0) / 1e3 / len(W))
-    b_ok = np.mean([
-        st == secest.DecodeStatus.OPTIMAL and abs(o - r) <= OPT_RTOL * max(r, 1e-300)
-        for st, o, r in zip(batch.status, batch.objective, ref, strict=True)
-    ])
-    rows.append(_row(f"batched decode_many (N={len(W)})", np.array(reps), b_ok,
-                     _paths(batch.path), note="per window = batch time / N; p95 over repeats"))
+    def batched(label, dec, order, note):
+        reps = []
+        batch = None
+        for _ in range(2 if quick else 3):
+            t0 = time.perf_counter_ns()
+            batch = dec.decode_many(W[order])
+            reps.append((time.perf_counter_ns() - t0) / 1e3 / len(W))
+        b_ok = np.mean([
+            st == secest.DecodeStatus.OPTIMAL and abs(o - r) <= OPT_RTOL * max(r, 1e-300)
+            for st, o, r in zip(batch.status, batch.objective, np.asarray(ref)[order], strict=True)
+        ])
+        rows.append(_row(label, np.array(reps), b_ok, _paths(batch.path), note=note))
+
+    fast.decode_many(W[:3])  # compile / load the batch kernel outside the timing
+    every = np.arange(len(W))
+    per = "per window = batch time / N (a mean); p95 over repeats"
+    batched(f"batched decode_many (N={len(W)}), 1 thread", fast, every,
+            per + "; consecutive windows: the shift guess applies")
+    shuffled = np.random.default_rng(0).permutation(len(W))
+    batched("batched, windows shuffled, 1 thread", fast, shuffled,
+            per + "; no window follows its predecessor: cold IRLS starts")
+    if fast._full.engine == "numba":
+        fast2 = secest.SecureDecoder(system, T, method="fast", threads=2)
+        fast2.decode_many(W[:4])
+        batched("batched decode_many, 2 threads", fast2, every, per + "; two cores, throughput")
     base = rows[0]["median_us"]
     for r in rows:
         r["ratio_to_qr_lp"] = base / r["median_us"]
@@ -176,7 +189,7 @@ def memory_per_stream(system, T, Ys):
     total = sum(st.size_diff for st in after.compare_to(before, "filename"))
     window = s._Y.nbytes + s._U.nbytes
     prepared = s.decoder.phi.nbytes + sum(
-        getattr(s.decoder._full, a).nbytes for a in ("_PT", "_Phi", "_pert")
+        getattr(s.decoder._full, a).nbytes for a in ("_PhiT", "_Phi", "_pert", "_shift")
         if hasattr(s.decoder._full, a)
     )
     return {"allocated_bytes": int(total), "window_buffer_bytes": int(window),
@@ -184,58 +197,67 @@ def memory_per_stream(system, T, Ys):
 
 
 def profile_streaming(system, T, Ys):
-    """Where a streaming update's time goes: kernel (by path), certificate, front end."""
+    """Where a streaming update's time goes: kernel (by path), certificate, front end.
+
+    The certificate is computed inside the kernel; its cost is timed separately afterwards on
+    the same windows (one compiled call each, so it includes numba's dispatch, ~0.3 µs).
+    """
     k = fastmod._load_numba()
     if k is None:
         return {"note": "numba not installed: numpy engine; profile with cProfile instead"}
     records = []
-    orig = k.lad_kernel
-    cert_orig = k.certify_kernel
-    cert_t = []
+    orig = k.window_kernel
+    saved = []
 
     def timed_kernel(*a):
         t0 = time.perf_counter_ns()
         out = orig(*a)
         records.append((time.perf_counter_ns() - t0, out[0], out[1]))
+        saved.append((a[3].copy(), a[11], a[12]))  # r, x, w
         return out
 
-    def timed_cert(*a):
-        t0 = time.perf_counter_ns()
-        out = cert_orig(*a)
-        cert_t.append(time.perf_counter_ns() - t0)
-        return out
-
-    k.lad_kernel, k.certify_kernel = timed_kernel, timed_cert
+    k.window_kernel = timed_kernel
     try:
         s = secest.StreamingDecoder(system, T)
         for y in Ys[: T - 1]:
             s.update(y)
         records.clear()
-        cert_t.clear()
+        saved.clear()
         _, t_upd = _timed(s.update, Ys[T - 1 :])
     finally:
-        k.lad_kernel, k.certify_kernel = orig, cert_orig
+        k.window_kernel = orig
+    meth = s.decoder._full
+    cert_t = []
+    figs = np.empty(4)
+    dual = np.empty(system.n_states)
+    for r, x, w in saved[:1] + saved:  # the first call only compiles the Python entry point
+        attack = np.empty_like(r)
+        t0 = time.perf_counter_ns()
+        k._figures_ok(meth._PhiT, r, x, w, meth._col_scale, attack, figs, 1e-7, dual)
+        cert_t.append(time.perf_counter_ns() - t0)
+    cert_t = cert_t[1:]
     rec = np.array(records, dtype=float)
     kt = rec[:, 0] / 1e3
     pred = rec[:, 1] == k.PREDICTED
     simp = rec[:, 1] == k.SIMPLEX
     piv = rec[simp, 2]
     out = {
+        "update_median_us": float(np.median(t_upd)),
         "update_mean_us": float(t_upd.mean()),
         "kernel_mean_us": float(kt.mean()),
-        "certificate_mean_us": float(np.mean(cert_t) / 1e3),
-        "front_end_mean_us": float(t_upd.mean() - kt.mean() - np.mean(cert_t) / 1e3),
+        "certificate_in_kernel_mean_us": float(np.mean(cert_t) / 1e3),
+        "front_end_mean_us": float(t_upd.mean() - kt.mean()),
         "share_predicted": float(pred.mean()),
         "kernel_predicted_median_us": float(np.median(kt[pred])) if pred.any() else None,
         "share_simplex": float(simp.mean()),
         "kernel_simplex_median_us": float(np.median(kt[simp])) if simp.any() else None,
         "simplex_mean_pivots": float(piv.mean()) if piv.size else None,
     }
-    if piv.size and pred.any():
-        # per pivot: (simplex-path kernel − prediction-path kernel) / pivots
-        out["per_pivot_us"] = float(
-            (np.median(kt[simp]) - np.median(kt[pred])) / max(np.median(piv), 1)
-        )
+    if piv.size > 2:
+        # per pivot: slope of kernel time against pivots on the simplex windows
+        slope, icpt = np.polyfit(piv, kt[simp], 1)
+        out["per_pivot_us"] = float(slope)
+        out["simplex_fixed_us"] = float(icpt)
     return out
 
 

@@ -184,6 +184,43 @@ def test_numba_certificate_figures_match_certify_l1():
         np.testing.assert_allclose(figs[1:], [c.dual_infeasibility, c.bound_violation, c.gap],
                                    rtol=1e-9, atol=1e-15)
         assert figs[0] <= 1e-14 and c.reconstruction <= 1e-14
+        # the figures the fused kernel certifies with are the same
+        PhiT = np.ascontiguousarray(Phi.T)
+        attack, out, dual = np.empty(40), np.empty(6), np.empty(5)
+        k._figures_ok(PhiT, r, x, w, float(np.abs(Phi).sum(0).max()), attack, out, 1e-7, dual)
+        np.testing.assert_allclose(out[1:4], [c.dual_infeasibility, c.bound_violation, c.gap],
+                                   rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(attack, r - Phi @ x, rtol=1e-12, atol=1e-12)
+        assert out[4] == pytest.approx(np.abs(r - Phi @ x).sum())
+        assert out[5] == pytest.approx(np.abs(r).max())
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_batch_threads_order_and_shift_guess_agree():
+    """Consecutive windows (the shift guess), shuffled ones (cold starts) and 2 threads agree."""
+    rng = np.random.default_rng(12)
+    sys = random_system(rng, n=10, p=5)
+    T = 46
+    x = rng.normal(size=10)
+    Y = np.empty((T + 40, 5))
+    for k in range(T + 40):
+        y = sys.C @ x
+        idx = rng.choice(5, size=2, replace=False)
+        y[idx] += rng.normal(size=2) * 100 * (1 + np.abs(y).max())
+        Y[k], x = y, sys.A @ x
+    W = np.array([Y[i : i + T] for i in range(40)])
+    ref = SecureDecoder(sys, T, method="lad")
+    want = np.array([ref.decode(w).objective for w in W])
+    one = SecureDecoder(sys, T, method="fast", engine="numba").decode_many(W)
+    two = SecureDecoder(sys, T, method="fast", engine="numba", threads=2).decode_many(W)
+    perm = rng.permutation(40)
+    shuf = SecureDecoder(sys, T, method="fast", engine="numba").decode_many(W[perm])
+    for batch, order in ((one, slice(None)), (two, slice(None)), (shuf, perm)):
+        np.testing.assert_allclose(batch.objective, want[order], rtol=1e-7)
+        assert all(st == DecodeStatus.OPTIMAL for st in batch.status)
+        assert set(batch.path) <= FAST_PATHS | {"highs-fallback"}
+    # consecutive windows find the exact fits by the shift guess, not by IRLS
+    assert one.path.count("fast-predict") >= shuf.path.count("fast-predict")
 
 
 def test_bad_options_raise():
@@ -192,6 +229,8 @@ def test_bad_options_raise():
         SecureDecoder(sys, 8, method="fast", engine="cuda")
     with pytest.raises(InputError, match=r"max_pivots must be in \[0, inf\]; got -1"):
         SecureDecoder(sys, 8, method="fast", max_pivots=-1)
+    with pytest.raises(InputError, match=r"threads must be in \[1, inf\]; got 0"):
+        SecureDecoder(sys, 8, method="fast", threads=0)
     with pytest.raises(InputError, match="irls_iters must be an integer"):
         SecureDecoder(sys, 8, method="fast", irls_iters=1.5)
     with pytest.raises(InputError, match="takes options"):

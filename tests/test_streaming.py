@@ -49,6 +49,14 @@ def test_streaming_equals_decode_on_each_window(engine, q):
         assert res.objective == pytest.approx(want.objective, rel=1e-7)
         np.testing.assert_allclose(sys.observability(T) @ res.x0 + res.attack.ravel(),
                                    window.ravel(), atol=1e-7 * np.abs(window).max())
+        # the lean result path gives what decode() gives for the same optimum
+        assert res.success and res.method == "fast" and res.gap <= 1e-7
+        assert not res.missing.any() and res.missing.shape == (T, 5)
+        assert not res.x0.flags.writeable and not res.attack.flags.writeable
+        assert res.objective == pytest.approx(np.abs(res.attack).sum())
+        if res.objective == pytest.approx(want.objective, rel=1e-9):
+            tol = 1e-6 * np.abs(window).max()
+            np.testing.assert_array_equal(res.attacked, np.abs(res.attack) > tol)
         paths.add(res.path)
     assert stream.measurements == steps
     assert paths <= {"fast-predict", "fast-simplex", "highs-fallback"}

@@ -1,58 +1,175 @@
 """Compiled kernels of the fast path (optional: used only when numba is installed).
 
-The same algorithm as the numpy functions in :mod:`secest.decoders.fast` — predicted basis, the
-minimum-norm dual on the zero-residual rows, a perturbed bounded dual simplex — as loops that
-numba compiles, because at ``n = 10`` a pivot is a few thousand flops and numpy's per-call
-overhead (about 1 µs a call, 20 calls a pivot) would otherwise be all the time there is. The
-certificate's figures are computed here with the same formulas as ``certify_l1`` (tested equal).
-Nothing in here is trusted: every answer is certified before it is returned.
+The algorithm of :mod:`secest.decoders.fast` — predicted zero-residual rows, a dual witness on
+them, a perturbed bounded dual simplex — as loops that numba compiles, because at ``n = 10`` a
+pivot is a few thousand flops and numpy's (or LAPACK's) per-call overhead would otherwise be all
+the time there is. Differences from the numpy path, all of which only steer the search: the
+witness on a degenerate vertex is the projection onto the box found by semismooth Newton (it
+releases clamped entries as well as clamping), the dual simplex prices by exact dual steepest
+edge, and the bound-flipping ratio test selects instead of sorting. Φ is read row-wise (``Phi``)
+and column-wise (``PhiT`` = Φᵀ, contiguous) so that the dense loops vectorise; small solves are
+hand-written (Cholesky, Gauss–Jordan) to avoid allocation. The certificate's figures are computed
+with the same formulas as ``certify_l1`` (tested equal). Nothing in here is trusted: every answer
+is certified (and the caller re-checks the figures) before it is returned.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 _TINY = np.finfo(np.float64).tiny
 
-# return codes of lad_kernel
+# return codes of window_kernel
 FAILED, PREDICTED, SIMPLEX = 0, 1, 2
 
 
+_FM = {"reassoc", "contract", "nsz", "arcp"}  # reassociation lets LLVM vectorise the dot products
+
+
 @njit(cache=True)
-def _residual(Phi, r, x, out):
-    m, n = Phi.shape
+def _res_t(PhiT, r, x, out):
+    """out = r − Φx, from Φᵀ (n, m): a loop over the n columns the compiler vectorises."""
+    n, m = PhiT.shape
     for i in range(m):
-        s = r[i]
-        for j in range(n):
-            s -= Phi[i, j] * x[j]
-        out[i] = s
-
-
-@njit(cache=True)
-def _gram(PT, weights, G):
-    """G = Φᵀ diag(weights) Φ, from PT (n², m): the row outer products φ_iφ_iᵀ flattened."""
-    n = G.shape[0]
-    G[:, :] = (PT @ weights).reshape(n, n)
-
-
-@njit(cache=True)
-def irls_kernel(Phi, PT, r, iters, x):
-    m, n = Phi.shape
-    scale = max(np.abs(r).max(), _TINY)
-    G = np.empty((n, n))
-    wts = np.ones(m)
-    res = np.empty(m)
-    for it in range(iters + 1):
-        _gram(PT, wts, G)
-        rhs = (wts * r) @ Phi
-        x[:] = np.linalg.solve(G, rhs)
-        if it == iters:
-            break
-        _residual(Phi, r, x, res)
+        out[i] = r[i]
+    for a in range(n):
+        xa = x[a]
         for i in range(m):
-            wts[i] = 1.0 / max(abs(res[i]), 1e-12 * scale)
+            out[i] -= PhiT[a, i] * xa
 
+@njit(cache=True)
+def _mul_t(PhiT, d, out):
+    """out = Φd, from Φᵀ."""
+    n, m = PhiT.shape
+    for i in range(m):
+        out[i] = 0.0
+    for a in range(n):
+        da = d[a]
+        for i in range(m):
+            out[i] += PhiT[a, i] * da
+
+@njit(cache=True, fastmath=_FM)
+def _atv(PhiT, v, out):
+    """out = Φᵀv."""
+    n, m = PhiT.shape
+    for a in range(n):
+        s = 0.0
+        for i in range(m):
+            s += PhiT[a, i] * v[i]
+        out[a] = s
+
+@njit(cache=True, fastmath=_FM)
+def _gram_sel(PhiT, mask, G, FT):
+    """G = Φ_Sᵀ Φ_S over the rows S where mask holds (full symmetric); FT is workspace (n, m)."""
+    n, m = PhiT.shape
+    k = 0
+    for i in range(m):
+        if mask[i]:
+            for a in range(n):
+                FT[a, k] = PhiT[a, i]
+            k += 1
+    for a in range(n):
+        for b in range(a, n):
+            s = 0.0
+            for i in range(k):
+                s += FT[a, i] * FT[b, i]
+            G[a, b] = s
+            G[b, a] = s
+
+@njit(cache=True, fastmath=_FM)
+def _gram_weighted(PhiT, wts, G):
+    """G = Φᵀ diag(wts) Φ."""
+    n, m = PhiT.shape
+    for a in range(n):
+        for b in range(a, n):
+            s = 0.0
+            for i in range(m):
+                s += PhiT[a, i] * PhiT[b, i] * wts[i]
+            G[a, b] = s
+            G[b, a] = s
+
+
+# -- small dense linear algebra without allocation (n ≈ 10: LAPACK's call overhead dominates) ----
+
+@njit(cache=True)
+def _lu_inverse(M, out, work):
+    """out = M⁻¹ by Gauss–Jordan with partial pivoting (M is left intact). False if singular."""
+    n = M.shape[0]
+    for a in range(n):
+        for b in range(n):
+            work[a, b] = M[a, b]
+            out[a, b] = 1.0 if a == b else 0.0
+    big = 0.0
+    for a in range(n):
+        for b in range(n):
+            big = max(big, abs(M[a, b]))
+    for c in range(n):
+        piv = c
+        pv = abs(work[c, c])
+        for a in range(c + 1, n):
+            if abs(work[a, c]) > pv:
+                pv = abs(work[a, c])
+                piv = a
+        if pv <= 1e-14 * big:
+            return False
+        if piv != c:
+            for b in range(n):
+                t = work[c, b]
+                work[c, b] = work[piv, b]
+                work[piv, b] = t
+                t = out[c, b]
+                out[c, b] = out[piv, b]
+                out[piv, b] = t
+        inv = 1.0 / work[c, c]
+        for b in range(n):
+            work[c, b] *= inv
+            out[c, b] *= inv
+        for a in range(n):
+            if a != c:
+                f = work[a, c]
+                if f != 0.0:
+                    for b in range(n):
+                        work[a, b] -= f * work[c, b]
+                        out[a, b] -= f * out[c, b]
+    return True
+
+@njit(cache=True)
+def _cholesky(G, L):
+    """Lower Cholesky factor of the SPD G (upper triangle read). False if not positive definite."""
+    n = G.shape[0]
+    tr = 0.0
+    for a in range(n):
+        tr = max(tr, G[a, a])
+    for j in range(n):
+        s = G[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 1e-13 * tr:
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = G[j, i]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    return True
+
+@njit(cache=True)
+def _chol_solve(L, b):
+    """b ← (L Lᵀ)⁻¹ b in place."""
+    n = L.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * b[k]
+        b[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * b[k]
+        b[i] = s / L[i, i]
 
 @njit(cache=True)
 def _pick_basis(Phi, score, pref, basis):
@@ -124,93 +241,214 @@ def _pick_basis(Phi, score, pref, basis):
                 return True
     return False
 
+@njit(cache=True)
+def _fit_basis(Phi, r, basis, x, PB, work, Binv):
+    n = Phi.shape[1]
+    for a in range(n):
+        for b in range(n):
+            PB[a, b] = Phi[basis[a], b]
+    if not _lu_inverse(PB, Binv, work):
+        return False
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += Binv[a, b] * r[basis[b]]
+        x[a] = s
+    return True
 
 @njit(cache=True)
-def _predict_certify(Phi, PT, r, x, ztol, w, clamp_rounds):
-    """Refit x on its zero rows Z, min-norm dual there (+ box active set). True if w found."""
+def irls_fast(PhiT, r, iters, x, G, L, wts, res):
+    """A few IRLS steps from least squares (the cold-start guess), Cholesky on the normal form."""
+    n, m = PhiT.shape
+    scale = max(np.abs(r).max(), _TINY)
+    for i in range(m):
+        wts[i] = 1.0
+    for it in range(iters + 1):
+        _gram_weighted(PhiT, wts, G)
+        for i in range(m):
+            res[i] = wts[i] * r[i]
+        _atv(PhiT, res, x)
+        if not _cholesky(G, L):
+            return False
+        _chol_solve(L, x)
+        if it == iters:
+            break
+        _res_t(PhiT, r, x, res)
+        for i in range(m):
+            wts[i] = 1.0 / max(abs(res[i]), 1e-12 * scale)
+    return True
+
+@njit(cache=True)
+def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam, g, FT, v,
+             wz):
+    """Refit x on its zero rows Z and look for w_Z in the box with Φ_Zᵀw_Z = −Φ_Nᵀ sign(res_N).
+
+    The witness is the projection of 0 onto {Φ_Zᵀw = h} ∩ [−1, 1]^Z, found by a semismooth
+    Newton method on its dual: ``w = clip(Φ_Z λ)``, ``Φ_Zᵀ clip(Φ_Z λ) = h`` (the first step from
+    λ = 0 is the minimum-norm dual; then Newton on the free rows, which releases as well as
+    clamps). True when ``‖Φ_Zᵀw_Z − h‖∞ ≤ 1e-10 · col_scale``. Returns (found, zero_rows); fills
+    x (refitted), res and w.
+    """
     m, n = Phi.shape
-    res = np.empty(m)
-    _residual(Phi, r, x, res)
-    Z = np.abs(res) <= ztol
-    nz = Z.sum()
-    if nz <= n:  # a non-degenerate vertex: the simplex's basis dual is the one witness
-        return False, nz
-    G = np.empty((n, n))
-    _gram(PT, Z.astype(np.float64), G)
-    rhs = np.zeros((n, 2))
+    nz = 0
     for i in range(m):
+        Z[i] = abs(res[i]) <= ztol
         if Z[i]:
-            for a in range(n):
-                rhs[a, 0] += Phi[i, a] * res[i]
+            nz += 1
+            v[i] = res[i]
+            wz[i] = 0.0
         else:
+            v[i] = 0.0
             s = 1.0 if res[i] > 0 else -1.0
-            for a in range(n):
-                rhs[a, 1] -= Phi[i, a] * s  # h = −Φ_Nᵀ sign(res_N)
-    h = rhs[:, 1].copy()
-    y = np.linalg.solve(G, rhs)
-    for a in range(n):
-        x[a] += y[a, 0]
-    _residual(Phi, r, x, res)
-    worst = 0.0
-    for i in range(m):
-        if Z[i]:
-            s = 0.0
-            for a in range(n):
-                s += Phi[i, a] * y[a, 1]
             w[i] = s
-            worst = max(worst, abs(s))
-        else:
-            w[i] = 1.0 if res[i] > 0 else -1.0
-    if worst <= 1.0:
-        return True, nz
-    free = Z.copy()
-    for _ in range(clamp_rounds):
+            wz[i] = -s
+    if nz <= n:
+        return False, nz
+    _gram_sel(PhiT, Z, G, FT)
+    if not _cholesky(G, L):
+        return False, nz
+    _atv(PhiT, v, g)  # Φ_Zᵀ res_Z
+    _atv(PhiT, wz, h)  # h = −Φ_Nᵀ sign(res_N)
+    _chol_solve(L, g)  # refit on Z: x += (Φ_ZᵀΦ_Z)⁻¹ Φ_Zᵀ res_Z
+    for a in range(n):
+        x[a] += g[a]
+        lam[a] = h[a]
+    _res_t(PhiT, r, x, res)
+    _chol_solve(L, lam)  # λ = (Φ_ZᵀΦ_Z)⁻¹ h: the minimum-norm dual is Φ_Z λ
+    tol = 1e-10 * col_scale
+    for it in range(newton_iters + 1):
+        # w_Z = clip(Φ_Z λ); g = Φ_Zᵀ w_Z − h; the free rows are those strictly inside the box
+        _mul_t(PhiT, lam, v)
         nfree = 0
         for i in range(m):
-            if free[i] and abs(w[i]) > 1.0:
-                w[i] = 1.0 if w[i] > 0 else -1.0
-                free[i] = False
-            if free[i]:
-                nfree += 1
-        if nfree < n:
-            return False, nz
-        # re-solve the free rows: Φ_Fᵀ w_F = h − Φ_Cᵀ w_C (C = clamped rows of Z)
-        rhs1 = h.copy()
-        for i in range(m):
-            if Z[i] and not free[i]:
-                for a in range(n):
-                    rhs1[a] -= Phi[i, a] * w[i]
-        _gram(PT, free.astype(np.float64), G)
-        y1 = np.linalg.solve(G, rhs1)
-        worst = 0.0
-        for i in range(m):
-            if free[i]:
-                s = 0.0
-                for a in range(n):
-                    s += Phi[i, a] * y1[a]
+            if Z[i]:
+                s = v[i]
+                if s >= 1.0:
+                    s = 1.0
+                    v[i] = 0.0
+                elif s <= -1.0:
+                    s = -1.0
+                    v[i] = 0.0
+                else:
+                    nfree += 1
+                    v[i] = 1.0
                 w[i] = s
-                worst = max(worst, abs(s))
-        if worst <= 1.0:
+                wz[i] = s
+            else:
+                wz[i] = 0.0
+                v[i] = 0.0
+        _atv(PhiT, wz, g)
+        worst = 0.0
+        for a in range(n):
+            g[a] -= h[a]
+            worst = max(worst, abs(g[a]))
+        if worst <= tol:
             return True, nz
+        if it == newton_iters or nfree < n:
+            return False, nz
+        # Newton on the free rows F (v is their indicator now): (Φ_FᵀΦ_F) δ = g, λ ← λ − δ
+        _gram_sel(PhiT, v, G, FT)
+        if not _cholesky(G, L):
+            return False, nz
+        _chol_solve(L, g)
+        for a in range(n):
+            lam[a] -= g[a]
     return False, nz
 
+@njit(cache=True)
+def _long_step(alpha, u, res, slack, ct, cw, ci):
+    """The bound-flipping ratio test by weighted selection (expected O(candidates)).
+
+    Breakpoints ``t_j = max(res_j/α_j, 0)`` of the rows whose residual moves towards zero are
+    passed in increasing ``t`` while their weights ``2|α_j|`` sum below ``slack``; the first that
+    reaches it enters. Instead of sorting, a quickselect on the weighted breakpoints finds it.
+    Returns ``(F, tq)``: after the call ``ci[:F]`` are the rows passed (to flip) and ``ci[F]``
+    enters at step ``tq``; ``F = −1`` when the weights never reach ``slack`` (a dual ray).
+    """
+    m = alpha.shape[0]
+    nc = 0
+    total = 0.0
+    for i in range(m):
+        a = alpha[i]
+        if u[i] * a > 0.0:  # u = 0 on the basis rows
+            ct[nc] = max(res[i] / a, 0.0)
+            cw[nc] = 2.0 * abs(a)
+            ci[nc] = i
+            total += cw[nc]
+            nc += 1
+    if nc == 0 or total < slack:
+        return -1, 0.0
+    lo = 0
+    hi = nc
+    below = 0.0  # weight of ci[:lo], all passed
+    while hi - lo > 1:
+        pv = ct[lo + (hi - lo) // 2]
+        # three-way partition of [lo, hi): t < pv | t == pv | t > pv
+        lt = lo
+        i = lo
+        gt = hi
+        wl = 0.0
+        we = 0.0
+        while i < gt:
+            ti = ct[i]
+            if ti < pv:
+                wl += cw[i]
+                ct[i], ct[lt] = ct[lt], ct[i]
+                cw[i], cw[lt] = cw[lt], cw[i]
+                ci[i], ci[lt] = ci[lt], ci[i]
+                lt += 1
+                i += 1
+            elif ti > pv:
+                gt -= 1
+                ct[i], ct[gt] = ct[gt], ct[i]
+                cw[i], cw[gt] = cw[gt], cw[i]
+                ci[i], ci[gt] = ci[gt], ci[i]
+            else:
+                we += cw[i]
+                i += 1
+        if below + wl >= slack:
+            hi = lt
+        elif below + wl + we >= slack:
+            # the entering row is among the ties at pv: walk them in order
+            acc = below + wl
+            for e in range(lt, gt):
+                acc += cw[e]
+                if acc >= slack:
+                    return e, ct[e]
+            return gt - 1, ct[gt - 1]
+        else:
+            below += wl + we
+            lo = gt
+    return lo, ct[lo]
 
 @njit(cache=True)
-def _dual_simplex(Phi, r0, perturb, basis, max_pivots, bound_tol, w):
-    """Perturbed bounded dual simplex with a bound-flipping ratio test; fills w, updates basis."""
+def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing, w):
+    """The bounded dual simplex (Barrodale–Roberts with long steps), allocation-light.
+
+    ``pricing``: 0 picks the most violated |w_B| (Dantzig), 1 dual steepest edge (violation² over
+    ‖Φ_B⁻¹ e_l‖², exact: n is small).
+    """
     m, n = Phi.shape
     scale = max(np.abs(r0).max(), _TINY)
-    r = r0 + scale * perturb
+    r = np.empty(m)
+    for i in range(m):
+        r[i] = r0[i] + scale * perturb[i]
     PB = np.empty((n, n))
+    work = np.empty((n, n))
+    Binv = np.empty((n, n))
     for a in range(n):
-        PB[a] = Phi[basis[a]]
-    Binv = np.linalg.solve(PB, np.eye(n))
-    rB = np.empty(n)
+        for b in range(n):
+            PB[a, b] = Phi[basis[a], b]
+    if not _lu_inverse(PB, Binv, work):
+        return False, 0
+    x = np.zeros(n)
     for a in range(n):
-        rB[a] = r[basis[a]]
-    x = Binv @ rB
+        s = 0.0
+        for b in range(n):
+            s += Binv[a, b] * r[basis[b]]
+        x[a] = s
     res = np.empty(m)
-    _residual(Phi, r, x, res)
+    _res_t(PhiT, r, x, res)
     u = np.empty(m)
     for i in range(m):
         u[i] = 1.0 if res[i] >= 0.0 else -1.0
@@ -218,28 +456,32 @@ def _dual_simplex(Phi, r0, perturb, basis, max_pivots, bound_tol, w):
         u[basis[a]] = 0.0
         res[basis[a]] = 0.0
     g = np.zeros(n)  # g = Φᵀu
-    for i in range(m):
-        if u[i] != 0.0:
-            for a in range(n):
-                g[a] += Phi[i, a] * u[i]
+    _atv(PhiT, u, g)
     wB = np.empty(n)
     z = np.empty(n)
     d = np.empty(n)
     alpha = np.empty(m)
     cand = np.empty(m, dtype=np.int64)
     tc = np.empty(m)
+    cw = np.empty(m)
     for pivot in range(max_pivots + 1):
-        # w_B = −Binvᵀ g
         lmax = -1
-        vmax = bound_tol
+        best = 0.0
         for a in range(n):
             s = 0.0
             for b in range(n):
                 s -= Binv[b, a] * g[b]
             wB[a] = s
-            if abs(s) - 1.0 > vmax:
-                vmax = abs(s) - 1.0
-                lmax = a
+            v = abs(s) - 1.0
+            if v > bound_tol:
+                if pricing == 1:
+                    nrm = 0.0
+                    for b in range(n):
+                        nrm += Binv[b, a] * Binv[b, a]
+                    v = v * v / nrm
+                if v > best:
+                    best = v
+                    lmax = a
         if lmax < 0:
             for i in range(m):
                 w[i] = u[i]
@@ -249,50 +491,23 @@ def _dual_simplex(Phi, r0, perturb, basis, max_pivots, bound_tol, w):
         if pivot == max_pivots:
             return False, pivot
         l = lmax
+        slack = abs(wB[l]) - 1.0
         sigma = 1.0 if wB[l] > 0 else -1.0
         for a in range(n):
             d[a] = -sigma * Binv[a, l]
-        # α = Φ d (a dense loop the compiler vectorises), then the breakpoints
-        for i in range(m):
-            s = 0.0
-            for a in range(n):
-                s += Phi[i, a] * d[a]
-            alpha[i] = s
-        nc = 0
-        for i in range(m):
-            if u[i] * alpha[i] > 0.0:  # u = 0 on the basis rows
-                cand[nc] = i
-                tc[nc] = max(res[i] / alpha[i], 0.0)
-                nc += 1
+        _mul_t(PhiT, d, alpha)
         for a in range(n):
             alpha[basis[a]] = 0.0
-        if nc == 0:
+        F, tq = _long_step(alpha, u, res, slack, tc, cw, cand)
+        if F < 0:
             return False, pivot
-        # long step: pass breakpoints in increasing t while they do not remove the violation
-        slack = vmax
-        cum = 0.0
-        q = -1
-        tq = 0.0
-        done = 0
-        while done < nc:
-            kmin = -1
-            tmin = np.inf
-            for c in range(nc):
-                if tc[c] < tmin:
-                    tmin = tc[c]
-                    kmin = c
-            j = cand[kmin]
-            cum += 2.0 * abs(alpha[j])
-            if cum >= slack:
-                q = j
-                tq = tmin
-                break
-            # flip j: u_j → −u_j, g += −2 u_j φ_j
+        q = cand[F]
+        for c in range(F):  # bound flips of the long step: u_j → −u_j, g −= 2 u_j φ_j
+            j = cand[c]
+            uj2 = 2.0 * u[j]
             for a in range(n):
-                g[a] -= 2.0 * u[j] * Phi[j, a]
+                g[a] -= uj2 * Phi[j, a]
             u[j] = -u[j]
-            tc[kmin] = np.inf
-            done += 1
         if q < 0:
             return False, pivot
         for a in range(n):
@@ -304,20 +519,25 @@ def _dual_simplex(Phi, r0, perturb, basis, max_pivots, bound_tol, w):
         for a in range(n):
             s += Phi[leaving, a] * d[a]
         res[leaving] = -tq * s
-        # leaving goes to bound σ, entering leaves its bound
+        uq = u[q]
         for a in range(n):
-            g[a] += sigma * Phi[leaving, a] - u[q] * Phi[q, a]
+            g[a] += sigma * Phi[leaving, a] - uq * Phi[q, a]
         u[leaving] = sigma
         u[q] = 0.0
         res[q] = 0.0
         basis[l] = q
         if (pivot + 1) % 16 == 0:
             for a in range(n):
-                PB[a] = Phi[basis[a]]
-                rB[a] = r[basis[a]]
-            Binv = np.linalg.solve(PB, np.eye(n))
-            x = Binv @ rB
-            _residual(Phi, r, x, res)
+                for b in range(n):
+                    PB[a, b] = Phi[basis[a], b]
+            if not _lu_inverse(PB, Binv, work):
+                return False, pivot + 1
+            for a in range(n):
+                s = 0.0
+                for b in range(n):
+                    s += Binv[a, b] * r[basis[b]]
+                x[a] = s
+            _res_t(PhiT, r, x, res)
             for a in range(n):
                 res[basis[a]] = 0.0
         else:
@@ -338,50 +558,36 @@ def _dual_simplex(Phi, r0, perturb, basis, max_pivots, bound_tol, w):
                     Binv[a, b] -= ca * z[b]
     return False, max_pivots
 
-
-@njit(cache=True)
-def lad_kernel(Phi, PT, perturb, r, x_guess, use_guess, pref, iopt, fopt, x, w, basis):
-    """One window. Returns (code, pivots, zero_rows); fills x, w, basis.
-
-    ``iopt = (max_pivots, irls_iters, clamp_rounds)``, ``fopt = (zero_rtol, bound_tol)``; the
-    perturbation is already scaled by its relative size.
-    """
-    m, n = Phi.shape
-    max_pivots, irls_iters, clamp_rounds = iopt[0], iopt[1], iopt[2]
-    zero_rtol, bound_tol = fopt[0], fopt[1]
-    scale = max(np.abs(r).max(), _TINY)
-    ztol = zero_rtol * scale
-    if use_guess:
-        x[:] = x_guess
-    else:
-        irls_kernel(Phi, PT, r, irls_iters, x)
-    res = np.empty(m)
-    _residual(Phi, r, x, res)
-    if not _pick_basis(Phi, np.abs(res), pref, basis):
-        return FAILED, 0, 0
-    PB = np.empty((n, n))
-    rB = np.empty(n)
-    for a in range(n):
-        PB[a] = Phi[basis[a]]
-        rB[a] = r[basis[a]]
-    x[:] = np.linalg.solve(PB, rB)
-    ok, nz = _predict_certify(Phi, PT, r, x, ztol, w, clamp_rounds)
-    if ok:
-        return PREDICTED, 0, nz
-    ok, piv = _dual_simplex(Phi, r, perturb, basis, max_pivots, bound_tol, w)
-    if not ok:
-        return FAILED, piv, 0
-    for a in range(n):
-        PB[a] = Phi[basis[a]]
-        rB[a] = r[basis[a]]
-    x[:] = np.linalg.solve(PB, rB)
-    _residual(Phi, r, x, res)
-    nz = 0
+@njit(cache=True, fastmath=_FM)
+def _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, dual):
+    """attack = r − Φx and certify_l1's four figures into figs; True if all within rtol."""
+    n, m = PhiT.shape
+    _res_t(PhiT, r, x, attack)
+    _atv(PhiT, w, dual)
+    r_inf = _TINY
+    r_one = 0.0
+    e_one = 0.0
+    rw = 0.0
+    bound = 0.0
     for i in range(m):
-        if abs(res[i]) <= ztol:
-            nz += 1
-    return SIMPLEX, piv, nz
-
+        ar = abs(r[i])
+        r_inf = max(r_inf, ar)
+        r_one += ar
+        e_one += abs(attack[i])
+        rw += r[i] * w[i]
+        bound = max(bound, abs(w[i]) - 1.0)
+    r_one = max(r_one, _TINY)
+    dmax = 0.0
+    for a in range(n):
+        dmax = max(dmax, abs(dual[a]))
+    figs[0] = 0.0  # the attack is r − Φx as computed: Φx + Ê = r holds to its rounding
+    figs[1] = dmax / max(col_scale, _TINY)
+    figs[2] = bound
+    figs[3] = abs(e_one - rw) / r_one
+    if figs.shape[0] > 5:
+        figs[4] = e_one  # the objective ‖Ê‖₁
+        figs[5] = r_inf  # ‖r‖∞, the data's scale
+    return figs[1] <= rtol and figs[2] <= rtol and figs[3] <= rtol
 
 @njit(cache=True)
 def certify_kernel(Phi, r, x, w, col_scale):
@@ -414,20 +620,165 @@ def certify_kernel(Phi, r, x, w, col_scale):
     dual_inf = np.abs(dual).max() / max(col_scale, _TINY)
     return recon / r_inf, dual_inf, bound, abs(e_one - rw) / r_one
 
+@njit(cache=True)
+def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iopt, fopt, col_scale,
+                  x, w, attack, basis, figs):
+    """One window, certified inside: (code, pivots, zero_rows); fills x, w, attack, basis, figs.
+
+    ``x_guess`` predicts an exact fit (many zero rows); ``x_alt``, when the prediction does not
+    certify, picks the dual simplex's starting basis (its n best-fitted rows) instead of the
+    prediction. ``iopt = (max_pivots, irls_iters, newton_iters, pricing)``, ``fopt = (zero_rtol,
+    bound_tol, cert_rtol)``. ``basis`` is filled on the simplex path (−1 otherwise). The
+    certificate's figures (``figs``: reconstruction, dual infeasibility, bound violation, gap,
+    then ``‖Ê‖₁`` and ``‖r‖∞`` when it has 6 entries) use ``certify_l1``'s formulas; the caller
+    re-checks them.
+    """
+    m, n = Phi.shape
+    max_pivots, irls_iters, newton_iters, pricing = iopt[0], iopt[1], iopt[2], iopt[3]
+    zero_rtol, bound_tol, rtol = fopt[0], fopt[1], fopt[2]
+    scale = max(np.abs(r).max(), _TINY)
+    ztol = zero_rtol * scale
+    res = np.empty(m)
+    PB = np.empty((n, n))
+    work = np.empty((n, n))
+    Binv = np.empty((n, n))
+    Z = np.empty(m, dtype=np.bool_)
+    G = np.empty((n, n))
+    L = np.empty((n, n))
+    h = np.empty(n)
+    lam = np.empty(n)
+    g = np.empty(n)
+    FT = np.empty((n, m))
+    v = np.empty(m)
+    wz = np.empty(m)
+    if use_guess:
+        for a in range(n):
+            x[a] = x_guess[a]
+    elif not irls_fast(PhiT, r, irls_iters, x, G, L, v, res):
+        return FAILED, 0, 0
+    _res_t(PhiT, r, x, res)
+    for a in range(n):
+        basis[a] = -1
+    nz = 0
+    for i in range(m):
+        if abs(res[i]) <= ztol:
+            nz += 1
+    have_basis = False
+    no_pref = np.empty(0, dtype=np.int64)
+    if nz <= n:  # the guess is not an exact fit: snap it to the vertex of its n best rows
+        if not _pick_basis(Phi, np.abs(res), no_pref, basis):
+            return FAILED, 0, 0
+        have_basis = True
+        if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
+            return FAILED, 0, 0
+        _res_t(PhiT, r, x, res)
+    found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam,
+                         g, FT, v, wz)
+    if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+        return PREDICTED, 0, nz
+    if use_alt:
+        _res_t(PhiT, r, x_alt, v)
+        if not _pick_basis(Phi, np.abs(v), no_pref, basis):
+            return FAILED, 0, 0
+    elif not have_basis:
+        if not _pick_basis(Phi, np.abs(res), no_pref, basis):
+            return FAILED, 0, 0
+    ok, piv = _dual_simplex2(Phi, PhiT, r, perturb, basis, max_pivots, bound_tol, pricing, w)
+    if not ok:
+        return FAILED, piv, 0
+    if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
+        return FAILED, piv, 0
+    _res_t(PhiT, r, x, res)
+    nz = 0
+    for i in range(m):
+        if abs(res[i]) <= ztol:
+            nz += 1
+    if _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+        return SIMPLEX, piv, nz
+    if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
+        found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
+                             lam, g, FT, v, wz)
+        if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+            return SIMPLEX, piv, nz
+    return FAILED, piv, nz
 
 @njit(cache=True)
-def lad_batch_kernel(Phi, PT, perturb, R, X_guess, use_guess, iopt, fopt, col_scale, X, W, Bases,
-                     codes, pivots, zeros, figures):
-    """lad_kernel and certify_kernel over the rows of R (one core, one window after another)."""
-    N = R.shape[0]
-    pref = np.empty(0, dtype=np.int64)
-    for k in range(N):
-        c, p, z = lad_kernel(Phi, PT, perturb, R[k], X_guess[k], use_guess, pref, iopt, fopt,
-                             X[k], W[k], Bases[k])
+def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
+                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, lo, hi):
+    """window_kernel over windows lo..hi−1 in order.
+
+    With ``use_shift`` (consecutive windows of one trajectory are likely) each window's guess is
+    the last exact fit propagated by ``A_shift`` (``Φ[p:] = Φ[:−p] A``) when that fits more than
+    n rows exactly, else IRLS; a generic vertex's x propagated seeds the simplex's basis. A wrong
+    guess only costs the test: every answer is certified the same way.
+    """
+    m, n = Phi.shape
+    xt = np.empty(n)
+    xa = np.empty(n)
+    xg = np.empty(n)
+    xs = np.empty(n)
+    res = np.empty(m)
+    have_t = False
+    have_a = False
+    ztol_rel = fopt[0]
+    for k in range(lo, hi):
+        r = R[k]
+        use = use_guess
+        if use_guess:
+            for a in range(n):
+                xg[a] = X_guess[k, a]
+        elif use_shift and have_t:
+            for a in range(n):
+                s = 0.0
+                for b in range(n):
+                    s += A_shift[a, b] * xt[b]
+                xg[a] = s
+            for a in range(n):
+                xt[a] = xg[a]
+            _res_t(PhiT, r, xg, res)
+            ztol = ztol_rel * max(np.abs(r).max(), _TINY)
+            nz = 0
+            for i in range(m):
+                if abs(res[i]) <= ztol:
+                    nz += 1
+            use = nz > n
+        ua = use_shift and have_a
+        if ua:
+            for a in range(n):
+                s = 0.0
+                for b in range(n):
+                    s += A_shift[a, b] * xa[b]
+                xs[a] = s
+        c, p, z = window_kernel(Phi, PhiT, perturb, r, xg, use, xs, ua, iopt, fopt, col_scale,
+                                X[k], W[k], E[k], Bases[k], figures[k])
         codes[k] = c
         pivots[k] = p
         zeros[k] = z
+        have_a = False
         if c != FAILED:
-            f = certify_kernel(Phi, R[k], X[k], W[k], col_scale)
-            for j in range(4):
-                figures[k, j] = f[j]
+            if z > n:
+                for a in range(n):
+                    xt[a] = X[k, a]
+                have_t = True
+            else:
+                for a in range(n):
+                    xa[a] = X[k, a]
+                have_a = True
+
+@njit(cache=True)
+def batch_kernel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
+                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures):
+    """window_kernel over the rows of R, one window after another (one core)."""
+    _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
+                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, 0, R.shape[0])
+
+@njit(cache=True, parallel=True)
+def batch_kernel_parallel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt,
+                          fopt, col_scale, X, W, E, Bases, codes, pivots, zeros, figures, chunks):
+    """The same over ``chunks`` contiguous runs of windows, spread over numba's threads."""
+    N = R.shape[0]
+    for c in prange(chunks):
+        lo = (N * c) // chunks
+        hi = (N * (c + 1)) // chunks
+        _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
+                     col_scale, X, W, E, Bases, codes, pivots, zeros, figures, lo, hi)

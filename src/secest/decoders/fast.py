@@ -60,6 +60,12 @@ DEFAULT_IRLS_ITERS = 4
 #: Rounds of the bounded least-squares active set on the zero-residual rows (measured at the
 #: paper's setting: 2 rounds certify 19% of windows by prediction, 4 rounds 27%).
 _CLAMP_ROUNDS = 4
+#: Semismooth Newton steps of the compiled path's witness search on a degenerate vertex (measured
+#: at the paper's setting: 4 steps certify 56% of streamed windows by prediction, 8 steps 62%).
+NEWTON_ITERS = 8
+#: Pricing of the compiled dual simplex: 1 = exact dual steepest edge (about 30% fewer pivots than
+#: 0 = most violated bound at the paper's setting).
+PRICING = 1
 #: The explicit basis inverse of the dual simplex is refactored (re-solved) every this many pivots.
 _REFACTOR_EVERY = 16
 _TINY = np.finfo(float).tiny
@@ -94,6 +100,9 @@ class FastSolution:
     pivots: int
     #: rows fitted exactly (to ``ZERO_RTOL``); -1 when not counted
     zeros: int = -1
+    #: ``‖attack‖₁`` and ``‖r‖∞`` when the compiled kernel computed them (NaN otherwise)
+    objective: float = float("nan")
+    r_inf: float = float("nan")
 
 
 @dataclass(frozen=True, slots=True)
@@ -358,6 +367,38 @@ def solve_lad(
     return sol
 
 
+#: Message of an answer certified inside the compiled kernels (the figures: ``gap`` and the
+#: tolerance; :func:`certify_l1` reports all four for the numpy path).
+_CERT_MESSAGE = (
+    f"certified l1 optimum: duality gap, dual infeasibility and bound violation within "
+    f"{CERT_RTOL:.0e}"
+)
+
+
+def _shift_matrix(window: Window) -> np.ndarray | None:
+    """``A`` with ``Φ[p:] = Φ[:−p] A`` for a complete window of an LTI system, else None.
+
+    It propagates a window's ``x0`` to the next window of the same trajectory (the batch's
+    guess for consecutive windows); None when the window has missing rows or ``Φ[:−p]`` does
+    not have rank n.
+    """
+    Phi, p = window.Phi, window.n_sensors
+    rows, n = Phi.shape
+    if rows != window.horizon * p or rows - p < n:
+        return None
+    A, _, rank, _ = np.linalg.lstsq(Phi[:-p], Phi[p:], rcond=None)
+    atol = 1e-10 * np.abs(Phi).max()
+    if rank < n or not np.allclose(Phi[:-p] @ A, Phi[p:], rtol=1e-8, atol=atol):
+        return None
+    return np.ascontiguousarray(A)
+
+
+def _numba_threads() -> int:
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
 def _load_numba():
     """The compiled kernels, or None when numba is not installed (the numpy path then runs)."""
     try:
@@ -386,6 +427,10 @@ class FastLAD(Method):
         ``"numba"`` runs the compiled kernels of :mod:`secest.decoders._fast_numba` (the optional
         extra ``secest[fast]``); ``"numpy"`` the same algorithm in numpy; ``"auto"`` (default)
         numba when installed. Both certify every answer the same way.
+    threads : int, optional
+        Threads for :meth:`solve_batch` with numba (default 1: one core). More split the batch
+        into that many contiguous runs of windows decoded in parallel (capped at numba's
+        thread count).
 
     Raises
     ------
@@ -395,7 +440,7 @@ class FastLAD(Method):
 
     name = "fast"
     exact_l1 = True
-    options = ("max_pivots", "irls_iters", "engine")
+    options = ("max_pivots", "irls_iters", "engine", "threads")
 
     def __init__(
         self,
@@ -403,10 +448,12 @@ class FastLAD(Method):
         max_pivots: int = DEFAULT_MAX_PIVOTS,
         irls_iters: int = DEFAULT_IRLS_ITERS,
         engine: str = "auto",
+        threads: int = 1,
     ) -> None:
         super().__init__(window)
         self.max_pivots = as_int("max_pivots", max_pivots, low=0)
         self.irls_iters = as_int("irls_iters", irls_iters, low=0)
+        self.threads = as_int("threads", threads, low=1)
         if engine not in ENGINES:
             raise InputError(f"engine must be one of {list(ENGINES)}; got {engine!r}")
         kernels = _load_numba() if engine != "numpy" else None
@@ -420,11 +467,12 @@ class FastLAD(Method):
         self._col_scale = max(float(np.abs(Phi).sum(axis=0).max(initial=0.0)), _TINY)
         if kernels is not None:
             rows, n = Phi.shape
-            self._PT = np.ascontiguousarray(np.einsum("ki,kj->ijk", Phi, Phi).reshape(n * n, rows))
+            self._PhiT = np.ascontiguousarray(Phi.T)
             self._pert = PERTURB_RTOL * _perturbation(rows)
-            self._iopt = np.array([self.max_pivots, self.irls_iters, _CLAMP_ROUNDS], np.int64)
-            self._fopt = np.array([ZERO_RTOL, BOUND_TOL])
-            self._no_pref = np.empty(0, np.int64)
+            self._iopt = np.array([self.max_pivots, self.irls_iters, NEWTON_ITERS, PRICING],
+                                  np.int64)
+            self._fopt = np.array([ZERO_RTOL, BOUND_TOL, CERT_RTOL])
+            self._shift = _shift_matrix(window)
 
     def _highs(self, r: np.ndarray) -> Solution:
         if self._fallback is None:
@@ -432,44 +480,48 @@ class FastLAD(Method):
         sol = self._fallback.solve(r)
         return Solution(sol.x0, sol.status, sol.message, "highs-fallback", sol.attack, sol.gap)
 
-    def _numba_one(self, r, x_guess, basis_guess) -> FastSolution | None:
+    def _numba_one(self, r, x_guess, x_alt=None) -> FastSolution | None:
         k = self._k
         rows, n = self._Phi.shape
         x = np.empty(n)
         w = np.empty(rows)
+        attack = np.empty(rows)
         basis = np.empty(n, np.int64)
+        figs = np.empty(6)
         use = x_guess is not None
-        xg = np.asarray(x_guess, dtype=float) if use else x
-        pref = self._no_pref if basis_guess is None else np.asarray(basis_guess, np.int64)
-        code, pivots, zeros = k.lad_kernel(
-            self._Phi, self._PT, self._pert, r, xg, use, pref, self._iopt, self._fopt, x, w, basis
+        use_alt = x_alt is not None
+        code, pivots, zeros = k.window_kernel(
+            self._Phi, self._PhiT, self._pert, r, x_guess if use else x, use,
+            x_alt if use_alt else x, use_alt, self._iopt, self._fopt, self._col_scale,
+            x, w, attack, basis, figs,
         )
-        if code == k.FAILED:
+        # the kernel certified its answer; re-check its figures here (they are the certificate)
+        if code == k.FAILED or not max(figs[1], figs[2], figs[3]) <= CERT_RTOL:
             return None
-        recon, dual, bound, gap = k.certify_kernel(self._Phi, r, x, w, self._col_scale)
-        ok = max(recon, dual, bound, gap) <= CERT_RTOL
-        cert = Certificate(bool(ok), gap, dual, bound, recon)
-        path = "fast-predict" if code == k.PREDICTED else "fast-simplex"
-        if not cert.ok:
-            return None
-        attack = r - self._Phi @ x
-        return FastSolution(x, attack, w, basis, DecodeStatus.OPTIMAL, path, cert.message, gap,
-                            int(pivots), int(zeros))
+        gap, obj, r_inf = float(figs[3]), float(figs[4]), float(figs[5])
+        if code == k.PREDICTED:
+            return FastSolution(x, attack, w, None, DecodeStatus.OPTIMAL, "fast-predict",
+                                _CERT_MESSAGE, gap, 0, int(zeros), obj, r_inf)
+        return FastSolution(x, attack, w, basis, DecodeStatus.OPTIMAL, "fast-simplex",
+                            _CERT_MESSAGE, gap, int(pivots), int(zeros), obj, r_inf)
 
     def solve_warm(
         self,
         r: np.ndarray,
         x_guess: np.ndarray | None = None,
         basis_guess: np.ndarray | None = None,
+        x_alt: np.ndarray | None = None,
     ) -> tuple[Solution, FastSolution | None]:
         """Decode ``r`` from a prediction; also returns the fast path's state (None on fallback).
 
         ``x_guess`` is a predicted ``x0``; ``basis_guess`` rows (indices into the window's rows)
-        predicted to be fitted exactly. Both only steer the search: the answer is certified.
+        predicted to be fitted exactly (numpy engine); ``x_alt`` (numba engine) an ``x`` whose
+        best-fitted rows seed the dual simplex when the prediction does not certify. All only
+        steer the search: the answer is certified.
         """
         fast = None
         if self._k is not None:
-            fast = self._numba_one(r, x_guess, basis_guess)
+            fast = self._numba_one(r, x_guess, x_alt)
         if fast is None:
             fast = solve_lad(
                 self._Phi, r, x_guess=x_guess, basis_guess=basis_guess,
@@ -514,23 +566,30 @@ class FastLAD(Method):
         n = Phi.shape[1]
         X = np.empty((N, n))
         W = np.empty((N, rows))
+        E = np.empty((N, rows))
         bases = np.empty((N, n), np.int64)
-        codes = np.empty(N, np.int64)
+        codes = np.zeros(N, np.int64)
         pivots = np.empty(N, np.int64)
         zeros = np.empty(N, np.int64)
         fig = np.full((N, 4), np.inf)
         use = X_guess is not None
         XG = np.ascontiguousarray(X_guess, dtype=float) if use else X
-        k.lad_batch_kernel(Phi, self._PT, self._pert, R, XG, use, self._iopt, self._fopt,
-                           self._col_scale, X, W, bases, codes, pivots, zeros, fig)
-        ok = (codes != k.FAILED) & (fig <= CERT_RTOL).all(axis=1)
-        E = R - X @ Phi.T
+        use_shift = self._shift is not None and not use
+        A_shift = self._shift if self._shift is not None else np.eye(n)
+        args = (Phi, self._PhiT, self._pert, R, XG, use, A_shift, use_shift, self._iopt,
+                self._fopt, self._col_scale, X, W, E, bases, codes, pivots, zeros, fig)
+        chunks = min(self.threads, _numba_threads(), N)
+        if chunks > 1:
+            k.batch_kernel_parallel(*args, chunks)
+        else:
+            k.batch_kernel(*args)
+        ok = (codes != k.FAILED) & (fig[:, 1:] <= CERT_RTOL).all(axis=1)
         gap = fig[:, 3].copy()
         status = [DecodeStatus.OPTIMAL] * N
         path = np.where(codes == k.PREDICTED, "fast-predict", "fast-simplex").tolist()
-        message = [f"certified l1 optimum (tolerance {CERT_RTOL:.0e})"] * N
+        message = [_CERT_MESSAGE] * N
         for i in np.flatnonzero(~ok):
-            sol, _ = self.solve_warm(R[i]) if self._k is None else self._numpy_then_highs(R[i])
+            sol, _ = self._numpy_then_highs(R[i])
             X[i] = sol.x0
             E[i] = sol.attack if sol.attack is not None else R[i] - Phi @ sol.x0
             status[i], path[i], message[i], gap[i] = sol.status, sol.path, sol.message, sol.gap

@@ -18,9 +18,11 @@ from ..systems import LTISystem
 from .base import Solution
 from .fast import ZERO_RTOL, FastLAD
 from .result import DecodeResult, DecodeStatus
-from .secure import DEFAULT_METHOD, SecureDecoder
+from .secure import ATTACK_RTOL, DEFAULT_METHOD, SecureDecoder
 
 __all__ = ["StreamingDecoder"]
+
+_TINY = np.finfo(float).tiny
 
 
 class StreamingDecoder:
@@ -85,6 +87,9 @@ class StreamingDecoder:
         self._x_prev: np.ndarray | None = None  # x0 of the previous window
         self._basis_prev: np.ndarray | None = None  # its basis, as full-window row indices
         self._x_track: np.ndarray | None = None  # last exact-fit x0 (many zero rows), propagated
+        self._prev_generic = False  # the previous window's optimum was a generic vertex
+        self._no_missing = np.zeros((T, p), dtype=bool)  # shared by results (read-only)
+        self._no_missing.setflags(write=False)
 
     def __repr__(self) -> str:
         return f"StreamingDecoder({self.decoder!r}, measurements={self._count})"
@@ -100,6 +105,7 @@ class StreamingDecoder:
         self._U[:] = 0.0
         self._count = 0
         self._x_prev = self._basis_prev = self._x_track = None
+        self._prev_generic = False
 
     def update(self, y: object, u: object = None, *, u_prev: object = None) -> DecodeResult | None:
         """Add ``y(k)`` (and the input ``u(k)`` applied after it) and decode the newest window.
@@ -189,40 +195,78 @@ class StreamingDecoder:
         T, p, n = self.horizon, self.system.n_sensors, self.system.n_states
         flat = R.ravel()
         missing = np.isnan(flat)
-        method = dec._method_for(missing)
+        any_missing = bool(missing.any())
+        method = dec._method_for(missing) if any_missing else dec._full
         if method is None:
-            self._x_prev = self._basis_prev = None
+            self._x_prev = self._basis_prev = self._x_track = None
+            self._prev_generic = False
             return dec._decode_residual(R)
-        r = flat[~missing] if missing.any() else flat
+        r = flat[~missing] if any_missing else flat
         rows = method.window.rows
-        x_prev = self._propagate(self._x_prev, u_first)
         self._x_track = self._propagate(self._x_track, u_first)
         # the exact-fit track is the better guess after a window whose optimum was not an
-        # exact fit of the data (an l1 "spontaneous error" jumps; the true state does not)
+        # exact fit of the data (an l1 "spontaneous error" jumps; the true state does not);
+        # such a generic vertex, propagated, is where the dual simplex starts if needed
+        x_prev = None
+        if self._x_track is None or self._prev_generic:
+            x_prev = self._propagate(self._x_prev, u_first)
         guess = self._x_track if self._x_track is not None else x_prev
-        basis_guess = None
-        if self._basis_prev is not None:
-            shifted = self._basis_prev[self._basis_prev >= p] - p
-            if rows.size == T * p:  # nothing missing: window rows are full-window rows
-                basis_guess = shifted
-            else:
-                basis_guess = np.searchsorted(rows, shifted)
-                keep = basis_guess < rows.size
-                basis_guess = basis_guess[keep][rows[basis_guess[keep]] == shifted[keep]]
-        sol, fast = method.solve_warm(r, guess, basis_guess)
+        x_alt = x_prev if self._prev_generic and self._x_track is not None else None
+        fast = None
+        if method._k is not None:  # compiled engine: straight to the kernel
+            fast = method._numba_one(r, guess, x_alt)
+        if fast is None:
+            basis_guess = None
+            if self._basis_prev is not None:
+                shifted = self._basis_prev[self._basis_prev >= p] - p
+                if rows.size == T * p:  # nothing missing: window rows are full-window rows
+                    basis_guess = shifted
+                else:
+                    basis_guess = np.searchsorted(rows, shifted)
+                    keep = basis_guess < rows.size
+                    basis_guess = basis_guess[keep][rows[basis_guess[keep]] == shifted[keep]]
+            sol, fast = method.solve_warm(r, guess, basis_guess, x_alt)
+        else:
+            sol = fast
+        self._prev_generic = False
         if fast is None:
             self._x_prev = sol.x0 if sol.status == DecodeStatus.OPTIMAL else None
             self._basis_prev = None
         else:
             self._x_prev = fast.x0
-            self._basis_prev = rows[fast.basis]
+            self._basis_prev = None if fast.basis is None else rows[fast.basis]
             zeros = fast.zeros
             if zeros < 0:
-                scale = max(float(np.abs(r).max(initial=0.0)), np.finfo(float).tiny)
+                scale = max(float(np.abs(r).max(initial=0.0)), _TINY)
                 zeros = int((np.abs(fast.attack) <= ZERO_RTOL * scale).sum())
             if zeros > n:
                 self._x_track = fast.x0
-        return dec._result(
-            Solution(sol.x0, sol.status, sol.message, sol.path, sol.attack, sol.gap),
-            r, missing, method,
+            else:
+                self._prev_generic = True
+        if any_missing or fast is None or sol.attack is None:
+            return dec._result(
+                Solution(sol.x0, sol.status, sol.message, sol.path, sol.attack, sol.gap),
+                r, missing, method,
+            )
+        # lean result for a complete window: the attack is the method's own array, reshaped
+        attack = fast.attack.reshape(T, p)
+        objective, r_inf = fast.objective, fast.r_inf
+        if objective != objective:  # NaN: the numpy engine did not compute them
+            objective = float(np.abs(fast.attack).sum())
+            r_inf = float(np.abs(r).max())
+        tol = dec.attack_tol
+        if tol is None:
+            tol = ATTACK_RTOL * max(r_inf, _TINY)
+        return DecodeResult(
+            x0=fast.x0,
+            attack=attack,
+            attacked=np.abs(attack) > tol,
+            objective=objective,
+            success=fast.status == DecodeStatus.OPTIMAL,
+            status=fast.status,
+            message=fast.message,
+            method=dec.method,
+            path=fast.path,
+            missing=self._no_missing,
+            gap=fast.gap,
         )

@@ -21,7 +21,7 @@ from .._validation import InputError
 from ..analysis import analyze, max_correctable, sensor_loss_conditioning
 from ..decoders import StreamingDecoder
 from ..decoders.secure import DEFAULT_METHOD
-from ..filters import KalmanFilter, SecureKalmanFilter
+from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
 from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
 from ..metrics import attack_estimate_rmse, path_metrics, position_error, rmse
 from ..models import quadrotor
@@ -185,7 +185,7 @@ def _corrections(s: Scenario) -> list[tuple[str, str]]:
 
 def _tag(name: str) -> str:
     """Array-key form of a method name: "KF+SE (drop-flagged)" -> "KFSE_drop_flagged"."""
-    return name.replace("+", "").replace(" (", "_").replace(")", "").replace("-", "_")
+    return name.replace("+", "").replace(" (", "_").replace(")", "").replace("-", "_").replace(" ", "_")
 
 
 def _design(quad, sensors, s: Scenario):
@@ -224,7 +224,10 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     attack = _attack(s, sensors, N, dt, attack_rng)
     Qf, Rf = _filter_noise(s, n, p)
     prior = dict(x0=np.zeros(n), P0=np.full(n, PRIOR_STD**2))
-    estimators = {"KF": KalmanFilter(system, Qf, Rf, **prior)}
+    estimators = {
+        "KF": KalmanFilter(system, Qf, Rf, **prior),
+        "KF (gated)": GatedKalmanFilter(system, Qf, Rf, gate=s.estimator.gate, **prior),
+    }
     for name, correction in _corrections(s):
         estimators[name] = SecureKalmanFilter(
             system, Qf, Rf, T, method=method, attack_tol=tol, correction=correction, **prior
@@ -268,9 +271,10 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     valid = np.arange(N) >= T - 1  # every method scored where the SE has an estimate
     true_pos = traj.states[:, pos]
     kf_implied = traj.measurements - traj.estimates["KF"].x @ C.T  # what the KF leaves unexplained
-    x_est = {"KF": traj.estimates["KF"].x}
-    e_est = {"KF": kf_implied}
-    decoder_of = {"KF": None}
+    gated_implied = traj.measurements - traj.estimates["KF (gated)"].x @ C.T
+    x_est = {"KF": traj.estimates["KF"].x, "KF (gated)": traj.estimates["KF (gated)"].x}
+    e_est = {"KF": kf_implied, "KF (gated)": gated_implied}
+    decoder_of = {"KF": None, "KF (gated)": None}
     for name, (xs, es, _, _) in se.items():
         x_est[name], e_est[name], decoder_of[name] = xs, es, name
     kfse = [name for name, _ in _corrections(s)] + [f"KF+SE ({m})" for m in s.estimator.compare_methods]
@@ -375,7 +379,10 @@ def run_gps(s: Scenario, progress: Callable[[str], None] = _silent, *, model: st
         attack = _attack(s, sensors, N, dt, np.random.default_rng(attack_seed))
         Qf, Rf = _filter_noise(s, n, p)
         prior = dict(x0=reference[0], P0=np.full(n, 1.0))
-        estimators = {"KF": KalmanFilter(est_system, Qf, Rf, **prior)}
+        estimators = {
+            "KF": KalmanFilter(est_system, Qf, Rf, **prior),
+            "KF (gated)": GatedKalmanFilter(est_system, Qf, Rf, gate=s.estimator.gate, **prior),
+        }
         for name, correction in _corrections(s):
             estimators[name] = SecureKalmanFilter(
                 est_system, Qf, Rf, T, method=method, attack_tol=tol, correction=correction, **prior

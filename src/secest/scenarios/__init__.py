@@ -80,6 +80,8 @@ class EstimatorSection:
     compare_methods: tuple[str, ...] = ()
     #: l0's consistency threshold in measurement-noise standard deviations
     l0_tol_sigmas: float = 4.0
+    #: innovation gate of the "KF (gated)" baseline, in standard deviations (PX4 EKF2's 5)
+    gate: float = 5.0
     #: Kalman filter's assumed measurement std (m or rad); 0 = the true noise std
     kf_measurement_std: float = 0.0
     #: Kalman filter's assumed process noise std; 0 = the true process noise std

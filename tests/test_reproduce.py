@@ -31,7 +31,7 @@ def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
     assert set(results["mitm"]) >= {"KF", "SE", "KF+SE"}
     for row in results["mitm"].values():
         assert set(row) == {"position_rmse", "final_position_error", "attack_estimate_rmse",
-                            "exact_window_fraction", "decode_ms_median"}
+                            "exact_window_fraction", "support_fraction", "decode_ms_median"}
     assert set(results["gps_spoofing"]) == {"3", "5", "8"}
     for block in results["gps_spoofing"].values():
         assert set(block) >= {"KF", "KF+SE"}
@@ -51,6 +51,13 @@ def test_mitm_l1_decoder_fails_on_the_persistent_ramp_and_this_is_shown(full):
     # vehicle. The paper's "SE is mostly right" does not hold here; the table shows it.
     assert full[1]["mitm"]["SE"]["exact_window_fraction"] < 0.5
     assert full[1]["mitm"]["SE"]["position_rmse"] > 1.0
+
+
+def test_mitm_l0_finds_the_attacked_sensors_where_l1_does_not(full):
+    mitm = full[1]["mitm"]
+    assert mitm["SE (l0)"]["support_fraction"] > 0.9
+    assert mitm["SE"]["support_fraction"] < 0.1
+    assert mitm["SE (l0)"]["position_rmse"] < mitm["SE"]["position_rmse"]
 
 
 def test_mitm_kfse_dropping_flagged_sensors_recovers_the_path(full):

@@ -40,7 +40,7 @@ def format_results(results: dict) -> str:
     lines = ["# Results", ""]
     mitm = results["mitm"]
     cols = ["position_rmse", "final_position_error", "attack_estimate_rmse", "exact_window_fraction",
-            "decode_ms_median"]
+            "support_fraction", "decode_ms_median"]
     info = results["info"]["mitm"]
     lines += [
         f"## MITM (sensors {', '.join(info['sensors'])}; T = {info['horizon']}, q = {info['q']}, "

@@ -158,6 +158,7 @@ def _secure_stream(system, T, method, tol, Ys, E_true, options=None):
     x_hat = np.full((N, n), np.nan)
     e_hat = np.full((N, p), np.nan)
     exact = np.zeros(N, dtype=bool)
+    support = np.zeros(N, dtype=bool)
     decoded = np.zeros(N, dtype=bool)
     seconds = []
     for k in range(N):
@@ -171,8 +172,9 @@ def _secure_stream(system, T, method, tol, Ys, E_true, options=None):
         e_hat[k] = res.attack[-1]
         window = E_true[k - T + 1 : k + 1]
         exact[k] = bool(np.all(np.abs(res.attack - window) <= tol))
+        support[k] = bool(np.array_equal(np.abs(res.attack[-1]) > tol, E_true[k] != 0))
     decode_s = np.array(seconds)[decoded]
-    return x_hat, e_hat, exact[decoded], decode_s
+    return x_hat, e_hat, exact[decoded], decode_s, support[decoded]
 
 
 def _corrections(s: Scenario) -> list[tuple[str, str]]:
@@ -251,7 +253,7 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         se[f"SE ({m})"] = _secure_stream(
             system, T, m, tol, traj.measurements, traj.attack, _method_options(s, m)
         )
-    x_se, e_se, exact_se, decode_s = se["SE"]
+    x_se, e_se, exact_se, decode_s, _ = se["SE"]
 
     # The decoder on the LQR loop, for the paper's heatmap comparison: the UAV flies the LQR loop
     # through the same attack; the window length is the secure design's (LQR gives none).
@@ -263,7 +265,7 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         meas_cov=_noise_cov(s.noise.measurement_std, p),
         attack=attack, rng=np.random.default_rng(s.seed + 1),
     )
-    _, e_other, exact_other, _ = _secure_stream(
+    _, e_other, exact_other, *_ = _secure_stream(
         systems[other], T, method, tol, traj_other.measurements, traj_other.attack
     )
 
@@ -275,7 +277,7 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     x_est = {"KF": traj.estimates["KF"].x, "KF (gated)": traj.estimates["KF (gated)"].x}
     e_est = {"KF": kf_implied, "KF (gated)": gated_implied}
     decoder_of = {"KF": None, "KF (gated)": None}
-    for name, (xs, es, _, _) in se.items():
+    for name, (xs, es, *_) in se.items():
         x_est[name], e_est[name], decoder_of[name] = xs, es, name
     kfse = [name for name, _ in _corrections(s)] + [f"KF+SE ({m})" for m in s.estimator.compare_methods]
     for name in kfse:
@@ -293,6 +295,8 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
             "attack_estimate_rmse": attack_estimate_rmse(e_est[name][valid], traj.attack[valid]),
             "exact_window_fraction": None if dec is None else float(dec[2].mean()),
             "decode_ms_median": None if dec is None else float(np.median(dec[3]) * 1e3),
+            # windows whose flagged set at the newest step is the true attacked set
+            "support_fraction": None if dec is None else float(dec[4].mean()),
         }
     info = {
         "sensors": list(sensors),

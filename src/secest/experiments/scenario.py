@@ -185,6 +185,26 @@ def _corrections(s: Scenario) -> list[tuple[str, str]]:
     return out
 
 
+def _estimators(s: Scenario, system: LTISystem, T: int, **prior) -> dict:
+    """Every estimator a scenario compares, by row name, on one model and prior."""
+    Qf, Rf = _filter_noise(s, system.n_states, system.n_sensors)
+    tol = _attack_tol(s)
+    out = {
+        "KF": KalmanFilter(system, Qf, Rf, **prior),
+        "KF (gated)": GatedKalmanFilter(system, Qf, Rf, gate=s.estimator.gate, **prior),
+    }
+    for name, correction in _corrections(s):
+        out[name] = SecureKalmanFilter(
+            system, Qf, Rf, T, method=_method(s), attack_tol=tol, correction=correction, **prior
+        )
+    for m in s.estimator.compare_methods:
+        out[f"KF+SE ({m})"] = SecureKalmanFilter(
+            system, Qf, Rf, T, method=m, attack_tol=tol, correction=s.estimator.correction,
+            decoder_options=_method_options(s, m), **prior,
+        )
+    return out
+
+
 def _tag(name: str) -> str:
     """Array-key form of a method name: "KF+SE (drop-flagged)" -> "KFSE_drop_flagged"."""
     return name.replace("+", "").replace(" (", "_").replace(")", "").replace("-", "_").replace(" ", "_")
@@ -224,21 +244,7 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     x0 = np.zeros(n)
     x0[[quad.state_names.index(k) for k in POSITIONS]] = s.reference.start
     attack = _attack(s, sensors, N, dt, attack_rng)
-    Qf, Rf = _filter_noise(s, n, p)
-    prior = dict(x0=np.zeros(n), P0=np.full(n, PRIOR_STD**2))
-    estimators = {
-        "KF": KalmanFilter(system, Qf, Rf, **prior),
-        "KF (gated)": GatedKalmanFilter(system, Qf, Rf, gate=s.estimator.gate, **prior),
-    }
-    for name, correction in _corrections(s):
-        estimators[name] = SecureKalmanFilter(
-            system, Qf, Rf, T, method=method, attack_tol=tol, correction=correction, **prior
-        )
-    for m in s.estimator.compare_methods:
-        estimators[f"KF+SE ({m})"] = SecureKalmanFilter(
-            system, Qf, Rf, T, method=m, attack_tol=tol, correction=s.estimator.correction,
-            decoder_options=_method_options(s, m), **prior,
-        )
+    estimators = _estimators(s, system, T, x0=np.zeros(n), P0=np.full(n, PRIOR_STD**2))
     progress(f"MITM: simulating {N} steps (T={T}, q={q}) with {', '.join(estimators)}")
     traj = simulate_receiver(
         system, x0, N, estimators=estimators,
@@ -381,21 +387,7 @@ def run_gps(s: Scenario, progress: Callable[[str], None] = _silent, *, model: st
         # same attack and noise for both estimators: seeds from the scenario seed and the set
         attack_seed, noise_seed = np.random.SeedSequence(s.seed, spawn_key=(int(label),)).spawn(2)
         attack = _attack(s, sensors, N, dt, np.random.default_rng(attack_seed))
-        Qf, Rf = _filter_noise(s, n, p)
-        prior = dict(x0=reference[0], P0=np.full(n, 1.0))
-        estimators = {
-            "KF": KalmanFilter(est_system, Qf, Rf, **prior),
-            "KF (gated)": GatedKalmanFilter(est_system, Qf, Rf, gate=s.estimator.gate, **prior),
-        }
-        for name, correction in _corrections(s):
-            estimators[name] = SecureKalmanFilter(
-                est_system, Qf, Rf, T, method=method, attack_tol=tol, correction=correction, **prior
-            )
-        for m in s.estimator.compare_methods:
-            estimators[f"KF+SE ({m})"] = SecureKalmanFilter(
-                est_system, Qf, Rf, T, method=m, attack_tol=tol, correction=s.estimator.correction,
-                decoder_options=_method_options(s, m), **prior,
-            )
+        estimators = _estimators(s, est_system, T, x0=reference[0], P0=np.full(n, 1.0))
         metrics[label] = {}
         info["sets"][label] = {"sensors": list(sensors), "q": q, "horizon": T, "report": report,
                                "attacked_per_step_max": int(attack.max_per_step)}
@@ -454,7 +446,6 @@ def scenario_toml(s: Scenario) -> str:
 
 def write_run(run: ScenarioRun, out: str | Path) -> list[Path]:
     """Write a run: ``config.toml``, ``metrics.json``, ``trajectories.npz`` and its figures."""
-    from .. import plots
 
     out = Path(out)
     written = [

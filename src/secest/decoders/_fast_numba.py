@@ -355,71 +355,79 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
             lam[a] -= g[a]
     return False, nz
 
+@njit(cache=True, fastmath=_FM)
+def _weight_upto(ct, cw, nc, v):
+    """Σ cw_j over the candidates with ct_j ≤ v (a branch-free pass the compiler vectorises)."""
+    s = 0.0
+    for j in range(nc):
+        s += cw[j] if ct[j] <= v else 0.0
+    return s
+
+
 @njit(cache=True)
-def _long_step(alpha, u, res, slack, ct, cw, ci):
-    """The bound-flipping ratio test by weighted selection (expected O(candidates)).
+def _long_step(alpha, u, res, slack, ct, cw, ci, flips):
+    """The bound-flipping ratio test by weighted selection, without sorting.
 
     Breakpoints ``t_j = max(res_j/α_j, 0)`` of the rows whose residual moves towards zero are
     passed in increasing ``t`` while their weights ``2|α_j|`` sum below ``slack``; the first that
-    reaches it enters. Instead of sorting, a quickselect on the weighted breakpoints finds it.
-    Returns ``(F, tq)``: after the call ``ci[:F]`` are the rows passed (to flip) and ``ci[F]``
-    enters at step ``tq``; ``F = −1`` when the weights never reach ``slack`` (a dual ray).
+    reaches it enters. The threshold ``t*`` is found by bisection over the candidates' own values
+    (expected O(log candidates) branch-free weight passes: data-dependent branches, not flops,
+    are what a pivot costs at this size). Returns ``(q, tq, F)``: ``flips[:F]`` are the rows
+    passed, ``q`` enters at step ``tq``; ``q = −1`` when the weights never reach ``slack``.
     """
     m = alpha.shape[0]
     nc = 0
     total = 0.0
-    for i in range(m):
+    for i in range(m):  # branch-free compaction of the candidates
         a = alpha[i]
-        if u[i] * a > 0.0:  # u = 0 on the basis rows
-            ct[nc] = max(res[i] / a, 0.0)
-            cw[nc] = 2.0 * abs(a)
-            ci[nc] = i
-            total += cw[nc]
-            nc += 1
+        c = u[i] * a > 0.0  # u = 0 on the basis rows
+        den = a if c else 1.0
+        ct[nc] = max(res[i] / den, 0.0)
+        wgt = 2.0 * abs(a)
+        cw[nc] = wgt
+        ci[nc] = i
+        total += wgt if c else 0.0
+        nc += 1 if c else 0
     if nc == 0 or total < slack:
-        return -1, 0.0
-    lo = 0
-    hi = nc
-    below = 0.0  # weight of ci[:lo], all passed
-    while hi - lo > 1:
-        pv = ct[lo + (hi - lo) // 2]
-        # three-way partition of [lo, hi): t < pv | t == pv | t > pv
-        lt = lo
-        i = lo
-        gt = hi
-        wl = 0.0
-        we = 0.0
-        while i < gt:
-            ti = ct[i]
-            if ti < pv:
-                wl += cw[i]
-                ct[i], ct[lt] = ct[lt], ct[i]
-                cw[i], cw[lt] = cw[lt], cw[i]
-                ci[i], ci[lt] = ci[lt], ci[i]
-                lt += 1
-                i += 1
-            elif ti > pv:
-                gt -= 1
-                ct[i], ct[gt] = ct[gt], ct[i]
-                cw[i], cw[gt] = cw[gt], cw[i]
-                ci[i], ci[gt] = ci[gt], ci[i]
-            else:
-                we += cw[i]
-                i += 1
-        if below + wl >= slack:
-            hi = lt
-        elif below + wl + we >= slack:
-            # the entering row is among the ties at pv: walk them in order
-            acc = below + wl
-            for e in range(lt, gt):
-                acc += cw[e]
-                if acc >= slack:
-                    return e, ct[e]
-            return gt - 1, ct[gt - 1]
+        return -1, 0.0, 0
+    lo = -1.0  # weight up to lo is below slack
+    hi = np.inf  # weight up to hi reaches it
+    start = 0
+    for _ in range(4 * nc + 8):
+        # a pivot strictly inside (lo, hi): the next candidate found from a rotating start
+        v = -1.0
+        for k in range(nc):
+            j = start + k
+            if j >= nc:
+                j -= nc
+            t = ct[j]
+            if t > lo and t < hi:
+                v = t
+                start = j + 1 if j + 1 < nc else 0
+                break
+        if v < 0.0:
+            break  # no candidate strictly inside: t* = hi
+        if _weight_upto(ct, cw, nc, v) >= slack:
+            hi = v
         else:
-            below += wl + we
-            lo = gt
-    return lo, ct[lo]
+            lo = v
+    # pass every candidate below t*; among those at t* (ties), in order until slack is reached
+    F = 0
+    acc = 0.0
+    for j in range(nc):
+        if ct[j] < hi:
+            flips[F] = ci[j]
+            F += 1
+            acc += cw[j]
+    for j in range(nc):
+        if ct[j] == hi:
+            acc += cw[j]
+            if acc >= slack:
+                return ci[j], hi, F
+            flips[F] = ci[j]
+            F += 1
+    return -1, 0.0, 0
+
 
 @njit(cache=True)
 def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing, w):
@@ -464,6 +472,7 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing
     cand = np.empty(m, dtype=np.int64)
     tc = np.empty(m)
     cw = np.empty(m)
+    flips = np.empty(m, dtype=np.int64)
     for pivot in range(max_pivots + 1):
         lmax = -1
         best = 0.0
@@ -498,12 +507,11 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing
         _mul_t(PhiT, d, alpha)
         for a in range(n):
             alpha[basis[a]] = 0.0
-        F, tq = _long_step(alpha, u, res, slack, tc, cw, cand)
-        if F < 0:
+        q, tq, F = _long_step(alpha, u, res, slack, tc, cw, cand, flips)
+        if q < 0:
             return False, pivot
-        q = cand[F]
         for c in range(F):  # bound flips of the long step: u_j → −u_j, g −= 2 u_j φ_j
-            j = cand[c]
+            j = flips[c]
             uj2 = 2.0 * u[j]
             for a in range(n):
                 g[a] -= uj2 * Phi[j, a]

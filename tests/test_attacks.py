@@ -227,3 +227,13 @@ def test_bad_inputs_raise_clear_errors():
         stealthy(sys, 10, 1, z=np.ones(2))
     with pytest.raises(secest.InputError, match="scale must be a positive finite number"):
         stealthy(sys, 10, 1, scale=0.0)
+
+
+def test_attack_copies_the_callers_values():
+    # Attack is frozen: it must freeze its own copy, leaving the caller's array writeable
+    values = np.zeros((3, 2))
+    values[0, 0] = 1.0
+    a = Attack(values, values != 0)
+    assert values.flags.writeable
+    values[1, 1] = 5.0
+    assert a.values[1, 1] == 0.0 and not a.values.flags.writeable

@@ -331,3 +331,16 @@ def test_custom_estimator_returning_an_estimate_is_accepted():
 
     run = simulate_receiver(sys, np.ones(3), 5, estimators={"ls": Truthful()})
     np.testing.assert_allclose(run.estimates["ls"].x, run.states, atol=1e-10)
+
+
+def test_tracking_leaves_the_callers_reference_writeable():
+    # the Trajectory freezes its arrays; it must freeze its own copy, not the caller's
+    A0 = np.array([[1.0, 0.1], [0.0, 1.0]])
+    B = np.array([[0.0], [0.1]])
+    G = np.array([[-1.0, -1.5]])
+    kf = KalmanFilter(secest.LTISystem(A0 + B @ G, np.eye(2), B), 1e-4, 1e-4)
+    xr = np.zeros((5, 2))
+    run = simulate_tracking(A0, B, np.eye(2), G, kf, xr, [1.0, 0.0], filter_input="reference")
+    assert xr.flags.writeable
+    xr[0, 0] = 7.0
+    assert run.reference[0, 0] == 0.0 and not run.reference.flags.writeable

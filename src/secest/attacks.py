@@ -58,7 +58,7 @@ class Attack:
     replaced: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        values = as_array("values", self.values, 2)
+        values = as_array("values", self.values, 2).copy()  # own it: the caller keeps theirs
         mask = np.asarray(self.mask)
         if mask.shape != values.shape:
             raise InputError(f"mask has shape {mask.shape}; expected values' shape {values.shape}")

@@ -401,7 +401,7 @@ def simulate_tracking(
         attack=Y - Yc,
         attack_mask=np.zeros((N, p), dtype=bool) if attack is None else attack.mask.copy(),
         inputs=U,
-        reference=Xr,
+        reference=Xr.copy(),  # the Trajectory freezes it: not the caller's array
         saturated=sat,
         process_noise=W,
         measurement_noise=V,

@@ -36,3 +36,30 @@ def test_load_model_reads_names_and_dt(tmp_path):
     path.write_text('dt = 0.5\nsensors = ["a", "b"]\nA = [[0.5]]\nC = [[1.0], [2.0]]\nB = [[1.0]]\n')
     sys = load_model(path)
     assert sys.dt == 0.5 and sys.sensor_names == ("a", "b") and sys.n_inputs == 1
+
+
+def test_atomic_writes_get_ordinary_permissions(tmp_path):
+    # mkstemp creates 0600 files; a result file must honour the umask like open() does
+    old = os.umask(0o022)
+    try:
+        path = write_text_atomic(tmp_path / "r.txt", "x")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644
+
+
+def test_unwritable_target_names_the_target_not_the_temporary(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(OSError, match=r"file/r\.json'") as info:
+        write_json_atomic(blocker / "r.json", {})
+    assert ".tmp" not in str(info.value)
+
+
+def test_model_file_that_is_not_utf8_names_the_file(tmp_path):
+    from secest.io import ModelFileError
+
+    path = tmp_path / "bin.toml"
+    path.write_bytes(b"\xff\xfeA = 1")
+    with pytest.raises(ModelFileError, match=r"bin\.toml: not valid TOML \(not UTF-8"):
+        load_model(path)

@@ -48,6 +48,8 @@ def load_toml(path: str | os.PathLike) -> dict:
         raise ModelFileError(f"{path}: is a directory; expected a TOML file") from err
     except tomllib.TOMLDecodeError as err:
         raise ModelFileError(f"{path}: not valid TOML ({err})") from err
+    except UnicodeDecodeError as err:
+        raise ModelFileError(f"{path}: not valid TOML (not UTF-8 text: {err.reason})") from err
 
 
 def system_from_mapping(data: dict, source: str = "model") -> LTISystem:
@@ -95,9 +97,14 @@ def load_model(path: str | os.PathLike) -> LTISystem:
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file + ``os.replace``)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as err:  # name the file the user asked for, not the temporary one
+        raise type(err)(err.errno, err.strerror, str(path)) from err
+    try:
+        # mkstemp makes the file 0600; give it the mode open() would (0666 less the umask)
+        os.chmod(tmp, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -107,6 +114,12 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:

@@ -113,3 +113,13 @@ def test_unknown_key_still_rejected(tmp_path, capsys):
 def test_bad_flag_is_a_usage_error(capsys):
     assert main(["design", "--quadrotor", "--starts", "x"]) == 2
     assert "invalid int value" in capsys.readouterr().err
+
+
+def test_design_bad_weight_in_model_file_names_the_key(tmp_path, capsys):
+    path = tmp_path / "m.toml"
+    path.write_text('A = [[1.0, 0.1], [0.0, 1.0]]\nB = [[0.0], [0.1]]\n'
+                    'C = [[1.0, 0.0], [0.0, 1.0]]\nQ = "x"\n')
+    assert main(["design", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"{path}: Q must be an array of rows" in err

@@ -76,7 +76,7 @@ DEFAULT_QUADROTOR_SENSORS = "p_x,p_y,p_z,theta_x,theta_y"
 
 def _design_inputs(args: argparse.Namespace):
     """(A0, B, C, Q, R, sensor names) from ``--quadrotor`` or a model file."""
-    from .io import ModelFileError, load_toml, system_from_mapping
+    from .io import ModelFileError, _matrix, load_toml, system_from_mapping
 
     if (args.model is None) == (not args.quadrotor):
         raise InputError("design needs a MODEL file or --quadrotor (exactly one of them)")
@@ -94,7 +94,7 @@ def _design_inputs(args: argparse.Namespace):
         raise ModelFileError(f"{args.model}: missing key 'B' (design needs the input matrix)")
     if measure is not None:
         system = system.with_sensors(measure)
-    Q, R = (None if weights[k] is None else np.asarray(weights[k], dtype=float) for k in "QR")
+    Q, R = (None if weights[k] is None else _matrix(weights[k], k, str(args.model)) for k in "QR")
     return system.A, system.B, system.C, Q, R, system.sensor_names
 
 
@@ -173,6 +173,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_seed(seed: int | None) -> None:
+    if seed is not None and seed < 0:
+        raise InputError(f"--seed must be >= 0; got {seed}")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .experiments.scenario import Progress, run_scenario, write_run
     from .scenarios import list_scenarios, load_scenario
@@ -185,6 +190,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise _UsageError("secest run: give a SCENARIO file or name, or --list")
     if args.out is None:
         raise _UsageError("secest run: the following arguments are required: --out")
+    _check_seed(args.seed)
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.replace(seed=args.seed)
@@ -199,6 +205,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiments.reproduce import format_results, reproduce
     from .experiments.scenario import Progress
 
+    _check_seed(args.seed)
     results = reproduce(args.out, quick=args.quick, seed=args.seed, progress=Progress())
     print(format_results(results))
     print(f"wrote figures, results.json and results.md to {args.out}")

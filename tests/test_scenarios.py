@@ -2,10 +2,10 @@
 
 import pytest
 
+from secest import InputError
+from secest.experiments.scenario import scenario_toml
 from secest.io import ModelFileError
 from secest.scenarios import list_scenarios, load_scenario, scenario_from_mapping, scenario_path
-
-from secest.experiments.scenario import scenario_toml
 
 
 def test_shipped_scenarios_are_listed_and_load():
@@ -57,3 +57,18 @@ def test_missing_top_level_key_and_unknown_name():
         scenario_from_mapping({"name": "x", "kind": "mitm", "duration": 1.0}, source="s.toml")
     with pytest.raises(ModelFileError, match="no such file"):
         load_scenario("nope")
+
+
+def test_negative_seed_is_rejected_with_its_name(tmp_path, capsys):
+    from secest.cli import main
+    from secest.scenarios import load_scenario
+
+    with pytest.raises(ModelFileError, match="seed must be >= 0; got -1"):
+        scenario_from_mapping({**BASE, "seed": -1}, source="s.toml")
+    with pytest.raises(InputError, match="seed must be >= 0; got -2"):
+        load_scenario("mitm").replace(seed=-2)
+    for argv in (["run", "mitm", "--out", str(tmp_path / "o"), "--seed", "-1"],
+                 ["reproduce", "--quick", "--out", str(tmp_path / "o"), "--seed", "-1"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.strip() == "secest: error: --seed must be >= 0; got -1"

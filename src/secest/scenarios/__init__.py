@@ -145,8 +145,10 @@ class Scenario:
     reference: ReferenceSection = field(default_factory=ReferenceSection)
 
     def replace(self, **changes: object) -> Scenario:
-        """A copy with top-level fields changed (e.g. ``seed``, ``duration``)."""
-        return dataclasses.replace(self, **changes)
+        """A copy with top-level fields changed (e.g. ``seed``, ``duration``), checked again."""
+        new = dataclasses.replace(self, **changes)
+        _check_values(new, "scenario")
+        return new
 
 
 _SECTIONS = {
@@ -234,6 +236,8 @@ def scenario_from_mapping(data: dict, source: str = "scenario") -> Scenario:
 
 
 def _check_values(s: Scenario, source: str) -> None:
+    if s.seed < 0:  # SeedSequence needs a non-negative entropy
+        raise ModelFileError(f"{source}: seed must be >= 0; got {s.seed}")
     if s.controller.design not in ("secure", "lqr"):
         raise ModelFileError(
             f"{source}: [controller].design must be 'secure' or 'lqr'; got {s.controller.design!r}"

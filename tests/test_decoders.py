@@ -190,3 +190,10 @@ def test_bad_windows_are_rejected():
         dec.decode_many(np.zeros((6, 4)))
     with pytest.raises(InputError, match="system must be an LTISystem; got str"):
         SecureDecoder("sys", 6)
+
+
+@pytest.mark.parametrize("bad", ["abc", [1.0, 2.0], -1.0, float("nan")])
+def test_attack_tol_that_is_not_a_number_is_an_input_error(bad):
+    sys = secest.LTISystem(np.diag([0.5, 0.9]), np.ones((3, 2)) + np.eye(3, 2))
+    with pytest.raises(secest.InputError, match="attack_tol must be a finite number >= 0; got"):
+        secest.SecureDecoder(sys, horizon=4, method="lad", attack_tol=bad)

@@ -86,9 +86,15 @@ class SecureDecoder:
                 "(the window is too short or (A, C) is unobservable)"
             )
         if attack_tol is not None:
-            attack_tol = float(attack_tol)
-            if not np.isfinite(attack_tol) or attack_tol < 0:
+            try:
+                tol = float(attack_tol)  # type: ignore[arg-type]
+            except (TypeError, ValueError) as err:
+                raise InputError(
+                    f"attack_tol must be a finite number >= 0; got {attack_tol!r}"
+                ) from err
+            if not np.isfinite(tol) or tol < 0:
                 raise InputError(f"attack_tol must be a finite number >= 0; got {attack_tol!r}")
+            attack_tol = tol
         self.system = system
         self.horizon = T
         self.method = method

@@ -38,6 +38,7 @@ def _res_t(PhiT, r, x, out):
         for i in range(m):
             out[i] -= PhiT[a, i] * xa
 
+
 @njit(cache=True)
 def _mul_t(PhiT, d, out):
     """out = Φd, from Φᵀ."""
@@ -49,6 +50,7 @@ def _mul_t(PhiT, d, out):
         for i in range(m):
             out[i] += PhiT[a, i] * da
 
+
 @njit(cache=True, fastmath=_FM)
 def _atv(PhiT, v, out):
     """out = Φᵀv."""
@@ -58,6 +60,7 @@ def _atv(PhiT, v, out):
         for i in range(m):
             s += PhiT[a, i] * v[i]
         out[a] = s
+
 
 @njit(cache=True, fastmath=_FM)
 def _gram_sel(PhiT, mask, G, FT):
@@ -77,6 +80,7 @@ def _gram_sel(PhiT, mask, G, FT):
             G[a, b] = s
             G[b, a] = s
 
+
 @njit(cache=True, fastmath=_FM)
 def _gram_weighted(PhiT, wts, G):
     """G = Φᵀ diag(wts) Φ."""
@@ -91,6 +95,7 @@ def _gram_weighted(PhiT, wts, G):
 
 
 # -- small dense linear algebra without allocation (n ≈ 10: LAPACK's call overhead dominates) ----
+
 
 @njit(cache=True)
 def _lu_inverse(M, out, work):
@@ -134,6 +139,7 @@ def _lu_inverse(M, out, work):
                         out[a, b] -= f * out[c, b]
     return True
 
+
 @njit(cache=True)
 def _cholesky(G, L):
     """Lower Cholesky factor of the SPD G (upper triangle read). False if not positive definite."""
@@ -156,6 +162,7 @@ def _cholesky(G, L):
             L[i, j] = s / d
     return True
 
+
 @njit(cache=True)
 def _chol_solve(L, b):
     """b ← (L Lᵀ)⁻¹ b in place."""
@@ -171,38 +178,44 @@ def _chol_solve(L, b):
             s -= L[k, i] * b[k]
         b[i] = s / L[i, i]
 
+
 @njit(cache=True)
 def _pick_basis(Phi, score, pref, basis):
-    """Greedy: preferred rows, then rows by increasing score, kept if independent enough."""
+    """Greedy: preferred rows in order, then rows by increasing score, kept if independent enough.
+
+    The score buffer (the ``3n`` best-scored rows, sorted) is built only if the preferred rows do
+    not already give ``n`` independent ones.
+    """
     m, n = Phi.shape
     Q = np.zeros((n, n))
-    k = 0
-    kc = min(m, 3 * n)
-    # the kc best-scored rows, sorted (insertion into a short sorted buffer: no full sort)
-    order = np.empty(kc, dtype=np.int64)
-    keys = np.empty(kc)
-    filled = 0
-    for i in range(m):
-        sc = score[i]
-        if filled == kc and sc >= keys[kc - 1]:
-            continue
-        pos = filled if filled < kc else kc - 1
-        while pos > 0 and keys[pos - 1] > sc:
-            if pos < kc:
-                keys[pos] = keys[pos - 1]
-                order[pos] = order[pos - 1]
-            pos -= 1
-        keys[pos] = sc
-        order[pos] = i
-        if filled < kc:
-            filled += 1
     v = np.empty(n)
+    k = 0
+    order = pref
     for pass_ in range(3):
-        if pass_ == 2:  # the best-scored rows were dependent: try every row
+        if pass_ == 1:
+            kc = min(m, 3 * n)
+            # the kc best-scored rows, sorted (insertion into a short sorted buffer)
+            order = np.empty(kc, dtype=np.int64)
+            keys = np.empty(kc)
+            filled = 0
+            for i in range(m):
+                sc = score[i]
+                if filled == kc and sc >= keys[kc - 1]:
+                    continue
+                pos = filled if filled < kc else kc - 1
+                while pos > 0 and keys[pos - 1] > sc:
+                    if pos < kc:
+                        keys[pos] = keys[pos - 1]
+                        order[pos] = order[pos - 1]
+                    pos -= 1
+                keys[pos] = sc
+                order[pos] = i
+                if filled < kc:
+                    filled += 1
+        elif pass_ == 2:  # the best-scored rows were dependent: try every row
             order = np.argsort(score)
-        cnt = pref.size if pass_ == 0 else order.size
-        for c in range(cnt):
-            i = pref[c] if pass_ == 0 else order[c]
+        for c in range(order.size):
+            i = order[c]
             if i < 0 or i >= m:
                 continue
             already = False
@@ -241,6 +254,7 @@ def _pick_basis(Phi, score, pref, basis):
                 return True
     return False
 
+
 @njit(cache=True)
 def _fit_basis(Phi, r, basis, x, PB, work, Binv):
     n = Phi.shape[1]
@@ -255,6 +269,7 @@ def _fit_basis(Phi, r, basis, x, PB, work, Binv):
             s += Binv[a, b] * r[basis[b]]
         x[a] = s
     return True
+
 
 @njit(cache=True)
 def irls_fast(PhiT, r, iters, x, G, L, wts, res):
@@ -277,6 +292,28 @@ def irls_fast(PhiT, r, iters, x, G, L, wts, res):
         for i in range(m):
             wts[i] = 1.0 / max(abs(res[i]), 1e-12 * scale)
     return True
+
+
+@njit(cache=True)
+def _clip_free(Z, v, w, wz):
+    """On Z: w = wz = clip(v, −1, 1), v ← 1 where strictly inside (free) else 0; off Z: wz = v = 0.
+
+    Branch-free (selects): which rows are in Z and which clip is data, not a predictable pattern.
+    Returns the number of free rows.
+    """
+    m = v.shape[0]
+    nfree = 0
+    for i in range(m):
+        s = v[i]
+        z = Z[i]
+        c = min(max(s, -1.0), 1.0)
+        f = z and abs(s) < 1.0
+        w[i] = c if z else w[i]
+        wz[i] = c if z else 0.0
+        v[i] = 1.0 if f else 0.0
+        nfree += 1 if f else 0
+    return nfree
+
 
 @njit(cache=True)
 def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam, g, FT, v,
@@ -316,27 +353,15 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     _res_t(PhiT, r, x, res)
     _chol_solve(L, lam)  # λ = (Φ_ZᵀΦ_Z)⁻¹ h: the minimum-norm dual is Φ_Z λ
     tol = 1e-10 * col_scale
+    # FT[0] marks the rows free in G (all of Z so far): G is updated by the rows that enter or
+    # leave the free set, not rebuilt (the witness found is checked exactly, not through G)
+    free = FT[0]
+    for i in range(m):
+        free[i] = 1.0 if Z[i] else 0.0
     for it in range(newton_iters + 1):
         # w_Z = clip(Φ_Z λ); g = Φ_Zᵀ w_Z − h; the free rows are those strictly inside the box
         _mul_t(PhiT, lam, v)
-        nfree = 0
-        for i in range(m):
-            if Z[i]:
-                s = v[i]
-                if s >= 1.0:
-                    s = 1.0
-                    v[i] = 0.0
-                elif s <= -1.0:
-                    s = -1.0
-                    v[i] = 0.0
-                else:
-                    nfree += 1
-                    v[i] = 1.0
-                w[i] = s
-                wz[i] = s
-            else:
-                wz[i] = 0.0
-                v[i] = 0.0
+        nfree = _clip_free(Z, v, w, wz)
         _atv(PhiT, wz, g)
         worst = 0.0
         for a in range(n):
@@ -347,13 +372,21 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
         if it == newton_iters or nfree < n:
             return False, nz
         # Newton on the free rows F (v is their indicator now): (Φ_FᵀΦ_F) δ = g, λ ← λ − δ
-        _gram_sel(PhiT, v, G, FT)
+        for i in range(m):
+            dv = v[i] - free[i]
+            if dv != 0.0:
+                for a in range(n):
+                    pa = dv * Phi[i, a]
+                    for b in range(n):
+                        G[a, b] += pa * Phi[i, b]
+                free[i] = v[i]
         if not _cholesky(G, L):
             return False, nz
         _chol_solve(L, g)
         for a in range(n):
             lam[a] -= g[a]
     return False, nz
+
 
 @njit(cache=True, fastmath=_FM)
 def _weight_upto(ct, cw, nc, v):
@@ -566,6 +599,7 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing
                     Binv[a, b] -= ca * z[b]
     return False, max_pivots
 
+
 @njit(cache=True, fastmath=_FM)
 def _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, dual):
     """attack = r − Φx and certify_l1's four figures into figs; True if all within rtol."""
@@ -597,6 +631,7 @@ def _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, dual):
         figs[5] = r_inf  # ‖r‖∞, the data's scale
     return figs[1] <= rtol and figs[2] <= rtol and figs[3] <= rtol
 
+
 @njit(cache=True)
 def certify_kernel(Phi, r, x, w, col_scale):
     """certify_l1's figures: (reconstruction, dual infeasibility, bound violation, gap).
@@ -627,6 +662,7 @@ def certify_kernel(Phi, r, x, w, col_scale):
     r_one = max(r_one, _TINY)
     dual_inf = np.abs(dual).max() / max(col_scale, _TINY)
     return recon / r_inf, dual_inf, bound, abs(e_one - rw) / r_one
+
 
 @njit(cache=True)
 def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iopt, fopt, col_scale,
@@ -689,6 +725,8 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
         if not _pick_basis(Phi, np.abs(v), no_pref, basis):
             return FAILED, 0, 0
     elif not have_basis:
+        # (among the zero rows of a degenerate vertex, the smallest residuals — rounding — pick
+        # a start that measured 1.5 pivots better than taking zero rows in index order)
         if not _pick_basis(Phi, np.abs(res), no_pref, basis):
             return FAILED, 0, 0
     ok, piv = _dual_simplex2(Phi, PhiT, r, perturb, basis, max_pivots, bound_tol, pricing, w)
@@ -709,6 +747,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
         if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
             return SIMPLEX, piv, nz
     return FAILED, piv, nz
+
 
 @njit(cache=True)
 def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
@@ -773,12 +812,14 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
                     xa[a] = X[k, a]
                 have_a = True
 
+
 @njit(cache=True)
 def batch_kernel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures):
     """window_kernel over the rows of R, one window after another (one core)."""
     _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, 0, R.shape[0])
+
 
 @njit(cache=True, parallel=True)
 def batch_kernel_parallel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt,

@@ -9,7 +9,7 @@ import importlib.util
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from secest import DecodeStatus, InputError, SecureDecoder
@@ -36,8 +36,7 @@ def _is_truth(res, E):
 def test_fast_reaches_the_highs_optimum_inside_and_outside_the_bound(engine, seed, q, T, n, scale):
     rng = np.random.default_rng(seed)
     sys = random_system(rng, n=n, p=5)
-    if np.linalg.matrix_rank(sys.observability(T)) < n:
-        return
+    assume(np.linalg.matrix_rank(sys.observability(T)) == n)  # not a silent pass
     x0, Y, E = attacked_window(rng, sys, T, q, scale=scale)
     res = SecureDecoder(sys, T, method="fast", engine=engine).decode(Y)
     ref = SecureDecoder(sys, T, method="lad").decode(Y)

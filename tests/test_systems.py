@@ -93,3 +93,27 @@ def test_from_statespace_when_control_is_installed():
 def test_from_statespace_rejects_other_objects():
     with pytest.raises(InputError, match="ss must be a python-control StateSpace; got int"):
         secest.LTISystem.from_statespace(3)
+
+
+def test_every_system_raise_has_its_message():
+    # one pytest.raises(match=...) per raise in systems.py and _validation.as_names
+    import types
+
+    from secest import InputError, LTISystem
+
+    A, C = np.diag([0.5, 0.9]), np.ones((3, 2))
+    with pytest.raises(InputError, match="sensor_names must be a sequence of strings; got"):
+        LTISystem(A, C, sensor_names="abc")
+    with pytest.raises(InputError, match=r"sensor_names has repeated names: \('a', 'a', 'b'\)"):
+        LTISystem(A, C, sensor_names=("a", "a", "b"))
+    sys = LTISystem(A, C, sensor_names=("a", "b", "c"))
+    with pytest.raises(InputError, match="U was given but the system has no input matrix B"):
+        sys.forced_response(np.zeros((3, 1)))
+    with pytest.raises(InputError, match="rows names unknown sensor 'z'; known"):
+        sys.with_sensors(["a", "z"])
+    ss = types.SimpleNamespace(A=A, B=np.zeros((2, 1)), C=C, D=np.zeros((3, 1)), dt=0)
+    with pytest.raises(InputError, match=r"ss must be discrete-time \(dt > 0 or True\); got dt=0"):
+        LTISystem.from_statespace(ss)
+    ss.dt, ss.D = 0.1, np.ones((3, 1))
+    with pytest.raises(InputError, match="ss has a non-zero feedthrough D"):
+        LTISystem.from_statespace(ss)

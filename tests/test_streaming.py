@@ -157,3 +157,20 @@ def test_u_prev_gives_the_same_windows_as_u():
             np.testing.assert_allclose(ra.x0, rb.x0, rtol=1e-9, atol=1e-9)
     with pytest.raises(InputError, match="u_prev was given but the system has no input matrix B"):
         StreamingDecoder(random_system(rng, n=4, p=5), T).update(np.zeros(5), u_prev=np.zeros(2))
+
+
+def test_missing_step_leaves_the_window_and_list_input_equals_array_input():
+    rng = np.random.default_rng(13)
+    sys = random_system(rng, n=5, p=5)
+    T = 10
+    Y = _stream(rng, sys, 3 * T, 1)
+    Y[4, 2] = np.nan
+    a, b = StreamingDecoder(sys, T), StreamingDecoder(sys, T)
+    for k in range(3 * T):
+        ra, rb = a.update(Y[k]), b.update(Y[k].tolist())
+        if ra is None:
+            continue
+        np.testing.assert_array_equal(ra.missing, rb.missing)
+        assert ra.objective == pytest.approx(rb.objective, rel=1e-9)
+        # the missing entry is in the window exactly while step 4 is
+        assert bool(ra.missing.any()) == (k - T + 1 <= 4 <= k)

@@ -11,6 +11,9 @@ re-solved by HiGHS) exactly as :meth:`SecureDecoder.decode` would. Methods with 
 
 from __future__ import annotations
 
+import math
+from collections import deque
+
 import numpy as np
 
 from .._validation import InputError, as_array
@@ -90,6 +93,8 @@ class StreamingDecoder:
         self._prev_generic = False  # the previous window's optimum was a generic vertex
         self._no_missing = np.zeros((T, p), dtype=bool)  # shared by results (read-only)
         self._no_missing.setflags(write=False)
+        self._nan_rows: deque[bool] = deque([True] * T, maxlen=T)  # the buffer starts all NaN
+        self._n_nan = T
 
     def __repr__(self) -> str:
         return f"StreamingDecoder({self.decoder!r}, measurements={self._count})"
@@ -106,6 +111,8 @@ class StreamingDecoder:
         self._count = 0
         self._x_prev = self._basis_prev = self._x_track = None
         self._prev_generic = False
+        self._nan_rows = deque([True] * self.horizon, maxlen=self.horizon)
+        self._n_nan = self.horizon
 
     def update(self, y: object, u: object = None, *, u_prev: object = None) -> DecodeResult | None:
         """Add ``y(k)`` (and the input ``u(k)`` applied after it) and decode the newest window.
@@ -135,7 +142,13 @@ class StreamingDecoder:
         """
         sys = self.system
         p = sys.n_sensors
-        y = as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
+        if type(y) is np.ndarray and y.dtype == np.float64 and y.shape == (p,) and math.isfinite(
+            y.sum()
+        ):
+            nan_row = False  # a finite sum: no NaN and no infinite entry (the common case, fast)
+        else:
+            y = as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
+            nan_row = bool(np.isnan(y).any())
         for name, val in (("u", u), ("u_prev", u_prev)):
             if val is not None and sys.B is None:
                 raise InputError(
@@ -147,10 +160,12 @@ class StreamingDecoder:
         if u_prev is not None:
             self._U[-1] = as_array("u_prev", u_prev, 1, (m,), labels=(f"n_inputs={m}",))
         T = self.horizon
-        u_first = self._U[0].copy()
+        u_first = self._U[0].copy() if sys.B is not None else None
         # ring shift: a window is small (T·p floats); a roll is one copy
         self._Y[:-1] = self._Y[1:]
         self._Y[-1] = y
+        self._n_nan += int(nan_row) - int(self._nan_rows[0])  # steps with a missing entry
+        self._nan_rows.append(nan_row)
         if sys.B is not None:
             self._U[:-1] = self._U[1:]
             self._U[-1] = 0.0 if u is None else u
@@ -166,7 +181,7 @@ class StreamingDecoder:
             return self.decoder._decode_residual(R)
         return self._decode_warm(R, u_first)
 
-    def _decode_guess(self, R: np.ndarray, u_first: np.ndarray) -> DecodeResult:
+    def _decode_guess(self, R: np.ndarray, u_first: np.ndarray | None) -> DecodeResult:
         """Methods with ``solve_guess(r, x_guess)`` (``l0``) try the propagated x0 first."""
         dec = self.decoder
         flat = R.ravel()
@@ -181,21 +196,21 @@ class StreamingDecoder:
         self._x_prev = sol.x0 if sol.status == DecodeStatus.OPTIMAL else None
         return dec._result(sol, r, missing, method)
 
-    def _propagate(self, x: np.ndarray | None, u_first: np.ndarray) -> np.ndarray | None:
+    def _propagate(self, x: np.ndarray | None, u_first: np.ndarray | None) -> np.ndarray | None:
         """x0 of this window from the previous window's x0: x(k+1) = A x(k) + B u(k)."""
         if x is None:
             return None
         x = self.system.A @ x
-        if self.system.B is not None and self._count > self.horizon:
+        if u_first is not None and self._count > self.horizon:
             x = x + self.system.B @ u_first
         return x
 
-    def _decode_warm(self, R: np.ndarray, u_first: np.ndarray) -> DecodeResult:
+    def _decode_warm(self, R: np.ndarray, u_first: np.ndarray | None) -> DecodeResult:
         dec = self.decoder
         T, p, n = self.horizon, self.system.n_sensors, self.system.n_states
         flat = R.ravel()
-        missing = np.isnan(flat)
-        any_missing = bool(missing.any())
+        any_missing = self._n_nan > 0
+        missing = np.isnan(flat) if any_missing else self._no_missing.ravel()
         method = dec._method_for(missing) if any_missing else dec._full
         if method is None:
             self._x_prev = self._basis_prev = self._x_track = None

@@ -73,3 +73,26 @@ def test_console_script_runs_without_traceback(tmp_path):
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.strip() == f"secest: error: {bad}: missing key 'C' (a matrix as an array of rows)"
+
+
+def test_run_without_scenario_or_out_is_a_usage_error(tmp_path, capsys):
+    import argparse
+
+    from secest.cli import _cmd_run, _UsageError
+
+    args = argparse.Namespace(list=False, scenario=None, out=str(tmp_path / "o"), seed=None)
+    with pytest.raises(_UsageError, match=r"^secest run: give a SCENARIO file or name, or --list$"):
+        _cmd_run(args)
+    args = argparse.Namespace(list=False, scenario="mitm", out=None, seed=None)
+    with pytest.raises(_UsageError, match=r"^secest run: the following arguments are required: --out$"):
+        _cmd_run(args)
+    # what a user sees: one line, exit 2
+    assert main(["run", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err == (
+        "secest run: give a SCENARIO file or name, or --list (see 'secest --help')\n"
+    )
+    assert main(["run", "mitm"]) == 2
+    assert capsys.readouterr().err == (
+        "secest run: the following arguments are required: --out (see 'secest --help')\n"
+    )
+    assert not (tmp_path / "o").exists()

@@ -105,7 +105,7 @@ def test_lqr_errors():
         lqr(A, np.zeros((4, 0)))
     with pytest.raises(InputError, match=r"Q has 3 rows; expected n_states=4"):
         lqr(A, B, Q=np.eye(3))
-    with pytest.raises(InputError, match="Q must be symmetric"):
+    with pytest.raises(InputError, match=r"^Q must be symmetric; got max \|Q - Qᵀ\| = 1$"):
         lqr(A, B, Q=np.triu(np.ones((4, 4))))
     with pytest.raises(InputError, match="Q must be positive semidefinite; got smallest eig"):
         lqr(A, B, Q=-np.eye(4))
@@ -116,7 +116,8 @@ def test_lqr_errors():
     # an unstable mode that no input reaches: no stabilising solution
     A_bad = np.diag([2.0, 0.5])
     B_bad = np.array([[0.0], [1.0]])
-    with pytest.raises(InputError, match=r"no stabilising solution; expected \(A, B\) stabilis"):
+    with pytest.raises(InputError, match=r"^the DARE for \(A, B, Q, R\) has no stabilising solution; expected \(A, B\) stabilisable "
+                       r"and no unobservable mode of \(A, Q\) on the unit circle"):
         lqr(A_bad, B_bad)
 
 
@@ -189,7 +190,7 @@ def test_place_errors(monkeypatch):
         place(A, B, ["a", "b", "c", "d"])
     with pytest.raises(InputError, match="poles contains non-finite entries"):
         place(A, B, [0.1, 0.2, 0.3, np.inf])
-    with pytest.raises(InputError, match="conjugate pairs"):
+    with pytest.raises(InputError, match="^poles must come in complex-conjugate pairs; got an unpaired complex pole$"):
         place(A, B, [0.1 + 0.1j, 0.2, 0.3, 0.4])
     with pytest.raises(InputError, match="method must be 'YT' or 'KNV0'; got 'LQR'"):
         place(A, B, [0.1, 0.2, 0.3, 0.4], method="LQR")
@@ -372,7 +373,7 @@ def test_secure_design_errors(quad):
         design_secure_gain(A, B, C, poles=["x"] * 10)
     with pytest.raises(InputError, match=r"poles must lie in \(0.02, 0.98\)"):
         design_secure_gain(A, B, C, poles=np.linspace(0.9, 0.99, 10))
-    with pytest.raises(InputError, match="poles must be distinct"):
+    with pytest.raises(InputError, match="^poles must be distinct; got a repeated pole$"):
         design_secure_gain(A, B, C, poles=np.r_[np.linspace(0.5, 0.9, 9), 0.9])
 
 

@@ -63,3 +63,12 @@ def test_model_file_that_is_not_utf8_names_the_file(tmp_path):
     path.write_bytes(b"\xff\xfeA = 1")
     with pytest.raises(ModelFileError, match=r"bin\.toml: not valid TOML \(not UTF-8"):
         load_model(path)
+
+
+def test_model_path_that_is_a_directory_names_the_path(tmp_path):
+    from secest.io import ModelFileError
+
+    folder = tmp_path / "models.toml"
+    folder.mkdir()
+    with pytest.raises(ModelFileError, match=r"models\.toml: is a directory; expected a TOML file"):
+        load_model(folder)

@@ -82,9 +82,9 @@ def test_measure_selects_states_in_order(quad):
 def test_measure_errors(quad):
     with pytest.raises(InputError, match=r"unknown state 'q_x'; expected one of \('p_x'"):
         quad.measure("p_x", "q_x")
-    with pytest.raises(InputError, match="repeated state names"):
+    with pytest.raises(InputError, match=r"^measure got repeated state names: \('p_x', 'p_x'\)$"):
         quad.measure("p_x", "p_x")
-    with pytest.raises(InputError, match="at least one state name"):
+    with pytest.raises(InputError, match=r"^measure needs at least one state name; expected some of \('p_x'"):
         quad.measure()
     with pytest.raises(InputError, match="unknown state 3"):
         measurement_matrix((3,), STATE_NAMES)  # type: ignore[arg-type]

@@ -45,6 +45,14 @@ BASE = {"name": "x", "kind": "mitm", "seed": 1, "duration": 1.0}
         ({"estimator": {"correction": "magic"}}, r"\[estimator\].correction must be"),
         ({"estimator": {"q": -3}}, r"\[estimator\].q must be >= -1"),
         ({"kind": "gps_spoofing"}, r"\[model\].measurement_sets is required"),
+        ({"name": 3}, r"s.toml: name must be a string; got 3"),
+        ({"model": {"measurement_sets": ["p_x"]}},
+         r"\[model\].measurement_sets must be a table; got \['p_x'\]"),
+        ({"attack": 3}, r"s.toml: \[attack\] must be a table; got 3"),
+        ({"estimator": {"model": "magic"}},
+         r"\[estimator\].model must be 'closed-loop' or 'open-loop'; got 'magic'"),
+        ({"reference": {"path": "square"}}, r"\[reference\].path must be 'hold' or 'circle'; got 'square'"),
+        ({"estimator": {"horizon": -1}}, r"\[estimator\].horizon must be >= 0 \(0: Theorem 1's\); got -1"),
     ],
 )
 def test_bad_scenarios_name_the_key(changes, message):
@@ -57,6 +65,9 @@ def test_missing_top_level_key_and_unknown_name():
         scenario_from_mapping({"name": "x", "kind": "mitm", "duration": 1.0}, source="s.toml")
     with pytest.raises(ModelFileError, match="no such file"):
         load_scenario("nope")
+    with pytest.raises(ModelFileError, match=r"no shipped scenario 'nope'; expected one of "
+                                             r"\['gps_spoofing', 'mitm'\]"):
+        scenario_path("nope")
 
 
 def test_negative_seed_is_rejected_with_its_name(tmp_path, capsys):

@@ -165,7 +165,7 @@ def test_a_different_config_in_the_same_folder_is_refused(tmp_path):
         ({"sweep": {"seed": -1}}, r"\[sweep\] seed must be >= 0"),
         ({"sweep": {"windows": 5, "systems": 2}}, r"windows=5 must be a multiple of systems=2"),
         ({"sweep": {"recovery_rtol": -1.0}}, r"\[sweep\] recovery_rtol must be a finite number"),
-        ({"sweep": []}, r"\[sweep\] must be a table"),
+        ({"sweep": []}, r"^cfg.toml: \[sweep\] must be a table; got \[\]$"),
         ({"grid": {"q": [1.5]}}, r"\[grid\] q entries must be integers; got 1.5"),
         ({"grid": {"q": []}}, r"\[grid\] q must be a non-empty list"),
         ({"grid": {"q": [1, 1]}}, r"\[grid\] q has repeated values"),
@@ -263,3 +263,14 @@ def test_decoders_of_a_scenario_see_the_same_windows():
     alone = parse_sweep_config({**base, "grid": {**base["grid"], "decoder": ["irl1"]}})
     t_alone = _plan(alone, list(enumerate(alone.cells())))
     assert [(t.system_seed.spawn_key, t.window_seed.spawn_key) for t in t_alone] == keys[2]
+
+
+def test_dask_engine_without_dask_names_the_extra(monkeypatch):
+    import sys
+
+    # a None entry in sys.modules makes `import distributed` raise ImportError
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(InputError, match=r"the dask engine needs dask: pip install 'secest\[dask\]'"):
+        make_executor(1, engine="dask")
+    with pytest.raises(InputError, match=r"the dask engine needs dask"):
+        make_executor(1, scheduler="tcp://127.0.0.1:1")

@@ -28,7 +28,7 @@ _DPI = 130
 def _pyplot():
     try:
         import matplotlib
-    except ImportError as err:  # pragma: no cover - depends on the environment
+    except ImportError as err:
         raise ImportError("plots need matplotlib: pip install 'secest[plots]'") from err
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt

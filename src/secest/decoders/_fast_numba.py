@@ -746,6 +746,24 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
                              lam, g, FT, v, wz)
         if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
             return SIMPLEX, piv, nz
+    # the perturbed program's optimum is not the unperturbed one (a gap of the perturbation's
+    # size): clean up without perturbation from the final basis, as HiGHS does
+    ok, piv2 = _dual_simplex2(Phi, PhiT, r, np.zeros(m), basis, max_pivots, bound_tol, pricing, w)
+    piv += piv2
+    if not ok or not _fit_basis(Phi, r, basis, x, PB, work, Binv):
+        return FAILED, piv, 0
+    _res_t(PhiT, r, x, res)
+    nz = 0
+    for i in range(m):
+        if abs(res[i]) <= ztol:
+            nz += 1
+    if _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+        return SIMPLEX, piv, nz
+    if nz > n:
+        found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
+                             lam, g, FT, v, wz)
+        if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+            return SIMPLEX, piv, nz
     return FAILED, piv, nz
 
 

@@ -22,7 +22,13 @@ Three paths produce an answer, reported in ``path``:
 
 Every function here is plain numpy; :meth:`FastLAD.solve_batch` runs the prediction and the
 certificate for many windows at once with stacked operations, and the dual simplex in lock-step
-over the windows that still need it.
+over the windows that still need it. With numba (``engine="numba"``, the default when installed)
+one compiled kernel per window (:mod:`secest.decoders._fast_numba`) runs prediction, witness,
+simplex and certificate; its witness on a degenerate vertex is the projection onto the box by
+semismooth Newton (which certifies more exact fits than the clamping active set), it prices by
+dual steepest edge, and a batch of consecutive windows guesses each window's ``x0`` from the last
+exact fit propagated one step (``Φ[p:] = Φ[:−p] A``), trying IRLS when that guess fits too few
+rows. ``threads`` spreads a batch over cores.
 """
 
 from __future__ import annotations
@@ -511,16 +517,18 @@ class FastLAD(Method):
         x_guess: np.ndarray | None = None,
         basis_guess: np.ndarray | None = None,
         x_alt: np.ndarray | None = None,
+        numba_tried: bool = False,
     ) -> tuple[Solution, FastSolution | None]:
         """Decode ``r`` from a prediction; also returns the fast path's state (None on fallback).
 
         ``x_guess`` is a predicted ``x0``; ``basis_guess`` rows (indices into the window's rows)
         predicted to be fitted exactly (numpy engine); ``x_alt`` (numba engine) an ``x`` whose
         best-fitted rows seed the dual simplex when the prediction does not certify. All only
-        steer the search: the answer is certified.
+        steer the search: the answer is certified. ``numba_tried``: the compiled kernel already
+        failed on ``r`` (go straight to the numpy path, then HiGHS).
         """
         fast = None
-        if self._k is not None:
+        if self._k is not None and not numba_tried:
             fast = self._numba_one(r, x_guess, x_alt)
         if fast is None:
             fast = solve_lad(

@@ -240,7 +240,8 @@ class StreamingDecoder:
                     basis_guess = np.searchsorted(rows, shifted)
                     keep = basis_guess < rows.size
                     basis_guess = basis_guess[keep][rows[basis_guess[keep]] == shifted[keep]]
-            sol, fast = method.solve_warm(r, guess, basis_guess, x_alt)
+            sol, fast = method.solve_warm(r, guess, basis_guess, x_alt,
+                                          numba_tried=method._k is not None)
         else:
             sol = fast
         self._prev_generic = False

@@ -9,6 +9,7 @@ from scipy.linalg import solve_discrete_are
 import secest
 from secest.attacks import bias, gaussian_noise, ramp, replay
 from secest.filters import Estimate, KalmanFilter, SecureKalmanFilter
+from secest.models import quadrotor
 from secest.simulate import Trajectory, simulate_receiver, simulate_tracking
 
 
@@ -26,24 +27,7 @@ def lqr_gain(A, B, Q, R):
 
 
 def quad_matrices():
-    """The quadrotor's (A0, B, g, hover thrust, limits): from secest.models if it exists,
-    otherwise built from the numbers of the design notes."""
-    try:
-        from secest.models import quadrotor
-    except ImportError:
-        dt = 0.025
-        blk = np.array([[1, 0.025, 0.0031, 0], [0, 1, 0.2453, 0], [0, 0, 0.7969, 0.0225],
-                        [0, 0, -1.7976, 0.9767]])  # fmt: skip
-        A0 = np.zeros((10, 10))
-        B = np.zeros((10, 3))
-        A0[:4, :4] = A0[4:8, 4:8] = blk
-        A0[8:, 8:] = [[1, dt], [0, 1]]
-        B[:4, 0] = B[4:8, 1] = [0, 0, 0.01, 0.9921]
-        B[8:, 2] = np.array([dt**2 / 2, dt]) * (-0.91 / 1.3)
-        g = np.zeros(10)
-        g[8:] = np.array([dt**2 / 2, dt]) * 9.81
-        lim = np.radians(35)
-        return A0, B, g, 1.3 * 9.81 / 0.91, np.array([-lim, -lim, 0]), np.array([lim, lim, 18])
+    """The quadrotor's (A0, B, g, hover thrust, limits), from secest.models."""
     q = quadrotor()
     return q.A0, q.B, q.g, q.hover_thrust, q.u_min, q.u_max
 
@@ -96,8 +80,11 @@ def test_receiver_seeding_and_independent_noise_streams():
     d = simulate_receiver(sys, np.ones(3), 50, rng=3, meas_cov=kw["meas_cov"])
     np.testing.assert_array_equal(a.measurement_noise, d.measurement_noise)
     assert not d.process_noise.any()
-    variances = np.var(a.measurement_noise, axis=0)
-    np.testing.assert_allclose(variances, [0.1, 0.2, 0.3, 0.4, 0.5], rtol=0.5)
+    # the noise has the requested variances: 20 000 samples give a relative standard error of
+    # sqrt(2/20 000) = 1% on each, so rtol=0.05 is a 5-sigma band
+    long = simulate_receiver(sys, np.ones(3), 20_000, rng=3, meas_cov=kw["meas_cov"])
+    variances = np.var(long.measurement_noise, axis=0)
+    np.testing.assert_allclose(variances, [0.1, 0.2, 0.3, 0.4, 0.5], rtol=0.05)
 
 
 def test_receiver_with_inputs_and_replay():

@@ -105,9 +105,9 @@ def test_lqr_errors():
         lqr(A, np.zeros((4, 0)))
     with pytest.raises(InputError, match=r"Q has 3 rows; expected n_states=4"):
         lqr(A, B, Q=np.eye(3))
-    with pytest.raises(InputError, match=r"^Q must be symmetric; got max \|Q - Qᵀ\| = 1$"):
+    with pytest.raises(InputError, match=r"^Q must be symmetric; got max \|Q - Q\.T\| = 1$"):
         lqr(A, B, Q=np.triu(np.ones((4, 4))))
-    with pytest.raises(InputError, match="Q must be positive semidefinite; got smallest eig"):
+    with pytest.raises(InputError, match="^Q must be positive semi-definite; got smallest eigenvalue -1$"):
         lqr(A, B, Q=-np.eye(4))
     with pytest.raises(InputError, match="R must be positive definite; got smallest eigenvalue 0"):
         lqr(A, B, R=np.diag([1.0, 0.0]))

@@ -65,6 +65,83 @@ def as_array(
     return np.ascontiguousarray(arr)
 
 
+#: Relative tolerance of the symmetry check of covariances and weights (against ``max |entry|``).
+SYMMETRY_RTOL = 1e-9
+#: A covariance counts as positive semi-definite when its smallest eigenvalue is at least
+#: ``-PSD_RTOL · max eigenvalue``.
+PSD_RTOL = 1e-10
+
+
+def as_float_array(name: str, value: object) -> np.ndarray:
+    """Return ``value`` (a number or an array of any shape) as a float64 array, unchecked
+    otherwise; None and non-numeric values are an error."""
+    if value is None:
+        raise InputError(f"{name} must be a number or a numeric array; got None")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be a number or a numeric array; got {value!r}") from err
+
+
+def as_covariance(
+    name: str,
+    value: object,
+    size: int,
+    *,
+    definite: bool,
+    label: str | None = None,
+    matrix_only: bool = False,
+) -> np.ndarray:
+    """Return ``value`` as a symmetric ``(size, size)`` covariance or weight matrix, checked.
+
+    A scalar means ``value · I``, a 1-D array the diagonal (unless ``matrix_only``, which asks
+    for a 2-D array). ``definite`` asks for a positive definite matrix (measurement noise, the
+    input weight ``R``), otherwise positive semi-definite (process noise, the state weight
+    ``Q``). ``label`` names the expected size in messages (default ``"size=<size>"``). The
+    result is symmetrised: ``(M + Mᵀ) / 2``.
+
+    Raises
+    ------
+    InputError
+        If the shape is wrong, an entry is not finite, or the matrix is not symmetric (within
+        ``SYMMETRY_RTOL · max |entry|``) or not positive (semi-)definite (within
+        ``PSD_RTOL · max eigenvalue``).
+    """
+    label = label or f"size={size}"
+    if matrix_only:
+        M = as_array(name, value, 2, (size, size), labels=(label, label))
+    else:
+        arr = as_float_array(name, value)
+        if arr.ndim == 0:
+            M = float(as_array(name, arr.reshape(1), 1)[0]) * np.eye(size)
+        elif arr.ndim == 1:
+            M = np.diag(as_array(name, arr, 1, (size,), labels=(label,)))
+        else:
+            M = as_array(name, arr, 2, (size, size), labels=(label, label))
+    scale = max(float(np.abs(M).max(initial=0.0)), np.finfo(float).tiny)
+    asym = float(np.abs(M - M.T).max(initial=0.0))
+    if asym > SYMMETRY_RTOL * scale:
+        raise InputError(f"{name} must be symmetric; got max |{name} - {name}.T| = {asym:.3g}")
+    M = 0.5 * (M + M.T)
+    eig = np.linalg.eigvalsh(M)
+    if definite:
+        try:
+            np.linalg.cholesky(M)
+        except np.linalg.LinAlgError:
+            ok = False
+        else:
+            ok = eig.min() > 0
+        if not ok:
+            raise InputError(
+                f"{name} must be positive definite; got smallest eigenvalue {eig.min():.3g}"
+            )
+    elif eig.min() < -PSD_RTOL * max(eig.max(), np.finfo(float).tiny):
+        raise InputError(
+            f"{name} must be positive semi-definite; got smallest eigenvalue {eig.min():.3g}"
+        )
+    return np.ascontiguousarray(M)
+
+
 def as_int(name: str, value: object, *, low: int | None = None, high: int | None = None) -> int:
     """Return ``value`` as an int in ``[low, high]``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):

@@ -21,6 +21,7 @@ from ._validation import (
     InputError,
     SecestWarning,
     as_array,
+    as_covariance,
     as_int,
     as_positive_float,
     as_rng,
@@ -63,21 +64,11 @@ def _check_plant(A: object, B: object) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def _check_weight(name: str, W: object, size: int, label: str, *, definite: bool) -> np.ndarray:
+def _weight(name: str, W: object, size: int, label: str, *, definite: bool) -> np.ndarray:
+    """A cost weight: the identity when None, otherwise a checked symmetric 2-D matrix."""
     if W is None:
         return np.eye(size)
-    W = as_array(name, W, 2, (size, size), labels=(label, label))
-    scale = max(np.abs(W).max(), 1.0)
-    if not np.allclose(W, W.T, rtol=0.0, atol=1e-12 * scale):
-        raise InputError(f"{name} must be symmetric; got max |{name} - {name}ᵀ| = "
-                         f"{np.abs(W - W.T).max():.3g}")
-    W = (W + W.T) / 2
-    low = float(np.linalg.eigvalsh(W).min())
-    if definite and low <= 0:
-        raise InputError(f"{name} must be positive definite; got smallest eigenvalue {low:.3g}")
-    if not definite and low < -1e-12 * scale:
-        raise InputError(f"{name} must be positive semidefinite; got smallest eigenvalue {low:.3g}")
-    return W
+    return as_covariance(name, W, size, definite=definite, label=label, matrix_only=True)
 
 
 def _sorted_poles(lam: np.ndarray) -> np.ndarray:
@@ -116,8 +107,8 @@ def quadratic_cost(A: object, B: object, G: object, Q: object = None, R: object 
     A, B = _check_plant(A, B)
     n, m = B.shape
     G = as_array("G", G, 2, (m, n), labels=(f"n_inputs={m}", f"n_states={n}"))
-    Q = _check_weight("Q", Q, n, f"n_states={n}", definite=False)
-    R = _check_weight("R", R, m, f"n_inputs={m}", definite=True)
+    Q = _weight("Q", Q, n, f"n_states={n}", definite=False)
+    R = _weight("R", R, m, f"n_inputs={m}", definite=True)
     return _cost(A + B @ G, G, Q, R)
 
 
@@ -176,7 +167,7 @@ def lqr(A: object, B: object, Q: object = None, R: object = None) -> LQRResult:
     A : array_like, shape (n, n)
     B : array_like, shape (n, m)
     Q : array_like, shape (n, n), optional
-        Symmetric positive semidefinite state weight; identity when omitted.
+        Symmetric positive semi-definite state weight; identity when omitted.
     R : array_like, shape (m, m), optional
         Symmetric positive definite input weight; identity when omitted.
 
@@ -188,7 +179,7 @@ def lqr(A: object, B: object, Q: object = None, R: object = None) -> LQRResult:
     Raises
     ------
     InputError
-        If a matrix has the wrong shape, ``Q``/``R`` are not symmetric semidefinite/definite, or
+        If a matrix has the wrong shape, ``Q``/``R`` are not symmetric semi-definite/definite, or
         the DARE has no stabilising solution (``(A, B)`` not stabilisable, or ``(A, Q)`` with an
         unobservable mode on the unit circle).
 
@@ -207,8 +198,8 @@ def lqr(A: object, B: object, Q: object = None, R: object = None) -> LQRResult:
     """
     A, B = _check_plant(A, B)
     n, m = B.shape
-    Q = _check_weight("Q", Q, n, f"n_states={n}", definite=False)
-    R = _check_weight("R", R, m, f"n_inputs={m}", definite=True)
+    Q = _weight("Q", Q, n, f"n_states={n}", definite=False)
+    R = _weight("R", R, m, f"n_inputs={m}", definite=True)
     try:
         P = sla.solve_discrete_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as err:

@@ -15,7 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
 
-from ._validation import InputError, as_array, as_positive_float, freeze_arrays
+from ._validation import (  # noqa: F401 - SYMMETRY_RTOL, PSD_RTOL re-exported with as_covariance
+    PSD_RTOL,
+    SYMMETRY_RTOL,
+    InputError,
+    as_array,
+    as_covariance,
+    as_positive_float,
+    freeze_arrays,
+)
+from ._validation import as_float_array as _as_float_array
 from .decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from .systems import LTISystem
 
@@ -39,56 +48,6 @@ DEFAULT_GATE = 5.0
 ATTACK_SIGMAS = 4.0
 #: What :class:`SecureKalmanFilter` does with the decoded attack ``ê(k)`` (see its Notes).
 CORRECTIONS = ("drop-flagged", "subtract-flagged", "subtract-all")
-#: Relative tolerance of the symmetry check of covariances (against ``max |entry|``).
-SYMMETRY_RTOL = 1e-9
-#: A covariance counts as positive semi-definite when its smallest eigenvalue is at least
-#: ``-PSD_RTOL · max eigenvalue``.
-PSD_RTOL = 1e-10
-
-
-def as_covariance(name: str, value: object, size: int, *, definite: bool) -> np.ndarray:
-    """Return ``value`` as a symmetric ``(size, size)`` covariance, checked.
-
-    A scalar means ``value · I``, a 1-D array the diagonal. ``definite`` asks for a positive
-    definite matrix (measurement noise), otherwise positive semi-definite (process noise).
-
-    Raises
-    ------
-    InputError
-        If the shape is wrong, an entry is not finite, or the matrix is not symmetric or not
-        positive (semi-)definite.
-    """
-    arr = _as_float_array(name, value)
-    if arr.ndim == 0:
-        M = float(as_array(name, arr.reshape(1), 1)[0]) * np.eye(size)
-    elif arr.ndim == 1:
-        M = np.diag(as_array(name, arr, 1, (size,), labels=(f"size={size}",)))
-    else:
-        M = as_array(name, arr, 2, (size, size), labels=(f"size={size}", f"size={size}"))
-    scale = max(float(np.abs(M).max(initial=0.0)), np.finfo(float).tiny)
-    asym = float(np.abs(M - M.T).max(initial=0.0))
-    if asym > SYMMETRY_RTOL * scale:
-        raise InputError(f"{name} must be symmetric; got max |{name} - {name}.T| = {asym:.3g}")
-    M = 0.5 * (M + M.T)
-    eig = np.linalg.eigvalsh(M)
-    if definite:
-        try:
-            cho_factor(M)
-        except np.linalg.LinAlgError:
-            ok = False
-        else:
-            ok = eig.min() > 0
-        if not ok:
-            raise InputError(
-                f"{name} must be positive definite; got smallest eigenvalue {eig.min():.3g}"
-            )
-    elif eig.min() < -PSD_RTOL * max(eig.max(), np.finfo(float).tiny):
-        raise InputError(
-            f"{name} must be positive semi-definite; got smallest eigenvalue {eig.min():.3g}"
-        )
-    return np.ascontiguousarray(M)
-
-
 @dataclass(frozen=True, slots=True)
 class SteadyState:
     """The filter's limit for constant, complete measurements (from the DARE).
@@ -807,15 +766,6 @@ def _readonly(arr: np.ndarray) -> np.ndarray:
     arr = np.array(arr, dtype=float)
     arr.setflags(write=False)
     return arr
-
-
-def _as_float_array(name: str, value: object) -> np.ndarray:
-    if value is None:
-        raise InputError(f"{name} must be a number or a numeric array; got None")
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be a number or a numeric array; got {value!r}") from err
 
 
 def _check_batch(system: LTISystem, Ys: object, Us: object):

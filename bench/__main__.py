@@ -6,7 +6,9 @@ quadrotor with the secure gain when ``secest.models.quadrotor`` exists; decodes 
 windows of one attacked trajectory with every method, side by side in one run, and prints one
 table: median and p95 µs per window, the ratio of each median to the paper's ``qr-lp``, the share
 of windows at the certified l1 optimum (objective equal to ``lad``'s to 1e-7, status optimal),
-and which path produced the fast answers. Then the memory of one stream and a profile of where
+and which path produced the fast answers. Batched rows: the sliding windows in order on one
+thread (``decode_many`` guesses each from its predecessor), the same windows shuffled (no window
+follows its predecessor: the figure for independent windows), and in order on two threads. Then the memory of one stream and a profile of where
 the streaming path's time goes. The table is also written as JSON (``--out``, default
 ``bench/results.json``) with the machine's load average.
 

@@ -557,7 +557,10 @@ class FastLAD(Method):
         """Decode rows of ``R`` (N, rows) at once.
 
         With numba, one compiled loop runs the whole fast path and the certificate window after
-        window. With numpy, the prediction (IRLS, or ``X_guess``), the basis solve, the
+        window; when ``X_guess`` is not given and the window is complete, each window is first
+        guessed from the previous exact fit in the batch propagated one step (right when the
+        batch holds consecutive windows of one trajectory; otherwise the guess fits too few rows
+        and IRLS runs), and ``threads > 1`` decodes contiguous runs of windows in parallel. With numpy, the prediction (IRLS, or ``X_guess``), the basis solve, the
         degenerate-aware dual and the certificate run as stacked operations over all windows;
         windows that do not certify there go through :func:`solve_lad`'s dual simplex one by one.
         Either way, what still fails goes to HiGHS.

@@ -197,3 +197,21 @@ def test_attack_tol_that_is_not_a_number_is_an_input_error(bad):
     sys = secest.LTISystem(np.diag([0.5, 0.9]), np.ones((3, 2)) + np.eye(3, 2))
     with pytest.raises(secest.InputError, match="attack_tol must be a finite number >= 0; got"):
         secest.SecureDecoder(sys, horizon=4, method="lad", attack_tol=bad)
+
+
+@pytest.mark.parametrize(("method", "module", "path"), [("lad", "lad", "highs-dual"),
+                                                         ("qr-lp", "qr_lp", "highs-qr")])
+def test_lp_solver_failure_is_reported_with_nan_x0(method, module, path, monkeypatch):
+    import importlib
+    from types import SimpleNamespace
+
+    mod = importlib.import_module(f"secest.decoders.{module}")
+    monkeypatch.setattr(mod, "linprog", lambda *a, **k: SimpleNamespace(
+        status=4, message="numerical difficulties", x=None))
+    rng = np.random.default_rng(0)
+    sys = random_system(rng, n=3, p=4)
+    res = SecureDecoder(sys, 6, method=method).decode(attacked_window(rng, sys, 6, 1)[1])
+    assert res.status == DecodeStatus.SOLVER_FAILED and not res.success
+    assert res.message == "HiGHS status 4: numerical difficulties"
+    assert np.isnan(res.x0).all() and res.x0.shape == (3,)
+    assert not res.attacked.any()

@@ -16,7 +16,7 @@ import numpy as np
 
 from .result import DecodeStatus
 
-__all__ = ["Window", "Solution", "Method", "METHODS", "register_method"]
+__all__ = ["Window", "Solution", "Method", "METHODS", "register_method", "solver_failed"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +66,18 @@ class Solution:
     path: str
     attack: np.ndarray | None = None
     gap: float = float("nan")
+
+
+def solver_failed(window: Window, n_rows: int, message: str, path: str) -> Solution:
+    """The answer of a method whose solver found no optimum: ``x0`` all NaN, no attack
+    estimated (zeros on the ``n_rows`` observed rows), status ``SOLVER_FAILED``."""
+    return Solution(
+        x0=np.full(window.n_states, np.nan),
+        status=DecodeStatus.SOLVER_FAILED,
+        message=message,
+        path=path,
+        attack=np.zeros(n_rows),
+    )
 
 
 class Method(ABC):

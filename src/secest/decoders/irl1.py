@@ -24,7 +24,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from .._validation import as_int
-from .base import Method, Solution, Window, register_method
+from .base import Method, Solution, Window, register_method, solver_failed
 from .lad import polish_zero_rows
 from .result import DecodeStatus
 
@@ -83,12 +83,9 @@ class IRL1(Method):
                     "returning the previous iterate",
                 )
             if x is None:
-                return Solution(
-                    x0=np.full(self.window.n_states, np.nan),
-                    status=DecodeStatus.SOLVER_FAILED,
-                    message=f"HiGHS found no optimum of the weighted LP at iteration {it}",
-                    path="irl1",
-                    attack=np.zeros(r.size),
+                return solver_failed(
+                    self.window, r.size,
+                    f"HiGHS found no optimum of the weighted LP at iteration {it}", "irl1",
                 )
             x = polish_zero_rows(Phi, r, x)
             e = np.abs(r - Phi @ x)

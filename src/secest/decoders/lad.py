@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
-from .base import Method, Solution, Window, register_method
+from .base import Method, Solution, Window, register_method, solver_failed
 from .certificate import certify_l1
 from .result import DecodeStatus
 
@@ -59,13 +59,8 @@ class LAD(Method):
         # max rᵀw  ⇔  min −rᵀw,  s.t. Φᵀw = 0, −1 ≤ w ≤ 1
         res = linprog(-r, A_eq=self._A_eq, b_eq=self._b_eq, bounds=(-1, 1), method="highs")
         if res.status != 0 or res.x is None:
-            return Solution(
-                x0=np.full(self.window.n_states, np.nan),
-                status=DecodeStatus.SOLVER_FAILED,
-                message=f"HiGHS status {res.status}: {res.message}",
-                path="highs-dual",
-                attack=np.zeros(r.size),
-            )
+            message = f"HiGHS status {res.status}: {res.message}"
+            return solver_failed(self.window, r.size, message, "highs-dual")
         w = res.x
         x0 = polish_zero_rows(Phi, r, -res.eqlin.marginals)  # x = −(equality duals)
         attack = r - Phi @ x0

@@ -11,7 +11,7 @@ import numpy as np
 from scipy.linalg import qr, solve_triangular
 from scipy.optimize import linprog
 
-from .base import Method, Solution, Window, register_method
+from .base import Method, Solution, Window, register_method, solver_failed
 from .certificate import certify_l1
 from .result import DecodeStatus
 
@@ -40,13 +40,8 @@ class QRLP(Method):
         b = self._Q2.T @ r  # Ỹ = Q2ᵀ Y
         res = linprog(self._c, A_eq=self._A_eq, b_eq=b, bounds=(0, None), method="highs")
         if res.status != 0 or res.x is None:
-            return Solution(
-                x0=np.full(self.window.n_states, np.nan),
-                status=DecodeStatus.SOLVER_FAILED,
-                message=f"HiGHS status {res.status}: {res.message}",
-                path="highs-qr",
-                attack=np.zeros(rows),
-            )
+            message = f"HiGHS status {res.status}: {res.message}"
+            return solver_failed(self.window, rows, message, "highs-qr")
         E = res.x[:rows] - res.x[rows:]
         x0 = solve_triangular(self._R1, self._Q1.T @ (r - E))  # x0 = R1⁻¹ Q1ᵀ (Y − Ê)
         w = self._Q2 @ res.eqlin.marginals  # dual witness: Φᵀw = 0 since Q2 ⟂ range(Φ)

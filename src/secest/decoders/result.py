@@ -42,7 +42,9 @@ class DecodeResult:
     Attributes
     ----------
     x0 : ndarray, shape (n_states,)
-        Estimated state at the first step of the window.
+        Estimated state at the first step of the window. All NaN when ``status`` is
+        ``unobservable`` or ``solver_failed`` (and, for ``l0``, ``not_unique``): there is no
+        estimate then, and ``attack`` is zero; check ``success`` before using ``x0``.
     attack : ndarray, shape (T, n_sensors)
         Estimated attack ``Ê = Y − ΓU − Φ x0`` (reshaped); zero at missing entries.
     attacked : ndarray of bool, shape (T, n_sensors)
@@ -93,6 +95,8 @@ class BatchDecodeResult:
     Attributes
     ----------
     x0 : ndarray, shape (N, n_states)
+        Row ``i`` is all NaN when ``status[i]`` is ``unobservable`` or ``solver_failed`` (see
+        :class:`DecodeResult`).
     attack : ndarray, shape (N, T, n_sensors)
     attacked : ndarray of bool, shape (N, T, n_sensors)
     objective : ndarray, shape (N,)

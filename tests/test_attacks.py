@@ -165,13 +165,21 @@ def test_bad_inputs_raise_clear_errors():
         bias(10, 5, [], 1.0)
     with pytest.raises(secest.InputError, match="sensors must be a sensor index or a sequence"):
         bias(10, 5, "x", 1.0)
-    with pytest.raises(secest.InputError, match=r"^slope must be non-zero; got 0 \(use no_attack for no attack\)$"):
+    with pytest.raises(
+        secest.InputError,
+        match=r"^slope must be non-zero; got 0 \(use "
+        r"no_attack for no attack\)$",
+    ):
         ramp(10, 5, 0, 0.0)
     with pytest.raises(secest.InputError, match="^slope must be finite; got nan$"):
         ramp(10, 5, 0, np.nan)
     with pytest.raises(secest.InputError, match="value must be a number; got 'a'"):
         bias(10, 5, 0, "a")
-    with pytest.raises(secest.InputError, match=r"^value must be non-zero; got 0 \(use no_attack for no attack\)$"):
+    with pytest.raises(
+        secest.InputError,
+        match=r"^value must be non-zero; got 0 \(use "
+        r"no_attack for no attack\)$",
+    ):
         bias(10, 5, 0, 0)
     with pytest.raises(secest.InputError, match="period must be a positive finite number"):
         sinusoid(10, 5, 0, 1.0, period=0)
@@ -193,7 +201,11 @@ def test_bad_inputs_raise_clear_errors():
         replay(np.ones((0, 3)), 0)
     with pytest.raises(secest.InputError, match="recorded contains 1 non-finite"):
         replay(np.array([[1.0, np.nan]]), 0)
-    with pytest.raises(secest.InputError, match=r"^a replayed \(replaced\) entry overlaps another attack; expected replay on its own sensors"):
+    with pytest.raises(
+        secest.InputError,
+        match=r"^a replayed \(replaced\) entry overlaps another "
+        r"attack; expected replay on its own sensors",
+    ):
         replay(np.ones((10, 3)), 0) + ramp(10, 3, 0, 1.0)
     with pytest.raises(secest.InputError, match=r"attacks\[1\] has shape \(10, 4\); expected"):
         combine(ramp(10, 3, 0, 1.0), ramp(10, 4, 0, 1.0))

@@ -84,7 +84,11 @@ def test_run_without_scenario_or_out_is_a_usage_error(tmp_path, capsys):
     with pytest.raises(_UsageError, match=r"^secest run: give a SCENARIO file or name, or --list$"):
         _cmd_run(args)
     args = argparse.Namespace(list=False, scenario="mitm", out=None, seed=None)
-    with pytest.raises(_UsageError, match=r"^secest run: the following arguments are required: --out$"):
+    with pytest.raises(
+        _UsageError,
+        match=r"^secest run: the following arguments "
+        r"are required: --out$",
+    ):
         _cmd_run(args)
     # what a user sees: one line, exit 2
     assert main(["run", "--out", str(tmp_path / "o")]) == 2

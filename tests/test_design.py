@@ -107,7 +107,11 @@ def test_lqr_errors():
         lqr(A, B, Q=np.eye(3))
     with pytest.raises(InputError, match=r"^Q must be symmetric; got max \|Q - Q\.T\| = 1$"):
         lqr(A, B, Q=np.triu(np.ones((4, 4))))
-    with pytest.raises(InputError, match="^Q must be positive semi-definite; got smallest eigenvalue -1$"):
+    with pytest.raises(
+        InputError,
+        match="^Q must be positive semi-definite; "
+        "got smallest eigenvalue -1$",
+    ):
         lqr(A, B, Q=-np.eye(4))
     with pytest.raises(InputError, match="R must be positive definite; got smallest eigenvalue 0"):
         lqr(A, B, R=np.diag([1.0, 0.0]))
@@ -116,8 +120,11 @@ def test_lqr_errors():
     # an unstable mode that no input reaches: no stabilising solution
     A_bad = np.diag([2.0, 0.5])
     B_bad = np.array([[0.0], [1.0]])
-    with pytest.raises(InputError, match=r"^the DARE for \(A, B, Q, R\) has no stabilising solution; expected \(A, B\) stabilisable "
-                       r"and no unobservable mode of \(A, Q\) on the unit circle"):
+    with pytest.raises(
+        InputError,
+        match=r"^the DARE for \(A, B, Q, R\) has no stabilising solution; expected \(A, B\) "
+        r"stabilisable and no unobservable mode of \(A, Q\) on the unit circle",
+    ):
         lqr(A_bad, B_bad)
 
 
@@ -190,7 +197,11 @@ def test_place_errors(monkeypatch):
         place(A, B, ["a", "b", "c", "d"])
     with pytest.raises(InputError, match="poles contains non-finite entries"):
         place(A, B, [0.1, 0.2, 0.3, np.inf])
-    with pytest.raises(InputError, match="^poles must come in complex-conjugate pairs; got an unpaired complex pole$"):
+    with pytest.raises(
+        InputError,
+        match="^poles must come in complex-conjugate "
+        "pairs; got an unpaired complex pole$",
+    ):
         place(A, B, [0.1 + 0.1j, 0.2, 0.3, 0.4])
     with pytest.raises(InputError, match="method must be 'YT' or 'KNV0'; got 'LQR'"):
         place(A, B, [0.1, 0.2, 0.3, 0.4], method="LQR")

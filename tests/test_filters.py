@@ -416,8 +416,11 @@ def test_bad_inputs_raise_clear_errors():
 def test_steady_state_without_stabilising_solution_raises():
     # the unstable mode 2.0 is not seen by C: not detectable
     sys = secest.LTISystem(np.diag([2.0, 0.5]), [[0.0, 1.0]])
-    with pytest.raises(secest.InputError, match=r"^the filter's Riccati equation has no stabilising solution \(.*\); expected "
-                       r"\(A, C\) detectable and no unreachable mode of \(A, Q\) on the unit circle$"):
+    with pytest.raises(
+        secest.InputError,
+        match=r"^the filter's Riccati equation has no stabilising solution \(.*\); expected "
+        r"\(A, C\) detectable and no unreachable mode of \(A, Q\) on the unit circle$",
+    ):
         KalmanFilter(sys, 0.1, 0.1).steady_state()
 
 

@@ -84,7 +84,11 @@ def test_measure_errors(quad):
         quad.measure("p_x", "q_x")
     with pytest.raises(InputError, match=r"^measure got repeated state names: \('p_x', 'p_x'\)$"):
         quad.measure("p_x", "p_x")
-    with pytest.raises(InputError, match=r"^measure needs at least one state name; expected some of \('p_x'"):
+    with pytest.raises(
+        InputError,
+        match=r"^measure needs at least one state "
+        r"name; expected some of \('p_x'",
+    ):
         quad.measure()
     with pytest.raises(InputError, match="unknown state 3"):
         measurement_matrix((3,), STATE_NAMES)  # type: ignore[arg-type]

@@ -19,7 +19,11 @@ def test_attack_target_or_noise_sensor_not_measured_is_named():
                                          r"measured: \('p_x', 'p_y', 'p_z'\)"):
         run._attack(bad_target, sensors, 10, 0.1, rng)
     bad_pool = s.replace(attack=dataclasses.replace(s.attack, target="p_x", noise_from=("v_x",)))
-    with pytest.raises(InputError, match=r"\[attack\].noise_from names 'v_x', which is not measured"):
+    with pytest.raises(
+        InputError,
+        match=r"\[attack\].noise_from names 'v_x', "
+        r"which is not measured",
+    ):
         run._attack(bad_pool, sensors, 10, 0.1, rng)
 
 

@@ -51,8 +51,10 @@ BASE = {"name": "x", "kind": "mitm", "seed": 1, "duration": 1.0}
         ({"attack": 3}, r"s.toml: \[attack\] must be a table; got 3"),
         ({"estimator": {"model": "magic"}},
          r"\[estimator\].model must be 'closed-loop' or 'open-loop'; got 'magic'"),
-        ({"reference": {"path": "square"}}, r"\[reference\].path must be 'hold' or 'circle'; got 'square'"),
-        ({"estimator": {"horizon": -1}}, r"\[estimator\].horizon must be >= 0 \(0: Theorem 1's\); got -1"),
+        ({"reference": {"path": "square"}},
+         r"\[reference\].path must be 'hold' or 'circle'; got 'square'"),
+        ({"estimator": {"horizon": -1}},
+         r"\[estimator\].horizon must be >= 0 \(0: Theorem 1's\); got -1"),
     ],
 )
 def test_bad_scenarios_name_the_key(changes, message):

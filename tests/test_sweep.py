@@ -270,7 +270,11 @@ def test_dask_engine_without_dask_names_the_extra(monkeypatch):
 
     # a None entry in sys.modules makes `import distributed` raise ImportError
     monkeypatch.setitem(sys.modules, "distributed", None)
-    with pytest.raises(InputError, match=r"the dask engine needs dask: pip install 'secest\[dask\]'"):
+    with pytest.raises(
+        InputError,
+        match=r"the dask engine needs dask: pip "
+        r"install 'secest\[dask\]'",
+    ):
         make_executor(1, engine="dask")
     with pytest.raises(InputError, match=r"the dask engine needs dask"):
         make_executor(1, scheduler="tcp://127.0.0.1:1")

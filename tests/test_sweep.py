@@ -278,3 +278,13 @@ def test_dask_engine_without_dask_names_the_extra(monkeypatch):
         make_executor(1, engine="dask")
     with pytest.raises(InputError, match=r"the dask engine needs dask"):
         make_executor(1, scheduler="tcp://127.0.0.1:1")
+
+
+def test_phase_table_has_one_block_per_value_of_the_other_axes():
+    rows = [{"values": {"T": 46, "q": q, "decoder": "l0", "magnitude": m, "noise": 0.0},
+             "rate": rate, "time_median_ms": 1.0}
+            for m, rate in ((100.0, 1.0), (1.0, 0.25)) for q in (1, 2)]
+    table = format_phase_table(rows)
+    assert "magnitude=100.0, noise=0.0  (phase.png)" in table
+    assert "magnitude=1.0, noise=0.0  (phase_2.png)" in table
+    assert table.count("100.0%") == 2 and table.count("25.0%") == 2

@@ -132,32 +132,33 @@ def plot_mitm_trajectories(
     true_path: np.ndarray,
     estimates: Mapping[str, np.ndarray],
 ) -> Path:
-    """True path and each method's estimated path (positions, (N, 3), NED), one panel per method.
+    """True path and each method's estimated path (positions, (N, 3), NED), one row per method.
 
-    Top row: horizontal plane (x, y); bottom row: altitude (−z) against x.
+    Left column: horizontal plane (x, y); right column: altitude (−z) against x.
     """
     plt = _pyplot()
     names = list(estimates)
-    fig, axes = plt.subplots(2, len(names), figsize=(4.6 * len(names), 7.2), squeeze=False)
+    fig, axes = plt.subplots(
+        len(names), 2, figsize=(10.0, 2.9 * len(names) + 0.8), squeeze=False, layout="constrained"
+    )
     true_path = np.asarray(true_path, float)
-    for j, name in enumerate(names):
+    for i, name in enumerate(names):
         est = np.asarray(estimates[name], float)
-        for i, (a, b, ylabel) in enumerate([(0, 1, "y (m)"), (0, 2, "altitude −z (m)")]):
+        for j, (a, b, ylabel) in enumerate([(0, 1, "y (m)"), (0, 2, "altitude −z (m)")]):
             ax = axes[i, j]
             sign = -1.0 if b == 2 else 1.0
             ax.plot(true_path[:, a], sign * true_path[:, b], "b-", lw=2, label="true path")
             valid = np.isfinite(est[:, a]) & np.isfinite(est[:, b])
-            ax.plot(est[valid, a], sign * est[valid, b], "r--", lw=1.1, label=f"{name} estimate")
+            ax.plot(est[valid, a], sign * est[valid, b], "r--", lw=1.1, label="estimated path")
             ax.plot(true_path[0, a], sign * true_path[0, b], "b^", ms=9, label="start")
             ax.plot(true_path[-1, a], sign * true_path[-1, b], "bs", ms=8, label="end (landing)")
             ax.set_xlabel("x (m)")
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
-            if i == 0:
-                ax.set_title(name)
-            ax.legend(fontsize=7, loc="best")
-    fig.suptitle("MITM on the telemetry link: true vs estimated path", fontsize=11)
-    fig.tight_layout()
+            ax.set_title(f"{name}: {'horizontal plane' if j == 0 else 'altitude'}", fontsize=10)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=9)
+    fig.suptitle("MITM on the telemetry link: true vs estimated path", fontsize=12)
     return _save(fig, path)
 
 
@@ -175,7 +176,7 @@ def plot_gps_grid(
     plt = _pyplot()
     fig, axes = plt.subplots(
         len(methods), len(measurement_sets), figsize=(4.3 * len(measurement_sets), 4.0 * len(methods)),
-        squeeze=False,
+        squeeze=False, layout="constrained",
     )
     desired = np.asarray(desired, float)
     for i, method in enumerate(methods):
@@ -190,8 +191,7 @@ def plot_gps_grid(
             ax.grid(alpha=0.3)
             ax.set_aspect("equal", adjustable="datalim")
             ax.legend(fontsize=7, loc="upper right")
-    fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
+    fig.suptitle(title, fontsize=12)
     return _save(fig, path)
 
 
@@ -211,7 +211,8 @@ def plot_phase(
     Ts = sorted({k[0] for k in rate})
     decs = list(dict.fromkeys(k[1] for k in rate))
     qs = sorted({k[2] for k in rate})
-    fig, axes = plt.subplots(1, len(Ts) + 1, figsize=(3.6 * (len(Ts) + 1), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(Ts) + 1, figsize=(3.6 * (len(Ts) + 1), 3.8), squeeze=False,
+                             layout="constrained")
     markers = "osD^vP*X"
     for j, T in enumerate(Ts):
         ax = axes[0, j]
@@ -226,7 +227,8 @@ def plot_phase(
         ax.set_xticks(qs)
         ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, loc="lower left")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(decs), 6), fontsize=8)
     ax = axes[0, -1]
     for i, d in enumerate(decs):
         vals = [time_ms[k] for k in time_ms if k[1] == d]
@@ -237,5 +239,4 @@ def plot_phase(
     ax.set_title("time per window", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     return _save(fig, path)

@@ -20,7 +20,8 @@ Output folder (every file written atomically):
 - ``config.json``: the normalised config; a rerun into a folder holding a different config is
   refused;
 - ``phase.png``: exact-recovery rate against ``q`` for each ``T`` and decoder, and time per
-  window (see :func:`secest.plots.plot_phase`).
+  window (see :func:`secest.plots.plot_phase`); with several values on the other axes (noise,
+  attack, magnitude, ...), one diagram per combination: ``phase.png``, ``phase_2.png``, ...
 
 Recovery
 --------
@@ -791,51 +792,64 @@ def _write_tables(out: Path, cells: list, done: dict) -> None:
     write_text_atomic(out / "timing.csv", _timing_csv(rows))
 
 
-def _phase_data(rows: Sequence[dict]):
-    """Rate and time per (T, decoder, q) on the first value of every other axis."""
-    first = {}
+def _phase_groups(rows: Sequence[dict]) -> list[tuple[dict, list[dict]]]:
+    """The rows split by every axis other than T, q and decoder: ``[(fixed values, rows)]``, in
+    the grid's order (one phase diagram per combination of noise, attack, magnitude, ...)."""
+    groups: dict[tuple, tuple[dict, list[dict]]] = {}
     for r in rows:
-        for k, v in r["values"].items():
-            first.setdefault(k, v)
-    keep = [r for r in rows if all(r["values"][k] == first[k] for k in first
-                                   if k not in ("T", "q", "decoder"))]
-    fixed = {k: v for k, v in first.items() if k not in ("T", "q", "decoder")}
-    return keep, fixed
+        fixed = {k: v for k, v in r["values"].items() if k not in ("T", "q", "decoder")}
+        key = tuple(sorted((k, repr(v)) for k, v in fixed.items()))
+        groups.setdefault(key, (fixed, []))[1].append(r)
+    return list(groups.values())
+
+
+def _phase_png_name(index: int) -> str:
+    return "phase.png" if index == 0 else f"phase_{index + 1}.png"
 
 
 def _plot(out: Path, cfg: SweepConfig, rows: Sequence[dict]) -> Path | None:
+    """``phase.png`` for the first combination of the other axes, ``phase_2.png``, ... for the
+    next ones (each titled with its values). Returns the path of ``phase.png``."""
     try:
         from ..plots import plot_phase
     except ImportError:  # pragma: no cover - plots module without plot_phase
         return None
-    keep, fixed = _phase_data(rows)
-    rate: dict = {}
-    times: dict = {}
-    for r in keep:
-        v = r["values"]
-        rate[(v["T"], v["decoder"], v["q"])] = r["rate"]
-        times[(v["T"], v["decoder"], v["q"])] = r["time_median_ms"]
-    subtitle = ", ".join(f"{k}={v}" for k, v in fixed.items())
-    try:
-        return plot_phase(out / "phase.png", rate, times, title=f"{cfg.name}: {subtitle}")
-    except ImportError:  # pragma: no cover - matplotlib missing
-        return None
+    first = None
+    for i, (fixed, keep) in enumerate(_phase_groups(rows)):
+        rate: dict = {}
+        times: dict = {}
+        for r in keep:
+            v = r["values"]
+            rate[(v["T"], v["decoder"], v["q"])] = r["rate"]
+            times[(v["T"], v["decoder"], v["q"])] = r["time_median_ms"]
+        subtitle = ", ".join(f"{k}={v}" for k, v in fixed.items())
+        try:
+            path = plot_phase(out / _phase_png_name(i), rate, times, title=f"{cfg.name}: {subtitle}")
+        except ImportError:  # pragma: no cover - matplotlib missing
+            return None
+        first = first or path
+    return first
 
 
 def format_phase_table(rows: Sequence[dict]) -> str:
-    """Text table: exact-recovery rate per decoder and q (one block per T), median ms/window."""
-    keep, fixed = _phase_data(rows)
-    Ts = sorted({r["values"]["T"] for r in keep})
-    qs = sorted({r["values"]["q"] for r in keep})
-    decs = list(dict.fromkeys(r["values"]["decoder"] for r in keep))
-    lookup = {(r["values"]["T"], r["values"]["decoder"], r["values"]["q"]): r for r in keep}
-    lines = ["fixed: " + ", ".join(f"{k}={v}" for k, v in fixed.items())]
-    for T in Ts:
-        head = f"T={T:<4} {'decoder':<10}" + "".join(f"{'q=' + str(q):>9}" for q in qs)
-        lines += ["", head + f"{'ms/window':>11}"]
-        for d in decs:
-            cells = [lookup.get((T, d, q)) for q in qs]
-            rates = "".join(f"{c['rate'] * 100:8.1f}%" if c else f"{'-':>9}" for c in cells)
-            ms = [c["time_median_ms"] for c in cells if c]
-            lines.append(f"{'':<7}{d:<10}{rates}{np.median(ms) if ms else float('nan'):>11.3f}")
+    """Text table: exact-recovery rate per decoder and q (one block per T), median ms/window;
+    one such table per combination of the other axes (noise, attack, magnitude, ...)."""
+    lines: list[str] = []
+    for i, (fixed, keep) in enumerate(_phase_groups(rows)):
+        Ts = sorted({r["values"]["T"] for r in keep})
+        qs = sorted({r["values"]["q"] for r in keep})
+        decs = list(dict.fromkeys(r["values"]["decoder"] for r in keep))
+        lookup = {(r["values"]["T"], r["values"]["decoder"], r["values"]["q"]): r for r in keep}
+        if i:
+            lines.append("")
+        lines.append("fixed: " + ", ".join(f"{k}={v}" for k, v in fixed.items())
+                     + f"  ({_phase_png_name(i)})")
+        for T in Ts:
+            head = f"T={T:<4} {'decoder':<10}" + "".join(f"{'q=' + str(q):>9}" for q in qs)
+            lines += ["", head + f"{'ms/window':>11}"]
+            for d in decs:
+                cells = [lookup.get((T, d, q)) for q in qs]
+                rates = "".join(f"{c['rate'] * 100:8.1f}%" if c else f"{'-':>9}" for c in cells)
+                ms = [c["time_median_ms"] for c in cells if c]
+                lines.append(f"{'':<7}{d:<10}{rates}{np.median(ms) if ms else float('nan'):>11.3f}")
     return "\n".join(lines)

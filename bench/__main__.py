@@ -4,7 +4,9 @@ Builds the paper's hardest random setting (n = 10 states, p = 5 sensors, q = 2 a
 per step, the pair drawn anew each step, attacks ~100× the signal) for T = 16, 46, 100, and the
 quadrotor with the secure gain when ``secest.models.quadrotor`` exists; decodes the same sliding
 windows of one attacked trajectory with every method, side by side in one run, and prints one
-table: median and p95 µs per window, the ratio of each median to the paper's ``qr-lp``, the share
+table: median and p95 µs per window, the ratio of each median to the paper's ``qr-lp`` and (when
+highspy is installed: ``make bench`` installs it) to highspy on the LAD dual warm-started from the
+previous window's basis, the share
 of windows at the certified l1 optimum (objective equal to ``lad``'s to 1e-7, status optimal),
 and which path produced the fast answers. Batched rows: the sliding windows in order on one
 thread (``decode_many`` guesses each from its predecessor), the same windows shuffled (no window
@@ -117,6 +119,41 @@ def _paths(paths):
     return out
 
 
+def highspy_warm(system, T, W):
+    """highspy on the LAD dual ``max Yᵀw, Φᵀw = 0, |w| ≤ 1`` (Φ is the same for every window of
+    a time-invariant system: only the cost changes), warm-started from the previous window's
+    basis: ``changeColsCost`` + ``run``. Returns (objectives, µs per window), or None when
+    highspy is not installed."""
+    try:
+        import highspy
+    except ImportError:
+        return None
+    Phi = system.observability(T)
+    m, n = Phi.shape
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = m, n
+    lp.col_cost_ = np.zeros(m)
+    lp.col_lower_, lp.col_upper_ = -np.ones(m), np.ones(m)
+    lp.row_lower_ = lp.row_upper_ = np.zeros(n)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = np.arange(0, m * n + 1, n, dtype=np.int32)
+    lp.a_matrix_.index_ = np.tile(np.arange(n, dtype=np.int32), m)
+    lp.a_matrix_.value_ = np.ascontiguousarray(Phi).ravel()
+    h.passModel(lp)
+    idx = np.arange(m, dtype=np.int32)
+
+    def solve(Y):
+        h.changeColsCost(m, idx, -np.ascontiguousarray(Y).ravel())
+        h.run()
+        return -h.getInfo().objective_function_value
+
+    solve(W[0])  # the cold start, outside the timing
+    objs, t = _timed(solve, W[1:])
+    return [solve(W[0])] + objs, np.concatenate([[np.nan], t])
+
+
 def bench_case(name, system, T, q, windows, rng, quick):
     p = system.n_sensors
     Ys = attacked_stream(rng, system, windows + T - 1, q)
@@ -131,6 +168,12 @@ def bench_case(name, system, T, q, windows, rng, quick):
     qr_res, t_qr = _timed(qr.decode, W[:n_qr])
     rows.append(_row("qr-lp (paper, scipy HiGHS)", t_qr, _exact(qr_res, ref)))
     rows.append(_row("lad (LAD dual, scipy HiGHS)", t_lad, _exact(lad_res, ref)))
+    hs = highspy_warm(system, T, W)
+    if hs is not None:
+        objs, t_hs = hs
+        ok = np.mean([abs(o - r) <= OPT_RTOL * max(r, 1e-300) for o, r in zip(objs, ref, strict=True)])
+        rows.append(_row("highspy LAD dual, warm-started (objective)", t_hs[1:], ok,
+                         note="changeColsCost + run from the previous basis; objective only"))
     fast = secest.SecureDecoder(system, T, method="fast")
     fast.decode(W[0])  # compile / warm caches outside the timing
     f_res, t_f = _timed(fast.decode, W)
@@ -173,8 +216,10 @@ def bench_case(name, system, T, q, windows, rng, quick):
         fast2.decode_many(W[:4])
         batched("batched decode_many, 2 threads", fast2, every, per + "; two cores, throughput")
     base = rows[0]["median_us"]
+    warm = next((r["median_us"] for r in rows if r["method"].startswith("highspy")), None)
     for r in rows:
         r["ratio_to_qr_lp"] = base / r["median_us"]
+        r["ratio_to_highspy_warm"] = warm / r["median_us"] if warm else None
     return {"case": name, "T": T, "q": q, "n": system.n_states, "p": p, "windows": len(W),
             "rows": rows}, (system, T, Ys)
 
@@ -263,10 +308,27 @@ def profile_streaming(system, T, Ys):
     return out
 
 
+def calibration():
+    """The floor operations of the issue, timed on this machine: numpy 10×10 solve and Φᵀw at
+    T = 46 (the issue measured ~5 µs and ~1 µs), so the table can be compared across machines."""
+    import timeit
+
+    rng = np.random.default_rng(0)
+    a, b = rng.random((10, 10)), rng.random(10)
+    P, w = rng.random((230, 10)), rng.random(230)
+    best = lambda f: min(timeit.repeat(f, number=2000, repeat=5)) / 2000 * 1e6  # noqa: E731
+    return {"numpy_solve_10x10_us": best(lambda: np.linalg.solve(a, b)),
+            "numpy_PhiT_w_us": best(lambda: P.T @ w)}
+
+
+def _ratio(x):
+    return "–" if x is None else f"{x:.2f}" if x < 1 else f"{x:.1f}" if x < 10 else f"{x:.0f}"
+
+
 def _fmt_table(cases):
     lines = []
     head = (f"{'method':44s} {'median µs':>10s} {'p95 µs':>10s} {'× qr-lp':>9s} "
-            f"{'optimal':>8s}  paths")
+            f"{'× highspy':>10s} {'optimal':>8s}  paths")
     for c in cases:
         lines.append(f"\n== {c['case']}: n={c['n']} p={c['p']} T={c['T']} q={c['q']}, "
                      f"{c['windows']} sliding windows of one attacked trajectory")
@@ -275,7 +337,8 @@ def _fmt_table(cases):
             paths = ", ".join(f"{k} {v}" for k, v in sorted(r["paths"].items()))
             lines.append(
                 f"{r['method']:44s} {r['median_us']:10.1f} {r['p95_us']:10.1f} "
-                f"{r['ratio_to_qr_lp']:9.0f} {100 * r['certified_optimal']:7.1f}%  {paths}"
+                f"{r['ratio_to_qr_lp']:9.0f} {_ratio(r['ratio_to_highspy_warm']):>10s} "
+                f"{100 * r['certified_optimal']:7.1f}%  {paths}"
             )
     return "\n".join(lines)
 
@@ -293,8 +356,11 @@ def main(argv=None) -> int:
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; BLAS threads "
           f"{os.environ.get('OPENBLAS_NUM_THREADS')}; fast engine "
           f"{'numba' if fastmod._load_numba() else 'numpy'}")
+    calib = calibration()
+    print(f"machine calibration: numpy 10×10 solve {calib['numpy_solve_10x10_us']:.1f} µs, "
+          f"Φᵀw (230×10) {calib['numpy_PhiT_w_us']:.1f} µs (the issue measured ~5 and ~1 µs)")
     rng = np.random.default_rng(args.seed)
-    cases, extra = [], {}
+    cases, extra = [], {"calibration": calib}
     t_start = time.perf_counter()
     for T in (16, 46, 100):
         system = random_system(rng)
@@ -316,12 +382,16 @@ def main(argv=None) -> int:
         case, _ = bench_case(name, system, T, q, N, rng, args.quick)
         case["support_margin"] = margin
         cases.append(case)
-    for opt in ("highspy", "cvxpy"):
-        try:
-            __import__(opt)
-            extra[opt] = "installed but not benchmarked here"
-        except ImportError:
-            extra[opt] = "not installed: skipped"
+    try:
+        __import__("highspy")
+        extra["highspy"] = "benchmarked: warm-started LAD dual row"
+    except ImportError:
+        extra["highspy"] = "not installed: skipped (pip install highspy, or make bench)"
+    try:
+        __import__("cvxpy")
+        extra["cvxpy"] = "installed but not benchmarked (a modelling layer over the same solvers)"
+    except ImportError:
+        extra["cvxpy"] = "not installed: skipped"
     print(_fmt_table(cases))
     print("\nmemory per stream (T=46):", extra["memory_per_stream"])
     print("streaming profile (T=46):", {k: (round(v, 2) if isinstance(v, float) else v)

@@ -4,10 +4,12 @@ Builds the paper's hardest random setting (n = 10 states, p = 5 sensors, q = 2 a
 per step, the pair drawn anew each step, attacks ~100× the signal) for T = 16, 46, 100, and the
 quadrotor with the secure gain when ``secest.models.quadrotor`` exists; decodes the same sliding
 windows of one attacked trajectory with every method, side by side in one run, and prints one
-table: median and p95 µs per window, the ratio of each median to the paper's ``qr-lp`` and (when
+table: median and p95 µs per window (windows pooled over several random systems), the ratio of
+each median to the paper's ``qr-lp`` and (when
 highspy is installed: ``make bench`` installs it) to highspy on the LAD dual warm-started from the
 previous window's basis, the share
-of windows at the certified l1 optimum (objective equal to ``lad``'s to 1e-7, status optimal),
+of windows at the l1 optimum (status optimal and objective equal, to 1e-7, to the smallest
+objective among the answers certified optimal: ``lad``'s HiGHS or ``fast``'s certificate),
 and which path produced the fast answers. Batched rows: the sliding windows in order on one
 thread (``decode_many`` guesses each from its predecessor), the same windows shuffled (no window
 follows its predecessor: the figure for independent windows), and in order on two threads. Then the memory of one stream and a profile of where
@@ -18,7 +20,7 @@ BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, se
 numpy is imported, for this process only): the figures are per window on one core.
 Timing is never a test: ``make test`` checks exactness only.
 
-    .venv/bin/python -m bench [--windows 300] [--out bench/results.json] [--quick]
+    .venv/bin/python -m bench [--windows 1000] [--systems 5] [--out bench/results.json] [--quick]
 """
 
 from __future__ import annotations
@@ -154,74 +156,109 @@ def highspy_warm(system, T, W):
     return [solve(W[0])] + objs, np.concatenate([[np.nan], t])
 
 
-def bench_case(name, system, T, q, windows, rng, quick):
-    p = system.n_sensors
-    Ys = attacked_stream(rng, system, windows + T - 1, q)
-    W = np.lib.stride_tricks.sliding_window_view(Ys, (T, p))[:, 0]  # (N, T, p), window i = Ys[i:i+T]
-    W = np.ascontiguousarray(W)
-    rows = []
-    lad = secest.SecureDecoder(system, T, method="lad")
-    lad_res, t_lad = _timed(lad.decode, W)
-    ref = [r.objective for r in lad_res]
-    qr = secest.SecureDecoder(system, T, method="qr-lp")
-    n_qr = max(2, N_QR.get(T, 5) // (3 if quick else 1))
-    qr_res, t_qr = _timed(qr.decode, W[:n_qr])
-    rows.append(_row("qr-lp (paper, scipy HiGHS)", t_qr, _exact(qr_res, ref)))
-    rows.append(_row("lad (LAD dual, scipy HiGHS)", t_lad, _exact(lad_res, ref)))
-    hs = highspy_warm(system, T, W)
-    if hs is not None:
-        objs, t_hs = hs
-        ok = np.mean([abs(o - r) <= OPT_RTOL * max(r, 1e-300) for o, r in zip(objs, ref, strict=True)])
-        rows.append(_row("highspy LAD dual, warm-started (objective)", t_hs[1:], ok,
-                         note="changeColsCost + run from the previous basis; objective only"))
-    fast = secest.SecureDecoder(system, T, method="fast")
-    fast.decode(W[0])  # compile / warm caches outside the timing
-    f_res, t_f = _timed(fast.decode, W)
-    rows.append(_row(f"fast, decode per window ({fast._full.engine})", t_f, _exact(f_res, ref),
-                     _paths(r.path for r in f_res)))
-    if fast._full.engine == "numba":
-        fnp = secest.SecureDecoder(system, T, method="fast", engine="numpy")
-        k = min(len(W), 30 if quick else 60)
-        n_res, t_n = _timed(fnp.decode, W[:k])
-        rows.append(_row("fast, decode per window (numpy)", t_n, _exact(n_res, ref[:k]),
-                         _paths(r.path for r in n_res)))
-    stream = secest.StreamingDecoder(system, T)
-    for y in Ys[: T - 1]:
-        stream.update(y)
-    s_res, t_s = _timed(stream.update, Ys[T - 1 :])
-    rows.append(_row("streaming update", t_s, _exact(s_res, ref), _paths(r.path for r in s_res)))
-    def batched(label, dec, order, note):
-        reps = []
-        batch = None
-        for _ in range(2 if quick else 3):
-            t0 = time.perf_counter_ns()
-            batch = dec.decode_many(W[order])
-            reps.append((time.perf_counter_ns() - t0) / 1e3 / len(W))
-        b_ok = np.mean([
-            st == secest.DecodeStatus.OPTIMAL and abs(o - r) <= OPT_RTOL * max(r, 1e-300)
-            for st, o, r in zip(batch.status, batch.objective, np.asarray(ref)[order], strict=True)
-        ])
-        rows.append(_row(label, np.array(reps), b_ok, _paths(batch.path), note=note))
+def bench_case(name, systems, T, q, windows, rng, quick):
+    """Every method on the same windows: ``windows`` sliding windows split over ``systems`` (one
+    attacked trajectory each), times pooled over the systems (one system alone is a lucky or an
+    unlucky draw: the share of windows where l1 fails varies from system to system)."""
+    systems = list(systems)
+    per = max(2, windows // len(systems))
+    data = []
+    for system in systems:
+        p = system.n_sensors
+        Ys = attacked_stream(rng, system, per + T - 1, q)
+        W = np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(Ys, (T, p))[:, 0])
+        data.append((system, Ys, W))  # W[i] = Ys[i:i+T], (per, T, p)
+    acc: dict[str, dict] = {}
 
-    fast.decode_many(W[:3])  # compile / load the batch kernel outside the timing
-    every = np.arange(len(W))
-    per = "per window = batch time / N (a mean); p95 over repeats"
-    batched(f"batched decode_many (N={len(W)}), 1 thread", fast, every,
-            per + "; consecutive windows: the shift guess applies")
-    shuffled = np.random.default_rng(0).permutation(len(W))
-    batched("batched, windows shuffled, 1 thread", fast, shuffled,
-            per + "; no window follows its predecessor: cold IRLS starts")
-    if fast._full.engine == "numba":
-        fast2 = secest.SecureDecoder(system, T, method="fast", threads=2)
-        fast2.decode_many(W[:4])
-        batched("batched decode_many, 2 threads", fast2, every, per + "; two cores, throughput")
+    def add(label, times, ok, paths=(), note=""):
+        e = acc.setdefault(label, {"t": [], "ok": [], "paths": [], "note": note})
+        e["t"].append(np.asarray(times, float))
+        e["ok"].append(np.asarray(ok, bool))
+        e["paths"].extend(paths)
+
+    def exact(results, ref_obj):
+        return [r.status == secest.DecodeStatus.OPTIMAL
+                and abs(r.objective - o) <= OPT_RTOL * max(o, 1e-300)
+                for r, o in zip(results, ref_obj, strict=False)]
+
+    n_qr = max(1, N_QR.get(T, 5) // (3 if quick else 1) // len(systems) + 1)
+    per_mean = "per window = batch time / N (a mean); p95 over repeats"
+    for system, Ys, W in data:
+        lad = secest.SecureDecoder(system, T, method="lad")
+        lad_res, t_lad = _timed(lad.decode, W)
+        fast = secest.SecureDecoder(system, T, method="fast")
+        fast.decode(W[0])  # compile / warm caches outside the timing
+        f_res, t_f = _timed(fast.decode, W)
+        # the reference optimum: the smallest objective of an answer certified optimal (lad's
+        # HiGHS, or fast's own certificate); a solver that fails on a window misses it
+        ref = [min((r.objective for r in pair if r.status == secest.DecodeStatus.OPTIMAL),
+                   default=np.nan) for pair in zip(lad_res, f_res, strict=True)]
+        qr = secest.SecureDecoder(system, T, method="qr-lp")
+        qr_res, t_qr = _timed(qr.decode, W[:n_qr])
+        add("qr-lp (paper, scipy HiGHS)", t_qr, exact(qr_res, ref))
+        add("lad (LAD dual, scipy HiGHS)", t_lad, exact(lad_res, ref))
+        hs = highspy_warm(system, T, W)
+        if hs is not None:
+            objs, t_hs = hs
+            add("highspy LAD dual, warm-started (objective)", t_hs[1:],
+                [abs(o - r) <= OPT_RTOL * max(r, 1e-300) for o, r in zip(objs[1:], ref[1:],
+                                                                          strict=True)],
+                note="changeColsCost + run from the previous basis; objective only")
+        add(f"fast, decode per window ({fast._full.engine})", t_f, exact(f_res, ref),
+            [r.path for r in f_res])
+        if fast._full.engine == "numba":
+            fnp = secest.SecureDecoder(system, T, method="fast", engine="numpy")
+            k = min(len(W), max(2, (30 if quick else 60) // len(systems)))
+            n_res, t_n = _timed(fnp.decode, W[:k])
+            add("fast, decode per window (numpy)", t_n, exact(n_res, ref[:k]),
+                [r.path for r in n_res])
+        stream = secest.StreamingDecoder(system, T)
+        for y in Ys[: T - 1]:
+            stream.update(y)
+        s_res, t_s = _timed(stream.update, Ys[T - 1 :])
+        add("streaming update", t_s, exact(s_res, ref), [r.path for r in s_res])
+
+        def batched(label, dec, order, note, W=W, ref=ref):
+            total = []
+            batch = None
+            for _ in range(2 if quick else 3):
+                t0 = time.perf_counter_ns()
+                batch = dec.decode_many(W[order])
+                total.append((time.perf_counter_ns() - t0) / 1e3)
+            ok = [st == secest.DecodeStatus.OPTIMAL and abs(o - r) <= OPT_RTOL * max(r, 1e-300)
+                  for st, o, r in zip(batch.status, batch.objective, np.asarray(ref)[order],
+                                      strict=True)]
+            # one "time" per repeat: the batch's total, divided by the pooled N below
+            add(label, total, ok, list(batch.path), note)
+
+        fast.decode_many(W[:3])  # compile / load the batch kernel outside the timing
+        every = np.arange(len(W))
+        batched(f"batched decode_many (N={per * len(systems)}), 1 thread", fast, every,
+                per_mean + "; consecutive windows: the shift guess applies")
+        shuffled = np.random.default_rng(0).permutation(len(W))
+        batched("batched, windows shuffled, 1 thread", fast, shuffled,
+                per_mean + "; no window follows its predecessor: cold IRLS starts")
+        if fast._full.engine == "numba":
+            fast2 = secest.SecureDecoder(system, T, method="fast", threads=2)
+            fast2.decode_many(W[:4])
+            batched("batched decode_many, 2 threads", fast2, every,
+                    per_mean + "; two cores, throughput")
+    rows = []
+    N = per * len(systems)
+    for label, e in acc.items():
+        if label.startswith("batched"):
+            reps = np.sum(e["t"], axis=0) / N  # per repeat: sum over systems of batch totals / N
+        else:
+            reps = np.concatenate(e["t"])
+        rows.append(_row(label, reps, np.mean(np.concatenate(e["ok"])), _paths(e["paths"]),
+                         note=e["note"]))
     base = rows[0]["median_us"]
     warm = next((r["median_us"] for r in rows if r["method"].startswith("highspy")), None)
     for r in rows:
         r["ratio_to_qr_lp"] = base / r["median_us"]
         r["ratio_to_highspy_warm"] = warm / r["median_us"] if warm else None
-    return {"case": name, "T": T, "q": q, "n": system.n_states, "p": p, "windows": len(W),
-            "rows": rows}, (system, T, Ys)
+    return {"case": name, "T": T, "q": q, "n": systems[0].n_states, "p": systems[0].n_sensors,
+            "windows": N, "systems": len(systems), "rows": rows}, data
 
 
 def memory_per_stream(system, T, Ys):
@@ -243,8 +280,9 @@ def memory_per_stream(system, T, Ys):
             "prepared_matrices_bytes": int(prepared)}
 
 
-def profile_streaming(system, T, Ys):
-    """Where a streaming update's time goes: kernel (by path), certificate, front end.
+def profile_streaming(T, streams):
+    """Where a streaming update's time goes: kernel (by path), certificate, front end, pooled
+    over ``streams`` (``(system, Ys, ...)`` tuples, one stream each).
 
     The certificate is computed inside the kernel; its cost is timed separately afterwards on
     the same windows (one compiled call each, so it includes numba's dispatch, ~0.3 µs).
@@ -255,6 +293,8 @@ def profile_streaming(system, T, Ys):
     records = []
     orig = k.window_kernel
     saved = []
+    updates = []
+    cert_t = []
 
     def timed_kernel(*a):
         t0 = time.perf_counter_ns()
@@ -263,26 +303,30 @@ def profile_streaming(system, T, Ys):
         saved.append((a[3].copy(), a[11], a[12]))  # r, x, w
         return out
 
-    k.window_kernel = timed_kernel
-    try:
-        s = secest.StreamingDecoder(system, T)
-        for y in Ys[: T - 1]:
-            s.update(y)
-        records.clear()
-        saved.clear()
-        _, t_upd = _timed(s.update, Ys[T - 1 :])
-    finally:
-        k.window_kernel = orig
-    meth = s.decoder._full
-    cert_t = []
-    figs = np.empty(4)
-    dual = np.empty(system.n_states)
-    for r, x, w in saved[:1] + saved:  # the first call only compiles the Python entry point
-        attack = np.empty_like(r)
-        t0 = time.perf_counter_ns()
-        k._figures_ok(meth._PhiT, r, x, w, meth._col_scale, attack, figs, 1e-7, dual)
-        cert_t.append(time.perf_counter_ns() - t0)
-    cert_t = cert_t[1:]
+    for system, Ys, *_ in streams:
+        k.window_kernel = timed_kernel
+        try:
+            s = secest.StreamingDecoder(system, T)
+            for y in Ys[: T - 1]:
+                s.update(y)
+            n_before = len(records)
+            _, t_upd = _timed(s.update, Ys[T - 1 :])
+        finally:
+            k.window_kernel = orig
+        updates.append(t_upd)
+        meth = s.decoder._full
+        figs = np.empty(4)
+        dual = np.empty(system.n_states)
+        mine = saved[n_before:]
+        for i, (r, x, w) in enumerate(mine[:1] + mine):  # the first call warms the entry point
+            attack = np.empty_like(r)
+            t0 = time.perf_counter_ns()
+            k._figures_ok(meth._PhiT, r, x, w, meth._col_scale, attack, figs, 1e-7, dual)
+            if i:
+                cert_t.append(time.perf_counter_ns() - t0)
+        del saved[:]
+    # records made during the warm-up updates (first T-1 never call the kernel) are all timed
+    t_upd = np.concatenate(updates)
     rec = np.array(records, dtype=float)
     kt = rec[:, 0] / 1e3
     pred = rec[:, 1] == k.PREDICTED
@@ -331,7 +375,8 @@ def _fmt_table(cases):
             f"{'× highspy':>10s} {'optimal':>8s}  paths")
     for c in cases:
         lines.append(f"\n== {c['case']}: n={c['n']} p={c['p']} T={c['T']} q={c['q']}, "
-                     f"{c['windows']} sliding windows of one attacked trajectory")
+                     f"{c['windows']} sliding windows of {c['systems']} attacked "
+                     f"trajector{'y' if c['systems'] == 1 else 'ies'} (one per system)")
         lines.append(head)
         for r in c["rows"]:
             paths = ", ".join(f"{k} {v}" for k, v in sorted(r["paths"].items()))
@@ -345,10 +390,13 @@ def _fmt_table(cases):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n")[0])
-    ap.add_argument("--windows", type=int, default=300, help="sliding windows per case")
+    ap.add_argument("--windows", type=int, default=1000,
+                    help="sliding windows per case (split over --systems)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
     ap.add_argument("--quick", action="store_true", help="fewer windows (a smoke run)")
     ap.add_argument("--seed", type=int, default=2016)
+    ap.add_argument("--systems", type=int, default=5,
+                    help="random systems per horizon, the windows split over them")
     args = ap.parse_args(argv)
     N = 60 if args.quick else args.windows
     load = os.getloadavg()
@@ -363,12 +411,13 @@ def main(argv=None) -> int:
     cases, extra = [], {"calibration": calib}
     t_start = time.perf_counter()
     for T in (16, 46, 100):
-        system = random_system(rng)
-        case, data = bench_case("random system", system, T, 2, N, rng, args.quick)
+        systems = [random_system(rng) for _ in range(args.systems)]
+        case, data = bench_case("random systems", systems, T, 2, N, rng, args.quick)
         cases.append(case)
         if T == 46:
-            extra["memory_per_stream"] = memory_per_stream(*data)
-            extra["streaming_profile"] = profile_streaming(*data)
+            system, Ys, _ = data[0]
+            extra["memory_per_stream"] = memory_per_stream(system, T, Ys)
+            extra["streaming_profile"] = profile_streaming(T, data)
     quad = None
     try:
         quad = quadrotor_case()
@@ -379,7 +428,7 @@ def main(argv=None) -> int:
     if quad is not None:
         name, system, T, margin = quad
         q = secest.analyze(system).max_correctable or 1
-        case, _ = bench_case(name, system, T, q, N, rng, args.quick)
+        case, _ = bench_case(name, [system], T, q, N, rng, args.quick)
         case["support_margin"] = margin
         cases.append(case)
     try:

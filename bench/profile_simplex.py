@@ -1,0 +1,94 @@
+"""``python -m bench.profile_simplex``: where the compiled kernel's time goes on the windows it
+solves by dual simplex (the l1 "spontaneous errors"), n = 10, p = 5, q = 2, T = 46.
+
+Captures the kernel calls of three streams, then times on each simplex window (best of 20, warm
+caches): the whole kernel, the dual simplex alone from the same start basis, and the start-basis
+selection. What is left (residuals, refits, the failed witness search, the certificate) is the
+difference. Needs numba.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import secest  # noqa: E402
+from secest.decoders import fast as fastmod  # noqa: E402
+
+from .__main__ import attacked_stream, random_system  # noqa: E402
+
+
+def _best(f, *a, reps=20):
+    best = np.inf
+    for _ in range(reps):
+        t0 = time.perf_counter_ns()
+        f(*a)
+        best = min(best, time.perf_counter_ns() - t0)
+    return best / 1e3
+
+
+def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict:
+    k = fastmod._load_numba()
+    if k is None:
+        raise SystemExit("numba is not installed: pip install 'secest[fast]'")
+    rng = np.random.default_rng(seed)
+    calls = []
+    orig = k.window_kernel
+
+    def capture(*a):
+        out = orig(*a)
+        calls.append(([x.copy() if isinstance(x, np.ndarray) else x for x in a], out))
+        return out
+
+    k.window_kernel = capture
+    try:
+        for _ in range(systems):
+            system = random_system(rng)
+            stream = secest.StreamingDecoder(system, T)
+            for y in attacked_stream(rng, system, steps + T - 1, 2):
+                stream.update(y)
+    finally:
+        k.window_kernel = orig
+    simplex = [c for c in calls if c[1][0] == k.SIMPLEX]
+    t_kernel, t_simplex, t_pick, pivots = [], [], [], []
+    for args, _ in simplex:
+        Phi, PhiT, pert, r, x_guess, _, x_alt, use_alt, iopt, fopt = args[:10]
+        m, n = Phi.shape
+        t_kernel.append(_best(orig, *args))
+        score = np.empty(m)
+        k._res_t(PhiT, r, x_alt if use_alt else x_guess, score)
+        score = np.abs(score)
+        basis = np.empty(n, np.int64)
+        none = np.empty(0, np.int64)
+        t_pick.append(_best(k._pick_basis, Phi, score, none, basis))
+        k._pick_basis(Phi, score, none, basis)
+        w = np.empty(m)
+
+        def simplex_from_start(basis=basis, Phi=Phi, PhiT=PhiT, r=r, pert=pert, iopt=iopt,
+                               fopt=fopt, w=w):
+            return k._dual_simplex2(Phi, PhiT, r, pert, basis.copy(), iopt[0], fopt[1], iopt[3], w)
+
+        t_simplex.append(_best(simplex_from_start))
+        pivots.append(simplex_from_start()[1])
+    out = {
+        "windows": len(calls), "simplex_windows": len(simplex),
+        "kernel_median_us": float(np.median(t_kernel)),
+        "dual_simplex_median_us": float(np.median(t_simplex)),
+        "pivots_median": float(np.median(pivots)),
+        "per_pivot_us": float(np.median(np.asarray(t_simplex) / np.maximum(pivots, 1))),
+        "start_basis_median_us": float(np.median(t_pick)),
+    }
+    out["rest_median_us"] = out["kernel_median_us"] - out["dual_simplex_median_us"] - out[
+        "start_basis_median_us"]
+    return out
+
+
+if __name__ == "__main__":
+    for key, val in main().items():
+        print(f"{key:24s} {val:10.1f}" if isinstance(val, float) else f"{key:24s} {val:10d}")

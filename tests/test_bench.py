@@ -1,0 +1,29 @@
+"""The benchmark runs and its fast rows are exact (timing itself is never tested)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_quick_run_writes_a_table_with_every_fast_answer_optimal(tmp_path):
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench", "--quick", "--windows", "20", "--systems", "2",
+         "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "streaming update" in proc.stdout and "machine calibration" in proc.stdout
+    doc = json.loads(out.read_text())
+    assert [c["T"] for c in doc["cases"]][:3] == [16, 46, 100]
+    for case in doc["cases"]:
+        rows = {r["method"]: r for r in case["rows"]}
+        assert rows["qr-lp (paper, scipy HiGHS)"]["ratio_to_qr_lp"] == 1.0
+        fast_rows = [r for name, r in rows.items() if "fast" in name or "batched" in name
+                     or "streaming" in name]
+        assert len(fast_rows) >= 4
+        assert all(r["certified_optimal"] == 1.0 for r in fast_rows), case["case"]
+    assert doc["calibration"]["numpy_solve_10x10_us"] > 0

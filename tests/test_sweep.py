@@ -16,6 +16,7 @@ from secest import InputError
 from secest.cli import main
 from secest.experiments.sweep import (
     SweepConfigError,
+    _Progress,
     attack_windows,
     format_phase_table,
     load_sweep_config,
@@ -23,7 +24,6 @@ from secest.experiments.sweep import (
     parse_sweep_config,
     run_sweep,
 )
-from secest.experiments.sweep import _Progress
 
 SMALL = """
 [sweep]

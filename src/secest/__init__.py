@@ -4,14 +4,12 @@ The public API: ``LTISystem``, ``SecureDecoder`` (with ``DecodeResult``), ``anal
 ``CorrectabilityReport``) and ``max_correctable``. Subpackages hold the rest.
 """
 
+from . import attacks, design, filters, models, simulate  # noqa: F401  (subpackages)
 from ._validation import InputError, SecestWarning
 from .analysis import CorrectabilityReport, analyze, max_correctable
-from .decoders import BatchDecodeResult, DecodeResult, DecodeStatus, SecureDecoder
-from .decoders import StreamingDecoder
+from .decoders import BatchDecodeResult, DecodeResult, DecodeStatus, SecureDecoder, StreamingDecoder
+from .filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
 from .systems import LTISystem
-from . import design, models  # noqa: E402,F401,I001  (subpackages: secest.design, secest.models)
-from .filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter  # noqa: E402,I001
-from . import attacks, filters, simulate  # noqa: E402,F401,I001  (subpackages)
 
 __version__ = "0.1.0"
 

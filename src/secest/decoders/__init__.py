@@ -3,9 +3,7 @@
 Importing this package registers every method in ``METHODS``.
 """
 
-from . import lad, qr_lp  # noqa: F401  (register the methods)
-from . import group, irl1, l0  # noqa: F401  (register l0, irl1, group)
-from . import fast  # noqa: F401  (register the fast exact method)
+from . import fast, group, irl1, l0, lad, qr_lp  # noqa: F401  (importing registers each method)
 from .base import METHODS, Method, Solution, Window, register_method
 from .certificate import CERT_RTOL, Certificate, certify_l1
 from .result import BatchDecodeResult, DecodeResult, DecodeStatus

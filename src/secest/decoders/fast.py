@@ -40,7 +40,7 @@ from scipy.linalg import qr
 
 from .._validation import InputError, as_int
 from .base import Method, Solution, Window, register_method
-from .certificate import CERT_RTOL, Certificate, certify_l1
+from .certificate import CERT_RTOL, certify_l1
 from .lad import LAD
 from .result import DecodeStatus
 

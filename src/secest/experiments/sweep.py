@@ -53,7 +53,7 @@ import numpy as np
 
 from .._validation import InputError
 from ..decoders import METHODS, SecureDecoder
-from ..io import load_toml, load_model, write_json_atomic, write_text_atomic
+from ..io import load_model, load_toml, write_json_atomic, write_text_atomic
 from ..systems import LTISystem
 
 __all__ = [

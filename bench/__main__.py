@@ -12,9 +12,10 @@ of windows at the l1 optimum (status optimal and objective equal, to 1e-7, to th
 objective among the answers certified optimal: ``lad``'s HiGHS or ``fast``'s certificate),
 and which path produced the fast answers. Batched rows: the sliding windows in order on one
 thread (``decode_many`` guesses each from its predecessor), the same windows shuffled (no window
-follows its predecessor: the figure for independent windows), and in order on two threads. Then the memory of one stream and a profile of where
-the streaming path's time goes. The table is also written as JSON (``--out``, default
-``bench/results.json``) with the machine's load average.
+follows its predecessor: the figure for independent windows), and in order on two threads.
+Then the memory of one stream and a profile of where the streaming path's time goes. The table
+is also written as JSON (``--out``, default ``bench/results.json``) with the machine's load
+average.
 
 BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, set below before
 numpy is imported, for this process only): the figures are per window on one core.

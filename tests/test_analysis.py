@@ -89,7 +89,9 @@ def test_report_is_frozen_and_serialisable():
     with pytest.raises(ValueError, match="read-only"):
         rep.supports[0] = 0
     d = rep.to_dict()
-    assert set(d) >= {"supports", "margins", "max_correctable", "horizon", "theorem_applies", "reasons"}
+    assert set(d) >= {
+        "supports", "margins", "max_correctable", "horizon", "theorem_applies", "reasons"
+    }
 
 
 def _system_with_supports(rng, n, p, zeros_per_mode):
@@ -106,7 +108,8 @@ def _system_with_supports(rng, n, p, zeros_per_mode):
 
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 3), data=st.data())
 def test_eigenvector_test_agrees_with_exact_check_of_condition_iii(seed, n, data):
-    """Theorem 1: (i) every support > 2q  <=>  (iii) every z has |supp(Φz)| > 2qT, at T = horizon."""
+    """Theorem 1: (i) every support > 2q  <=>  (iii) every z has |supp(Φz)| > 2qT,
+    at T = horizon."""
     rng = np.random.default_rng(seed)
     p = 3
     zeros = data.draw(st.lists(st.integers(0, 1), min_size=n, max_size=n))

@@ -25,7 +25,9 @@ def test_analyze_prints_a_table(capsys):
 def test_analyze_json_has_the_documented_keys(capsys):
     assert main(["analyze", str(TOY), "--q", "1", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert {"supports", "margins", "max_correctable", "horizon", "theorem_applies", "reasons"} <= set(data)
+    assert {
+        "supports", "margins", "max_correctable", "horizon", "theorem_applies", "reasons"
+    } <= set(data)
     assert data["supports"] == [5, 5, 5, 5] and data["max_correctable"] == 2 and data["q"] == 1
     assert data["horizon"] == 6
 
@@ -35,7 +37,8 @@ def test_analyze_json_has_the_documented_keys(capsys):
     [
         ("A = [[1.0]]\n", "missing key 'C'"),
         ("A = [[1.0]]\nC = [[1.0]]\nD = 3\n", r"unknown key\(s\) \['D'\]"),
-        ("A = [[1.0, 2.0]]\nC = [[1.0]]\n", r"A must be a non-empty square matrix; got shape \(1, 2\)"),
+        ("A = [[1.0, 2.0]]\nC = [[1.0]]\n",
+         r"A must be a non-empty square matrix; got shape \(1, 2\)"),
         ("A = [[1.0], [2.0, 3.0]]\nC = [[1.0]]\n", "A has rows of different lengths"),
         ("A = 3\nC = [[1.0]]\n", "A must be an array of rows"),
         ("A = [[1.0]]\nC = [[1.0, 2.0]]\n", "C has 2 columns; expected n_states=1"),
@@ -72,7 +75,9 @@ def test_console_script_runs_without_traceback(tmp_path):
         [sys.executable, "-m", "secest.cli", "analyze", str(bad)], capture_output=True, text=True
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert proc.stderr.strip() == f"secest: error: {bad}: missing key 'C' (a matrix as an array of rows)"
+    assert proc.stderr.strip() == (
+        f"secest: error: {bad}: missing key 'C' (a matrix as an array of rows)"
+    )
 
 
 def test_run_without_scenario_or_out_is_a_usage_error(tmp_path, capsys):

@@ -26,7 +26,9 @@ def test_optimum_matches_independent_lp_inside_and_outside_the_bound(method, see
     assert res.success and res.status == DecodeStatus.OPTIMAL
     assert res.objective == pytest.approx(best, rel=1e-6, abs=1e-9)
     # the reconstruction Φ x0 + Ê = Y holds
-    np.testing.assert_allclose(dec.phi @ res.x0 + res.attack.ravel(), Y.ravel(), atol=1e-7 * np.abs(Y).max())
+    np.testing.assert_allclose(
+        dec.phi @ res.x0 + res.attack.ravel(), Y.ravel(), atol=1e-7 * np.abs(Y).max()
+    )
 
 
 @given(seed=st.integers(0, 2**32 - 1))
@@ -160,7 +162,8 @@ def test_decode_many_matches_decode():
         ({"horizon": 0}, InputError, r"horizon must be in \[1, inf\]; got 0"),
         ({"horizon": 5, "method": "magic"}, InputError, "method must be one of .*; got 'magic'"),
         ({"horizon": 5, "attack_tol": -1.0}, InputError, "attack_tol must be a finite number >= 0"),
-        ({"horizon": 5, "method": "lad", "bogus": 1}, InputError, r"method 'lad' takes options none; got \['bogus'\]"),
+        ({"horizon": 5, "method": "lad", "bogus": 1}, InputError,
+         r"method 'lad' takes options none; got \['bogus'\]"),
     ],
 )
 def test_bad_decoder_arguments(kwargs, exc, message):

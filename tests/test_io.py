@@ -33,7 +33,9 @@ def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
 
 def test_load_model_reads_names_and_dt(tmp_path):
     path = tmp_path / "m.toml"
-    path.write_text('dt = 0.5\nsensors = ["a", "b"]\nA = [[0.5]]\nC = [[1.0], [2.0]]\nB = [[1.0]]\n')
+    path.write_text(
+        'dt = 0.5\nsensors = ["a", "b"]\nA = [[0.5]]\nC = [[1.0], [2.0]]\nB = [[1.0]]\n'
+    )
     sys = load_model(path)
     assert sys.dt == 0.5 and sys.sensor_names == ("a", "b") and sys.n_inputs == 1
 

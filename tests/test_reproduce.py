@@ -1,4 +1,5 @@
-"""The paper's reproduction: files written, the schema, and the claims that hold on the shipped seed.
+"""The paper's reproduction: files written, the schema, and the claims that hold on the shipped
+seed.
 
 The claims are measured by `secest reproduce`; README "Reproducing the paper" lists which of the
 paper's claims hold with the shipped parameters and which do not. These tests pin the ones that do
@@ -23,7 +24,8 @@ def full(tmp_path_factory):
 
 def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
     assert main(["reproduce", "--out", str(tmp_path), "--quick"]) == 0
-    for name in FIGURES + ["results.json", "results.md", "config/mitm.toml", "config/gps_spoofing.toml"]:
+    for name in FIGURES + ["results.json", "results.md", "config/mitm.toml",
+                           "config/gps_spoofing.toml"]:
         assert (tmp_path / name).is_file(), name
     with open(tmp_path / "supports.png", "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
@@ -99,7 +101,9 @@ def test_run_bad_input_is_one_line(tmp_path, capsys):
     assert main(["run", "mitm"]) == 2
     assert capsys.readouterr().err.count("\n") == 1
     bad = tmp_path / "bad.toml"
-    bad.write_text('name = "x"\nkind = "mitm"\nseed = 1\nduration = 1.0\n[attack]\ntarget = "p_q"\n')
+    bad.write_text(
+        'name = "x"\nkind = "mitm"\nseed = 1\nduration = 1.0\n[attack]\ntarget = "p_q"\n'
+    )
     assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "[attack].target names 'p_q'" in err

@@ -55,14 +55,18 @@ def test_with_sensors_by_name_and_index():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"A": np.ones((2, 3)), "C": np.ones((1, 2))}, r"A must be a non-empty square matrix; got shape \(2, 3\)"),
+        ({"A": np.ones((2, 3)), "C": np.ones((1, 2))},
+         r"A must be a non-empty square matrix; got shape \(2, 3\)"),
         ({"A": np.ones(3), "C": np.ones((1, 3))}, r"A must be a 2-D array; got shape \(3,\)"),
         ({"A": np.eye(2), "C": np.ones((1, 3))}, r"C has 3 columns; expected n_states=2"),
         ({"A": np.eye(2), "C": np.ones((0, 2))}, "C must have at least one row"),
-        ({"A": np.eye(2), "C": np.ones((1, 2)), "B": np.ones((3, 1))}, "B has 3 rows; expected n_states=2"),
+        ({"A": np.eye(2), "C": np.ones((1, 2)), "B": np.ones((3, 1))},
+         "B has 3 rows; expected n_states=2"),
         ({"A": [[np.nan, 0], [0, 1]], "C": np.ones((1, 2))}, "A contains 1 non-finite entries"),
-        ({"A": np.eye(2), "C": np.ones((1, 2)), "dt": -1}, "dt must be a positive finite number; got -1"),
-        ({"A": np.eye(2), "C": np.ones((1, 2)), "sensor_names": ["a", "b"]}, "sensor_names has 2 names; expected 1"),
+        ({"A": np.eye(2), "C": np.ones((1, 2)), "dt": -1},
+         "dt must be a positive finite number; got -1"),
+        ({"A": np.eye(2), "C": np.ones((1, 2)), "sensor_names": ["a", "b"]},
+         "sensor_names has 2 names; expected 1"),
         ({"A": "abc", "C": np.ones((1, 2))}, "A must be a numeric array; got str"),
     ],
 )

@@ -200,4 +200,6 @@ def as_rng(rng: object) -> np.random.Generator:
         return rng
     if rng is None or isinstance(rng, (numbers.Integral, np.random.SeedSequence)):
         return np.random.default_rng(rng)  # type: ignore[arg-type]
-    raise InputError(f"rng must be a numpy Generator, an int seed or None; got {type(rng).__name__}")
+    raise InputError(
+        f"rng must be a numpy Generator, an int seed or None; got {type(rng).__name__}"
+    )

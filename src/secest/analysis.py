@@ -49,7 +49,8 @@ class CorrectabilityReport:
     eigenvalues : ndarray, shape (n,)
         Eigenvalues of ``A`` (complex dtype), sorted by real part then imaginary part.
     supports : ndarray of int, shape (n,)
-        ``|supp(C v_i)|`` for each eigenvector (tolerance ``SUPPORT_RTOL`` relative to ``‖C v_i‖₂``).
+        ``|supp(C v_i)|`` for each eigenvector (tolerance ``SUPPORT_RTOL`` relative to
+        ``‖C v_i‖₂``).
     margins : ndarray, shape (n,)
         Smallest normalised entry ``min_j |(C v_i)_j| / ‖C v_i‖₂``: 0 when the support is not full,
         and small when a coupling is "full support" on paper but useless under noise.
@@ -57,9 +58,9 @@ class CorrectabilityReport:
         Largest ``q`` with every support ``> 2q``, when that number is known to be exact: when
         Theorem 1 applies, or when the eigenvector bound is already 0. ``None`` otherwise.
     upper_bound : int
-        ``floor((min supports − 1) / 2)``: an upper bound on the correctable ``q`` that holds for any
-        ``A`` (an eigenvector whose ``C v`` has support ``≤ 2q`` gives two states that ``q`` attacked
-        sensors per step cannot be told apart by). ``-1`` when a mode is unobservable.
+        ``floor((min supports − 1) / 2)``: an upper bound on the correctable ``q`` that holds for
+        any ``A`` (an eigenvector whose ``C v`` has support ``≤ 2q`` gives two states that ``q``
+        attacked sensors per step cannot be told apart by). ``-1`` when a mode is unobservable.
     q : int or None
         The ``q`` the horizon is for (the argument of :func:`analyze`, default ``max_correctable``).
     horizon : int or None
@@ -135,7 +136,9 @@ def theorem1_horizon(supports: object, n_sensors: int, q: int) -> int:
     n, p = s.size, as_int("n_sensors", n_sensors, low=1)
     q = as_int("q", q, low=0)
     if s.size == 0 or s[0] <= 2 * q:
-        raise InputError(f"supports must all exceed 2q={2 * q}; got min {s.min() if s.size else None}")
+        raise InputError(
+            f"supports must all exceed 2q={2 * q}; got min {s.min() if s.size else None}"
+        )
     T = n
     for m in range(2, n + 1):
         # runs of m consecutive sorted supports: min = s[i], max = s[i+m-1]
@@ -190,7 +193,9 @@ def analyze(system: LTISystem, q: int | None = None) -> CorrectabilityReport:
     rank_obs = np.linalg.matrix_rank(system.observability(n))
     observable = rank_obs == n
     if not observable:
-        reasons.append(f"(A, C) is not observable: rank of the observability matrix is {rank_obs} < n={n}")
+        reasons.append(
+            f"(A, C) is not observable: rank of the observability matrix is {rank_obs} < n={n}"
+        )
     if np.linalg.matrix_rank(C) < min(C.shape):
         reasons.append(f"C is not full rank (rank {np.linalg.matrix_rank(C)} < {min(C.shape)})")
     if np.any(np.abs(lam.imag) > EIG_RTOL * scale):

@@ -44,7 +44,10 @@ def format_report(report: CorrectabilityReport, names: Sequence[str] | None = No
         lines.append(f"{i:>3}  {ev:>22}  {s:>4}/{report.n_sensors:<2}  {m:>8.4f}")
     q = report.max_correctable
     lines.append("")
-    lines.append(f"sensors (p):              {report.n_sensors}" + (f"  {', '.join(names)}" if names else ""))
+    lines.append(
+        f"sensors (p):              {report.n_sensors}"
+        + (f"  {', '.join(names)}" if names else "")
+    )
     lines.append(f"theorem 1 applies:        {'yes' if report.theorem_applies else 'no'}")
     lines.append(
         "max correctable q:        "
@@ -213,7 +216,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="secest", description="Secure state estimation under sparse sensor attacks.")
+    parser = _Parser(prog="secest",
+                     description="Secure state estimation under sparse sensor attacks.")
     parser.add_argument("--version", action="version", version=f"secest {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -253,14 +257,16 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plot", action="store_true", help="do not draw phase.png")
     p.set_defaults(func=_cmd_sweep)
 
-    p = sub.add_parser("run", help="run one scenario (TOML file or shipped name); --list lists them")
+    p = sub.add_parser("run",
+                       help="run one scenario (TOML file or shipped name); --list lists them")
     p.add_argument("scenario", nargs="?", help="scenario file, or the name of a shipped one")
     p.add_argument("--out", help="output folder (config, metrics.json, trajectories.npz, PNGs)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument("--list", action="store_true", help="list the shipped scenarios")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("reproduce", help="the paper's two scenarios: four figures and a results table")
+    p = sub.add_parser("reproduce",
+                       help="the paper's two scenarios: four figures and a results table")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quick", action="store_true", help="short runs with the same structure (CI)")
     p.add_argument("--seed", type=int, default=None, help="override the scenarios' seed")

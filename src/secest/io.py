@@ -57,7 +57,9 @@ def system_from_mapping(data: dict, source: str = "model") -> LTISystem:
     ``sensors``, ``states``, ``inputs`` (matrices as lists of rows)."""
     unknown = sorted(set(data) - MODEL_KEYS)
     if unknown:
-        raise ModelFileError(f"{source}: unknown key(s) {unknown}; expected some of {sorted(MODEL_KEYS)}")
+        raise ModelFileError(
+            f"{source}: unknown key(s) {unknown}; expected some of {sorted(MODEL_KEYS)}"
+        )
     for key in ("A", "C"):
         if key not in data:
             raise ModelFileError(f"{source}: missing key {key!r} (a matrix as an array of rows)")

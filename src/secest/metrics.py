@@ -11,7 +11,8 @@ __all__ = ["rmse", "position_error", "path_metrics", "attack_estimate_rmse"]
 
 
 def rmse(errors: np.ndarray) -> float:
-    """Root mean square of the Euclidean norm of each row of ``errors`` (N, d), NaN rows left out."""
+    """Root mean square of the Euclidean norm of each row of ``errors`` (N, d), NaN rows left
+    out."""
     e = np.asarray(errors, float)
     e = e.reshape(e.shape[0], -1)
     keep = np.isfinite(e).all(axis=1)

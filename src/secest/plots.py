@@ -175,7 +175,8 @@ def plot_gps_grid(
     methods as rows and measurement sets as columns."""
     plt = _pyplot()
     fig, axes = plt.subplots(
-        len(methods), len(measurement_sets), figsize=(4.3 * len(measurement_sets), 4.0 * len(methods)),
+        len(methods), len(measurement_sets),
+        figsize=(4.3 * len(measurement_sets), 4.0 * len(methods)),
         squeeze=False, layout="constrained",
     )
     desired = np.asarray(desired, float)

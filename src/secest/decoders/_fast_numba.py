@@ -532,11 +532,11 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing
             return True, pivot
         if pivot == max_pivots:
             return False, pivot
-        l = lmax
-        slack = abs(wB[l]) - 1.0
-        sigma = 1.0 if wB[l] > 0 else -1.0
+        lv = lmax
+        slack = abs(wB[lv]) - 1.0
+        sigma = 1.0 if wB[lv] > 0 else -1.0
         for a in range(n):
-            d[a] = -sigma * Binv[a, l]
+            d[a] = -sigma * Binv[a, lv]
         _mul_t(PhiT, d, alpha)
         for a in range(n):
             alpha[basis[a]] = 0.0
@@ -555,7 +555,7 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing
             x[a] += tq * d[a]
         for i in range(m):
             res[i] -= tq * alpha[i]
-        leaving = basis[l]
+        leaving = basis[lv]
         s = 0.0
         for a in range(n):
             s += Phi[leaving, a] * d[a]
@@ -566,7 +566,7 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing
         u[leaving] = sigma
         u[q] = 0.0
         res[q] = 0.0
-        basis[l] = q
+        basis[lv] = q
         if (pivot + 1) % 16 == 0:
             for a in range(n):
                 for b in range(n):
@@ -589,12 +589,12 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing
                     s += Phi[q, a] * Binv[a, b]
                 z[b] = s
                 zmax = max(zmax, abs(s))
-            zl = z[l]
+            zl = z[lv]
             if abs(zl) <= 1e-14 * zmax:
                 return False, pivot + 1
-            z[l] -= 1.0
+            z[lv] -= 1.0
             for a in range(n):
-                ca = Binv[a, l] / zl
+                ca = Binv[a, lv] / zl
                 for b in range(n):
                     Binv[a, b] -= ca * z[b]
     return False, max_pivots

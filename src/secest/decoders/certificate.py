@@ -79,7 +79,8 @@ def basis_dual(Phi: np.ndarray, residual: np.ndarray, basis: np.ndarray) -> np.n
 
 
 def polish_on_basis(Phi: np.ndarray, r: np.ndarray, basis: np.ndarray) -> np.ndarray | None:
-    """``x0`` with zero residual on the ``n`` basis rows (``Φ_B x0 = r_B``), or ``None`` if singular."""
+    """``x0`` with zero residual on the ``n`` basis rows (``Φ_B x0 = r_B``), or ``None`` if
+    singular."""
     try:
         return np.linalg.solve(Phi[basis], r[basis])
     except np.linalg.LinAlgError:

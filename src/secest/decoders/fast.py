@@ -244,15 +244,15 @@ def _dual_simplex(Phi: np.ndarray, r: np.ndarray, basis: np.ndarray, max_pivots:
     for pivot in range(max_pivots + 1):
         wB = -(Binv.T @ (PhiT @ u))  # Φ_Bᵀ w_B = −Φ_Nᵀ u_N
         viol = np.abs(wB) - 1.0
-        l = int(np.argmax(viol))
-        if viol[l] <= BOUND_TOL:
+        lv = int(np.argmax(viol))
+        if viol[lv] <= BOUND_TOL:
             w = u.copy()
             w[B] = wB
             return B, w, pivot, True
         if pivot == max_pivots:
             break
-        sigma = 1.0 if wB[l] > 0 else -1.0
-        d = -sigma * Binv[:, l]  # x moves along d: row l's residual becomes σ-signed
+        sigma = 1.0 if wB[lv] > 0 else -1.0
+        d = -sigma * Binv[:, lv]  # x moves along d: row l's residual becomes σ-signed
         alpha = Phi @ d
         alpha[B] = 0.0
         # breakpoints: nonbasic j whose residual moves towards (and through) zero
@@ -262,7 +262,7 @@ def _dual_simplex(Phi: np.ndarray, r: np.ndarray, basis: np.ndarray, max_pivots:
         t = np.maximum(res[cand] / alpha[cand], 0.0)
         order = np.argsort(t, kind="stable")
         cum = np.cumsum(2.0 * np.abs(alpha[cand[order]]))
-        k = int(np.searchsorted(cum, viol[l], side="left"))
+        k = int(np.searchsorted(cum, viol[lv], side="left"))
         if k >= cand.size:
             return B, None, pivot, False  # dual ray: numerical trouble (the LAD optimum exists)
         q = int(cand[order[k]])
@@ -271,12 +271,12 @@ def _dual_simplex(Phi: np.ndarray, r: np.ndarray, basis: np.ndarray, max_pivots:
         u[passed] = -u[passed]  # bound flips of the long step
         x = x + tq * d
         res = res - tq * alpha
-        leaving = B[l]
+        leaving = B[lv]
         res[leaving] = -tq * float(Phi[leaving] @ d)
         u[leaving] = sigma
         u[q] = 0.0
         res[q] = 0.0
-        B[l] = q
+        B[lv] = q
         if (pivot + 1) % _REFACTOR_EVERY == 0:
             try:
                 Binv = np.linalg.solve(Phi[B], eye)
@@ -287,11 +287,11 @@ def _dual_simplex(Phi: np.ndarray, r: np.ndarray, basis: np.ndarray, max_pivots:
             res[B] = 0.0
         else:
             z = Phi[q] @ Binv  # replace row l of Φ_B by φ_q: Binv ← Binv − c (z − e_l)/z_l
-            c = Binv[:, l].copy()
-            zl = z[l]
+            c = Binv[:, lv].copy()
+            zl = z[lv]
             if abs(zl) <= 1e-14 * max(np.abs(z).max(), _TINY):
                 return B, None, pivot + 1, False
-            z[l] -= 1.0
+            z[lv] -= 1.0
             Binv -= np.outer(c / zl, z)
     return B, None, max_pivots, False
 
@@ -560,10 +560,11 @@ class FastLAD(Method):
         window; when ``X_guess`` is not given and the window is complete, each window is first
         guessed from the previous exact fit in the batch propagated one step (right when the
         batch holds consecutive windows of one trajectory; otherwise the guess fits too few rows
-        and IRLS runs), and ``threads > 1`` decodes contiguous runs of windows in parallel. With numpy, the prediction (IRLS, or ``X_guess``), the basis solve, the
-        degenerate-aware dual and the certificate run as stacked operations over all windows;
-        windows that do not certify there go through :func:`solve_lad`'s dual simplex one by one.
-        Either way, what still fails goes to HiGHS.
+        and IRLS runs), and ``threads > 1`` decodes contiguous runs of windows in parallel. With
+        numpy, the prediction (IRLS, or ``X_guess``), the basis solve, the degenerate-aware dual
+        and the certificate run as stacked operations over all windows; windows that do not
+        certify there go through :func:`solve_lad`'s dual simplex one by one. Either way, what
+        still fails goes to HiGHS.
         """
         R = np.ascontiguousarray(R, dtype=float)
         if self._k is not None:

@@ -76,7 +76,8 @@ class GroupL1(Method):
         delta = scale
         status = DecodeStatus.MAX_ITER
         it = 0
-        for it in range(1, self.max_iter + 1):
+        for _ in range(self.max_iter):
+            it += 1
             w = 1.0 / np.maximum(norms, delta)  # Weiszfeld weights 1 / max(‖res_i‖, δ)
             sw = np.sqrt(w)[self._label]
             x_new = np.linalg.lstsq(Phi * sw[:, None], r * sw, rcond=None)[0]

@@ -49,7 +49,9 @@ class SecureDecoder:
     Examples
     --------
     >>> import numpy as np, secest
-    >>> sys = secest.LTISystem(np.diag([0.5, 0.8, 0.9]), np.random.default_rng(0).normal(size=(5, 3)))
+    >>> sys = secest.LTISystem(
+    ...     np.diag([0.5, 0.8, 0.9]), np.random.default_rng(0).normal(size=(5, 3))
+    ... )
     >>> dec = secest.SecureDecoder(sys, horizon=8)
     >>> Y = (dec.phi @ np.ones(3)).reshape(8, 5); Y[2, 1] += 100.0
     >>> res = dec.decode(Y)

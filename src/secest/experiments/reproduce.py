@@ -39,8 +39,8 @@ def format_results(results: dict) -> str:
     """The results as Markdown tables."""
     lines = ["# Results", ""]
     mitm = results["mitm"]
-    cols = ["position_rmse", "final_position_error", "attack_estimate_rmse", "exact_window_fraction",
-            "support_fraction", "decode_ms_median"]
+    cols = ["position_rmse", "final_position_error", "attack_estimate_rmse",
+            "exact_window_fraction", "support_fraction", "decode_ms_median"]
     info = results["info"]["mitm"]
     lines += [
         f"## MITM (sensors {', '.join(info['sensors'])}; T = {info['horizon']}, q = {info['q']}, "
@@ -63,7 +63,8 @@ def format_results(results: dict) -> str:
         "long (min over sensor sets of σ_min of Φ without them; x0 is known to ≈ noise / σ_min): "
         + "; ".join(
             f"{design}: " + ", ".join(
-                f"{k} lost {_fmt(v['sigma_min'])} ({'+'.join(v['worst_sensors'])})" for k, v in row.items()
+                f"{k} lost {_fmt(v['sigma_min'])} ({'+'.join(v['worst_sensors'])})"
+                for k, v in row.items()
             )
             for design, row in loss.items()
         )
@@ -76,14 +77,16 @@ def format_results(results: dict) -> str:
         block = results[key]
         methods = list(next(iter(block.values())))
         lines += ["", f"## GPS spoofing, {title}", "",
-                  "path_error / max_deviation in m (RMS and max distance of the actual path from the "
-                  "desired one)", "",
+                  "path_error / max_deviation in m (RMS and max distance of the actual path "
+                  "from the desired one)", "",
                   "| measurements | q | T | " + " | ".join(methods) + " |",
                   "|---|---|---|" + "---|" * len(methods)]
         sets = results["info"][key]["sets"]
         for label, row in block.items():
-            cells = [f"{_fmt(row[m]['path_error'])} / {_fmt(row[m]['max_deviation'])}" for m in methods]
-            lines.append(f"| {label} | {sets[label]['q']} | {sets[label]['horizon']} | " + " | ".join(cells) + " |")
+            cells = [f"{_fmt(row[m]['path_error'])} / {_fmt(row[m]['max_deviation'])}"
+                     for m in methods]
+            lines.append(f"| {label} | {sets[label]['q']} | {sets[label]['horizon']} | "
+                         + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -108,7 +111,8 @@ def reproduce(
 
     mitm = run_mitm(scenarios["mitm"], progress)
     gps = run_gps(scenarios["gps_spoofing"], progress)
-    other = "open-loop" if scenarios["gps_spoofing"].estimator.model == "closed-loop" else "closed-loop"
+    other = ("open-loop" if scenarios["gps_spoofing"].estimator.model == "closed-loop"
+             else "closed-loop")
     gps_other = run_gps(scenarios["gps_spoofing"], progress, model=other)
     key_other = "gps_spoofing_open_loop" if other == "open-loop" else "gps_spoofing_closed_loop"
 

@@ -104,7 +104,8 @@ def _attack(s: Scenario, sensors: tuple[str, ...], N: int, dt: float, rng) -> at
     if a.signal == "ramp":
         signal = attacks.ramp(N, len(sensors), [target], a.slope * dt, start=start)
     else:
-        signal = attacks.sinusoid(N, len(sensors), [target], a.amplitude, a.period / dt, start=start)
+        signal = attacks.sinusoid(N, len(sensors), [target], a.amplitude, a.period / dt,
+                                  start=start)
     pool = a.noise_from or tuple(n for n in sensors if n != a.target)
     idx = _index(sensors, pool, "[attack].noise_from")
     if a.noise_std == 0:
@@ -207,11 +208,13 @@ def _estimators(s: Scenario, system: LTISystem, T: int, **prior) -> dict:
 
 def _tag(name: str) -> str:
     """Array-key form of a method name: "KF+SE (drop-flagged)" -> "KFSE_drop_flagged"."""
-    return name.replace("+", "").replace(" (", "_").replace(")", "").replace("-", "_").replace(" ", "_")
+    return (name.replace("+", "").replace(" (", "_").replace(")", "").replace("-", "_")
+            .replace(" ", "_"))
 
 
 def _design(quad, sensors, s: Scenario):
-    return quad.design_secure_gain(*sensors, cost_budget=s.controller.cost_budget, rng=s.controller.design_seed)
+    return quad.design_secure_gain(*sensors, cost_budget=s.controller.cost_budget,
+                                   rng=s.controller.design_seed)
 
 
 def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> ScenarioRun:
@@ -221,7 +224,9 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     design_rng, attack_rng, noise_rng = rng.spawn(3)
     others = [n for n in quad.state_names if n not in s.model.measure]
     if s.model.random_extra > len(others):
-        raise InputError(f"[model].random_extra must be at most {len(others)}; got {s.model.random_extra}")
+        raise InputError(
+            f"[model].random_extra must be at most {len(others)}; got {s.model.random_extra}"
+        )
     extra = design_rng.choice(others, size=s.model.random_extra, replace=False)
     sensors = tuple(s.model.measure) + tuple(sorted(extra, key=quad.state_names.index))
     n, p, dt = quad.n_states, len(sensors), quad.dt
@@ -234,7 +239,8 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     gains = {"secure": design.G, "lqr": lqr.G}
     fly = s.controller.design
     systems = {
-        name: LTISystem(quad.A0 + quad.B @ G, C, dt=dt, sensor_names=sensors, state_names=quad.state_names)
+        name: LTISystem(quad.A0 + quad.B @ G, C, dt=dt, sensor_names=sensors,
+                        state_names=quad.state_names)
         for name, G in gains.items()
     }
     system = systems[fly]
@@ -285,12 +291,14 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     decoder_of = {"KF": None, "KF (gated)": None}
     for name, (xs, es, *_) in se.items():
         x_est[name], e_est[name], decoder_of[name] = xs, es, name
-    kfse = [name for name, _ in _corrections(s)] + [f"KF+SE ({m})" for m in s.estimator.compare_methods]
+    kfse = ([name for name, _ in _corrections(s)]
+            + [f"KF+SE ({m})" for m in s.estimator.compare_methods])
     for name in kfse:
         x_est[name] = traj.estimates[name].x
         e_est[name] = traj.estimates[name].attack_estimate
         # KF+SE decodes the same windows as the SE with the same method
-        decoder_of[name] = f"SE ({name[7:-1]})" if name[7:-1] in s.estimator.compare_methods else "SE"
+        decoder_of[name] = (f"SE ({name[7:-1]})" if name[7:-1] in s.estimator.compare_methods
+                            else "SE")
     metrics = {}
     for name, xs in x_est.items():
         d = position_error(xs[:, pos], true_pos)
@@ -360,7 +368,9 @@ def circle_reference(quad, s: Scenario, N: int) -> np.ndarray:
     return ref
 
 
-def run_gps(s: Scenario, progress: Callable[[str], None] = _silent, *, model: str | None = None) -> ScenarioRun:
+def run_gps(
+    s: Scenario, progress: Callable[[str], None] = _silent, *, model: str | None = None
+) -> ScenarioRun:
     """GPS spoofing: LQG tracking on KF or KF+SE estimates, for each measurement set."""
     quad = quadrotor()
     model = model or s.estimator.model
@@ -379,7 +389,8 @@ def run_gps(s: Scenario, progress: Callable[[str], None] = _silent, *, model: st
         design = _design(quad, sensors, s) if s.controller.design == "secure" else None
         G = design.G if design is not None else quad.lqr().G
         closed = quad.closed_loop(G, *sensors)
-        q, T, report = _q_and_horizon(s, LTISystem(closed.A, closed.C), f"measurement set {label!r}")
+        q, T, report = _q_and_horizon(s, LTISystem(closed.A, closed.C),
+                                      f"measurement set {label!r}")
         if model == "closed-loop":
             est_system, filter_input = closed, "reference"
         else:
@@ -392,7 +403,8 @@ def run_gps(s: Scenario, progress: Callable[[str], None] = _silent, *, model: st
         info["sets"][label] = {"sensors": list(sensors), "q": q, "horizon": T, "report": report,
                                "attacked_per_step_max": int(attack.max_per_step)}
         for name, est in estimators.items():
-            progress(f"GPS spoofing, {label} measurements: {name} in the loop, {N} steps (T={T}, q={q})")
+            progress(f"GPS spoofing, {label} measurements: {name} in the loop, {N} steps "
+                     f"(T={T}, q={q})")
             traj = simulate_tracking(
                 quad.A0, quad.B, quad.measure(*sensors), G, est, reference, reference[0],
                 g=quad.g, u_min=quad.u_min, u_max=quad.u_max,
@@ -469,8 +481,10 @@ def figures(run: ScenarioRun, out: Path) -> list[Path]:
         other = "lqr" if fly == "secure" else "secure"
         label = {"secure": "secure design", "lqr": "LQR"}
         rows = [
-            (f"SE, {label['lqr']}", a["attack_estimate_lqr"], a["attack"] if fly == "lqr" else a[f"attack_{other}"]),
-            (f"SE, {label['secure']}", a["attack_estimate_secure"], a["attack"] if fly == "secure" else a[f"attack_{other}"]),
+            (f"SE, {label['lqr']}", a["attack_estimate_lqr"],
+             a["attack"] if fly == "lqr" else a[f"attack_{other}"]),
+            (f"SE, {label['secure']}", a["attack_estimate_secure"],
+             a["attack"] if fly == "secure" else a[f"attack_{other}"]),
         ]
         T = info["horizon"]
         rows = [(lab, est[T - 1 :], true[T - 1 :]) for lab, est, true in rows]
@@ -496,8 +510,10 @@ def figures(run: ScenarioRun, out: Path) -> list[Path]:
         ]
     labels = list(run.metrics)
     methods = list(run.metrics[labels[0]])
-    actual = {(m, label): a[f"states_{_tag(m)}_{label}"][:, pos] for m in methods for label in labels}
-    name = "gps_spoofing.png" if info["model"] == run.scenario.estimator.model else "gps_spoofing_open_loop.png"
+    actual = {(m, label): a[f"states_{_tag(m)}_{label}"][:, pos]
+              for m in methods for label in labels}
+    name = ("gps_spoofing.png" if info["model"] == run.scenario.estimator.model
+            else "gps_spoofing_open_loop.png")
     return [
         plots.plot_gps_grid(
             out / name, a["reference"][:, pos], actual, methods, labels,

@@ -824,7 +824,8 @@ def _plot(out: Path, cfg: SweepConfig, rows: Sequence[dict]) -> Path | None:
             times[(v["T"], v["decoder"], v["q"])] = r["time_median_ms"]
         subtitle = ", ".join(f"{k}={v}" for k, v in fixed.items())
         try:
-            path = plot_phase(out / _phase_png_name(i), rate, times, title=f"{cfg.name}: {subtitle}")
+            path = plot_phase(out / _phase_png_name(i), rate, times,
+                              title=f"{cfg.name}: {subtitle}")
         except ImportError:  # pragma: no cover - matplotlib missing
             return None
         first = first or path

@@ -69,7 +69,8 @@ class EstimatorSection:
     horizon: int = 0
     #: decoding method (any name in secest.decoders.METHODS; "default" = the fastest exact one)
     method: str = "default"
-    #: GPS spoofing: the estimator's model, "closed-loop" (the paper's) or "open-loop" (exact, known u)
+    #: GPS spoofing: the estimator's model, "closed-loop" (the paper's) or "open-loop" (exact,
+    #: known u)
     model: str = "closed-loop"
     #: what KF+SE does with ê(k): "subtract-all" (the paper's Algorithm 1), "subtract-flagged",
     #: or "drop-flagged" (flagged sensors left out of the update); see SecureKalmanFilter
@@ -163,9 +164,12 @@ _REQUIRED_TOP = ("name", "kind", "seed", "duration")
 
 
 def _convert(value: object, annotation: object, where: str) -> object:
-    """Check ``value`` against a field annotation (str, int, float, tuple[...], dict[str, tuple])."""
+    """Check ``value`` against a field annotation (str, int, float, tuple[...],
+    dict[str, tuple])."""
     if isinstance(annotation, str):
-        annotation = eval(annotation, {"tuple": tuple, "dict": dict, "str": str, "float": float, "int": int})  # noqa: S307
+        annotation = eval(  # noqa: S307
+            annotation, {"tuple": tuple, "dict": dict, "str": str, "float": float, "int": int}
+        )
     origin = typing.get_origin(annotation)
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -210,7 +214,9 @@ def scenario_from_mapping(data: dict, source: str = "scenario") -> Scenario:
     allowed = set(_REQUIRED_TOP) | {"description"} | set(_SECTIONS)
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ModelFileError(f"{source}: unknown key(s) {unknown}; expected some of {sorted(allowed)}")
+        raise ModelFileError(
+            f"{source}: unknown key(s) {unknown}; expected some of {sorted(allowed)}"
+        )
     for key in _REQUIRED_TOP:
         if key not in data:
             raise ModelFileError(f"{source}: missing key {key!r}")
@@ -221,7 +227,8 @@ def scenario_from_mapping(data: dict, source: str = "scenario") -> Scenario:
     if not duration > 0:
         raise ModelFileError(f"{source}: duration must be > 0 seconds; got {duration}")
     sections = {
-        name: _section(cls, data.get(name, {}), f"{source}: [{name}]") for name, cls in _SECTIONS.items()
+        name: _section(cls, data.get(name, {}), f"{source}: [{name}]")
+        for name, cls in _SECTIONS.items()
     }
     scen = Scenario(
         name=_convert(data["name"], str, f"{source}: name"),
@@ -248,7 +255,8 @@ def _check_values(s: Scenario, source: str) -> None:
         )
     if s.estimator.model not in ("closed-loop", "open-loop"):
         raise ModelFileError(
-            f"{source}: [estimator].model must be 'closed-loop' or 'open-loop'; got {s.estimator.model!r}"
+            f"{source}: [estimator].model must be 'closed-loop' or 'open-loop'; "
+            f"got {s.estimator.model!r}"
         )
     if s.estimator.correction not in ("subtract-all", "subtract-flagged", "drop-flagged"):
         raise ModelFileError(
@@ -256,11 +264,18 @@ def _check_values(s: Scenario, source: str) -> None:
             f"'drop-flagged'; got {s.estimator.correction!r}"
         )
     if s.reference.path not in ("hold", "circle"):
-        raise ModelFileError(f"{source}: [reference].path must be 'hold' or 'circle'; got {s.reference.path!r}")
+        raise ModelFileError(
+            f"{source}: [reference].path must be 'hold' or 'circle'; got {s.reference.path!r}"
+        )
     if len(s.reference.start) != 3:
-        raise ModelFileError(f"{source}: [reference].start must have 3 entries (x, y, z); got {len(s.reference.start)}")
+        raise ModelFileError(
+            f"{source}: [reference].start must have 3 entries (x, y, z); "
+            f"got {len(s.reference.start)}"
+        )
     if s.kind == "gps_spoofing" and not s.model.measurement_sets:
-        raise ModelFileError(f"{source}: [model].measurement_sets is required for kind 'gps_spoofing'")
+        raise ModelFileError(
+            f"{source}: [model].measurement_sets is required for kind 'gps_spoofing'"
+        )
     for key, value in (
         ("[noise].process_std", s.noise.process_std),
         ("[noise].measurement_std", s.noise.measurement_std),
@@ -271,9 +286,15 @@ def _check_values(s: Scenario, source: str) -> None:
         if value < 0:
             raise ModelFileError(f"{source}: {key} must be >= 0; got {value}")
     if s.estimator.q < -1:
-        raise ModelFileError(f"{source}: [estimator].q must be >= -1 (-1: the most correctable); got {s.estimator.q}")
+        raise ModelFileError(
+            f"{source}: [estimator].q must be >= -1 (-1: the most correctable); "
+            f"got {s.estimator.q}"
+        )
     if s.estimator.horizon < 0:
-        raise ModelFileError(f"{source}: [estimator].horizon must be >= 0 (0: Theorem 1's); got {s.estimator.horizon}")
+        raise ModelFileError(
+            f"{source}: [estimator].horizon must be >= 0 (0: Theorem 1's); "
+            f"got {s.estimator.horizon}"
+        )
 
 
 def load_scenario(path: str | os.PathLike) -> Scenario:

@@ -106,15 +106,6 @@ def _row(name, times_us, exact, paths=None, note=""):
     }
 
 
-def _exact(results, ref_obj):
-    ok = [
-        r.status == secest.DecodeStatus.OPTIMAL
-        and abs(r.objective - o) <= OPT_RTOL * max(o, 1e-300)
-        for r, o in zip(results, ref_obj, strict=False)
-    ]
-    return float(np.mean(ok))
-
-
 def _paths(paths):
     out: dict[str, int] = {}
     for p in paths:

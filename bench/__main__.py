@@ -1,21 +1,19 @@
 """``python -m bench`` (or ``make bench``): per-window decode time of each exact l1 method.
 
-Builds the paper's hardest random setting (n = 10 states, p = 5 sensors, q = 2 attacked sensors
-per step, the pair drawn anew each step, attacks ~100× the signal) for T = 16, 46, 100, and the
+Builds the paper's hardest random setting (n = 10 states, p = 5 sensors, q = 2 attacked sensors per
+step, the pair drawn anew each step, attacks ~100× the signal) for T = 16, 46, 100, and the
 quadrotor with the secure gain when ``secest.models.quadrotor`` exists; decodes the same sliding
-windows of one attacked trajectory with every method, side by side in one run, and prints one
-table: median and p95 µs per window (windows pooled over several random systems), the ratio of
-each median to the paper's ``qr-lp`` and (when
-highspy is installed: ``make bench`` installs it) to highspy on the LAD dual warm-started from the
-previous window's basis, the share
-of windows at the l1 optimum (status optimal and objective equal, to 1e-7, to the smallest
-objective among the answers certified optimal: ``lad``'s HiGHS or ``fast``'s certificate),
-and which path produced the fast answers. Batched rows: the sliding windows in order on one
-thread (``decode_many`` guesses each from its predecessor), the same windows shuffled (no window
-follows its predecessor: the figure for independent windows), and in order on two threads.
-Then the memory of one stream and a profile of where the streaming path's time goes. The table
-is also written as JSON (``--out``, default ``bench/results.json``) with the machine's load
-average.
+windows (one attacked trajectory per system) with every method, side by side in one run, and prints
+one table: median and p95 µs per window (pooled over the systems), the ratio of each median
+to the paper's ``qr-lp`` and (when highspy is installed: ``make bench`` installs it) to highspy on
+the LAD dual warm-started from the previous window's basis, the share of windows at the l1 optimum
+(status optimal and objective equal, to 1e-7, to the smallest objective among the answers certified
+optimal: ``lad``'s HiGHS or ``fast``'s certificate), and which path produced the fast answers.
+Batched rows: the sliding windows in order on one thread (``decode_many`` guesses each from its
+predecessor), the same windows shuffled (no window follows its predecessor: the figure for
+independent windows), and in order on two threads. Then the memory of one stream and a profile of
+where the streaming path's time goes. The table is also written as JSON (``--out``, default
+``bench/results.json``) with the machine's load average.
 
 BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, set below before
 numpy is imported, for this process only): the figures are per window on one core.
@@ -106,6 +104,13 @@ def _row(name, times_us, exact, paths=None, note=""):
     }
 
 
+def _at_optimum(status, objective, ref) -> bool:
+    """Status optimal (None: not reported, as for highspy's objective row) and the objective
+    equal to the reference optimum to ``OPT_RTOL``."""
+    return (status is None or status == secest.DecodeStatus.OPTIMAL) and bool(
+        abs(objective - ref) <= OPT_RTOL * max(ref, 1e-300))
+
+
 def _paths(paths):
     out: dict[str, int] = {}
     for p in paths:
@@ -116,8 +121,8 @@ def _paths(paths):
 def highspy_warm(system, T, W):
     """highspy on the LAD dual ``max Yᵀw, Φᵀw = 0, |w| ≤ 1`` (Φ is the same for every window of
     a time-invariant system: only the cost changes), warm-started from the previous window's
-    basis: ``changeColsCost`` + ``run``. Returns (objectives, µs per window), or None when
-    highspy is not installed."""
+    basis: ``changeColsCost`` + ``run``. Returns (objectives, µs per window) of ``W[1:]`` (``W[0]``
+    is the cold start, not timed), or None when highspy is not installed."""
     try:
         import highspy
     except ImportError:
@@ -144,8 +149,7 @@ def highspy_warm(system, T, W):
         return -h.getInfo().objective_function_value
 
     solve(W[0])  # the cold start, outside the timing
-    objs, t = _timed(solve, W[1:])
-    return [solve(W[0])] + objs, np.concatenate([[np.nan], t])
+    return _timed(solve, W[1:])
 
 
 def bench_case(name, systems, T, q, windows, rng, quick):
@@ -169,8 +173,7 @@ def bench_case(name, systems, T, q, windows, rng, quick):
         e["paths"].extend(paths)
 
     def exact(results, ref_obj):
-        return [r.status == secest.DecodeStatus.OPTIMAL
-                and abs(r.objective - o) <= OPT_RTOL * max(o, 1e-300)
+        return [_at_optimum(r.status, r.objective, o)
                 for r, o in zip(results, ref_obj, strict=False)]
 
     n_qr = max(1, N_QR.get(T, 5) // (3 if quick else 1) // len(systems) + 1)
@@ -191,10 +194,9 @@ def bench_case(name, systems, T, q, windows, rng, quick):
         add("lad (LAD dual, scipy HiGHS)", t_lad, exact(lad_res, ref))
         hs = highspy_warm(system, T, W)
         if hs is not None:
-            objs, t_hs = hs
-            add("highspy LAD dual, warm-started (objective)", t_hs[1:],
-                [abs(o - r) <= OPT_RTOL * max(r, 1e-300) for o, r in zip(objs[1:], ref[1:],
-                                                                          strict=True)],
+            objs, t_hs = hs  # windows 1.. (window 0 is the cold start)
+            add("highspy LAD dual, warm-started (objective)", t_hs,
+                [_at_optimum(None, o, r) for o, r in zip(objs, ref[1:], strict=True)],
                 note="changeColsCost + run from the previous basis; objective only")
         add(f"fast, decode per window ({fast._full.engine})", t_f, exact(f_res, ref),
             [r.path for r in f_res])
@@ -217,9 +219,8 @@ def bench_case(name, systems, T, q, windows, rng, quick):
                 t0 = time.perf_counter_ns()
                 batch = dec.decode_many(W[order])
                 total.append((time.perf_counter_ns() - t0) / 1e3)
-            ok = [st == secest.DecodeStatus.OPTIMAL and abs(o - r) <= OPT_RTOL * max(r, 1e-300)
-                  for st, o, r in zip(batch.status, batch.objective, np.asarray(ref)[order],
-                                      strict=True)]
+            ok = [_at_optimum(st, o, r) for st, o, r in
+                  zip(batch.status, batch.objective, np.asarray(ref)[order], strict=True)]
             # one "time" per repeat: the batch's total, divided by the pooled N below
             add(label, total, ok, list(batch.path), note)
 
@@ -299,9 +300,8 @@ def profile_streaming(T, streams):
         k.window_kernel = timed_kernel
         try:
             s = secest.StreamingDecoder(system, T)
-            for y in Ys[: T - 1]:
+            for y in Ys[: T - 1]:  # the window fills: no kernel call yet
                 s.update(y)
-            n_before = len(records)
             _, t_upd = _timed(s.update, Ys[T - 1 :])
         finally:
             k.window_kernel = orig
@@ -309,15 +309,13 @@ def profile_streaming(T, streams):
         meth = s.decoder._full
         figs = np.empty(4)
         dual = np.empty(system.n_states)
-        mine = saved[n_before:]
-        for i, (r, x, w) in enumerate(mine[:1] + mine):  # the first call warms the entry point
+        for i, (r, x, w) in enumerate(saved[:1] + saved):  # the first call warms the entry point
             attack = np.empty_like(r)
             t0 = time.perf_counter_ns()
             k._figures_ok(meth._PhiT, r, x, w, meth._col_scale, attack, figs, 1e-7, dual)
             if i:
                 cert_t.append(time.perf_counter_ns() - t0)
-        del saved[:]
-    # records made during the warm-up updates (first T-1 never call the kernel) are all timed
+        saved.clear()  # this stream's windows, certified and timed
     t_upd = np.concatenate(updates)
     rec = np.array(records, dtype=float)
     kt = rec[:, 0] / 1e3

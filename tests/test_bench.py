@@ -26,4 +26,11 @@ def test_bench_quick_run_writes_a_table_with_every_fast_answer_optimal(tmp_path)
                      or "streaming" in name]
         assert len(fast_rows) >= 4
         assert all(r["certified_optimal"] == 1.0 for r in fast_rows), case["case"]
+        # the reference is the smallest certified objective of lad and fast: lad agreeing on
+        # (nearly) every window checks that fast's objective is not below the true optimum
+        assert rows["lad (LAD dual, scipy HiGHS)"]["certified_optimal"] >= 0.9, case["case"]
     assert doc["calibration"]["numpy_solve_10x10_us"] > 0
+    prof = doc["streaming_profile"]
+    if "note" not in prof:  # numba present: the profile pools every stream
+        assert 0 < prof["share_predicted"] + prof["share_simplex"] <= 1.0
+        assert prof["certificate_in_kernel_mean_us"] > 0

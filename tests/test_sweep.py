@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from secest import InputError
 from secest.cli import main
 from secest.experiments.sweep import (
     SweepConfigError,
+    _plot,
     _Progress,
     attack_windows,
     format_phase_table,
@@ -280,7 +282,7 @@ def test_dask_engine_without_dask_names_the_extra(monkeypatch):
         make_executor(1, scheduler="tcp://127.0.0.1:1")
 
 
-def test_phase_table_has_one_block_per_value_of_the_other_axes():
+def test_phase_table_and_figures_have_one_per_value_of_the_other_axes(tmp_path):
     rows = [{"values": {"T": 46, "q": q, "decoder": "l0", "magnitude": m, "noise": 0.0},
              "rate": rate, "time_median_ms": 1.0}
             for m, rate in ((100.0, 1.0), (1.0, 0.25)) for q in (1, 2)]
@@ -288,3 +290,6 @@ def test_phase_table_has_one_block_per_value_of_the_other_axes():
     assert "magnitude=100.0, noise=0.0  (phase.png)" in table
     assert "magnitude=1.0, noise=0.0  (phase_2.png)" in table
     assert table.count("100.0%") == 2 and table.count("25.0%") == 2
+    first = _plot(tmp_path, SimpleNamespace(name="two magnitudes"), rows)
+    assert first == tmp_path / "phase.png"
+    assert sorted(p.name for p in tmp_path.glob("phase*.png")) == ["phase.png", "phase_2.png"]

@@ -792,14 +792,16 @@ def _write_tables(out: Path, cells: list, done: dict) -> None:
     write_text_atomic(out / "timing.csv", _timing_csv(rows))
 
 
-def _phase_groups(rows: Sequence[dict]) -> list[tuple[dict, list[dict]]]:
-    """The rows split by every axis other than T, q and decoder: ``[(fixed values, rows)]``, in
-    the grid's order (one phase diagram per combination of noise, attack, magnitude, ...)."""
-    groups: dict[tuple, tuple[dict, list[dict]]] = {}
+def _phase_groups(rows: Sequence[dict]) -> list[tuple[dict, dict]]:
+    """The rows split by every axis other than T, q and decoder, in the grid's order (one phase
+    diagram per combination of noise, attack, magnitude, ...): ``[(fixed values, cells)]`` with
+    ``cells[(T, decoder, q)]`` the row of that cell."""
+    groups: dict[tuple, tuple[dict, dict]] = {}
     for r in rows:
-        fixed = {k: v for k, v in r["values"].items() if k not in ("T", "q", "decoder")}
-        key = tuple(sorted((k, repr(v)) for k, v in fixed.items()))
-        groups.setdefault(key, (fixed, []))[1].append(r)
+        v = r["values"]
+        fixed = {k: x for k, x in v.items() if k not in ("T", "q", "decoder")}
+        key = tuple(sorted((k, repr(x)) for k, x in fixed.items()))
+        groups.setdefault(key, (fixed, {}))[1][(v["T"], v["decoder"], v["q"])] = r
     return list(groups.values())
 
 
@@ -815,13 +817,9 @@ def _plot(out: Path, cfg: SweepConfig, rows: Sequence[dict]) -> Path | None:
     except ImportError:  # pragma: no cover - plots module without plot_phase
         return None
     first = None
-    for i, (fixed, keep) in enumerate(_phase_groups(rows)):
-        rate: dict = {}
-        times: dict = {}
-        for r in keep:
-            v = r["values"]
-            rate[(v["T"], v["decoder"], v["q"])] = r["rate"]
-            times[(v["T"], v["decoder"], v["q"])] = r["time_median_ms"]
+    for i, (fixed, cells) in enumerate(_phase_groups(rows)):
+        rate = {key: r["rate"] for key, r in cells.items()}
+        times = {key: r["time_median_ms"] for key, r in cells.items()}
         subtitle = ", ".join(f"{k}={v}" for k, v in fixed.items())
         try:
             path = plot_phase(out / _phase_png_name(i), rate, times,
@@ -836,11 +834,10 @@ def format_phase_table(rows: Sequence[dict]) -> str:
     """Text table: exact-recovery rate per decoder and q (one block per T), median ms/window;
     one such table per combination of the other axes (noise, attack, magnitude, ...)."""
     lines: list[str] = []
-    for i, (fixed, keep) in enumerate(_phase_groups(rows)):
-        Ts = sorted({r["values"]["T"] for r in keep})
-        qs = sorted({r["values"]["q"] for r in keep})
-        decs = list(dict.fromkeys(r["values"]["decoder"] for r in keep))
-        lookup = {(r["values"]["T"], r["values"]["decoder"], r["values"]["q"]): r for r in keep}
+    for i, (fixed, cells) in enumerate(_phase_groups(rows)):
+        Ts = sorted({T for T, _, _ in cells})
+        qs = sorted({q for _, _, q in cells})
+        decs = list(dict.fromkeys(d for _, d, _ in cells))
         if i:
             lines.append("")
         lines.append("fixed: " + ", ".join(f"{k}={v}" for k, v in fixed.items())
@@ -849,8 +846,8 @@ def format_phase_table(rows: Sequence[dict]) -> str:
             head = f"T={T:<4} {'decoder':<10}" + "".join(f"{'q=' + str(q):>9}" for q in qs)
             lines += ["", head + f"{'ms/window':>11}"]
             for d in decs:
-                cells = [lookup.get((T, d, q)) for q in qs]
-                rates = "".join(f"{c['rate'] * 100:8.1f}%" if c else f"{'-':>9}" for c in cells)
-                ms = [c["time_median_ms"] for c in cells if c]
+                row = [cells.get((T, d, q)) for q in qs]
+                rates = "".join(f"{c['rate'] * 100:8.1f}%" if c else f"{'-':>9}" for c in row)
+                ms = [c["time_median_ms"] for c in row if c]
                 lines.append(f"{'':<7}{d:<10}{rates}{np.median(ms) if ms else float('nan'):>11.3f}")
     return "\n".join(lines)

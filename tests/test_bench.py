@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -34,3 +36,16 @@ def test_bench_quick_run_writes_a_table_with_every_fast_answer_optimal(tmp_path)
     if "note" not in prof:  # numba present: the profile pools every stream
         assert 0 < prof["share_predicted"] + prof["share_simplex"] <= 1.0
         assert prof["certificate_in_kernel_mean_us"] > 0
+
+
+def test_profile_simplex_splits_the_kernel_time():
+    pytest.importorskip("numba")
+    code = ("import json; from bench.profile_simplex import main; "
+            "print(json.dumps(main(systems=1, steps=60)))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert 0 < out["simplex_windows"] <= out["windows"] == 60
+    assert out["kernel_median_us"] > out["dual_simplex_median_us"] > 0
+    assert out["pivots_median"] >= 1

@@ -15,7 +15,7 @@ def random_system(rng, n=10, p=5, m=0, lam_range=(0.5, 0.99)) -> secest.LTISyste
     A = V @ np.diag(lam) @ np.linalg.solve(V, np.eye(n))
     C = rng.normal(size=(p, n))
     B = rng.normal(size=(n, m)) if m else None
-    return secest.LTISystem(A, C, B)
+    return secest.LTISystem(A, C, B=B)
 
 
 def attacked_window(rng, system, T, q, scale=1e2, x0=None, U=None):

@@ -26,7 +26,7 @@ def random_system(seed: int, n: int = 3, p: int = 5, m: int = 0) -> secest.LTISy
     V = rng.normal(size=(n, n))
     A = V @ np.diag(lam) @ np.linalg.solve(V, np.eye(n))
     B = rng.normal(size=(n, m)) if m else None
-    return secest.LTISystem(A, rng.normal(size=(p, n)), B)
+    return secest.LTISystem(A, rng.normal(size=(p, n)), B=B)
 
 
 def outputs(system: secest.LTISystem, x0, N, U=None, rng=None, Q=0.0):

@@ -17,7 +17,7 @@ def random_system(seed: int, n: int = 3, p: int = 5, m: int = 0, lam=(0.7, 0.85,
     rng = np.random.default_rng(seed)
     V = rng.normal(size=(n, n))
     A = V @ np.diag(lam[:n]) @ np.linalg.solve(V, np.eye(n))
-    return secest.LTISystem(A, rng.normal(size=(p, n)), rng.normal(size=(n, m)) if m else None)
+    return secest.LTISystem(A, rng.normal(size=(p, n)), B=rng.normal(size=(n, m)) if m else None)
 
 
 def lqr_gain(A, B, Q, R):
@@ -124,7 +124,7 @@ def test_tracking_hover_holds_with_gravity_feedforward():
     xr = np.zeros(10)
     xr[[0, 4, 8]] = [1.0, 2.0, -3.0]
     N = 40
-    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B), 1e-6, 1e-4, x0=xr, P0=1e-6)
+    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B=B), 1e-6, 1e-4, x0=xr, P0=1e-6)
     ref = np.tile(xr, (N, 1))
     run = simulate_tracking(A0, B, POSITIONS, G, kf, ref, xr, g=g, u_min=lo, u_max=hi)
     np.testing.assert_allclose(run.states, np.tile(xr, (N, 1)), atol=1e-9)
@@ -143,7 +143,7 @@ def test_tracking_saturates_and_filter_sees_the_applied_input():
     xr = np.zeros((N, 10))
     xr[:, 0] = 20.0
     x0 = np.zeros(10)
-    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B), 1e-6, 1e-4, x0=x0, P0=1e-6)
+    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B=B), 1e-6, 1e-4, x0=x0, P0=1e-6)
     run = simulate_tracking(A0, B, POSITIONS, G, kf, xr, x0, g=g, u_min=lo, u_max=hi)
     assert run.saturated[:5, 0].all()
     assert np.all(run.inputs >= lo - 1e-12) and np.all(run.inputs <= hi + 1e-12)
@@ -160,7 +160,7 @@ def test_tracking_reference_mode_matches_the_closed_loop_model():
     N = 60
     xr = np.zeros((N, 10))
     xr[:, [0, 4, 8]] = [0.5, -0.5, -1.0]
-    model = secest.LTISystem(A0 + B @ G, POSITIONS, B)
+    model = secest.LTISystem(A0 + B @ G, POSITIONS, B=B)
     kf = KalmanFilter(model, 1e-6, 1e-4, x0=np.zeros(10), P0=1e-6)
     run = simulate_tracking(
         A0, B, POSITIONS, G, kf, xr, np.zeros(10), g=g, filter_input="reference"
@@ -176,7 +176,7 @@ def test_a_biased_estimate_bends_the_real_path():
     G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
     N = 400
     xr = np.zeros((N, 10))
-    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B), 1e-6, 1e-2, P0=1e-2)
+    kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B=B), 1e-6, 1e-2, P0=1e-2)
     spoof = bias(N, 3, 0, 2.0)  # GPS says 2 m further along x than the truth
     run = simulate_tracking(A0, B, POSITIONS, G, kf, xr, np.zeros(10), g=g, u_min=lo, u_max=hi,
                             attack=spoof, meas_cov=1e-4, rng=0)
@@ -325,7 +325,7 @@ def test_tracking_leaves_the_callers_reference_writeable():
     A0 = np.array([[1.0, 0.1], [0.0, 1.0]])
     B = np.array([[0.0], [0.1]])
     G = np.array([[-1.0, -1.5]])
-    kf = KalmanFilter(secest.LTISystem(A0 + B @ G, np.eye(2), B), 1e-4, 1e-4)
+    kf = KalmanFilter(secest.LTISystem(A0 + B @ G, np.eye(2), B=B), 1e-4, 1e-4)
     xr = np.zeros((5, 2))
     run = simulate_tracking(A0, B, np.eye(2), G, kf, xr, [1.0, 0.0], filter_input="reference")
     assert xr.flags.writeable

@@ -30,7 +30,7 @@ def test_observability_stacks_C_A_powers():
 def test_forced_response_matches_simulation_and_batch():
     rng = np.random.default_rng(1)
     A, B, C = rng.normal(size=(3, 3)) * 0.5, rng.normal(size=(3, 2)), rng.normal(size=(4, 3))
-    sys = LTISystem(A, C, B)
+    sys = LTISystem(A, C, B=B)
     U = rng.normal(size=(6, 2))
     x, ys = np.zeros(3), []
     for k in range(6):

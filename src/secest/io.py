@@ -67,8 +67,8 @@ def system_from_mapping(data: dict, source: str = "model") -> LTISystem:
         return LTISystem(
             _matrix(data["A"], "A", source),
             _matrix(data["C"], "C", source),
-            None if data.get("B") is None else _matrix(data["B"], "B", source),
-            data.get("dt"),
+            B=None if data.get("B") is None else _matrix(data["B"], "B", source),
+            dt=data.get("dt"),
             sensor_names=data.get("sensors"),
             state_names=data.get("states"),
             input_names=data.get("inputs"),

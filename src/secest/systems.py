@@ -7,7 +7,7 @@ of the outputs to known inputs, which every decoder subtracts before decoding.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
@@ -48,6 +48,7 @@ class LTISystem:
 
     A: np.ndarray
     C: np.ndarray
+    _: KW_ONLY  # B and dt by keyword, as python-control users expect: LTISystem(A, C, B=B)
     B: np.ndarray | None = None
     dt: float | None = None
     sensor_names: tuple[str, ...] | None = field(default=None)
@@ -160,8 +161,8 @@ class LTISystem:
         return LTISystem(
             self.A,
             self.C[idx],
-            self.B,
-            self.dt,
+            B=self.B,
+            dt=self.dt,
             sensor_names=tuple(self.sensor_names[i] for i in idx),  # type: ignore[index]
             state_names=self.state_names,
             input_names=self.input_names,
@@ -190,8 +191,8 @@ class LTISystem:
         return cls(
             A,
             C,
-            B if B.size else None,
-            None if dt is True else float(dt),
+            B=B if B.size else None,
+            dt=None if dt is True else float(dt),
             sensor_names=sensor_names,
             state_names=state_names,
         )

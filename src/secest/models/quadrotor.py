@@ -149,8 +149,8 @@ class Quadrotor:
         return LTISystem(
             self.A0,
             self.measure(*sensors),
-            self.B,
-            self.dt,
+            B=self.B,
+            dt=self.dt,
             sensor_names=tuple(sensors),
             state_names=self.state_names,
             input_names=self.input_names,
@@ -172,8 +172,8 @@ class Quadrotor:
         return LTISystem(
             self.A0 + self.B @ G,
             self.measure(*sensors),
-            self.B,
-            self.dt,
+            B=self.B,
+            dt=self.dt,
             sensor_names=tuple(sensors),
             state_names=self.state_names,
             input_names=self.input_names,

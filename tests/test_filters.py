@@ -447,3 +447,82 @@ def test_state_is_not_exposed_for_mutation_and_window_copies_its_input():
         buf[:] = row  # one buffer reused for every step
         xs.append(skf.step(buf).x)
     np.testing.assert_array_equal(np.array(xs), ref.x)
+
+
+# -- public parts, shared decodes, one tolerance ------------------------------------------------
+def test_kalman_filter_without_process_noise_is_batch_least_squares():
+    # Q = 0: x(k) = A^k x(0), so the filter's x̂(N−1) is the least-squares fit of every
+    # measurement with the prior as N(x0, P0), carried to the end (solved independently here)
+    sys = random_system(11, n=3, p=2)
+    rng = np.random.default_rng(1)
+    N, R, P0, prior = 30, 0.04, 2.0, np.array([0.5, -1.0, 0.2])
+    _, Y = outputs(sys, [1.0, 2.0, -1.0], N)
+    Y = Y + rng.normal(scale=0.2, size=Y.shape)
+    Phi = sys.observability(N)
+    # min ‖(Φ x0 − y)/√R‖² + ‖(x0 − prior)/√P0‖²  (stacked, lstsq)
+    A_ls = np.vstack([Phi / np.sqrt(R), np.eye(3) / np.sqrt(P0)])
+    b_ls = np.concatenate([Y.ravel() / np.sqrt(R), prior / np.sqrt(P0)])
+    x0_ls = np.linalg.lstsq(A_ls, b_ls, rcond=None)[0]
+    cov0 = np.linalg.inv(A_ls.T @ A_ls)
+    AN = np.linalg.matrix_power(sys.A, N - 1)
+    trace = KalmanFilter(sys, Q=0.0, R=R, x0=prior, P0=P0).filter(Y)
+    np.testing.assert_allclose(trace.x[-1], AN @ x0_ls, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(trace.P[-1], AN @ cov0 @ AN.T, rtol=1e-6, atol=1e-12)
+
+
+def test_predict_and_update_are_the_step_and_drop_is_missing():
+    sys = random_system(12, n=3, p=4, m=1)
+    rng = np.random.default_rng(2)
+    Y, U = rng.normal(size=(6, 4)), rng.normal(size=(6, 1))
+    a, b = KalmanFilter(sys, 0.01, 0.1), KalmanFilter(sys, 0.01, 0.1)
+    drop = np.array([False, True, False, True])
+    for k in range(6):
+        ea = a.step(np.where(drop, np.nan, Y[k]), None if k == 0 else U[k - 1])
+        if k:
+            b.predict(U[k - 1])
+        eb = b.update(Y[k], drop=drop)
+        np.testing.assert_allclose(eb.x, ea.x, rtol=1e-12)
+        np.testing.assert_allclose(eb.P, ea.P, rtol=1e-12)
+        assert eb.rejected.tolist() == drop.tolist() and not eb.used[drop].any()
+    with pytest.raises(secest.InputError, match=r"drop must be a boolean array of shape "
+                                                r"\(n_sensors,\)=\(4,\); got int64 of shape"):
+        b.update(Y[0], drop=[0, 1, 0, 1])
+
+
+def _attacked_stream(sys, N, rng):
+    X, Y = outputs(sys, [1.0, -2.0, 0.5], N)
+    Y = Y + rng.normal(scale=0.01, size=Y.shape)
+    Y[:, 0] += np.linspace(0, 5, N)  # ramp on sensor 0
+    Y[np.arange(N), rng.integers(1, sys.n_sensors, N)] += rng.normal(scale=3.0, size=N)
+    return X, Y
+
+
+@pytest.mark.parametrize("correction", CORRECTIONS)
+def test_fed_decode_results_give_the_same_filter_as_its_own_decoder(correction):
+    sys = random_system(13)
+    rng = np.random.default_rng(3)
+    _, Y = _attacked_stream(sys, 40, rng)
+    own = SecureKalmanFilter(sys, 1e-4, 1e-4, 8, correction=correction, attack_tol=0.05)
+    fed = SecureKalmanFilter(sys, 1e-4, 1e-4, 8, correction=correction, attack_tol=0.05,
+                             method=None)
+    stream = secest.StreamingDecoder(sys, 8, attack_tol=0.05)
+    results = [stream.update(y) for y in Y]
+    a, b = own.filter(Y), fed.filter(Y, decoded=results)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.flagged, b.flagged)
+    # one tolerance: the filter's flags are the decoder's newest row of `attacked`
+    for k, res in enumerate(results):
+        if res is not None:
+            assert b.flagged[k].tolist() == res.attacked[-1].tolist()
+            np.testing.assert_allclose(
+                b.x_secure[k], np.linalg.matrix_power(sys.A, 7) @ res.x0, rtol=1e-10
+            )
+    assert b.flagged[8:, 0].mean() > 0.9  # the ramp is flagged
+    with pytest.raises(secest.InputError, match=r"this filter has no decoder \(method=None\); "
+                                                r"pass decoded="):
+        fed.step(Y[0])
+    with pytest.raises(secest.InputError, match="decoded must be a DecodeResult or None; got int"):
+        fed.step(Y[0], decoded=3)
+    with pytest.raises(secest.InputError, match=r"decoded has 2 entries; expected one per row "
+                                                r"of Ys \(40\)"):
+        fed.filter(Y, decoded=results[:2])

@@ -13,7 +13,7 @@ import numpy as np
 
 from ._validation import InputError, as_array, as_int, as_names, as_positive_float, freeze_arrays
 
-__all__ = ["LTISystem"]
+__all__ = ["LTISystem", "Propagator"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +108,29 @@ class LTISystem:
             block = block @ self.A  # C A^(k+1)
         return Phi
 
+    def propagator(self, steps: int) -> Propagator:
+        """The map that carries ``x(0)`` to ``x(steps)`` under known inputs, prepared once.
+
+        The one place that carries a window's ``x0`` to its last step (``steps = T − 1``) or
+        one step on (``steps = 1``): ``x(s) = Aˢ x(0) + Σ_{j<s} A^(s−1−j) B u(j)``.
+
+        Examples
+        --------
+        >>> import numpy as np, secest
+        >>> sys = secest.LTISystem(np.diag([0.5, 2.0]), np.eye(2))
+        >>> sys.propagator(3)(np.ones(2)).tolist()
+        [0.125, 8.0]
+        """
+        s = as_int("steps", steps, low=0)
+        n, m = self.n_states, self.n_inputs
+        power = np.eye(n)
+        inputs = np.zeros((n, s * m)) if m else None
+        for j in range(s - 1, -1, -1):  # column block j is A^(s-1-j) B
+            if inputs is not None:
+                inputs[:, j * m : (j + 1) * m] = power @ self.B
+            power = power @ self.A
+        return Propagator(steps=s, power=power, inputs=inputs)
+
     def forced_response(self, U: object) -> np.ndarray:
         """Output response to known inputs from a zero initial state.
 
@@ -196,3 +219,34 @@ class LTISystem:
             sensor_names=sensor_names,
             state_names=state_names,
         )
+
+
+@dataclass(frozen=True, slots=True)
+class Propagator:
+    """``x(steps)`` from ``x(0)`` and the inputs ``u(0) … u(steps−1)``; see
+    :meth:`LTISystem.propagator`.
+
+    Attributes
+    ----------
+    steps : int
+    power : ndarray, shape (n_states, n_states)
+        ``A^steps``.
+    inputs : ndarray, shape (n_states, steps * n_inputs) or None
+        ``[A^(steps−1) B, …, A B, B]``; None without ``B``.
+    """
+
+    steps: int
+    power: np.ndarray
+    inputs: np.ndarray | None
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "power", "inputs")
+
+    def __call__(self, x0: np.ndarray, U: np.ndarray | None = None) -> np.ndarray:
+        """``Aˢ x0 + Σ_j A^(s−1−j) B u(j)``; ``U`` of shape (≥ steps, n_inputs), rows past
+        ``steps`` unused; ``x0`` of shape (n_states,) or (N, n_states). Not validated (an inner
+        loop's helper; callers validate once)."""
+        x = x0 @ self.power.T  # x(s) = Aˢ x(0) ...
+        if U is not None and self.inputs is not None and self.steps:
+            x = x + self.inputs @ U[: self.steps].ravel()  # ... + Σ A^(s−1−j) B u(j)
+        return x

@@ -150,32 +150,54 @@ def _method_options(s: Scenario, method: str) -> dict:
     return {}
 
 
-def _secure_stream(system, T, method, tol, Ys, E_true, options=None):
-    """The SE alone: decode the window ending at each step; x̂(k) = A^(T−1) x0 of that window."""
-    N, p = Ys.shape
-    n = system.n_states
+@dataclass(frozen=True, slots=True)
+class _Decoded:
+    """One method's single pass over a stream: every window's result, once."""
+
+    results: tuple  # DecodeResult per step, None while the window fills
+    seconds: np.ndarray  # decode time of each decoded window
+
+
+def _decode_stream(system, T, method, tol, Ys, options=None) -> _Decoded:
+    """Decode the window ending at each step, once; the SE and every KF+SE on it share this."""
     stream = StreamingDecoder(system, horizon=T, method=method, attack_tol=tol, **(options or {}))
-    shift = np.linalg.matrix_power(system.A, T - 1)
-    x_hat = np.full((N, n), np.nan)
+    results, seconds = [], []
+    for k in range(Ys.shape[0]):
+        t0 = time.perf_counter()
+        res = stream.update(Ys[k])
+        dt = time.perf_counter() - t0
+        results.append(res)
+        if res is not None:
+            seconds.append(dt)
+    return _Decoded(tuple(results), np.array(seconds))
+
+
+def _secure_estimates(system, T, decoded: _Decoded, tol, E_true):
+    """The SE alone: x̂(k) = the window's x0 carried to its end. A window the method cannot
+    answer (``success`` False) is skipped: x̂ is the previous estimate carried one step, so a
+    receiver always has a position; before the first answer there is none (NaN, not scored).
+    """
+    N, p = E_true.shape
+    end, step = system.propagator(T - 1), system.propagator(1)
+    x_hat = np.full((N, system.n_states), np.nan)
     e_hat = np.full((N, p), np.nan)
     exact = np.zeros(N, dtype=bool)
     support = np.zeros(N, dtype=bool)
-    decoded = np.zeros(N, dtype=bool)
-    seconds = []
-    for k in range(N):
-        t0 = time.perf_counter()
-        res = stream.update(Ys[k])
-        seconds.append(time.perf_counter() - t0)
+    answered = np.zeros(N, dtype=bool)
+    for k, res in enumerate(decoded.results):
         if res is None:
             continue
-        decoded[k] = True
-        x_hat[k] = shift @ res.x0
+        if res.success:
+            answered[k] = True
+            x_hat[k] = end(res.x0)
+            window = E_true[k - T + 1 : k + 1]
+            exact[k] = bool(np.all(np.abs(res.attack - window) <= tol))
+            support[k] = bool(np.array_equal(res.attacked[-1], E_true[k] != 0))
+        elif k > 0:
+            x_hat[k] = step(x_hat[k - 1])  # skipped: carried on (NaN before the first answer)
         e_hat[k] = res.attack[-1]
-        window = E_true[k - T + 1 : k + 1]
-        exact[k] = bool(np.all(np.abs(res.attack - window) <= tol))
-        support[k] = bool(np.array_equal(np.abs(res.attack[-1]) > tol, E_true[k] != 0))
-    decode_s = np.array(seconds)[decoded]
-    return x_hat, e_hat, exact[decoded], decode_s, support[decoded]
+    windows = np.array([r is not None for r in decoded.results])
+    return x_hat, e_hat, exact[windows], support[windows], answered[windows]
 
 
 def _corrections(s: Scenario) -> list[tuple[str, str]]:
@@ -186,22 +208,29 @@ def _corrections(s: Scenario) -> list[tuple[str, str]]:
     return out
 
 
-def _estimators(s: Scenario, system: LTISystem, T: int, **prior) -> dict:
-    """Every estimator a scenario compares, by row name, on one model and prior."""
+def _kfse_rows(s: Scenario) -> list[tuple[str, str, str]]:
+    """(row name, correction, method) of every KF+SE a scenario compares."""
+    rows = [(name, correction, _method(s)) for name, correction in _corrections(s)]
+    rows += [(f"KF+SE ({m})", s.estimator.correction, m) for m in s.estimator.compare_methods]
+    return rows
+
+
+def _estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: bool = True,
+                **prior) -> dict:
+    """Every estimator a scenario compares, by row name, on one model and prior. Without
+    ``own_decoders`` the KF+SE filters are fed decode results by the caller (one decode of each
+    window per method, shared)."""
     Qf, Rf = _filter_noise(s, system.n_states, system.n_sensors)
     tol = _attack_tol(s)
     out = {
         "KF": KalmanFilter(system, Qf, Rf, **prior),
         "KF (gated)": GatedKalmanFilter(system, Qf, Rf, gate=s.estimator.gate, **prior),
     }
-    for name, correction in _corrections(s):
+    for name, correction, m in _kfse_rows(s):
         out[name] = SecureKalmanFilter(
-            system, Qf, Rf, T, method=_method(s), attack_tol=tol, correction=correction, **prior
-        )
-    for m in s.estimator.compare_methods:
-        out[f"KF+SE ({m})"] = SecureKalmanFilter(
-            system, Qf, Rf, T, method=m, attack_tol=tol, correction=s.estimator.correction,
-            decoder_options=_method_options(s, m), **prior,
+            system, Qf, Rf, T, method=m if own_decoders else None, attack_tol=tol,
+            correction=correction,
+            decoder_options=_method_options(s, m) if own_decoders else None, **prior,
         )
     return out
 
@@ -250,22 +279,28 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     x0 = np.zeros(n)
     x0[[quad.state_names.index(k) for k in POSITIONS]] = s.reference.start
     attack = _attack(s, sensors, N, dt, attack_rng)
-    estimators = _estimators(s, system, T, x0=np.zeros(n), P0=np.full(n, PRIOR_STD**2))
-    progress(f"MITM: simulating {N} steps (T={T}, q={q}) with {', '.join(estimators)}")
+    filters = _estimators(s, system, T, own_decoders=False, x0=np.zeros(n),
+                          P0=np.full(n, PRIOR_STD**2))
+    progress(f"MITM: simulating {N} steps (T={T}, q={q}) with {', '.join(filters)}")
     traj = simulate_receiver(
-        system, x0, N, estimators=estimators,
+        system, x0, N, estimators={k: filters[k] for k in ("KF", "KF (gated)")},
         process_cov=_noise_cov(s.noise.process_std, n),
         meas_cov=_noise_cov(s.noise.measurement_std, p),
         attack=attack, rng=noise_rng,
     )
-    progress("MITM: SE alone on every window")
-    se = {"SE": _secure_stream(system, T, method, tol, traj.measurements, traj.attack)}
-    for m in s.estimator.compare_methods:
-        progress(f"MITM: SE with method {m!r} on every window")
-        se[f"SE ({m})"] = _secure_stream(
-            system, T, m, tol, traj.measurements, traj.attack, _method_options(s, m)
-        )
-    x_se, e_se, exact_se, decode_s, _ = se["SE"]
+    Ys = traj.measurements
+    # each window decoded once per method; the SE row and the KF+SE rows share the results
+    se_name = {method: "SE"} | {m: f"SE ({m})" for m in s.estimator.compare_methods
+                                if m != method}
+    decoded, se = {}, {}
+    for m, name in se_name.items():
+        progress(f"MITM: decoding every window with {m!r}")
+        decoded[m] = _decode_stream(system, T, m, tol, Ys, _method_options(s, m))
+        se[name] = _secure_estimates(system, T, decoded[m], tol, traj.attack)
+    estimates = dict(traj.estimates)
+    for name, _, m in _kfse_rows(s):
+        estimates[name] = filters[name].filter(Ys, decoded=decoded[m].results)
+    e_se = se["SE"][1]
 
     # The decoder on the LQR loop, for the paper's heatmap comparison: the UAV flies the LQR loop
     # through the same attack; the window length is the secure design's (LQR gives none).
@@ -277,41 +312,49 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         meas_cov=_noise_cov(s.noise.measurement_std, p),
         attack=attack, rng=np.random.default_rng(s.seed + 1),
     )
-    _, e_other, exact_other, *_ = _secure_stream(
-        systems[other], T, method, tol, traj_other.measurements, traj_other.attack
+    _, e_other, exact_other, *_ = _secure_estimates(
+        systems[other], T,
+        _decode_stream(systems[other], T, method, tol, traj_other.measurements),
+        tol, traj_other.attack,
     )
 
     pos = [quad.state_names.index(k) for k in POSITIONS]
     valid = np.arange(N) >= T - 1  # every method scored where the SE has an estimate
     true_pos = traj.states[:, pos]
-    kf_implied = traj.measurements - traj.estimates["KF"].x @ C.T  # what the KF leaves unexplained
-    gated_implied = traj.measurements - traj.estimates["KF (gated)"].x @ C.T
-    x_est = {"KF": traj.estimates["KF"].x, "KF (gated)": traj.estimates["KF (gated)"].x}
-    e_est = {"KF": kf_implied, "KF (gated)": gated_implied}
-    decoder_of = {"KF": None, "KF (gated)": None}
-    for name, (xs, es, *_) in se.items():
-        x_est[name], e_est[name], decoder_of[name] = xs, es, name
-    kfse = ([name for name, _ in _corrections(s)]
-            + [f"KF+SE ({m})" for m in s.estimator.compare_methods])
-    for name in kfse:
-        x_est[name] = traj.estimates[name].x
-        e_est[name] = traj.estimates[name].attack_estimate
-        # KF+SE decodes the same windows as the SE with the same method
-        decoder_of[name] = (f"SE ({name[7:-1]})" if name[7:-1] in s.estimator.compare_methods
-                            else "SE")
+    x_est = {"KF": estimates["KF"].x, "KF (gated)": estimates["KF (gated)"].x}
+    # what the KFs leave unexplained is their attack estimate
+    e_est = {name: Ys - x_est[name] @ C.T for name in x_est}
+    method_of = {"KF": None, "KF (gated)": None}
+    for m, name in se_name.items():
+        x_est[name], e_est[name], method_of[name] = se[name][0], se[name][1], m
+    for name, _, m in _kfse_rows(s):
+        x_est[name], e_est[name] = estimates[name].x, estimates[name].attack_estimate
+        method_of[name] = m  # the same windows as the SE with that method
     metrics = {}
     for name, xs in x_est.items():
         d = position_error(xs[:, pos], true_pos)
-        dec = se.get(decoder_of[name])
-        metrics[name] = {
-            "position_rmse": rmse(xs[valid][:, pos] - true_pos[valid]),
+        m = method_of[name]
+        scored = valid & np.isfinite(xs).all(axis=1)
+        row = {
+            "position_rmse": rmse(xs[scored][:, pos] - true_pos[scored]),
             "final_position_error": float(d[-1]),
             "attack_estimate_rmse": attack_estimate_rmse(e_est[name][valid], traj.attack[valid]),
-            "exact_window_fraction": None if dec is None else float(dec[2].mean()),
-            "decode_ms_median": None if dec is None else float(np.median(dec[3]) * 1e3),
+            "exact_window_fraction": None,
+            "decode_ms_median": None,
             # windows whose flagged set at the newest step is the true attacked set
-            "support_fraction": None if dec is None else float(dec[4].mean()),
+            "support_fraction": None,
+            # windows the method could not answer (skipped: the last answer carried on)
+            "unanswered_windows": None,
         }
+        if m is not None:
+            _, _, exact, support, answered = se[se_name[m]]
+            row.update(
+                exact_window_fraction=float(exact.mean()),
+                decode_ms_median=float(np.median(decoded[m].seconds) * 1e3),
+                support_fraction=float(support.mean()),
+                unanswered_windows=int((~answered).sum()),
+            )
+        metrics[name] = row
     info = {
         "sensors": list(sensors),
         "q": q,

@@ -1,0 +1,26 @@
+"""Kalman filters: the plain time-varying filter, an innovation-gated one, and KF+SE.
+
+``kalman`` holds :class:`KalmanFilter` (filterpy's ``predict`` / ``update`` split) and
+:class:`GatedKalmanFilter`; ``secure`` holds :class:`SecureKalmanFilter`, built on their public
+parts behind one secure decoder; ``records`` the :class:`Estimate` / :class:`FilterTrace` they
+return. All share the streaming interface ``step(y, u) -> Estimate`` and the batch convenience
+``filter(Ys, Us) -> FilterTrace``.
+"""
+
+from .._validation import PSD_RTOL, SYMMETRY_RTOL, as_covariance  # noqa: F401 - re-exported
+from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter
+from .records import Estimate, FilterTrace, SteadyState
+from .secure import ATTACK_SIGMAS, CORRECTIONS, SecureKalmanFilter
+
+__all__ = [
+    "ATTACK_SIGMAS",
+    "CORRECTIONS",
+    "DEFAULT_GATE",
+    "Estimate",
+    "FilterTrace",
+    "GatedKalmanFilter",
+    "KalmanFilter",
+    "SecureKalmanFilter",
+    "SteadyState",
+    "as_covariance",
+]

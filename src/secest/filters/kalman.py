@@ -1,0 +1,398 @@
+"""Kalman filters: the time-varying filter with filterpy's ``predict`` / ``update`` split, and an
+innovation-gated one (PX4 EKF2's per-measurement test).
+
+Both have the streaming interface ``step(y, u) -> Estimate`` (predict with ``u(k−1)`` except at
+step 0, then update with ``y(k)``) and the batch convenience ``filter(Ys, Us) -> FilterTrace``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
+
+from .._validation import InputError, as_array, as_covariance, as_positive_float
+from ..systems import LTISystem
+from .records import Estimate, FilterTrace, SteadyState
+
+__all__ = ["DEFAULT_GATE", "GatedKalmanFilter", "KalmanFilter"]
+
+#: Default innovation gate in standard deviations (PX4 EKF2's default GPS position gate).
+DEFAULT_GATE = 5.0
+
+
+class KalmanFilter:
+    """Time-varying Kalman filter for ``x(k+1) = A x(k) + B u(k) + w``, ``y = C x + v``.
+
+    Parameters
+    ----------
+    system : LTISystem
+        The model ``(A, C, B)``. A constant (affine) term ``c`` in the dynamics, such as gravity,
+        is passed as an extra column ``c`` of ``B`` with a constant input 1.
+    Q : array_like, shape (n_states, n_states), (n_states,) or scalar
+        Process-noise covariance (positive semi-definite); a vector is its diagonal, a scalar
+        ``Q · I``.
+    R : array_like, shape (n_sensors, n_sensors), (n_sensors,) or scalar
+        Measurement-noise covariance (positive definite).
+    x0 : array_like, shape (n_states,), optional
+        Prior mean of ``x(0)``; default zero.
+    P0 : array_like, shape (n_states, n_states), (n_states,) or scalar, optional
+        Prior covariance of ``x(0)``; default the identity.
+
+    Raises
+    ------
+    InputError
+        If ``system`` is not an LTISystem or a covariance has the wrong shape or is not
+        symmetric positive (semi-)definite.
+
+    Notes
+    -----
+    :meth:`step` takes ``y(k)`` and the input ``u(k−1)`` applied since the previous step. It
+    predicts (except at the first step, where ``x0, P0`` are the prior of ``x(0)``) and then
+    updates with the entries of ``y(k)`` that are not NaN; missing entries are dropped from the
+    update (their rows of ``C`` and rows/columns of ``R``). The covariance update is in Joseph
+    form, which keeps ``P`` symmetric positive semi-definite for any gain.
+
+    Examples
+    --------
+    >>> import numpy as np, secest
+    >>> sys = secest.LTISystem(np.array([[1.0]]), np.array([[1.0]]))
+    >>> kf = secest.KalmanFilter(sys, Q=0.0, R=1.0, P0=1.0)
+    >>> [round(float(kf.step([2.0]).x[0]), 6) for _ in range(2)]   # running mean of 2.0 and 2.0
+    [1.0, 1.333333]
+    """
+
+    def __init__(
+        self,
+        system: LTISystem,
+        Q: object,
+        R: object,
+        *,
+        x0: object = None,
+        P0: object = None,
+    ) -> None:
+        if not isinstance(system, LTISystem):
+            raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+        n, p = system.n_states, system.n_sensors
+        self.system = system
+        self.Q = _readonly(as_covariance("Q", Q, n, definite=False))
+        self.R = _readonly(as_covariance("R", R, p, definite=True))
+        if x0 is None:
+            x0 = np.zeros(n)
+        self.x0 = _readonly(as_array("x0", x0, 1, (n,), labels=(f"n_states={n}",)))
+        self.P0 = _readonly(
+            np.eye(n) if P0 is None else as_covariance("P0", P0, n, definite=False)
+        )
+        self.reset()
+
+    def __repr__(self) -> str:
+        s = self.system
+        return (
+            f"{type(self).__name__}(n_states={s.n_states}, n_sensors={s.n_sensors}, "
+            f"n_inputs={s.n_inputs}, k={self.k})"
+        )
+
+    # -- state --------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Return to the prior ``(x0, P0)``; the next :meth:`step` is step 0."""
+        self.k = 0
+        self._x = self.x0.copy()
+        self._P = self.P0.copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """Current estimate (the last update's, or the prior before the first step); a copy."""
+        return self._x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """Current covariance; a copy."""
+        return self._P.copy()
+
+    # -- steady state -------------------------------------------------------------------------
+    def steady_state(self) -> SteadyState:
+        """Steady-state gain and covariances from the discrete algebraic Riccati equation.
+
+        Raises
+        ------
+        InputError
+            If the DARE has no stabilising solution (``(A, C)`` not detectable, or
+            ``(A, Q^½)`` with an unreachable mode on the unit circle).
+        """
+        A, C, Q, R = self.system.A, self.system.C, self.Q, self.R
+        try:
+            # P⁻ = A P⁻ Aᵀ − A P⁻ Cᵀ (C P⁻ Cᵀ + R)⁻¹ C P⁻ Aᵀ + Q   (the filter DARE = dual of LQR)
+            P_prior = solve_discrete_are(A.T, C.T, Q, R)
+        except (np.linalg.LinAlgError, ValueError) as err:
+            raise InputError(
+                f"the filter's Riccati equation has no stabilising solution ({err}); expected "
+                "(A, C) detectable and no unreachable mode of (A, Q) on the unit circle"
+            ) from err
+        P_prior = 0.5 * (P_prior + P_prior.T)
+        S = C @ P_prior @ C.T + R  # S = C P⁻ Cᵀ + R
+        K = cho_solve(cho_factor(S), C @ P_prior).T  # K = P⁻ Cᵀ S⁻¹
+        I_KC = np.eye(self.system.n_states) - K @ C
+        P = I_KC @ P_prior @ I_KC.T + K @ R @ K.T  # Joseph form
+        return SteadyState(gain=K, P_prior=P_prior, P=0.5 * (P + P.T))
+
+    def steady_state_gain(self) -> np.ndarray:
+        """The steady-state Kalman gain ``K`` (n_states × n_sensors); see :meth:`steady_state`."""
+        return self.steady_state().gain
+
+    # -- streaming ------------------------------------------------------------------------------
+    def _check_y(self, y: object) -> np.ndarray:
+        p = self.system.n_sensors
+        if type(y) is np.ndarray and y.dtype == np.float64 and y.shape == (p,):
+            if not np.isinf(y).any():  # the common case: a float64 row, checked in one pass
+                return y
+        return as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
+
+    def _check_u(self, u: object) -> np.ndarray | None:
+        m = self.system.n_inputs
+        if u is None:
+            return None
+        if m == 0:
+            raise InputError("u was given but the system has no input matrix B; pass u=None")
+        return as_array("u", u, 1, (m,), labels=(f"n_inputs={m}",))
+
+    def _check_drop(self, drop: object) -> np.ndarray | None:
+        if drop is None:
+            return None
+        p = self.system.n_sensors
+        arr = np.asarray(drop)
+        if arr.shape != (p,) or arr.dtype != bool:
+            raise InputError(
+                f"drop must be a boolean array of shape (n_sensors,)=({p},); got "
+                f"{arr.dtype} of shape {arr.shape}"
+            )
+        return arr
+
+    def predict(self, u: object = None) -> None:
+        """Time update: ``x⁻ = A x + B u``, ``P⁻ = A P Aᵀ + Q``.
+
+        Parameters
+        ----------
+        u : array_like, shape (n_inputs,), optional
+            The input applied since the last update; None means zero.
+
+        Raises
+        ------
+        InputError
+            If ``u`` has the wrong shape or non-finite entries, or is given without ``B``.
+        """
+        u = self._check_u(u)
+        A = self.system.A
+        x = A @ self._x  # x⁻ = A x (+ B u)
+        if u is not None:
+            x = x + self.system.B @ u
+        self._x = x
+        P = A @ self._P @ A.T + self.Q  # P⁻ = A P Aᵀ + Q
+        self._P = 0.5 * (P + P.T)
+
+    def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray) -> np.ndarray:
+        """Sensors to leave out of this update, among ``available`` (none for the plain KF)."""
+        return np.zeros_like(available)
+
+    def update(self, y: object, drop: object = None) -> Estimate:
+        """Measurement update with ``y(k)``; the step counter ``k`` then advances.
+
+        Parameters
+        ----------
+        y : array_like, shape (n_sensors,)
+            Measurement; NaN entries are missing and left out.
+        drop : array_like of bool, shape (n_sensors,), optional
+            Sensors to leave out as if missing (reported in ``Estimate.rejected``).
+
+        Returns
+        -------
+        Estimate
+
+        Raises
+        ------
+        InputError
+            If ``y`` has the wrong shape or infinite entries, or ``drop`` is not a boolean
+            array of shape (n_sensors,).
+        """
+        y = self._check_y(y)
+        drop = self._check_drop(drop)
+        C, R = self.system.C, self.R
+        n, p = self.system.n_states, self.system.n_sensors
+        x_prior, P_prior = self._x, self._P
+        missing = np.isnan(y)
+        available = ~missing
+        a = np.flatnonzero(available)
+        innovation = np.zeros(p)
+        std = np.zeros(p)
+        C_a = C[a]
+        PCt = P_prior @ C_a.T
+        S_a = C_a @ PCt + R[np.ix_(a, a)]  # S = C P⁻ Cᵀ + R (reported sensors)
+        innovation[a] = y[a] - C_a @ x_prior  # ν = ỹ − C x⁻
+        std[a] = np.sqrt(np.diag(S_a))
+        rejected = self._reject(innovation, std, available)
+        if drop is not None:
+            rejected = rejected | (drop & available)
+        used = available & ~rejected
+        keep = used[a]  # positions within a
+        if keep.all():
+            u_idx, S, PCt_u = a, S_a, PCt
+        else:
+            u_idx, S, PCt_u = a[keep], S_a[np.ix_(keep, keep)], PCt[:, keep]
+        if u_idx.size:
+            K = np.linalg.solve(S, PCt_u.T).T  # K = P⁻ Cᵀ S⁻¹ (S symmetric positive definite)
+            x = x_prior + K @ innovation[u_idx]  # x = x⁻ + K ν
+            I_KC = np.eye(n) - K @ C[u_idx]
+            # Joseph form P = (I − K C) P⁻ (I − K C)ᵀ + K R Kᵀ: stays symmetric PSD
+            P = I_KC @ P_prior @ I_KC.T + K @ R[np.ix_(u_idx, u_idx)] @ K.T
+            P = 0.5 * (P + P.T)
+        else:
+            x, P = x_prior.copy(), P_prior.copy()
+        self._x, self._P = x, P
+        zeros = np.zeros(p)
+        est = Estimate(
+            k=self.k,
+            x=x.copy(),
+            P=P.copy(),
+            x_prior=x_prior.copy(),
+            P_prior=P_prior.copy(),
+            innovation=innovation,
+            innovation_std=std,
+            used=used,
+            missing=missing,
+            rejected=rejected,
+            attack_estimate=zeros,
+            flagged=np.zeros(p, dtype=bool),
+            corrected=np.where(missing, 0.0, y),
+        )
+        self.k += 1
+        return est
+
+    def step(self, y: object, u: object = None) -> Estimate:
+        """Advance one step: :meth:`predict` with ``u(k−1)`` (not at step 0), then
+        :meth:`update` with ``y(k)``.
+
+        Parameters
+        ----------
+        y : array_like, shape (n_sensors,)
+            Measurement ``y(k)``; NaN entries are missing and dropped from the update.
+        u : array_like, shape (n_inputs,), optional
+            Input ``u(k−1)`` applied since the previous step; None means zero. Ignored at step
+            0, whose prior is ``(x0, P0)``.
+
+        Returns
+        -------
+        Estimate
+
+        Raises
+        ------
+        InputError
+            If ``y`` or ``u`` has the wrong shape or infinite entries, or ``u`` is given for a
+            system without ``B``.
+        """
+        y = self._check_y(y)
+        u = self._check_u(u)
+        if self.k > 0:
+            self.predict(u)
+        return self.update(y)
+
+    def filter(self, Ys: object, Us: object = None) -> FilterTrace:
+        """Reset, then run :meth:`step` over a batch of measurements.
+
+        Parameters
+        ----------
+        Ys : array_like, shape (N, n_sensors)
+            Row ``k`` is ``y(k)``; NaN entries are missing.
+        Us : array_like, shape (N, n_inputs) or (N − 1, n_inputs), optional
+            Row ``k`` is ``u(k)``, applied between steps ``k`` and ``k+1`` (the decoder's
+            convention); a last row is accepted and not used.
+
+        Returns
+        -------
+        FilterTrace
+
+        Raises
+        ------
+        InputError
+            If ``Ys`` or ``Us`` has the wrong shape, or ``Us`` is given without ``B``.
+        """
+        return _run_batch(self, Ys, Us)
+
+
+class GatedKalmanFilter(KalmanFilter):
+    """Kalman filter that drops measurements whose normalised innovation exceeds a gate.
+
+    Sensor ``i`` is rejected at step ``k`` when ``|ν_i| / sqrt(S_ii) > gate``, with ``S`` the
+    innovation covariance of the sensors that reported; the update then uses the others.
+    This is the per-measurement innovation test of PX4's EKF2 (test ratio
+    ``ν² / (gate² S) > 1``; its GPS position gate defaults to 5 σ).
+
+    Parameters
+    ----------
+    system, Q, R, x0, P0
+        As for :class:`KalmanFilter`.
+    gate : float, optional
+        Gate in standard deviations; default ``DEFAULT_GATE`` (5).
+
+    Raises
+    ------
+    InputError
+        As for :class:`KalmanFilter`, and if ``gate`` is not a positive number.
+
+    Notes
+    -----
+    The gate rejects outliers (a spike, a jump), not slow drifts: a ramp that grows by less
+    than a gate's width per step pulls the estimate along with it, each innovation staying
+    inside the gate. That is the known weakness of innovation gating that PX4 users meet with
+    slowly drifting GPS spoofing. PX4 also resets to the measurement after a rejection timeout;
+    this filter does not.
+    """
+
+    def __init__(
+        self,
+        system: LTISystem,
+        Q: object,
+        R: object,
+        *,
+        x0: object = None,
+        P0: object = None,
+        gate: float = DEFAULT_GATE,
+    ) -> None:
+        self.gate = as_positive_float("gate", gate)
+        super().__init__(system, Q, R, x0=x0, P0=P0)
+
+    def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray) -> np.ndarray:
+        # |ν_i| > gate · sqrt(S_ii), only among the sensors that reported
+        return available & (np.abs(nu) > self.gate * std)
+
+
+def _readonly(arr: np.ndarray) -> np.ndarray:
+    arr = np.array(arr, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_batch(system: LTISystem, Ys: object, Us: object):
+    """Validated ``Ys`` (N, p) and ``Us`` (N or N−1, m) of a batch run."""
+    p, m = system.n_sensors, system.n_inputs
+    Ys = as_array("Ys", Ys, 2, (None, p), allow_nan=True, labels=(None, f"n_sensors={p}"))
+    N = Ys.shape[0]
+    if Us is not None:
+        if m == 0:
+            raise InputError("Us was given but the system has no input matrix B; pass Us=None")
+        Us = as_array("Us", Us, 2, (None, m), labels=(None, f"n_inputs={m}"))
+        if Us.shape[0] not in (N, max(N - 1, 0)):
+            raise InputError(
+                f"Us has {Us.shape[0]} rows; expected N={N} or N-1={max(N - 1, 0)} "
+                "(row k is u(k), applied between steps k and k+1)"
+            )
+    return Ys, Us
+
+
+def _run_batch(filt, Ys: object, Us: object, decoded=None) -> FilterTrace:
+    Ys, Us = _check_batch(filt.system, Ys, Us)
+    filt.reset()
+    kw = {}
+    out = []
+    for k in range(len(Ys)):
+        if decoded is not None:
+            kw["decoded"] = decoded[k]
+        out.append(filt.step(Ys[k], None if Us is None or k == 0 else Us[k - 1], **kw))
+    return FilterTrace.from_estimates(out, filt.system.n_states, filt.system.n_sensors)

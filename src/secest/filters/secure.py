@@ -1,0 +1,301 @@
+"""KF+SE: a Kalman filter behind a secure decoder (Algorithm 1 of the paper, and better uses of it).
+
+``SecureKalmanFilter`` decodes the window of the last ``T`` measurements (with its own
+:class:`secest.StreamingDecoder`, or with a result handed in by a caller that decodes once for
+several estimators), then runs the public :meth:`KalmanFilter.predict` / :meth:`update` of an
+inner filter with what the decoder found.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+import numpy as np
+
+from .._validation import InputError, as_array, as_int
+from .._validation import as_float_array as _as_float_array
+from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
+from ..systems import LTISystem
+from .kalman import GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
+from .records import Estimate, FilterTrace, SteadyState
+
+__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "SecureKalmanFilter"]
+
+#: Default threshold of :class:`SecureKalmanFilter`: ``|ê_i(k)| > ATTACK_SIGMAS · sqrt(R_ii)``
+#: flags sensor ``i`` as attacked at step ``k``.
+ATTACK_SIGMAS = 4.0
+#: What :class:`SecureKalmanFilter` does with the decoded attack ``ê(k)`` (see its Notes).
+CORRECTIONS = ("drop-flagged", "subtract-flagged", "subtract-all")
+
+_OWN = object()  # step(): decode with the filter's own decoder
+
+
+class SecureKalmanFilter:
+    """Kalman filter behind a secure decoder: Algorithm 1 of the paper (KF+SE).
+
+    Each :meth:`step` adds ``y(k)`` (and ``u(k−1)``) to the decoder's window of the last
+    ``horizon`` steps. Once the window is full it is decoded (by a
+    :class:`secest.StreamingDecoder`, which warm-starts each window from the last, or by the
+    caller, who passes the result as ``decoded``); the newest row of the attack estimate,
+    ``ê(k)``, and the sensors it flags decide what the inner Kalman filter's update sees.
+
+    Parameters
+    ----------
+    system : LTISystem
+        The model ``(A, C, B)`` of both the decoder's window and the Kalman filter: the window is
+        ``Y = Φ x(k−T+1) + Γ U + E`` with the known inputs ``U``. For the paper's autonomous
+        closed loop pass ``A = A0 + B G`` and no ``B``; for a reference-tracking loop either the
+        closed loop ``(A0 + BG, C, B)`` with the input ``−G x_r`` or the open loop
+        ``(A0, C, B)`` with the applied inputs (see :func:`secest.simulate.simulate_tracking`).
+    Q, R, x0, P0
+        As for :class:`KalmanFilter`.
+    horizon : int
+        Window length ``T`` (e.g. Theorem 1's, from :func:`secest.analyze`).
+    method : str or None, optional
+        Decoding method of the filter's own decoder; default the decoder's default (the fastest
+        exact l1 method). None: the filter has no decoder, and every :meth:`step` is given the
+        window's result as ``decoded`` (a caller decoding once for several estimators).
+    correction : {"drop-flagged", "subtract-flagged", "subtract-all"}, optional
+        What to do with ``ê(k)`` (see Notes). Default ``"drop-flagged"``.
+    attack_tol : float or array_like of shape (n_sensors,), optional
+        Sensor ``i`` is flagged attacked at ``k`` when ``|ê_i(k)| > attack_tol_i``. Default
+        ``ATTACK_SIGMAS · sqrt(R_ii)`` (4 σ of the sensor's noise). One number is also the own
+        decoder's ``attack_tol``, so the result's ``attacked[-1]`` *is* the filter's
+        ``flagged``; pass the same number to a decoder whose results you hand in.
+    gate : float, optional
+        If given, the inner filter is a :class:`GatedKalmanFilter` with this gate, applied to
+        the corrected measurements (a second line of defence against the decoder's spontaneous
+        errors). Default None: a plain Kalman filter, as in the paper.
+    decoder_options : mapping, optional
+        Options of the decoding method, passed to :class:`secest.StreamingDecoder` (e.g.
+        ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
+
+    Raises
+    ------
+    InputError
+        For a bad model or covariance, an unknown ``method`` or ``correction``, a bad
+        ``attack_tol``, or a ``horizon`` with which Φ has rank < n.
+
+    Notes
+    -----
+    *Step convention.* Steps count from 0; the decoder runs from ``k = T − 1`` on, the first step
+    at which the window ``y(k−T+1) … y(k)`` is full. (The paper writes "``k ≥ T``", counting from
+    1; the meaning, "the decoder always has ``T`` measurements", is the same.) Before that
+    ``ê(k) = 0``, so the filter is the plain Kalman filter, and an attack already on during
+    those first steps reaches it unopposed (with a small ``Q`` the filter is slow to forget it).
+
+    *What is done with ê(k).* With noise the decoded ``ê(k)`` is ``e(k)`` plus noise on the
+    attacked sensors and the window fit's residual (noise-sized, not zero) on the others. A
+    sensor is *flagged* when ``|ê_i(k)| > attack_tol_i``.
+
+    - ``"drop-flagged"`` (default): leave the flagged sensors out of the update, as if missing;
+      the others reach the filter untouched.
+    - ``"subtract-flagged"``: ``ỹ_i = y_i − ê_i`` where flagged, ``y_i`` elsewhere. A flagged
+      sensor is thereby replaced by the window's fit ``C_i x̂_SE(k)``, which is built from the
+      other sensors' data and errs by the secure estimate's error, correlated in time; the filter
+      trusts it as a fresh measurement of noise ``R_ii``, which it is not.
+    - ``"subtract-all"``: the paper's literal ``ỹ = y − ê``: every sensor replaced by the fit.
+
+    Without noise all three agree on the attacked sensors' information; with no attack and no
+    false alarm, the two flagged variants are exactly the Kalman filter. The measured comparison
+    is ``bench/bench_kfse_correction.py``'s (run it; ``docs/reproduction.md`` has the
+    scenarios').
+
+    A window whose decode fails (unobservable after dropping missing entries, solver failure)
+    gives ``ê(k) = 0``; the step's ``decode_status`` says why. NaN entries are missing in both
+    the window's program and the update.
+    """
+
+    def __init__(
+        self,
+        system: LTISystem,
+        Q: object,
+        R: object,
+        horizon: int,
+        *,
+        x0: object = None,
+        P0: object = None,
+        method: str | None = DEFAULT_METHOD,
+        correction: str = "drop-flagged",
+        attack_tol: object = None,
+        gate: float | None = None,
+        decoder_options: Mapping[str, object] | None = None,
+    ) -> None:
+        if gate is None:
+            self.kf: KalmanFilter = KalmanFilter(system, Q, R, x0=x0, P0=P0)
+        else:
+            self.kf = GatedKalmanFilter(system, Q, R, x0=x0, P0=P0, gate=gate)
+        self.system = system
+        if correction not in CORRECTIONS:
+            raise InputError(f"correction must be one of {list(CORRECTIONS)}; got {correction!r}")
+        self.correction = correction
+        self.attack_tol = _readonly(self._tolerance(attack_tol))
+        uniform = bool(np.all(self.attack_tol == self.attack_tol[0]))
+        #: the one tolerance, when it is one number: the decoder flags, the filter reads them
+        self._shared_tol = float(self.attack_tol[0]) if uniform else None
+        self.method = method
+        if method is None:
+            if decoder_options:
+                raise InputError("decoder_options were given with method=None (no decoder)")
+            self.decoder: StreamingDecoder | None = None
+            self.horizon = as_int("horizon", horizon, low=1)
+        else:
+            self.decoder = StreamingDecoder(
+                system, horizon=horizon, method=method, attack_tol=self._shared_tol,
+                **dict(decoder_options or {}),
+            )
+            self.horizon = self.decoder.horizon
+        # x̂_SE(k): the window's x0 carried to its newest step (one prepared map)
+        self._window_end = system.propagator(self.horizon - 1)
+        self.reset()
+
+    def _tolerance(self, attack_tol: object) -> np.ndarray:
+        p = self.system.n_sensors
+        if attack_tol is None:
+            return ATTACK_SIGMAS * np.sqrt(np.diag(self.kf.R))
+        arr = _as_float_array("attack_tol", attack_tol)
+        if arr.ndim == 0:
+            tol = np.full(p, float(as_array("attack_tol", arr.reshape(1), 1)[0]))
+        else:
+            tol = as_array("attack_tol", attack_tol, 1, (p,), labels=(f"n_sensors={p}",))
+        if np.any(tol < 0):
+            raise InputError(f"attack_tol must be >= 0; got {attack_tol!r}")
+        return tol
+
+    def __repr__(self) -> str:
+        s = self.system
+        return (
+            f"SecureKalmanFilter(n_states={s.n_states}, n_sensors={s.n_sensors}, "
+            f"horizon={self.horizon}, method={self.method!r}, correction={self.correction!r}, "
+            f"k={self.k})"
+        )
+
+    # -- state --------------------------------------------------------------------------------
+    @property
+    def k(self) -> int:
+        return self.kf.k
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.kf.x
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.kf.P
+
+    def reset(self) -> None:
+        """Return to the prior and empty the window."""
+        self.kf.reset()
+        if self.decoder is not None:
+            self.decoder.reset()
+        m = self.system.n_inputs
+        # u(k−T+1) … u(k−1) of the window (the decoder holds the measurements): for x̂_SE(k)
+        self._U = np.zeros((self.horizon, m)) if m else None
+
+    def steady_state(self) -> SteadyState:
+        """The inner Kalman filter's steady state (see :meth:`KalmanFilter.steady_state`)."""
+        return self.kf.steady_state()
+
+    def steady_state_gain(self) -> np.ndarray:
+        """The inner Kalman filter's steady-state gain."""
+        return self.kf.steady_state_gain()
+
+    # -- streaming ------------------------------------------------------------------------------
+    def step(self, y: object, u: object = None, *, decoded: object = _OWN) -> Estimate:
+        """Advance one step of the filter (see the class Notes for the conventions).
+
+        Parameters
+        ----------
+        y : array_like, shape (n_sensors,)
+            Measurement ``y(k)``; NaN entries are missing.
+        u : array_like, shape (n_inputs,), optional
+            Input ``u(k−1)`` applied since the previous step; None means zero.
+        decoded : DecodeResult or None, optional
+            The window ending at ``y(k)``, decoded by the caller (None while the window is not
+            full); a :class:`secest.StreamingDecoder` on the same system, horizon, inputs and
+            ``attack_tol`` gives exactly what the filter's own decoder would. Default: decode
+            with the filter's own decoder (required when it has none, ``method=None``).
+
+        Returns
+        -------
+        Estimate
+            With ``attack_estimate`` = ``ê(k)``, ``flagged``, ``decoded``, ``decode_status`` and
+            ``x_secure`` filled in.
+
+        Raises
+        ------
+        InputError
+            If ``y`` or ``u`` has the wrong shape or infinite entries, ``u`` is given for a
+            system without ``B``, or ``decoded`` is missing or not a DecodeResult.
+        """
+        kf = self.kf
+        y = kf._check_y(y)
+        u = kf._check_u(u)
+        if decoded is _OWN:
+            if self.decoder is None:
+                raise InputError("this filter has no decoder (method=None); pass decoded=")
+            # u(k−1) belongs to the previous row of the window
+            res = self.decoder.update(y, u_prev=u if kf.k > 0 else None)
+        elif decoded is None or isinstance(decoded, DecodeResult):
+            res = decoded
+        else:
+            raise InputError(
+                f"decoded must be a DecodeResult or None; got {type(decoded).__name__}"
+            )
+        if self._U is not None:
+            self._U[:-1] = self._U[1:]  # ring shift; row T−1 (u(k)) is not known yet
+            self._U[-2:] = 0.0
+            if u is not None and kf.k > 0:
+                self._U[-2] = u
+        if kf.k > 0:
+            kf.predict(u)
+        p = self.system.n_sensors
+        e_hat = np.zeros(p)
+        flagged = np.zeros(p, dtype=bool)
+        status, x_secure = None, None
+        if res is not None:
+            status = str(res.status)
+            if res.success:
+                e_hat = res.last_attack  # zero at missing entries
+                if self._shared_tol is not None:
+                    flagged = res.attacked[-1]
+                else:  # per-sensor tolerances: the decoder's flags are one number's
+                    flagged = np.abs(e_hat) > self.attack_tol
+                x_secure = self._window_end(res.x0, self._U)
+        if self.correction == "subtract-all":
+            est = kf.update(y - e_hat)  # ỹ = y − ê
+        elif self.correction == "subtract-flagged":
+            est = kf.update(y - np.where(flagged, e_hat, 0.0))  # ỹ_i = y_i − ê_i where flagged
+        else:  # drop-flagged
+            est = kf.update(y, drop=flagged)
+        return dataclasses.replace(
+            est,
+            attack_estimate=e_hat,
+            flagged=flagged,
+            decoded=res is not None,
+            decode_status=status,
+            x_secure=x_secure,
+        )
+
+    def filter(self, Ys: object, Us: object = None, *, decoded: object = None) -> FilterTrace:
+        """Reset, then run :meth:`step` over a batch (as :meth:`KalmanFilter.filter`).
+
+        ``decoded``, if given, is a sequence of ``N`` window results (None where the window is
+        not full), handed to the steps in turn instead of decoding with the filter's own
+        decoder: how a caller decodes each window once for several estimators.
+
+        Raises
+        ------
+        InputError
+            As :meth:`step`, and if ``decoded`` does not have one entry per row of ``Ys``.
+        """
+        if decoded is None:
+            return _run_batch(self, Ys, Us)
+        decoded = list(decoded)  # type: ignore[call-overload]
+        n_rows = np.shape(Ys)[0] if np.ndim(Ys) else 0
+        if len(decoded) != n_rows:
+            raise InputError(
+                f"decoded has {len(decoded)} entries; expected one per row of Ys ({n_rows})"
+            )
+        return _run_batch(self, Ys, Us, decoded)

@@ -1,4 +1,4 @@
-"""KF vs KF+SE and the three ways of using ê(k) (``correction=``), on random systems.
+"""KF vs KF+SE: the three ways of using ê(k) (``correction=``), the gate and the window start.
 
 A 3-state, 5-sensor system with distinct positive real eigenvalues (full supports, q = 1
 correctable), a growing ramp on sensor 0 plus Gaussian noise on one random other sensor each
@@ -42,22 +42,26 @@ def main(n_seeds: int = 10) -> None:
             "kf": KalmanFilter(system, q_noise**2, sigma**2, P0=10.0),
             "gated": GatedKalmanFilter(system, q_noise**2, sigma**2, P0=10.0),
         }
+        paper = {"gate": None, "start": "prior"}  # Algorithm 1's plain KF from the prior
         for corr in CORRECTIONS:
             filters[corr] = SecureKalmanFilter(
-                system, q_noise**2, sigma**2, T, P0=10.0, correction=corr
+                system, q_noise**2, sigma**2, T, P0=10.0, correction=corr, **paper
             )
-        filters["subtract-flagged + gate 5σ"] = SecureKalmanFilter(
-            system, q_noise**2, sigma**2, T, P0=10.0, gate=5.0
-        )
-        filters["drop-flagged + gate 5σ"] = SecureKalmanFilter(
-            system, q_noise**2, sigma**2, T, P0=10.0, gate=5.0, correction="drop-flagged"
-        )
         for corr in ("drop-flagged", "subtract-flagged"):
+            filters[f"{corr} + gate 5σ"] = SecureKalmanFilter(
+                system, q_noise**2, sigma**2, T, P0=10.0, correction=corr, start="prior"
+            )
             for sig in (3.0, 5.0):
                 filters[f"{corr} {sig:g}σ"] = SecureKalmanFilter(
                     system, q_noise**2, sigma**2, T, P0=10.0, attack_tol=sig * sigma,
-                    correction=corr,
+                    correction=corr, **paper,
                 )
+        # the default: drop-flagged, 5σ gate, restarted from the first window's clean-row fit
+        filters["default"] = SecureKalmanFilter(system, q_noise**2, sigma**2, T, P0=10.0)
+        filters["default, l0"] = SecureKalmanFilter(
+            system, q_noise**2, sigma**2, T, P0=10.0, method="l0",
+            decoder_options={"tol": 4 * sigma},
+        )
         run = simulate_receiver(
             system, rng.normal(size=3) * 5, N, estimators=filters,
             process_cov=q_noise**2, meas_cov=sigma**2, attack=attack, rng=rng,

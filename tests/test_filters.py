@@ -225,7 +225,9 @@ def test_secure_filter_without_attack_is_the_kalman_filter(correction):
     T = secest.analyze(sys, q=1).horizon
     _, Y = outputs(sys, [2.0, -1.0, 0.5], 3 * T)
     kf = KalmanFilter(sys, Q=0.01, R=0.01, P0=4.0).filter(Y)
-    skf = SecureKalmanFilter(sys, Q=0.01, R=0.01, P0=4.0, horizon=T, correction=correction)
+    # the paper's Algorithm 1 (prior start, no gate): exactly the Kalman filter without attack
+    skf = SecureKalmanFilter(sys, Q=0.01, R=0.01, P0=4.0, horizon=T, correction=correction,
+                             start="prior", gate=None)
     tr = skf.filter(Y)
     assert not tr.decoded[: T - 1].any() and tr.decoded[T - 1 :].all()
     assert not tr.flagged.any()
@@ -307,7 +309,7 @@ def test_secure_filter_with_inputs_removes_a_bias():
     tr = SecureKalmanFilter(sys, Q=1e-6, R=1e-4, horizon=T).filter(attack.apply(Y), U)
     assert tr.flagged[T:, 3].all() and not tr.flagged[:, [0, 1, 2, 4]].any()
     clean = KalmanFilter(sys, Q=1e-6, R=1e-4).filter(Y, U)
-    np.testing.assert_allclose(tr.x[:T], clean.x[:T])
+    np.testing.assert_allclose(tr.x[: T - 1], clean.x[: T - 1])  # before the first window
     assert np.abs(tr.x[T:] - X[T:]).max() < 2 * np.abs(clean.x[T:] - X[T:]).max() + 1e-3
 
 
@@ -526,3 +528,37 @@ def test_fed_decode_results_give_the_same_filter_as_its_own_decoder(correction):
     with pytest.raises(secest.InputError, match=r"decoded has 2 entries; expected one per row "
                                                 r"of Ys \(40\)"):
         fed.filter(Y, decoded=results[:2])
+
+
+def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
+    # the first decoded window restarts the filter at the weighted least-squares fit of the rows
+    # not attacked, with covariance (Φ_Sᵀ R⁻¹ Φ_S)⁻¹, carried to the window end (closed form)
+    sys = random_system(15)
+    T, N, sigma = 8, 12, 0.01
+    rng = np.random.default_rng(5)
+    X, Y = outputs(sys, [1.0, -2.0, 0.5], N)
+    Y = Y + rng.normal(scale=sigma, size=Y.shape)
+    E = np.zeros_like(Y)
+    E[:, 0] = 10.0 + np.arange(N)  # large: every attacked entry is flagged
+    E[np.arange(N), 1 + np.arange(N) % 4] += 50.0 * (1 + np.arange(N) % 3)
+    Y = Y + E
+    R = np.full(5, sigma**2) * np.array([1.0, 2.0, 1.0, 3.0, 1.0])
+    opts = {"decoder_options": {"tol": 0.1}}
+    skf = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, **opts)
+    tr = skf.filter(Y)
+    k = T - 1
+    clean = (E[:T] == 0).ravel()
+    W = 1 / np.sqrt(np.tile(R, T))[clean]
+    Phi = sys.observability(T)[clean] * W[:, None]
+    x0 = np.linalg.lstsq(Phi, Y[:T].ravel()[clean] * W, rcond=None)[0]
+    AT = np.linalg.matrix_power(sys.A, T - 1)
+    assert tr.flagged[k].tolist() == (E[k] != 0).tolist()
+    np.testing.assert_allclose(tr.x[k], AT @ x0, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(tr.P[k], AT @ np.linalg.inv(Phi.T @ Phi) @ AT.T, rtol=1e-6)
+    # the paper's start (the prior, run through the attacked first window) is far off
+    prior = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, start="prior",
+                               **opts)
+    assert np.abs(prior.filter(Y).x[k] - X[k]).max() > 10 * np.abs(tr.x[k] - X[k]).max()
+    with pytest.raises(secest.InputError, match=r"start must be one of \['window', 'prior'\]; "
+                                                r"got 'x'"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, start="x")

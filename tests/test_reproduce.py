@@ -33,7 +33,8 @@ def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
     assert set(results["mitm"]) >= {"KF", "SE", "KF+SE"}
     for row in results["mitm"].values():
         assert set(row) == {"position_rmse", "final_position_error", "attack_estimate_rmse",
-                            "exact_window_fraction", "support_fraction", "decode_ms_median"}
+                            "exact_window_fraction", "support_fraction", "decode_ms_median",
+                            "unanswered_windows"}
     assert set(results["gps_spoofing"]) == {"3", "5", "8"}
     for block in results["gps_spoofing"].values():
         assert set(block) >= {"KF", "KF+SE"}

@@ -209,7 +209,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .experiments.scenario import Progress
 
     _check_seed(args.seed)
-    results = reproduce(args.out, quick=args.quick, seed=args.seed, progress=Progress())
+    if args.workers < 0:
+        raise InputError(f"--workers must be >= 0; got {args.workers}")
+    results = reproduce(args.out, quick=args.quick, seed=args.seed, workers=args.workers,
+                        progress=Progress())
     print(format_results(results))
     print(f"wrote figures, results.json and results.md to {args.out}")
     return 0
@@ -270,6 +273,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quick", action="store_true", help="short runs with the same structure (CI)")
     p.add_argument("--seed", type=int, default=None, help="override the scenarios' seed")
+    p.add_argument("--workers", type=int, default=2,
+                   help="worker processes for the runs (default 2; 0 or 1: this process)")
     p.set_defaults(func=_cmd_reproduce)
     return parser
 

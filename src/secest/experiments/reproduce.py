@@ -1,25 +1,70 @@
 """``secest reproduce``: both of the paper's scenarios, its four figures and a results table.
 
-Runs the shipped ``mitm`` and ``gps_spoofing`` scenarios (GPS spoofing twice: with the paper's
-closed-loop estimator model and with the exact open-loop model), then writes into one folder
-``supports.png``, ``attack_heatmaps.png``, ``mitm_trajectories.png``, ``gps_spoofing.png`` (and
-``gps_spoofing_open_loop.png``), ``results.json``, ``results.md`` and each run's config and arrays.
+Runs the shipped ``mitm`` scenario on the seed's draw of the two extra measured states (the
+figures) and on every other pair of them (the paper draws the pair at random, so its claims are
+judged on the distribution over all 21), and ``gps_spoofing`` on its 3/5/8 sets twice (with the
+paper's closed-loop estimator model and with the exact open-loop model). It writes into one
+folder ``supports.png``, ``attack_heatmaps.png``, ``mitm_trajectories.png``, ``gps_spoofing.png``
+(and ``gps_spoofing_open_loop.png``), ``results.json``, ``results.md`` and each run's config and
+arrays. Runs go to a process pool (``workers``); every run is a function of its scenario and
+draw alone, so the results do not depend on the pool.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
-from ..scenarios import Scenario, load_scenario
-from .scenario import figures, run_gps, run_mitm, scenario_toml
+import numpy as np
 
-__all__ = ["reproduce", "quick_variant", "format_results"]
+from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
+from ..models import quadrotor
+from ..scenarios import Scenario, load_scenario
+from .scenario import extra_states, figures, run_gps, run_mitm, scenario_toml
+
+__all__ = ["reproduce", "quick_variant", "format_results", "mitm_draws"]
 
 #: ``--quick``: the same structure, shorter runs (seconds of flight)
 QUICK_DURATION = {"mitm": 3.0, "gps_spoofing": 4.0}
+#: ``--quick``: this many MITM draws (the seed's first, then the pairs in order)
+QUICK_DRAWS = 2
+#: per-draw metrics kept in results.json (the seed's draw keeps every metric)
+DRAW_KEYS = ("position_rmse", "final_position_error", "decode_ms_median", "unanswered_windows")
+
+
+def mitm_draws(s: Scenario) -> list[tuple[str, ...]]:
+    """Every pair of extra states the MITM scenario could draw, the seed's draw first."""
+    quad = quadrotor()
+    others = [n for n in quad.state_names if n not in s.model.measure]
+    seed_draw = extra_states(s)
+    pairs = [tuple(c) for c in itertools.combinations(others, s.model.random_extra)]
+    return [seed_draw] + [c for c in pairs if c != seed_draw]
+
+
+def _run_draw(s: Scenario, extra: tuple[str, ...]) -> dict:
+    t0 = time.perf_counter()
+    run = run_mitm(s, extra=extra, lqr_loop=False)
+    return {"metrics": {name: {k: row[k] for k in DRAW_KEYS} for name, row in run.metrics.items()},
+            "seconds": round(time.perf_counter() - t0, 2)}
+
+
+def _run_gps(s: Scenario, model: str | None):
+    return run_gps(s, model=model)
+
+
+def _summary(draws: dict) -> dict:
+    """Per estimator: median and worst position RMSE over the draws, and the worst draw."""
+    names = list(next(iter(draws.values()))["metrics"])
+    out = {}
+    for name in names:
+        vals = {d: r["metrics"][name]["position_rmse"] for d, r in draws.items()}
+        worst = max(vals, key=lambda d: vals[d])
+        out[name] = {"median": float(np.median(list(vals.values()))), "worst": vals[worst],
+                     "worst_draw": worst, "draws": len(vals)}
+    return out
 
 
 def quick_variant(s: Scenario) -> Scenario:
@@ -54,8 +99,10 @@ def format_results(results: dict) -> str:
     lines.append("")
     lines.append(
         f"Windows decoded exactly by the SE on the LQR loop (same attack, same T): "
-        f"{_fmt(info['exact_window_fraction_lqr_loop'])}."
+        f"{_fmt(info.get('exact_window_fraction_lqr_loop'))}."
     )
+    if "mitm_draws" in results:
+        lines += _format_draws(results["mitm_draws"], results["mitm_summary"])
     loss = info["sensor_loss_sigma_min"]
     lines.append("")
     lines.append(
@@ -90,16 +137,48 @@ def format_results(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _format_draws(draws: dict, summary: dict) -> list[str]:
+    names = list(summary)
+    lines = [
+        "",
+        f"## MITM over every draw of the two extra states ({len(draws)} draws; the seed's first)",
+        "",
+        "position_rmse in m per draw; the design, T and q are each draw's own",
+        "",
+        "| estimator | median | worst | worst draw |",
+        "|---|---|---|---|",
+    ]
+    for name in names:
+        row = summary[name]
+        lines.append(f"| {name} | {_fmt(row['median'])} | {_fmt(row['worst'])} | "
+                     f"{row['worst_draw']} |")
+    lines += ["", "| extra states | " + " | ".join(names) + " | s |",
+              "|---|" + "---|" * (len(names) + 1)]
+    for draw, r in draws.items():
+        cells = [_fmt(r["metrics"][n]["position_rmse"]) for n in names]
+        lines.append(f"| {draw} | " + " | ".join(cells) + f" | {_fmt(r['seconds'])} |")
+    unanswered = {d: r["metrics"]["SE (l0)"]["unanswered_windows"] for d, r in draws.items()
+                  if "SE (l0)" in r["metrics"] and r["metrics"]["SE (l0)"]["unanswered_windows"]}
+    if unanswered:
+        lines += ["", "Windows l0 could not answer (skipped; the last answer carried on): "
+                  + ", ".join(f"{d}: {v}" for d, v in unanswered.items()) + "."]
+    return lines
+
+
 def reproduce(
     out: str | Path,
     *,
     quick: bool = False,
     seed: int | None = None,
+    workers: int = 2,
+    draws: int | None = None,
     progress: Callable[[str], None] = lambda message: None,
 ) -> dict:
     """Run both scenarios and write the paper's figures and the results table into ``out``.
 
-    Returns the results mapping written to ``results.json``.
+    ``workers`` processes share the runs (0 or 1: all in this process). ``draws`` limits the
+    MITM draws to the seed's and the next ``draws − 1`` pairs (default: all 21; ``quick``:
+    ``QUICK_DRAWS``). Returns the results mapping written to ``results.json``.
     """
     out = Path(out)
     t0 = time.perf_counter()
@@ -108,13 +187,38 @@ def reproduce(
         scenarios = {k: quick_variant(s) for k, s in scenarios.items()}
     if seed is not None:
         scenarios = {k: s.replace(seed=seed) for k, s in scenarios.items()}
-
-    mitm = run_mitm(scenarios["mitm"], progress)
-    gps = run_gps(scenarios["gps_spoofing"], progress)
-    other = ("open-loop" if scenarios["gps_spoofing"].estimator.model == "closed-loop"
-             else "closed-loop")
-    gps_other = run_gps(scenarios["gps_spoofing"], progress, model=other)
+    s_mitm, s_gps = scenarios["mitm"], scenarios["gps_spoofing"]
+    other = "open-loop" if s_gps.estimator.model == "closed-loop" else "closed-loop"
     key_other = "gps_spoofing_open_loop" if other == "open-loop" else "gps_spoofing_closed_loop"
+    if draws is None and quick:
+        draws = QUICK_DRAWS
+    pairs = mitm_draws(s_mitm)[1:]  # the seed's draw is the full run
+    if draws is not None:
+        pairs = pairs[: max(draws - 1, 0)]
+
+    pool = ProcessPoolExecutor(workers) if workers > 1 else None
+    try:
+        if pool is not None:  # the long runs first, the seed's full run here meanwhile
+            gps_jobs = [pool.submit(_run_gps, s_gps, m) for m in (None, other)]
+            draw_jobs = [pool.submit(_run_draw, s_mitm, d) for d in pairs]
+        progress(f"MITM on the seed's draw, then {len(pairs)} other draws; GPS spoofing")
+        t_seed = time.perf_counter()
+        mitm = run_mitm(s_mitm, progress)
+        seed_seconds = round(time.perf_counter() - t_seed, 2)
+        if pool is not None:
+            gps, gps_other = (j.result() for j in gps_jobs)
+            draw_results = [j.result() for j in draw_jobs]
+        else:
+            gps, gps_other = run_gps(s_gps, progress), run_gps(s_gps, progress, model=other)
+            draw_results = [_run_draw(s_mitm, d) for d in pairs]
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    all_draws = {",".join(mitm.info["sensors"][len(s_mitm.model.measure):]): {
+        "metrics": {n: {k: r[k] for k in DRAW_KEYS} for n, r in mitm.metrics.items()},
+        "seconds": seed_seconds}}
+    for d, r in zip(pairs, draw_results, strict=True):
+        all_draws[",".join(d)] = r
 
     progress("writing figures and tables")
     for name, s in scenarios.items():
@@ -126,10 +230,14 @@ def reproduce(
         figures(run, out)
     results = {
         "mitm": mitm.metrics,
+        "mitm_draws": all_draws,
+        "mitm_summary": _summary(all_draws),
         "gps_spoofing": gps.metrics,
         key_other: gps_other.metrics,
         "info": {"mitm": mitm.info, "gps_spoofing": gps.info, key_other: gps_other.info,
-                 "quick": quick, "seconds": round(time.perf_counter() - t0, 2)},
+                 "quick": quick, "workers": workers,
+                 "seconds": round(time.perf_counter() - t0, 2),
+                 "slowest_draw_seconds": max(r["seconds"] for r in all_draws.values())},
     }
     write_json_atomic(out / "results.json", results)
     write_text_atomic(out / "results.md", format_results(results))

@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -200,19 +201,26 @@ def _secure_estimates(system, T, decoded: _Decoded, tol, E_true):
     return x_hat, e_hat, exact[windows], support[windows], answered[windows]
 
 
-def _corrections(s: Scenario) -> list[tuple[str, str]]:
-    """KF+SE variants run: the configured correction as "KF+SE", and drop-flagged beside it."""
-    out = [("KF+SE", s.estimator.correction)]
-    if s.estimator.correction != "drop-flagged":
-        out.append(("KF+SE (drop-flagged)", "drop-flagged"))
-    return out
+#: The paper's Algorithm 1 as written: l1 decoder, ỹ = y − ê(k), plain KF from the prior.
+PAPER_KFSE = {"correction": "subtract-all", "gate": None, "start": "prior"}
 
 
-def _kfse_rows(s: Scenario) -> list[tuple[str, str, str]]:
-    """(row name, correction, method) of every KF+SE a scenario compares."""
-    rows = [(name, correction, _method(s)) for name, correction in _corrections(s)]
-    rows += [(f"KF+SE ({m})", s.estimator.correction, m) for m in s.estimator.compare_methods]
+def _kfse_rows(s: Scenario) -> list[tuple[str, str, dict]]:
+    """(row name, method, filter options) of every KF+SE a scenario compares: the paper's
+    Algorithm 1 as the reference row, then the default estimator with the scenario's decoder
+    (and with each compared decoder)."""
+    ours = {"correction": s.estimator.correction, "gate": s.estimator.gate, "start": "window"}
+    rows = [("KF+SE (paper)", DEFAULT_METHOD, PAPER_KFSE), ("KF+SE", _method(s), ours)]
+    rows += [(f"KF+SE ({m})", m, ours) for m in s.estimator.compare_methods if m != _method(s)]
     return rows
+
+
+def _se_rows(s: Scenario) -> dict[str, str]:
+    """Method -> SE row name: the paper's l1 as "SE", every other decoder run as "SE (m)"."""
+    out = {DEFAULT_METHOD: "SE"}
+    for m in (_method(s), *s.estimator.compare_methods):
+        out.setdefault(m, f"SE ({m})")
+    return out
 
 
 def _estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: bool = True,
@@ -226,11 +234,10 @@ def _estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: bool = 
         "KF": KalmanFilter(system, Qf, Rf, **prior),
         "KF (gated)": GatedKalmanFilter(system, Qf, Rf, gate=s.estimator.gate, **prior),
     }
-    for name, correction, m in _kfse_rows(s):
+    for name, m, options in _kfse_rows(s):
         out[name] = SecureKalmanFilter(
             system, Qf, Rf, T, method=m if own_decoders else None, attack_tol=tol,
-            correction=correction,
-            decoder_options=_method_options(s, m) if own_decoders else None, **prior,
+            decoder_options=_method_options(s, m) if own_decoders else None, **options, **prior,
         )
     return out
 
@@ -242,21 +249,51 @@ def _tag(name: str) -> str:
 
 
 def _design(quad, sensors, s: Scenario):
-    return quad.design_secure_gain(*sensors, cost_budget=s.controller.cost_budget,
-                                   rng=s.controller.design_seed)
+    return _design_cached(tuple(sensors), s.controller.cost_budget, s.controller.design_seed)
 
 
-def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> ScenarioRun:
-    """MITM on the telemetry link: the UAV's own loop is untouched; compare KF, SE, KF+SE."""
+@functools.lru_cache(maxsize=64)
+def _design_cached(sensors: tuple[str, ...], cost_budget: float, seed: int):
+    # deterministic per (sensors, budget, seed) and frozen: one design per process serves the
+    # MITM draw and the GPS set with the same sensors, and both GPS estimator models
+    return quadrotor().design_secure_gain(*sensors, cost_budget=cost_budget, rng=seed)
+
+
+def extra_states(s: Scenario) -> tuple[str, ...]:
+    """The states a MITM scenario measures beyond ``[model].measure``, drawn by its seed."""
     quad = quadrotor()
-    rng = np.random.default_rng(s.seed)
-    design_rng, attack_rng, noise_rng = rng.spawn(3)
+    design_rng = np.random.default_rng(s.seed).spawn(3)[0]
     others = [n for n in quad.state_names if n not in s.model.measure]
     if s.model.random_extra > len(others):
         raise InputError(
             f"[model].random_extra must be at most {len(others)}; got {s.model.random_extra}"
         )
     extra = design_rng.choice(others, size=s.model.random_extra, replace=False)
+    return tuple(sorted((str(e) for e in extra), key=quad.state_names.index))
+
+
+def run_mitm(
+    s: Scenario,
+    progress: Callable[[str], None] = _silent,
+    *,
+    extra: tuple[str, ...] | None = None,
+    lqr_loop: bool = True,
+) -> ScenarioRun:
+    """MITM on the telemetry link: the UAV's own loop is untouched; compare KF, SE, KF+SE.
+
+    ``extra`` replaces the seed's draw of the extra measured states (same attack and noise
+    streams: they come from the seed); ``lqr_loop=False`` skips decoding the LQR loop beside
+    the flown one (a figure's comparison, not a metric).
+    """
+    quad = quadrotor()
+    rng = np.random.default_rng(s.seed)
+    _, attack_rng, noise_rng = rng.spawn(3)
+    if extra is None:
+        extra = extra_states(s)
+    others = [n for n in quad.state_names if n not in s.model.measure]
+    bad = [e for e in extra if e not in others]
+    if bad:
+        raise InputError(f"extra names {bad}, not among the unmeasured states {others}")
     sensors = tuple(s.model.measure) + tuple(sorted(extra, key=quad.state_names.index))
     n, p, dt = quad.n_states, len(sensors), quad.dt
     N = _steps(s, dt)
@@ -290,33 +327,33 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     )
     Ys = traj.measurements
     # each window decoded once per method; the SE row and the KF+SE rows share the results
-    se_name = {method: "SE"} | {m: f"SE ({m})" for m in s.estimator.compare_methods
-                                if m != method}
+    se_name = _se_rows(s)
     decoded, se = {}, {}
     for m, name in se_name.items():
         progress(f"MITM: decoding every window with {m!r}")
         decoded[m] = _decode_stream(system, T, m, tol, Ys, _method_options(s, m))
         se[name] = _secure_estimates(system, T, decoded[m], tol, traj.attack)
     estimates = dict(traj.estimates)
-    for name, _, m in _kfse_rows(s):
+    for name, m, _ in _kfse_rows(s):
         estimates[name] = filters[name].filter(Ys, decoded=decoded[m].results)
     e_se = se["SE"][1]
 
     # The decoder on the LQR loop, for the paper's heatmap comparison: the UAV flies the LQR loop
     # through the same attack; the window length is the secure design's (LQR gives none).
     other = "lqr" if fly == "secure" else "secure"
-    progress(f"MITM: SE on the {other} loop for comparison")
-    traj_other = simulate_receiver(
-        systems[other], x0, N,
-        process_cov=_noise_cov(s.noise.process_std, n),
-        meas_cov=_noise_cov(s.noise.measurement_std, p),
-        attack=attack, rng=np.random.default_rng(s.seed + 1),
-    )
-    _, e_other, exact_other, *_ = _secure_estimates(
-        systems[other], T,
-        _decode_stream(systems[other], T, method, tol, traj_other.measurements),
-        tol, traj_other.attack,
-    )
+    if lqr_loop:
+        progress(f"MITM: SE on the {other} loop for comparison")
+        traj_other = simulate_receiver(
+            systems[other], x0, N,
+            process_cov=_noise_cov(s.noise.process_std, n),
+            meas_cov=_noise_cov(s.noise.measurement_std, p),
+            attack=attack, rng=np.random.default_rng(s.seed + 1),
+        )
+        _, e_other, exact_other, *_ = _secure_estimates(
+            systems[other], T,
+            _decode_stream(systems[other], T, DEFAULT_METHOD, tol, traj_other.measurements),
+            tol, traj_other.attack,
+        )
 
     pos = [quad.state_names.index(k) for k in POSITIONS]
     valid = np.arange(N) >= T - 1  # every method scored where the SE has an estimate
@@ -327,7 +364,7 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     method_of = {"KF": None, "KF (gated)": None}
     for m, name in se_name.items():
         x_est[name], e_est[name], method_of[name] = se[name][0], se[name][1], m
-    for name, _, m in _kfse_rows(s):
+    for name, m, _ in _kfse_rows(s):
         x_est[name], e_est[name] = estimates[name].x, estimates[name].attack_estimate
         method_of[name] = m  # the same windows as the SE with that method
     metrics = {}
@@ -365,7 +402,6 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         "flown_design": fly,
         "report": report,
         "designs": design.to_dict(),  # the secure design and its LQR reference
-        f"exact_window_fraction_{other}_loop": float(exact_other.mean()),
         # how well x0 is determined when the attacker holds the same sensors all window long
         "sensor_loss_sigma_min": {
             name: {
@@ -384,11 +420,13 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         "attack_mask": traj.attack_mask,
         **{f"x_{_tag(name)}": xs for name, xs in x_est.items()},
         f"attack_estimate_{fly}": e_se,
-        f"attack_estimate_{other}": e_other,
-        f"attack_{other}": traj_other.attack,
         "supports_secure": np.asarray(design.report.supports),
         "supports_lqr": np.asarray(analyze(systems["lqr"]).supports),
     }
+    if lqr_loop:
+        info[f"exact_window_fraction_{other}_loop"] = float(exact_other.mean())
+        arrays[f"attack_estimate_{other}"] = e_other
+        arrays[f"attack_{other}"] = traj_other.attack
     return ScenarioRun(s, metrics, arrays, info)
 
 

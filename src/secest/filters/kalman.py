@@ -98,6 +98,20 @@ class KalmanFilter:
         self._x = self.x0.copy()
         self._P = self.P0.copy()
 
+    def restart(self, x: object, P: object) -> None:
+        """Continue from the estimate ``x`` with covariance ``P`` (e.g. another estimator's);
+        the step counter is kept.
+
+        Raises
+        ------
+        InputError
+            If ``x`` or ``P`` has the wrong shape, or ``P`` is not symmetric positive
+            semi-definite.
+        """
+        n = self.system.n_states
+        self._x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",)).copy()
+        self._P = np.array(as_covariance("P", P, n, definite=False), dtype=float)
+
     @property
     def x(self) -> np.ndarray:
         """Current estimate (the last update's, or the prior before the first step); a copy."""

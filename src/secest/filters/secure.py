@@ -17,16 +17,18 @@ from .._validation import InputError, as_array, as_int
 from .._validation import as_float_array as _as_float_array
 from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
-from .kalman import GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
+from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
-__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "SecureKalmanFilter"]
+__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "STARTS", "SecureKalmanFilter"]
 
 #: Default threshold of :class:`SecureKalmanFilter`: ``|ê_i(k)| > ATTACK_SIGMAS · sqrt(R_ii)``
 #: flags sensor ``i`` as attacked at step ``k``.
 ATTACK_SIGMAS = 4.0
 #: What :class:`SecureKalmanFilter` does with the decoded attack ``ê(k)`` (see its Notes).
 CORRECTIONS = ("drop-flagged", "subtract-flagged", "subtract-all")
+#: Where :class:`SecureKalmanFilter` starts from once the first window is decoded (see its Notes).
+STARTS = ("window", "prior")
 
 _OWN = object()  # step(): decode with the filter's own decoder
 
@@ -119,7 +121,8 @@ class SecureKalmanFilter:
         method: str | None = DEFAULT_METHOD,
         correction: str = "drop-flagged",
         attack_tol: object = None,
-        gate: float | None = None,
+        gate: float | None = DEFAULT_GATE,
+        start: str = "window",
         decoder_options: Mapping[str, object] | None = None,
     ) -> None:
         if gate is None:
@@ -130,6 +133,9 @@ class SecureKalmanFilter:
         if correction not in CORRECTIONS:
             raise InputError(f"correction must be one of {list(CORRECTIONS)}; got {correction!r}")
         self.correction = correction
+        if start not in STARTS:
+            raise InputError(f"start must be one of {list(STARTS)}; got {start!r}")
+        self.start = start
         self.attack_tol = _readonly(self._tolerance(attack_tol))
         uniform = bool(np.all(self.attack_tol == self.attack_tol[0]))
         #: the one tolerance, when it is one number: the decoder flags, the filter reads them
@@ -148,6 +154,7 @@ class SecureKalmanFilter:
             self.horizon = self.decoder.horizon
         # x̂_SE(k): the window's x0 carried to its newest step (one prepared map)
         self._window_end = system.propagator(self.horizon - 1)
+        self._Phi = system.observability(self.horizon) if start == "window" else None
         self.reset()
 
     def _tolerance(self, attack_tol: object) -> np.ndarray:
@@ -192,6 +199,7 @@ class SecureKalmanFilter:
         m = self.system.n_inputs
         # u(k−T+1) … u(k−1) of the window (the decoder holds the measurements): for x̂_SE(k)
         self._U = np.zeros((self.horizon, m)) if m else None
+        self._started = self.start == "prior"  # "window": not yet restarted from a window
 
     def steady_state(self) -> SteadyState:
         """The inner Kalman filter's steady state (see :meth:`KalmanFilter.steady_state`)."""
@@ -269,14 +277,55 @@ class SecureKalmanFilter:
             est = kf.update(y - np.where(flagged, e_hat, 0.0))  # ỹ_i = y_i − ê_i where flagged
         else:  # drop-flagged
             est = kf.update(y, drop=flagged)
+        restarted = {}
+        if not self._started and x_secure is not None and self._start_from_window(res):
+            restarted = {"x": kf.x, "P": kf.P}  # the window holds y(k): it replaces the update
         return dataclasses.replace(
             est,
+            **restarted,
             attack_estimate=e_hat,
             flagged=flagged,
             decoded=res is not None,
             decode_status=status,
             x_secure=x_secure,
         )
+
+    def _start_from_window(self, res: DecodeResult) -> bool:
+        """``start="window"``: restart from the least-squares fit of the window's rows judged
+        clean, with its covariance, carried to the window's end (see the class Notes).
+
+        The fit refines the decoder's ``x0`` (an l0 answer is one point of the noise-level set,
+        not the least-squares point): ``δ = argmin ‖W (Φ_S δ − Ê_S)‖`` over the clean rows
+        ``S``, since ``r_S − Φ_S x0 = Ê_S``, with ``W`` the whitening of ``R`` per step; the
+        covariance is ``(Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹``. A window whose clean rows do not determine ``x0``
+        (rank < n) does not restart the filter; the next one is tried.
+        """
+        T, p = self.horizon, self.system.n_sensors
+        clean = ~(res.attacked | res.missing)
+        R = self.kf.R
+        rows, rhs = [], []
+        for k in range(T):  # whiten step by step: R_S is block diagonal over the steps
+            c = np.flatnonzero(clean[k])
+            if c.size == 0:
+                continue
+            L = np.linalg.cholesky(R[np.ix_(c, c)])  # R_c = L Lᵀ
+            rows.append(np.linalg.solve(L, self._Phi[k * p + c]))
+            rhs.append(np.linalg.solve(L, res.attack[k, c]))
+        if not rows:
+            return False
+        Qm, Rm = np.linalg.qr(np.vstack(rows))  # W Φ_S = Q R
+        d = np.abs(np.diag(Rm))
+        if d.size < self.system.n_states or d.min() <= 1e-12 * d.max():
+            return False  # rank < n: these rows do not determine x0
+        delta = np.linalg.solve(Rm, Qm.T @ np.concatenate(rhs))  # δ = R⁻¹ Qᵀ W Ê_S
+        Rinv = np.linalg.solve(Rm, np.eye(Rm.shape[0]))
+        cov0 = Rinv @ Rinv.T  # (Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹ = R⁻¹ R⁻ᵀ
+        M = self._window_end.power
+        x = self._window_end(res.x0 + delta, self._U)
+        P = M @ cov0 @ M.T
+        self.kf.restart(x, 0.5 * (P + P.T))
+        self._started = True
+        return True
 
     def filter(self, Ys: object, Us: object = None, *, decoded: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch (as :meth:`KalmanFilter.filter`).

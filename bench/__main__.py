@@ -71,12 +71,13 @@ def attacked_stream(rng, system, steps, q, scale=1e2):
 def quadrotor_case():
     """(name, system, T) for the quadrotor with the secure gain, or None if not available."""
     try:
+        from secest.design import design_secure_gain
         from secest.models import quadrotor
     except ImportError:
         return None
     quad = quadrotor()
     sensors = ("p_x", "p_y", "p_z", "theta_x", "theta_y")
-    design = quad.design_secure_gain(*sensors, n_starts=1)
+    design = design_secure_gain(quad.open_loop(*sensors), Q=quad.Q, R=quad.R, n_starts=1)
     T = design.horizon if design.horizon else 46
     T = int(min(max(T, 10), 100))
     system = secest.LTISystem(design.A_closed, quad.measure(*sensors))

@@ -14,7 +14,9 @@ from secest.design import (
     LQRResult,
     PlacementResult,
     SecureDesign,
+    classic,
     design_secure_gain,
+    eigenstructure,
     lqr,
     place,
     quadratic_cost,
@@ -32,18 +34,22 @@ def quad():
     return quadrotor()
 
 
+def _design(quad, *sensors, **options):
+    return design_secure_gain(quad.open_loop(*sensors), Q=quad.Q, R=quad.R, **options)
+
+
 @pytest.fixture(scope="module")
 def quad_lqr(quad):
-    return quad.lqr()
+    return lqr(quad.A0, quad.B, quad.Q, quad.R)
 
 
 @pytest.fixture(scope="module")
 def designs(quad):
     """Secure designs for 3, 5 and 8 measurements (seed 0; defaults for 5, one start else)."""
     return {
-        3: quad.design_secure_gain(*POSITIONS, n_starts=1),
-        5: quad.design_secure_gain(*FIVE),
-        8: quad.design_secure_gain(*EIGHT, n_starts=1),
+        3: _design(quad, *POSITIONS, n_starts=1),
+        5: _design(quad, *FIVE),
+        8: _design(quad, *EIGHT, n_starts=1),
     }
 
 
@@ -130,7 +136,7 @@ def test_lqr_errors():
 
 def test_lqr_warns_on_large_dare_residual(monkeypatch):
     A, B = _random_system(1)
-    monkeypatch.setattr(dsg, "DARE_RTOL", 0.0)
+    monkeypatch.setattr(classic, "DARE_RTOL", 0.0)
     with pytest.warns(SecestWarning, match="DARE residual .* exceeds DARE_RTOL=0"):
         lqr(A, B)
 
@@ -211,7 +217,7 @@ def test_place_errors(monkeypatch):
     class Bad:
         gain_matrix = np.zeros((2, 4))
 
-    monkeypatch.setattr(dsg.ssig, "place_poles", lambda *a, **k: Bad())
+    monkeypatch.setattr(classic.ssig, "place_poles", lambda *a, **k: Bad())
     with pytest.warns(SecestWarning, match="placed poles differ from the requested ones"):
         place(A, B, [0.1, 0.2, 0.3, 0.4])
 
@@ -281,7 +287,7 @@ def test_secure_design_numbers_are_independent_recomputations(designs, quad):
     J = quadratic_cost(quad.A0, quad.B, d.G, quad.Q, quad.R)
     assert d.cost == pytest.approx(J) and d.cost_ratio == pytest.approx(J / d.lqr.cost)
     assert d.gain_norm == pytest.approx(np.linalg.norm(d.G, 2))
-    assert d.lqr.cost == pytest.approx(quad.lqr().cost)
+    assert d.lqr.cost == pytest.approx(lqr(quad.A0, quad.B, quad.Q, quad.R).cost)
     assert d.lqr_report.max_correctable == 0
     with pytest.raises(ValueError, match="read-only"):
         d.G[0, 0] = 0.0
@@ -299,14 +305,14 @@ def test_secure_design_three_and_eight_measurements(designs, p, q):
 
 
 def test_secure_design_other_five_sensor_choice(quad):
-    d = quad.design_secure_gain("p_x", "p_y", "p_z", "v_x", "omega_y", n_starts=1)
+    d = _design(quad, "p_x", "p_y", "p_z", "v_x", "omega_y", n_starts=1)
     assert d.success and d.max_correctable == 2 and d.margin >= 0.05 and d.cost_ratio <= 2
 
 
 def test_secure_design_is_deterministic_for_a_seed(quad):
     kw = {"n_starts": 1, "maxiter": 60}
-    a = quad.design_secure_gain(*FIVE, rng=7, **kw)
-    b = quad.design_secure_gain(*FIVE, rng=np.random.default_rng(7), **kw)
+    a = _design(quad, *FIVE, rng=7, **kw)
+    b = _design(quad, *FIVE, rng=np.random.default_rng(7), **kw)
     np.testing.assert_array_equal(a.G, b.G)
 
 
@@ -322,13 +328,13 @@ def test_secure_design_general_system_identity_weights():
 
 def test_secure_design_explicit_reference_poles(quad):
     ref = np.linspace(0.85, 0.95, 10)
-    d = quad.design_secure_gain(*FIVE, poles=ref[::-1], n_starts=1, maxiter=80)
+    d = _design(quad, *FIVE, poles=ref[::-1], n_starts=1, maxiter=80)
     np.testing.assert_allclose(d.reference_poles, ref)
     assert np.abs(d.poles - ref).max() <= 0.02 + 1e-9
 
 
 def test_secure_design_reports_failure_when_the_budget_is_too_tight(quad):
-    d = quad.design_secure_gain(*FIVE, cost_budget=1.0001, n_starts=1, maxiter=40)
+    d = _design(quad, *FIVE, cost_budget=1.0001, n_starts=1, maxiter=40)
     assert not d.success
     assert "cost_ratio" in d.message or "support" in d.message
 
@@ -336,11 +342,11 @@ def test_secure_design_reports_failure_when_the_budget_is_too_tight(quad):
 def test_secure_design_jacobian_matches_finite_differences(quad):
     """The analytic derivatives the optimiser uses agree with central differences."""
     C = quad.measure(*FIVE)
-    ref_lqr = quad.lqr()
+    ref_lqr = lqr(quad.A0, quad.B, quad.Q, quad.R)
     ref = reference_poles(ref_lqr.poles, max_pole=0.979, min_pole=0.021)
     rng = np.random.default_rng(1)
-    es = dsg._Eigenstructure(quad.A0, quad.B, C, quad.Q, quad.R, ref,
-                             dsg._start_coefficients(quad.A0, quad.B, ref, rng))
+    es = eigenstructure.Eigenstructure(quad.A0, quad.B, C, quad.Q, quad.R, ref,
+                             eigenstructure.start_coefficients(quad.A0, quad.B, ref, rng))
     z = np.concatenate([rng.uniform(-0.01, 0.01, 10), rng.normal(scale=0.3, size=20)])
     ev = es.evaluate(z, jac=True)
     assert ev["cost"] == pytest.approx(quadratic_cost(quad.A0, quad.B, ev["G"], quad.Q, quad.R))
@@ -400,6 +406,73 @@ def test_secure_design_fails_cleanly_when_no_start_is_usable(quad, monkeypatch):
     def singular(self, z, *, jac=False):
         raise np.linalg.LinAlgError("singular")
 
-    monkeypatch.setattr(dsg._Eigenstructure, "evaluate", singular)
+    monkeypatch.setattr(eigenstructure.Eigenstructure, "evaluate", singular)
     with pytest.raises(InputError, match="no start gave an invertible eigenvector matrix"):
-        quad.design_secure_gain(*FIVE, n_starts=1, maxiter=5)
+        _design(quad, *FIVE, n_starts=1, maxiter=5)
+
+
+# ------------------------------------------------------------------------ systems as the plant
+def test_design_functions_take_an_ltisystem(quad, quad_lqr):
+    plant = quad.open_loop(*FIVE)
+    by_system = lqr(plant, Q=quad.Q, R=quad.R)
+    np.testing.assert_allclose(by_system.G, quad_lqr.G)
+    assert quadratic_cost(plant, G=quad_lqr.G, Q=quad.Q, R=quad.R) == pytest.approx(
+        quad_lqr.cost, rel=1e-9)
+    poles = np.linspace(0.5, 0.9, 10)
+    np.testing.assert_allclose(place(plant, poles=poles).G, place(quad.A0, quad.B, poles).G)
+    A, B = _random_system(3)
+    C = np.random.default_rng(3).normal(size=(3, 4))
+    kw = {"n_starts": 1, "maxiter": 30, "polish": False}
+    a = design_secure_gain(A, B, C, **kw)
+    b = design_secure_gain(secest.LTISystem(A, C, B=B), **kw)
+    np.testing.assert_array_equal(a.G, b.G)
+
+
+def test_design_functions_take_a_statespace_and_the_gain_sign_is_minus_k():
+    control = pytest.importorskip("control")
+    A, B = _random_system(4)
+    C = np.eye(4)[:3]
+    ss = control.ss(A, B, C, 0, dt=0.1)
+    K, _, _ = control.dlqr(A, B, np.eye(4), np.eye(2))
+    np.testing.assert_allclose(lqr(ss).G, -K, rtol=1e-8, atol=1e-10)
+    poles = [0.2, 0.4, 0.6, 0.8]
+    K_place = control.place(A, B, poles)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(A - B @ K_place).real), poles)
+    np.testing.assert_allclose(np.sort(place(ss, poles=poles).poles.real), poles, atol=1e-8)
+
+
+def test_design_functions_reject_matrices_given_twice_with_a_system(quad):
+    plant = quad.open_loop(*FIVE)
+    with pytest.raises(InputError, match=r"^B and C come from the system given as the first "
+                       r"argument; got them again \(pass Q, R by keyword\)$"):
+        lqr(plant, quad.Q)
+    with pytest.raises(InputError, match=r"\(pass G, Q, R by keyword\)$"):
+        quadratic_cost(plant, quad.B)
+    with pytest.raises(InputError, match="^the system has no input matrix B; expected one"):
+        lqr(secest.LTISystem(quad.A0, quad.measure("p_x")))
+    with pytest.raises(InputError, match=r"^B is required \(the input matrix"):
+        lqr(quad.A0)
+    with pytest.raises(InputError, match=r"^G is required \(the gain of u = G x"):
+        quadratic_cost(quad.A0, quad.B)
+    with pytest.raises(InputError, match=r"^poles is required \(n_states=10 closed-loop poles\)"):
+        place(plant)
+    with pytest.raises(InputError, match=r"^C is required \(the sensors"):
+        design_secure_gain(quad.A0, quad.B)
+
+
+def test_models_do_not_import_design():
+    """Imports flow one way: design works on models' plants, models know nothing of design."""
+    import ast
+    from pathlib import Path
+
+    import secest.models
+
+    imported = set()
+    for path in Path(secest.models.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                imported.add("." * node.level + (node.module or ""))
+                imported.update(f"{node.module}.{a.name}" for a in node.names)
+            elif isinstance(node, ast.Import):
+                imported.update(a.name for a in node.names)
+    assert imported and not [m for m in imported if "design" in m.split(".")], imported

@@ -194,11 +194,12 @@ def test_group_reaches_its_optimum_on_fixed_supports():
 @pytest.fixture(scope="module")
 def noisy_quadrotor():
     """The paper's quadrotor under a secure gain, 5 sensors, with the ramp-on-p_x attack."""
+    from secest.design import design_secure_gain
     from secest.models import quadrotor
 
     quad = quadrotor()
     sens = ("p_x", "p_y", "p_z", "theta_y", "v_z")
-    design = quad.design_secure_gain(*sens)
+    design = design_secure_gain(quad.open_loop(*sens), Q=quad.Q, R=quad.R)
     sysm = LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*sens))
     dec = SecureDecoder(sysm, 46, method="l0", tol=0.04, attack_tol=0.06)
     return sysm, dec

@@ -21,6 +21,8 @@ from .._validation import InputError
 from ..analysis import analyze, max_correctable, sensor_loss_conditioning
 from ..decoders import StreamingDecoder
 from ..decoders.secure import DEFAULT_METHOD
+from ..design import design_secure_gain
+from ..design import lqr as design_lqr
 from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
 from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
 from ..metrics import attack_estimate_rmse, path_metrics, position_error, rmse
@@ -213,8 +215,8 @@ def _tag(name: str) -> str:
 
 
 def _design(quad, sensors, s: Scenario):
-    return quad.design_secure_gain(*sensors, cost_budget=s.controller.cost_budget,
-                                   rng=s.controller.design_seed)
+    return design_secure_gain(quad.open_loop(*sensors), Q=quad.Q, R=quad.R,
+                              cost_budget=s.controller.cost_budget, rng=s.controller.design_seed)
 
 
 def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> ScenarioRun:
@@ -235,7 +237,7 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
 
     progress(f"MITM: designing the secure gain for {', '.join(sensors)}")
     design = _design(quad, sensors, s)
-    lqr = quad.lqr()
+    lqr = design_lqr(quad.A0, quad.B, quad.Q, quad.R)
     gains = {"secure": design.G, "lqr": lqr.G}
     fly = s.controller.design
     systems = {
@@ -387,7 +389,7 @@ def run_gps(
         n, p = quad.n_states, len(sensors)
         progress(f"GPS spoofing, {label} measurements: designing the secure gain")
         design = _design(quad, sensors, s) if s.controller.design == "secure" else None
-        G = design.G if design is not None else quad.lqr().G
+        G = design.G if design is not None else design_lqr(quad.A0, quad.B, quad.Q, quad.R).G
         closed = quad.closed_loop(G, *sensors)
         q, T, report = _q_and_horizon(s, LTISystem(closed.A, closed.C),
                                       f"measurement set {label!r}")

@@ -1,8 +1,9 @@
 """The paper's quadrotor: a 10-state, 3-input discrete model at 40 Hz, with names and limits.
 
 ``quadrotor()`` returns a frozen :class:`Quadrotor` holding ``x(k+1) = A0 x(k) + B u(k) + g``;
-``measure`` builds the output matrix of a choice of measured states and ``closed_loop`` the
-``LTISystem`` of ``A0 + B G`` that the secure estimator works on.
+``measure`` builds the output matrix of a choice of measured states, ``open_loop`` the plant a
+design function takes (``secest.design.lqr(quad.open_loop(...), Q=quad.Q, R=quad.R)``) and
+``closed_loop`` the ``LTISystem`` of ``A0 + B G`` that the secure estimator works on.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validation import InputError, as_array, freeze_arrays
-from ..design import LQRResult, SecureDesign, design_secure_gain, lqr
 from ..systems import LTISystem
 
 __all__ = ["STATE_NAMES", "INPUT_NAMES", "Quadrotor", "quadrotor"]
@@ -178,27 +178,6 @@ class Quadrotor:
             state_names=self.state_names,
             input_names=self.input_names,
         )
-
-    def lqr(self) -> LQRResult:
-        """The LQR design with this model's weights :attr:`Q`, :attr:`R`.
-
-        See :func:`secest.design.lqr`.
-        """
-        return lqr(self.A0, self.B, self.Q, self.R)
-
-    def design_secure_gain(self, *sensors: str, **options: object) -> SecureDesign:
-        """:func:`secest.design.design_secure_gain` for the sensors named (state names).
-
-        Uses this model's weights :attr:`Q`, :attr:`R`; ``options`` are passed on (``cost_budget``,
-        ``gain_budget``, ``rng``, …).
-
-        Raises
-        ------
-        InputError
-            If a sensor name is unknown, or as :func:`secest.design.design_secure_gain`.
-        """
-        return design_secure_gain(self.A0, self.B, self.measure(*sensors), self.Q, self.R,
-                                  **options)  # type: ignore[arg-type]
 
 
 def quadrotor() -> Quadrotor:

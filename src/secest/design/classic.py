@@ -1,0 +1,303 @@
+"""Classical state feedback: discrete LQR, pole placement and the closed-loop quadratic cost.
+
+Every gain here is ``G`` of ``u = G x`` (closed loop ``A + B G``). python-control's ``lqr`` and
+``place`` return ``K`` of ``u = −K x``: ``G = −K``. Each function takes the plant as arrays
+``(A, B)`` or as a system (an :class:`~secest.LTISystem` with ``B``, or a python-control
+``StateSpace``) in place of ``A``, the other arguments then by keyword.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.signal as ssig
+
+from .._validation import InputError, SecestWarning, as_array, freeze_arrays
+from ._plant import plant, sorted_poles, weight
+
+__all__ = ["DARE_RTOL", "LQRResult", "PlacementResult", "lqr", "place", "quadratic_cost"]
+
+#: Relative residual ``‖DARE(P)‖ / max(‖P‖, 1)`` above which :func:`lqr` warns.
+DARE_RTOL = 1e-8
+
+
+def quadratic_cost(A: object, B: object = None, G: object = None, Q: object = None,
+                   R: object = None) -> float:
+    """Closed-loop quadratic cost ``J(G) = trace(X)`` of ``u = G x``.
+
+    ``X`` solves the discrete Lyapunov equation ``X = (A + BG)ᵀ X (A + BG) + Q + Gᵀ R G``, so
+    ``x0ᵀ X x0 = Σ_k x(k)ᵀ Q x(k) + u(k)ᵀ R u(k)`` and ``J`` is that sum's expectation for
+    ``x0 ~ N(0, I)``. For the LQR gain ``X`` is the DARE solution ``P``, and ``J(G) ≥ trace(P)``
+    for every stabilising ``G``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n), or LTISystem or python-control StateSpace
+        The open-loop plant (a system brings its ``B``; give ``G``, ``Q``, ``R`` by keyword).
+    B : array_like, shape (n, m)
+    G : array_like, shape (m, n)
+        Gain of ``u = G x``.
+    Q, R : array_like, optional
+        State and input weights; identity when omitted.
+
+    Returns
+    -------
+    float
+        ``J(G)``; ``inf`` when ``A + BG`` is not Schur stable.
+
+    Raises
+    ------
+    InputError
+        If a matrix has the wrong shape or is not finite, or ``Q``/``R`` is not symmetric
+        positive (semi)definite.
+    """
+    A, B, _ = plant(A, B, after="G, Q, R")
+    n, m = B.shape
+    if G is None:
+        raise InputError("G is required (the gain of u = G x, shape (n_inputs, n_states))")
+    G = as_array("G", G, 2, (m, n), labels=(f"n_inputs={m}", f"n_states={n}"))
+    Q = weight("Q", Q, n, f"n_states={n}", definite=False)
+    R = weight("R", R, m, f"n_inputs={m}", definite=True)
+    return _cost(A + B @ G, G, Q, R)
+
+
+def _cost(A_cl: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> float:
+    if np.abs(np.linalg.eigvals(A_cl)).max() >= 1.0:
+        return math.inf
+    # X = A_clᵀ X A_cl + Q + Gᵀ R G
+    X = sla.solve_discrete_lyapunov(A_cl.T, Q + G.T @ R @ G)
+    return float(np.trace(X))
+
+
+# -------------------------------------------------------------------------------------------- LQR
+@dataclass(frozen=True, slots=True)
+class LQRResult:
+    """Discrete-time LQR design.
+
+    Attributes
+    ----------
+    G : ndarray, shape (m, n)
+        Gain of ``u = G x`` (``G = -(R + BᵀPB)⁻¹ BᵀPA``).
+    A_closed : ndarray, shape (n, n)
+        ``A + B G``.
+    poles : ndarray, shape (n,), complex
+        Eigenvalues of ``A_closed``, sorted by real then imaginary part.
+    P : ndarray, shape (n, n)
+        Stabilising solution of the DARE ``P = AᵀPA − AᵀPB (R + BᵀPB)⁻¹ BᵀPA + Q``.
+    cost : float
+        ``trace(P)``, the :func:`quadratic_cost` of ``G``.
+    gain_norm : float
+        Spectral norm ``‖G‖₂``.
+    dare_residual : float
+        ``‖DARE(P)‖_F / max(‖P‖_F, 1)``, checked against ``DARE_RTOL``.
+    Q, R : ndarray
+        The weights used.
+    """
+
+    G: np.ndarray
+    A_closed: np.ndarray
+    poles: np.ndarray
+    P: np.ndarray
+    cost: float
+    gain_norm: float
+    dare_residual: float
+    Q: np.ndarray
+    R: np.ndarray
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "G", "A_closed", "poles", "P", "Q", "R")
+
+
+def lqr(A: object, B: object = None, Q: object = None, R: object = None) -> LQRResult:
+    """Infinite-horizon discrete LQR: minimise ``Σ x(k)ᵀ Q x(k) + u(k)ᵀ R u(k)``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n), or LTISystem or python-control StateSpace
+        The open-loop plant (a system brings its ``B``; give ``Q``, ``R`` by keyword).
+    B : array_like, shape (n, m)
+    Q : array_like, shape (n, n), optional
+        Symmetric positive semi-definite state weight; identity when omitted.
+    R : array_like, shape (m, m), optional
+        Symmetric positive definite input weight; identity when omitted.
+
+    Returns
+    -------
+    LQRResult
+        With the gain ``G`` of ``u = G x``: ``G = −K`` for the ``K`` of python-control's
+        ``dlqr`` (``u = −K x``).
+
+    Raises
+    ------
+    InputError
+        If a matrix has the wrong shape, ``Q``/``R`` are not symmetric semi-definite/definite, or
+        the DARE has no stabilising solution (``(A, B)`` not stabilisable, or ``(A, Q)`` with an
+        unobservable mode on the unit circle).
+
+    Warns
+    -----
+    SecestWarning
+        If the DARE residual exceeds ``DARE_RTOL``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from secest.design import lqr
+    >>> res = lqr(np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]]))
+    >>> bool(np.all(np.abs(res.poles) < 1))
+    True
+    """
+    A, B, _ = plant(A, B)
+    n, m = B.shape
+    Q = weight("Q", Q, n, f"n_states={n}", definite=False)
+    R = weight("R", R, m, f"n_inputs={m}", definite=True)
+    try:
+        P = sla.solve_discrete_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as err:
+        raise InputError(
+            f"the DARE for (A, B, Q, R) has no stabilising solution; expected (A, B) stabilisable "
+            f"and no unobservable mode of (A, Q) on the unit circle ({err})"
+        ) from err
+    P = (P + P.T) / 2
+    BtP = B.T @ P
+    # K = (R + BᵀPB)⁻¹ BᵀPA, solved with Cholesky since R + BᵀPB is positive definite
+    K = sla.solve(R + BtP @ B, BtP @ A, assume_a="pos")
+    G = -K
+    # DARE(P) = AᵀPA − P − AᵀPB K + Q
+    residual = A.T @ P @ A - P - A.T @ P @ B @ K + Q
+    rel = float(np.linalg.norm(residual) / max(np.linalg.norm(P), 1.0))
+    if rel > DARE_RTOL:
+        warnings.warn(
+            f"lqr: DARE residual {rel:.2e} exceeds DARE_RTOL={DARE_RTOL:g}; the gain may be "
+            "inaccurate",
+            SecestWarning,
+            stacklevel=2,
+        )
+    A_cl = A + B @ G
+    return LQRResult(
+        G=G,
+        A_closed=A_cl,
+        poles=sorted_poles(np.linalg.eigvals(A_cl)),
+        P=P,
+        cost=float(np.trace(P)),
+        gain_norm=float(np.linalg.norm(G, 2)),
+        dare_residual=rel,
+        Q=Q,
+        R=R,
+    )
+
+
+# ---------------------------------------------------------------------------------- pole placement
+@dataclass(frozen=True, slots=True)
+class PlacementResult:
+    """Pole placement by ``scipy.signal.place_poles``.
+
+    Attributes
+    ----------
+    G : ndarray, shape (m, n)
+        Gain of ``u = G x`` with ``eig(A + B G)`` the requested poles.
+    A_closed : ndarray, shape (n, n)
+    poles : ndarray, shape (n,), complex
+        Eigenvalues of ``A_closed`` (computed afresh), sorted by real then imaginary part.
+    requested_poles : ndarray, shape (n,), complex
+        The requested poles, sorted the same way.
+    pole_error : float
+        ``max |poles − requested_poles|`` after sorting.
+    gain_norm : float
+        ``‖G‖₂``.
+    """
+
+    G: np.ndarray
+    A_closed: np.ndarray
+    poles: np.ndarray
+    requested_poles: np.ndarray
+    pole_error: float
+    gain_norm: float
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "G", "A_closed", "poles", "requested_poles")
+
+
+def place(A: object, B: object = None, poles: object = None, *,
+          method: str = "YT") -> PlacementResult:
+    """Gain ``G`` of ``u = G x`` that places the eigenvalues of ``A + B G`` at ``poles``.
+
+    A thin, checked front end to :func:`scipy.signal.place_poles` (which returns ``K`` for
+    ``A − B K``; here ``G = −K``). It picks eigenvectors for robustness, not for secure
+    estimation: with decoupled axes it keeps them decoupled (see :func:`design_secure_gain`).
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n), or LTISystem or python-control StateSpace
+        The open-loop plant (a system brings its ``B``; give ``poles`` by keyword).
+    B : array_like, shape (n, m)
+    poles : array_like, shape (n,)
+        Real or complex poles (complex ones in conjugate pairs), none repeated more than
+        ``rank(B)`` times.
+    method : {"YT", "KNV0"}
+        ``place_poles``'s algorithm.
+
+    Returns
+    -------
+    PlacementResult
+
+    Raises
+    ------
+    InputError
+        If the shapes are wrong, ``poles`` has the wrong length, is not closed under
+        conjugation, repeats a pole more than ``rank(B)`` times, or ``(A, B)`` cannot place them.
+
+    Warns
+    -----
+    SecestWarning
+        If the placed eigenvalues differ from the requested ones by more than ``1e-6`` relative.
+    """
+    A, B, _ = plant(A, B, after="poles")
+    n = A.shape[0]
+    if poles is None:
+        raise InputError(f"poles is required (n_states={n} closed-loop poles); got None")
+    try:
+        poles_arr = np.asarray(poles, dtype=complex)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"poles must be a numeric array; got {type(poles).__name__}") from err
+    if poles_arr.ndim != 1 or poles_arr.size != n:
+        raise InputError(f"poles has shape {poles_arr.shape}; expected ({n},) (n_states={n})")
+    if not np.isfinite(poles_arr).all():
+        raise InputError("poles contains non-finite entries; expected finite values")
+    if method not in ("YT", "KNV0"):
+        raise InputError(f"method must be 'YT' or 'KNV0'; got {method!r}")
+    requested = sorted_poles(poles_arr)
+    conj = sorted_poles(np.conj(poles_arr))
+    scale = max(1.0, float(np.abs(poles_arr).max()))
+    if np.abs(requested - conj).max() > 1e-10 * scale:
+        raise InputError("poles must come in complex-conjugate pairs; got an unpaired complex pole")
+    if np.all(np.abs(poles_arr.imag) <= 1e-12 * scale):
+        poles_arr = poles_arr.real
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # convergence notes; checked below
+            fsf = ssig.place_poles(A, B, poles_arr, method=method)
+    except (ValueError, np.linalg.LinAlgError) as err:
+        raise InputError(f"place_poles cannot place these poles for (A, B): {err}") from err
+    G = -np.asarray(fsf.gain_matrix, dtype=float)
+    A_cl = A + B @ G
+    placed = sorted_poles(np.linalg.eigvals(A_cl))
+    error = float(np.abs(placed - requested).max())
+    if error > 1e-6 * scale:
+        warnings.warn(
+            f"place: placed poles differ from the requested ones by {error:.2e}",
+            SecestWarning,
+            stacklevel=2,
+        )
+    return PlacementResult(
+        G=G,
+        A_closed=A_cl,
+        poles=placed,
+        requested_poles=requested,
+        pole_error=error,
+        gain_norm=float(np.linalg.norm(G, 2)),
+    )

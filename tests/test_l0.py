@@ -124,7 +124,7 @@ def test_no_explanation_within_q_is_reported(bound_setting):
     sysm, dec = bound_setting
     _, Y, _ = attacked_window(np.random.default_rng(7), sysm, 46, 3)
     res = dec.decode(Y)
-    assert res.status == DecodeStatus.SOLVER_FAILED
+    assert res.status == DecodeStatus.NO_EXPLANATION and not res.success
     assert "at most q=2 attacked sensors per step" in res.message
     assert np.isnan(res.x0).all()
 
@@ -324,3 +324,117 @@ def test_streaming_l0_on_the_noisy_quadrotor(noisy_quadrotor):
         assert np.abs(res.x0 - xs[k - T + 1])[4:].max() < 0.5
         guessed += res.path == "l0-guess"
     assert guessed >= 15
+
+
+# -- windows with missing entries, against a brute force over supports --------------------------
+def _brute_force(Phi, r, groups, q, tol):
+    """The l0 verdict by enumerating every support with at most q' attacked rows per step.
+
+    Returns ("unobservable" | "not_unique" | "no_explanation", None) or ("optimal", x0).
+    """
+    import itertools
+
+    n = Phi.shape[1]
+    if np.linalg.matrix_rank(Phi) < n:
+        return "unobservable", None
+    for level in range(q + 1):
+        per_step = [
+            [c for s in range(min(level, g.size) + 1) for c in itertools.combinations(g, s)]
+            for g in groups
+        ]
+        found = []  # (attacked rows of x, x)
+        for pick in itertools.product(*per_step):
+            clean = np.ones(Phi.shape[0], dtype=bool)
+            clean[[i for c in pick for i in c]] = False
+            M = Phi[clean]
+            x = np.linalg.lstsq(M, r[clean], rcond=None)[0]
+            if np.abs(M @ x - r[clean]).max(initial=0.0) > tol:
+                continue
+            if np.linalg.matrix_rank(M) < n:
+                return "not_unique", None  # a consistent clean set leaving x0 free: a continuum
+            found.append((int((np.abs(Phi @ x - r) > tol).sum()), x))
+        if found:
+            best = min(t for t, _ in found)
+            xs = [x for t, x in found if t == best]
+            if any(np.abs(x - xs[0]).max() > 1e-6 for x in xs):
+                return "not_unique", None
+            return "optimal", xs[0]
+    return "no_explanation", None
+
+
+def test_windows_with_dropouts_agree_with_a_brute_force():
+    """Random missing patterns (whole steps included) on a tiny system: every verdict of l0 is
+    the brute force's. Before the rank guard, leaves of exactly n rows raised ValueError."""
+    rng = np.random.default_rng(11)
+    sysm = LTISystem(np.array([[1.0, 0.1], [0.0, 1.0]]),
+                     np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.3]]))
+    T, p, q = 3, 3, 1
+    dec = SecureDecoder(sysm, horizon=T, method="l0", q=q)
+    seen = set()
+    for _ in range(60):
+        x0, Y, E = attacked_window(rng, sysm, T, q, scale=3.0)
+        Y[rng.random(Y.shape) < 0.35] = np.nan
+        obs = ~np.isnan(Y.ravel())
+        Phi, r = dec.phi[obs], Y.ravel()[obs]
+        steps = np.flatnonzero(obs) // p
+        groups = [np.flatnonzero(steps == k) for k in range(T)]
+        tol = 1e-6 * np.abs(r).max()
+        verdict, x = _brute_force(Phi, r, groups, q, tol)
+        res = dec.decode(Y)
+        assert res.status == verdict, (res.message, Y)
+        seen.add(verdict)
+        if verdict == "optimal":
+            np.testing.assert_allclose(res.x0, x, atol=1e-6 * np.abs(r).max())
+        else:
+            assert np.isnan(res.x0).all() and not res.success
+    assert {"optimal", "not_unique"} <= seen
+
+
+def test_gps_dropout_window_from_a_flight_log():
+    """One 11-step window of a real flight (tests/data/README.md): q = 1 per step with the GPS
+    mostly missing. Every row but step 1's can be the one attacked sensor of its step, so x0 is
+    not identifiable — shown here by two explanations with different velocities."""
+    from pathlib import Path
+
+    d = np.load(Path(__file__).parent / "data" / "l0_dropout_window.npz")
+    sysm = LTISystem(d["A"], d["C"], B=d["B"], dt=float(d["dt"]))
+    dec = SecureDecoder(sysm, horizon=11, method="l0", q=1, tol=4.0)
+    res = dec.decode(d["Y"], d["U"])
+    assert res.status == DecodeStatus.NOT_UNIQUE, res.message
+    assert np.isnan(res.x0).all()
+    # independent check: the rows of step 1 (2 position, 1 velocity sensors) with the velocity
+    # row attacked leave the velocity free; every other step has one row, which may be attacked
+    r = (d["Y"] - sysm.forced_response(d["U"])).ravel()
+    obs = ~np.isnan(r)
+    Phi = dec.phi[obs]
+    steps = np.flatnonzero(obs) // 4
+    pos_rows = np.flatnonzero(obs)[steps == 1][:2]  # sensors 0 and 2 at step 1
+    fits = []
+    for v in (0.0, 5.0):  # x0 = (p0, v): p0 fitted to step 1's two position rows given v
+        M = dec.phi[pos_rows]
+        p0 = np.linalg.lstsq(M[:, :1], r[pos_rows] - M[:, 1] * v, rcond=None)[0][0]
+        x = np.array([p0, v])
+        bad = np.abs(r[obs] - Phi @ x) > 4.0
+        assert np.bincount(steps[bad], minlength=11).max() <= 1  # a valid explanation
+        fits.append(x)
+    assert np.abs(fits[0] - fits[1]).max() >= 5.0
+
+
+def test_integer_measurements_get_an_honest_status():
+    """Y in whole centimetres: noise-free tolerance finds no explanation (said so, not
+    ``solver_failed``); a tolerance above the rounding recovers x0 to the rounding."""
+    rng = np.random.default_rng(12)
+    sysm = random_system(rng, n=4, p=5)
+    x0, Y, E = attacked_window(rng, sysm, 10, 2)
+    Yi = np.round(100 * Y).astype(np.int64)
+    res = SecureDecoder(sysm, horizon=10, method="l0").decode(Yi)
+    assert res.status == DecodeStatus.NO_EXPLANATION, res.message
+    assert "residual tolerance" in res.message and np.isnan(res.x0).all()
+    dec = SecureDecoder(sysm, horizon=10, method="l0", tol=2.0, attack_tol=2.0)
+    res = dec.decode(Yi)
+    assert res.status == DecodeStatus.OPTIMAL, res.message
+    np.testing.assert_array_equal(res.attacked, E != 0)
+    keep = (E == 0).ravel()  # the oracle: least squares on the truly clean rows
+    oracle = np.linalg.lstsq(dec.phi[keep], Yi.ravel()[keep], rcond=None)[0]
+    np.testing.assert_allclose(res.x0, oracle, atol=0.5)
+    np.testing.assert_allclose(res.x0 / 100, x0, atol=0.05)

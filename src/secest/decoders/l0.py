@@ -250,8 +250,9 @@ class L0(Method):
     Statuses: ``OPTIMAL`` (the sparsest explanation is unique, up to the tolerance-level
     ambiguity described in the module notes), ``NOT_UNIQUE`` (two explanations that no set of
     common clean rows reconciles tie, or a branch leaves ``x0`` undetermined),
-    ``SOLVER_FAILED`` (no explanation with at most ``q`` attacked sensors per step, or the
-    search budget was exceeded).
+    ``NO_EXPLANATION`` (no ``x0`` explains the window within ``tol`` with at most ``q``
+    attacked sensors per step: more attacks than assumed, or noise above ``tol``),
+    ``SOLVER_FAILED`` (the search budget was exceeded before an explanation was found).
 
     :meth:`solve_guess` tries a guessed ``x0`` first (``StreamingDecoder`` passes the previous
     window's ``x0`` propagated one step); the answer is the one :meth:`solve` would give, up to
@@ -350,9 +351,9 @@ class L0(Method):
                 f"needs {need} candidates > max_leaves={self.max_leaves}",
             )
         return _failed(
-            n, r, DecodeStatus.SOLVER_FAILED,
+            n, r, DecodeStatus.NO_EXPLANATION,
             f"no x0 explains the window with at most q={self.q} attacked sensors per step "
-            f"(residual tolerance {tol:.3g})",
+            f"(residual tolerance {tol:.3g}; with noise or rounded data pass tol ≈ 4σ)",
         )
 
     def _refit(self, x: np.ndarray, r: np.ndarray, tol: float,
@@ -439,7 +440,10 @@ class L0(Method):
         # survivors of the leaf test, per leaf size, best (smallest ‖L_S r_S‖∞) first
         cands: list[np.ndarray] = []
         for rows, L in zip(level.rows, level.nulls, strict=True):
-            z = np.abs(np.matmul(L, r[rows][:, :, None])[:, :, 0]).max(axis=1)
+            if L.shape[1]:
+                z = np.abs(np.matmul(L, r[rows][:, :, None])[:, :, 0]).max(axis=1)
+            else:  # a leaf of exactly n rows (the window ran out of steps): no test, verify it
+                z = np.zeros(rows.shape[0])
             ok = np.flatnonzero(z <= leaf_tol)
             if ok.size:
                 cands.append(rows[ok[np.argsort(z[ok], kind="stable")]])

@@ -22,6 +22,8 @@ class DecodeStatus(enum.StrEnum):
     CONVERGED = "converged"
     #: ``l0``: more than one sparsest explanation fits the window; x0 is not identifiable.
     NOT_UNIQUE = "not_unique"
+    #: ``l0``: no x0 explains the window within the residual tolerance and the attack bound.
+    NO_EXPLANATION = "no_explanation"
     #: The window's rows (after dropping missing entries) do not determine x0: rank(Φ) < n.
     UNOBSERVABLE = "unobservable"
     #: The solver stopped without an optimal answer (iteration limit, numerical trouble).
@@ -43,7 +45,8 @@ class DecodeResult:
     ----------
     x0 : ndarray, shape (n_states,)
         Estimated state at the first step of the window. All NaN when ``status`` is
-        ``unobservable`` or ``solver_failed`` (and, for ``l0``, ``not_unique``): there is no
+        ``unobservable`` or ``solver_failed`` (and, for ``l0``, ``not_unique`` or
+        ``no_explanation``): there is no
         estimate then, and ``attack`` is zero; check ``success`` before using ``x0``.
     attack : ndarray, shape (T, n_sensors)
         Estimated attack ``Ê = Y − ΓU − Φ x0`` (reshaped); zero at missing entries.
@@ -95,7 +98,7 @@ class BatchDecodeResult:
     Attributes
     ----------
     x0 : ndarray, shape (N, n_states)
-        Row ``i`` is all NaN when ``status[i]`` is ``unobservable`` or ``solver_failed`` (see
+        Row ``i`` is all NaN when ``status[i]`` is not a success with an estimate (see
         :class:`DecodeResult`).
     attack : ndarray, shape (N, T, n_sensors)
     attacked : ndarray of bool, shape (N, T, n_sensors)

@@ -36,6 +36,9 @@ def test_quadrotor_json_compares_lqr_and_secure(quad_json):
     assert sec["margin"] >= 0.05 and sec["cost_ratio"] <= 2.0
     assert sec["report"]["supports"] == [5] * 10
     assert len(sec["G"]) == 3 and len(sec["G"][0]) == 10
+    rob = sec["robustness"]
+    assert rob["q"] == 2 and rob["horizon"] == 46 and rob["noise_std"] == 0.01
+    assert rob["x0_noise"] == pytest.approx(0.01 / rob["loss_sigma_min"])
 
 
 def test_quadrotor_table(capsys):
@@ -49,6 +52,8 @@ def test_quadrotor_table(capsys):
         assert label in out
     assert "theorem 1 applies   no" in out
     assert "ok: full support on all 3 sensors: q=1" in out
+    assert "robustness at q=1, T=28, noise std 0.01:" in out
+    assert "  worst persistent loss of 1 (" in out and "l0 unique up to" in out
 
 
 def test_model_file_with_identity_weights(capsys):

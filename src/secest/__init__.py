@@ -1,12 +1,14 @@
 """secest — secure state estimation for LTI systems and UAVs under sparse sensor attacks.
 
 The public API: ``LTISystem``, ``SecureDecoder`` (with ``DecodeResult``), ``analyze`` (with
-``CorrectabilityReport``) and ``max_correctable``. Subpackages hold the rest.
+``CorrectabilityReport``), ``robustness`` (with ``RobustnessReport``) and ``max_correctable``.
+Subpackages hold the rest.
 """
 
 from . import attacks, design, filters, models, simulate  # noqa: F401  (subpackages)
 from ._validation import InputError, SecestWarning
 from .analysis import CorrectabilityReport, analyze, max_correctable
+from .conditioning import RobustnessReport, robustness
 from .decoders import BatchDecodeResult, DecodeResult, DecodeStatus, SecureDecoder, StreamingDecoder
 from .filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
 from .systems import LTISystem
@@ -22,10 +24,12 @@ __all__ = [
     "InputError",
     "KalmanFilter",
     "LTISystem",
+    "RobustnessReport",
     "SecestWarning",
     "SecureDecoder",
     "StreamingDecoder",
     "SecureKalmanFilter",
     "analyze",
     "max_correctable",
+    "robustness",
 ]

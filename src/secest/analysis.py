@@ -26,6 +26,7 @@ __all__ = [
     "min_support_over_window",
     "SensorLossReport",
     "sensor_loss_conditioning",
+    "sensor_losses",
 ]
 
 #: An entry of ``C v_i`` counts as non-zero when ``|(C v_i)_j| > SUPPORT_RTOL * ‖C v_i‖₂``.
@@ -322,16 +323,24 @@ def sensor_loss_conditioning(system: LTISystem, horizon: int, q: int) -> SensorL
     """
     if not isinstance(system, LTISystem):
         raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
-    p, n = system.n_sensors, system.n_states
-    q = as_int("q", q, low=0, high=p - 1)
+    q = as_int("q", q, low=0, high=system.n_sensors - 1)
     T = as_int("horizon", horizon, low=1)
-    blocks = system.observability(T).reshape(T, p, n)
-    best = (np.inf, (), np.zeros(n))
+    losses = sensor_losses(system, T, q)
+    smin, lost, direction = losses[0]
+    names = tuple(system.sensor_names[i] for i in lost)  # type: ignore[index]
+    return SensorLossReport(q, T, smin, names, direction)
+
+
+def sensor_losses(system: LTISystem, horizon: int, q: int) -> list[tuple[float, tuple, np.ndarray]]:
+    """``(σ_min, lost sensor indices, worst unit direction)`` for every set of ``q`` sensors held
+    all window, smallest ``σ_min`` first (ties in the order of ``itertools.combinations``)."""
+    p, n = system.n_sensors, system.n_states
+    blocks = system.observability(horizon).reshape(horizon, p, n)
+    out = []
     for lost in itertools.combinations(range(p), q):
         keep = [i for i in range(p) if i not in lost]
-        _, sv, vt = np.linalg.svd(blocks[:, keep, :].reshape(-1, n), full_matrices=False)
-        smin = float(sv[-1]) if sv.size == n else 0.0
-        if smin < best[0]:
-            best = (smin, lost, vt[-1].copy())
-    names = tuple(system.sensor_names[i] for i in best[1])  # type: ignore[index]
-    return SensorLossReport(q, T, best[0], names, best[2])
+        _, sv, vt = np.linalg.svd(blocks[:, keep, :].reshape(-1, n))  # vt[-1]: a null vector
+        smin = float(sv[-1]) if sv.size == n else 0.0  # fewer rows than states: rank deficient
+        out.append((smin, lost, vt[-1].copy()))
+    out.sort(key=lambda item: item[0])
+    return out

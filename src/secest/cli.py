@@ -19,6 +19,7 @@ from . import __version__
 from ._validation import InputError
 from .analysis import CorrectabilityReport, analyze
 from .io import load_model
+from .systems import LTISystem
 
 EXIT_USAGE = 2
 
@@ -64,13 +65,27 @@ def format_report(report: CorrectabilityReport, names: Sequence[str] | None = No
     return "\n".join(lines)
 
 
+def _robustness(system, q: int | None, horizon: int | None, noise_std: float):
+    """The robustness report at ``(q, horizon)``, or None (with the reason) without a horizon."""
+    from .conditioning import robustness
+
+    if noise_std <= 0:
+        raise InputError(f"--noise-std must be > 0; got {noise_std}")
+    if horizon is None or q is None:
+        return None, "robustness: no horizon (Theorem 1 gives none here; pass --horizon)"
+    return robustness(system, horizon, q, noise_std=noise_std), None
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     system = load_model(args.model)
     report = analyze(system, q=args.q)
+    rob, why = _robustness(system, report.q, args.horizon or report.horizon, args.noise_std)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(json.dumps({**report.to_dict(),
+                          "robustness": None if rob is None else rob.to_dict()}, indent=2))
     else:
         print(format_report(report, system.sensor_names))
+        print(why if rob is None else rob.summary())
     return 0
 
 
@@ -149,13 +164,17 @@ def _cmd_design(args: argparse.Namespace) -> int:
         maxiter=args.maxiter,
         rng=args.seed,
     )
+    closed = LTISystem(design.A_closed, C, sensor_names=names)
+    rob, why = _robustness(closed, design.report.q, design.horizon, args.noise_std)
     summary = {"sensors": list(names), **design.to_dict()}
+    summary["secure"]["robustness"] = None if rob is None else rob.to_dict()
     if args.output:
         write_json_atomic(args.output, summary)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         print(format_design(design, names))
+        print(why if rob is None else rob.summary())
     return 0 if design.success else 1
 
 
@@ -224,6 +243,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="eigenvector test: supports, correctable q, horizon")
     p.add_argument("model", help="model file (TOML with A, C, optional B, dt, sensors)")
     p.add_argument("--q", type=int, default=None, help="attacked sensors per step for the horizon")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="window length for the robustness figures (default: Theorem 1's)")
+    p.add_argument("--noise-std", type=float, default=0.01,
+                   help="sensor noise std the robustness figures are for (default 0.01)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_analyze)
 
@@ -241,6 +264,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--starts", type=int, default=3, help="optimiser starts")
     p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations per start")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimiser starts")
+    p.add_argument("--noise-std", type=float, default=0.01,
+                   help="sensor noise std the robustness figures are for (default 0.01)")
     p.add_argument("--output", default=None, help="also write the JSON summary to this file")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_design)

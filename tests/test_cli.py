@@ -105,3 +105,110 @@ def test_run_without_scenario_or_out_is_a_usage_error(tmp_path, capsys):
         "secest run: the following arguments are required: --out (see 'secest --help')\n"
     )
     assert not (tmp_path / "o").exists()
+
+
+# --- error handling: user errors exit 2, bugs exit 3 with one line, --debug re-raises ----------
+
+INTERNAL = "secest: internal error: {}: {} (run with --debug for the traceback)\n"
+
+
+def _raise(exc):
+    def fail(*args, **kwargs):
+        raise exc
+
+    return fail
+
+
+@pytest.mark.parametrize(
+    ("exc", "shown"),
+    [
+        (RuntimeError("boom"), "RuntimeError: boom"),
+        # a ValueError from the library is a bug, not a user error (only InputError is)
+        (ValueError("zero-size array\nto reduction"), "ValueError: zero-size array to reduction"),
+        (ZeroDivisionError("division by zero"), "ZeroDivisionError: division by zero"),
+    ],
+)
+def test_a_library_bug_is_an_internal_error_on_one_line(monkeypatch, capsys, exc, shown):
+    monkeypatch.setattr("secest.cli.analyze", _raise(exc))
+    assert main(["analyze", str(TOY)]) == 3
+    captured = capsys.readouterr()
+    assert captured.err == "secest: internal error: " + shown + (
+        " (run with --debug for the traceback)\n"
+    )
+    assert captured.out == ""
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["--debug", "analyze", str(TOY)], ["analyze", str(TOY), "--debug"],
+     ["analyze", "--debug", str(TOY), "--q", "1"]],
+)
+def test_debug_re_raises_with_the_traceback(monkeypatch, capsys, argv):
+    monkeypatch.setattr("secest.cli.analyze", _raise(RuntimeError("boom")))
+    with pytest.raises(RuntimeError, match="^boom$"):
+        main(argv)
+    assert capsys.readouterr().err == ""
+
+
+def test_debug_re_raises_user_errors_too_and_is_off_by_default(monkeypatch, capsys):
+    from secest import InputError
+
+    monkeypatch.setattr("secest.cli.analyze", _raise(InputError("q must be >= 0; got -1")))
+    assert main(["analyze", str(TOY)]) == 2
+    assert capsys.readouterr().err == "secest: error: q must be >= 0; got -1\n"
+    with pytest.raises(InputError, match=r"^q must be >= 0; got -1$"):
+        main(["analyze", str(TOY), "--debug"])
+
+
+@pytest.mark.parametrize(
+    ("exc", "line"),
+    [
+        (PermissionError(13, "Permission denied", "out/model.toml"),
+         "secest: error: out/model.toml: Permission denied\n"),
+        (FileNotFoundError(2, "No such file or directory", "gone.toml"),
+         "secest: error: gone.toml: No such file or directory\n"),
+        (OSError(28, "No space left on device"), "secest: error: No space left on device\n"),
+    ],
+)
+def test_file_errors_are_user_errors(monkeypatch, capsys, exc, line):
+    monkeypatch.setattr("secest.cli.load_model", _raise(exc))
+    assert main(["analyze", "model.toml"]) == 2
+    assert capsys.readouterr().err == line
+
+
+def test_a_toml_decode_error_is_a_user_error(monkeypatch, capsys):
+    import tomllib
+
+    try:
+        tomllib.loads("A = [[1.0\n")
+    except tomllib.TOMLDecodeError as err:
+        decode_error = err
+    monkeypatch.setattr("secest.cli.load_model", _raise(decode_error))
+    assert main(["analyze", "model.toml"]) == 2
+    assert capsys.readouterr().err == f"secest: error: {decode_error}\n"
+
+
+def test_interrupt_exits_130_on_one_line(monkeypatch, capsys):
+    monkeypatch.setattr("secest.cli.analyze", _raise(KeyboardInterrupt()))
+    assert main(["analyze", str(TOY)]) == 130
+    assert capsys.readouterr().err == "secest: interrupted\n"
+
+
+def test_internal_error_in_a_real_process_has_no_traceback():
+    code = (
+        "import sys, secest.cli as cli\n"
+        "def boom(*a, **k):\n"
+        "    raise RuntimeError('boom')\n"
+        "cli.analyze = boom\n"
+        f"sys.exit(cli.main(['analyze', {str(TOY)!r}] + sys.argv[1:]))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stderr == INTERNAL.format("RuntimeError", "boom")
+    assert "Traceback" not in proc.stderr
+
+
+def test_help_lists_debug(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "--debug" in capsys.readouterr().out

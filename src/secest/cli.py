@@ -1,8 +1,11 @@
 """The ``secest`` command line: parse, call the library, write results, print.
 
 Every subcommand is a function ``_cmd_<name>(args) -> int`` registered in ``_build_parser``.
-Errors a user can cause (bad files, bad values) print one line ``secest: error: …`` and exit 2;
-no traceback reaches the terminal.
+Errors a user can cause (bad values: ``InputError``; files that cannot be read or written:
+``OSError``) print one line ``secest: error: …`` and exit 2. Anything else is a bug of secest:
+one line ``secest: internal error: <type>: <message> (run with --debug for the traceback)``
+and exit 3. ``--debug`` (before or after the command) lets every exception propagate, with its
+traceback.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ import argparse
 import json
 import os
 import sys
+import tomllib
 from collections.abc import Sequence
 
 import numpy as np
@@ -20,7 +24,14 @@ from ._validation import InputError
 from .analysis import CorrectabilityReport, analyze
 from .io import load_model
 
+#: Exit codes: 0 success, 1 a command's own "did not succeed" (e.g. a failed design), 2 a user
+#: error (bad arguments, values or files), 3 an internal error (a bug: please report it), 130
+#: interrupted.
 EXIT_USAGE = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
+
+_DEBUG_HELP = "on any error, show the full traceback instead of one line"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -28,6 +39,18 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # type: ignore[override]
         raise _UsageError(f"{self.prog}: {message}")
+
+
+class _CommandParser(_Parser):
+    """The parser of a subcommand: also takes the global ``--debug`` after the command name.
+
+    SUPPRESS keeps a subcommand from resetting a ``--debug`` given before the command.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                          help=_DEBUG_HELP)
 
 
 class _UsageError(Exception):
@@ -219,7 +242,8 @@ def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="secest",
                      description="Secure state estimation under sparse sensor attacks.")
     parser.add_argument("--version", action="version", version=f"secest {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser.add_argument("--debug", action="store_true", help=_DEBUG_HELP)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_CommandParser)
 
     p = sub.add_parser("analyze", help="eigenvector test: supports, correctable q, horizon")
     p.add_argument("model", help="model file (TOML with A, C, optional B, dt, sensors)")
@@ -274,11 +298,31 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _file_error_text(err: OSError) -> str:
+    """``<file>: <reason>`` for an OSError (its ``str`` carries ``[Errno n]`` and quotes)."""
+    reason = err.strerror or str(err) or type(err).__name__
+    return f"{err.filename}: {reason}" if err.filename is not None else reason
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``secest`` command; returns the exit code."""
+    """Entry point of the ``secest`` command; returns the exit code.
+
+    Returns
+    -------
+    int
+        ``EXIT_USAGE`` (2) for a user error (bad arguments, ``InputError``, a file that cannot
+        be read or written), ``EXIT_INTERNAL`` (3) for anything else, which is a bug: one line
+        names the exception; ``--debug`` re-raises it with its traceback instead.
+    """
     parser = _build_parser()
+    debug = False
     try:
         args = parser.parse_args(argv)
+        debug = args.debug
         return args.func(args)
     except _UsageError as err:
         print(f"{err} (see 'secest --help')", file=sys.stderr)
@@ -288,12 +332,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
-    except (InputError, ValueError, OSError) as err:
-        print(f"secest: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
     except KeyboardInterrupt:
+        if debug:
+            raise
         print("secest: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except (InputError, tomllib.TOMLDecodeError) as err:
+        if debug:
+            raise
+        print(f"secest: error: {_one_line(str(err))}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as err:
+        if debug:
+            raise
+        print(f"secest: error: {_one_line(_file_error_text(err))}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as err:
+        if debug:
+            raise
+        print(
+            f"secest: internal error: {type(err).__name__}: {_one_line(str(err))} "
+            "(run with --debug for the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -215,6 +215,24 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+_NO_MATPLOTLIB = ("secest: note: matplotlib is not installed (pip install 'secest[plots]'); "
+                  "no PNG written")
+
+
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    from .telemetry.estimate import estimate_file, load_estimation_model
+
+    model = load_estimation_model(args.model, noise_std=args.noise_std,
+                                  process_std=args.process_std)
+    summary = estimate_file(model, args.data, args.out, q=args.q, horizon=args.horizon,
+                            method=args.method, plot=not args.no_plot)
+    print(json.dumps(summary.to_dict(), indent=2))
+    if not args.no_plot and "estimates.png" not in summary.files:
+        print(_NO_MATPLOTLIB, file=sys.stderr)
+    print(f"wrote {', '.join(summary.files)} to {args.out}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="secest",
                      description="Secure state estimation under sparse sensor attacks.")
@@ -271,6 +289,26 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short runs with the same structure (CI)")
     p.add_argument("--seed", type=int, default=None, help="override the scenarios' seed")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("estimate",
+                       help="secure estimation over your own measurements (model TOML + CSV)")
+    p.add_argument("model", help="model file (TOML: A, C, optional B, dt, sensors, states, "
+                   "inputs, noise_std, process_std)")
+    p.add_argument("data", help="CSV: time, one column per sensor and per input (header names)")
+    p.add_argument("--out", required=True, help="output folder (estimates.csv, summary.json, PNG)")
+    p.add_argument("--q", type=int, default=None,
+                   help="attacked sensors per step the window is sized for (default: the most "
+                   "correctable)")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="window length T (default: Theorem 1's for q)")
+    p.add_argument("--method", default=None, help="decoding method (default: the library's)")
+    p.add_argument("--noise-std", type=float, default=None,
+                   help="measurement-noise std of every sensor (overrides noise_std in the model)")
+    p.add_argument("--process-std", type=float, default=None,
+                   help="process-noise std per state and step (overrides process_std; "
+                   "default 1e-3)")
+    p.add_argument("--no-plot", action="store_true", help="do not draw estimates.png")
+    p.set_defaults(func=_cmd_estimate)
     return parser
 
 

@@ -198,9 +198,9 @@ def bench_case(name, systems, T, q, windows, rng, quick):
             add("highspy LAD dual, warm-started (objective)", t_hs,
                 [_at_optimum(None, o, r) for o, r in zip(objs, ref[1:], strict=True)],
                 note="changeColsCost + run from the previous basis; objective only")
-        add(f"fast, decode per window ({fast._full.engine})", t_f, exact(f_res, ref),
+        add(f"fast, decode per window ({fast.full.engine})", t_f, exact(f_res, ref),
             [r.path for r in f_res])
-        if fast._full.engine == "numba":
+        if fast.full.engine == "numba":
             fnp = secest.SecureDecoder(system, T, method="fast", engine="numpy")
             k = min(len(W), max(2, (30 if quick else 60) // len(systems)))
             n_res, t_n = _timed(fnp.decode, W[:k])
@@ -231,7 +231,7 @@ def bench_case(name, systems, T, q, windows, rng, quick):
         shuffled = np.random.default_rng(0).permutation(len(W))
         batched("batched, windows shuffled, 1 thread", fast, shuffled,
                 per_mean + "; no window follows its predecessor: cold IRLS starts")
-        if fast._full.engine == "numba":
+        if fast.full.engine == "numba":
             fast2 = secest.SecureDecoder(system, T, method="fast", threads=2)
             fast2.decode_many(W[:4])
             batched("batched decode_many, 2 threads", fast2, every,
@@ -265,10 +265,7 @@ def memory_per_stream(system, T, Ys):
     tracemalloc.stop()
     total = sum(st.size_diff for st in after.compare_to(before, "filename"))
     window = s._Y.nbytes + s._U.nbytes
-    prepared = s.decoder.phi.nbytes + sum(
-        getattr(s.decoder._full, a).nbytes for a in ("_PhiT", "_Phi", "_pert", "_shift")
-        if hasattr(s.decoder._full, a)
-    )
+    prepared = s.decoder.phi.nbytes + getattr(s.decoder.full, "prepared_bytes", 0)
     return {"allocated_bytes": int(total), "window_buffer_bytes": int(window),
             "prepared_matrices_bytes": int(prepared)}
 
@@ -306,7 +303,7 @@ def profile_streaming(T, streams):
         finally:
             k.window_kernel = orig
         updates.append(t_upd)
-        meth = s.decoder._full
+        meth = s.decoder.full
         figs = np.empty(4)
         dual = np.empty(system.n_states)
         for i, (r, x, w) in enumerate(saved[:1] + saved):  # the first call warms the entry point

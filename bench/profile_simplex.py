@@ -72,7 +72,7 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict
 
         def simplex_from_start(basis=basis, Phi=Phi, PhiT=PhiT, r=r, pert=pert, iopt=iopt,
                                fopt=fopt, w=w):
-            return k._dual_simplex2(Phi, PhiT, r, pert, basis.copy(), iopt[0], fopt[1], iopt[3], w)
+            return k._dual_simplex2(Phi, PhiT, r, pert, basis.copy(), iopt[0], fopt[1], w)
 
         t_simplex.append(_best(simplex_from_start))
         pivots.append(simplex_from_start()[1])

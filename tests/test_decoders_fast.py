@@ -13,9 +13,10 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from secest import DecodeStatus, InputError, SecureDecoder
-from secest.decoders import certify_l1, fast
+from secest.decoders import _lad_numpy, certify_l1
 from secest.decoders.base import Window
-from secest.decoders.fast import FastLAD, certify_l1_many, solve_lad
+from secest.decoders.certificate import certify_l1_many
+from secest.decoders.fast import FastLAD
 
 from .helpers import attacked_window, random_system
 
@@ -77,8 +78,10 @@ def test_degenerate_exact_fit_is_certified_by_the_prediction():
     T = 16
     x0, Y, E = attacked_window(rng, sys, T, 1)
     Phi = sys.observability(T)
-    sol = solve_lad(Phi, Y.ravel(), x_guess=x0)
-    assert sol is not None and sol.path == "fast-predict" and sol.pivots == 0
+    col_scale = np.abs(Phi).sum(0).max()
+    pert = _lad_numpy.PERTURB_RTOL * _lad_numpy.perturbation(Phi.shape[0])
+    sol = _lad_numpy.solve_window(Phi, Y.ravel(), pert, col_scale, x_guess=x0)
+    assert sol is not None and sol.code == _lad_numpy.PREDICTED and sol.pivots == 0
     assert int((np.abs(sol.attack) < 1e-9).sum()) > sys.n_states  # degenerate
     np.testing.assert_allclose(sol.x0, x0, atol=1e-9)
     assert certify_l1(Phi, Y.ravel(), sol.x0, sol.attack, sol.w).ok
@@ -131,7 +134,8 @@ def test_fallback_to_highs_is_taken_and_reported(monkeypatch):
     sys = random_system(rng, n=6, p=5)
     T = 12
     _, Y, _ = attacked_window(rng, sys, T, 3)
-    monkeypatch.setattr(fast, "solve_lad", lambda *a, **k: None)  # the numpy path never certifies
+    # the numpy fast path never certifies, for one window or a batch
+    monkeypatch.setattr(_lad_numpy, "solve_window", lambda *a, **k: None)
     dec = SecureDecoder(sys, T, method="fast", engine="numpy")
     res = dec.decode(Y)
     assert res.path == "highs-fallback" and res.status == DecodeStatus.OPTIMAL
@@ -176,22 +180,59 @@ def test_numba_certificate_figures_match_certify_l1():
 
     rng = np.random.default_rng(2)
     Phi = rng.normal(size=(40, 5))
-    for _ in range(5):
+    PhiT = np.ascontiguousarray(Phi.T)
+    col_scale = float(np.abs(Phi).sum(0).max())
+    for i in range(6):
         r, x, w = rng.normal(size=40), rng.normal(size=5), rng.uniform(-1.1, 1.1, 40)
+        if i % 2:  # a feasible witness with a small gap: the verdict must agree both ways
+            w = np.clip(w, -1, 1)
+            w -= Phi @ np.linalg.lstsq(Phi, w, rcond=None)[0]
+            w /= np.abs(w).max()
         c = certify_l1(Phi, r, x, r - Phi @ x, w)
-        figs = k.certify_kernel(Phi, r, x, w, float(np.abs(Phi).sum(0).max()))
-        np.testing.assert_allclose(figs[1:], [c.dual_infeasibility, c.bound_violation, c.gap],
-                                   rtol=1e-9, atol=1e-15)
-        assert figs[0] <= 1e-14 and c.reconstruction <= 1e-14
-        # the figures the fused kernel certifies with are the same
-        PhiT = np.ascontiguousarray(Phi.T)
         attack, out, dual = np.empty(40), np.empty(6), np.empty(5)
-        k._figures_ok(PhiT, r, x, w, float(np.abs(Phi).sum(0).max()), attack, out, 1e-7, dual)
+        ok = k._figures_ok(PhiT, r, x, w, col_scale, attack, out, 1e-7, dual)
         np.testing.assert_allclose(out[1:4], [c.dual_infeasibility, c.bound_violation, c.gap],
                                    rtol=1e-9, atol=1e-15)
+        assert ok == (max(c.dual_infeasibility, c.bound_violation, c.gap) <= 1e-7)
         np.testing.assert_allclose(attack, r - Phi @ x, rtol=1e-12, atol=1e-12)
         assert out[4] == pytest.approx(np.abs(r - Phi @ x).sum())
         assert out[5] == pytest.approx(np.abs(r).max())
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_numba_kernel_is_the_numpy_algorithm_compiled():
+    """Window by window the two engines take the same path, pivot as often, end on the same
+    basis and answer the same x0 (cold IRLS starts, propagated guesses and simplex starts)."""
+    rng = np.random.default_rng(21)
+    sys = random_system(rng, n=10, p=5)
+    T = 30
+    win = Window(sys.observability(T), np.arange(T * 5), T, 5)
+    a, b = FastLAD(win, engine="numpy"), FastLAD(win, engine="numba")
+    x = rng.normal(size=10)
+    same = 0
+    kinds = set()
+    for i in range(24):
+        _, Y, _ = attacked_window(rng, sys, T, 2 if i % 3 else 1, x0=x)
+        r = Y.ravel()
+        guess = alt = None
+        if i % 4 == 1:
+            guess = x + 1e-3 * rng.normal(size=10)  # near: snapped to a vertex
+        elif i % 4 == 2:
+            guess = x  # the exact fit
+        elif i % 4 == 3:
+            alt = x + 1e-2 * rng.normal(size=10)
+        fa, fb = a.solve_fast(r, guess, alt), b.solve_fast(r, guess, alt)
+        assert (fa is None) == (fb is None)
+        if fa is None:
+            continue
+        kinds.add(fa.code)
+        same += (fa.code, fa.pivots, fa.zeros) == (fb.code, fb.pivots, fb.zeros)
+        np.testing.assert_allclose(fa.x0, fb.x0, rtol=1e-9, atol=1e-9 * np.abs(fa.x0).max())
+        np.testing.assert_allclose(fa.figures[1:4] <= 1e-7, True)
+        if fa.basis is not None and (fa.code, fa.pivots) == (fb.code, fb.pivots):
+            assert sorted(fa.basis) == sorted(fb.basis)
+    assert kinds == {_lad_numpy.PREDICTED, _lad_numpy.SIMPLEX}
+    assert same >= 22  # rounding may tip a tie in pricing once in a while, not the algorithm
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")

@@ -217,10 +217,10 @@ def _ramp_window(rng, Phi, T=46, sigma=0.01):
 
 def test_theorem1_shortcut_is_used_only_where_it_holds(bound_setting):
     _, dec = bound_setting
-    assert dec._full.theorem == "q=2 <= max_correctable=2, T=46 >= horizon=46"
-    assert SecureDecoder(bound_setting[0], 45, method="l0")._full.theorem is None  # T < horizon
-    assert SecureDecoder(_two_sensor_system(), 6, method="l0", q=1)._full.theorem is None
-    assert SecureDecoder(bound_setting[0], 46, method="l0", exhaustive=True)._full.theorem is None
+    assert dec.full.theorem == "q=2 <= max_correctable=2, T=46 >= horizon=46"
+    assert SecureDecoder(bound_setting[0], 45, method="l0").full.theorem is None  # T < horizon
+    assert SecureDecoder(_two_sensor_system(), 6, method="l0", q=1).full.theorem is None
+    assert SecureDecoder(bound_setting[0], 46, method="l0", exhaustive=True).full.theorem is None
     Y = np.random.default_rng(0).normal(size=(46, 5))
     Y[0, 0] = np.nan  # a window with missing entries: condition (iii) is not claimed
     dec.decode(Y)
@@ -243,7 +243,7 @@ def test_shortcut_equals_the_exhaustive_search_noise_free(bound_setting):
 
 def test_warm_start_equals_the_cold_path(bound_setting):
     sysm, dec = bound_setting
-    method = dec._full
+    method = dec.full
     rng = np.random.default_rng(12)
     for guess_kind in ("near", "wrong", "nan"):
         x0, Y, E = attacked_window(rng, sysm, 46, 2)

@@ -4,7 +4,7 @@ Importing this package registers every method in ``METHODS``.
 """
 
 from . import fast, group, irl1, l0, lad, qr_lp  # noqa: F401  (importing registers each method)
-from .base import METHODS, Method, Solution, Window, register_method
+from .base import METHODS, BatchSolution, Guess, Method, Solution, Window, register_method
 from .certificate import CERT_RTOL, Certificate, certify_l1
 from .result import BatchDecodeResult, DecodeResult, DecodeStatus
 from .secure import ATTACK_RTOL, DEFAULT_METHOD, SecureDecoder
@@ -16,9 +16,11 @@ __all__ = [
     "DEFAULT_METHOD",
     "METHODS",
     "BatchDecodeResult",
+    "BatchSolution",
     "Certificate",
     "DecodeResult",
     "DecodeStatus",
+    "Guess",
     "Method",
     "SecureDecoder",
     "Solution",

@@ -1,16 +1,15 @@
-"""Compiled kernels of the fast path (optional: used only when numba is installed).
+"""Compiled copies of the fast path's numpy kernels (used only when numba is installed).
 
-The algorithm of :mod:`secest.decoders.fast` — predicted zero-residual rows, a dual witness on
-them, a perturbed bounded dual simplex — as loops that numba compiles, because at ``n = 10`` a
-pivot is a few thousand flops and numpy's (or LAPACK's) per-call overhead would otherwise be all
-the time there is. Differences from the numpy path, all of which only steer the search: the
-witness on a degenerate vertex is the projection onto the box found by semismooth Newton (it
-releases clamped entries as well as clamping), the dual simplex prices by exact dual steepest
-edge, and the bound-flipping ratio test selects instead of sorting. Φ is read row-wise (``Phi``)
-and column-wise (``PhiT`` = Φᵀ, contiguous) so that the dense loops vectorise; small solves are
-hand-written (Cholesky, Gauss–Jordan) to avoid allocation. The certificate's figures are computed
-with the same formulas as ``certify_l1`` (tested equal). Nothing in here is trusted: every answer
-is certified (and the caller re-checks the figures) before it is returned.
+The algorithm of :mod:`secest.decoders._lad_numpy` — IRLS, the greedy basis choice, the
+witness by semismooth Newton, the perturbed bounded dual simplex priced by dual steepest edge,
+the certificate's figures — as loops that numba compiles, because at ``n = 10`` a pivot is a few
+thousand flops and numpy's (or LAPACK's) per-call overhead would otherwise be all the time there
+is. Same steps, same choices and tolerances (tested equal window by window); the differences are
+how, not what: small solves are hand-written (Cholesky, Gauss–Jordan) to avoid allocation, the
+ratio test selects instead of sorting (the same row enters), ``Φᵀu`` is updated, not recomputed.
+Φ is read row-wise (``Phi``) and column-wise (``PhiT`` = Φᵀ, contiguous) so that the dense loops
+vectorise. Nothing in here is trusted: every answer is certified (and the caller re-checks the
+figures) before it is returned.
 """
 
 from __future__ import annotations
@@ -213,7 +212,7 @@ def _pick_basis(Phi, score, pref, basis):
                 if filled < kc:
                     filled += 1
         elif pass_ == 2:  # the best-scored rows were dependent: try every row
-            order = np.argsort(score)
+            order = np.argsort(score, kind="mergesort")
         for c in range(order.size):
             i = order[c]
             if i < 0 or i >= m:
@@ -463,12 +462,9 @@ def _long_step(alpha, u, res, slack, ct, cw, ci, flips):
 
 
 @njit(cache=True)
-def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing, w):
-    """The bounded dual simplex (Barrodale–Roberts with long steps), allocation-light.
-
-    ``pricing``: 0 picks the most violated |w_B| (Dantzig), 1 dual steepest edge (violation² over
-    ‖Φ_B⁻¹ e_l‖², exact: n is small).
-    """
+def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w):
+    """The bounded dual simplex (Barrodale–Roberts with long steps), allocation-light, priced by
+    exact dual steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²: n is small)."""
     m, n = Phi.shape
     scale = max(np.abs(r0).max(), _TINY)
     r = np.empty(m)
@@ -516,11 +512,10 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, pricing
             wB[a] = s
             v = abs(s) - 1.0
             if v > bound_tol:
-                if pricing == 1:
-                    nrm = 0.0
-                    for b in range(n):
-                        nrm += Binv[b, a] * Binv[b, a]
-                    v = v * v / nrm
+                nrm = 0.0
+                for b in range(n):
+                    nrm += Binv[b, a] * Binv[b, a]
+                v = v * v / nrm
                 if v > best:
                     best = v
                     lmax = a
@@ -633,52 +628,20 @@ def _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, dual):
 
 
 @njit(cache=True)
-def certify_kernel(Phi, r, x, w, col_scale):
-    """certify_l1's figures: (reconstruction, dual infeasibility, bound violation, gap).
-
-    The attack is ``r − Φx`` by construction, so the reconstruction figure is its rounding.
-    """
-    m, n = Phi.shape
-    r_inf = _TINY
-    r_one = 0.0
-    e_one = 0.0
-    rw = 0.0
-    recon = 0.0
-    bound = 0.0
-    dual = np.zeros(n)
-    for i in range(m):
-        px = 0.0
-        for a in range(n):
-            px += Phi[i, a] * x[a]
-            dual[a] += Phi[i, a] * w[i]
-        e = r[i] - px
-        recon = max(recon, abs(px + e - r[i]))
-        ar = abs(r[i])
-        r_inf = max(r_inf, ar)
-        r_one += ar
-        e_one += abs(e)
-        rw += r[i] * w[i]
-        bound = max(bound, abs(w[i]) - 1.0)
-    r_one = max(r_one, _TINY)
-    dual_inf = np.abs(dual).max() / max(col_scale, _TINY)
-    return recon / r_inf, dual_inf, bound, abs(e_one - rw) / r_one
-
-
-@njit(cache=True)
 def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iopt, fopt, col_scale,
                   x, w, attack, basis, figs):
     """One window, certified inside: (code, pivots, zero_rows); fills x, w, attack, basis, figs.
 
     ``x_guess`` predicts an exact fit (many zero rows); ``x_alt``, when the prediction does not
     certify, picks the dual simplex's starting basis (its n best-fitted rows) instead of the
-    prediction. ``iopt = (max_pivots, irls_iters, newton_iters, pricing)``, ``fopt = (zero_rtol,
+    prediction. ``iopt = (max_pivots, irls_iters, newton_iters)``, ``fopt = (zero_rtol,
     bound_tol, cert_rtol)``. ``basis`` is filled on the simplex path (−1 otherwise). The
     certificate's figures (``figs``: reconstruction, dual infeasibility, bound violation, gap,
     then ``‖Ê‖₁`` and ``‖r‖∞`` when it has 6 entries) use ``certify_l1``'s formulas; the caller
     re-checks them.
     """
     m, n = Phi.shape
-    max_pivots, irls_iters, newton_iters, pricing = iopt[0], iopt[1], iopt[2], iopt[3]
+    max_pivots, irls_iters, newton_iters = iopt[0], iopt[1], iopt[2]
     zero_rtol, bound_tol, rtol = fopt[0], fopt[1], fopt[2]
     scale = max(np.abs(r).max(), _TINY)
     ztol = zero_rtol * scale
@@ -729,7 +692,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
         # a start that measured 1.5 pivots better than taking zero rows in index order)
         if not _pick_basis(Phi, np.abs(res), no_pref, basis):
             return FAILED, 0, 0
-    ok, piv = _dual_simplex2(Phi, PhiT, r, perturb, basis, max_pivots, bound_tol, pricing, w)
+    ok, piv = _dual_simplex2(Phi, PhiT, r, perturb, basis, max_pivots, bound_tol, w)
     if not ok:
         return FAILED, piv, 0
     if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
@@ -748,7 +711,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
             return SIMPLEX, piv, nz
     # the perturbed program's optimum is not the unperturbed one (a gap of the perturbation's
     # size): clean up without perturbation from the final basis, as HiGHS does
-    ok, piv2 = _dual_simplex2(Phi, PhiT, r, np.zeros(m), basis, max_pivots, bound_tol, pricing, w)
+    ok, piv2 = _dual_simplex2(Phi, PhiT, r, np.zeros(m), basis, max_pivots, bound_tol, w)
     piv += piv2
     if not ok or not _fit_basis(Phi, r, basis, x, PB, work, Binv):
         return FAILED, piv, 0

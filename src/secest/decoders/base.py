@@ -1,9 +1,20 @@
 """The one interface every decoding method implements, and the registry of methods.
 
 A method is prepared once per window shape (``Window``: the observed rows of Φ) and then solves
-``min ‖r − Φ x‖`` -type programs for many residual vectors ``r = vec(Y − ΓU)``. The public front
-end, :class:`secest.SecureDecoder`, validates input, handles missing entries and known inputs,
-and turns a method's ``Solution`` into a :class:`DecodeResult`.
+``min ‖r − Φ x‖`` -type programs for many residual vectors ``r = vec(Y − ΓU)``. What a method can
+do beyond ``solve(r)`` it declares in class attributes, and front ends use nothing else:
+
+``warm_start``
+    ``solve(r, guess)`` uses a :class:`Guess` from the previous window (``StreamingDecoder``
+    builds it from the previous :class:`Solution`'s ``x0``, ``basis`` and ``fitted``).
+``batch``
+    ``solve_batch(R)`` decodes many residual vectors at once faster than one by one.
+``scale_free``
+    The answer for ``c·r`` is ``c`` times the answer for ``r`` (every tolerance relative to the
+    data's scale): the front end then solves ``r / ‖r‖∞``, so no method meets 1e-300 or 1e300.
+
+The public front end, :class:`secest.SecureDecoder`, validates input, handles missing entries
+and known inputs, and turns a method's ``Solution`` into a :class:`DecodeResult`.
 """
 
 from __future__ import annotations
@@ -16,7 +27,10 @@ import numpy as np
 
 from .result import DecodeStatus
 
-__all__ = ["Window", "Solution", "Method", "METHODS", "register_method", "solver_failed"]
+__all__ = [
+    "Window", "Guess", "Solution", "BatchSolution", "Method", "METHODS", "register_method",
+    "solver_failed",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,10 +68,33 @@ class Window:
 
 
 @dataclass(frozen=True, slots=True)
+class Guess:
+    """What a warm-started method may use from the previous window; it only steers the search.
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (n_states,), optional
+        A predicted ``x0`` expected to fit many rows exactly (the last exact fit, propagated).
+    x_alt : ndarray, shape (n_states,), optional
+        The previous window's ``x0`` when that was a generic vertex, propagated: its best-fitted
+        rows are a start basis for a simplex.
+    basis : ndarray of int, optional
+        Rows of this window (indices into ``Window.rows``) predicted in the optimal basis.
+    """
+
+    x0: np.ndarray | None = None
+    x_alt: np.ndarray | None = None
+    basis: np.ndarray | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class Solution:
     """A method's answer on the observed rows (internal; the front end builds the result).
 
-    ``attack`` is ``None`` when it is ``r − Φ x0`` by construction (LAD-type methods).
+    ``attack`` is ``None`` when it is ``r − Φ x0`` by construction. ``basis`` (indices into the
+    window's rows) and ``fitted`` (rows fitted exactly; −1 when not counted) are what a
+    warm-started method reports for the next window's :class:`Guess`; ``objective`` is
+    ``‖attack‖₁`` when the method computed it (NaN otherwise).
     """
 
     x0: np.ndarray
@@ -66,6 +103,32 @@ class Solution:
     path: str
     attack: np.ndarray | None = None
     gap: float = float("nan")
+    basis: np.ndarray | None = None
+    fitted: int = -1
+    objective: float = float("nan")
+
+
+@dataclass(frozen=True, slots=True)
+class BatchSolution:
+    """Many windows' answers on the same rows (axis 0 indexes the window)."""
+
+    x0: np.ndarray
+    attack: np.ndarray
+    status: tuple[DecodeStatus, ...]
+    path: tuple[str, ...]
+    message: tuple[str, ...]
+    gap: np.ndarray
+
+    @classmethod
+    def stack(cls, Phi: np.ndarray, R: np.ndarray, sols: list[Solution]) -> BatchSolution:
+        """Single answers for the rows of ``R`` as one batch (attack ``r − Φx0`` where None)."""
+        N, rows = R.shape
+        X = np.array([s.x0 for s in sols], dtype=float).reshape(N, Phi.shape[1])
+        E = np.empty((N, rows))
+        for i, s in enumerate(sols):
+            E[i] = s.attack if s.attack is not None else R[i] - Phi @ s.x0
+        return cls(X, E, tuple(s.status for s in sols), tuple(s.path for s in sols),
+                   tuple(s.message for s in sols), np.array([s.gap for s in sols], dtype=float))
 
 
 def solver_failed(window: Window, n_rows: int, message: str, path: str) -> Solution:
@@ -83,25 +146,33 @@ def solver_failed(window: Window, n_rows: int, message: str, path: str) -> Solut
 class Method(ABC):
     """A decoding method: prepared once for a ``Window``, then ``solve``\\ d for many ``r``.
 
-    Subclasses set ``name`` (the string users pass as ``method=``) and ``exact_l1`` (True when
-    answers are certified optima of the l1 program, so all such methods must agree).
+    Subclasses set ``name`` (the string users pass as ``method=``), ``exact_l1`` (True when
+    answers are certified optima of the l1 program, so all such methods must agree), and the
+    capabilities ``warm_start``, ``batch`` and ``scale_free`` (see the module notes).
     """
 
     name: ClassVar[str]
     exact_l1: ClassVar[bool] = False
     #: options a user may pass through ``SecureDecoder(..., **options)``
     options: ClassVar[tuple[str, ...]] = ()
+    #: ``solve(r, guess)`` uses the guess (others ignore it)
+    warm_start: ClassVar[bool] = False
+    #: ``solve_batch`` is vectorised (others loop over ``solve``)
+    batch: ClassVar[bool] = False
+    #: the answer scales with ``r``: the front end solves ``r / ‖r‖∞`` (a method whose options
+    #: hold absolute tolerances says False, for an instance, as a property)
+    scale_free: bool = True
 
     def __init__(self, window: Window, **options: object) -> None:
         self.window = window
 
     @abstractmethod
-    def solve(self, r: np.ndarray) -> Solution:
+    def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
         """Decode one residual vector ``r`` (length ``len(window.rows)``)."""
 
-    def solve_many(self, R: np.ndarray) -> list[Solution]:
-        """Decode rows of ``R`` (N, len(rows)); methods override this to vectorise."""
-        return [self.solve(r) for r in R]
+    def solve_batch(self, R: np.ndarray) -> BatchSolution:
+        """Decode the rows of ``R`` (N, len(rows)); ``batch`` methods vectorise this."""
+        return BatchSolution.stack(self.window.Phi, R, [self.solve(r) for r in R])
 
 
 METHODS: dict[str, type[Method]] = {}

@@ -5,6 +5,10 @@ For ``min_x ‖r − Φ x‖₁`` (equivalently the paper's ``min ‖E‖₁ s.t
 An answer ``(x0, Ê)`` is certified optimal when it reconstructs the data (``Φ x0 + Ê = r``), some
 such ``w`` exists, and the gap ``‖Ê‖₁ − rᵀw`` is zero — all to ``CERT_RTOL`` relative to the
 data's scale. The same ``w`` also proves the paper's QR form optimal (``w = Q2 λ``).
+
+:func:`certificate_figures` is the one formula (stacked over windows); :func:`certify_l1` reads
+it for one window. The compiled fast path computes the same figures in
+``secest.decoders._fast_numba._figures_ok`` (a compiled copy, tested equal).
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CERT_RTOL", "Certificate", "certify_l1", "basis_dual", "polish_on_basis"]
+__all__ = ["CERT_RTOL", "Certificate", "certify_l1", "certify_l1_many", "certificate_figures"]
 
 #: Relative tolerance of the certificate: reconstruction residual against ``‖r‖∞``, dual
 #: infeasibility ``‖Φᵀw‖∞`` against ``max_j ‖Φ_{:,j}‖₁``, bound violation ``max|w| − 1`` against 1,
@@ -43,6 +47,25 @@ class Certificate:
         )
 
 
+def certificate_figures(Phi, R, X, E, W) -> np.ndarray:
+    """The four relative figures for the rows of ``R, X, E, W``: shape (4, N), rows
+    reconstruction, dual infeasibility, bound violation, gap (see ``CERT_RTOL``)."""
+    r_inf = np.maximum(np.abs(R).max(axis=1, initial=0.0), _TINY)
+    r_one = np.maximum(np.abs(R).sum(axis=1), _TINY)
+    col_scale = max(float(np.abs(Phi).sum(axis=0).max(initial=0.0)), _TINY)
+    reconstruction = np.abs(X @ Phi.T + E - R).max(axis=1, initial=0.0) / r_inf
+    dual_inf = np.abs(W @ Phi).max(axis=1, initial=0.0) / col_scale
+    bound = np.maximum(np.abs(W).max(axis=1, initial=0.0) - 1.0, 0.0)
+    gap = np.abs(np.abs(E).sum(axis=1) - np.einsum("ij,ij->i", R, W)) / r_one
+    return np.array([reconstruction, dual_inf, bound, gap])
+
+
+def certify_l1_many(Phi, R, X, E, W, rtol: float = CERT_RTOL):
+    """:func:`certificate_figures` judged against ``rtol``: ``(ok, gap)`` arrays over windows."""
+    figs = certificate_figures(Phi, R, X, E, W)
+    return (figs <= rtol).all(axis=0), figs[3]
+
+
 def certify_l1(
     Phi: np.ndarray,
     r: np.ndarray,
@@ -52,36 +75,7 @@ def certify_l1(
     rtol: float = CERT_RTOL,
 ) -> Certificate:
     """Check that ``(x0, attack)`` is an l1 optimum for ``r`` with the dual witness ``w``."""
-    r_inf = max(float(np.abs(r).max(initial=0.0)), _TINY)
-    r_one = max(float(np.abs(r).sum()), _TINY)
-    col_scale = max(float(np.abs(Phi).sum(axis=0).max(initial=0.0)), _TINY)
-    reconstruction = float(np.abs(Phi @ x0 + attack - r).max(initial=0.0)) / r_inf
-    dual_inf = float(np.abs(Phi.T @ w).max(initial=0.0)) / col_scale
-    bound = max(float(np.abs(w).max(initial=0.0)) - 1.0, 0.0)
-    gap = abs(float(np.abs(attack).sum()) - float(r @ w)) / r_one
-    ok = bool(reconstruction <= rtol and dual_inf <= rtol and bound <= rtol and gap <= rtol)
-    return Certificate(ok, gap, dual_inf, bound, reconstruction)
-
-
-def basis_dual(Phi: np.ndarray, residual: np.ndarray, basis: np.ndarray) -> np.ndarray | None:
-    """Dual witness for a basic LAD solution: ``w_N = sign(residual_N)``, ``Φ_Bᵀ w_B = −Φ_Nᵀ w_N``.
-
-    ``basis`` holds ``n`` row indices where the residual is zero. Returns ``None`` when ``Φ_B`` is
-    singular. The solution is optimal exactly when the returned ``w`` has ``|w_B| ≤ 1``.
-    """
-    w = np.sign(residual)
-    w[basis] = 0.0
-    try:
-        w[basis] = np.linalg.solve(Phi[basis].T, -(Phi.T @ w))
-    except np.linalg.LinAlgError:
-        return None
-    return w
-
-
-def polish_on_basis(Phi: np.ndarray, r: np.ndarray, basis: np.ndarray) -> np.ndarray | None:
-    """``x0`` with zero residual on the ``n`` basis rows (``Φ_B x0 = r_B``), or ``None`` if
-    singular."""
-    try:
-        return np.linalg.solve(Phi[basis], r[basis])
-    except np.linalg.LinAlgError:
-        return None
+    figs = certificate_figures(Phi, r[None], x0[None], attack[None], w[None])[:, 0]
+    recon, dual_inf, bound, gap = (float(f) for f in figs)
+    ok = bool(recon <= rtol and dual_inf <= rtol and bound <= rtol and gap <= rtol)
+    return Certificate(ok, gap, dual_inf, bound, recon)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import as_int
-from .base import Method, Solution, Window, register_method
+from .base import Guess, Method, Solution, Window, register_method
 from .result import DecodeStatus
 
 __all__ = ["GroupL1", "DELTA_RTOL", "OBJ_RTOL", "POLISH_RTOL", "MAX_ITER"]
@@ -66,7 +66,7 @@ class GroupL1(Method):
     def _norms(self, res: np.ndarray) -> np.ndarray:
         return np.sqrt(np.bincount(self._label, weights=res * res, minlength=len(self._groups)))
 
-    def solve(self, r: np.ndarray) -> Solution:
+    def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
         Phi = self.window.Phi
         n = self.window.n_states
         scale = max(float(np.abs(r).max(initial=0.0)), _TINY)

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from .._validation import as_int
-from .base import Method, Solution, Window, register_method, solver_failed
+from .base import Guess, Method, Solution, Window, register_method, solver_failed
 from .lad import polish_zero_rows
 from .result import DecodeStatus
 
@@ -66,7 +66,7 @@ class IRL1(Method):
             return None
         return -res.eqlin.marginals
 
-    def solve(self, r: np.ndarray) -> Solution:
+    def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
         Phi = self.window.Phi
         scale = max(float(np.abs(r).max(initial=0.0)), _TINY)
         w = np.ones_like(r)  # iteration 0: plain l1

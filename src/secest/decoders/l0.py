@@ -88,7 +88,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validation import InputError, as_int
-from .base import Method, Solution, Window, register_method
+from .base import Guess, Method, Solution, Window, register_method
 from .result import DecodeStatus
 
 __all__ = [
@@ -260,6 +260,8 @@ class L0(Method):
 
     name = "l0"
     options = ("q", "tol", "max_leaves", "exhaustive")
+    warm_start = True
+    scale_free = property(lambda self: self.tol is None)  # a user tol is absolute
 
     def __init__(self, window: Window, q: object = None, tol: object = None,
                  max_leaves: object = MAX_LEAVES, exhaustive: object = False) -> None:
@@ -308,8 +310,8 @@ class L0(Method):
             return self.tol
         return L0_RTOL * max(float(np.abs(r).max(initial=0.0)), _TINY)
 
-    def solve(self, r: np.ndarray) -> Solution:
-        return self.solve_guess(r, None)
+    def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
+        return self.solve_guess(r, None if guess is None else guess.x0)
 
     def solve_guess(self, r: np.ndarray, x_guess: np.ndarray | None) -> Solution:
         """Decode ``r``, trying ``x_guess`` (a guessed ``x0``, or None) first.

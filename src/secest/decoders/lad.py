@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
-from .base import Method, Solution, Window, register_method, solver_failed
+from .base import Guess, Method, Solution, Window, register_method, solver_failed
 from .certificate import certify_l1
 from .result import DecodeStatus
 
@@ -54,7 +54,7 @@ class LAD(Method):
         self._A_eq = np.ascontiguousarray(window.Phi.T)  # Φᵀ w = 0
         self._b_eq = np.zeros(window.n_states)
 
-    def solve(self, r: np.ndarray) -> Solution:
+    def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
         Phi = self.window.Phi
         # max rᵀw  ⇔  min −rᵀw,  s.t. Φᵀw = 0, −1 ≤ w ≤ 1
         res = linprog(-r, A_eq=self._A_eq, b_eq=self._b_eq, bounds=(-1, 1), method="highs")

@@ -11,7 +11,7 @@ import numpy as np
 from scipy.linalg import qr, solve_triangular
 from scipy.optimize import linprog
 
-from .base import Method, Solution, Window, register_method, solver_failed
+from .base import Guess, Method, Solution, Window, register_method, solver_failed
 from .certificate import certify_l1
 from .result import DecodeStatus
 
@@ -35,7 +35,7 @@ class QRLP(Method):
         self._A_eq = np.hstack([Q2t, -Q2t])  # Q2ᵀ (E⁺ − E⁻) = Q2ᵀ Y
         self._c = np.ones(2 * rows)  # ‖E‖₁ = 1ᵀ(E⁺ + E⁻)
 
-    def solve(self, r: np.ndarray) -> Solution:
+    def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
         rows = r.size
         b = self._Q2.T @ r  # Ỹ = Q2ᵀ Y
         res = linprog(self._c, A_eq=self._A_eq, b_eq=b, bounds=(0, None), method="highs")

@@ -1,17 +1,20 @@
 """``SecureDecoder``: the public front end over every decoding method.
 
 It validates the window, subtracts the known-input response, drops missing (NaN) entries from
-the program, hands the residual to the chosen method, and turns the method's answer into a
-frozen :class:`DecodeResult` with the attacked entries flagged.
+the program, brings the data to unit scale, hands the residual to the chosen method, and turns
+the method's answer into a frozen :class:`DecodeResult` (one function, :meth:`result`; batches
+in :meth:`_batch_result`) with the attacked entries flagged.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
 from .._validation import InputError, as_array, as_int
 from ..systems import LTISystem
-from .base import METHODS, Method, Solution, Window
+from .base import METHODS, BatchSolution, Guess, Method, Solution, Window
 from .result import SUCCESS_STATUSES, BatchDecodeResult, DecodeResult, DecodeStatus
 
 __all__ = ["SecureDecoder", "DEFAULT_METHOD", "ATTACK_RTOL"]
@@ -21,6 +24,43 @@ DEFAULT_METHOD = "fast"
 #: Default threshold for ``attacked``: ``|Ê| > ATTACK_RTOL · ‖Y − ΓU‖∞`` of the window.
 ATTACK_RTOL = 1e-6
 _MASK_CACHE_SIZE = 32
+#: Data whose largest entry is outside ``2**±RESCALE_EXP`` is scaled by a power of two (exact)
+#: before a ``scale_free`` method sees it: inside, such scaling changes no bit of the answer.
+RESCALE_EXP = 64
+_TINY = np.finfo(float).tiny
+
+
+def _unobservable(n: int, rows: int) -> Solution:
+    return Solution(
+        x0=np.full(n, np.nan), status=DecodeStatus.UNOBSERVABLE,
+        message="the observed entries do not determine x0: rank(Phi) < n_states",
+        path="none", attack=np.zeros(rows),
+    )
+
+
+def _zero_window(n: int, rows: int) -> Solution:
+    """``r = 0``: ``x0 = 0`` fits every row, the unique optimum of every method's program."""
+    return Solution(
+        x0=np.zeros(n), status=DecodeStatus.OPTIMAL, path="zero-window",
+        message="all-zero window: x0 = 0 fits every row exactly (no attack)",
+        attack=np.zeros(rows), gap=0.0, fitted=rows, objective=0.0,
+    )
+
+
+def _scaled(sol: Solution, e: int) -> Solution:
+    """``sol`` for data ``2**e`` times larger (exact: a power of two)."""
+    with np.errstate(over="ignore"):  # ‖Ê‖₁ of data near 1e308 may be infinite: say so
+        return dataclasses.replace(
+            sol, x0=np.ldexp(sol.x0, e),
+            attack=None if sol.attack is None else np.ldexp(sol.attack, e),
+            objective=float(np.ldexp(sol.objective, e)),
+        )
+
+
+def _l1_rows(E: np.ndarray) -> np.ndarray:
+    """``‖E_i‖₁`` per row (infinite, not a warning, where data near 1e308 overflow the sum)."""
+    with np.errstate(over="ignore"):
+        return np.abs(E).sum(axis=1)
 
 
 class SecureDecoder:
@@ -45,6 +85,13 @@ class SecureDecoder:
     ------
     InputError
         For an unknown method or option, a bad horizon, or rank(Φ) < n.
+
+    Notes
+    -----
+    Any finite real window gets an answer with an honest ``status``: an all-zero window is
+    decoded as ``x0 = 0`` (path ``"zero-window"``), data near the ends of the float range is
+    scaled by a power of two before the method sees it, and a pattern of missing entries that
+    leaves rank(Φ) < n is ``unobservable``.
 
     Examples
     --------
@@ -106,8 +153,11 @@ class SecureDecoder:
         self.phi = Phi
         self._cls = cls
         self._all_rows = np.arange(T * p)
-        self._full = cls(Window(Phi, self._all_rows, T, p), **options)
-        self._by_mask: dict[bytes, Method] = {}
+        #: the method prepared for the complete window
+        self.full = cls(Window(Phi, self._all_rows, T, p), **options)
+        self._by_mask: dict[bytes, Method | None] = {}
+        self._no_missing = np.zeros((T, p), dtype=bool)  # shared by results (read-only)
+        self._no_missing.setflags(write=False)
 
     def __repr__(self) -> str:
         return (
@@ -124,18 +174,33 @@ class SecureDecoder:
             return Y
         m = self.system.n_inputs
         U = as_array("U", U, 2, (T, m), labels=(f"horizon={T}", f"n_inputs={m}"))
-        return Y - self.system.forced_response(U)
+        with np.errstate(over="ignore", invalid="ignore"):
+            R = Y - self.system.forced_response(U)
+        return self.check_finite("Y - Gamma U", R)
 
-    def _method_for(self, missing: np.ndarray) -> Method | None:
-        """The method prepared for this pattern of missing rows, or None if unobservable."""
-        if not missing.any():
-            return self._full
+    @staticmethod
+    def check_finite(name: str, R: np.ndarray) -> np.ndarray:
+        """``R`` unless an entry is infinite (finite inputs whose combination overflowed)."""
+        if np.isinf(R).any():
+            raise InputError(
+                f"{name} overflows float64 (an entry is infinite); expected inputs whose "
+                "known-input response stays within about 1e308"
+            )
+        return R
+
+    def method_for(self, missing: np.ndarray | None) -> Method | None:
+        """The method prepared for this pattern of missing rows (flat bool, length T·p; None:
+        nothing missing), or None if the observed rows do not determine x0."""
+        if missing is None or not missing.any():
+            return self.full
         key = missing.tobytes()
         method = self._by_mask.get(key)
         if method is None and key not in self._by_mask:
             rows = self._all_rows[~missing]
             Phi = self.phi[rows]
-            if np.linalg.matrix_rank(Phi) < self.system.n_states:
+            if rows.size < self.system.n_states or (
+                np.linalg.matrix_rank(Phi) < self.system.n_states
+            ):
                 method = None
             else:
                 method = self._cls(
@@ -147,6 +212,26 @@ class SecureDecoder:
         return method
 
     # -- decoding -----------------------------------------------------------------------------
+    def solve(self, method: Method | None, r: np.ndarray, guess: Guess | None = None) -> Solution:
+        """``method``'s answer for the observed residual ``r`` (None: unobservable), the data
+        brought to unit scale first for ``scale_free`` methods; ``guess`` is passed to
+        ``warm_start`` methods."""
+        n = self.system.n_states
+        if method is None:
+            return _unobservable(n, r.size)
+        s = float(np.abs(r).max(initial=0.0))
+        if s == 0.0:
+            return _zero_window(n, r.size)
+        if not method.warm_start:
+            guess = None
+        e = int(np.frexp(s)[1])
+        if abs(e) <= RESCALE_EXP or not method.scale_free:
+            return method.solve(r, guess)
+        if guess is not None:
+            guess = Guess(*(None if g is None or g.dtype.kind != "f" else np.ldexp(g, -e)
+                            for g in (guess.x0, guess.x_alt)), guess.basis)
+        return _scaled(method.solve(np.ldexp(r, -e), guess), e)
+
     def decode(self, Y: object, U: object = None) -> DecodeResult:
         """Decode one window.
 
@@ -164,56 +249,61 @@ class SecureDecoder:
         Raises
         ------
         InputError
-            If ``Y`` or ``U`` has the wrong shape or infinite entries, or ``U`` is given for a
-            system without ``B``.
+            If ``Y`` or ``U`` has the wrong shape or infinite entries, ``U`` is given for a
+            system without ``B``, or ``Y − ΓU`` overflows.
         """
-        R = self._residual(Y, U)
-        return self._decode_residual(R)
-
-    def _decode_residual(self, R: np.ndarray) -> DecodeResult:
-        flat = R.ravel()
+        flat = self._residual(Y, U).ravel()
         missing = np.isnan(flat)
-        method = self._method_for(missing)
-        r = flat[~missing] if missing.any() else flat
-        if method is None:
-            sol = Solution(
-                x0=np.full(self.system.n_states, np.nan),
-                status=DecodeStatus.UNOBSERVABLE,
-                message="the observed entries do not determine x0: rank(Phi) < n_states",
-                path="none",
-                attack=np.zeros(r.size),
-            )
-        else:
-            sol = method.solve(r)
-        return self._result(sol, r, missing, method)
+        if not missing.any():
+            missing = None
+        r = flat if missing is None else flat[~missing]
+        return self.result(self.solve(self.method_for(missing), r), r, missing)
 
-    def _result(
-        self, sol: Solution, r: np.ndarray, missing: np.ndarray, method: Method | None
-    ) -> DecodeResult:
+    def attack_threshold(self, r_inf: float) -> float:
+        """The ``attacked`` threshold for a window whose largest ``|Y − ΓU|`` is ``r_inf``."""
+        if self.attack_tol is not None:
+            return self.attack_tol
+        return ATTACK_RTOL * max(r_inf, _TINY)
+
+    def result(self, sol: Solution, r: np.ndarray, missing: np.ndarray | None) -> DecodeResult:
+        """The :class:`DecodeResult` of ``sol`` for the observed residual ``r`` (``missing``:
+        flat bool mask of the left-out entries, None when nothing is missing)."""
         T, p = self.horizon, self.system.n_sensors
-        attack_obs = sol.attack if sol.attack is not None else r - method.window.Phi @ sol.x0
-        attack = np.zeros(T * p)
-        attack[~missing] = attack_obs
-        tol = self.attack_tol
-        if tol is None:
-            tol = ATTACK_RTOL * max(float(np.abs(r).max(initial=0.0)), np.finfo(float).tiny)
-        attack = attack.reshape(T, p)
+        attack_obs = sol.attack
+        if attack_obs is None:
+            attack_obs = r - self.method_for(missing).window.Phi @ sol.x0
+        if missing is None:
+            attack = attack_obs.reshape(T, p)  # the method's own array: no copy
+            missing_2d = self._no_missing
+        else:
+            attack = np.zeros(T * p)
+            attack[~missing] = attack_obs
+            attack = attack.reshape(T, p)
+            missing_2d = missing.reshape(T, p)
+        objective = sol.objective
+        if objective != objective:  # NaN: not computed by the method
+            objective = float(_l1_rows(attack_obs[None])[0])
+        tol = self.attack_threshold(float(np.abs(r).max(initial=0.0)))
         return DecodeResult(
             x0=sol.x0,
             attack=attack,
             attacked=np.abs(attack) > tol,
-            objective=float(np.abs(attack_obs).sum()),
+            objective=objective,
             success=sol.status in SUCCESS_STATUSES,
             status=sol.status,
             message=sol.message,
             method=self.method,
             path=sol.path,
-            missing=missing.reshape(T, p),
+            missing=missing_2d,
             gap=sol.gap,
         )
 
     def decode_many(self, Ys: object, Us: object = None) -> BatchDecodeResult:
         """Decode many windows of the same shape at once (many UAVs, or a recorded flight).
+
+        Complete windows go to the method's ``solve_batch`` in their order (consecutive windows
+        of one trajectory help a ``batch`` method's guess); windows with missing entries are
+        decoded one by one.
 
         Parameters
         ----------
@@ -237,82 +327,76 @@ class SecureDecoder:
                 "Us", Us, 3, (Ys.shape[0], T, m),
                 labels=(f"N={Ys.shape[0]}", f"horizon={T}", f"n_inputs={m}"),
             )
-            Ys = Ys - self.system.forced_response_many(Us)
+            with np.errstate(over="ignore", invalid="ignore"):
+                Ys = self.check_finite("Ys - Gamma Us", Ys - self.system.forced_response_many(Us))
         N = Ys.shape[0]
         flat = Ys.reshape(N, T * p)
-        results: list[DecodeResult | None] = [None] * N
-        complete = ~np.isnan(flat).any(axis=1)
+        missing = np.isnan(flat)
+        complete = ~missing.any(axis=1)
+        X = np.empty((N, self.system.n_states))
+        E = np.zeros((N, T * p))
+        status: list = [None] * N
+        path: list = [None] * N
         idx = np.flatnonzero(complete)
-        if hasattr(self._full, "solve_batch"):  # vectorised: complete windows in one call
-            if complete.all():
-                return self._batch_result(self._full.solve_batch(flat), flat)
-            parts = [(i, self._decode_residual(Ys[i])) for i in np.flatnonzero(~complete)]
-            if not idx.size:
-                return _stack([r for _, r in parts], self.method, self.system.n_states, T, p)
-            full = self._batch_result(self._full.solve_batch(flat[idx]), flat[idx])
-            return _merge(full, idx, parts, N)
         if idx.size:
-            sols = self._full.solve_many(flat[idx])
-            no_missing = np.zeros(T * p, dtype=bool)
-            for i, sol in zip(idx, sols, strict=True):
-                results[i] = self._result(sol, flat[i], no_missing, self._full)
+            sol = self._solve_batch(flat[idx])
+            X[idx], E[idx] = sol.x0, sol.attack
+            for j, i in enumerate(idx):
+                status[i], path[i] = sol.status[j], sol.path[j]
         for i in np.flatnonzero(~complete):
-            results[i] = self._decode_residual(Ys[i])
-        return _stack(results, self.method, self.system.n_states, T, p)
+            r = flat[i][~missing[i]]
+            method = self.method_for(missing[i])
+            one = self.solve(method, r)
+            X[i] = one.x0
+            E[i, ~missing[i]] = one.attack if one.attack is not None else (
+                r - method.window.Phi @ one.x0)
+            status[i], path[i] = one.status, one.path
+        return self._batch_result(X, E, np.where(missing, 0.0, flat), tuple(status), tuple(path))
 
+    def _solve_batch(self, R: np.ndarray) -> BatchSolution:
+        """``self.full``'s batch answer for complete windows, each brought to unit scale as
+        :meth:`solve` does (zero windows answered directly)."""
+        method = self.full
+        N, rows = R.shape
+        n = self.system.n_states
+        s = np.abs(R).max(axis=1, initial=0.0)
+        zero = s == 0.0
+        e = np.frexp(s)[1]
+        e[(np.abs(e) <= RESCALE_EXP) | zero | (not method.scale_free)] = 0
+        live = np.flatnonzero(~zero)
+        X = np.zeros((N, n))
+        E = np.zeros((N, rows))
+        status = [DecodeStatus.OPTIMAL] * N
+        path = ["zero-window"] * N
+        message = [_zero_window(n, 0).message] * N
+        gap = np.zeros(N)
+        if live.size:
+            el = e[live][:, None]
+            sol = method.solve_batch(np.ldexp(R[live], -el))
+            X[live], E[live] = np.ldexp(sol.x0, el), np.ldexp(sol.attack, el)
+            gap[live] = sol.gap
+            for j, i in enumerate(live):
+                status[i], path[i], message[i] = sol.status[j], sol.path[j], sol.message[j]
+        return BatchSolution(X, E, tuple(status), tuple(path), tuple(message), gap)
 
-    def _batch_result(self, sol, flat: np.ndarray) -> BatchDecodeResult:
-        """A vectorised method's batch answer (no missing entries) as a ``BatchDecodeResult``."""
-        N = flat.shape[0]
+    def _batch_result(self, X, E, R, status, path) -> BatchDecodeResult:
+        """The one place a :class:`BatchDecodeResult` is built (attacks on every row, zero at
+        missing entries; ``R`` the residuals with zeros there)."""
+        N = X.shape[0]
         T, p = self.horizon, self.system.n_sensors
-        attack = sol.attack.reshape(N, T, p)
         if self.attack_tol is None:
-            tol = ATTACK_RTOL * np.maximum(np.abs(flat).max(axis=1), np.finfo(float).tiny)
+            tol = ATTACK_RTOL * np.maximum(np.abs(R).max(axis=1, initial=0.0), _TINY)
             tol = tol[:, None, None]
         else:
             tol = self.attack_tol
+        attack = E.reshape(N, T, p)
         return BatchDecodeResult(
-            x0=sol.x0,
+            x0=X,
             attack=attack,
             attacked=np.abs(attack) > tol,
-            objective=np.abs(sol.attack).sum(axis=1),
-            success=np.array([st in SUCCESS_STATUSES for st in sol.status], dtype=bool),
-            status=sol.status,
-            path=sol.path,
+            objective=_l1_rows(E),
+            success=np.array([st in SUCCESS_STATUSES for st in status], dtype=bool),
+            status=status,
+            path=path,
             method=self.method,
         )
-
-
-def _merge(full: BatchDecodeResult, idx: np.ndarray, parts, N: int) -> BatchDecodeResult:
-    """Windows ``idx`` from a batch answer, the others from single results."""
-    x0 = np.empty((N,) + full.x0.shape[1:])
-    attack = np.empty((N,) + full.attack.shape[1:])
-    attacked = np.empty(attack.shape, dtype=bool)
-    objective = np.empty(N)
-    success = np.empty(N, dtype=bool)
-    status: list = [None] * N
-    path: list = [None] * N
-    x0[idx], attack[idx], attacked[idx] = full.x0, full.attack, full.attacked
-    objective[idx], success[idx] = full.objective, full.success
-    for j, i in enumerate(idx):
-        status[i], path[i] = full.status[j], full.path[j]
-    for i, r in parts:
-        x0[i], attack[i], attacked[i] = r.x0, r.attack, r.attacked
-        objective[i], success[i], status[i], path[i] = r.objective, r.success, r.status, r.path
-    return BatchDecodeResult(x0, attack, attacked, objective, success, tuple(status), tuple(path),
-                             full.method)
-
-
-def _stack(results, method: str, n: int, T: int, p: int) -> BatchDecodeResult:
-    N = len(results)
-    out = BatchDecodeResult(
-        x0=np.array([r.x0 for r in results]).reshape(N, n),
-        attack=np.array([r.attack for r in results]).reshape(N, T, p),
-        attacked=np.array([r.attacked for r in results]).reshape(N, T, p),
-        objective=np.array([r.objective for r in results], dtype=float),
-        success=np.array([r.success for r in results], dtype=bool),
-        status=tuple(r.status for r in results),
-        path=tuple(r.path for r in results),
-        method=method,
-    )
-    return out

@@ -2,11 +2,12 @@
 
 One measurement in, the window's :class:`DecodeResult` out (None until ``horizon`` measurements
 have arrived). The window lives in a ring buffer, the known-input response is one product with a
-block-Toeplitz matrix built once, and with ``method="fast"`` the previous window's answer steers
-the next: its ``x0`` propagated one step predicts the zero-residual rows, its basis shifted one
-step seeds the dual simplex. What steers only speeds the search: every answer is certified (or
-re-solved by HiGHS) exactly as :meth:`SecureDecoder.decode` would. Methods with a
-``solve_guess(r, x_guess)`` (``"l0"``) are handed the previous ``x0`` propagated one step.
+block-Toeplitz matrix built once, and for a method that declares ``warm_start`` the previous
+window's answer steers the next through a :class:`~secest.decoders.base.Guess`: the last exact
+fit (a ``Solution`` fitting more than ``n`` rows) propagated one step predicts the zero-residual
+rows, and a generic vertex propagated seeds the simplex. What steers only speeds the search: the
+answer is the one :meth:`SecureDecoder.decode` gives (certified, or re-solved by HiGHS). The
+decoder is used through its public interface only (``method_for``, ``solve``, ``result``).
 """
 
 from __future__ import annotations
@@ -18,10 +19,9 @@ import numpy as np
 
 from .._validation import InputError, as_array
 from ..systems import LTISystem
-from .base import Solution
-from .fast import ZERO_RTOL, FastLAD
+from .base import Guess, Method, Solution
 from .result import DecodeResult, DecodeStatus
-from .secure import ATTACK_RTOL, DEFAULT_METHOD, SecureDecoder
+from .secure import DEFAULT_METHOD, SecureDecoder
 
 __all__ = ["StreamingDecoder"]
 
@@ -86,13 +86,9 @@ class StreamingDecoder:
                 for j in range(k):
                     G[k * p : (k + 1) * p, j * m : (j + 1) * m] = blocks[k - 1 - j]
             self._Gamma = G
-        self._warm = isinstance(self.decoder._full, FastLAD)
         self._x_prev: np.ndarray | None = None  # x0 of the previous window
-        self._basis_prev: np.ndarray | None = None  # its basis, as full-window row indices
         self._x_track: np.ndarray | None = None  # last exact-fit x0 (many zero rows), propagated
         self._prev_generic = False  # the previous window's optimum was a generic vertex
-        self._no_missing = np.zeros((T, p), dtype=bool)  # shared by results (read-only)
-        self._no_missing.setflags(write=False)
         self._nan_rows: deque[bool] = deque([True] * T, maxlen=T)  # the buffer starts all NaN
         self._n_nan = T
 
@@ -109,7 +105,7 @@ class StreamingDecoder:
         self._Y[:] = np.nan
         self._U[:] = 0.0
         self._count = 0
-        self._x_prev = self._basis_prev = self._x_track = None
+        self._x_prev = self._x_track = None
         self._prev_generic = False
         self._nan_rows = deque([True] * self.horizon, maxlen=self.horizon)
         self._n_nan = self.horizon
@@ -174,27 +170,20 @@ class StreamingDecoder:
             return None
         R = self._Y
         if self._Gamma is not None:
-            R = R - (self._Gamma @ self._U.ravel()).reshape(T, p)
-        if not self._warm:
-            if hasattr(self.decoder._full, "solve_guess"):
-                return self._decode_guess(R, u_first)
-            return self.decoder._decode_residual(R)
-        return self._decode_warm(R, u_first)
-
-    def _decode_guess(self, R: np.ndarray, u_first: np.ndarray | None) -> DecodeResult:
-        """Methods with ``solve_guess(r, x_guess)`` (``l0``) try the propagated x0 first."""
+            with np.errstate(over="ignore", invalid="ignore"):
+                R = R - (self._Gamma @ self._U.ravel()).reshape(T, p)
+            SecureDecoder.check_finite("Y - Gamma U", R)
         dec = self.decoder
         flat = R.ravel()
-        missing = np.isnan(flat)
-        method = dec._method_for(missing)
-        guess = self._propagate(self._x_prev, u_first)
-        if method is None:
-            self._x_prev = None
-            return dec._decode_residual(R)
-        r = flat[~missing] if missing.any() else flat
-        sol = method.solve_guess(r, guess)
-        self._x_prev = sol.x0 if sol.status == DecodeStatus.OPTIMAL else None
-        return dec._result(sol, r, missing, method)
+        missing = np.isnan(flat) if self._n_nan else None
+        method = dec.method_for(missing)
+        r = flat if missing is None else flat[~missing]
+        guess = None
+        if method is not None and method.warm_start:
+            guess = self._guess(u_first)
+        sol = dec.solve(method, r, guess)
+        self._remember(method, sol)
+        return dec.result(sol, r, missing)
 
     def _propagate(self, x: np.ndarray | None, u_first: np.ndarray | None) -> np.ndarray | None:
         """x0 of this window from the previous window's x0: x(k+1) = A x(k) + B u(k)."""
@@ -205,84 +194,30 @@ class StreamingDecoder:
             x = x + self.system.B @ u_first
         return x
 
-    def _decode_warm(self, R: np.ndarray, u_first: np.ndarray | None) -> DecodeResult:
-        dec = self.decoder
-        T, p, n = self.horizon, self.system.n_sensors, self.system.n_states
-        flat = R.ravel()
-        any_missing = self._n_nan > 0
-        missing = np.isnan(flat) if any_missing else self._no_missing.ravel()
-        method = dec._method_for(missing) if any_missing else dec._full
-        if method is None:
-            self._x_prev = self._basis_prev = self._x_track = None
-            self._prev_generic = False
-            return dec._decode_residual(R)
-        r = flat[~missing] if any_missing else flat
-        rows = method.window.rows
+    def _guess(self, u_first: np.ndarray | None) -> Guess:
+        """The previous answers propagated one step: the exact-fit track is the better guess
+        after a window whose optimum was not an exact fit of the data (an l1 "spontaneous
+        error" jumps; the true state does not); such a generic vertex, propagated, is where a
+        simplex starts if needed."""
         self._x_track = self._propagate(self._x_track, u_first)
-        # the exact-fit track is the better guess after a window whose optimum was not an
-        # exact fit of the data (an l1 "spontaneous error" jumps; the true state does not);
-        # such a generic vertex, propagated, is where the dual simplex starts if needed
         x_prev = None
         if self._x_track is None or self._prev_generic:
             x_prev = self._propagate(self._x_prev, u_first)
-        guess = self._x_track if self._x_track is not None else x_prev
-        x_alt = x_prev if self._prev_generic and self._x_track is not None else None
-        fast = None
-        if method._k is not None:  # compiled engine: straight to the kernel
-            fast = method._numba_one(r, guess, x_alt)
-        if fast is None:
-            basis_guess = None
-            if self._basis_prev is not None:
-                shifted = self._basis_prev[self._basis_prev >= p] - p
-                if rows.size == T * p:  # nothing missing: window rows are full-window rows
-                    basis_guess = shifted
-                else:
-                    basis_guess = np.searchsorted(rows, shifted)
-                    keep = basis_guess < rows.size
-                    basis_guess = basis_guess[keep][rows[basis_guess[keep]] == shifted[keep]]
-            sol, fast = method.solve_warm(r, guess, basis_guess, x_alt,
-                                          numba_tried=method._k is not None)
-        else:
-            sol = fast
+        if self._x_track is None:
+            return Guess(x0=x_prev)
+        return Guess(x0=self._x_track, x_alt=x_prev if self._prev_generic else None)
+
+    def _remember(self, method: Method | None, sol: Solution) -> None:
+        """Keep what the next window's guess needs from this answer."""
         self._prev_generic = False
-        if fast is None:
-            self._x_prev = sol.x0 if sol.status == DecodeStatus.OPTIMAL else None
-            self._basis_prev = None
+        if method is None:  # unobservable: nothing to carry
+            self._x_prev = self._x_track = None
+            return
+        if sol.status != DecodeStatus.OPTIMAL:
+            self._x_prev = None
+            return
+        self._x_prev = sol.x0
+        if sol.fitted < 0 or sol.fitted > self.system.n_states:
+            self._x_track = sol.x0  # an exact fit (or a method that does not count)
         else:
-            self._x_prev = fast.x0
-            self._basis_prev = None if fast.basis is None else rows[fast.basis]
-            zeros = fast.zeros
-            if zeros < 0:
-                scale = max(float(np.abs(r).max(initial=0.0)), _TINY)
-                zeros = int((np.abs(fast.attack) <= ZERO_RTOL * scale).sum())
-            if zeros > n:
-                self._x_track = fast.x0
-            else:
-                self._prev_generic = True
-        if any_missing or fast is None or sol.attack is None:
-            return dec._result(
-                Solution(sol.x0, sol.status, sol.message, sol.path, sol.attack, sol.gap),
-                r, missing, method,
-            )
-        # lean result for a complete window: the attack is the method's own array, reshaped
-        attack = fast.attack.reshape(T, p)
-        objective, r_inf = fast.objective, fast.r_inf
-        if objective != objective:  # NaN: the numpy engine did not compute them
-            objective = float(np.abs(fast.attack).sum())
-            r_inf = float(np.abs(r).max())
-        tol = dec.attack_tol
-        if tol is None:
-            tol = ATTACK_RTOL * max(r_inf, _TINY)
-        return DecodeResult(
-            x0=fast.x0,
-            attack=attack,
-            attacked=np.abs(attack) > tol,
-            objective=objective,
-            success=fast.status == DecodeStatus.OPTIMAL,
-            status=fast.status,
-            message=fast.message,
-            method=dec.method,
-            path=fast.path,
-            missing=self._no_missing,
-            gap=fast.gap,
-        )
+            self._prev_generic = True

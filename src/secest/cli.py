@@ -233,6 +233,46 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .telemetry.replay import (
+        ReplayConfig,
+        format_metrics,
+        load_attack,
+        replay_log,
+        write_replay,
+    )
+    from .telemetry.ulog import read_ulog
+
+    config = ReplayConfig(
+        axes=("n", "e", "d") if args.axis == "all" else (args.axis,),
+        rate=args.rate, horizon=args.horizon, q=args.q, bias=not args.no_bias,
+        sim_receivers=args.sim_receivers, t0=args.t0, t1=args.t1,
+        attack=None if args.attack is None else load_attack(args.attack),
+        seed=args.seed, method=args.method,
+    )
+    try:
+        log = read_ulog(args.log)
+    except ImportError as err:
+        raise InputError(str(err)) from err
+    def report(line: str) -> None:
+        if line.startswith("warning: "):
+            print(f"secest: {line}", file=sys.stderr, flush=True)
+        else:
+            print(line, flush=True)
+
+    result = replay_log(log, config, report=report)
+    files = write_replay(result, args.out, plot=not args.no_plot)
+    print(format_metrics(result))
+    if result.config.sim_receivers:
+        print(f"simulated receivers: {', '.join(result.metrics()['simulated'])} (real GPS error "
+              "series shifted in time)")
+    print(f"replayed {result.t[-1] - result.t[0]:.1f} s in {result.elapsed_s:.2f} s")
+    if not args.no_plot and not any(f.endswith(".png") for f in files):
+        print(_NO_MATPLOTLIB, file=sys.stderr)
+    print(f"wrote {', '.join(files)} to {args.out}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="secest",
                      description="Secure state estimation under sparse sensor attacks.")
@@ -309,6 +349,29 @@ def _build_parser() -> argparse.ArgumentParser:
                    "default 1e-3)")
     p.add_argument("--no-plot", action="store_true", help="do not draw estimates.png")
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser("replay",
+                       help="replay a PX4 flight log (ULog) with injected spoofing (secest[ulog])")
+    p.add_argument("log", help="PX4 ULog file (.ulg)")
+    p.add_argument("--out", required=True, help="output folder (metrics.json, replay.npz, PNGs)")
+    p.add_argument("--attack", default=None,
+                   help="TOML with an [attack] table as in the scenario files (target names a "
+                   "replay sensor, e.g. gps0.pos; start in s after t0); default a 1 m/s ramp on "
+                   "gps0.pos from 10 s plus noise on one other sensor per step")
+    p.add_argument("--axis", choices=("n", "e", "d", "all"), default="all",
+                   help="axis to replay (NED); default all")
+    p.add_argument("--sim-receivers", type=int, default=0,
+                   help="add N simulated GPS receivers (the real GPS error series shifted in time)")
+    p.add_argument("--t0", type=float, default=None, help="start, s since the log's start")
+    p.add_argument("--t1", type=float, default=None, help="end, s since the log's start")
+    p.add_argument("--q", type=int, default=1, help="attacked sensors per step to warn about")
+    p.add_argument("--horizon", type=int, default=11, help="window length T (steps)")
+    p.add_argument("--rate", type=float, default=10.0, help="model rate in Hz")
+    p.add_argument("--no-bias", action="store_true", help="no accelerometer-bias state")
+    p.add_argument("--method", default=None, help="decoding method (default: the library's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the attack's noise")
+    p.add_argument("--no-plot", action="store_true", help="do not draw the PNGs")
+    p.set_defaults(func=_cmd_replay)
     return parser
 
 

@@ -66,11 +66,10 @@ def plot_replay(
     ax.plot(t, reference, color="k", lw=2.2, label="reference (PX4 EKF)")
     for i, (name, y) in enumerate(measured.items()):
         ax.plot(t, y, ".", ms=2.0, color=f"C{(i + 5) % 10}", alpha=0.6, label=name)
-    styles = {"KF": ("C3", "-"), "KF (gated)": ("C1", "--")}
+    styles = {"KF": ("C3", "-"), "KF (gated)": ("C1", "--"), "SE": ("C2", "-"),
+              "KF+SE": ("C0", "-.")}
     for j, (name, x) in enumerate(estimates.items()):
-        color, ls = styles.get(name, (f"C{j % 3}" if j else "C0", "-"))
-        if "SE" in name:
-            color = "C2" if name.endswith("SE") else "C0"
+        color, ls = styles.get(name, (f"C{j % 10}", ":"))
         ax.plot(t, x, ls, color=color, lw=1.3, label=name)
         ax_err.plot(t, np.abs(x - reference), ls, color=color, lw=1.1, label=name)
     lo, hi = np.nanpercentile(reference, [0, 100])

@@ -1,8 +1,11 @@
 """The ``secest`` command line: parse, call the library, write results, print.
 
 Every subcommand is a function ``_cmd_<name>(args) -> int`` registered in ``_build_parser``.
-Errors a user can cause (bad files, bad values) print one line ``secest: error: …`` and exit 2;
-no traceback reaches the terminal.
+Errors a user can cause (bad values: ``InputError``; files that cannot be read or written:
+``OSError``) print one line ``secest: error: …`` and exit 2. Anything else is a bug of secest:
+one line ``secest: internal error: <type>: <message> (run with --debug for the traceback)``
+and exit 3. ``--debug`` (before or after the command) lets every exception propagate, with its
+traceback.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ import argparse
 import json
 import os
 import sys
+import tomllib
 from collections.abc import Sequence
 
 import numpy as np
@@ -19,8 +23,16 @@ from . import __version__
 from ._validation import InputError
 from .analysis import CorrectabilityReport, analyze
 from .io import load_model
+from .systems import LTISystem
 
+#: Exit codes: 0 success, 1 a command's own "did not succeed" (e.g. a failed design), 2 a user
+#: error (bad arguments, values or files), 3 an internal error (a bug: please report it), 130
+#: interrupted.
 EXIT_USAGE = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
+
+_DEBUG_HELP = "on any error, show the full traceback instead of one line"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -28,6 +40,18 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # type: ignore[override]
         raise _UsageError(f"{self.prog}: {message}")
+
+
+class _CommandParser(_Parser):
+    """The parser of a subcommand: also takes the global ``--debug`` after the command name.
+
+    SUPPRESS keeps a subcommand from resetting a ``--debug`` given before the command.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                          help=_DEBUG_HELP)
 
 
 class _UsageError(Exception):
@@ -64,13 +88,27 @@ def format_report(report: CorrectabilityReport, names: Sequence[str] | None = No
     return "\n".join(lines)
 
 
+def _robustness(system, q: int | None, horizon: int | None, noise_std: float):
+    """The robustness report at ``(q, horizon)``, or None (with the reason) without a horizon."""
+    from .conditioning import robustness
+
+    if noise_std <= 0:
+        raise InputError(f"--noise-std must be > 0; got {noise_std}")
+    if horizon is None or q is None:
+        return None, "robustness: no horizon (Theorem 1 gives none here; pass --horizon)"
+    return robustness(system, horizon, q, noise_std=noise_std), None
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     system = load_model(args.model)
     report = analyze(system, q=args.q)
+    rob, why = _robustness(system, report.q, args.horizon or report.horizon, args.noise_std)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(json.dumps({**report.to_dict(),
+                          "robustness": None if rob is None else rob.to_dict()}, indent=2))
     else:
         print(format_report(report, system.sensor_names))
+        print(why if rob is None else rob.summary())
     return 0
 
 
@@ -149,13 +187,17 @@ def _cmd_design(args: argparse.Namespace) -> int:
         maxiter=args.maxiter,
         rng=args.seed,
     )
+    closed = LTISystem(design.A_closed, C, sensor_names=names)
+    rob, why = _robustness(closed, design.report.q, design.horizon, args.noise_std)
     summary = {"sensors": list(names), **design.to_dict()}
+    summary["secure"]["robustness"] = None if rob is None else rob.to_dict()
     if args.output:
         write_json_atomic(args.output, summary)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         print(format_design(design, names))
+        print(why if rob is None else rob.summary())
     return 0 if design.success else 1
 
 
@@ -218,15 +260,78 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+_NO_MATPLOTLIB = ("secest: note: matplotlib is not installed (pip install 'secest[plots]'); "
+                  "no PNG written")
+
+
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    from .telemetry.estimate import estimate_file, load_estimation_model
+
+    model = load_estimation_model(args.model, noise_std=args.noise_std,
+                                  process_std=args.process_std)
+    summary = estimate_file(model, args.data, args.out, q=args.q, horizon=args.horizon,
+                            method=args.method, plot=not args.no_plot)
+    print(json.dumps(summary.to_dict(), indent=2))
+    if not args.no_plot and "estimates.png" not in summary.files:
+        print(_NO_MATPLOTLIB, file=sys.stderr)
+    print(f"wrote {', '.join(summary.files)} to {args.out}")
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .telemetry.replay import (
+        ReplayConfig,
+        format_metrics,
+        load_attack,
+        replay_log,
+        write_replay,
+    )
+    from .telemetry.ulog import read_ulog
+
+    config = ReplayConfig(
+        axes=("n", "e", "d") if args.axis == "all" else (args.axis,),
+        rate=args.rate, horizon=args.horizon, q=args.q, bias=not args.no_bias,
+        sim_receivers=args.sim_receivers, t0=args.t0, t1=args.t1,
+        attack=None if args.attack is None else load_attack(args.attack),
+        seed=args.seed, method=args.method,
+    )
+    try:
+        log = read_ulog(args.log)
+    except ImportError as err:
+        raise InputError(str(err)) from err
+    def report(line: str) -> None:
+        if line.startswith("warning: "):
+            print(f"secest: {line}", file=sys.stderr, flush=True)
+        else:
+            print(line, flush=True)
+
+    result = replay_log(log, config, report=report)
+    files = write_replay(result, args.out, plot=not args.no_plot)
+    print(format_metrics(result))
+    if result.config.sim_receivers:
+        print(f"simulated receivers: {', '.join(result.metrics()['simulated'])} (real GPS error "
+              "series shifted in time)")
+    print(f"replayed {result.t[-1] - result.t[0]:.1f} s in {result.elapsed_s:.2f} s")
+    if not args.no_plot and not any(f.endswith(".png") for f in files):
+        print(_NO_MATPLOTLIB, file=sys.stderr)
+    print(f"wrote {', '.join(files)} to {args.out}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="secest",
                      description="Secure state estimation under sparse sensor attacks.")
     parser.add_argument("--version", action="version", version=f"secest {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser.add_argument("--debug", action="store_true", help=_DEBUG_HELP)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_CommandParser)
 
     p = sub.add_parser("analyze", help="eigenvector test: supports, correctable q, horizon")
     p.add_argument("model", help="model file (TOML with A, C, optional B, dt, sensors)")
     p.add_argument("--q", type=int, default=None, help="attacked sensors per step for the horizon")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="window length for the robustness figures (default: Theorem 1's)")
+    p.add_argument("--noise-std", type=float, default=0.01,
+                   help="sensor noise std the robustness figures are for (default 0.01)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_analyze)
 
@@ -244,6 +349,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--starts", type=int, default=3, help="optimiser starts")
     p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations per start")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimiser starts")
+    p.add_argument("--noise-std", type=float, default=0.01,
+                   help="sensor noise std the robustness figures are for (default 0.01)")
     p.add_argument("--output", default=None, help="also write the JSON summary to this file")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_design)
@@ -276,14 +383,77 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2,
                    help="worker processes for the runs (default 2; 0 or 1: this process)")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("estimate",
+                       help="secure estimation over your own measurements (model TOML + CSV)")
+    p.add_argument("model", help="model file (TOML: A, C, optional B, dt, sensors, states, "
+                   "inputs, noise_std, process_std)")
+    p.add_argument("data", help="CSV: time, one column per sensor and per input (header names)")
+    p.add_argument("--out", required=True, help="output folder (estimates.csv, summary.json, PNG)")
+    p.add_argument("--q", type=int, default=None,
+                   help="attacked sensors per step the window is sized for (default: the most "
+                   "correctable)")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="window length T (default: Theorem 1's for q)")
+    p.add_argument("--method", default=None, help="decoding method (default: the library's)")
+    p.add_argument("--noise-std", type=float, default=None,
+                   help="measurement-noise std of every sensor (overrides noise_std in the model)")
+    p.add_argument("--process-std", type=float, default=None,
+                   help="process-noise std per state and step (overrides process_std; "
+                   "default 1e-3)")
+    p.add_argument("--no-plot", action="store_true", help="do not draw estimates.png")
+    p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser("replay",
+                       help="replay a PX4 flight log (ULog) with injected spoofing (secest[ulog])")
+    p.add_argument("log", help="PX4 ULog file (.ulg)")
+    p.add_argument("--out", required=True, help="output folder (metrics.json, replay.npz, PNGs)")
+    p.add_argument("--attack", default=None,
+                   help="TOML with an [attack] table as in the scenario files (target names a "
+                   "replay sensor, e.g. gps0.pos; start in s after t0); default a 1 m/s ramp on "
+                   "gps0.pos from 10 s plus noise on one other sensor per step")
+    p.add_argument("--axis", choices=("n", "e", "d", "all"), default="all",
+                   help="axis to replay (NED); default all")
+    p.add_argument("--sim-receivers", type=int, default=0,
+                   help="add N simulated GPS receivers (the real GPS error series shifted in time)")
+    p.add_argument("--t0", type=float, default=None, help="start, s since the log's start")
+    p.add_argument("--t1", type=float, default=None, help="end, s since the log's start")
+    p.add_argument("--q", type=int, default=1, help="attacked sensors per step to warn about")
+    p.add_argument("--horizon", type=int, default=11, help="window length T (steps)")
+    p.add_argument("--rate", type=float, default=10.0, help="model rate in Hz")
+    p.add_argument("--no-bias", action="store_true", help="no accelerometer-bias state")
+    p.add_argument("--method", default=None, help="decoding method (default: the library's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the attack's noise")
+    p.add_argument("--no-plot", action="store_true", help="do not draw the PNGs")
+    p.set_defaults(func=_cmd_replay)
     return parser
 
 
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _file_error_text(err: OSError) -> str:
+    """``<file>: <reason>`` for an OSError (its ``str`` carries ``[Errno n]`` and quotes)."""
+    reason = err.strerror or str(err) or type(err).__name__
+    return f"{err.filename}: {reason}" if err.filename is not None else reason
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``secest`` command; returns the exit code."""
+    """Entry point of the ``secest`` command; returns the exit code.
+
+    Returns
+    -------
+    int
+        ``EXIT_USAGE`` (2) for a user error (bad arguments, ``InputError``, a file that cannot
+        be read or written), ``EXIT_INTERNAL`` (3) for anything else, which is a bug: one line
+        names the exception; ``--debug`` re-raises it with its traceback instead.
+    """
     parser = _build_parser()
+    debug = False
     try:
         args = parser.parse_args(argv)
+        debug = args.debug
         return args.func(args)
     except _UsageError as err:
         print(f"{err} (see 'secest --help')", file=sys.stderr)
@@ -293,12 +463,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
-    except (InputError, ValueError, OSError) as err:
-        print(f"secest: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
     except KeyboardInterrupt:
+        if debug:
+            raise
         print("secest: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except (InputError, tomllib.TOMLDecodeError) as err:
+        if debug:
+            raise
+        print(f"secest: error: {_one_line(str(err))}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as err:
+        if debug:
+            raise
+        print(f"secest: error: {_one_line(_file_error_text(err))}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as err:
+        if debug:
+            raise
+        print(
+            f"secest: internal error: {type(err).__name__}: {_one_line(str(err))} "
+            "(run with --debug for the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -22,6 +22,8 @@ from .._validation import InputError
 from ..analysis import analyze, max_correctable, sensor_loss_conditioning
 from ..decoders import StreamingDecoder
 from ..decoders.secure import DEFAULT_METHOD
+from ..design import design_secure_gain
+from ..design import lqr as design_lqr
 from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
 from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
 from ..metrics import attack_estimate_rmse, path_metrics, position_error, rmse
@@ -256,7 +258,9 @@ def _design(quad, sensors, s: Scenario):
 def _design_cached(sensors: tuple[str, ...], cost_budget: float, seed: int):
     # deterministic per (sensors, budget, seed) and frozen: one design per process serves the
     # MITM draw and the GPS set with the same sensors, and both GPS estimator models
-    return quadrotor().design_secure_gain(*sensors, cost_budget=cost_budget, rng=seed)
+    quad = quadrotor()
+    return design_secure_gain(quad.open_loop(*sensors), Q=quad.Q, R=quad.R,
+                              cost_budget=cost_budget, rng=seed)
 
 
 def extra_states(s: Scenario) -> tuple[str, ...]:
@@ -301,7 +305,7 @@ def run_mitm(
 
     progress(f"MITM: designing the secure gain for {', '.join(sensors)}")
     design = _design(quad, sensors, s)
-    lqr = quad.lqr()
+    lqr = design_lqr(quad.A0, quad.B, quad.Q, quad.R)
     gains = {"secure": design.G, "lqr": lqr.G}
     fly = s.controller.design
     systems = {
@@ -468,7 +472,7 @@ def run_gps(
         n, p = quad.n_states, len(sensors)
         progress(f"GPS spoofing, {label} measurements: designing the secure gain")
         design = _design(quad, sensors, s) if s.controller.design == "secure" else None
-        G = design.G if design is not None else quad.lqr().G
+        G = design.G if design is not None else design_lqr(quad.A0, quad.B, quad.Q, quad.R).G
         closed = quad.closed_loop(G, *sensors)
         q, T, report = _q_and_horizon(s, LTISystem(closed.A, closed.C),
                                       f"measurement set {label!r}")

@@ -6,6 +6,13 @@ step, measurement noise σ. Prints the state RMSE (after the window fills) of ea
 medians over seeds, and each correction's ratio to ``subtract-flagged``.
 
     .venv/bin/python bench/bench_kfse_correction.py [n_seeds]
+
+``--mitm [extra,states]`` compares the same options on the MITM scenario instead (the shipped
+``mitm.toml``, the seed's draw of the two extra states or the named pair), each fed the one
+decode per window of l1 (``fast``) and of ``l0``, beside an oracle that drops exactly the
+attacked entries from step 0 (what no estimator can beat by dropping data):
+
+    .venv/bin/python bench/bench_kfse_correction.py --mitm [v_x,omega_y]
 """
 
 from __future__ import annotations
@@ -79,5 +86,55 @@ def main(n_seeds: int = 10) -> None:
         print(f"{name:28s} {np.median(v):12.4g} {np.median(v / ref):34.3f}")
 
 
+def mitm(extra: tuple[str, ...] | None = None) -> None:
+    from secest.experiments import scenario as sc
+    from secest.scenarios import load_scenario
+
+    s = load_scenario("mitm")
+    run = sc.run_mitm(s, extra=extra, lqr_loop=False)  # the truth and the measurements
+    a, info = run.arrays, run.info
+    quad = sc.quadrotor()
+    sensors = tuple(info["sensors"])
+    design = sc._design(quad, sensors, s)
+    system = secest.LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*sensors))
+    T, tol = info["horizon"], info["attack_tol"]
+    Ys, X, E = a["measurements"], a["states"], a["attack"]
+    n, p = system.n_states, system.n_sensors
+    Qf, Rf = sc._filter_noise(s, n, p)
+    prior = {"x0": np.zeros(n), "P0": np.full(n, sc.PRIOR_STD**2)}
+    pos = [quad.state_names.index(k) for k in sc.POSITIONS]
+    valid = np.arange(len(Ys)) >= T - 1
+
+    def score(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.sum((x[valid][:, pos] - X[valid][:, pos]) ** 2, 1))))
+
+    options = {
+        "subtract-all (paper)": {"correction": "subtract-all", "gate": None, "start": "prior"},
+        "drop-flagged": {"gate": None, "start": "prior"},
+        "drop-flagged + gate": {"start": "prior"},
+        "drop-flagged + window start": {"gate": None},
+        "drop-flagged + gate + window start (default)": {},
+    }
+    print(f"MITM, sensors {', '.join(sensors)}, T={T}: position RMSE (m) from k = T-1")
+    print(f"{'estimator':46s} {'l1 (fast)':>10s} {'l0':>10s}")
+    decoded = {m: sc._decode_stream(system, T, m, tol, Ys, sc._method_options(s, m))
+               for m in ("fast", "l0")}
+    for name, opt in options.items():
+        row = [score(SecureKalmanFilter(system, Qf, Rf, T, method=None, attack_tol=tol,
+                                        **opt, **prior).filter(Ys, decoded=decoded[m].results).x)
+               for m in ("fast", "l0")]
+        print(f"{name:46s} {row[0]:10.4f} {row[1]:10.4f}")
+    oracle = KalmanFilter(system, Qf, Rf, **prior)
+    xs = []
+    for k, y in enumerate(Ys):
+        if k:
+            oracle.predict()
+        xs.append(oracle.update(y, drop=E[k] != 0).x)
+    print(f"{'oracle: KF dropping the true attacked entries':46s} {score(np.array(xs)):10.4f}")
+
+
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 10)
+    if len(sys.argv) > 1 and sys.argv[1] == "--mitm":
+        mitm(tuple(sys.argv[2].split(",")) if len(sys.argv) > 2 else None)
+    else:
+        main(int(sys.argv[1]) if len(sys.argv) > 1 else 10)

@@ -562,3 +562,25 @@ def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
     with pytest.raises(secest.InputError, match=r"start must be one of \['window', 'prior'\]; "
                                                 r"got 'x'"):
         SecureKalmanFilter(sys, 0.1, 0.1, 8, start="x")
+
+
+@pytest.mark.parametrize("restart_after", [10, None])
+def test_filter_that_lost_the_clean_data_restarts_from_an_l0_window(restart_after):
+    sys = random_system(16)
+    T, N, sigma = 8, 40, 0.01
+    rng = np.random.default_rng(6)
+    X, Y = _attacked_stream(sys, N, rng)
+    skf = SecureKalmanFilter(sys, 1e-8, sigma**2, T, method="l0", attack_tol=6 * sigma,
+                             restart_after=restart_after, decoder_options={"tol": 4 * sigma})
+    for k in range(20):
+        skf.step(Y[k])
+    assert np.abs(skf.x - X[19]).max() < 0.05
+    skf.kf.restart(skf.x + 5.0, 1e-6 * np.eye(3))  # lock lost: confident and 5 off
+    for k in range(20, N):
+        est = skf.step(Y[k])
+    if restart_after is None:  # the gate throws the clean data out from then on
+        assert np.abs(est.x - X[-1]).max() > 1.0
+    else:
+        assert np.abs(est.x - X[-1]).max() < 0.05
+    with pytest.raises(secest.InputError, match="restart_after must be"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, restart_after=0)

@@ -18,8 +18,9 @@ FIGURES = ["supports.png", "attack_heatmaps.png", "mitm_trajectories.png", "gps_
 
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
+    # the full-length runs on the seed's draw (the 21 draws are `make demo`'s; docs/reproduction)
     out = tmp_path_factory.mktemp("full")
-    return out, reproduce(out)
+    return out, reproduce(out, draws=1)
 
 
 def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
@@ -30,14 +31,21 @@ def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
     with open(tmp_path / "supports.png", "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results["mitm"]) >= {"KF", "SE", "KF+SE"}
+    assert set(results["mitm"]) >= {"KF", "KF (gated)", "SE", "SE (l0)", "KF+SE", "KF+SE (paper)"}
+    # the seed's draw first, then the next pair; a summary row per estimator over them
+    draws = list(results["mitm_draws"])
+    assert len(draws) == 2 and draws[0] == ",".join(results["info"]["mitm"]["sensors"][3:])
+    assert set(results["mitm_summary"]) == set(results["mitm"])
+    for name, row in results["mitm_summary"].items():
+        vals = [results["mitm_draws"][d]["metrics"][name]["position_rmse"] for d in draws]
+        assert row["worst"] == max(vals) and row["median"] == pytest.approx(sum(vals) / 2)
     for row in results["mitm"].values():
         assert set(row) == {"position_rmse", "final_position_error", "attack_estimate_rmse",
                             "exact_window_fraction", "support_fraction", "decode_ms_median",
                             "unanswered_windows"}
     assert set(results["gps_spoofing"]) == {"3", "5", "8"}
     for block in results["gps_spoofing"].values():
-        assert set(block) >= {"KF", "KF+SE"}
+        assert set(block) >= {"KF", "KF+SE", "KF+SE (paper)"}
         for row in block.values():
             assert set(row) == {"path_error", "max_deviation"}
     assert results["info"]["quick"] is True
@@ -63,18 +71,25 @@ def test_mitm_l0_finds_the_attacked_sensors_where_l1_does_not(full):
     assert mitm["SE (l0)"]["position_rmse"] < mitm["SE"]["position_rmse"]
 
 
-def test_mitm_kfse_dropping_flagged_sensors_recovers_the_path(full):
-    row = full[1]["mitm"]["KF+SE (drop-flagged)"]
-    assert row["position_rmse"] < 1.0 and row["final_position_error"] < 0.5
-    assert row["position_rmse"] < full[1]["mitm"]["KF"]["position_rmse"] / 5
+def test_mitm_default_kfse_recovers_the_path_where_algorithm_1_does_not(full):
+    mitm = full[1]["mitm"]
+    ours, paper = mitm["KF+SE"], mitm["KF+SE (paper)"]
+    # issue 9's floor (0.1 m at <= 1 ms a window); measured 0.017 m on the seed's draw
+    assert ours["position_rmse"] < 0.03 and ours["final_position_error"] < 0.01
+    assert ours["unanswered_windows"] == 0
+    # at least as good as the SE alone and as the gated KF on this draw
+    assert ours["position_rmse"] < mitm["SE (l0)"]["position_rmse"] / 10
+    assert ours["position_rmse"] < mitm["KF (gated)"]["position_rmse"] / 10
+    # Algorithm 1 as written (subtract l1's ê from the prior on) stays metres off
+    assert paper["position_rmse"] > 3.0
 
 
 def test_gps_kf_deviates_and_kfse_does_better_with_3_and_5_measurements(full):
     gps = full[1]["gps_spoofing"]  # the paper's closed-loop estimator model
     for label in ("3", "5"):
         assert gps[label]["KF"]["path_error"] > 10.0
-        assert gps[label]["KF+SE"]["path_error"] < gps[label]["KF"]["path_error"]
-        assert gps[label]["KF+SE (drop-flagged)"]["path_error"] < gps[label]["KF"]["path_error"] / 3
+        assert gps[label]["KF+SE (paper)"]["path_error"] < gps[label]["KF"]["path_error"]
+        assert gps[label]["KF+SE"]["path_error"] < gps[label]["KF"]["path_error"] / 3
 
 
 def test_full_run_writes_the_figures(full):
@@ -108,3 +123,15 @@ def test_run_bad_input_is_one_line(tmp_path, capsys):
     assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "[attack].target names 'p_q'" in err
+
+
+def test_mitm_draws_are_every_pair_once_with_the_seed_draw_first():
+    from secest.experiments.reproduce import mitm_draws
+    from secest.experiments.scenario import extra_states
+    from secest.scenarios import load_scenario
+
+    s = load_scenario("mitm")
+    draws = mitm_draws(s)
+    assert len(draws) == 21 == len(set(draws))  # C(7, 2) pairs of the unmeasured states
+    assert draws[0] == extra_states(s) == ("theta_y", "v_z")
+    assert all(len(d) == 2 and "p_x" not in d for d in draws)

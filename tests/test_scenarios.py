@@ -14,7 +14,9 @@ def test_shipped_scenarios_are_listed_and_load():
     assert mitm.kind == "mitm" and mitm.model.random_extra == 2 and mitm.attack.signal == "ramp"
     gps = load_scenario(scenario_path("gps_spoofing"))
     assert list(gps.model.measurement_sets) == ["3", "5", "8"]
-    assert gps.estimator.model == "closed-loop" and gps.estimator.correction == "subtract-all"
+    # the default KF+SE drops flagged sensors (the paper's subtract-all is the reference row)
+    assert gps.estimator.model == "closed-loop" and gps.estimator.correction == "drop-flagged"
+    assert mitm.estimator.method == "l0" and mitm.estimator.compare_methods == ("fast",)
 
 
 def test_resolved_toml_loads_back_to_the_same_scenario(tmp_path):

@@ -14,6 +14,8 @@ def rmse(errors: np.ndarray) -> float:
     """Root mean square of the Euclidean norm of each row of ``errors`` (N, d), NaN rows left
     out."""
     e = np.asarray(errors, float)
+    if e.shape[0] == 0:
+        return float("nan")
     e = e.reshape(e.shape[0], -1)
     keep = np.isfinite(e).all(axis=1)
     if not keep.any():

@@ -61,9 +61,12 @@ def _summary(draws: dict) -> dict:
     out = {}
     for name in names:
         vals = {d: r["metrics"][name]["position_rmse"] for d, r in draws.items()}
-        worst = max(vals, key=lambda d: vals[d])
-        out[name] = {"median": float(np.median(list(vals.values()))), "worst": vals[worst],
-                     "worst_draw": worst, "draws": len(vals)}
+        none = [d for d, v in vals.items() if v is None]  # draws where it never answered
+        vals = {d: v for d, v in vals.items() if v is not None}
+        worst = max(vals, key=lambda d: vals[d]) if vals else None
+        out[name] = {"median": float(np.median(list(vals.values()))) if vals else None,
+                     "worst": None if worst is None else vals[worst], "worst_draw": worst,
+                     "draws": len(vals), "no_estimate": none}
     return out
 
 
@@ -145,13 +148,13 @@ def _format_draws(draws: dict, summary: dict) -> list[str]:
         "",
         "position_rmse in m per draw; the design, T and q are each draw's own",
         "",
-        "| estimator | median | worst | worst draw |",
-        "|---|---|---|---|",
+        "| estimator | median | worst | worst draw | draws without an estimate |",
+        "|---|---|---|---|---|",
     ]
     for name in names:
         row = summary[name]
         lines.append(f"| {name} | {_fmt(row['median'])} | {_fmt(row['worst'])} | "
-                     f"{row['worst_draw']} |")
+                     f"{row['worst_draw']} | {', '.join(row['no_estimate']) or '–'} |")
     lines += ["", "| extra states | " + " | ".join(names) + " | s |",
               "|---|" + "---|" * (len(names) + 1)]
     for draw, r in draws.items():

@@ -13,7 +13,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -25,18 +24,24 @@ from ..decoders.secure import DEFAULT_METHOD
 from ..design import design_secure_gain
 from ..design import lqr as design_lqr
 from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
-from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
 from ..metrics import attack_estimate_rmse, path_metrics, position_error, rmse
 from ..models import quadrotor
-from ..scenarios import Scenario, to_mapping
+from ..scenarios import Scenario
 from ..simulate import simulate_receiver, simulate_tracking
 from ..systems import LTISystem
 
-__all__ = ["ScenarioRun", "run_scenario", "write_run", "Progress"]
+__all__ = ["ScenarioRun", "run_scenario", "run_mitm", "run_gps", "extra_states", "write_run",
+           "scenario_toml", "figures", "Progress"]
 
 POSITIONS = ("p_x", "p_y", "p_z")
 #: the receiver's prior on the state: zero mean, this standard deviation (m, m/s, rad)
 PRIOR_STD = 10.0
+#: l0's search budget in the scenarios (its default is 200 000). A level tree needs 10⁴ leaves
+#: on the quadrotor's 5 sensors at q = 2; where the rows left clean by 2 sensors stay
+#: numerically rank-deficient over many steps (a draw whose design sees an axis only through
+#: couplings of ~1e-12), the tree does not close and grows to the budget: 57-125 s a run at
+#: 200 000. Over the budget l0 answers solver_failed: the window is reported and skipped.
+L0_MAX_LEAVES = 20_000
 
 
 class Progress:
@@ -149,7 +154,8 @@ def _method_options(s: Scenario, method: str) -> dict:
     """Options a compared method needs under noise (l0: its consistency threshold)."""
     if method == "l0":
         r_std = s.estimator.kf_measurement_std or s.noise.measurement_std
-        return {"tol": s.estimator.l0_tol_sigmas * r_std} if r_std > 0 else {}
+        out = {"max_leaves": L0_MAX_LEAVES}
+        return out | ({"tol": s.estimator.l0_tol_sigmas * r_std} if r_std > 0 else {})
     return {}
 
 
@@ -172,6 +178,20 @@ def _decode_stream(system, T, method, tol, Ys, options=None) -> _Decoded:
         results.append(res)
         if res is not None:
             seconds.append(dt)
+    return _Decoded(tuple(results), np.array(seconds))
+
+
+def _with_fallback(primary: _Decoded, backup: _Decoded) -> _Decoded:
+    """``primary``'s answers, ``backup``'s where ``primary`` has none (``success`` False)."""
+    results, seconds, i = [], [], 0
+    for r, b in zip(primary.results, backup.results, strict=True):
+        if r is None:
+            results.append(None)
+            continue
+        ok = r.success
+        results.append(r if ok else b)
+        seconds.append(primary.seconds[i] + (0.0 if ok else backup.seconds[i]))
+        i += 1
     return _Decoded(tuple(results), np.array(seconds))
 
 
@@ -242,6 +262,10 @@ def _estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: bool = 
             decoder_options=_method_options(s, m) if own_decoders else None, **options, **prior,
         )
     return out
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
 
 
 def _tag(name: str) -> str:
@@ -337,9 +361,13 @@ def run_mitm(
         progress(f"MITM: decoding every window with {m!r}")
         decoded[m] = _decode_stream(system, T, m, tol, Ys, _method_options(s, m))
         se[name] = _secure_estimates(system, T, decoded[m], tol, traj.attack)
+    if method != DEFAULT_METHOD:
+        # the default KF+SE: where its decoder (l0) cannot answer a window, l1's answer of the
+        # same window stands in (its time added: l1 runs only then)
+        decoded["KF+SE"] = _with_fallback(decoded[method], decoded[DEFAULT_METHOD])
     estimates = dict(traj.estimates)
     for name, m, _ in _kfse_rows(s):
-        estimates[name] = filters[name].filter(Ys, decoded=decoded[m].results)
+        estimates[name] = filters[name].filter(Ys, decoded=decoded.get(name, decoded[m]).results)
     e_se = se["SE"][1]
 
     # The decoder on the LQR loop, for the paper's heatmap comparison: the UAV flies the LQR loop
@@ -377,8 +405,9 @@ def run_mitm(
         m = method_of[name]
         scored = valid & np.isfinite(xs).all(axis=1)
         row = {
-            "position_rmse": rmse(xs[scored][:, pos] - true_pos[scored]),
-            "final_position_error": float(d[-1]),
+            # None: the method answered no window (no estimate to score)
+            "position_rmse": _finite(rmse(xs[scored][:, pos] - true_pos[scored])),
+            "final_position_error": _finite(float(d[-1])),
             "attack_estimate_rmse": attack_estimate_rmse(e_est[name][valid], traj.attack[valid]),
             "exact_window_fraction": None,
             "decode_ms_median": None,
@@ -391,7 +420,7 @@ def run_mitm(
             _, _, exact, support, answered = se[se_name[m]]
             row.update(
                 exact_window_fraction=float(exact.mean()),
-                decode_ms_median=float(np.median(decoded[m].seconds) * 1e3),
+                decode_ms_median=float(np.median(decoded.get(name, decoded[m]).seconds) * 1e3),
                 support_fraction=float(support.mean()),
                 unanswered_windows=int((~answered).sum()),
             )
@@ -511,97 +540,5 @@ def run_scenario(s: Scenario, progress: Callable[[str], None] = _silent) -> Scen
     return run_mitm(s, progress) if s.kind == "mitm" else run_gps(s, progress)
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return repr(v)
-
-
-def scenario_toml(s: Scenario) -> str:
-    """The resolved scenario as TOML (every parameter explicit); loads back to the same."""
-    data = to_mapping(s)
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, body in data.items():
-        if not isinstance(body, dict):
-            continue
-        lines.append(f"\n[{section}]")
-        tables = {}
-        for k, v in body.items():
-            if isinstance(v, dict):
-                tables[k] = v
-            else:
-                lines.append(f"{k} = {_toml_value(v)}")
-        for k, table in tables.items():
-            lines.append(f"\n[{section}.{k}]")
-            lines.extend(f'"{kk}" = {_toml_value(vv)}' for kk, vv in table.items())
-    return "\n".join(lines) + "\n"
-
-
-def write_run(run: ScenarioRun, out: str | Path) -> list[Path]:
-    """Write a run: ``config.toml``, ``metrics.json``, ``trajectories.npz`` and its figures."""
-
-    out = Path(out)
-    written = [
-        write_text_atomic(out / "config.toml", scenario_toml(run.scenario)),
-        write_json_atomic(out / "metrics.json", {"metrics": run.metrics, "info": run.info}),
-        save_npz_atomic(out / "trajectories.npz", **run.arrays),
-    ]
-    written.extend(figures(run, out))
-    return written
-
-
-def figures(run: ScenarioRun, out: Path) -> list[Path]:
-    """The figures of one run (MITM: supports, heatmaps, trajectories; GPS: the grid)."""
-    from .. import plots
-
-    a, info = run.arrays, run.info
-    quad = quadrotor()
-    pos = [quad.state_names.index(k) for k in POSITIONS]
-    if run.scenario.kind == "mitm":
-        fly = info["flown_design"]
-        other = "lqr" if fly == "secure" else "secure"
-        label = {"secure": "secure design", "lqr": "LQR"}
-        rows = [
-            (f"SE, {label['lqr']}", a["attack_estimate_lqr"],
-             a["attack"] if fly == "lqr" else a[f"attack_{other}"]),
-            (f"SE, {label['secure']}", a["attack_estimate_secure"],
-             a["attack"] if fly == "secure" else a[f"attack_{other}"]),
-        ]
-        T = info["horizon"]
-        rows = [(lab, est[T - 1 :], true[T - 1 :]) for lab, est, true in rows]
-        return [
-            plots.plot_supports(
-                out / "supports.png",
-                {
-                    "LQR (q = 0)": a["supports_lqr"],
-                    f"secure design (q = {info['designs']['secure']['max_correctable']}, "
-                    f"min margin {info['designs']['secure']['margin']:.2f})": a["supports_secure"],
-                },
-                len(info["sensors"]),
-                title=f"|supp(C v_i)| with sensors {', '.join(info['sensors'])}",
-            ),
-            plots.plot_attack_heatmaps(
-                out / "attack_heatmaps.png", rows, info["sensors"], quad.dt, t0=(T - 1) * quad.dt
-            ),
-            plots.plot_mitm_trajectories(
-                out / "mitm_trajectories.png",
-                a["states"][:, pos],
-                {name: a[f"x_{_tag(name)}"][:, pos] for name in run.metrics},
-            ),
-        ]
-    labels = list(run.metrics)
-    methods = list(run.metrics[labels[0]])
-    actual = {(m, label): a[f"states_{_tag(m)}_{label}"][:, pos]
-              for m in methods for label in labels}
-    name = ("gps_spoofing.png" if info["model"] == run.scenario.estimator.model
-            else "gps_spoofing_open_loop.png")
-    return [
-        plots.plot_gps_grid(
-            out / name, a["reference"][:, pos], actual, methods, labels,
-            title=f"GPS spoofing, {info['model']} estimator model: desired vs actual path",
-        )
-    ]
+# the run's files (config, metrics, arrays, figures) live in .output, which imports from here
+from .output import figures, scenario_toml, write_run  # noqa: E402

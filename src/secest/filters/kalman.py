@@ -18,6 +18,8 @@ __all__ = ["DEFAULT_GATE", "GatedKalmanFilter", "KalmanFilter"]
 
 #: Default innovation gate in standard deviations (PX4 EKF2's default GPS position gate).
 DEFAULT_GATE = 5.0
+#: Estimate fields a secure filter's record sets beside attack_estimate and flagged
+_DECODER_FIELDS = ("decoded", "decode_status", "x_secure")
 
 
 class KalmanFilter:
@@ -97,6 +99,11 @@ class KalmanFilter:
         self.k = 0
         self._x = self.x0.copy()
         self._P = self.P0.copy()
+        n, p = self.system.n_states, self.system.n_sensors
+        self._eye = np.eye(n)
+        self._zeros = _readonly(np.zeros(p))  # shared by the records of plain updates
+        self._none = np.zeros(p, dtype=bool)
+        self._none.setflags(write=False)
 
     def restart(self, x: object, P: object) -> None:
         """Continue from the estimate ``x`` with covariance ``P`` (e.g. another estimator's);
@@ -111,16 +118,17 @@ class KalmanFilter:
         n = self.system.n_states
         self._x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",)).copy()
         self._P = np.array(as_covariance("P", P, n, definite=False), dtype=float)
+        self._P = 0.5 * (self._P + self._P.T)
 
     @property
     def x(self) -> np.ndarray:
         """Current estimate (the last update's, or the prior before the first step); a copy."""
-        return self._x.copy()
+        return np.array(self._x)
 
     @property
     def P(self) -> np.ndarray:
         """Current covariance; a copy."""
-        return self._P.copy()
+        return np.array(self._P)
 
     # -- steady state -------------------------------------------------------------------------
     def steady_state(self) -> SteadyState:
@@ -226,55 +234,71 @@ class KalmanFilter:
             If ``y`` has the wrong shape or infinite entries, or ``drop`` is not a boolean
             array of shape (n_sensors,).
         """
-        y = self._check_y(y)
-        drop = self._check_drop(drop)
+        return self._update(self._check_y(y), self._check_drop(drop))
+
+    def _update(self, y: np.ndarray, drop: np.ndarray | None, record: dict | None = None
+                ) -> Estimate:
+        """:meth:`update` on validated input; ``record`` fills the Estimate's decoder fields
+        (:class:`SecureKalmanFilter` passes them, so one record is built per step)."""
         C, R = self.system.C, self.R
-        n, p = self.system.n_states, self.system.n_sensors
+        p = self.system.n_sensors
         x_prior, P_prior = self._x, self._P
         missing = np.isnan(y)
-        available = ~missing
-        a = np.flatnonzero(available)
-        innovation = np.zeros(p)
-        std = np.zeros(p)
-        C_a = C[a]
+        if missing.any():
+            a = np.flatnonzero(~missing)
+            C_a, R_a = C[a], R[np.ix_(a, a)]
+            innovation, std = np.zeros(p), np.zeros(p)
+        else:  # the common case: every sensor reported, no indexing
+            a, C_a, R_a = None, C, R
         PCt = P_prior @ C_a.T
-        S_a = C_a @ PCt + R[np.ix_(a, a)]  # S = C P⁻ Cᵀ + R (reported sensors)
-        innovation[a] = y[a] - C_a @ x_prior  # ν = ỹ − C x⁻
-        std[a] = np.sqrt(np.diag(S_a))
+        S_a = C_a @ PCt + R_a  # S = C P⁻ Cᵀ + R (reported sensors)
+        if a is None:
+            innovation = y - C @ x_prior  # ν = ỹ − C x⁻
+            std = np.sqrt(S_a.diagonal())
+        else:
+            innovation[a] = y[a] - C_a @ x_prior
+            std[a] = np.sqrt(S_a.diagonal())
+        available = ~missing
         rejected = self._reject(innovation, std, available)
         if drop is not None:
             rejected = rejected | (drop & available)
         used = available & ~rejected
-        keep = used[a]  # positions within a
+        keep = used if a is None else used[a]  # positions within the reported sensors
         if keep.all():
-            u_idx, S, PCt_u = a, S_a, PCt
+            S, PCt_u, C_u, R_u = S_a, PCt, C_a, R_a
+            nu = innovation if a is None else innovation[a]
         else:
-            u_idx, S, PCt_u = a[keep], S_a[np.ix_(keep, keep)], PCt[:, keep]
-        if u_idx.size:
+            k_idx = np.flatnonzero(keep)
+            u_idx = k_idx if a is None else a[k_idx]
+            S, PCt_u, C_u = S_a[np.ix_(k_idx, k_idx)], PCt[:, k_idx], C[u_idx]
+            R_u, nu = R[np.ix_(u_idx, u_idx)], innovation[u_idx]
+        if nu.size:
             K = np.linalg.solve(S, PCt_u.T).T  # K = P⁻ Cᵀ S⁻¹ (S symmetric positive definite)
-            x = x_prior + K @ innovation[u_idx]  # x = x⁻ + K ν
-            I_KC = np.eye(n) - K @ C[u_idx]
+            x = x_prior + K @ nu  # x = x⁻ + K ν
+            I_KC = self._eye - K @ C_u
             # Joseph form P = (I − K C) P⁻ (I − K C)ᵀ + K R Kᵀ: stays symmetric PSD
-            P = I_KC @ P_prior @ I_KC.T + K @ R[np.ix_(u_idx, u_idx)] @ K.T
+            P = I_KC @ P_prior @ I_KC.T + K @ R_u @ K.T
             P = 0.5 * (P + P.T)
         else:
-            x, P = x_prior.copy(), P_prior.copy()
+            x, P = x_prior, P_prior
+        # x, P, x_prior, P_prior are never changed in place (each step makes new arrays), so the
+        # read-only record shares them
         self._x, self._P = x, P
-        zeros = np.zeros(p)
         est = Estimate(
             k=self.k,
-            x=x.copy(),
-            P=P.copy(),
-            x_prior=x_prior.copy(),
-            P_prior=P_prior.copy(),
+            x=x,
+            P=P,
+            x_prior=x_prior,
+            P_prior=P_prior,
             innovation=innovation,
             innovation_std=std,
             used=used,
             missing=missing,
             rejected=rejected,
-            attack_estimate=zeros,
-            flagged=np.zeros(p, dtype=bool),
+            attack_estimate=self._zeros if record is None else record["attack_estimate"],
+            flagged=self._none if record is None else record["flagged"],
             corrected=np.where(missing, 0.0, y),
+            **({} if record is None else {k: record[k] for k in _DECODER_FIELDS}),
         )
         self.k += 1
         return est

@@ -29,12 +29,20 @@ ATTACK_SIGMAS = 4.0
 CORRECTIONS = ("drop-flagged", "subtract-flagged", "subtract-all")
 #: Where :class:`SecureKalmanFilter` starts from once the first window is decoded (see its Notes).
 STARTS = ("window", "prior")
+#: ``start="window"``: after this many steps in a row in which the gate threw out a sensor the
+#: decoder judged clean, the filter restarts from the next window an exact method answers (it
+#: had lost the clean data; PX4 EKF2 resets to GPS after a rejection timeout in the same spirit).
+RESTART_AFTER = 10
+#: Methods whose answer is a verified sparsest explanation of the window: the only ones the
+#: filter restarts from after its start (an l1 optimum can put the attack on clean sensors, and
+#: restarting from it throws a good filter away: measured on the MITM draws, docs/reproduction)
+EXACT_METHODS = ("l0",)
 
 _OWN = object()  # step(): decode with the filter's own decoder
 
 
 class SecureKalmanFilter:
-    """Kalman filter behind a secure decoder: Algorithm 1 of the paper (KF+SE).
+    """Kalman filter behind a secure decoder: KF+SE (Algorithm 1 of the paper, and better uses).
 
     Each :meth:`step` adds ``y(k)`` (and ``u(k−1)``) to the decoder's window of the last
     ``horizon`` steps. Once the window is full it is decoded (by a
@@ -65,10 +73,18 @@ class SecureKalmanFilter:
         ``ATTACK_SIGMAS · sqrt(R_ii)`` (4 σ of the sensor's noise). One number is also the own
         decoder's ``attack_tol``, so the result's ``attacked[-1]`` *is* the filter's
         ``flagged``; pass the same number to a decoder whose results you hand in.
-    gate : float, optional
-        If given, the inner filter is a :class:`GatedKalmanFilter` with this gate, applied to
-        the corrected measurements (a second line of defence against the decoder's spontaneous
-        errors). Default None: a plain Kalman filter, as in the paper.
+    gate : float or None, optional
+        The inner filter is a :class:`GatedKalmanFilter` with this gate (default
+        ``DEFAULT_GATE``, 5 σ), applied to the corrected measurements: it catches what the
+        decoder misses. None: a plain Kalman filter, as in the paper.
+    start : {"window", "prior"}, optional
+        ``"window"`` (default): at the first decoded window the filter restarts from the
+        weighted least-squares fit of the window's rows judged clean (see Notes). ``"prior"``:
+        it carries on from ``x0, P0`` through the unprotected first window, as in the paper.
+    restart_after : int or None, optional
+        With ``start="window"``: after this many steps in a row in which the gate threw out a
+        sensor the decoder judged clean, restart from the next window an exact method (``l0``)
+        answers. Default ``RESTART_AFTER`` (10); None: never.
     decoder_options : mapping, optional
         Options of the decoding method, passed to :class:`secest.StreamingDecoder` (e.g.
         ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
@@ -100,9 +116,21 @@ class SecureKalmanFilter:
     - ``"subtract-all"``: the paper's literal ``ỹ = y − ê``: every sensor replaced by the fit.
 
     Without noise all three agree on the attacked sensors' information; with no attack and no
-    false alarm, the two flagged variants are exactly the Kalman filter. The measured comparison
-    is ``bench/bench_kfse_correction.py``'s (run it; ``docs/reproduction.md`` has the
-    scenarios').
+    false alarm, the two flagged variants are exactly the Kalman filter.
+
+    *What the decoder knows beyond ê(k).* Before the first window is full the filter has only
+    the prior and attacked data; the decoder then knows which rows of the whole window are clean.
+    ``start="window"`` uses it: ``x0`` is refitted by weighted least squares on those rows,
+    ``δ = argmin ‖W(Φ_S δ − Ê_S)‖`` (``r_S − Φ_S x0 = Ê_S``; an l0 answer is one point of the
+    noise-level set, not the least-squares point), with covariance ``(Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹``, and
+    both are carried to the window's end: the filter restarts as if it had dropped exactly the
+    flagged entries from step 0. From then on the flagged sensors are dropped and the gate
+    catches what the flags miss. If the gate keeps rejecting sensors the decoder calls clean, the
+    filter has lost the clean data, and it restarts from an exact answer (``restart_after``); a
+    start from an l1 window is replaced by the first exact answer. The paper's Algorithm 1 is
+    ``correction="subtract-all", gate=None, start="prior"`` (with the default l1 method).
+    Measured comparisons: ``bench/bench_kfse_correction.py`` (random systems, and ``--mitm``
+    for the MITM scenario) and ``docs/reproduction.md``.
 
     A window whose decode fails (unobservable after dropping missing entries, solver failure)
     gives ``ê(k) = 0``; the step's ``decode_status`` says why. NaN entries are missing in both
@@ -123,6 +151,7 @@ class SecureKalmanFilter:
         attack_tol: object = None,
         gate: float | None = DEFAULT_GATE,
         start: str = "window",
+        restart_after: int | None = RESTART_AFTER,
         decoder_options: Mapping[str, object] | None = None,
     ) -> None:
         if gate is None:
@@ -136,6 +165,8 @@ class SecureKalmanFilter:
         if start not in STARTS:
             raise InputError(f"start must be one of {list(STARTS)}; got {start!r}")
         self.start = start
+        self.restart_after = (None if restart_after is None or start == "prior"
+                              else as_int("restart_after", restart_after, low=1))
         self.attack_tol = _readonly(self._tolerance(attack_tol))
         uniform = bool(np.all(self.attack_tol == self.attack_tol[0]))
         #: the one tolerance, when it is one number: the decoder flags, the filter reads them
@@ -200,6 +231,8 @@ class SecureKalmanFilter:
         # u(k−T+1) … u(k−1) of the window (the decoder holds the measurements): for x̂_SE(k)
         self._U = np.zeros((self.horizon, m)) if m else None
         self._started = self.start == "prior"  # "window": not yet restarted from a window
+        self._lost = 0  # steps in a row with a sensor judged clean gated out
+        self._start_exact = False  # the start came from an exact method's window
 
     def steady_state(self) -> SteadyState:
         """The inner Kalman filter's steady state (see :meth:`KalmanFilter.steady_state`)."""
@@ -271,26 +304,46 @@ class SecureKalmanFilter:
                 else:  # per-sensor tolerances: the decoder's flags are one number's
                     flagged = np.abs(e_hat) > self.attack_tol
                 x_secure = self._window_end(res.x0, self._U)
+        record = {"attack_estimate": e_hat, "flagged": flagged, "decoded": res is not None,
+                  "decode_status": status, "x_secure": x_secure}
         if self.correction == "subtract-all":
-            est = kf.update(y - e_hat)  # ỹ = y − ê
+            est = kf._update(y - e_hat, None, record)  # ỹ = y − ê
         elif self.correction == "subtract-flagged":
-            est = kf.update(y - np.where(flagged, e_hat, 0.0))  # ỹ_i = y_i − ê_i where flagged
+            # ỹ_i = y_i − ê_i where flagged
+            est = kf._update(y - np.where(flagged, e_hat, 0.0), None, record)
         else:  # drop-flagged
-            est = kf.update(y, drop=flagged)
-        restarted = {}
-        if not self._started and x_secure is not None and self._start_from_window(res):
-            restarted = {"x": kf.x, "P": kf.P}  # the window holds y(k): it replaces the update
-        return dataclasses.replace(
-            est,
-            **restarted,
-            attack_estimate=e_hat,
-            flagged=flagged,
-            decoded=res is not None,
-            decode_status=status,
-            x_secure=x_secure,
-        )
+            est = kf._update(y, flagged, record)
+        exact = res is not None and res.method in EXACT_METHODS
+        if (self.start == "window" and x_secure is not None
+                and (not self._started or (exact and not self._start_exact))):
+            # the first window, or the first exact answer after a start from an l1 window:
+            # the window holds y(k), so its fit replaces this step's update
+            if self._start_from_window(res):
+                self._start_exact = exact
+                est = dataclasses.replace(est, x=kf.x, P=kf.P)
+        elif self._started and self.restart_after is not None:
+            # the gate threw out a sensor the decoder judged clean: the filter may have lost
+            # the clean data; after restart_after such steps in a row, restart it from the
+            # next window an exact method answers (an l1 optimum can call clean sensors
+            # attacked, and restarting from it would throw a good filter away)
+            self._lost = self._lost + 1 if (est.rejected & ~flagged).any() else 0
+            if self._lost >= self.restart_after and x_secure is not None and exact:
+                fit = self._window_fit(res)
+                if fit is not None:
+                    kf.restart(*fit)
+                    self._lost = 0
+                    est = dataclasses.replace(est, x=kf.x, P=kf.P)
+        return est
 
     def _start_from_window(self, res: DecodeResult) -> bool:
+        fit = self._window_fit(res)
+        if fit is None:
+            return False
+        self.kf.restart(*fit)
+        self._started = True
+        return True
+
+    def _window_fit(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
         """``start="window"``: restart from the least-squares fit of the window's rows judged
         clean, with its covariance, carried to the window's end (see the class Notes).
 
@@ -312,20 +365,18 @@ class SecureKalmanFilter:
             rows.append(np.linalg.solve(L, self._Phi[k * p + c]))
             rhs.append(np.linalg.solve(L, res.attack[k, c]))
         if not rows:
-            return False
+            return None
         Qm, Rm = np.linalg.qr(np.vstack(rows))  # W Φ_S = Q R
         d = np.abs(np.diag(Rm))
         if d.size < self.system.n_states or d.min() <= 1e-12 * d.max():
-            return False  # rank < n: these rows do not determine x0
+            return None  # rank < n: these rows do not determine x0
         delta = np.linalg.solve(Rm, Qm.T @ np.concatenate(rhs))  # δ = R⁻¹ Qᵀ W Ê_S
         Rinv = np.linalg.solve(Rm, np.eye(Rm.shape[0]))
         cov0 = Rinv @ Rinv.T  # (Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹ = R⁻¹ R⁻ᵀ
         M = self._window_end.power
         x = self._window_end(res.x0 + delta, self._U)
         P = M @ cov0 @ M.T
-        self.kf.restart(x, 0.5 * (P + P.T))
-        self._started = True
-        return True
+        return x, 0.5 * (P + P.T)
 
     def filter(self, Ys: object, Us: object = None, *, decoded: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch (as :meth:`KalmanFilter.filter`).

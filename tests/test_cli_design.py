@@ -33,7 +33,9 @@ def test_quadrotor_json_compares_lqr_and_secure(quad_json):
     assert printed["lqr"]["max_correctable"] == 0 and printed["lqr"]["horizon"] is None
     sec = printed["secure"]
     assert sec["max_correctable"] == 2 and sec["horizon"] == 46
-    assert sec["margin"] >= 0.05 and sec["cost_ratio"] <= 2.0
+    assert printed["objective"] == "conditioning" and printed["sigma_horizon"] == 46
+    assert sec["margin"] >= 0.01 and sec["cost_ratio"] <= 2.0
+    assert sec["sigma_min"] > 100 * printed["lqr"]["sigma_min"]
     assert sec["report"]["supports"] == [5] * 10
     assert len(sec["G"]) == 3 and len(sec["G"][0]) == 10
     rob = sec["robustness"]
@@ -48,7 +50,8 @@ def test_quadrotor_table(capsys):
     assert code == 0
     assert out.startswith("sensors (p=3): p_x, p_y, p_z")
     for label in ("supports", "smallest margin", "max correctable q", "horizon T",
-                  "cost ratio", "gain norm |G|_2", "LQR poles:", "secure poles:"):
+                  "cost ratio", "gain norm |G|_2", "sigma_min, 1 lost", "LQR poles:",
+                  "secure poles:", "design time: ", "objective conditioning"):
         assert label in out
     assert "theorem 1 applies   no" in out
     assert "ok: full support on all 3 sensors: q=1" in out
@@ -128,3 +131,11 @@ def test_design_bad_weight_in_model_file_names_the_key(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert f"{path}: Q must be an array of rows" in err
+
+
+def test_margin_objective_on_request(capsys):
+    code = main(["design", "--quadrotor", "--measure", "p_x,p_y,p_z", "--objective", "margin",
+                 "--starts", "1", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0 and data["objective"] == "margin"
+    assert data["secure"]["margin"] > 0.3  # the margin design keeps large margins

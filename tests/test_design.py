@@ -1,5 +1,7 @@
 """design: LQR, pole placement and the secure gain design on the quadrotor and random systems."""
 
+import itertools
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -14,6 +16,7 @@ from secest.design import (
     LQRResult,
     PlacementResult,
     SecureDesign,
+    _conditioning,
     classic,
     design_secure_gain,
     eigenstructure,
@@ -21,6 +24,7 @@ from secest.design import (
     place,
     quadratic_cost,
     reference_poles,
+    sensor_loss,
 )
 from secest.models import quadrotor
 
@@ -45,11 +49,11 @@ def quad_lqr(quad):
 
 @pytest.fixture(scope="module")
 def designs(quad):
-    """Secure designs for 3, 5 and 8 measurements (seed 0; defaults for 5, one start else)."""
+    """Margin designs for 3, 5 and 8 measurements (seed 0; defaults for 5, one start else)."""
     return {
-        3: _design(quad, *POSITIONS, n_starts=1),
-        5: _design(quad, *FIVE),
-        8: _design(quad, *EIGHT, n_starts=1),
+        3: _design(quad, *POSITIONS, n_starts=1, objective="margin"),
+        5: _design(quad, *FIVE, objective="margin"),
+        8: _design(quad, *EIGHT, n_starts=1, objective="margin"),
     }
 
 
@@ -305,7 +309,7 @@ def test_secure_design_three_and_eight_measurements(designs, p, q):
 
 
 def test_secure_design_other_five_sensor_choice(quad):
-    d = _design(quad, "p_x", "p_y", "p_z", "v_x", "omega_y", n_starts=1)
+    d = _design(quad, "p_x", "p_y", "p_z", "v_x", "omega_y", n_starts=1, objective="margin")
     assert d.success and d.max_correctable == 2 and d.margin >= 0.05 and d.cost_ratio <= 2
 
 
@@ -409,6 +413,122 @@ def test_secure_design_fails_cleanly_when_no_start_is_usable(quad, monkeypatch):
     monkeypatch.setattr(eigenstructure.Eigenstructure, "evaluate", singular)
     with pytest.raises(InputError, match="no start gave an invertible eigenvector matrix"):
         _design(quad, *FIVE, n_starts=1, maxiter=5)
+
+
+# --------------------------------------------------------------- the conditioning objective
+MITM = ("p_x", "p_y", "p_z", "theta_y", "v_z")
+
+
+@pytest.fixture(scope="module")
+def conditioned(quad):
+    """The default design (objective="conditioning", seed 0) on the MITM scenario's sensors."""
+    return _design(quad, *MITM)
+
+
+def _worst_loss_sigma(A, C, T, q):
+    """Brute force: min over q-sensor sets of σ_min(Φ without them), Φ by matrix powers."""
+    p = C.shape[0]
+    best = np.inf
+    for lost in itertools.combinations(range(p), q):
+        keep = [i for i in range(p) if i not in lost]
+        Phi = np.vstack([C[keep] @ np.linalg.matrix_power(A, k) for k in range(T)])
+        best = min(best, np.linalg.svd(Phi, compute_uv=False)[-1])
+    return best
+
+
+def test_conditioning_design_keeps_theorem1_within_budgets(conditioned):
+    d = conditioned
+    assert d.objective == "conditioning" and d.success, d.message
+    assert d.report.theorem_applies and (d.report.supports == 5).all()
+    assert d.max_correctable == 2 and d.horizon == 46 == d.sigma_horizon and d.sigma_q == 2
+    assert d.margin >= 0.01 * (1 - 1e-6)
+    assert d.cost_ratio <= 2.0 * (1 + 1e-6) and d.gain_ratio <= 2.0 * (1 + 1e-6)
+    lam = np.sort(np.linalg.eigvals(d.A_closed).real)
+    assert np.abs(np.linalg.eigvals(d.A_closed).imag).max() < 1e-9
+    assert np.diff(lam).min() >= 0.003 - 1e-9
+    assert np.abs(lam - d.reference_poles).max() <= 0.02 + 1e-9
+
+
+def test_conditioning_design_sees_x0_once_two_sensors_are_lost(conditioned, quad):
+    """σ_min recomputed by brute force; far above the margin design's on the same sensors."""
+    d = conditioned
+    sigma = _worst_loss_sigma(d.A_closed, quad.measure(*MITM), 46, 2)
+    assert d.sigma_min == pytest.approx(sigma, rel=1e-8)
+    margin_design = _design(quad, *MITM, objective="margin", n_starts=1, polish=False)
+    assert margin_design.sigma_min == pytest.approx(
+        _worst_loss_sigma(margin_design.A_closed, quad.measure(*MITM), 46, 2), rel=1e-6)
+    assert sigma > 100 * margin_design.sigma_min and sigma > 5e-3
+    assert d.lqr_sigma_min < 1e-12  # LQR keeps the axes apart: x unseen without p_x
+    summary = d.to_dict()
+    assert summary["objective"] == "conditioning"
+    assert summary["secure"]["sigma_min"] == pytest.approx(sigma, rel=1e-8)
+
+
+def test_sensor_loss_sigmas_and_gradient_against_brute_force_and_differences():
+    rng = np.random.default_rng(4)
+    n, p, T, q = 4, 5, 7, 2
+    lam = np.sort(rng.uniform(0.4, 0.95, n))
+    V = rng.normal(size=(n, n))
+    A = V @ np.diag(lam) @ np.linalg.solve(V, np.eye(n))
+    C = rng.normal(size=(p, n))
+    loss = sensor_loss.SensorLoss(C, T, q)
+
+    def at(A):
+        lam_, V_ = np.linalg.eig(A)
+        order = np.argsort(lam_.real)
+        lam_, V_ = lam_[order].real, V_[:, order].real
+        return loss.smooth_min(lam_, V_, np.linalg.solve(V_, np.eye(n)), 0.1)
+
+    sig, f, H = at(A)
+    for s, lost in enumerate(itertools.combinations(range(p), q)):
+        keep = [i for i in range(p) if i not in lost]
+        Phi = np.vstack([C[keep] @ np.linalg.matrix_power(A, k) for k in range(T)])
+        assert sig[s] == pytest.approx(np.linalg.svd(Phi, compute_uv=False)[-1], rel=1e-9)
+    logs = np.log(sig)
+    assert f == pytest.approx(-0.1 * np.log(np.exp(-logs / 0.1).sum()))
+    assert logs.min() - 0.1 * np.log(len(sig)) <= f <= logs.min()
+    fd = approx_derivative(lambda a: at(a.reshape(n, n))[1], A.ravel(), method="3-point")
+    np.testing.assert_allclose(H.ravel(), fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+
+
+def test_conditioning_problem_gradients_match_finite_differences(quad):
+    """The objective and constraint Jacobians SLSQP is given, through the eigenstructure."""
+    C = quad.measure(*MITM)
+    ref_lqr = lqr(quad.A0, quad.B, quad.Q, quad.R)
+    ref = reference_poles(ref_lqr.poles, max_pole=0.979, min_pole=0.021)
+    rng = np.random.default_rng(2)
+    es = eigenstructure.Eigenstructure(quad.A0, quad.B, C, quad.Q, quad.R, ref,
+                                       eigenstructure.start_coefficients(quad.A0, quad.B, ref,
+                                                                         rng))
+    prob = _conditioning.ConditioningProblem(
+        es, sensor_loss.SensorLoss(C, 46, 1), ref_lqr, cost_budget=2.0, gain_budget=2.0,
+        min_separation=0.003, margin_floor=0.01, max_shift=0.02, inner=1e-3)
+    # q = 1 and strong couplings: σ_min ~ 5e-4, where differences of the Gram-based σ are
+    # accurate (at 1e-5 they are not, the analytic gradient is)
+    z = np.concatenate([rng.uniform(-0.01, 0.01, 10), rng.normal(scale=1.0, size=20)])
+    fd = approx_derivative(prob.objective, z, method="3-point")
+    np.testing.assert_allclose(prob.objective_grad(z), fd, rtol=0, atol=1e-3 * np.abs(fd).max())
+    fd = approx_derivative(prob.values, z, method="3-point")
+    np.testing.assert_allclose(prob.jacobian(z), fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+
+
+def test_conditioning_design_margin_floor_and_objective_errors(quad):
+    d = _design(quad, *MITM, margin_floor=0.05, n_starts=2, maxiter=60)
+    assert d.success, d.message
+    assert d.margin >= 0.05 * (1 - 1e-6)
+    # an unattainable floor: no feasible point is kept, the margin design comes back, failed
+    d = _design(quad, *MITM, margin_floor=0.9, n_starts=1, maxiter=20)
+    assert not d.success and d.objective == "conditioning"
+    assert d.message.startswith("no start met every requirement; the margin design instead; "
+                                "margin ")
+    assert "is below margin_floor=0.9" in d.message
+    with pytest.raises(InputError, match=r"^objective must be one of \('conditioning', "
+                       r"'margin'\); got 'sigma'$"):
+        _design(quad, *MITM, objective="sigma")
+    with pytest.raises(InputError, match="^margin_floor must be a positive finite number"):
+        _design(quad, *MITM, margin_floor=0.0)
+    with pytest.raises(InputError, match="^horizon must be"):
+        _design(quad, *MITM, horizon=0)
 
 
 # ------------------------------------------------------------------------ systems as the plant

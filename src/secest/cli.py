@@ -14,6 +14,7 @@ import argparse
 import json
 import os
 import sys
+import time
 import tomllib
 from collections.abc import Sequence
 
@@ -158,6 +159,8 @@ def format_design(design, names: Sequence[str]) -> str:
         ("cost ratio", "1.000", f"{design.cost_ratio:.3f}"),
         ("gain norm |G|_2", f"{design.lqr.gain_norm:.4g}", f"{design.gain_norm:.4g}"),
         ("gain ratio", "1.000", f"{design.gain_ratio:.3f}"),
+        (f"sigma_min, {design.sigma_q} lost",
+         f"{design.lqr_sigma_min:.3g}", f"{design.sigma_min:.3g}"),
     ]
     width = max(len(r[1]) for r in rows) + 2
     lines = [f"sensors (p={len(names)}): {', '.join(names)}", "",
@@ -177,16 +180,20 @@ def _cmd_design(args: argparse.Namespace) -> int:
     from .io import write_json_atomic
 
     A0, B, C, Q, R, names = _design_inputs(args)
+    wall, cpu = time.perf_counter(), time.process_time()
     design = design_secure_gain(
         A0, B, C, Q, R,
         cost_budget=args.cost_budget,
         gain_budget=None if args.gain_budget is not None and args.gain_budget <= 0
         else args.gain_budget,
         max_shift=args.max_shift,
+        objective=args.objective,
+        margin_floor=args.margin_floor,
         n_starts=args.starts,
         maxiter=args.maxiter,
         rng=args.seed,
     )
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     closed = LTISystem(design.A_closed, C, sensor_names=names)
     rob, why = _robustness(closed, design.report.q, design.horizon, args.noise_std)
     summary = {"sensors": list(names), **design.to_dict()}
@@ -197,6 +204,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(format_design(design, names))
+        print(f"design time: {cpu:.2f} s CPU ({wall:.2f} s wall), objective {design.objective}")
         print(why if rob is None else rob.summary())
     return 0 if design.success else 1
 
@@ -343,8 +351,14 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gain-budget", type=float, default=2.0,
                    help="largest gain-norm ratio vs LQR (0: no limit)")
     p.add_argument("--max-shift", type=float, default=0.02, help="largest shift of each pole")
-    p.add_argument("--starts", type=int, default=3, help="optimiser starts")
-    p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations per start")
+    p.add_argument("--objective", choices=("conditioning", "margin"), default="conditioning",
+                   help="maximise the worst sensor-loss sigma_min (default) or the support margin")
+    p.add_argument("--margin-floor", type=float, default=0.01,
+                   help="smallest support margin the conditioning objective accepts")
+    p.add_argument("--starts", type=int, default=None,
+                   help="optimiser starts (default 6 for conditioning, 3 for margin)")
+    p.add_argument("--maxiter", type=int, default=300,
+                   help="optimiser iterations per start (margin) or of the refinement")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimiser starts")
     p.add_argument("--noise-std", type=float, default=0.01,
                    help="sensor noise std the robustness figures are for (default 0.01)")

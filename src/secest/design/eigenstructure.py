@@ -49,7 +49,8 @@ class Eigenstructure:
         ``entries`` ((n, p): ``|(C v_i)_j| / ‖C v_i‖``), ``cost`` (:func:`quadratic_cost`,
         through the eigenbasis) and ``gain_norm`` (``‖G‖₂``); with ``jac`` also ``d_entries``
         ((n, p, 1 + (m − 1)): derivatives of mode ``i``'s entries by ``(δ_i, a_i)``, the only
-        parameters they depend on), ``d_cost`` and ``d_gain`` (gradients over ``z``).
+        parameters they depend on), ``d_cost`` and ``d_gain`` (gradients over ``z``), and
+        ``Vinv``, ``dvw`` for :meth:`gradient`.
         """
         n, m = self.n, self.m
         lam = self.ref + z[:n]
@@ -102,19 +103,24 @@ class Eigenstructure:
         H_cost = 2.0 * (self.B.T @ X @ A_cl + self.R @ G) @ Y
         # ∂σ_max/∂G = u₁ v₁ᵀ (top singular pair)
         H_gain = np.outer(svd_u[:, 0], svd_vt[0])
-        # J and ‖G‖₂ depend on z only through G, so the chain rule through G is complete.
-        # dG = (dw_i − G dv_i) r_iᵀ with r_i row i of V⁻¹  ⇒  ⟨H, dG⟩ = (dw_i − G dv_i)ᵀ H r_i
-        d_cost = np.empty((n, dvw.shape[2]))
-        d_gain = np.empty((n, dvw.shape[2]))
-        for H, dst in ((H_cost, d_cost), (H_gain, d_gain)):
-            h = H @ Vinv.T  # column i is H r_i
-            for i in range(n):
-                dv, dw = dvw[i, :n, :], dvw[i, n:, :]
-                dst[i] = h[:, i] @ (dw - G @ dv)
+        out["Vinv"], out["dvw"] = Vinv, dvw
         out["d_entries"] = d_entries
-        out["d_cost"] = self._flatten(d_cost)
-        out["d_gain"] = self._flatten(d_gain)
+        out["d_cost"] = self.gradient(H_cost, out)
+        out["d_gain"] = self.gradient(H_gain, out)
         return out
+
+    def gradient(self, H: np.ndarray, ev: dict) -> np.ndarray:
+        """Gradient over ``z`` of a function of ``G`` alone with ``∂f/∂G = H``, at the point of
+        ``ev`` (an :meth:`evaluate` result with ``jac=True``).
+
+        ``dG = (dw_i − G dv_i) r_iᵀ`` with ``r_i`` row ``i`` of ``V⁻¹``, so
+        ``⟨H, dG⟩ = (dw_i − G dv_i)ᵀ H r_i``.
+        """
+        n, G, dvw = self.n, ev["G"], ev["dvw"]
+        h = H @ ev["Vinv"].T  # column i is H r_i
+        per_mode = np.einsum("mi,imk->ik", h, dvw[:, n:, :] - np.einsum("mj,ijk->imk", G,
+                                                                          dvw[:, :n, :]))
+        return self._flatten(per_mode)
 
     def _flatten(self, per_mode: np.ndarray) -> np.ndarray:
         """(n, 1 + (m − 1)) per-mode derivatives → gradient over ``z = [δ, a]``."""

@@ -15,12 +15,21 @@ import numpy as np
 import scipy.optimize as sopt
 
 from .._validation import InputError, as_int, as_positive_float, as_rng, freeze_arrays
-from ..analysis import CorrectabilityReport, analyze
+from ..analysis import (
+    CorrectabilityReport,
+    analyze,
+    max_correctable,
+    sensor_loss_conditioning,
+    theorem1_horizon,
+)
 from ..systems import LTISystem
+from ._conditioning import ConditioningProblem, maximise_conditioning
+from ._margin import MarginConstraints
 from ._plant import plant
 from .classic import LQRResult, _cost, lqr
 from .eigenstructure import Eigenstructure, start_coefficients
 from .poles import check_reference, reference_poles
+from .sensor_loss import SensorLoss
 
 __all__ = ["BUDGET_RTOL", "POLISH_MARGIN", "SecureDesign", "design_secure_gain"]
 
@@ -30,6 +39,11 @@ BUDGET_RTOL = 1e-6
 #: fraction of the best margin found.
 POLISH_MARGIN = 0.99
 _INNER_SLACK = 1e-4
+#: Inner tightening of the budgets and the margin floor for ``objective="conditioning"``.
+_CONDITIONING_SLACK = 1e-3
+#: SLSQP iterations of each screened start of ``objective="conditioning"``.
+SCREEN_ITERS = 50
+OBJECTIVES = ("conditioning", "margin")
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,9 +80,19 @@ class SecureDesign:
         The LQR design with the same ``Q``, ``R``.
     lqr_report : CorrectabilityReport
         :func:`secest.analyze` of ``(lqr.A_closed, C)``.
+    objective : str
+        ``"conditioning"`` or ``"margin"``: what the optimiser maximised.
+    sigma_min : float
+        Worst persistent-loss ``σ_min`` (:func:`secest.analysis.sensor_loss_conditioning`) of
+        ``(A_closed, C)`` at ``sigma_horizon`` with ``sigma_q`` sensors lost all window.
+    sigma_horizon, sigma_q : int
+        The design horizon (Theorem 1's for full supports) and ``q = ⌈p/2 − 1⌉``.
+    lqr_sigma_min : float
+        The same for the LQR design.
     success : bool
         Whether the design meets every requirement: Theorem 1 applies, every support is full
-        (``= p``), and both budgets hold.
+        (``= p``), both budgets hold, and (``"conditioning"``) the margin is at least the
+        floor.
     message : str
         What was achieved, or which requirement failed.
     """
@@ -87,6 +111,11 @@ class SecureDesign:
     gain_ratio: float
     lqr: LQRResult
     lqr_report: CorrectabilityReport
+    objective: str
+    sigma_min: float
+    sigma_horizon: int
+    sigma_q: int
+    lqr_sigma_min: float
     success: bool
     message: str
 
@@ -98,6 +127,9 @@ class SecureDesign:
         return {
             "success": self.success,
             "message": self.message,
+            "objective": self.objective,
+            "sigma_horizon": self.sigma_horizon,
+            "sigma_q": self.sigma_q,
             "secure": {
                 "G": self.G.tolist(),
                 "poles": self.poles.tolist(),
@@ -109,6 +141,7 @@ class SecureDesign:
                 "cost_ratio": self.cost_ratio,
                 "gain_norm": self.gain_norm,
                 "gain_ratio": self.gain_ratio,
+                "sigma_min": self.sigma_min,
                 "report": self.report.to_dict(),
             },
             "lqr": {
@@ -121,6 +154,7 @@ class SecureDesign:
                 "cost_ratio": 1.0,
                 "gain_norm": self.lqr.gain_norm,
                 "gain_ratio": 1.0,
+                "sigma_min": self.lqr_sigma_min,
                 "report": self.lqr_report.to_dict(),
             },
         }
@@ -139,7 +173,10 @@ def design_secure_gain(
     max_shift: float = 0.02,
     min_separation: float = 0.003,
     pole_gap: float = 0.01,
-    n_starts: int = 3,
+    objective: str = "conditioning",
+    margin_floor: float = 0.01,
+    horizon: int | None = None,
+    n_starts: int | None = None,
     maxiter: int = 300,
     polish: bool = True,
     rng: object = 0,
@@ -147,8 +184,17 @@ def design_secure_gain(
     """Feedback gain whose closed loop suits secure estimation, near the LQR design.
 
     The closed loop ``A0 + B G`` gets ``n`` distinct, positive, real poles within ``max_shift``
-    of reference poles, and eigenvectors ``v_i`` chosen to maximise the smallest support margin
-    ``min_{i,j} |(C v_i)_j| / ‖C v_i‖₂`` subject to
+    of reference poles (Theorem 1 applies, and the l0 decoder keeps its shortcut), and
+    eigenvectors ``v_i`` chosen to maximise
+
+    - ``objective="conditioning"`` (default): the worst persistent-loss ``σ_min`` — the
+      smallest singular value of Φ (``horizon`` steps) without the rows of any ``q`` sensors,
+      ``q = ⌈p/2 − 1⌉``: with sensor noise ``σ`` an attacker holding those sensors leaves ``x0``
+      known to ``σ / σ_min`` at best — with the support margin kept at least ``margin_floor``;
+    - ``objective="margin"``: the smallest support margin ``min_{i,j} |(C v_i)_j| / ‖C v_i‖₂``
+      (the earlier design: full support, but blind in practice when a coupling is small);
+
+    subject, both, to
 
     - ``cost_ratio = J(G) / J(G_lqr) ≤ cost_budget``, where ``J`` is :func:`quadratic_cost`
       (``trace X``, ``X = A_clᵀ X A_cl + Q + Gᵀ R G``: the expected LQR cost from
@@ -157,9 +203,9 @@ def design_secure_gain(
     - neighbouring poles at least ``min_separation`` apart.
 
     A positive margin means full support, so Theorem 1 gives the most any design can reach,
-    ``q = ⌈p/2 − 1⌉``. The budgets are the trade-off: a larger ``cost_budget`` buys a larger
-    margin (better attack correction under noise) for worse control; the optimiser spends the
-    whole budget when it helps the margin.
+    ``q = ⌈p/2 − 1⌉``. The budgets are the trade-off: a larger ``cost_budget`` buys a better
+    conditioned window (better attack correction under noise) for worse control; the optimiser
+    spends the whole budget when it helps.
 
     Parameters
     ----------
@@ -185,13 +231,22 @@ def design_secure_gain(
         Smallest distance kept between neighbouring poles (must be below the reference gap).
     pole_gap : float
         Spacing of the default reference poles.
-    n_starts : int
-        Number of optimiser starts (SLSQP from the ``place`` eigenvectors, perturbed at random).
+    objective : {"conditioning", "margin"}
+        What to maximise (above).
+    margin_floor : float
+        Smallest support margin ``"conditioning"`` accepts.
+    horizon : int, optional
+        Window length of ``σ_min``; default Theorem 1's horizon for full supports and
+        ``q = ⌈p/2 − 1⌉`` (the design's own horizon when it succeeds).
+    n_starts : int, optional
+        Optimiser starts (SLSQP from the ``place`` eigenvectors, perturbed at random); default
+        6 for ``"conditioning"`` (each screened for ``SCREEN_ITERS`` iterations, the best by
+        merit then refined for ``maxiter``), 3 for ``"margin"`` (each run for ``maxiter``).
     maxiter : int
-        SLSQP iterations per start.
+        SLSQP iterations per start (``"margin"``) or of the refinement (``"conditioning"``).
     polish : bool
-        After the margin is maximised, lower the cost as far as keeping ``POLISH_MARGIN`` (99 %)
-        of that margin allows (a second SLSQP run from the best start).
+        ``"margin"`` only: after the margin is maximised, lower the cost as far as keeping
+        ``POLISH_MARGIN`` (99 %) of that margin allows (a second SLSQP run from the best start).
     rng : Generator, int or None
         Seed of the start perturbations; the result is deterministic for a given seed.
 
@@ -213,11 +268,15 @@ def design_secure_gain(
     ``scipy.signal.place_poles`` alone keeps decoupled axes decoupled (supports stay low). Here
     the eigenvector of pole ``λ_i`` is ``v_i = N_x(λ_i) c_i``, with ``[N_x; N_u]`` a basis of the
     null space of ``[A0 − λ_i I, B]``, and ``G = W V⁻¹`` (``W`` the ``N_u c_i``). SLSQP works on
-    the pole shifts and the ``c_i`` (an epigraph form: maximise ``t`` with every normalised entry
-    ``≥ t``), its start is the ``place`` design's eigenvectors, perturbed for each start; the
-    cost inside the loop uses the eigenbasis (``X = V⁻ᵀ[(VᵀSV) ∘ 1/(1 − λ_iλ_j)]V⁻¹``). The
-    reported numbers are recomputed independently (``eig``, ``solve_discrete_lyapunov``,
-    :func:`secest.analyze`).
+    the pole shifts and the ``c_i`` with analytic gradients, from the ``place`` design's
+    eigenvectors perturbed for each start. ``"margin"`` is an epigraph form (maximise ``t`` with
+    every normalised entry ``≥ t``); ``"conditioning"`` maximises a smooth minimum of
+    ``log σ_S`` over the sensor sets (:class:`~.sensor_loss.SensorLoss`, gradient through
+    ``d(A^k)`` in the eigenbasis) with a smooth minimum of the entries above the floor, and
+    keeps the best point that meets every requirement. The cost inside the loop uses the
+    eigenbasis (``X = V⁻ᵀ[(VᵀSV) ∘ 1/(1 − λ_iλ_j)]V⁻¹``). The reported numbers are recomputed
+    independently (``eig``, ``solve_discrete_lyapunov``, :func:`secest.analyze`,
+    :func:`secest.analysis.sensor_loss_conditioning`).
 
     Examples
     --------
@@ -226,8 +285,8 @@ def design_secure_gain(
     >>> quad = quadrotor()
     >>> plant = quad.open_loop("p_x", "p_y", "p_z", "theta_x", "theta_y")
     >>> d = design_secure_gain(plant, Q=quad.Q, R=quad.R)
-    >>> d.max_correctable, d.margin > 0.05, d.cost_ratio <= 2.0
-    (2, True, True)
+    >>> d.max_correctable, d.horizon, d.sigma_min > 1e-2, d.cost_ratio <= 2.0
+    (2, 46, True, True)
     """
     A0, B, C = plant(A0, B, C, need_C=True)
     n, m = B.shape
@@ -239,6 +298,15 @@ def design_secure_gain(
     max_shift = as_positive_float("max_shift", max_shift)
     min_separation = float(as_positive_float("min_separation", min_separation))
     pole_gap = as_positive_float("pole_gap", pole_gap)
+    if objective not in OBJECTIVES:
+        raise InputError(f"objective must be one of {OBJECTIVES}; got {objective!r}")
+    margin_floor = as_positive_float("margin_floor", margin_floor)
+    p = C.shape[0]
+    q = max_correctable(p)
+    T = (theorem1_horizon([p] * n, p, q) if horizon is None
+         else as_int("horizon", horizon, low=1))
+    if n_starts is None:
+        n_starts = 6 if objective == "conditioning" else 3
     n_starts = as_int("n_starts", n_starts, low=1)
     maxiter = as_int("maxiter", maxiter, low=1)
     gen = as_rng(rng)
@@ -265,9 +333,22 @@ def design_secure_gain(
 
     c0 = start_coefficients(A0, B, ref, gen)
     es = Eigenstructure(A0, B, C, Q, R, ref, c0)
+    judge = {"objective": objective, "margin_floor": margin_floor, "horizon": T, "q": q,
+             "cost_budget": cost_budget, "gain_budget": gain_budget}
+    if objective == "conditioning":
+        cond = ConditioningProblem(es, SensorLoss(C, T, q), ref_lqr, cost_budget=cost_budget,
+                                   gain_budget=gain_budget, min_separation=min_separation,
+                                   margin_floor=margin_floor, max_shift=max_shift,
+                                   inner=_CONDITIONING_SLACK)
+        z = maximise_conditioning(cond, gen, n_starts=n_starts, screen_iters=SCREEN_ITERS,
+                                  maxiter=maxiter)
+        if z is None:  # no feasible point met: the margin design, judged the same way
+            judge["message"] = "no start met every requirement; the margin design instead"
+        else:
+            return _assess(es.evaluate(z)["G"], A0, B, C, Q, R, ref, ref_lqr, **judge)
     # budgets tightened a little inside the optimiser, so that its small infeasibilities stay
     # within the budgets the result is judged by
-    problem = _Constraints(es, ref_lqr, cost_budget * (1 - _INNER_SLACK),
+    problem = MarginConstraints(es, ref_lqr, cost_budget * (1 - _INNER_SLACK),
                            None if gain_budget is None else gain_budget * (1 - _INNER_SLACK),
                            min_separation)
     # SLSQP works on y = [δ / max_shift, a, t] so that every variable is of order one.
@@ -293,7 +374,7 @@ def design_secure_gain(
             return None, z
         if not np.isfinite(G).all():
             return None, z
-        return _assess(G, A0, B, C, Q, R, ref, ref_lqr, cost_budget, gain_budget), z
+        return _assess(G, A0, B, C, Q, R, ref, ref_lqr, **judge), z
 
     # Phase 1: maximise t subject to every normalised entry >= t and the budgets.
     candidates = []
@@ -319,88 +400,15 @@ def design_secure_gain(
     return best
 
 
-class _Constraints:
-    """SLSQP inequality constraints ``g(z) ≥ 0`` of the epigraph problem, with their Jacobian.
-
-    ``z = [δ (n), a (n (m − 1)), t]``; rows: every normalised entry minus ``t`` (mode-major),
-    the cost budget, the gain budget (if any), the pole separations. One evaluation is cached
-    so that SLSQP's value and Jacobian calls at the same point share it.
-    """
-
-    FAIL = -1e3  # value of every constraint where the eigenvector matrix is singular
-
-    def __init__(self, es, ref_lqr, cost_budget, gain_budget, min_separation):
-        self.es, self.lqr = es, ref_lqr
-        self.cost_budget, self.gain_budget, self.min_sep = cost_budget, gain_budget, min_separation
-        n, m, p = es.n, es.m, es.C.shape[0]
-        self.n, self.m, self.p = n, m, p
-        self.n_rows = n * p + 1 + (gain_budget is not None) + (n - 1)
-        self._key: bytes | None = None
-        self._cache: tuple[np.ndarray, np.ndarray] | None = None
-
-    def _compute(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = z.tobytes()
-        if key == self._key and self._cache is not None:
-            return self._cache
-        n, m, p = self.n, self.m, self.p
-        width = z.size
-        try:
-            with np.errstate(all="ignore"):
-                ev = self.es.evaluate(z[:-1], jac=True)
-        except np.linalg.LinAlgError:
-            ev = None
-        if ev is None:
-            vals, jac = np.full(self.n_rows, self.FAIL), np.zeros((self.n_rows, width))
-        else:
-            vals = np.empty(self.n_rows)
-            jac = np.zeros((self.n_rows, width))
-            # entries of mode i minus t: rows i p … i p + p − 1
-            vals[: n * p] = ev["entries"].ravel() - z[-1]
-            for i in range(n):
-                rows = slice(i * p, (i + 1) * p)
-                jac[rows, i] = ev["d_entries"][i, :, 0]
-                jac[rows, n + i * (m - 1) : n + (i + 1) * (m - 1)] = ev["d_entries"][i, :, 1:]
-            jac[: n * p, -1] = -1.0
-            row = n * p
-            # cost_budget − J / J_lqr ≥ 0
-            vals[row] = self.cost_budget - ev["cost"] / self.lqr.cost
-            jac[row, :-1] = -ev["d_cost"] / self.lqr.cost
-            row += 1
-            if self.gain_budget is not None:
-                # gain_budget − ‖G‖₂ / ‖G_lqr‖₂ ≥ 0
-                vals[row] = self.gain_budget - ev["gain_norm"] / self.lqr.gain_norm
-                jac[row, :-1] = -ev["d_gain"] / self.lqr.gain_norm
-                row += 1
-            # λ_{i+1} − λ_i − min_separation ≥ 0
-            vals[row:] = np.diff(ev["poles"]) - self.min_sep
-            idx = np.arange(n - 1)
-            jac[row + idx, idx] = -1.0
-            jac[row + idx, idx + 1] = 1.0
-            bad = ~np.isfinite(vals) | ~np.isfinite(jac).all(axis=1)
-            vals[bad], jac[bad] = self.FAIL, 0.0
-        self._key, self._cache = key, (vals, jac)
-        return vals, jac
-
-    def values(self, z: np.ndarray) -> np.ndarray:
-        return self._compute(z)[0]
-
-    def cost_ratio(self, z: np.ndarray) -> float:
-        """``J / J_lqr`` (from the cost row: ``cost_budget − J/J_lqr``)."""
-        return float(self.cost_budget - self._compute(z)[0][self.n * self.p])
-
-    def cost_ratio_grad(self, z: np.ndarray) -> np.ndarray:
-        return -self._compute(z)[1][self.n * self.p]
-
-    def jacobian(self, z: np.ndarray) -> np.ndarray:
-        return self._compute(z)[1]
-
-
-def _assess(G, A0, B, C, Q, R, ref, ref_lqr, cost_budget, gain_budget) -> SecureDesign:
+def _assess(G, A0, B, C, Q, R, ref, ref_lqr, *, objective, margin_floor, horizon, q,
+            cost_budget, gain_budget, message=None) -> SecureDesign:
     """Recompute every reported number independently and judge the requirements."""
     A_cl = A0 + B @ G
     p = C.shape[0]
     report = analyze(LTISystem(A_cl, C))
     lqr_report = analyze(LTISystem(ref_lqr.A_closed, C))
+    sigma = sensor_loss_conditioning(LTISystem(A_cl, C), horizon, q).sigma_min
+    lqr_sigma = sensor_loss_conditioning(LTISystem(ref_lqr.A_closed, C), horizon, q).sigma_min
     poles = np.sort(np.linalg.eigvals(A_cl).real)
     cost = _cost(A_cl, G, Q, R)
     cost_ratio = cost / ref_lqr.cost
@@ -416,10 +424,15 @@ def _assess(G, A0, B, C, Q, R, ref, ref_lqr, cost_budget, gain_budget) -> Secure
         problems.append(f"cost_ratio {cost_ratio:.4g} exceeds cost_budget={cost_budget:g}")
     if gain_budget is not None and gain_ratio > gain_budget * (1 + BUDGET_RTOL):
         problems.append(f"gain ratio {gain_ratio:.4g} exceeds gain_budget={gain_budget:g}")
+    if objective == "conditioning" and margin < margin_floor * (1 - BUDGET_RTOL):
+        problems.append(f"margin {margin:.4g} is below margin_floor={margin_floor:g}")
+    if message is not None:
+        problems.insert(0, message)
     success = not problems
     if success:
         message = (f"full support on all {p} sensors: q={report.max_correctable}, margin "
-                   f"{margin:.4g}, cost ratio {cost_ratio:.4g}, gain ratio {gain_ratio:.4g}")
+                   f"{margin:.4g}, sigma_min {sigma:.3g} (T={horizon}, {q} lost), cost ratio "
+                   f"{cost_ratio:.4g}, gain ratio {gain_ratio:.4g}")
     else:
         message = "; ".join(problems)
     return SecureDesign(
@@ -437,6 +450,11 @@ def _assess(G, A0, B, C, Q, R, ref, ref_lqr, cost_budget, gain_budget) -> Secure
         gain_ratio=gain_ratio,
         lqr=ref_lqr,
         lqr_report=lqr_report,
+        objective=objective,
+        sigma_min=sigma,
+        sigma_horizon=horizon,
+        sigma_q=q,
+        lqr_sigma_min=lqr_sigma,
         success=success,
         message=message,
     )

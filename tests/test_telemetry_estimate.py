@@ -210,3 +210,28 @@ def test_model_noise_keys(tmp_path, capsys):
 def test_read_measurements_names_a_missing_file(tmp_path):
     with pytest.raises(DataFileError, match=r"nope.csv: no such file"):
         list(read_measurements(tmp_path / "nope.csv", ["a"]))
+
+
+def test_without_matplotlib_one_line_says_so_and_no_png(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    data = tmp_path / "data.csv"
+    data.write_text(HEADER + GOOD)
+    out = tmp_path / "o"
+    assert main(["estimate", str(_model_file(tmp_path)), str(data), "--out", str(out),
+                 "--horizon", "6"]) == 0
+    err = capsys.readouterr().err
+    assert err == ("secest: note: matplotlib is not installed (pip install 'secest[plots]'); "
+                   "no PNG written\n")
+    assert sorted(p.name for p in out.iterdir()) == ["estimates.csv", "summary.json"]
+
+
+def test_an_existing_file_as_out_is_refused(tmp_path, capsys):
+    data = tmp_path / "data.csv"
+    data.write_text(HEADER + GOOD)
+    out = tmp_path / "taken"
+    out.write_text("x")
+    assert main(["estimate", str(_model_file(tmp_path)), str(data), "--out", str(out),
+                 "--horizon", "6"]) == 2
+    assert f"--out {out}: exists and is not a folder" in capsys.readouterr().err

@@ -40,6 +40,8 @@ DEFAULT_PROCESS_STD = 1e-3
 #: Points kept for the figure: the trace is thinned (every other point, flags OR-ed) beyond this.
 PLOT_POINTS = 4000
 _SUCCESS = {"optimal", "converged"}
+#: Windows left out of ``us_per_window``: the first ones pay for compilation and caches.
+WARMUP_WINDOWS = 10
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,7 +114,7 @@ class EstimateSummary:
     flagged: dict[str, int]
     windows: int
     windows_not_answered: int
-    us_per_window: float
+    us_per_window: float | None
     files: tuple[str, ...] = field(default=())
 
     def to_dict(self) -> dict:
@@ -239,7 +241,8 @@ def estimate_file(
                     u_prev = u if system.n_inputs else None
                     if est.decoded:
                         windows += 1
-                        secure_s += elapsed
+                        if windows > WARMUP_WINDOWS:
+                            secure_s += elapsed
                         if est.decode_status not in _SUCCESS:
                             not_answered += 1
                     flagged += est.flagged
@@ -254,7 +257,8 @@ def estimate_file(
             rows=rows, q=q, horizon=T, method=method or DEFAULT_METHOD,
             flagged={s: int(c) for s, c in zip(sensors, flagged, strict=True)},
             windows=windows, windows_not_answered=not_answered,
-            us_per_window=round(1e6 * secure_s / windows, 1) if windows else float("nan"),
+            us_per_window=(round(1e6 * secure_s / (windows - WARMUP_WINDOWS), 1)
+                           if windows > WARMUP_WINDOWS else None),
             files=(),
         )
         if plot:

@@ -26,6 +26,44 @@ def _shape_text(shape: tuple[int | None, ...]) -> str:
     return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
 
 
+#: What ``np.asarray`` makes of non-numeric input, for the message (dtype kind → words).
+_NOT_NUMERIC = {
+    "b": "a boolean array",
+    "O": "an array of Python objects",
+    "U": "an array of strings",
+    "S": "an array of bytes",
+    "M": "an array of datetimes",
+    "m": "an array of timedeltas",
+    "V": "a structured array",
+}
+
+
+def _real_float64(name: str, value: object, expected: str) -> np.ndarray:
+    """``value`` as a float64 array: integers and floats convert; complex, boolean, object,
+    string and ragged input is an InputError naming ``name`` (never a silent cast)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as err:  # ragged nested lists, objects numpy refuses
+        raise InputError(
+            f"{name} must be {expected}; got {type(value).__name__} that is not a rectangular "
+            "array of numbers"
+        ) from err
+    kind = arr.dtype.kind
+    if kind == "c":
+        raise InputError(
+            f"{name} must be real; got a complex array (dtype {arr.dtype}): pass its .real "
+            "if the imaginary part is rounding noise"
+        )
+    if kind in _NOT_NUMERIC:
+        if arr.ndim:
+            raise InputError(f"{name} must be {expected}; got {_NOT_NUMERIC[kind]} "
+                             f"(dtype {arr.dtype})")
+        text = repr(value)
+        text = text if len(text) <= 40 else text[:37] + "..."
+        raise InputError(f"{name} must be {expected}; got {type(value).__name__} {text}")
+    return arr.astype(np.float64, copy=False)  # kinds i, u, f: exact or rounded, never a warning
+
+
 def as_array(
     name: str,
     value: object,
@@ -37,14 +75,13 @@ def as_array(
 ) -> np.ndarray:
     """Return ``value`` as a float64 array of ``ndim`` dimensions, checked.
 
+    Integer arrays convert to float; complex, boolean, object and string arrays are an error.
+
     ``shape`` entries that are not None must match; ``labels`` give the name of each
     dimension's expected size for the message (e.g. ``"n_sensors=5"``). NaN is allowed only
     with ``allow_nan`` (it then means a missing value); infinities never are.
     """
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be a numeric array; got {type(value).__name__}") from err
+    arr = _real_float64(name, value, "a numeric array")
     if arr.ndim != ndim:
         raise InputError(f"{name} must be a {ndim}-D array; got shape {arr.shape}")
     if shape is not None:
@@ -77,10 +114,7 @@ def as_float_array(name: str, value: object) -> np.ndarray:
     otherwise; None and non-numeric values are an error."""
     if value is None:
         raise InputError(f"{name} must be a number or a numeric array; got None")
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be a number or a numeric array; got {value!r}") from err
+    return _real_float64(name, value, "a number or a numeric array")
 
 
 def as_covariance(
@@ -155,7 +189,9 @@ def as_int(name: str, value: object, *, low: int | None = None, high: int | None
 
 
 def as_positive_float(name: str, value: object) -> float:
-    """Return ``value`` as a finite float > 0."""
+    """Return ``value`` as a finite float > 0 (booleans and complex numbers are an error)."""
+    if isinstance(value, bool | np.bool_ | complex | np.complexfloating):
+        raise InputError(f"{name} must be a positive number; got {value!r}")
     try:
         out = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError) as err:

@@ -252,7 +252,8 @@ def test_bad_inputs_raise_clear_errors():
     kf = KalmanFilter(sys, 0.1, 0.1)
     xr = np.zeros((10, 3))
     x0 = np.zeros(3)
-    with pytest.raises(secest.InputError, match="system must be an LTISystem; got ndarray"):
+    with pytest.raises(secest.InputError,
+                       match="system must be an LTISystem or a python-control StateSpace; got"):
         simulate_receiver(A, x0, 10)
     with pytest.raises(secest.InputError, match=r"n_steps must be in \[1, inf\]; got 0"):
         simulate_receiver(sys, x0, 0)

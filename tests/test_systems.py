@@ -121,3 +121,111 @@ def test_every_system_raise_has_its_message():
     ss.dt, ss.D = 0.1, np.ones((3, 1))
     with pytest.raises(InputError, match="ss has a non-zero feedthrough D"):
         LTISystem.from_statespace(ss)
+
+
+# --- python-control interop: to_statespace, from_statespace, as_system -----------------------
+
+def test_to_statespace_round_trips_matrices_dt_and_names():
+    control = pytest.importorskip("control")
+    rng = np.random.default_rng(1)
+    sys = LTISystem(rng.normal(size=(3, 3)), rng.normal(size=(2, 3)), B=rng.normal(size=(3, 1)),
+                    dt=0.025, sensor_names=("px", "py"), state_names=("a", "b", "c"),
+                    input_names=("thrust",))
+    ss = sys.to_statespace()
+    assert isinstance(ss, control.StateSpace) and ss.dt == 0.025
+    for key in "ABC":
+        np.testing.assert_array_equal(getattr(ss, key), getattr(sys, key))
+    np.testing.assert_array_equal(ss.D, np.zeros((2, 1)))
+    assert ss.output_labels == ["px", "py"] and ss.input_labels == ["thrust"]
+    assert ss.state_labels == ["a", "b", "c"]
+    back = LTISystem.from_statespace(ss)
+    for key in ("A", "B", "C"):  # == of the dataclasses would compare arrays ambiguously
+        np.testing.assert_array_equal(getattr(back, key), getattr(sys, key))
+    assert (back.dt, back.sensor_names, back.state_names, back.input_names) == (
+        sys.dt, sys.sensor_names, sys.state_names, sys.input_names)
+    # python-control's own simulation of the StateSpace equals ours (same x(k+1), y(k))
+    U = rng.normal(size=(6, 1))
+    resp = control.forced_response(ss, T=np.arange(6) * 0.025, U=U.T, X0=np.zeros(3))
+    np.testing.assert_allclose(resp.outputs.T, sys.forced_response(U), atol=1e-12)
+
+
+def test_to_statespace_of_an_autonomous_system_and_unspecified_dt():
+    pytest.importorskip("control")
+    sys = LTISystem(np.diag([0.5, 0.9]), np.eye(2))
+    ss = sys.to_statespace()
+    assert ss.dt is True and ss.input_labels == ["none"]
+    np.testing.assert_array_equal(ss.B, np.zeros((2, 1)))
+    back = LTISystem.from_statespace(ss)
+    assert back.dt is None and back.sensor_names == ("y0", "y1") and back.n_inputs == 1
+
+
+def test_from_statespace_keeps_secest_default_names_for_control_defaults():
+    control = pytest.importorskip("control")
+    ss = control.ss(np.diag([0.5, 0.7]), [[1.0], [1.0]], [[1.0, 2.0]], 0, dt=0.1)
+    assert ss.output_labels == ["y[0]"]
+    sys = LTISystem.from_statespace(ss)
+    assert sys.sensor_names == ("y0",) and sys.state_names == ("x0", "x1")
+    assert sys.input_names == ("u0",)
+    assert LTISystem.from_statespace(ss, sensor_names=["gps"]).sensor_names == ("gps",)
+
+
+def test_to_statespace_without_python_control(monkeypatch):
+    import sys as _sys
+
+    monkeypatch.setitem(_sys.modules, "control", None)  # `import control` now fails
+    with pytest.raises(ImportError, match=r"^LTISystem.to_statespace needs python-control: "
+                       r"pip install 'secest\[control\]'$"):
+        LTISystem(np.eye(1), np.eye(1)).to_statespace()
+
+
+def test_as_system_accepts_systems_and_refuses_arrays():
+    import types
+
+    from secest.systems import as_system, is_system
+
+    sys = LTISystem(np.diag([0.5, 0.9]), np.eye(2), B=np.ones((2, 1)))
+    assert as_system(sys) is sys and is_system(sys)
+    duck = types.SimpleNamespace(A=sys.A, B=sys.B, C=sys.C, D=np.zeros((2, 1)), dt=0.5)
+    assert is_system(duck)
+    got = as_system(duck)
+    assert isinstance(got, LTISystem) and got.dt == 0.5
+    np.testing.assert_array_equal(got.B, sys.B)
+    assert not is_system(np.eye(2)) and not is_system([[1.0]])
+    with pytest.raises(InputError, match=r"^plant must be an LTISystem or a python-control "
+                       r"StateSpace; got ndarray$"):
+        as_system(np.eye(2), "plant")
+    with pytest.raises(InputError, match=r"^system must be an LTISystem or a python-control "
+                       r"StateSpace; got tuple$"):
+        as_system((np.eye(2), np.eye(2)))
+
+
+def test_as_system_converts_a_control_statespace():
+    control = pytest.importorskip("control")
+    from secest.systems import as_system
+
+    ss = control.ss(np.diag([0.5, 0.7]), [[1.0], [0.0]], [[1.0, 2.0]], 0, dt=0.1,
+                    outputs=["alt"])
+    sys = as_system(ss)
+    assert sys.sensor_names == ("alt",) and sys.dt == 0.1
+    with pytest.raises(InputError, match="ss must be discrete-time"):
+        as_system(control.ss(np.eye(2), np.ones((2, 1)), np.ones((1, 2)), 0))
+
+
+def test_design_and_simulation_take_a_control_statespace_like_the_ltisystem():
+    control = pytest.importorskip("control")
+    from secest.design import lqr
+    from secest.simulate import simulate_receiver
+
+    rng = np.random.default_rng(4)
+    sys = LTISystem(np.diag([1.02, 0.9, 0.7]), rng.normal(size=(2, 3)),
+                    B=rng.normal(size=(3, 2)), dt=0.1)
+    ss = sys.to_statespace()
+    a, b = lqr(sys), lqr(ss)
+    np.testing.assert_array_equal(a.G, b.G)
+    # the gain sign: secest applies u = G x, python-control's dlqr returns K for u = -K x
+    K, _, _ = control.dlqr(ss, np.eye(3), np.eye(2))
+    np.testing.assert_allclose(a.G, -K, rtol=1e-6, atol=1e-9)
+    x0 = rng.normal(size=3)
+    t1 = simulate_receiver(sys, x0, 8, meas_cov=0.1, rng=5)
+    t2 = simulate_receiver(ss, x0, 8, meas_cov=0.1, rng=5)
+    np.testing.assert_array_equal(t1.measurements, t2.measurements)

@@ -18,7 +18,7 @@ import numpy as np
 from ._validation import InputError, as_array, as_int, as_rng, freeze_arrays
 from .attacks import Attack
 from .filters import Estimate, FilterTrace, as_covariance
-from .systems import LTISystem
+from .systems import LTISystem, as_system
 
 __all__ = ["FILTER_INPUTS", "Trajectory", "simulate_receiver", "simulate_tracking"]
 
@@ -175,7 +175,7 @@ def simulate_receiver(
 
     Parameters
     ----------
-    system : LTISystem
+    system : LTISystem or python-control StateSpace
         The vehicle's loop ``(A, C, B)``.
     x0 : array_like, shape (n_states,)
         Initial state.
@@ -203,8 +203,7 @@ def simulate_receiver(
     InputError
         For a bad system, state, size, covariance, attack, inputs, estimator or ``rng``.
     """
-    if not isinstance(system, LTISystem):
-        raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+    system = as_system(system)
     n, p, m = system.n_states, system.n_sensors, system.n_inputs
     N = as_int("n_steps", n_steps, low=1)
     x = as_array("x0", x0, 1, (n,), labels=(f"n_states={n}",))

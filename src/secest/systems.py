@@ -3,17 +3,19 @@
 ``LTISystem`` is the one system type of secest: frozen, validated, with read-only arrays. It
 builds the stacked observability matrix Φ = [C; CA; …; CA^(T-1)] of a window and the response
 of the outputs to known inputs, which every decoder subtracts before decoding.
+:func:`as_system` is the one place a python-control ``StateSpace`` becomes an ``LTISystem``.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
 from ._validation import InputError, as_array, as_int, as_names, as_positive_float, freeze_arrays
 
-__all__ = ["LTISystem"]
+__all__ = ["LTISystem", "as_system", "is_system"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,13 +174,17 @@ class LTISystem:
     def from_statespace(cls, ss: object, *, sensor_names=None, state_names=None) -> LTISystem:
         """Build from a python-control ``StateSpace`` (discrete time; D must be zero).
 
+        Names not given come from the ``StateSpace``'s output, state and input labels, unless
+        they are python-control's defaults (``y[0]``, ``x[0]``, ``u[0]``, …), which become
+        secest's (``y0``, ``x0``, ``u0``, …).
+
         Raises
         ------
         InputError
             If ``ss`` is continuous-time or has a non-zero feedthrough ``D``.
         """
         try:
-            A, B, C, D = (np.asarray(getattr(ss, k), dtype=float) for k in ("A", "B", "C", "D"))
+            A, B, C, D = (np.asarray(getattr(ss, k)) for k in ("A", "B", "C", "D"))
         except AttributeError as err:
             raise InputError(
                 f"ss must be a python-control StateSpace; got {type(ss).__name__}"
@@ -186,6 +192,7 @@ class LTISystem:
         dt = getattr(ss, "dt", None)
         if dt is None or dt is False or dt == 0:
             raise InputError(f"ss must be discrete-time (dt > 0 or True); got dt={dt!r}")
+        D = as_array("D", D, D.ndim) if D.size else D
         if np.any(D != 0):
             raise InputError("ss has a non-zero feedthrough D; secest models y = C x only")
         return cls(
@@ -193,6 +200,91 @@ class LTISystem:
             C,
             B=B if B.size else None,
             dt=None if dt is True else float(dt),
-            sensor_names=sensor_names,
-            state_names=state_names,
+            sensor_names=sensor_names or _labels(ss, "output_labels", "y"),
+            state_names=state_names or _labels(ss, "state_labels", "x"),
+            input_names=_labels(ss, "input_labels", "u") if B.size else None,
         )
+
+    def to_statespace(self):
+        """This system as a discrete-time python-control ``StateSpace`` (``D = 0``).
+
+        Sampling time ``dt`` (``True``, python-control's "discrete, unspecified", when ``dt`` is
+        None) and the sensor, state and input names carry over. python-control cannot hold a
+        system without inputs: an autonomous system gets one input column of zeros, named
+        ``"none"``. The gain convention differs: secest applies ``u = G x``, python-control's
+        ``lqr``/``dlqr``/``place`` return ``K`` for ``u = −K x``, so ``K = −G``.
+
+        Raises
+        ------
+        ImportError
+            If python-control is not installed (``pip install 'secest[control]'``).
+
+        Examples
+        --------
+        >>> import numpy as np, secest
+        >>> ss = secest.LTISystem(np.diag([0.5, 0.9]), np.eye(2), dt=0.1).to_statespace()
+        >>> ss.dt, ss.output_labels
+        (0.1, ['y0', 'y1'])
+        """
+        try:
+            import control
+        except ImportError as err:
+            raise ImportError(
+                "LTISystem.to_statespace needs python-control: pip install 'secest[control]'"
+            ) from err
+        if self.B is None:
+            B, inputs = np.zeros((self.n_states, 1)), ["none"]
+        else:
+            B, inputs = self.B, list(self.input_names)  # type: ignore[arg-type]
+        return control.ss(
+            self.A, B, self.C, np.zeros((self.n_sensors, B.shape[1])),
+            True if self.dt is None else self.dt,
+            inputs=inputs, outputs=list(self.sensor_names),  # type: ignore[arg-type]
+            states=list(self.state_names),  # type: ignore[arg-type]
+        )
+
+
+_DEFAULT_LABEL = re.compile(r"^[a-z]+\[\d+\]$")  # python-control's y[0], x[0], u[0]
+
+
+def _labels(ss: object, attr: str, prefix: str) -> tuple[str, ...] | None:
+    """``ss``'s labels ``attr`` unless absent or python-control's defaults."""
+    labels = getattr(ss, attr, None)
+    if not labels or all(isinstance(v, str) and _DEFAULT_LABEL.match(v) for v in labels):
+        return None
+    return tuple(labels)
+
+
+def is_system(obj: object) -> bool:
+    """Whether ``obj`` is a system :func:`as_system` accepts (an ``LTISystem``, or anything with
+    python-control's ``A``, ``B``, ``C``, ``D`` attributes) rather than an array."""
+    if isinstance(obj, LTISystem):
+        return True
+    return not isinstance(obj, np.ndarray) and all(hasattr(obj, k) for k in ("A", "B", "C", "D"))
+
+
+def as_system(obj: object, name: str = "system") -> LTISystem:
+    """``obj`` as an :class:`LTISystem`: itself, or a python-control ``StateSpace`` converted by
+    :meth:`LTISystem.from_statespace`. The one coercion every public function taking a system
+    uses (design and simulation functions also take arrays: they ask :func:`is_system` first).
+
+    Raises
+    ------
+    InputError
+        If ``obj`` is neither, naming ``name``; or for a StateSpace ``from_statespace`` refuses.
+
+    Examples
+    --------
+    >>> import numpy as np, secest
+    >>> from secest.systems import as_system
+    >>> sys = secest.LTISystem(np.eye(2), np.eye(2))
+    >>> as_system(sys) is sys
+    True
+    """
+    if isinstance(obj, LTISystem):
+        return obj
+    if is_system(obj):
+        return LTISystem.from_statespace(obj)
+    raise InputError(
+        f"{name} must be an LTISystem or a python-control StateSpace; got {type(obj).__name__}"
+    )

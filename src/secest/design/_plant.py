@@ -1,7 +1,7 @@
 """The checked inputs every design function starts from: the plant ``(A, B[, C])`` and weights.
 
 A plant is given either as arrays or as a system: an :class:`~secest.LTISystem` (its ``A``,
-``B``, ``C``) or a python-control ``StateSpace`` (through :meth:`LTISystem.from_statespace`).
+``B``, ``C``) or a python-control ``StateSpace`` (through :func:`secest.systems.as_system`).
 """
 
 from __future__ import annotations
@@ -9,16 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import InputError, as_array, as_covariance
-from ..systems import LTISystem
-
-
-def _as_system(obj: object) -> LTISystem | None:
-    """``obj`` as an LTISystem when it is one or a python-control StateSpace, else None."""
-    if isinstance(obj, LTISystem):
-        return obj
-    if isinstance(obj, np.ndarray) or not all(hasattr(obj, k) for k in ("A", "B", "C", "D")):
-        return None
-    return LTISystem.from_statespace(obj)
+from ..systems import as_system, is_system
 
 
 def plant(A: object, B: object, C: object = None, *, need_C: bool = False,
@@ -34,7 +25,7 @@ def plant(A: object, B: object, C: object = None, *, need_C: bool = False,
         If a matrix has the wrong shape or is not finite, a system has no ``B``, or ``B``/``C``
         are given beside a system.
     """
-    system = _as_system(A)
+    system = as_system(A) if is_system(A) else None
     if system is not None:
         if B is not None or C is not None:
             raise InputError(

@@ -30,11 +30,9 @@ FILTERS = {
     "secure-lad": lambda: SecureKalmanFilter(SYSTEM, Q=1e-4, R=1e-2, horizon=T, method="lad"),
 }
 PHI = SYSTEM.observability(T)
-#: Exact l1 methods whose answer on an observable window must be the certified optimum at any
-#: scale. ``lad``/``qr-lp`` answer ``uncertified``/``solver_failed`` outside about 1e-50..1e50
-#: (absolute solver tolerances; the decoders rescale windows to fix it): there the property
-#: checked is only that the status names the failure and the filter carries on.
-SCALE_FREE = {"secure"}
+#: Filters whose decoder is an exact l1 method: on an observable window its answer must be the
+#: certified optimum, at any scale.
+EXACT = {"secure", "secure-lad"}
 
 
 @st.composite
@@ -97,7 +95,7 @@ def _check(name, est, Y):
         observable = _observable(Y[est.k - T + 1 : est.k + 1])
         # unobservable exactly when the reported rows of Φ have rank < n (computed here)
         assert (status == DecodeStatus.UNOBSERVABLE) == (not observable), (status, observable)
-        if observable and name in SCALE_FREE:
+        if observable and name in EXACT:
             assert status == DecodeStatus.OPTIMAL, status
         if status in SUCCESS_STATUSES:
             assert est.x_secure is not None and np.isfinite(est.x_secure).all()
@@ -138,15 +136,16 @@ def test_extreme_scales_give_the_scaled_kalman_estimate(scale):
         np.testing.assert_allclose(eb.x, ea.x * scale, rtol=1e-9)
 
 
+@pytest.mark.parametrize("name", sorted(EXACT))
 @pytest.mark.parametrize("scale", [1e-300, 1e-30, 1.0, 1e30, 1e300])
-def test_secure_filter_decodes_a_scaled_attacked_stream(scale):
+def test_secure_filters_decode_a_scaled_attacked_stream(name, scale):
     # noise-free stream, sensor 2 spoofed by 1e3 x the signal's size: at every scale the decode
     # finds the state and the attack; the flag threshold is absolute (4 sigma of R), so at
     # 1e300 rounding-sized residuals (1e284) are flagged too, and below 1 the attack is not
     x = np.array([1.0, -2.0])
     Y = np.array([C @ np.linalg.matrix_power(A, k) @ x for k in range(4)]) * scale
     Y[:, 2] += 1e3 * scale
-    last = _run("secure", Y, None)[-1]
+    last = _run(name, Y, None)[-1]
     assert last.decode_status == "optimal"
     np.testing.assert_allclose(last.x_secure, np.linalg.matrix_power(A, 3) @ x * scale,
                                rtol=1e-6)

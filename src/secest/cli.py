@@ -23,6 +23,7 @@ from . import __version__
 from ._validation import InputError
 from .analysis import CorrectabilityReport, analyze
 from .io import load_model
+from .systems import LTISystem
 
 #: Exit codes: 0 success, 1 a command's own "did not succeed" (e.g. a failed design), 2 a user
 #: error (bad arguments, values or files), 3 an internal error (a bug: please report it), 130
@@ -87,13 +88,27 @@ def format_report(report: CorrectabilityReport, names: Sequence[str] | None = No
     return "\n".join(lines)
 
 
+def _robustness(system, q: int | None, horizon: int | None, noise_std: float):
+    """The robustness report at ``(q, horizon)``, or None (with the reason) without a horizon."""
+    from .conditioning import robustness
+
+    if noise_std <= 0:
+        raise InputError(f"--noise-std must be > 0; got {noise_std}")
+    if horizon is None or q is None:
+        return None, "robustness: no horizon (Theorem 1 gives none here; pass --horizon)"
+    return robustness(system, horizon, q, noise_std=noise_std), None
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     system = load_model(args.model)
     report = analyze(system, q=args.q)
+    rob, why = _robustness(system, report.q, args.horizon or report.horizon, args.noise_std)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(json.dumps({**report.to_dict(),
+                          "robustness": None if rob is None else rob.to_dict()}, indent=2))
     else:
         print(format_report(report, system.sensor_names))
+        print(why if rob is None else rob.summary())
     return 0
 
 
@@ -172,13 +187,17 @@ def _cmd_design(args: argparse.Namespace) -> int:
         maxiter=args.maxiter,
         rng=args.seed,
     )
+    closed = LTISystem(design.A_closed, C, sensor_names=names)
+    rob, why = _robustness(closed, design.report.q, design.horizon, args.noise_std)
     summary = {"sensors": list(names), **design.to_dict()}
+    summary["secure"]["robustness"] = None if rob is None else rob.to_dict()
     if args.output:
         write_json_atomic(args.output, summary)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         print(format_design(design, names))
+        print(why if rob is None else rob.summary())
     return 0 if design.success else 1
 
 
@@ -256,6 +275,46 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .telemetry.replay import (
+        ReplayConfig,
+        format_metrics,
+        load_attack,
+        replay_log,
+        write_replay,
+    )
+    from .telemetry.ulog import read_ulog
+
+    config = ReplayConfig(
+        axes=("n", "e", "d") if args.axis == "all" else (args.axis,),
+        rate=args.rate, horizon=args.horizon, q=args.q, bias=not args.no_bias,
+        sim_receivers=args.sim_receivers, t0=args.t0, t1=args.t1,
+        attack=None if args.attack is None else load_attack(args.attack),
+        seed=args.seed, method=args.method,
+    )
+    try:
+        log = read_ulog(args.log)
+    except ImportError as err:
+        raise InputError(str(err)) from err
+    def report(line: str) -> None:
+        if line.startswith("warning: "):
+            print(f"secest: {line}", file=sys.stderr, flush=True)
+        else:
+            print(line, flush=True)
+
+    result = replay_log(log, config, report=report)
+    files = write_replay(result, args.out, plot=not args.no_plot)
+    print(format_metrics(result))
+    if result.config.sim_receivers:
+        print(f"simulated receivers: {', '.join(result.metrics()['simulated'])} (real GPS error "
+              "series shifted in time)")
+    print(f"replayed {result.t[-1] - result.t[0]:.1f} s in {result.elapsed_s:.2f} s")
+    if not args.no_plot and not any(f.endswith(".png") for f in files):
+        print(_NO_MATPLOTLIB, file=sys.stderr)
+    print(f"wrote {', '.join(files)} to {args.out}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="secest",
                      description="Secure state estimation under sparse sensor attacks.")
@@ -266,6 +325,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="eigenvector test: supports, correctable q, horizon")
     p.add_argument("model", help="model file (TOML with A, C, optional B, dt, sensors)")
     p.add_argument("--q", type=int, default=None, help="attacked sensors per step for the horizon")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="window length for the robustness figures (default: Theorem 1's)")
+    p.add_argument("--noise-std", type=float, default=0.01,
+                   help="sensor noise std the robustness figures are for (default 0.01)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_analyze)
 
@@ -283,6 +346,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--starts", type=int, default=3, help="optimiser starts")
     p.add_argument("--maxiter", type=int, default=300, help="optimiser iterations per start")
     p.add_argument("--seed", type=int, default=0, help="seed of the optimiser starts")
+    p.add_argument("--noise-std", type=float, default=0.01,
+                   help="sensor noise std the robustness figures are for (default 0.01)")
     p.add_argument("--output", default=None, help="also write the JSON summary to this file")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_design)
@@ -333,6 +398,29 @@ def _build_parser() -> argparse.ArgumentParser:
                    "default 1e-3)")
     p.add_argument("--no-plot", action="store_true", help="do not draw estimates.png")
     p.set_defaults(func=_cmd_estimate)
+
+    p = sub.add_parser("replay",
+                       help="replay a PX4 flight log (ULog) with injected spoofing (secest[ulog])")
+    p.add_argument("log", help="PX4 ULog file (.ulg)")
+    p.add_argument("--out", required=True, help="output folder (metrics.json, replay.npz, PNGs)")
+    p.add_argument("--attack", default=None,
+                   help="TOML with an [attack] table as in the scenario files (target names a "
+                   "replay sensor, e.g. gps0.pos; start in s after t0); default a 1 m/s ramp on "
+                   "gps0.pos from 10 s plus noise on one other sensor per step")
+    p.add_argument("--axis", choices=("n", "e", "d", "all"), default="all",
+                   help="axis to replay (NED); default all")
+    p.add_argument("--sim-receivers", type=int, default=0,
+                   help="add N simulated GPS receivers (the real GPS error series shifted in time)")
+    p.add_argument("--t0", type=float, default=None, help="start, s since the log's start")
+    p.add_argument("--t1", type=float, default=None, help="end, s since the log's start")
+    p.add_argument("--q", type=int, default=1, help="attacked sensors per step to warn about")
+    p.add_argument("--horizon", type=int, default=11, help="window length T (steps)")
+    p.add_argument("--rate", type=float, default=10.0, help="model rate in Hz")
+    p.add_argument("--no-bias", action="store_true", help="no accelerometer-bias state")
+    p.add_argument("--method", default=None, help="decoding method (default: the library's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the attack's noise")
+    p.add_argument("--no-plot", action="store_true", help="do not draw the PNGs")
+    p.set_defaults(func=_cmd_replay)
     return parser
 
 

@@ -689,7 +689,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
             return FAILED, 0, 0
     elif not have_basis:
         # (among the zero rows of a degenerate vertex, the smallest residuals — rounding — pick
-        # a start that measured 1.5 pivots better than taking zero rows in index order)
+        # a start nearer the optimum than zero rows in index order)
         if not _pick_basis(Phi, np.abs(res), no_pref, basis):
             return FAILED, 0, 0
     ok, piv = _dual_simplex2(Phi, PhiT, r, perturb, basis, max_pivots, bound_tol, w)

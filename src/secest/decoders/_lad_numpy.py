@@ -31,8 +31,8 @@ BOUND_TOL = 1e-10
 DEFAULT_MAX_PIVOTS = 100
 #: IRLS steps used to predict the zero-residual rows of a window with no previous solution.
 DEFAULT_IRLS_ITERS = 4
-#: Semismooth Newton steps of the witness search on a degenerate vertex (measured at the
-#: paper's setting: 4 steps certify 56% of streamed windows by prediction, 8 steps 62%).
+#: Semismooth Newton steps of the witness search on a degenerate vertex (more steps certify more
+#: exact fits by prediction; the share is in ``make bench``'s streaming profile).
 NEWTON_ITERS = 8
 #: Relative size of the cost perturbation in the dual simplex.
 PERTURB_RTOL = 1e-7

@@ -31,11 +31,12 @@ def test_bench_quick_run_writes_a_table_with_every_fast_answer_optimal(tmp_path)
         # the reference is the smallest certified objective of lad and fast: lad agreeing on
         # (nearly) every window checks that fast's objective is not below the true optimum
         assert rows["lad (LAD dual, scipy HiGHS)"]["certified_optimal"] >= 0.9, case["case"]
-    assert doc["calibration"]["numpy_solve_10x10_us"] > 0
+    # timings are reported, never asserted (they depend on the machine): only that they are
+    assert isinstance(doc["calibration"]["numpy_solve_10x10_us"], float)
     prof = doc["streaming_profile"]
     if "note" not in prof:  # numba present: the profile pools every stream
         assert 0 < prof["share_predicted"] + prof["share_simplex"] <= 1.0
-        assert prof["certificate_in_kernel_mean_us"] > 0
+        assert isinstance(prof["certificate_in_kernel_mean_us"], float)
 
 
 def test_profile_simplex_splits_the_kernel_time():

@@ -1,9 +1,12 @@
 """``secest design``: exit codes and the text a user sees."""
 
 import json
+import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from secest.cli import main
 
@@ -66,8 +69,19 @@ def test_model_file_with_weights_and_sensor_choice(tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert code == 0
     assert data["sensors"] == ["s1", "s2", "s3"]
-    # LQR cost trace(P) with R = 5 is above the identity-weight cost
-    assert data["lqr"]["cost"] > 14.8
+    # the weighted costs from scipy alone: trace of the DARE solution for the LQR gain, trace of
+    # the closed-loop Lyapunov solution X = A_clᵀ X A_cl + Q + Gᵀ R G for any gain
+    with open(model, "rb") as fh:
+        m = tomllib.load(fh)
+    A, B, Q, R = (np.array(m[k], dtype=float) for k in "ABQR")
+    P = solve_discrete_are(A, B, Q, R)
+    assert data["lqr"]["cost"] == pytest.approx(np.trace(P), rel=1e-9)  # 36.3 (identity: 14.8)
+    G_lqr = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)  # u = G x
+    np.testing.assert_allclose(data["lqr"]["G"], G_lqr, rtol=1e-7, atol=1e-10)
+    G = np.array(data["secure"]["G"])
+    X = solve_discrete_lyapunov((A + B @ G).T, Q + G.T @ R @ G)
+    assert data["secure"]["cost"] == pytest.approx(np.trace(X), rel=1e-9)
+    assert data["secure"]["cost_ratio"] == pytest.approx(np.trace(X) / np.trace(P), rel=1e-9)
 
 
 def test_failed_design_exits_1(capsys):

@@ -336,7 +336,8 @@ def test_secure_design_explicit_reference_poles(quad):
 def test_secure_design_reports_failure_when_the_budget_is_too_tight(quad):
     d = _design(quad, *FIVE, cost_budget=1.0001, n_starts=1, maxiter=40)
     assert not d.success
-    assert "cost_ratio" in d.message or "support" in d.message
+    assert d.cost_ratio > 1.0001  # the budget is really missed, and the message says by how much
+    assert f"cost_ratio {d.cost_ratio:.4g} exceeds cost_budget=1.0001" in d.message
 
 
 def test_secure_design_jacobian_matches_finite_differences(quad):

@@ -54,9 +54,11 @@ def test_streaming_equals_decode_on_each_window(engine, q):
         assert not res.missing.any() and res.missing.shape == (T, 5)
         assert not res.x0.flags.writeable and not res.attack.flags.writeable
         assert res.objective == pytest.approx(np.abs(res.attack).sum())
-        if res.objective == pytest.approx(want.objective, rel=1e-9):
-            tol = 1e-6 * np.abs(window).max()
-            np.testing.assert_array_equal(res.attacked, np.abs(res.attack) > tol)
+        # attacked is |Ê| > 1e-6·max|Y| on every window (the default ATTACK_RTOL), and inside
+        # the bound the optimum is the true attack, so the flags are the reference's
+        tol = 1e-6 * np.abs(window).max()
+        np.testing.assert_array_equal(res.attacked, np.abs(res.attack) > tol)
+        np.testing.assert_array_equal(res.attacked, want.attacked)
         paths.add(res.path)
     assert stream.measurements == steps
     assert paths <= {"fast-predict", "fast-simplex", "highs-fallback"}

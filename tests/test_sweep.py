@@ -2,11 +2,11 @@
 
 import io
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -247,7 +247,11 @@ def test_shipped_examples_parse():
         assert cfg.cells()
     quick = load_sweep_config(root / "sweep_quick.toml")
     assert json.dumps(quick.to_dict())
-    assert os.path.basename(str(root)) == "examples"
+    # the grid read is the file's: one cell per combination of its axes (4 q x 2 T x 6 decoders)
+    with open(root / "sweep_quick.toml", "rb") as fh:
+        grid = tomllib.load(fh)["grid"]
+    assert len(quick.cells()) == int(np.prod([len(v) for v in grid.values()])) == 48
+    assert {c["decoder"] for c in quick.cells()} == set(grid["decoder"])
 
 
 def test_decoders_of_a_scenario_see_the_same_windows():

@@ -1,5 +1,6 @@
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -74,3 +75,28 @@ def test_model_path_that_is_a_directory_names_the_path(tmp_path):
     folder.mkdir()
     with pytest.raises(ModelFileError, match=r"models\.toml: is a directory; expected a TOML file"):
         load_model(folder)
+
+
+@pytest.mark.parametrize(
+    ("matrix", "why"),
+    [("[[true, 0.5]]", "a TOML boolean is no number (numpy would read it as 1.0)"),
+     ('[[1.0, "2"]]', "a string"), ("[[1.0, [2.0]]]", "a nested array")],
+)
+def test_model_matrices_hold_numbers_only(tmp_path, matrix, why):
+    from secest.io import ModelFileError, load_model
+
+    path = tmp_path / "m.toml"
+    path.write_text(f"A = [[0.5, 0.0], [0.0, 0.9]]\nC = {matrix}\n")
+    with pytest.raises(ModelFileError, match=f"^{re.escape(str(path))}: C must hold numbers "
+                       "only$"):
+        load_model(path)
+
+
+def test_model_file_names_must_be_a_list_of_strings(tmp_path):
+    from secest.io import ModelFileError, load_model
+
+    path = tmp_path / "m.toml"
+    path.write_text("A = [[1.0]]\nC = [[1.0]]\nsensors = 3\n")
+    with pytest.raises(ModelFileError, match=f"^{re.escape(str(path))}: sensor_names must be a "
+                       "sequence of strings; got 3$"):
+        load_model(path)

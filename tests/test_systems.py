@@ -229,3 +229,26 @@ def test_design_and_simulation_take_a_control_statespace_like_the_ltisystem():
     t1 = simulate_receiver(sys, x0, 8, meas_cov=0.1, rng=5)
     t2 = simulate_receiver(ss, x0, 8, meas_cov=0.1, rng=5)
     np.testing.assert_array_equal(t1.measurements, t2.measurements)
+
+
+def test_observability_refuses_to_overflow_and_skips_the_unused_power():
+    # C A^T is not part of a T-step window: a (2-step) window of a huge A is still finite
+    sys = LTISystem(np.diag([1e200, 0.5]), np.ones((3, 2)))
+    Phi = sys.observability(2)
+    np.testing.assert_array_equal(Phi[3:], [[1e200, 0.5]] * 3)
+    with pytest.raises(InputError, match=r"^C A\^2 overflows float64 \(A's largest \|eigenvalue\| "
+                       r"is 1e\+200\); expected a horizon=3 window whose outputs stay finite: "
+                       r"rescale the model or shorten the window$"):
+        sys.observability(3)
+    with pytest.raises(InputError, match=r"^C A\^2 overflows float64"):
+        secest.SecureDecoder(sys, horizon=5)
+
+
+def test_names_are_plain_strings_from_any_iterable():
+    A, C = np.diag([0.5, 0.9]), np.ones((2, 2))
+    sys = LTISystem(A, C, sensor_names=np.array(["gps", "baro"]))
+    assert sys.sensor_names == ("gps", "baro") and type(sys.sensor_names[0]) is str
+    assert repr(sys.sensor_names) == "('gps', 'baro')"
+    assert LTISystem(A, C, state_names=(s for s in "ab")).state_names == ("a", "b")
+    with pytest.raises(InputError, match="^sensor_names must be a sequence of strings; got 3$"):
+        LTISystem(A, C, sensor_names=3)

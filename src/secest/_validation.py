@@ -205,14 +205,23 @@ def as_names(name: str, value: object, count: int, default_prefix: str) -> tuple
     """Return ``count`` distinct string names, or defaults ``prefix0, prefix1, ...``."""
     if value is None:
         return tuple(f"{default_prefix}{i}" for i in range(count))
-    if isinstance(value, str) or not all(isinstance(v, str) for v in value):  # type: ignore[union-attr]
+    items = None if isinstance(value, str) else _items(value)
+    if items is None or not all(isinstance(v, str) for v in items):
         raise InputError(f"{name} must be a sequence of strings; got {value!r}")
-    names = tuple(value)  # type: ignore[arg-type]
+    names = tuple(str(v) for v in items)  # plain str: numpy's str_ prints as np.str_('…')
     if len(names) != count:
         raise InputError(f"{name} has {len(names)} names; expected {count}")
     if len(set(names)) != count:
         raise InputError(f"{name} has repeated names: {names}")
     return names
+
+
+def _items(value: object) -> list | None:
+    """``value``'s items as a list (iterated once), or None when it is not iterable."""
+    try:
+        return list(value)  # type: ignore[call-overload]
+    except TypeError:
+        return None
 
 
 def readonly(arr: np.ndarray) -> np.ndarray:

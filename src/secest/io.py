@@ -85,10 +85,11 @@ def _matrix(value: object, key: str, source: str) -> np.ndarray:
     lengths = {len(row) for row in value}
     if len(lengths) > 1:
         raise ModelFileError(f"{source}: {key} has rows of different lengths {sorted(lengths)}")
-    try:
-        return np.array(value, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise ModelFileError(f"{source}: {key} must hold numbers only") from err
+    # TOML booleans are ints to Python, and numpy would read them as 0/1: refuse them here
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for row in value
+               for v in row):
+        raise ModelFileError(f"{source}: {key} must hold numbers only")
+    return np.array(value, dtype=float)
 
 
 def load_model(path: str | os.PathLike) -> LTISystem:

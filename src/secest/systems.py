@@ -100,14 +100,29 @@ class LTISystem:
         Phi : ndarray, shape (horizon * n_sensors, n_states)
             Rows ``k*p … k*p+p-1`` are ``C A^k``, so ``Phi @ x0`` flattened row-major is the
             window's noise-free output ``Y`` of shape (horizon, n_sensors).
+
+        Raises
+        ------
+        InputError
+            If an entry of ``C A^k`` exceeds the float range (a fast-growing ``A`` over a long
+            window), rather than a Φ holding infinities.
         """
         T = as_int("horizon", horizon, low=1)
         p, n = self.C.shape
         Phi = np.empty((T * p, n))
         block = self.C.copy()
-        for k in range(T):
-            Phi[k * p : (k + 1) * p] = block
-            block = block @ self.A  # C A^(k+1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(T):
+                Phi[k * p : (k + 1) * p] = block
+                if k + 1 < T:  # C A^T is not part of the window
+                    block = block @ self.A  # C A^(k+1)
+        if not np.isfinite(Phi).all():
+            k = int(np.flatnonzero(~np.isfinite(Phi).all(axis=1))[0]) // p
+            raise InputError(
+                f"C A^{k} overflows float64 (A's largest |eigenvalue| is "
+                f"{np.abs(np.linalg.eigvals(self.A)).max():.3g}); expected a horizon={T} window "
+                "whose outputs stay finite: rescale the model or shorten the window"
+            )
         return Phi
 
     def forced_response(self, U: object) -> np.ndarray:

@@ -101,3 +101,35 @@ def test_integer_measurements_decode_like_the_same_floats():
     a, b = dec.decode(Y.astype(np.int64)), dec.decode(Y)
     np.testing.assert_array_equal(a.x0, b.x0)
     assert a.status == b.status
+
+
+@pytest.mark.parametrize(
+    ("value", "low", "message"),
+    [
+        (True, 0, "attack_tol must be a finite number >= 0; got True"),
+        (np.complex128(1.0), 0, "attack_tol must be a finite number >= 0; got np.complex128(1+0j)"),
+        ("x", None, "attack_tol must be a finite number; got 'x'"),
+        (float("nan"), None, "attack_tol must be a finite number; got nan"),
+        (-1e-9, 0, "attack_tol must be a finite number >= 0; got -1e-09"),
+        (0.5, 1.5, "attack_tol must be a finite number >= 1.5; got 0.5"),
+    ],
+)
+def test_as_float_refuses_non_numbers_and_out_of_range(value, low, message):
+    from secest._validation import as_float
+
+    with pytest.raises(InputError, match=_exact(message)):
+        as_float("attack_tol", value, low=low)
+
+
+def test_as_float_accepts_ints_numpy_scalars_and_the_bound():
+    from secest._validation import as_float
+
+    assert as_float("x", np.int64(3)) == 3.0 and as_float("x", np.float32(0.5), low=0) == 0.5
+    assert as_float("x", 0, low=0) == 0.0
+
+
+def test_decoder_attack_tol_of_a_complex_scalar_is_an_input_error():
+    system = secest.LTISystem(np.diag([0.5, 0.9]), np.eye(2))
+    with pytest.raises(InputError, match=_exact(
+            "attack_tol must be a finite number >= 0; got np.complex128(1+0j)")):
+        secest.SecureDecoder(system, horizon=3, attack_tol=np.complex128(1.0))

@@ -201,6 +201,21 @@ def as_positive_float(name: str, value: object) -> float:
     return out
 
 
+def as_float(name: str, value: object, *, low: float | None = None) -> float:
+    """Return ``value`` as a finite float, ``>= low`` when given (booleans and complex numbers
+    are an error, never a silent cast)."""
+    expected = "a finite number" + ("" if low is None else f" >= {low:g}")
+    if isinstance(value, bool | np.bool_ | complex | np.complexfloating):
+        raise InputError(f"{name} must be {expected}; got {value!r}")
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be {expected}; got {value!r}") from err
+    if not np.isfinite(out) or (low is not None and out < low):
+        raise InputError(f"{name} must be {expected}; got {value!r}")
+    return out
+
+
 def as_names(name: str, value: object, count: int, default_prefix: str) -> tuple[str, ...]:
     """Return ``count`` distinct string names, or defaults ``prefix0, prefix1, ...``."""
     if value is None:

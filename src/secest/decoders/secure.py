@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from .._validation import InputError, as_array, as_int
+from .._validation import InputError, as_array, as_float, as_int
 from ..systems import LTISystem
 from .base import METHODS, BatchSolution, Guess, Method, Solution, Window
 from .result import SUCCESS_STATUSES, BatchDecodeResult, DecodeResult, DecodeStatus
@@ -135,15 +135,7 @@ class SecureDecoder:
                 "(the window is too short or (A, C) is unobservable)"
             )
         if attack_tol is not None:
-            try:
-                tol = float(attack_tol)  # type: ignore[arg-type]
-            except (TypeError, ValueError) as err:
-                raise InputError(
-                    f"attack_tol must be a finite number >= 0; got {attack_tol!r}"
-                ) from err
-            if not np.isfinite(tol) or tol < 0:
-                raise InputError(f"attack_tol must be a finite number >= 0; got {attack_tol!r}")
-            attack_tol = tol
+            attack_tol = as_float("attack_tol", attack_tol, low=0)
         self.system = system
         self.horizon = T
         self.method = method

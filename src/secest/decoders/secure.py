@@ -47,6 +47,24 @@ def _zero_window(n: int, rows: int) -> Solution:
     )
 
 
+def _on_scale(guess: Guess | None, s: float) -> Guess | None:
+    """``guess`` without the predicted states that are not on the data's scale ``s`` (a
+    stream whose data jumped by many orders of magnitude): larger than ``2**RESCALE_EXP · s``
+    they would only overflow, never steer."""
+    if guess is None:
+        return None
+    e = int(np.frexp(s)[1])
+
+    def keep(g):
+        big = float(np.abs(g).max(initial=0.0))
+        return np.isfinite(big) and (big == 0.0 or int(np.frexp(big)[1]) - e <= RESCALE_EXP)
+
+    x0, x_alt = (g if g is not None and keep(g) else None for g in (guess.x0, guess.x_alt))
+    if x0 is guess.x0 and x_alt is guess.x_alt:
+        return guess
+    return Guess(x0, x_alt, guess.basis)
+
+
 def _scaled(sol: Solution, e: int) -> Solution:
     """``sol`` for data ``2**e`` times larger (exact: a power of two)."""
     with np.errstate(over="ignore"):  # ‖Ê‖₁ of data near 1e308 may be infinite: say so
@@ -222,13 +240,12 @@ class SecureDecoder:
         s = float(np.abs(r).max(initial=0.0))
         if s == 0.0:
             return _zero_window(n, r.size)
-        if not method.warm_start:
-            guess = None
+        guess = _on_scale(guess, s) if method.warm_start else None
         e = int(np.frexp(s)[1])
         if abs(e) <= RESCALE_EXP or not method.scale_free:
             return method.solve(r, guess)
         if guess is not None:
-            guess = Guess(*(None if g is None or g.dtype.kind != "f" else np.ldexp(g, -e)
+            guess = Guess(*(None if g is None else np.ldexp(g, -e)
                             for g in (guess.x0, guess.x_alt)), guess.basis)
         return _scaled(method.solve(np.ldexp(r, -e), guess), e)
 

@@ -189,10 +189,11 @@ class StreamingDecoder:
         """x0 of this window from the previous window's x0: x(k+1) = A x(k) + B u(k)."""
         if x is None:
             return None
-        x = self.system.A @ x
-        if u_first is not None and self._count > self.horizon:
-            x = x + self.system.B @ u_first
-        return x
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is no guess
+            x = self.system.A @ x
+            if u_first is not None and self._count > self.horizon:
+                x = x + self.system.B @ u_first
+        return x if np.isfinite(x).all() else None
 
     def _guess(self, u_first: np.ndarray | None) -> Guess:
         """The previous answers propagated one step: the exact-fit track is the better guess

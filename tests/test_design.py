@@ -465,13 +465,31 @@ def test_conditioning_design_sees_x0_once_two_sensors_are_lost(conditioned, quad
     assert summary["secure"]["sigma_min"] == pytest.approx(sigma, rel=1e-8)
 
 
-def test_sensor_loss_sigmas_and_gradient_against_brute_force_and_differences():
+def _weakly_coupled():
+    """Two blocks; states 0, 1 seen by sensor 0 and, through 1e-5, by the others: losing
+    sensor 0 leaves σ ~ 1e-5, a Gram matrix too ill-conditioned for λ_min (the SVD path)."""
+    rng = np.random.default_rng(6)
+    C = np.zeros((5, 4))
+    C[0, :2] = [1.0, 0.7]
+    C[1:, 2:] = rng.normal(size=(4, 2))
+    C[1:, :2] = 1e-5 * rng.normal(size=(4, 2))
+    V = np.eye(4)
+    V[:2, :2] += 0.3 * rng.normal(size=(2, 2))  # mixing within each block only
+    V[2:, 2:] += 0.3 * rng.normal(size=(2, 2))
+    return V @ np.diag([0.5, 0.6, 0.7, 0.8]) @ np.linalg.solve(V, np.eye(4)), C
+
+
+def _well_coupled():
     rng = np.random.default_rng(4)
+    lam = np.sort(rng.uniform(0.4, 0.95, 4))
+    V = rng.normal(size=(4, 4))
+    return V @ np.diag(lam) @ np.linalg.solve(V, np.eye(4)), rng.normal(size=(5, 4))
+
+
+@pytest.mark.parametrize("system", [_well_coupled, _weakly_coupled])
+def test_sensor_loss_sigmas_and_gradient_against_brute_force_and_differences(system):
+    A, C = system()
     n, p, T, q = 4, 5, 7, 2
-    lam = np.sort(rng.uniform(0.4, 0.95, n))
-    V = rng.normal(size=(n, n))
-    A = V @ np.diag(lam) @ np.linalg.solve(V, np.eye(n))
-    C = rng.normal(size=(p, n))
     loss = sensor_loss.SensorLoss(C, T, q)
 
     def at(A):
@@ -481,6 +499,8 @@ def test_sensor_loss_sigmas_and_gradient_against_brute_force_and_differences():
         return loss.smooth_min(lam_, V_, np.linalg.solve(V_, np.eye(n)), 0.1)
 
     sig, f, H = at(A)
+    if system is _weakly_coupled:
+        assert 1e-7 < sig.min() < 1e-4  # the SVD path
     for s, lost in enumerate(itertools.combinations(range(p), q)):
         keep = [i for i in range(p) if i not in lost]
         Phi = np.vstack([C[keep] @ np.linalg.matrix_power(A, k) for k in range(T)])
@@ -488,8 +508,11 @@ def test_sensor_loss_sigmas_and_gradient_against_brute_force_and_differences():
     logs = np.log(sig)
     assert f == pytest.approx(-0.1 * np.log(np.exp(-logs / 0.1).sum()))
     assert logs.min() - 0.1 * np.log(len(sig)) <= f <= logs.min()
-    fd = approx_derivative(lambda a: at(a.reshape(n, n))[1], A.ravel(), method="3-point")
-    np.testing.assert_allclose(H.ravel(), fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+    # directional central differences with a small step: σ_min is very curved where weak
+    for E in np.random.default_rng(1).normal(size=(4, n, n)):
+        h = 1e-9
+        fd = (at(A + h * E)[1] - at(A - h * E)[1]) / (2 * h)
+        assert np.sum(H * E) == pytest.approx(fd, rel=1e-3)
 
 
 def test_conditioning_problem_gradients_match_finite_differences(quad):

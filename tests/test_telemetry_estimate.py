@@ -235,3 +235,18 @@ def test_an_existing_file_as_out_is_refused(tmp_path, capsys):
     assert main(["estimate", str(_model_file(tmp_path)), str(data), "--out", str(out),
                  "--horizon", "6"]) == 2
     assert f"--out {out}: exists and is not a folder" in capsys.readouterr().err
+
+
+def test_the_figure_trace_is_bounded_and_keeps_every_flag():
+    from secest.telemetry.estimate import _Thinned
+
+    trace = _Thinned(1, 2, limit=100)
+    for k in range(10_000):
+        trace.add(float(k), np.array([k]), np.array([k == 5_555, k % 1000 == 0]))
+    assert len(trace.t) < 100 and trace.stride == 128
+    flags = np.array(trace.flags)
+    assert flags[:, 0].sum() == 1  # the one flagged step survives the thinning
+    hit = trace.t[int(np.flatnonzero(flags[:, 0])[0])]
+    assert 5_555 - trace.stride < hit <= 5_555 + trace.stride
+    assert flags[:, 1].sum() == 10
+    assert np.all(np.diff(trace.t) > 0)

@@ -16,7 +16,7 @@ def test_max_correctable_is_ceil_half_minus_one(p, q):
 
 
 def test_worked_horizons_for_full_support():
-    # ARCHITECTURE.md: n = 10, p = 5, full supports -> 16 for q = 1 and 46 for q = 2
+    # docs/architecture.md: n = 10, p = 5, full supports -> 16 for q = 1 and 46 for q = 2
     s = np.full(10, 5)
     assert theorem1_horizon(s, 5, 1) == 16
     assert theorem1_horizon(s, 5, 2) == 46

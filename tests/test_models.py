@@ -1,4 +1,4 @@
-"""The quadrotor model: numbers from ARCHITECTURE.md, names, limits, measurement helpers."""
+"""The quadrotor model: numbers from docs/architecture.md, names, limits, measurement helpers."""
 
 import math
 

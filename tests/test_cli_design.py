@@ -1,9 +1,12 @@
 """``secest design``: exit codes and the text a user sees."""
 
 import json
+import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 from secest.cli import main
 
@@ -33,7 +36,9 @@ def test_quadrotor_json_compares_lqr_and_secure(quad_json):
     assert printed["lqr"]["max_correctable"] == 0 and printed["lqr"]["horizon"] is None
     sec = printed["secure"]
     assert sec["max_correctable"] == 2 and sec["horizon"] == 46
-    assert sec["margin"] >= 0.05 and sec["cost_ratio"] <= 2.0
+    assert printed["objective"] == "conditioning" and printed["sigma_horizon"] == 46
+    assert sec["margin"] >= 0.01 and sec["cost_ratio"] <= 2.0
+    assert sec["sigma_min"] > 100 * printed["lqr"]["sigma_min"]
     assert sec["report"]["supports"] == [5] * 10
     assert len(sec["G"]) == 3 and len(sec["G"][0]) == 10
     rob = sec["robustness"]
@@ -48,7 +53,8 @@ def test_quadrotor_table(capsys):
     assert code == 0
     assert out.startswith("sensors (p=3): p_x, p_y, p_z")
     for label in ("supports", "smallest margin", "max correctable q", "horizon T",
-                  "cost ratio", "gain norm |G|_2", "LQR poles:", "secure poles:"):
+                  "cost ratio", "gain norm |G|_2", "sigma_min, 1 lost", "LQR poles:",
+                  "secure poles:", "design time: ", "objective conditioning"):
         assert label in out
     assert "theorem 1 applies   no" in out
     assert "ok: full support on all 3 sensors: q=1" in out
@@ -71,8 +77,19 @@ def test_model_file_with_weights_and_sensor_choice(tmp_path, capsys):
     data = json.loads(capsys.readouterr().out)
     assert code == 0
     assert data["sensors"] == ["s1", "s2", "s3"]
-    # LQR cost trace(P) with R = 5 is above the identity-weight cost
-    assert data["lqr"]["cost"] > 14.8
+    # the weighted costs from scipy alone: trace of the DARE solution for the LQR gain, trace of
+    # the closed-loop Lyapunov solution X = A_clᵀ X A_cl + Q + Gᵀ R G for any gain
+    with open(model, "rb") as fh:
+        m = tomllib.load(fh)
+    A, B, Q, R = (np.array(m[k], dtype=float) for k in "ABQR")
+    P = solve_discrete_are(A, B, Q, R)
+    assert data["lqr"]["cost"] == pytest.approx(np.trace(P), rel=1e-9)  # 36.3 (identity: 14.8)
+    G_lqr = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)  # u = G x
+    np.testing.assert_allclose(data["lqr"]["G"], G_lqr, rtol=1e-7, atol=1e-10)
+    G = np.array(data["secure"]["G"])
+    X = solve_discrete_lyapunov((A + B @ G).T, Q + G.T @ R @ G)
+    assert data["secure"]["cost"] == pytest.approx(np.trace(X), rel=1e-9)
+    assert data["secure"]["cost_ratio"] == pytest.approx(np.trace(X) / np.trace(P), rel=1e-9)
 
 
 def test_failed_design_exits_1(capsys):
@@ -128,3 +145,11 @@ def test_design_bad_weight_in_model_file_names_the_key(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert f"{path}: Q must be an array of rows" in err
+
+
+def test_margin_objective_on_request(capsys):
+    code = main(["design", "--quadrotor", "--measure", "p_x,p_y,p_z", "--objective", "margin",
+                 "--starts", "1", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0 and data["objective"] == "margin"
+    assert data["secure"]["margin"] > 0.3  # the margin design keeps large margins

@@ -314,6 +314,8 @@ class SecureKalmanFilter:
         else:  # drop-flagged
             est = kf._update(y, flagged, record)
         exact = res is not None and res.method in EXACT_METHODS
+        if est.missing.all():  # nothing reported: the step keeps the prediction
+            return est
         if (self.start == "window" and x_secure is not None
                 and (not self._started or (exact and not self._start_exact))):
             # the first window, or the first exact answer after a start from an l1 window:

@@ -4,16 +4,21 @@ Builds the paper's hardest random setting (n = 10 states, p = 5 sensors, q = 2 a
 step, the pair drawn anew each step, attacks ~100× the signal) for T = 16, 46, 100, and the
 quadrotor with the secure gain when ``secest.models.quadrotor`` exists; decodes the same sliding
 windows (one attacked trajectory per system) with every method, side by side in one run, and prints
-one table: median and p95 µs per window (pooled over the systems), the ratio of each median
-to the paper's ``qr-lp`` and (when highspy is installed: ``make bench`` installs it) to highspy on
-the LAD dual warm-started from the previous window's basis, the share of windows at the l1 optimum
-(status optimal and objective equal, to 1e-7, to the smallest objective among the answers certified
-optimal: ``lad``'s HiGHS or ``fast``'s certificate), and which path produced the fast answers.
+one table: p50 / p95 / p99 / max µs per window (pooled over the systems), windows/s, the ratio of
+each median to the paper's ``qr-lp`` and (when highspy is installed: ``make bench`` installs it) to
+highspy on the LAD dual warm-started from the previous window's basis, the share of windows at the
+l1 optimum (status optimal and objective equal, to 1e-7, to the smallest objective among the
+answers certified optimal: ``lad``'s HiGHS or ``fast``'s certificate), and which path produced the
+fast answers. Every decoder answers two windows (a stream: a window and two steps) before its
+timing, so imports, numba's cache load and HiGHS's first call are not in the figures.
 Batched rows: the sliding windows in order on one thread (``decode_many`` guesses each from its
 predecessor), the same windows shuffled (no window follows its predecessor: the figure for
-independent windows), and in order on two threads. Then the memory of one stream and a profile of
-where the streaming path's time goes. The table is also written as JSON (``--out``, default
-``bench/results.json``) with the machine's load average.
+independent windows), and in order on two threads (windows/s on 2 cores); their time is the batch
+total / N (a mean, so only the median over repeats is shown). ``SecureKalmanFilter.step`` is timed
+on the streaming row's measurements: the difference of the medians is what the filter adds to its
+decode. Then the memory of one stream and a profile of where the streaming path's time goes. The
+table is also written as JSON (``--out``, default ``bench/results.json``) with the machine's load
+average and a calibration line (numpy's 10×10 solve and Φᵀw timed here).
 
 BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, set below before
 numpy is imported, for this process only): the figures are per window on one core.
@@ -44,6 +49,8 @@ from secest.io import write_json_atomic  # noqa: E402
 
 N_QR = {16: 30, 46: 10, 100: 3}  # the paper's form is slow: fewer windows at long horizons
 OPT_RTOL = 1e-7
+#: the filter's row: its decode's optimality is the streaming row's (not re-checked: "–")
+FILTER_ROW = "SecureKalmanFilter.step (KF+SE)"
 
 
 def random_system(rng, n=10, p=5, lam_range=(0.5, 0.99)) -> secest.LTISystem:
@@ -93,16 +100,25 @@ def _timed(fn, items):
     return out, np.array(times) / 1e3
 
 
-def _row(name, times_us, exact, paths=None, note=""):
-    return {
+def _row(name, times_us, exact, paths=None, note="", per_window=True):
+    """One table row. ``per_window``: ``times_us`` holds one time per window (percentiles);
+    else one per-window mean per repeat of a batch (percentiles of a handful of repeats say
+    nothing: only the median is reported, with the throughput)."""
+    t = np.asarray(times_us, float)
+    med = float(np.median(t))
+    row = {
         "method": name,
-        "windows": int(len(times_us)) if np.ndim(times_us) else None,
-        "median_us": float(np.median(times_us)),
-        "p95_us": float(np.percentile(times_us, 95)),
+        "windows": int(len(t)) if per_window else None,
+        "median_us": med,
+        "p95_us": float(np.percentile(t, 95)) if per_window else None,
+        "p99_us": float(np.percentile(t, 99)) if per_window else None,
+        "max_us": float(t.max()) if per_window else None,
+        "windows_per_s": 1e6 / med,
         "certified_optimal": float(exact),
         "paths": paths or {},
         "note": note,
     }
+    return row
 
 
 def _at_optimum(status, objective, ref) -> bool:
@@ -167,8 +183,9 @@ def bench_case(name, systems, T, q, windows, rng, quick):
         data.append((system, Ys, W))  # W[i] = Ys[i:i+T], (per, T, p)
     acc: dict[str, dict] = {}
 
-    def add(label, times, ok, paths=(), note=""):
-        e = acc.setdefault(label, {"t": [], "ok": [], "paths": [], "note": note})
+    def add(label, times, ok, paths=(), note="", per_window=True):
+        e = acc.setdefault(label, {"t": [], "ok": [], "paths": [], "note": note,
+                                   "per_window": per_window})
         e["t"].append(np.asarray(times, float))
         e["ok"].append(np.asarray(ok, bool))
         e["paths"].extend(paths)
@@ -180,16 +197,20 @@ def bench_case(name, systems, T, q, windows, rng, quick):
     n_qr = max(1, N_QR.get(T, 5) // (3 if quick else 1) // len(systems) + 1)
     per_mean = "per window = batch time / N (a mean); p95 over repeats"
     for system, Ys, W in data:
+        # warm-up: every decoder answers two windows before its timing (imports, numba's cache
+        # load or compilation, HiGHS's first call stay out of the figures)
         lad = secest.SecureDecoder(system, T, method="lad")
+        _warm(lad.decode, W)
         lad_res, t_lad = _timed(lad.decode, W)
         fast = secest.SecureDecoder(system, T, method="fast")
-        fast.decode(W[0])  # compile / warm caches outside the timing
+        _warm(fast.decode, W)
         f_res, t_f = _timed(fast.decode, W)
         # the reference optimum: the smallest objective of an answer certified optimal (lad's
         # HiGHS, or fast's own certificate); a solver that fails on a window misses it
         ref = [min((r.objective for r in pair if r.status == secest.DecodeStatus.OPTIMAL),
                    default=np.nan) for pair in zip(lad_res, f_res, strict=True)]
         qr = secest.SecureDecoder(system, T, method="qr-lp")
+        _warm(qr.decode, W)
         qr_res, t_qr = _timed(qr.decode, W[:n_qr])
         add("qr-lp (paper, scipy HiGHS)", t_qr, exact(qr_res, ref))
         add("lad (LAD dual, scipy HiGHS)", t_lad, exact(lad_res, ref))
@@ -203,15 +224,23 @@ def bench_case(name, systems, T, q, windows, rng, quick):
             [r.path for r in f_res])
         if fast.full.engine == "numba":
             fnp = secest.SecureDecoder(system, T, method="fast", engine="numpy")
+            _warm(fnp.decode, W)
             k = min(len(W), max(2, (30 if quick else 60) // len(systems)))
             n_res, t_n = _timed(fnp.decode, W[:k])
             add("fast, decode per window (numpy)", t_n, exact(n_res, ref[:k]),
                 [r.path for r in n_res])
         stream = secest.StreamingDecoder(system, T)
+        for y in Ys[: T + 2]:  # warm-up, then the same stream from its start, timed
+            stream.update(y)
+        stream.reset()
         for y in Ys[: T - 1]:
             stream.update(y)
         s_res, t_s = _timed(stream.update, Ys[T - 1 :])
         add("streaming update", t_s, exact(s_res, ref), [r.path for r in s_res])
+        t_kf = filter_steps(system, T, Ys)
+        if t_kf is not None:
+            add(FILTER_ROW, t_kf, [np.nan] * len(t_kf),
+                note="Algorithm 1 per measurement: its streaming decode + the filter's work")
 
         def batched(label, dec, order, note, W=W, ref=ref):
             total = []
@@ -223,7 +252,7 @@ def bench_case(name, systems, T, q, windows, rng, quick):
             ok = [_at_optimum(st, o, r) for st, o, r in
                   zip(batch.status, batch.objective, np.asarray(ref)[order], strict=True)]
             # one "time" per repeat: the batch's total, divided by the pooled N below
-            add(label, total, ok, list(batch.path), note)
+            add(label, total, ok, list(batch.path), note, per_window=False)
 
         fast.decode_many(W[:3])  # compile / load the batch kernel outside the timing
         every = np.arange(len(W))
@@ -245,14 +274,40 @@ def bench_case(name, systems, T, q, windows, rng, quick):
         else:
             reps = np.concatenate(e["t"])
         rows.append(_row(label, reps, np.mean(np.concatenate(e["ok"])), _paths(e["paths"]),
-                         note=e["note"]))
+                         note=e["note"], per_window=e["per_window"]))
     base = rows[0]["median_us"]
     warm = next((r["median_us"] for r in rows if r["method"].startswith("highspy")), None)
     for r in rows:
         r["ratio_to_qr_lp"] = base / r["median_us"]
         r["ratio_to_highspy_warm"] = warm / r["median_us"] if warm else None
+    med = {r["method"]: r["median_us"] for r in rows}
+    overhead = None
+    if FILTER_ROW in med:
+        overhead = med[FILTER_ROW] - med["streaming update"]
     return {"case": name, "T": T, "q": q, "n": systems[0].n_states, "p": systems[0].n_sensors,
-            "windows": N, "systems": len(systems), "rows": rows}, data
+            "windows": N, "systems": len(systems), "rows": rows,
+            "filter_overhead_us": overhead}, data
+
+
+def _warm(fn, W):
+    for Y in W[:2]:
+        fn(Y)
+
+
+def filter_steps(system, T, Ys):
+    """µs per ``SecureKalmanFilter.step`` (method fast) over the stream ``Ys`` after a warm-up;
+    its decode is the streaming row's (the same measurements, the same decoder class)."""
+    n, p = system.n_states, system.n_sensors
+    try:
+        kf = secest.SecureKalmanFilter(system, 1e-6 * np.eye(n), 1e-6 * np.eye(p), T)
+    except (TypeError, AttributeError):  # the filter's signature moved: say so, do not guess
+        return None
+    for y in Ys[: T + 2]:
+        kf.step(y)
+    kf.reset()
+    for y in Ys[: T - 1]:
+        kf.step(y)
+    return _timed(kf.step, Ys[T - 1 :])[1]
 
 
 def memory_per_stream(system, T, Ys):
@@ -272,11 +327,15 @@ def memory_per_stream(system, T, Ys):
 
 
 def profile_streaming(T, streams):
-    """Where a streaming update's time goes: kernel (by path), certificate, front end, pooled
+    """Where a streaming update's time goes: kernel (by path), certificate, the rest, pooled
     over ``streams`` (``(system, Ys, ...)`` tuples, one stream each).
 
-    The certificate is computed inside the kernel; its cost is timed separately afterwards on
-    the same windows (one compiled call each, so it includes numba's dispatch, ~0.3 µs).
+    The compiled step runs the kernel inside one call, so the kernel is timed on a second pass
+    over the same stream through the front end (``StreamingDecoder`` without its compiled step:
+    the same guesses, tested equal), one Python-level ``window_kernel`` call per window; the
+    update time is the compiled step's. The certificate is computed inside the kernel; its cost
+    is timed separately afterwards on the same windows (one compiled call each, so it includes
+    numba's dispatch, ~0.3 µs).
     """
     k = fastmod._load_numba()
     if k is None:
@@ -295,15 +354,19 @@ def profile_streaming(T, streams):
         return out
 
     for system, Ys, *_ in streams:
+        s = secest.StreamingDecoder(system, T)
+        for y in Ys[: T - 1]:  # the window fills: no kernel call yet
+            s.update(y)
+        _, t_upd = _timed(s.update, Ys[T - 1 :])
+        updates.append(t_upd)
+        front = secest.StreamingDecoder(system, T)
+        front._step = None  # the same stream through the front end, kernel timed per call
         k.window_kernel = timed_kernel
         try:
-            s = secest.StreamingDecoder(system, T)
-            for y in Ys[: T - 1]:  # the window fills: no kernel call yet
-                s.update(y)
-            _, t_upd = _timed(s.update, Ys[T - 1 :])
+            for y in Ys:
+                front.update(y)
         finally:
             k.window_kernel = orig
-        updates.append(t_upd)
         meth = s.decoder.full
         figs = np.empty(4)
         dual = np.empty(system.n_states)
@@ -323,9 +386,10 @@ def profile_streaming(T, streams):
     out = {
         "update_median_us": float(np.median(t_upd)),
         "update_mean_us": float(t_upd.mean()),
+        "kernel_median_us": float(np.median(kt)),
         "kernel_mean_us": float(kt.mean()),
         "certificate_in_kernel_mean_us": float(np.mean(cert_t) / 1e3),
-        "front_end_mean_us": float(t_upd.mean() - kt.mean()),
+        "rest_of_update_median_us": float(np.median(t_upd) - np.median(kt)),
         "share_predicted": float(pred.mean()),
         "kernel_predicted_median_us": float(np.median(kt[pred])) if pred.any() else None,
         "share_simplex": float(simp.mean()),
@@ -357,10 +421,18 @@ def _ratio(x):
     return "–" if x is None else f"{x:.2f}" if x < 1 else f"{x:.1f}" if x < 10 else f"{x:.0f}"
 
 
+def _us(x):
+    return "–" if x is None else f"{x:.1f}" if x < 1000 else f"{x:.0f}"
+
+
+def _pct(x):
+    return "–" if x != x else f"{100 * x:.1f}%"
+
+
 def _fmt_table(cases):
     lines = []
-    head = (f"{'method':44s} {'median µs':>10s} {'p95 µs':>10s} {'× qr-lp':>9s} "
-            f"{'× highspy':>10s} {'optimal':>8s}  paths")
+    head = (f"{'method':40s} {'p50 µs':>8s} {'p95':>8s} {'p99':>8s} {'max':>8s} "
+            f"{'× qr-lp':>8s} {'× highspy':>9s} {'windows/s':>10s} {'optimal':>8s}  paths")
     for c in cases:
         lines.append(f"\n== {c['case']}: n={c['n']} p={c['p']} T={c['T']} q={c['q']}, "
                      f"{c['windows']} sliding windows of {c['systems']} attacked "
@@ -369,10 +441,14 @@ def _fmt_table(cases):
         for r in c["rows"]:
             paths = ", ".join(f"{k} {v}" for k, v in sorted(r["paths"].items()))
             lines.append(
-                f"{r['method']:44s} {r['median_us']:10.1f} {r['p95_us']:10.1f} "
-                f"{r['ratio_to_qr_lp']:9.0f} {_ratio(r['ratio_to_highspy_warm']):>10s} "
-                f"{100 * r['certified_optimal']:7.1f}%  {paths}"
+                f"{r['method']:40s} {_us(r['median_us']):>8s} {_us(r['p95_us']):>8s} "
+                f"{_us(r['p99_us']):>8s} {_us(r['max_us']):>8s} "
+                f"{r['ratio_to_qr_lp']:8.0f} {_ratio(r['ratio_to_highspy_warm']):>9s} "
+                f"{r['windows_per_s']:10.0f} {_pct(r['certified_optimal']):>8s}  {paths}"
             )
+        if c.get("filter_overhead_us") is not None:
+            lines.append(f"SecureKalmanFilter.step − streaming update (medians): "
+                         f"{c['filter_overhead_us']:.1f} µs (target ≤ 15 µs)")
     return "\n".join(lines)
 
 

@@ -10,8 +10,9 @@ from secest import DecodeStatus, InputError, SecureDecoder, StreamingDecoder
 
 from .helpers import random_system
 
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 ENGINES = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
-    importlib.util.find_spec("numba") is None, reason="numba not installed"))]
+    not HAVE_NUMBA, reason="numba not installed"))]
 
 
 def _stream(rng, sys, steps, q, scale=1e2, U=None):
@@ -176,3 +177,47 @@ def test_missing_step_leaves_the_window_and_list_input_equals_array_input():
         assert ra.objective == pytest.approx(rb.objective, rel=1e-9)
         # the missing entry is in the window exactly while step 4 is
         assert bool(ra.missing.any()) == (k - T + 1 <= 4 <= k)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_compiled_step_answers_as_the_front_end():
+    """The one-call compiled update (ring buffer, guess, kernel, warm state, flags) gives, window
+    by window, the answer the front end gives on the same stream: same path, same x0, flags,
+    objective and warm state — through dropouts, an all-zero stretch, a jump to 1e-200
+    and a HiGHS fallback (max_pivots=3)."""
+    rng = np.random.default_rng(5)
+    sysm = random_system(rng, n=6, p=5)
+    T = 20
+    x = rng.normal(size=6)
+    Ys = np.empty((150, 5))
+    for k in range(150):
+        y = sysm.C @ x
+        idx = rng.choice(5, size=2, replace=False)
+        y[idx] += rng.normal(size=2) * 100 * (1 + np.abs(y).max())
+        Ys[k], x = y, sysm.A @ x
+    Ys[40, 2] = np.nan
+    Ys[70:95] = 0.0
+    Ys[110:] *= 1e-200
+    paths = set()
+    for opts in ({}, {"max_pivots": 3}):
+        a = StreamingDecoder(sysm, T, **opts)
+        b = StreamingDecoder(sysm, T, **opts)
+        assert a._step is not None
+        b._step = None  # the same stream through the front end
+        for y in Ys:
+            ra, rb = a.update(y), b.update(y)
+            if rb is None:
+                assert ra is None
+                continue
+            assert (ra.status, ra.path) == (rb.status, rb.path)
+            np.testing.assert_allclose(ra.x0, rb.x0, rtol=1e-9, atol=1e-9 * np.abs(rb.x0).max())
+            np.testing.assert_array_equal(ra.attacked, rb.attacked)
+            assert ra.objective == pytest.approx(rb.objective, rel=1e-9, abs=1e-300)
+            # the same warm state (a different one would only cost time, so check it)
+            np.testing.assert_array_equal(a._ws, b._ws)
+            for j in (0, 1):
+                if b._ws[j]:
+                    np.testing.assert_allclose(a._xs[j], b._xs[j], rtol=1e-9,
+                                               atol=1e-9 * np.abs(b._xs[j]).max())
+            paths.add(ra.path)
+    assert {"fast-predict", "fast-simplex", "zero-window", "highs-fallback"} <= paths

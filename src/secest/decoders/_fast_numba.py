@@ -14,6 +14,8 @@ figures) before it is returned.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -812,3 +814,112 @@ def batch_kernel_parallel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, us
         hi = (N * (c + 1)) // chunks
         _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                      col_scale, X, W, E, Bases, codes, pivots, zeros, figures, lo, hi)
+
+
+# -- one streaming update in one call -------------------------------------------------------------
+#: stream_step's codes beyond window_kernel's: the caller decodes the (shifted) window itself
+NOT_FINITE, GENERAL = -2, -1
+
+
+@njit(cache=True)
+def _propagate(A, x, out):
+    """out = A x; False when it overflowed (then it is no guess)."""
+    n = x.shape[0]
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += A[a, b] * x[b]
+        out[a] = s
+    for a in range(n):
+        if not np.isfinite(out[a]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def stream_step(Yb, y, ws, xs, A, Phi, PhiT, perturb, iopt, fopt, col_scale, tol_abs, tol_rel,
+                rescale_exp, x, w, attack, attacked, basis, figs):
+    """One ``StreamingDecoder.update`` of a system without known inputs, compiled.
+
+    ``y`` (p,) enters the ring buffer ``Yb`` (T, p) unless it holds an infinite entry
+    (``NOT_FINITE``, nothing changed). If the window then has a missing entry, is all zero or
+    lies beyond ``2**±rescale_exp`` the code is ``GENERAL`` and the caller decodes the shifted
+    window through the front end. Otherwise the warm state — ``ws = (have_track, have_prev,
+    prev_generic)``, ``xs = (x_track, x_prev)`` — is propagated by ``A`` into the guess, exactly
+    as ``StreamingDecoder._guess`` does, ``window_kernel`` decodes (its code is returned; FAILED:
+    the caller falls back to HiGHS and records that answer), the warm state is updated as
+    ``StreamingDecoder._remember`` does, and ``attacked = |attack| > tol`` with ``tol = tol_abs``
+    (or ``tol_rel · ‖r‖∞`` when ``tol_abs < 0``).
+    """
+    T, p = Yb.shape
+    m, n = Phi.shape
+    for j in range(p):
+        if np.isinf(y[j]):
+            return NOT_FINITE, 0, 0
+    for k in range(T - 1):
+        for j in range(p):
+            Yb[k, j] = Yb[k + 1, j]
+    for j in range(p):
+        Yb[T - 1, j] = y[j]
+    r = Yb.reshape(m)
+    s = 0.0
+    for i in range(m):
+        v = r[i]
+        if v != v:
+            return GENERAL, 0, 0
+        s = max(s, abs(v))
+    if s == 0.0:
+        return GENERAL, 0, 0
+    e = math.frexp(s)[1]
+    if e > rescale_exp or e < -rescale_exp:
+        return GENERAL, 0, 0
+    # the guess (StreamingDecoder._guess): the exact-fit track, and the generic vertex
+    xt = xs[0]
+    xp = xs[1]
+    tmp = np.empty(n)
+    have_t = ws[0] == 1
+    have_p = ws[1] == 1
+    generic = ws[2] == 1
+    if have_t:
+        have_t = _propagate(A, xt, tmp)
+        for a in range(n):
+            xt[a] = tmp[a]
+    use_p = False
+    if have_p and (not have_t or generic):
+        use_p = _propagate(A, xp, tmp)
+        for a in range(n):
+            xp[a] = tmp[a]
+    ws[0] = 1 if have_t else 0
+    limit = s * 2.0**rescale_exp  # a guess off the data's scale would only overflow
+    use_t = have_t
+    if use_t:
+        for a in range(n):
+            if not abs(xt[a]) <= limit:
+                use_t = False
+    if use_p:
+        for a in range(n):
+            if not abs(xp[a]) <= limit:
+                use_p = False
+    if use_t:
+        code, piv, zeros = window_kernel(Phi, PhiT, perturb, r, xt, True, xp, use_p and generic,
+                                         iopt, fopt, col_scale, x, w, attack, basis, figs)
+    else:
+        code, piv, zeros = window_kernel(Phi, PhiT, perturb, r, xp, use_p, xp, False, iopt, fopt,
+                                         col_scale, x, w, attack, basis, figs)
+    if code == FAILED or not (figs[1] <= fopt[2] and figs[2] <= fopt[2] and figs[3] <= fopt[2]):
+        return FAILED, piv, zeros
+    # the warm state (StreamingDecoder._remember)
+    ws[1] = 1
+    ws[2] = 0
+    for a in range(n):
+        xp[a] = x[a]
+    if zeros > n:
+        ws[0] = 1
+        for a in range(n):
+            xt[a] = x[a]
+    else:
+        ws[2] = 1
+    tol = tol_abs if tol_abs >= 0.0 else tol_rel * max(figs[5], _TINY)
+    for i in range(m):
+        attacked[i] = abs(attack[i]) > tol
+    return code, piv, zeros

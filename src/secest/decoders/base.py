@@ -9,6 +9,9 @@ do beyond ``solve(r)`` it declares in class attributes, and front ends use nothi
     builds it from the previous :class:`Solution`'s ``x0``, ``basis`` and ``fitted``).
 ``batch``
     ``solve_batch(R)`` decodes many residual vectors at once faster than one by one.
+``stepper``
+    A method may offer a compiled streaming update (ring buffer, guess, decode, warm state and
+    flags in one call); ``StreamingDecoder`` uses it where it applies.
 ``scale_free``
     The answer for ``c·r`` is ``c`` times the answer for ``r`` (every tolerance relative to the
     data's scale): the front end then solves ``r / ‖r‖∞``, so no method meets 1e-300 or 1e300.
@@ -106,6 +109,8 @@ class Solution:
     basis: np.ndarray | None = None
     fitted: int = -1
     objective: float = float("nan")
+    #: ``|attack| > threshold`` when a compiled step computed it with the front end's threshold
+    attacked: np.ndarray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,6 +178,14 @@ class Method(ABC):
     def solve_batch(self, R: np.ndarray) -> BatchSolution:
         """Decode the rows of ``R`` (N, len(rows)); ``batch`` methods vectorise this."""
         return BatchSolution.stack(self.window.Phi, R, [self.solve(r) for r in R])
+
+    def stepper(self, A: np.ndarray, decoder: object) -> object | None:
+        """A compiled streaming update for this (complete) window of a system ``x⁺ = A x``
+        without known inputs, or None (the default: ``StreamingDecoder`` then goes through
+        ``decoder``'s front end). It is called as ``step(Y, y, ws, xs)`` with the stream's
+        ring buffer and warm state and does in one call what ``StreamingDecoder.update`` does
+        for a finite row; see :class:`secest.decoders.fast.CompiledStep`."""
+        return None
 
 
 METHODS: dict[str, type[Method]] = {}

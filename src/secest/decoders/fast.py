@@ -201,6 +201,12 @@ class FastLAD(Method):
             return self._numba_one(r, x_guess, x_alt)
         return self._numpy_one(r, x_guess, x_alt)
 
+    def stepper(self, A: np.ndarray, decoder) -> CompiledStep | None:
+        """The compiled streaming update (numba engine only; see :class:`CompiledStep`)."""
+        if self._k is None:
+            return None
+        return CompiledStep(self, A, decoder)
+
     def _highs(self, r: np.ndarray) -> Solution:
         if self._fallback is None:
             self._fallback = LAD(self.window)
@@ -277,3 +283,67 @@ class FastLAD(Method):
             k.batch_kernel(*args)
         codes[~(fig[:, 1:] <= CERT_RTOL).all(axis=1)] = FAILED  # re-check the certificate
         gap[:] = fig[:, 3]
+
+
+class CompiledStep:
+    """One ``StreamingDecoder.update`` of a system without known inputs in one compiled call.
+
+    ``step(Y, y, ws, xs)`` shifts the finite row ``y`` into the ring buffer ``Y`` and, when the
+    window is complete, nonzero and within ``2**±RESCALE_EXP``, runs what the front end would:
+    the guess from the warm state ``(ws, xs)`` (as ``StreamingDecoder._guess``), the window
+    kernel with its certificate, the warm state's update (as ``StreamingDecoder._remember``)
+    and the ``attacked`` flags with the decoder's threshold. Returns None when ``y`` has an
+    infinite entry (nothing changed: the caller's validation reports it), else a
+    :class:`StepOutcome` whose ``code`` is ``GENERAL`` when the caller must decode the shifted
+    window through the front end; where the kernel did not certify, the answer is HiGHS's (as
+    in :meth:`FastLAD.solve`). The answers are the front end's: tested equal.
+    """
+
+    __slots__ = ("GENERAL", "_k", "_m", "_A", "_tol_abs", "_tol_rel", "_rescale")
+
+    def __init__(self, method: FastLAD, A: np.ndarray, decoder) -> None:
+        from .secure import ATTACK_RTOL, RESCALE_EXP
+
+        self._k = method._k
+        self._m = method
+        self._A = np.ascontiguousarray(A, dtype=float)
+        self._tol_abs = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
+        self._tol_rel = ATTACK_RTOL
+        self._rescale = RESCALE_EXP
+        self.GENERAL = self._k.GENERAL
+
+    def __call__(self, Y, y, ws, xs) -> StepOutcome | None:
+        k, m = self._k, self._m
+        rows, n = m._Phi.shape
+        x = np.empty(n)
+        w = np.empty(rows)
+        attack = np.empty(rows)
+        attacked = np.empty(rows, dtype=np.bool_)
+        basis = np.empty(n, np.int64)
+        figs = np.empty(6)
+        code, pivots, zeros = k.stream_step(
+            Y, y, ws, xs, self._A, m._Phi, m._PhiT, m._pert, m._iopt, m._fopt, m._col_scale,
+            self._tol_abs, self._tol_rel, self._rescale, x, w, attack, attacked, basis, figs,
+        )
+        if code == k.NOT_FINITE:
+            return None
+        if code < 0:
+            return StepOutcome(int(code), None, False)
+        if code == FAILED:  # as solve() with this guess: HiGHS answers
+            return StepOutcome(int(code), m._highs(Y.reshape(-1)), True)
+        return StepOutcome(int(code), Solution(
+            x, DecodeStatus.OPTIMAL, CERT_MESSAGE, _PATH[int(code)], attack, float(figs[3]),
+            basis if code == SIMPLEX else None, int(zeros), float(figs[4]), attacked,
+        ), False)
+
+
+class StepOutcome:
+    """What :class:`CompiledStep` returns: the kernel's code, the answer (None for ``GENERAL``),
+    and whether it is HiGHS's fallback (the warm state is then still to be updated)."""
+
+    __slots__ = ("code", "solution", "fallback")
+
+    def __init__(self, code: int, solution: Solution | None, fallback: bool) -> None:
+        self.code = code
+        self.solution = solution
+        self.fallback = fallback

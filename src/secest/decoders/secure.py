@@ -53,11 +53,10 @@ def _on_scale(guess: Guess | None, s: float) -> Guess | None:
     they would only overflow, never steer."""
     if guess is None:
         return None
-    e = int(np.frexp(s)[1])
+    limit = s * 2.0**RESCALE_EXP  # a Python float: inf, not a warning, beyond 1e308
 
     def keep(g):
-        big = float(np.abs(g).max(initial=0.0))
-        return np.isfinite(big) and (big == 0.0 or int(np.frexp(big)[1]) - e <= RESCALE_EXP)
+        return bool(np.abs(g).max(initial=0.0) <= limit)
 
     x0, x_alt = (g if g is not None and keep(g) else None for g in (guess.x0, guess.x_alt))
     if x0 is guess.x0 and x_alt is guess.x_alt:
@@ -292,11 +291,15 @@ class SecureDecoder:
         objective = sol.objective
         if objective != objective:  # NaN: not computed by the method
             objective = float(_l1_rows(attack_obs[None])[0])
-        tol = self.attack_threshold(float(np.abs(r).max(initial=0.0)))
+        if sol.attacked is not None and missing is None:  # flagged by a compiled step
+            attacked = sol.attacked.reshape(T, p)
+        else:
+            tol = self.attack_threshold(float(np.abs(r).max(initial=0.0)))
+            attacked = np.abs(attack) > tol
         return DecodeResult(
             x0=sol.x0,
             attack=attack,
-            attacked=np.abs(attack) > tol,
+            attacked=attacked,
             objective=objective,
             success=sol.status in SUCCESS_STATUSES,
             status=sol.status,

@@ -86,9 +86,13 @@ class StreamingDecoder:
                 for j in range(k):
                     G[k * p : (k + 1) * p, j * m : (j + 1) * m] = blocks[k - 1 - j]
             self._Gamma = G
-        self._x_prev: np.ndarray | None = None  # x0 of the previous window
-        self._x_track: np.ndarray | None = None  # last exact-fit x0 (many zero rows), propagated
-        self._prev_generic = False  # the previous window's optimum was a generic vertex
+        # warm state: ws = (have the exact-fit track, have the previous x0, the previous optimum
+        # was a generic vertex), xs = (last exact-fit x0 propagated, previous window's x0)
+        self._ws = np.zeros(3, np.int64)
+        self._xs = np.zeros((2, system.n_states))
+        full = self.decoder.full
+        #: one compiled call per update where the method offers it (no known inputs)
+        self._step = full.stepper(system.A, self.decoder) if system.B is None else None
         self._nan_rows: deque[bool] = deque([True] * T, maxlen=T)  # the buffer starts all NaN
         self._n_nan = T
 
@@ -105,8 +109,7 @@ class StreamingDecoder:
         self._Y[:] = np.nan
         self._U[:] = 0.0
         self._count = 0
-        self._x_prev = self._x_track = None
-        self._prev_generic = False
+        self._ws[:] = 0
         self._nan_rows = deque([True] * self.horizon, maxlen=self.horizon)
         self._n_nan = self.horizon
 
@@ -138,6 +141,21 @@ class StreamingDecoder:
         """
         sys = self.system
         p = sys.n_sensors
+        step = self._step
+        if (step is not None and u is None and u_prev is None and type(y) is np.ndarray
+                and y.dtype == np.float64 and y.shape == (p,) and self._count >= self.horizon - 1):
+            # one compiled call: ring buffer, finiteness, guess, decode, warm state, flags
+            out = step(self._Y, y, self._ws, self._xs)
+            if out is not None:
+                nan_row = out.code == step.GENERAL and bool(np.isnan(y).any())
+                self._n_nan += int(nan_row) - int(self._nan_rows[0])
+                self._nan_rows.append(nan_row)
+                self._count += 1
+                if out.code == step.GENERAL:  # a missing entry, a zero or far-off scale
+                    return self._decode(None)
+                if out.fallback:  # HiGHS answered: the warm state learns from it here
+                    self._remember(self.decoder.full, out.solution)
+                return self.decoder.result(out.solution, self._Y.reshape(-1), None)
         if type(y) is np.ndarray and y.dtype == np.float64 and y.shape == (p,) and math.isfinite(
             y.sum()
         ):
@@ -168,6 +186,11 @@ class StreamingDecoder:
         self._count += 1
         if self._count < T:
             return None
+        return self._decode(u_first)
+
+    def _decode(self, u_first: np.ndarray | None) -> DecodeResult:
+        """Decode the window in the ring buffer through the decoder's front end."""
+        T, p = self.horizon, self.system.n_sensors
         R = self._Y
         if self._Gamma is not None:
             with np.errstate(over="ignore", invalid="ignore"):
@@ -199,26 +222,35 @@ class StreamingDecoder:
         """The previous answers propagated one step: the exact-fit track is the better guess
         after a window whose optimum was not an exact fit of the data (an l1 "spontaneous
         error" jumps; the true state does not); such a generic vertex, propagated, is where a
-        simplex starts if needed."""
-        self._x_track = self._propagate(self._x_track, u_first)
+        simplex starts if needed. (The compiled step does the same in ``stream_step``.)"""
+        ws, xs = self._ws, self._xs
+        x_track = self._propagate(xs[0] if ws[0] else None, u_first)
+        ws[0] = x_track is not None
+        if x_track is not None:
+            xs[0] = x_track
         x_prev = None
-        if self._x_track is None or self._prev_generic:
-            x_prev = self._propagate(self._x_prev, u_first)
-        if self._x_track is None:
+        if ws[1] and (x_track is None or ws[2]):
+            x_prev = self._propagate(xs[1], u_first)
+            if x_prev is not None:
+                xs[1] = x_prev
+        if x_track is None:
             return Guess(x0=x_prev)
-        return Guess(x0=self._x_track, x_alt=x_prev if self._prev_generic else None)
+        return Guess(x0=x_track, x_alt=x_prev if ws[2] else None)
 
     def _remember(self, method: Method | None, sol: Solution) -> None:
         """Keep what the next window's guess needs from this answer."""
-        self._prev_generic = False
+        ws, xs = self._ws, self._xs
+        ws[2] = 0
         if method is None:  # unobservable: nothing to carry
-            self._x_prev = self._x_track = None
+            ws[0] = ws[1] = 0
             return
         if sol.status != DecodeStatus.OPTIMAL:
-            self._x_prev = None
+            ws[1] = 0
             return
-        self._x_prev = sol.x0
+        ws[1] = 1
+        xs[1] = sol.x0
         if sol.fitted < 0 or sol.fitted > self.system.n_states:
-            self._x_track = sol.x0  # an exact fit (or a method that does not count)
+            ws[0] = 1  # an exact fit (or a method that does not count)
+            xs[0] = sol.x0
         else:
-            self._prev_generic = True
+            ws[2] = 1

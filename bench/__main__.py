@@ -14,11 +14,14 @@ timing, so imports, numba's cache load and HiGHS's first call are not in the fig
 Batched rows: the sliding windows in order on one thread (``decode_many`` guesses each from its
 predecessor), the same windows shuffled (no window follows its predecessor: the figure for
 independent windows), and in order on two threads (windows/s on 2 cores); their time is the batch
-total / N (a mean, so only the median over repeats is shown). ``SecureKalmanFilter.step`` is timed
-on the streaming row's measurements: the difference of the medians is what the filter adds to its
-decode. Then the memory of one stream and a profile of where the streaming path's time goes. The
-table is also written as JSON (``--out``, default ``bench/results.json``) with the machine's load
-average and a calibration line (numpy's 10×10 solve and Φᵀw timed here).
+total / N (a mean, so only the median over repeats is shown). The CPU columns are thread CPU time (a
+batch: process CPU time, every thread) over the same calls: on a loaded machine the wall-time
+tail holds the waits for a core, the CPU tail only the decoder's own work.
+``SecureKalmanFilter.step`` is timed on the streaming row's measurements: the difference of the
+medians is what the filter adds to its decode. Then the memory of one stream and a profile of
+where the streaming path's time goes. The table is also written as JSON (``--out``, default
+``bench/results.json``) with the machine's load average and a calibration line (numpy's 10×10
+solve and Φᵀw timed here).
 
 BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, set below before
 numpy is imported, for this process only): the figures are per window on one core.
@@ -91,12 +94,21 @@ def quadrotor_case():
     return f"quadrotor secure gain, {len(sensors)} sensors", system, T, design.margin
 
 
+#: per-window CPU times of the last ``_timed`` call (thread CPU time: what the decoder costs
+#: without the waits of a loaded machine, which are in the wall-time tail)
+_CPU: list = []
+
+
 def _timed(fn, items):
-    out, times = [], []
+    out, times, cpu = [], [], []
+    wall, thread = time.perf_counter_ns, time.thread_time_ns
     for it in items:
-        t0 = time.perf_counter_ns()
+        c0, t0 = thread(), wall()
         out.append(fn(it))
-        times.append(time.perf_counter_ns() - t0)
+        t1, c1 = wall(), thread()
+        times.append(t1 - t0)
+        cpu.append(c1 - c0)
+    _CPU[:] = [np.array(cpu) / 1e3]
     return out, np.array(times) / 1e3
 
 
@@ -183,10 +195,14 @@ def bench_case(name, systems, T, q, windows, rng, quick):
         data.append((system, Ys, W))  # W[i] = Ys[i:i+T], (per, T, p)
     acc: dict[str, dict] = {}
 
-    def add(label, times, ok, paths=(), note="", per_window=True):
+    def add(label, times, ok, paths=(), note="", per_window=True, cpu=None):
         e = acc.setdefault(label, {"t": [], "ok": [], "paths": [], "note": note,
-                                   "per_window": per_window})
+                                   "per_window": per_window, "cpu": []})
         e["t"].append(np.asarray(times, float))
+        if cpu is None and per_window and _CPU and len(_CPU[0]) == len(times):
+            cpu = _CPU[0]
+        if cpu is not None:
+            e["cpu"].append(np.asarray(cpu, float))
         e["ok"].append(np.asarray(ok, bool))
         e["paths"].extend(paths)
 
@@ -245,14 +261,16 @@ def bench_case(name, systems, T, q, windows, rng, quick):
         def batched(label, dec, order, note, W=W, ref=ref):
             total = []
             batch = None
+            cpu = []
             for _ in range(2 if quick else 3):
-                t0 = time.perf_counter_ns()
+                c0, t0 = time.process_time_ns(), time.perf_counter_ns()
                 batch = dec.decode_many(W[order])
                 total.append((time.perf_counter_ns() - t0) / 1e3)
+                cpu.append((time.process_time_ns() - c0) / 1e3)
             ok = [_at_optimum(st, o, r) for st, o, r in
                   zip(batch.status, batch.objective, np.asarray(ref)[order], strict=True)]
             # one "time" per repeat: the batch's total, divided by the pooled N below
-            add(label, total, ok, list(batch.path), note, per_window=False)
+            add(label, total, ok, list(batch.path), note, per_window=False, cpu=cpu)
 
         fast.decode_many(W[:3])  # compile / load the batch kernel outside the timing
         every = np.arange(len(W))
@@ -271,10 +289,16 @@ def bench_case(name, systems, T, q, windows, rng, quick):
     for label, e in acc.items():
         if label.startswith("batched"):
             reps = np.sum(e["t"], axis=0) / N  # per repeat: sum over systems of batch totals / N
+            cpu = np.sum(e["cpu"], axis=0) / N if e["cpu"] else None
         else:
             reps = np.concatenate(e["t"])
-        rows.append(_row(label, reps, np.mean(np.concatenate(e["ok"])), _paths(e["paths"]),
-                         note=e["note"], per_window=e["per_window"]))
+            cpu = np.concatenate(e["cpu"]) if e["cpu"] else None
+        row = _row(label, reps, np.mean(np.concatenate(e["ok"])), _paths(e["paths"]),
+                   note=e["note"], per_window=e["per_window"])
+        row["cpu_median_us"] = None if cpu is None else float(np.median(cpu))
+        row["cpu_p99_us"] = (None if cpu is None or not e["per_window"]
+                             else float(np.percentile(cpu, 99)))
+        rows.append(row)
     base = rows[0]["median_us"]
     warm = next((r["median_us"] for r in rows if r["method"].startswith("highspy")), None)
     for r in rows:
@@ -432,6 +456,7 @@ def _pct(x):
 def _fmt_table(cases):
     lines = []
     head = (f"{'method':40s} {'p50 µs':>8s} {'p95':>8s} {'p99':>8s} {'max':>8s} "
+            f"{'CPU p50':>8s} {'CPU p99':>8s} "
             f"{'× qr-lp':>8s} {'× highspy':>9s} {'windows/s':>10s} {'optimal':>8s}  paths")
     for c in cases:
         lines.append(f"\n== {c['case']}: n={c['n']} p={c['p']} T={c['T']} q={c['q']}, "
@@ -443,6 +468,7 @@ def _fmt_table(cases):
             lines.append(
                 f"{r['method']:40s} {_us(r['median_us']):>8s} {_us(r['p95_us']):>8s} "
                 f"{_us(r['p99_us']):>8s} {_us(r['max_us']):>8s} "
+                f"{_us(r['cpu_median_us']):>8s} {_us(r['cpu_p99_us']):>8s} "
                 f"{r['ratio_to_qr_lp']:8.0f} {_ratio(r['ratio_to_highspy_warm']):>9s} "
                 f"{r['windows_per_s']:10.0f} {_pct(r['certified_optimal']):>8s}  {paths}"
             )

@@ -51,6 +51,7 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict
         for _ in range(systems):
             system = random_system(rng)
             stream = secest.StreamingDecoder(system, T)
+            stream._step = None  # through the front end: one Python-level kernel call a window
             for y in attacked_stream(rng, system, steps + T - 1, 2):
                 stream.update(y)
     finally:

@@ -126,7 +126,7 @@ def _row(name, times_us, exact, paths=None, note="", per_window=True):
         "p99_us": float(np.percentile(t, 99)) if per_window else None,
         "max_us": float(t.max()) if per_window else None,
         "windows_per_s": 1e6 / med,
-        "certified_optimal": float(exact),
+        "certified_optimal": float(exact) if exact == exact else None,  # None: not checked
         "paths": paths or {},
         "note": note,
     }
@@ -203,7 +203,7 @@ def bench_case(name, systems, T, q, windows, rng, quick):
             cpu = _CPU[0]
         if cpu is not None:
             e["cpu"].append(np.asarray(cpu, float))
-        e["ok"].append(np.asarray(ok, bool))
+        e["ok"].append(np.asarray(ok, float))  # NaN: not checked (the filter's row)
         e["paths"].extend(paths)
 
     def exact(results, ref_obj):
@@ -450,7 +450,7 @@ def _us(x):
 
 
 def _pct(x):
-    return "–" if x != x else f"{100 * x:.1f}%"
+    return "–" if x is None else f"{100 * x:.1f}%"
 
 
 def _fmt_table(cases):

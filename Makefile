@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: demo test bench install clean
+.PHONY: demo test bench install clean golden mutate
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,20 @@ $(VENV)/.bench-installed: $(STAMP)
 
 bench: $(VENV)/.bench-installed
 	$(PY) -m bench
+
+# Regenerate the pinned results in tests/golden/ (docs/testing.md): a few minutes.
+golden: $(STAMP)
+	$(PY) -m tests.golden --write
+
+# Mutation testing of the core modules, outside `make test` (docs/testing.md). One module at a
+# time: make mutate MUTANTS='secest.decoders.certificate*'
+$(VENV)/.mutate-installed: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[mutate]'
+	touch $@
+
+mutate: $(VENV)/.mutate-installed
+	nice -n 15 $(VENV)/bin/mutmut run $(MUTANTS)
+	$(PY) -m tests.mutation_score
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache

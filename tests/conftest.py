@@ -1,8 +1,10 @@
-"""Shared test settings: a hypothesis profile that tolerates a loaded 2-core machine."""
+"""Shared test settings: a hypothesis profile that tolerates a loaded 2-core machine, and the
+one full reproduction run of a session."""
 
 import os
 
 import matplotlib
+import pytest
 from hypothesis import HealthCheck, settings
 
 matplotlib.use("Agg")
@@ -14,3 +16,13 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("default")
+
+
+@pytest.fixture(scope="session")
+def reproduce_full(tmp_path_factory):
+    """One full ``secest reproduce`` (shipped seeds) per session: ``(out_dir, results)``, shared
+    by the reproduction's claims (test_reproduce.py) and the golden results (test_golden.py)."""
+    from secest.experiments.reproduce import reproduce
+
+    out = tmp_path_factory.mktemp("reproduce_full")
+    return out, reproduce(out)

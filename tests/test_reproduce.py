@@ -3,7 +3,8 @@ seed.
 
 The claims are measured by `secest reproduce`; README "Reproducing the paper" lists which of the
 paper's claims hold with the shipped parameters and which do not. These tests pin the ones that do
-hold (and the l1 failure that is shown rather than hidden), on the shipped seed.
+hold (and the l1 failure that is shown rather than hidden), on the shipped seed, with thresholds
+near the measured values; tests/golden/reproduce.json pins every figure to 3 significant figures.
 """
 
 import json
@@ -11,15 +12,13 @@ import json
 import pytest
 
 from secest.cli import main
-from secest.experiments.reproduce import reproduce
 
 FIGURES = ["supports.png", "attack_heatmaps.png", "mitm_trajectories.png", "gps_spoofing.png"]
 
 
 @pytest.fixture(scope="module")
-def full(tmp_path_factory):
-    out = tmp_path_factory.mktemp("full")
-    return out, reproduce(out)
+def full(reproduce_full):
+    return reproduce_full  # one run per session (conftest.py), also read by test_golden.py
 
 
 def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
@@ -44,36 +43,37 @@ def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
 
 
 def test_mitm_kf_is_pulled_away_by_the_ramp(full):
-    kf = full[1]["mitm"]["KF"]
-    assert kf["position_rmse"] > 3.0 and kf["final_position_error"] > 5.0
+    kf = full[1]["mitm"]["KF"]  # measured: 6.34 m RMS, 10.4 m at the end
+    assert kf["position_rmse"] > 5.0 and kf["final_position_error"] > 8.0
 
 
 def test_mitm_l1_decoder_fails_on_the_persistent_ramp_and_this_is_shown(full):
     # l1 is a heuristic at the bound: a ramp on the weakly coupled p_x sensor defeats it on this
     # vehicle. The paper's "SE is mostly right" does not hold here; the table shows it.
-    assert full[1]["mitm"]["SE"]["exact_window_fraction"] < 0.5
-    assert full[1]["mitm"]["SE"]["position_rmse"] > 1.0
+    assert full[1]["mitm"]["SE"]["exact_window_fraction"] < 0.05  # measured: 0
+    assert full[1]["mitm"]["SE"]["position_rmse"] > 5.0  # measured: 6.35 m
 
 
 def test_mitm_l0_finds_the_attacked_sensors_where_l1_does_not(full):
     mitm = full[1]["mitm"]
-    assert mitm["SE (l0)"]["support_fraction"] > 0.9
-    assert mitm["SE"]["support_fraction"] < 0.1
-    assert mitm["SE (l0)"]["position_rmse"] < mitm["SE"]["position_rmse"]
+    assert mitm["SE (l0)"]["support_fraction"] > 0.95  # measured: 0.989
+    assert mitm["SE"]["support_fraction"] < 0.02  # measured: 0
+    assert mitm["SE (l0)"]["position_rmse"] < mitm["SE"]["position_rmse"] / 2  # 2.47 vs 6.35
 
 
 def test_mitm_kfse_dropping_flagged_sensors_recovers_the_path(full):
     row = full[1]["mitm"]["KF+SE (drop-flagged)"]
-    assert row["position_rmse"] < 1.0 and row["final_position_error"] < 0.5
-    assert row["position_rmse"] < full[1]["mitm"]["KF"]["position_rmse"] / 5
+    # measured: 0.351 m RMS, 0.00066 m at the end (the KF: 6.34 m)
+    assert row["position_rmse"] < 0.5 and row["final_position_error"] < 0.01
+    assert row["position_rmse"] < full[1]["mitm"]["KF"]["position_rmse"] / 10
 
 
 def test_gps_kf_deviates_and_kfse_does_better_with_3_and_5_measurements(full):
     gps = full[1]["gps_spoofing"]  # the paper's closed-loop estimator model
-    for label in ("3", "5"):
-        assert gps[label]["KF"]["path_error"] > 10.0
+    for label in ("3", "5"):  # measured KF 347, 249 m; KF+SE 321, 104; drop-flagged 47.5, 13.4
+        assert gps[label]["KF"]["path_error"] > 100.0
         assert gps[label]["KF+SE"]["path_error"] < gps[label]["KF"]["path_error"]
-        assert gps[label]["KF+SE (drop-flagged)"]["path_error"] < gps[label]["KF"]["path_error"] / 3
+        assert gps[label]["KF+SE (drop-flagged)"]["path_error"] < gps[label]["KF"]["path_error"] / 5
 
 
 def test_full_run_writes_the_figures(full):

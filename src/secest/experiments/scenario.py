@@ -403,7 +403,8 @@ def run_gps(
         estimators = _estimators(s, est_system, T, x0=reference[0], P0=np.full(n, 1.0))
         metrics[label] = {}
         info["sets"][label] = {"sensors": list(sensors), "q": q, "horizon": T, "report": report,
-                               "attacked_per_step_max": int(attack.max_per_step)}
+                               "attacked_per_step_max": int(attack.max_per_step),
+                               "design": None if design is None else design.to_dict()}
         for name, est in estimators.items():
             progress(f"GPS spoofing, {label} measurements: {name} in the loop, {N} steps "
                      f"(T={T}, q={q})")

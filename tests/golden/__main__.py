@@ -1,0 +1,73 @@
+"""Regenerate or check the golden results: ``python -m tests.golden --write`` (``make golden``).
+
+    python -m tests.golden --write                  # recompute both and pin them
+    python -m tests.golden --write --only sweep     # one of them (reproduce | sweep)
+    python -m tests.golden --check                  # recompute, print what moved, exit 1 if any
+
+Runs ``secest reproduce`` (full, shipped seeds) and ``secest sweep examples/sweep_quick.toml``
+in a temporary folder; a few minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import tempfile
+from pathlib import Path
+
+from . import SWEEP_QUICK, compare, load, pin, reproduce_figures, sweep_figures, write
+
+
+def run_reproduce(out: Path) -> dict:
+    from secest.experiments.reproduce import reproduce
+
+    return reproduce_figures(reproduce(out, progress=lambda m: print(f"  {m}", file=sys.stderr)))
+
+
+def read_sweep_rows(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def run_sweep_quick(out: Path, workers: int) -> dict:
+    from secest.cli import main
+
+    code = main(["sweep", str(SWEEP_QUICK), "--out", str(out), "--workers", str(workers),
+                 "--no-plot"])
+    if code != 0:
+        raise SystemExit(f"secest sweep exited {code}")
+    return sweep_figures(read_sweep_rows(out / "results.csv"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.golden", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    mode = ap.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--write", action="store_true", help="recompute and pin")
+    mode.add_argument("--check", action="store_true", help="recompute and compare, write nothing")
+    ap.add_argument("--only", choices=("reproduce", "sweep"), help="one of the two files")
+    ap.add_argument("--workers", type=int, default=2, help="sweep worker processes")
+    args = ap.parse_args(argv)
+    names = [args.only] if args.only else ["reproduce", "sweep"]
+    moved = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            print(f"computing {name} ...", file=sys.stderr)
+            if name == "reproduce":
+                key, figures = "reproduce", run_reproduce(Path(tmp) / "reproduce")
+            else:
+                key, figures = "sweep_quick", run_sweep_quick(Path(tmp) / "sweep", args.workers)
+            if args.write:
+                print(f"wrote {write(key, pin(figures))}")
+                continue
+            diffs = compare(figures, load(key))
+            moved += len(diffs)
+            print(f"{key}: {len(diffs)} figure(s) moved")
+            for d in diffs:
+                print(f"  {d}")
+    return 1 if moved else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

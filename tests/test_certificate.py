@@ -166,3 +166,78 @@ def test_the_same_window_undegraded_is_optimal(window, method):
     system, T, Y, *_ = window
     res = SecureDecoder(system, T, method=method).decode(Y)
     assert res.status == DecodeStatus.OPTIMAL and res.success
+
+
+# -- scale, boundaries and batches --------------------------------------------------------------
+def _defects(Phi, r, x_star, w):
+    """Four candidates, each with one figure non-zero (as in the test above, smaller)."""
+    E = r - Phi @ x_star
+    pos = np.flatnonzero(E > 1e-3 * np.abs(r).max())
+    E_rec = E.copy()
+    E_rec[pos[0]] += 1e-6 * np.abs(r).max()
+    E_rec[pos[1]] -= 1e-6 * np.abs(r).max()
+    N = scipy.linalg.null_space(np.vstack([Phi.T, r]))
+    j = int(np.argmax(np.abs(w)))
+    d = N @ N[j]
+    w_bound = w + np.sign(w[j]) * np.sign(d[j]) * (1 + 1e-6 - abs(w[j])) / abs(d[j]) * d
+    free = np.flatnonzero(np.abs(w) < 0.9)
+    v = np.zeros_like(w)
+    v[free[0]], v[free[1]] = r[free[1]], -r[free[0]]
+    w_dual = w + 1e-4 * v / np.abs(v).max()
+    x_gap = x_star + 1e-6 * np.linalg.norm(x_star) * np.ones_like(x_star)
+    return {
+        "reconstruction": (x_star, E_rec, w),
+        "bound_violation": (x_star, E, w_bound),
+        "dual_infeasibility": (x_star, E, w_dual),
+        "gap": (x_gap, r - Phi @ x_gap, w),
+    }
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e3])
+def test_the_figures_are_relative_to_the_data_s_scale(window, scale):
+    """Scaling the data (r, x0, Ê) or the model (Φ, with x0 / scale) changes no figure."""
+    _, _, _, Phi, r, _, x_star, w = window
+    for name, (x, E, ww) in _defects(Phi, r, x_star, w).items():
+        base = certify_l1(Phi, r, x, E, ww)
+        data = certify_l1(Phi, scale * r, scale * x, scale * E, ww)
+        model = certify_l1(scale * Phi, r, x / scale, E, ww)
+        for c in (data, model):
+            for fig in ("reconstruction", "dual_infeasibility", "bound_violation", "gap"):
+                assert getattr(c, fig) == pytest.approx(getattr(base, fig), rel=1e-6, abs=1e-15), (
+                    name, fig)
+            assert c.ok == base.ok is False
+
+
+def test_a_figure_equal_to_the_tolerance_passes(window):
+    """Each figure passes at ``<= rtol``: at rtol equal to the figure the answer is certified, a
+    hair below it is not."""
+    _, _, _, Phi, r, _, x_star, w = window
+    for name, (x, E, ww) in _defects(Phi, r, x_star, w).items():
+        fig = getattr(certify_l1(Phi, r, x, E, ww), name)
+        assert fig > 1e-8, name  # the defect dominates the other figures (all < 1e-10)
+        assert certify_l1(Phi, r, x, E, ww, rtol=fig).ok, name
+        assert not certify_l1(Phi, r, x, E, ww, rtol=fig * (1 - 1e-9)).ok, name
+
+
+def test_many_windows_at_once_are_certified_one_by_one(window):
+    """The batched certificate judges each window on its own scale: windows of scales 1e-3 to
+    1e3, certified and defective, give each window's own ok and gap."""
+    from secest.decoders.certificate import certificate_figures, certify_l1_many
+
+    _, _, _, Phi, r, _, x_star, w = window
+    cases = [(x_star, r - Phi @ x_star, w)] + list(_defects(Phi, r, x_star, w).values())
+    scales = [1e-3, 1.0, 1e3, 3e-2, 50.0]
+    R = np.array([s * r for s in scales])
+    X = np.array([s * c[0] for s, c in zip(scales, cases, strict=True)])
+    E = np.array([s * c[1] for s, c in zip(scales, cases, strict=True)])
+    W = np.array([c[2] for c in cases])
+    ok, gap = certify_l1_many(Phi, R, X, E, W)
+    figs = certificate_figures(Phi, R, X, E, W)
+    assert figs.shape == (4, len(cases))
+    singles = [certify_l1(Phi, R[i], X[i], E[i], W[i]) for i in range(len(cases))]
+    assert list(ok) == [c.ok for c in singles] == [True, False, False, False, False]
+    np.testing.assert_allclose(gap, [c.gap for c in singles], rtol=1e-9, atol=1e-15)
+    for i, c in enumerate(singles):
+        np.testing.assert_allclose(
+            figs[:, i], [c.reconstruction, c.dual_infeasibility, c.bound_violation, c.gap],
+            rtol=1e-9, atol=1e-15)

@@ -19,7 +19,16 @@ import pytest
 
 from secest.cli import main
 
-from .golden import SWEEP_QUICK, compare, load, pin, reproduce_figures, round_sig, sweep_figures
+from .golden import (
+    SWEEP_QUICK,
+    compare,
+    design_table_figures,
+    load,
+    pin,
+    reproduce_figures,
+    round_sig,
+    sweep_figures,
+)
 
 #: decoders of the quick sweep re-run in the suite (the others cost seconds per cell)
 CHEAP_DECODERS = ["lad", "gated-kf"]
@@ -32,17 +41,25 @@ def test_reproduce_results_match_the_golden_results(reproduce_full):
     assert not diffs, "\n".join(diffs) + HINT
 
 
-def test_golden_reproduce_holds_the_design_table():
-    """The design table of docs/uav.md is pinned: a secure design per GPS measurement set."""
-    sets = load("reproduce")["info"]["gps_spoofing"]["sets"]
-    assert sorted(sets) == ["3", "5", "8"]
-    for label, row in sets.items():
-        d = row["design"]
-        assert d["success"] is True and d["secure_supports"] == [len(row["sensors"])] * 10
-        assert d["secure"]["max_correctable"] == row["q"]
-        assert d["secure"]["horizon"] == row["horizon"]
-        for key in ("margin", "cost_ratio", "gain_ratio"):
-            assert isinstance(d["secure"][key], float), (label, key)
+def test_design_table_matches_the_golden_results():
+    """The 3/5/8-sensor rows of docs/uav.md's design table (three designs, a few seconds)."""
+    diffs = compare(design_table_figures(), load("design_table"))
+    assert not diffs, "\n".join(diffs) + HINT
+
+
+def test_golden_results_hold_every_row_of_the_design_table():
+    """Every column of the table is pinned somewhere: the default design per set, the MITM
+    set's design, and the margin designs of the GPS runs (the "σ_min (margin design)" column)."""
+    table = load("design_table")
+    assert sorted(table) == ["3", "5", "8"]
+    rep = load("reproduce")["info"]
+    rows = [table[k] for k in table] + [rep["mitm"]["design"]]
+    rows += [rep["gps_spoofing"]["sets"][k]["design"] for k in ("3", "5", "8")]
+    for d in rows:
+        assert d["success"] is True
+        for key in ("margin", "sigma_min", "cost_ratio", "gain_norm", "gain_ratio"):
+            assert isinstance(d["secure"][key], float), key
+        assert isinstance(d["secure"]["horizon"], int) and d["lqr"]["margin"] >= 0.0
 
 
 def test_quick_sweep_rates_of_the_cheap_decoders_match_the_golden_results(tmp_path):

@@ -79,3 +79,40 @@ def test_a_late_attack_does_not_make_an_early_window_attacked():
     assert not attack.mask[:T].any()
     assert not res.attacked.any() and res.success
     np.testing.assert_allclose(res.x0, x0, atol=1e-9)
+
+
+# -- survivors of mutmut on attacks.py ---------------------------------------------------------
+def test_noise_is_zero_mean_and_drawn_per_sensor():
+    a = gaussian_noise(4000, P, [0, 1, 2, 4], 2.0, count=2, rng=3)
+    v = a.values[a.mask]
+    assert abs(v.mean()) < 5 * 2.0 / np.sqrt(v.size)  # zero mean (a shifted mean fails)
+    assert v.std() == pytest.approx(2.0, rel=0.05)
+    per_step = a.values[a.mask].reshape(-1, 2)  # two noisy sensors per step: independent draws
+    assert np.all(per_step[:, 0] != per_step[:, 1])
+    assert abs(np.corrcoef(per_step.T)[0, 1]) < 0.1
+
+
+def test_sinusoid_defaults_start_at_step_0_with_phase_0():
+    s = sinusoid(N, P, 1, 2.0, period=8.0)
+    np.testing.assert_allclose(s.values[:, 1], 2.0 * np.sin(2 * np.pi * np.arange(N) / 8.0))
+    assert s.mask[:, 1].all() and not s.mask[:, [0, 2, 3, 4]].any()
+
+
+def test_replay_of_a_single_sensor_record():
+    rec = np.arange(12.0).reshape(12, 1)
+    a = replay(rec, [0], start=2, n_steps=12)
+    np.testing.assert_array_equal(a.values[:, 0], np.where(np.arange(12) >= 2, rec[:, 0], 0.0))
+    assert a.replaced[2:].all() and not a.replaced[:2].any()
+
+
+@pytest.mark.parametrize(("call", "message"), [
+    (lambda: ramp(5, 0, 0, 1.0), r"n_sensors must be in \[1, inf\]; got 0"),
+    (lambda: sinusoid(5, 3, 0, np.inf, 4.0), "amplitude must be finite; got inf"),
+    (lambda: sinusoid(5, 3, 0, 1.0, 4.0, phase=np.nan), "phase must be finite; got nan"),
+    (lambda: replay(np.ones((5, 3)), [0], n_steps=0), r"n_steps must be in \[1, inf\]; got 0"),
+])
+def test_bad_attack_parameters_are_named(call, message):
+    from secest import InputError
+
+    with pytest.raises(InputError, match=message):
+        call()

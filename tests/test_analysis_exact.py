@@ -127,3 +127,58 @@ def test_report_dict_has_the_documented_keys_and_values():
         "reasons": [],
         "n_sensors": 3,
     }
+
+
+@pytest.mark.parametrize("s", [1e-3, 1e3])
+def test_supports_and_margins_do_not_depend_on_the_scale_of_c(s):
+    A = np.diag([0.5, 0.8, 0.9])
+    C = np.array([[1.0, 0.5, 0.3], [0.2, 1.0, 0.7], [0.6, 0.4, 1.0], [1e-3, 0.9, 1.0]])
+    base, scaled = analyze(LTISystem(A, C)), analyze(LTISystem(A, s * C))
+    np.testing.assert_array_equal(scaled.supports, base.supports)
+    np.testing.assert_allclose(scaled.margins, base.margins, rtol=1e-9)
+    # margins are min_j |(C v)_j| / ‖C v‖₂, here with v = e_i
+    expected = np.abs(C).min(axis=0) / np.linalg.norm(C, axis=0)
+    assert expected.min() > 1e-4
+    np.testing.assert_allclose(base.margins, expected, rtol=1e-9)
+    assert base.supports.dtype.kind == "i"
+    for name in ("eigenvalues", "supports", "margins"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(base, name)[0] = 0
+
+
+def test_an_unobservable_mode_has_support_and_margin_zero():
+    rep = analyze(LTISystem(np.diag([0.5, 0.7]), np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])))
+    np.testing.assert_array_equal(rep.supports, [3, 0])
+    np.testing.assert_array_equal(rep.margins, [pytest.approx(1 / np.sqrt(14)), 0.0])
+
+
+def test_eigenvalue_tests_are_relative_to_the_largest_eigenvalue():
+    """Eigenvalues near 1e-3 that differ by 1e-9 (1e-6 of their size) are distinct, real and
+    positive; by 1e-12 they are repeated."""
+    C = np.array([[1.0, 1.0], [1.0, -1.0], [2.0, 1.0]])
+    rep = analyze(LTISystem(np.diag([1e-3, 1e-3 + 1e-9]), C))
+    assert rep.theorem_applies, rep.reasons
+    rep = analyze(LTISystem(np.diag([1e-3, 1e-3 + 1e-12]), C))
+    assert "A has repeated eigenvalues" in rep.reasons
+    rep = analyze(LTISystem(np.diag([1e-3, 1e-10]), C))
+    assert "A has non-positive eigenvalues" not in rep.reasons  # 1e-10 > 1e-8 · 1e-3
+    rep = analyze(LTISystem(np.diag([1e-3, 1e-12]), C))
+    assert "A has non-positive eigenvalues" in rep.reasons
+    rot = 1e-3 * np.array([[1.0, -1e-6], [1e-6, 1.0]])  # imaginary parts 1e-9 = 1e-6 relative
+    assert "A has complex eigenvalues" in analyze(LTISystem(rot, C)).reasons
+
+
+def test_two_repeated_eigenvalues_and_a_rank_deficient_c_are_named():
+    rep = analyze(LTISystem(np.diag([0.5, 0.5]), np.array([[1.0, 2.0], [0.5, 1.0], [2.0, 1.0]])))
+    assert "A has repeated eigenvalues" in rep.reasons
+    rep = analyze(LTISystem(np.diag([0.5, 0.7]), np.array([[1.0, 2.0], [2.0, 4.0], [3.0, 6.0]])))
+    assert "C is not full rank (rank 1 < 2)" in rep.reasons
+
+
+def test_a_mode_seen_below_1e_8_of_c_s_norm_has_support_zero():
+    """‖C v‖ = 1e-3 against ‖C‖₂ ≈ 3.7e6: numerically unobservable, whatever its absolute size."""
+    C = np.array([[1e6, 1e-3], [2e6, 0.0], [3e6, 0.0]])
+    rep = analyze(LTISystem(np.diag([0.5, 0.7]), C))
+    np.testing.assert_array_equal(rep.supports, [3, 0])
+    rep = analyze(LTISystem(np.diag([0.5, 0.7]), C * np.array([1.0, 1e5])))  # now 1e2: seen
+    np.testing.assert_array_equal(rep.supports, [3, 1])

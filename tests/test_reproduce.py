@@ -43,7 +43,7 @@ def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
 
 
 def test_mitm_kf_is_pulled_away_by_the_ramp(full):
-    kf = full[1]["mitm"]["KF"]  # measured: 5.98 m RMS, 9.9 m at the end
+    kf = full[1]["mitm"]["KF"]  # measured: 5.76 m RMS, 9.55 m at the end
     assert kf["position_rmse"] > 4.0 and kf["final_position_error"] > 6.0
 
 
@@ -51,19 +51,19 @@ def test_mitm_l1_decoder_fails_on_the_persistent_ramp_and_this_is_shown(full):
     # l1 is a heuristic at the bound: a ramp on the weakly coupled p_x sensor defeats it on this
     # vehicle. The paper's "SE is mostly right" does not hold here; the table shows it.
     assert full[1]["mitm"]["SE"]["exact_window_fraction"] < 0.05  # measured: 0
-    assert full[1]["mitm"]["SE"]["position_rmse"] > 3.0  # measured: 4.68 m
+    assert full[1]["mitm"]["SE"]["position_rmse"] > 3.0  # measured: 4.24 m
 
 
 def test_mitm_l0_finds_the_attacked_sensors_where_l1_does_not(full):
     mitm = full[1]["mitm"]
     assert mitm["SE (l0)"]["support_fraction"] > 0.95  # measured: 0.989
     assert mitm["SE"]["support_fraction"] < 0.02  # measured: 0
-    assert mitm["SE (l0)"]["position_rmse"] < mitm["SE"]["position_rmse"] / 10  # 0.026 vs 4.68
+    assert mitm["SE (l0)"]["position_rmse"] < mitm["SE"]["position_rmse"] / 10  # 0.014 vs 4.24
 
 
 def test_mitm_kfse_dropping_flagged_sensors_recovers_the_path(full):
     row = full[1]["mitm"]["KF+SE (drop-flagged)"]
-    # measured: 0.217 m RMS, 0.0083 m at the end (the KF: 5.98 m)
+    # measured: 0.182 m RMS, 0.0028 m at the end (the KF: 5.76 m)
     assert row["position_rmse"] < 0.5 and row["final_position_error"] < 0.02
     assert row["position_rmse"] < full[1]["mitm"]["KF"]["position_rmse"] / 10
 

@@ -39,7 +39,8 @@ def test_l1_decodes_nearly_every_window_exactly(run):
     se = metrics["SE"]
     assert se["exact_window_fraction"] > 0.8
     assert se["position_rmse"] < 0.05  # noise level (σ = 0.01 m), not the attack's 5 m
-    assert metrics["KF+SE"]["exact_window_fraction"] == se["exact_window_fraction"]
+    # Algorithm 1 decodes with the SE's l1 (the default KF+SE decodes with l0)
+    assert metrics["KF+SE (paper)"]["exact_window_fraction"] == se["exact_window_fraction"]
     assert run["info"]["exact_window_fraction_lqr_loop"] > 0.9
 
 

@@ -116,3 +116,29 @@ def test_bad_attack_parameters_are_named(call, message):
 
     with pytest.raises(InputError, match=message):
         call()
+
+
+def test_apply_keeps_missing_measurements_missing():
+    a = bias(4, 3, [1], 2.0)
+    Y = np.ones((4, 3))
+    Y[2, 0] = np.nan
+    out = a.apply(Y)
+    assert np.isnan(out[2, 0]) and np.all(out[:, 1] == 3.0)
+    y = np.array([np.nan, 1.0, 1.0])
+    out1 = a.apply(y, k=1)
+    assert np.isnan(out1[0]) and out1[1] == 3.0
+    with pytest.raises(ValueError, match="read-only"):
+        a.mask[0, 0] = True
+
+
+def test_stealthy_defaults_and_sensor_pool():
+    from secest.attacks import stealthy
+
+    A = np.diag([0.6, 0.75, 0.9])
+    C = np.random.default_rng(2).normal(size=(P, 3))
+    system = LTISystem(A, C)
+    a = stealthy(system, 10, 2, rng=4)
+    z = np.linalg.lstsq(system.observability(10)[a.mask.ravel()], a.values[a.mask], rcond=None)[0]
+    assert np.linalg.norm(z) == pytest.approx(1.0)  # default scale: a unit offset
+    b = stealthy(system, 10, 1, sensors=[3, 4], rng=4)
+    assert not b.mask[:, :3].any() and np.all(b.mask.sum(axis=1) == 1)

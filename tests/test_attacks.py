@@ -249,3 +249,70 @@ def test_attack_copies_the_callers_values():
     assert values.flags.writeable
     values[1, 1] = 5.0
     assert a.values[1, 1] == 0.0 and not a.values.flags.writeable
+
+
+# -- window budgets ----------------------------------------------------------------------------
+def test_burst_by_budget_has_exactly_the_budget_in_bursts():
+    from secest.attacks import burst
+
+    a = burst(46, 5, 4, 3.0, budget=92, rng=1)
+    per_step = a.mask.sum(axis=1)
+    assert a.mask.sum() == 92 and sorted(set(per_step)) == [0, 4]
+    assert (per_step == 4).sum() == 23
+    assert np.all((a.values != 0) == a.mask)
+    b = burst(10, 5, 4, 1.0, budget=10, rng=2)  # 4 + 4 + 2
+    assert sorted(b.mask.sum(axis=1)[b.mask.any(axis=1)]) == [2, 4, 4]
+    # same seed, same attack; composable
+    np.testing.assert_array_equal(burst(46, 5, 4, 3.0, budget=92, rng=1).values, a.values)
+    c = a + bias(46, 5, 0, 1.0)
+    assert c.mask[:, 0].all()
+
+
+def test_burst_at_given_steps_and_on_given_sensors():
+    from secest.attacks import burst
+
+    a = burst(8, 5, 2, 1.0, steps=[1, 6], sensors=[0, 3, 4], rng=0)
+    np.testing.assert_array_equal(np.flatnonzero(a.mask.any(axis=1)), [1, 6])
+    assert not a.mask[:, [1, 2]].any() and a.max_per_step == 2
+    with pytest.raises(secest.InputError, match="exactly one of n_bursts, steps, budget; got"):
+        burst(8, 5, 2, 1.0, steps=[1], n_bursts=2)
+    with pytest.raises(secest.InputError, match=r"needs 5 steps; expected at most n_steps=4"):
+        burst(4, 5, 2, 1.0, budget=10)
+    with pytest.raises(secest.InputError, match=r"size must be in \[1, 3\]; got 4"):
+        burst(4, 5, 4, 1.0, n_bursts=1, sensors=[0, 1, 2])
+    with pytest.raises(secest.InputError, match=r"steps has repeated steps"):
+        burst(4, 5, 1, 1.0, steps=[1, 1])
+
+
+def test_budget_adversary_takes_the_largest_entries_of_phi_z():
+    """Independent derivation: the ``budget`` largest |Φz| entries, by brute sort over a loop."""
+    from secest.attacks import budget_adversary
+
+    sysm = random_system(3, n=3, p=5)
+    z = np.array([1.0, -2.0, 0.5])
+    Phi = sysm.observability(12)
+    a = budget_adversary(sysm, 12, 20, z=z)
+    pz = (Phi @ z).reshape(12, 5)
+    top = sorted(((abs(pz[k, i]), k, i) for k in range(12) for i in range(5)), reverse=True)[:20]
+    expect = np.zeros((12, 5), dtype=bool)
+    for _, k, i in top:
+        expect[k, i] = True
+    np.testing.assert_array_equal(a.mask, expect)
+    np.testing.assert_allclose(a.values[a.mask], pz[a.mask])
+    # the attacked entries agree with x0 + z: Y + e = Φ(x0 + z) there
+    x0 = np.ones(3)
+    Ya = a.apply((Phi @ x0).reshape(12, 5))
+    np.testing.assert_allclose(Ya[a.mask], (Phi @ (x0 + z)).reshape(12, 5)[a.mask])
+
+
+def test_budget_adversary_with_q_per_step_is_the_stealthy_attack():
+    from secest.attacks import budget_adversary
+
+    sysm = random_system(4, n=3, p=5)
+    z = np.array([0.3, 1.0, -1.0])
+    a = budget_adversary(sysm, 9, 2 * 9, max_per_step=2, z=z)
+    b = stealthy(sysm, 9, 2, z=z)
+    np.testing.assert_array_equal(a.mask, b.mask)
+    np.testing.assert_allclose(a.values, b.values)
+    with pytest.raises(secest.InputError, match=r"budget=19 exceeds n_steps \* max_per_step = 18"):
+        budget_adversary(sysm, 9, 19, max_per_step=2, z=z)

@@ -1,5 +1,5 @@
 """Attack signals with their true support: ramp, sinusoid, bias, random-sensor noise, replay,
-and a stealthy attack in the range of Φ.
+a stealthy attack in the range of Φ, bursts, and the coordinated attack on a window budget.
 
 Every generator returns an :class:`Attack` of shape ``(N, p)`` (time on axis 0): the values and
 the mask of entries the attacker controls. Attacks compose with ``a + b`` or :func:`combine`;
@@ -20,6 +20,8 @@ from .systems import LTISystem
 __all__ = [
     "Attack",
     "bias",
+    "budget_adversary",
+    "burst",
     "combine",
     "gaussian_noise",
     "no_attack",
@@ -450,4 +452,165 @@ def stealthy(
         values[k, top] = out[top]
         mask[k, top] = True
         xz = system.A @ xz
+    return Attack(values, mask)
+
+
+def burst(
+    n_steps: int,
+    n_sensors: int,
+    size: int,
+    std: float,
+    *,
+    n_bursts: int | None = None,
+    steps: Sequence[int] | None = None,
+    budget: int | None = None,
+    sensors: int | Sequence[int] | None = None,
+    rng: object = None,
+) -> Attack:
+    """Bursts: ``size`` sensors attacked at some steps, none at the others.
+
+    At each burst step ``size`` sensors, drawn anew (uniformly, without replacement) from
+    ``sensors``, get Gaussian values of standard deviation ``std``. The burst steps are given
+    (``steps``), drawn at random (``n_bursts`` of them), or follow from a window ``budget`` of
+    attacked entries: ``⌈budget / size⌉`` random steps, the last one with the remainder, so the
+    attack has exactly ``budget`` entries. This is the attack of the paper's remark at the end of
+    Section III: the budget ``Σ_k |supp(e(k))|`` is what matters, not its spread over the
+    window (``size = 2q`` on half the steps has the budget ``qT`` of ``q`` per step).
+
+    Parameters
+    ----------
+    n_steps, n_sensors : int
+    size : int
+        Sensors per burst step, ``1 <= size <= len(sensors)``.
+    std : float
+        Standard deviation of the attack values (> 0).
+    n_bursts, steps, budget
+        Exactly one: how many random burst steps, which steps, or how many attacked entries.
+    sensors : int or sequence of int, optional
+        Sensors the attacker may use; default all.
+    rng : Generator, int or None
+
+    Raises
+    ------
+    InputError
+        For bad sizes, sensors, ``std``, not exactly one of ``n_bursts``/``steps``/``budget``,
+        or more burst steps than ``n_steps``.
+    """
+    N, p = _dims(n_steps, n_sensors)
+    idx = np.arange(p) if sensors is None else _sensors(sensors, p)
+    size = as_int("size", size, low=1, high=idx.size)
+    std = as_positive_float("std", std)
+    given = [name for name, v in (("n_bursts", n_bursts), ("steps", steps), ("budget", budget))
+             if v is not None]
+    if len(given) != 1:
+        raise InputError(
+            f"burst needs exactly one of n_bursts, steps, budget; got {given or 'none'}"
+        )
+    gen = as_rng(rng)
+    counts = None
+    if steps is not None:
+        if isinstance(steps, (str, bytes)) or not isinstance(steps, (Sequence, np.ndarray)):
+            raise InputError(f"steps must be a sequence of step indices; got {steps!r}")
+        chosen = [as_int("steps entry", k, low=0, high=N - 1) for k in steps]
+        if len(set(chosen)) != len(chosen):
+            raise InputError(f"steps has repeated steps: {chosen}")
+    else:
+        if budget is not None:
+            budget = as_int("budget", budget, low=1, high=N * idx.size)
+            count = -(-budget // size)
+            counts = [size] * (budget // size) + ([budget % size] if budget % size else [])
+        else:
+            count = as_int("n_bursts", n_bursts, low=1, high=N)
+        if count > N:
+            raise InputError(
+                f"budget={budget} in bursts of size={size} needs {count} steps; expected at most "
+                f"n_steps={N}"
+            )
+        chosen = sorted(int(k) for k in gen.choice(N, size=count, replace=False))
+    if counts is None:
+        counts = [size] * len(chosen)
+    values = np.zeros((N, p))
+    mask = np.zeros((N, p), dtype=bool)
+    for k, c in zip(chosen, counts, strict=True):
+        hit = gen.choice(idx, size=c, replace=False)
+        values[k, hit] = gen.normal(0.0, std, size=c)
+        mask[k, hit] = True
+    return Attack(values, mask)
+
+
+def budget_adversary(
+    system: LTISystem,
+    n_steps: int,
+    budget: int,
+    *,
+    max_per_step: int | None = None,
+    z: object = None,
+    scale: float = 1.0,
+    sensors: int | Sequence[int] | None = None,
+    rng: object = None,
+) -> Attack:
+    """The coordinated attack on a window budget: ``budget`` entries agree with ``x0 + z``.
+
+    The attacked entries are the ``budget`` entries of ``Φ z`` (over the window, among
+    ``sensors``) where ``|Φ z|`` is largest — at most ``max_per_step`` at one step — and there
+    ``e = Φ z``: the data then tell the story of ``x0 + z`` on as much of the window's
+    ``|Φ z|`` as the budget buys. With ``max_per_step = q`` and ``budget = qT`` this is
+    :func:`stealthy`. Inside Theorem 1's budget (``budget ≤ qT``, condition (iii):
+    ``|supp(Φz)| > 2qT``) ``x0 + z`` still needs more attacked entries than ``x0``, so ``x0``
+    stays the unique sparsest explanation; plain l1 is defeated when the attacked part of
+    ``|Φ z|`` outweighs the rest.
+
+    Parameters
+    ----------
+    system : LTISystem
+    n_steps : int
+    budget : int
+        Attacked entries in the window, ``1 <= budget <= n_steps · len(sensors)``.
+    max_per_step : int, optional
+        Most attacked sensors at one step; default all of ``sensors``.
+    z, scale, sensors, rng
+        As for :func:`stealthy`.
+
+    Raises
+    ------
+    InputError
+        For a bad system, sizes, budget, ``max_per_step``, ``z``, ``scale``, sensors or ``rng``,
+        or a budget above ``n_steps · max_per_step``.
+    """
+    if not isinstance(system, LTISystem):
+        raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+    n, p = system.n_states, system.n_sensors
+    N = as_int("n_steps", n_steps, low=1)
+    idx = np.arange(p) if sensors is None else _sensors(sensors, p)
+    cap = idx.size if max_per_step is None else as_int(
+        "max_per_step", max_per_step, low=1, high=idx.size)
+    budget = as_int("budget", budget, low=1, high=N * idx.size)
+    if budget > N * cap:
+        raise InputError(
+            f"budget={budget} exceeds n_steps * max_per_step = {N * cap}; expected at most that"
+        )
+    if z is None:
+        scale = as_positive_float("scale", scale)
+        v = as_rng(rng).normal(size=n)
+        z = scale * v / np.linalg.norm(v)
+    else:
+        z = as_array("z", z, 1, (n,), labels=(f"n_states={n}",))
+        if not np.any(z):
+            raise InputError("z must be non-zero; got the zero vector")
+    out = (system.observability(N) @ z).reshape(N, p)  # Φ z, step by step
+    values = np.zeros((N, p))
+    mask = np.zeros((N, p), dtype=bool)
+    # entries by decreasing |Φz| (stable: ties by step, then sensor), greedily under the cap
+    flat = np.argsort(-np.abs(out[:, idx]).ravel(), kind="stable")
+    used = np.zeros(N, dtype=int)
+    left = budget
+    for f in flat:
+        k, j = divmod(int(f), idx.size)
+        if used[k] < cap:
+            used[k] += 1
+            mask[k, idx[j]] = True
+            values[k, idx[j]] = out[k, idx[j]]
+            left -= 1
+            if left == 0:
+                break
     return Attack(values, mask)

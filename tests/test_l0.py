@@ -149,7 +149,8 @@ def test_options_are_validated():
     with pytest.raises(InputError, match=r"max_leaves must be in \[1, inf\]; got 0"):
         SecureDecoder(sysm, horizon=4, method="l0", max_leaves=0)
     with pytest.raises(
-        InputError, match=r"method 'l0' takes options \['q', 'tol', 'max_leaves', 'exhaustive'\]"
+        InputError,
+        match=r"method 'l0' takes options \['q', 'tol', 'max_leaves', 'exhaustive', 'budget'\]",
     ):
         SecureDecoder(sysm, horizon=4, method="l0", gate=3)
     for method in ("irl1", "group"):
@@ -438,3 +439,181 @@ def test_integer_measurements_get_an_honest_status():
     oracle = np.linalg.lstsq(dec.phi[keep], Yi.ravel()[keep], rcond=None)[0]
     np.testing.assert_allclose(res.x0, oracle, atol=0.5)
     np.testing.assert_allclose(res.x0 / 100, x0, atol=0.05)
+
+
+# -- window budget -------------------------------------------------------------------------------
+def _budget_brute_force(Phi, r, K, tol):
+    """Every x0 with at most K inconsistent rows, by enumerating supports of size K (a clean
+    complement determines x0 when its rank is n). Returns the sparsest explanations found."""
+    import itertools
+
+    n = Phi.shape[1]
+    out = []
+    for support in itertools.combinations(range(Phi.shape[0]), K):
+        keep = np.ones(Phi.shape[0], dtype=bool)
+        keep[list(support)] = False
+        x = np.linalg.lstsq(Phi[keep], r[keep], rcond=None)[0]
+        if np.abs(Phi[keep] @ x - r[keep]).max() <= tol and np.linalg.matrix_rank(Phi[keep]) == n:
+            out.append((int((np.abs(Phi @ x - r) > tol).sum()), x))
+    best = min((t for t, _ in out), default=None)
+    return [x for t, x in out if t == best]
+
+
+def test_budget_on_a_tiny_system_agrees_with_a_brute_force_over_supports():
+    """n = 2, p = 3, T = 4: Theorem 1 gives q = 1, so any K = 4 attacked entries are
+    correctable — condition (iii) checked independently by enumeration — including 2 sensors at
+    2 steps, which per-step l0 (q = 1) cannot explain."""
+    from secest.analysis import certified_budget, min_support_over_window
+
+    rng = np.random.default_rng(21)
+    sysm = random_system(rng, n=2, p=3)
+    T = 4
+    assert certified_budget(sysm, T) == (1, 4)
+    assert min_support_over_window(sysm, T) > 2 * 4  # condition (iii) at K = qT
+    dec = SecureDecoder(sysm, horizon=T, method="l0", budget=4)
+    per_step = SecureDecoder(sysm, horizon=T, method="l0")
+    bursts = 0
+    for _ in range(25):
+        x0 = rng.normal(size=2)
+        Y = (dec.phi @ x0).reshape(T, 3)
+        hit = rng.choice(T * 3, size=int(rng.integers(1, 5)), replace=False)
+        E = np.zeros(T * 3)
+        E[hit] = rng.normal(size=hit.size) * 10
+        Ya = Y + E.reshape(T, 3)
+        r = Ya.ravel()
+        tol = 1e-6 * np.abs(r).max()
+        sparsest = _budget_brute_force(dec.phi, r, 4, tol)
+        assert len(sparsest) >= 1 and all(np.allclose(x, x0, atol=1e-6) for x in sparsest)
+        res = dec.decode(Ya)
+        assert res.status == DecodeStatus.OPTIMAL, res.message
+        np.testing.assert_allclose(res.x0, x0, atol=1e-8 * max(1.0, np.abs(x0).max()))
+        np.testing.assert_array_equal(res.attacked, E.reshape(T, 3) != 0)
+        ps = per_step.decode(Ya)
+        bursts += (E.reshape(T, 3) != 0).sum(axis=1).max() > 1
+        assert not ps.success or np.allclose(ps.x0, x0, atol=1e-6)
+    assert bursts >= 5  # the windows include attacks per-step l0 is not built for
+
+
+def test_budget_beyond_theorem_1_never_claims_a_wrong_x0():
+    """K = 7 > qT = 4: two explanations can tie; the decoder says so or gives no estimate,
+    and whatever it calls a success is the brute force's unique sparsest explanation."""
+    rng = np.random.default_rng(22)
+    sysm = random_system(rng, n=2, p=3)
+    T = 4
+    dec = SecureDecoder(sysm, horizon=T, method="l0", budget=7)
+    seen = set()
+    for _ in range(12):
+        x0 = rng.normal(size=2)
+        z = rng.normal(size=2)
+        Y = (dec.phi @ x0).reshape(T, 3)
+        Yz = (dec.phi @ (x0 + z)).reshape(T, 3)
+        hit = rng.choice(T * 3, size=int(rng.integers(5, 8)), replace=False)
+        Ya = Y.copy().ravel()
+        Ya[hit] = Yz.ravel()[hit]  # these entries tell the story of x0 + z
+        res = dec.decode(Ya.reshape(T, 3))
+        seen.add(str(res.status))
+        assert res.status != DecodeStatus.OPTIMAL, res.message  # nothing certified beyond qT
+        assert not res.success
+    assert seen <= {"not_unique", "uncertified", "solver_failed"} and len(seen) >= 1
+
+
+def test_budget_and_q_are_exclusive_and_validated():
+    sysm = _two_sensor_system()
+    with pytest.raises(InputError, match=r"q and budget are mutually exclusive .* got q=1 and "
+                                         r"budget=3"):
+        SecureDecoder(sysm, horizon=4, method="l0", q=1, budget=3)
+    with pytest.raises(InputError, match=r"budget must be in \[0, 8\]; got 9"):
+        SecureDecoder(sysm, horizon=4, method="l0", budget=9)
+
+
+@pytest.fixture(scope="module")
+def burst_windows(bound_setting):
+    """Issue 13's setting: bursts of 4 sensors on 23 random steps (K = qT = 92), noise-free."""
+    from secest.attacks import burst
+
+    sysm, dec = bound_setting
+    rng = np.random.default_rng(23)
+    out = []
+    for _ in range(20):
+        x0 = rng.normal(size=10)
+        Y = (dec.phi @ x0).reshape(46, 5)
+        a = burst(46, 5, 4, 100 * np.abs(Y).max(), n_bursts=23, rng=rng)
+        out.append((x0, a.apply(Y), a.mask))
+    return out
+
+
+def test_budget_recovers_bursts_at_qT_and_per_step_l0_claims_nothing_wrong(bound_setting,
+                                                                          burst_windows):
+    sysm, per_step = bound_setting
+    dec = SecureDecoder(sysm, horizon=46, method="l0", budget=92)
+    fast = SecureDecoder(sysm, horizon=46, method="fast")
+    exact = fast_exact = 0
+    for x0, Y, mask in burst_windows:
+        res = dec.decode(Y)
+        ok = res.success and np.allclose(res.x0, x0, atol=1e-6 * np.linalg.norm(x0))
+        exact += ok
+        assert ok or not res.success, res.message  # never a wrong x0 with success
+        if ok:
+            np.testing.assert_array_equal(res.attacked, mask)
+        ps = per_step.decode(Y)
+        assert ps.status == DecodeStatus.NO_EXPLANATION, ps.message  # > 2 per step at bursts
+        f = fast.decode(Y)
+        fast_exact += f.success and np.allclose(f.x0, x0, atol=1e-6 * np.linalg.norm(x0))
+    assert exact >= 19
+    assert fast_exact < exact  # l1 is not enough for bursts (issue 13: about half)
+
+
+def test_budget_adversary_is_recovered_or_honestly_not_found(bound_setting):
+    from secest.attacks import budget_adversary
+
+    sysm, _ = bound_setting
+    dec = SecureDecoder(sysm, horizon=46, method="l0", budget=92)
+    rng = np.random.default_rng(24)
+    statuses = set()
+    for _ in range(4):
+        x0 = rng.normal(size=10)
+        Y = (dec.phi @ x0).reshape(46, 5)
+        a = budget_adversary(sysm, 46, 92, max_per_step=4, z=rng.normal(size=10))
+        res = dec.decode(a.apply(Y))
+        statuses.add(str(res.status))
+        if res.success:
+            np.testing.assert_allclose(res.x0, x0, atol=1e-6 * np.linalg.norm(x0))
+        else:
+            assert res.status == DecodeStatus.SOLVER_FAILED and "not exhaustive" in res.message
+
+
+def test_streaming_budget_warm_starts_from_the_propagated_x0(bound_setting):
+    """52 steps, bursts of 4 sensors on 23 of them: every 46-step window holds at most 92
+    attacked entries; after the first window the propagated x0 is the answer (path l0-guess)."""
+    from secest.attacks import burst
+
+    sysm, _ = bound_setting
+    rng = np.random.default_rng(25)
+    x = rng.normal(size=10)
+    X = [x]
+    for _ in range(51):
+        X.append(sysm.A @ X[-1])
+    Y = np.array(X) @ sysm.C.T
+    Ya = burst(52, 5, 4, 100 * np.abs(Y).max(), n_bursts=23, rng=rng).apply(Y)
+    stream = StreamingDecoder(sysm, horizon=46, method="l0", budget=92)
+    results = [stream.update(y) for y in Ya]
+    paths = []
+    for k, res in enumerate(results[45:]):
+        assert res.success, res.message
+        np.testing.assert_allclose(res.x0, X[k], atol=1e-6 * np.linalg.norm(X[k]))
+        paths.append(res.path)
+    assert paths[0] != "l0-guess" and set(paths[1:]) == {"l0-guess"}
+
+
+def test_certified_budget_follows_theorem_1s_horizons(bound_setting):
+    from secest.analysis import analyze, certified_budget, theorem1_horizon
+
+    sysm, _ = bound_setting
+    rep = analyze(sysm)
+    h1, h2 = (theorem1_horizon(rep.supports, 5, q) for q in (1, 2))
+    assert certified_budget(sysm, h1 - 1) is None
+    assert certified_budget(sysm, h1) == (1, h1)
+    assert certified_budget(sysm, h2 - 1) == (1, h2 - 1)
+    assert certified_budget(sysm, h2) == (2, 2 * h2) and h2 == 46
+    complex_eigs = LTISystem(np.array([[0.5, -0.5], [0.5, 0.5]]), np.ones((5, 2)))
+    assert certified_budget(complex_eigs, 40) is None  # Theorem 1 does not apply

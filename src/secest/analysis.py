@@ -335,3 +335,31 @@ def sensor_loss_conditioning(system: LTISystem, horizon: int, q: int) -> SensorL
             best = (smin, lost, vt[-1].copy())
     names = tuple(system.sensor_names[i] for i in best[1])  # type: ignore[index]
     return SensorLossReport(q, T, best[0], names, best[2])
+
+
+def certified_budget(system: LTISystem, horizon: int) -> tuple[int, int] | None:
+    """The budget form of Theorem 1 at a horizon: ``(q, K = q·T)`` or None.
+
+    The uniqueness argument does not depend on how the attacked entries are spread over the
+    window (the paper's remark at the end of Section III): where Theorem 1 gives condition
+    (iii), ``|supp(Φz)| > 2qT`` for every ``z ≠ 0``, two explanations of a window with at most
+    ``K = qT`` attacked entries each agree on at least ``Tp − 2K`` rows, so their difference is
+    0 — any attack with ``Σ_k |supp(e(k))| ≤ qT`` is correctable, bursts of ``2q`` (or more)
+    sensors at some steps included. ``q`` is the largest value ``≤ max_correctable`` whose
+    Theorem-1 horizon is at most ``horizon``; None when Theorem 1 does not apply (or ``q = 0``).
+    For small systems :func:`min_support_over_window` gives the exact support, whose half bounds
+    the budget from above.
+
+    Raises
+    ------
+    InputError
+        If ``system`` is not an LTISystem or ``horizon`` is not a positive integer.
+    """
+    T = as_int("horizon", horizon, low=1)
+    rep = analyze(system)
+    if not rep.theorem_applies or not rep.max_correctable:
+        return None
+    for q in range(rep.max_correctable, 0, -1):
+        if theorem1_horizon(rep.supports, system.n_sensors, q) <= T:
+            return q, q * T
+    return None

@@ -1,4 +1,4 @@
-"""Exact sparsest (l0) decoding for attack sets that change every step.
+"""Exact sparsest (l0) decoding for attack sets that change every step, or a window budget.
 
 ``method="l0"`` finds the ``x0`` that explains the window with at most ``q`` inconsistent
 sensors per step, by enumerating candidate clean rows at a few steps, and reports the sparsest
@@ -70,6 +70,10 @@ answer is the least-squares fit on the rows *all* of them call clean (none of th
 ``x0`` by fitting an attacked row that happens to fall within ``tol``), provided that fit has at
 most ``q'`` rows per step beyond ``2·tol``; the message gives the spread ``2·tol·√rows/σ_min``.
 
+Window budget
+-------------
+With ``budget=K`` instead of ``q``: see :mod:`secest.decoders.l0_budget`.
+
 Thresholds
 ----------
 ``tol`` (option, absolute) is the residual below which a row counts as consistent; default
@@ -108,6 +112,9 @@ REFIT_SCHEDULE = (25.0, 8.0, 3.0, 1.0)
 REFIT_ITERS = 8
 #: Rounds of the deleted-residual polish of an answer found under Theorem 1.
 POLISH_ROUNDS = 3
+#: Whole-step leaves tested at once in the budget search (it stops at the first chunk that
+#: holds an explanation).
+COMBO_CHUNK = 512
 #: Default budget: a level whose tree would need more leaves than this is not searched.
 MAX_LEAVES = 200_000
 #: A stacked ``Φ_S`` counts as rank ``n`` when ``σ_min / σ_max > RANK_RTOL``.
@@ -246,6 +253,11 @@ class L0(Method):
     exhaustive : bool, optional
         Search every leaf even where Theorem 1 makes the first explanation found the only one
         (see the module notes). Default False.
+    budget : int, optional
+        Explain the window with at most ``budget`` attacked entries in all, however they are
+        spread over the steps (module notes, "Window budget"); excludes ``q``. Statuses then:
+        ``OPTIMAL`` within Theorem 1's budget form, ``NOT_UNIQUE``/``UNCERTIFIED`` beyond it,
+        ``NO_EXPLANATION`` (exhaustive search only) or ``SOLVER_FAILED`` (nothing found).
 
     Statuses: ``OPTIMAL`` (the sparsest explanation is unique, up to the tolerance-level
     ambiguity described in the module notes), ``NOT_UNIQUE`` (two explanations that no set of
@@ -260,12 +272,21 @@ class L0(Method):
     """
 
     name = "l0"
-    options = ("q", "tol", "max_leaves", "exhaustive")
+    options = ("q", "tol", "max_leaves", "exhaustive", "budget")
 
     def __init__(self, window: Window, q: object = None, tol: object = None,
-                 max_leaves: object = MAX_LEAVES, exhaustive: object = False) -> None:
+                 max_leaves: object = MAX_LEAVES, exhaustive: object = False,
+                 budget: object = None) -> None:
         super().__init__(window)
         p = window.n_sensors
+        if budget is not None and q is not None:
+            raise InputError(
+                f"q and budget are mutually exclusive (q bounds the attacked sensors per step, "
+                f"budget the attacked entries in the window); got q={q!r} and budget={budget!r}"
+            )
+        #: most attacked entries in the window (None: at most ``q`` per step instead)
+        self.budget = None if budget is None else as_int(
+            "budget", budget, low=0, high=window.rows.size)
         if q is None:
             q = math.ceil(p / 2 - 1)
         self.q = as_int("q", q, low=0, high=p - 1)
@@ -290,7 +311,16 @@ class L0(Method):
         self._order = _step_order(window.Phi, self._groups, window.n_states)
         self._levels: dict[int, _Level | int] = {}
         #: why the first explanation found is the only one (None: search every leaf)
-        self.theorem: str | None = None if self.exhaustive else _theorem1(window, self.q)
+        self.theorem: str | None = None
+        #: budget mode: Theorem 1's budget form ``(q_c, K_c = q_c·T)`` for this window, or None
+        self.certified: tuple[int, int] | None = None
+        if self.budget is None:
+            self.theorem = None if self.exhaustive else _theorem1(window, self.q)
+        else:
+            from .l0_budget import BudgetSearch
+
+            self.certified = _certified_budget(window)
+            self._budget_search = BudgetSearch(self)
 
     def _level(self, q: int) -> _Level | int:
         """The tree of level ``q``, built on first use; an int (leaves needed) if over budget."""
@@ -318,6 +348,8 @@ class L0(Method):
         The guess is refitted on the rows it explains and, if it is an explanation, seeds the
         search: under Theorem 1 it is the answer; otherwise every leaf it explains is skipped.
         """
+        if self.budget is not None:
+            return self._budget_search.solve(r, x_guess)
         n = self.window.n_states
         tol = self._tol(r)
         seed = None
@@ -437,16 +469,7 @@ class L0(Method):
         """The unique sparsest explanation at this level, a NOT_UNIQUE message, or None."""
         Phi = self.window.Phi
         leaf_tol = LEAF_FACTOR * tol
-        # survivors of the leaf test, per leaf size, best (smallest ‖L_S r_S‖∞) first
-        cands: list[np.ndarray] = []
-        for rows, L in zip(level.rows, level.nulls, strict=True):
-            if L.shape[1]:
-                z = np.abs(np.matmul(L, r[rows][:, :, None])[:, :, 0]).max(axis=1)
-            else:  # a leaf of exactly n rows (the window ran out of steps): no test, verify it
-                z = np.zeros(rows.shape[0])
-            ok = np.flatnonzero(z <= leaf_tol)
-            if ok.size:
-                cands.append(rows[ok[np.argsort(z[ok], kind="stable")]])
+        cands = _survivors(level.rows, level.nulls, r, leaf_tol)
         for rows, L, in zip(level.deficient_rows, level.deficient_nulls, strict=True):
             if L.shape[1]:
                 z = np.matmul(L, r[rows][:, :, None])[:, :, 0]
@@ -545,6 +568,21 @@ class L0(Method):
         )
 
 
+def _survivors(rows_list: list[np.ndarray], nulls: list[np.ndarray], r: np.ndarray,
+               leaf_tol: float) -> list[np.ndarray]:
+    """Leaves passing ``‖L_S r_S‖∞ ≤ leaf_tol``, per leaf size, best first."""
+    out: list[np.ndarray] = []
+    for rows, L in zip(rows_list, nulls, strict=True):
+        if L.shape[1]:
+            z = np.abs(np.matmul(L, r[rows][:, :, None])[:, :, 0]).max(axis=1)
+        else:  # a leaf of exactly n rows (the window ran out of steps): no test, verify it
+            z = np.zeros(rows.shape[0])
+        ok = np.flatnonzero(z <= leaf_tol)
+        if ok.size:
+            out.append(rows[ok[np.argsort(z[ok], kind="stable")]])
+    return out
+
+
 def _full_rank(M: np.ndarray, n: int) -> bool:
     if M.shape[0] < n:
         return False
@@ -559,20 +597,15 @@ def _theorem1(window: Window, q: int) -> str | None:
     read back from Φ: ``C`` is its first block row and ``Φ[:-p] A = Φ[p:]``.
     """
     from ..analysis import analyze, max_correctable
-    from ..systems import LTISystem
 
-    T, p, n = window.horizon, window.n_sensors, window.n_states
-    if window.rows.size != T * p or T < 2 or q > max_correctable(p):
+    T, p = window.horizon, window.n_sensors
+    if q > max_correctable(p):
         return None
-    Phi = window.Phi
-    top = Phi[:-p]
-    if not _full_rank(top, n):
-        return None
-    A = np.linalg.lstsq(top, Phi[p:], rcond=None)[0]
-    if np.abs(top @ A - Phi[p:]).max() > 1e-9 * max(float(np.abs(Phi).max()), _TINY):
+    system = _window_system(window)
+    if system is None:
         return None
     try:
-        rep = analyze(LTISystem(A, Phi[:p]), q)
+        rep = analyze(system, q)
     except InputError:
         return None
     if not rep.theorem_applies or rep.horizon is None or rep.max_correctable is None:
@@ -586,3 +619,40 @@ def _failed(n: int, r: np.ndarray, status: DecodeStatus, message: str) -> Soluti
     return Solution(
         x0=np.full(n, np.nan), status=status, message=message, path="l0", attack=np.zeros(r.size)
     )
+
+
+def _window_system(window: Window):
+    """``LTISystem(A, C)`` read back from a complete window's Φ, or None.
+
+    Only complete windows (missing rows void condition (iii) as stated): ``C`` is Φ's first
+    block row and ``Φ[:-p] A = Φ[p:]``.
+    """
+    from ..systems import LTISystem
+
+    T, p, n = window.horizon, window.n_sensors, window.n_states
+    if window.rows.size != T * p or T < 2:
+        return None
+    Phi = window.Phi
+    top = Phi[:-p]
+    if not _full_rank(top, n):
+        return None
+    A = np.linalg.lstsq(top, Phi[p:], rcond=None)[0]
+    if np.abs(top @ A - Phi[p:]).max() > 1e-9 * max(float(np.abs(Phi).max()), _TINY):
+        return None
+    try:
+        return LTISystem(A, Phi[:p])
+    except InputError:
+        return None
+
+
+def _certified_budget(window: Window) -> tuple[int, int] | None:
+    """Theorem 1's budget form for the window's system and horizon (see ``certified_budget``)."""
+    from ..analysis import certified_budget
+
+    system = _window_system(window)
+    if system is None:
+        return None
+    try:
+        return certified_budget(system, window.horizon)
+    except InputError:
+        return None

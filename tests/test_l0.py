@@ -195,11 +195,12 @@ def test_group_reaches_its_optimum_on_fixed_supports():
 @pytest.fixture(scope="module")
 def noisy_quadrotor():
     """The paper's quadrotor under a secure gain, 5 sensors, with the ramp-on-p_x attack."""
+    from secest.design import design_secure_gain
     from secest.models import quadrotor
 
     quad = quadrotor()
     sens = ("p_x", "p_y", "p_z", "theta_y", "v_z")
-    design = quad.design_secure_gain(*sens)
+    design = design_secure_gain(quad.open_loop(*sens), Q=quad.Q, R=quad.R)
     sysm = LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*sens))
     dec = SecureDecoder(sysm, 46, method="l0", tol=0.04, attack_tol=0.06)
     return sysm, dec
@@ -218,10 +219,10 @@ def _ramp_window(rng, Phi, T=46, sigma=0.01):
 
 def test_theorem1_shortcut_is_used_only_where_it_holds(bound_setting):
     _, dec = bound_setting
-    assert dec._full.theorem == "q=2 <= max_correctable=2, T=46 >= horizon=46"
-    assert SecureDecoder(bound_setting[0], 45, method="l0")._full.theorem is None  # T < horizon
-    assert SecureDecoder(_two_sensor_system(), 6, method="l0", q=1)._full.theorem is None
-    assert SecureDecoder(bound_setting[0], 46, method="l0", exhaustive=True)._full.theorem is None
+    assert dec.full.theorem == "q=2 <= max_correctable=2, T=46 >= horizon=46"
+    assert SecureDecoder(bound_setting[0], 45, method="l0").full.theorem is None  # T < horizon
+    assert SecureDecoder(_two_sensor_system(), 6, method="l0", q=1).full.theorem is None
+    assert SecureDecoder(bound_setting[0], 46, method="l0", exhaustive=True).full.theorem is None
     Y = np.random.default_rng(0).normal(size=(46, 5))
     Y[0, 0] = np.nan  # a window with missing entries: condition (iii) is not claimed
     dec.decode(Y)
@@ -244,7 +245,7 @@ def test_shortcut_equals_the_exhaustive_search_noise_free(bound_setting):
 
 def test_warm_start_equals_the_cold_path(bound_setting):
     sysm, dec = bound_setting
-    method = dec._full
+    method = dec.full
     rng = np.random.default_rng(12)
     for guess_kind in ("near", "wrong", "nan"):
         x0, Y, E = attacked_window(rng, sysm, 46, 2)

@@ -35,7 +35,7 @@ def test_exact_on_random_windows_at_the_bound(bound_setting):
 def test_exact_against_the_stealthy_adversary_that_defeats_l1(bound_setting):
     sysm, dec = bound_setting
     rng = np.random.default_rng(2)
-    X0, Y, mask = attack_windows(rng, dec.phi, 10, 46, 5, 2, "stealthy", 1.0, 0.0)
+    X0, Y, mask = attack_windows(rng, sysm, 10, 46, 2, "stealthy", 1.0, 0.0)
     lad = SecureDecoder(sysm, horizon=46, method="lad")
     lad_ok = 0
     for x0, y, m in zip(X0, Y, mask, strict=True):

@@ -17,15 +17,16 @@ from secest import InputError
 from secest.cli import main
 from secest.experiments.sweep import (
     SweepConfigError,
-    _plot,
-    _Progress,
     attack_windows,
     format_phase_table,
     load_sweep_config,
     make_executor,
     parse_sweep_config,
+    random_system,
     run_sweep,
 )
+from secest.experiments.sweep.report import plot_phases
+from secest.progress import Progress
 
 SMALL = """
 [sweep]
@@ -161,12 +162,12 @@ def test_a_different_config_in_the_same_folder_is_refused(tmp_path):
     [
         ({"grid": {"qq": [1]}}, r"\[grid\] unknown key\(s\) \['qq'\]"),
         ({"sweeps": {}}, r"unknown table\(s\) \['sweeps'\]"),
-        ({"sweep": {"window": 3}}, r"\[sweep\] unknown key\(s\) \['window'\]"),
-        ({"sweep": {"windows": "many"}}, r"\[sweep\] windows must be an integer; got 'many'"),
-        ({"sweep": {"windows": 0}}, r"\[sweep\] windows must be >= 1; got 0"),
-        ({"sweep": {"seed": -1}}, r"\[sweep\] seed must be >= 0"),
+        ({"sweep": {"window": 3}}, r"\[sweep\]: unknown key\(s\) \['window'\]"),
+        ({"sweep": {"windows": "many"}}, r"\[sweep\].windows must be an integer; got 'many'"),
+        ({"sweep": {"windows": 0}}, r"\[sweep\].windows must be >= 1; got 0"),
+        ({"sweep": {"seed": -1}}, r"\[sweep\].seed must be >= 0"),
         ({"sweep": {"windows": 5, "systems": 2}}, r"windows=5 must be a multiple of systems=2"),
-        ({"sweep": {"recovery_rtol": -1.0}}, r"\[sweep\] recovery_rtol must be a finite number"),
+        ({"sweep": {"recovery_rtol": -1.0}}, r"\[sweep\].recovery_rtol must be a finite number"),
         ({"sweep": []}, r"^cfg.toml: \[sweep\] must be a table; got \[\]$"),
         ({"grid": {"q": [1.5]}}, r"\[grid\] q entries must be integers; got 1.5"),
         ({"grid": {"q": []}}, r"\[grid\] q must be a non-empty list"),
@@ -180,9 +181,14 @@ def test_a_different_config_in_the_same_folder_is_refused(tmp_path):
         ({"grid": {"decoder": ["l2"]}}, r"\[grid\] decoder entries must be one of"),
         ({"grid": {"system": ["nope.toml"]}}, r"\[grid\] system: model file .*nope.toml"),
         ({"grid": {"system": [3]}}, r"\[grid\] system entries must be 'random' or a model"),
-        ({"system": {"n_states": 0}}, r"\[system\] n_states must be >= 1"),
-        ({"system": {"lam_range": [0.9, 0.5]}}, r"\[system\] lam_range must be \[low, high\]"),
-        ({"system": {"order": 3}}, r"\[system\] unknown key\(s\) \['order'\]"),
+        ({"system": {"n_states": 0}}, r"\[system\].n_states must be >= 1"),
+        ({"system": {"lam_range": [0.9, 0.5]}}, r"\[system\].lam_range must be \[low, high\]"),
+        ({"system": {"lam_range": ["a", 1.0]}}, r"\[system\].lam_range\[0\] must be a number"),
+        ({"grid": {"pattern": ["bursts"]}}, r"\[grid\] pattern entries must be one of"),
+        ({"grid": {"attack": ["fixed"], "pattern": ["burst"]}}, r"attack 'fixed' .* no 'burst'"),
+        ({"decoders": {"l0-budget": {"gate": 1}}},
+         r"\[decoders.l0-budget\] unknown option\(s\) \['gate'\]"),
+        ({"system": {"order": 3}}, r"\[system\]: unknown key\(s\) \['order'\]"),
         ({"decoders": {"l2": {}}}, r"\[decoders.l2\] unknown decoder"),
         ({"decoders": {"l0": 3}}, r"\[decoders.l0\] must be a table"),
         ({"decoders": {"l0": {"gate": 3}}}, r"\[decoders.l0\] unknown option\(s\) \['gate'\]"),
@@ -219,30 +225,43 @@ def test_progress_line_only_on_a_terminal():
 
     tty, pipe = Tty(), io.StringIO()
     for stream in (tty, pipe):
-        bar = _Progress(4, stream)
-        bar.update(2, 1, 3)
+        bar = Progress(stream)
+        bar.bar(2, 4, "tasks, 1/3 cells", "sweep")
         bar.close()
     assert tty.getvalue().startswith("\rsweep [") and "2/4 tasks, 1/3 cells" in tty.getvalue()
     assert pipe.getvalue() == ""
 
 
-def test_attack_windows_have_q_attacked_sensors_per_step():
+def test_attack_windows_have_q_attacked_sensors_per_step_or_qT_in_bursts():
     rng = np.random.default_rng(0)
-    Phi = rng.normal(size=(6 * 5, 3))
+    system = random_system(rng, 3, 5)
+    Phi = system.observability(6)
     for kind in ("random", "fixed", "stealthy"):
-        X0, Y, mask = attack_windows(rng, Phi, 4, 6, 5, 2, kind, 10.0, 0.0)
+        X0, Y, mask = attack_windows(rng, system, 4, 6, 2, kind, 10.0, 0.0)
         assert (mask.sum(axis=2) == 2).all()
         clean = (X0 @ Phi.T).reshape(4, 6, 5)
-        assert np.array_equal(Y != clean, mask)
-    _, _, mask = attack_windows(rng, Phi, 4, 6, 5, 2, "fixed", 10.0, 0.0)
+        assert np.array_equal(np.abs(Y - clean) > 1e-9, mask)
+    _, _, mask = attack_windows(rng, system, 4, 6, 2, "fixed", 10.0, 0.0)
     assert (mask == mask[:, :1]).all()  # the same sensors at every step
-    _, _, mask = attack_windows(rng, Phi, 4, 6, 5, 2, "none", 10.0, 0.0)
+    _, _, mask = attack_windows(rng, system, 4, 6, 2, "none", 10.0, 0.0)
     assert not mask.any()
+    for kind in ("random", "stealthy"):  # a budget of qT = 12 entries, at most 2q = 4 a step
+        X0, Y, mask = attack_windows(rng, system, 4, 6, 2, kind, 10.0, 0.0, pattern="burst")
+        assert (mask.sum(axis=(1, 2)) == 12).all() and mask.sum(axis=2).max() <= 4
+        if kind == "random":
+            assert set(mask.sum(axis=2).ravel()) == {0, 4}
+        clean = (X0 @ Phi.T).reshape(4, 6, 5)
+        assert np.array_equal(np.abs(Y - clean) > 1e-9, mask)
+    _, Y, mask = attack_windows(rng, system, 4, 6, 2, "stealthy", 1.0, 0.0, pattern="burst")
+    # the budget adversary's entries tell one consistent story of x0 + z
+    for y, m in zip(Y, mask, strict=True):
+        x_z = np.linalg.lstsq(Phi[m.ravel()], y.ravel()[m.ravel()], rcond=None)[0]
+        np.testing.assert_allclose(Phi[m.ravel()] @ x_z, y.ravel()[m.ravel()], atol=1e-9)
 
 
 def test_shipped_examples_parse():
     root = Path(__file__).resolve().parents[1] / "examples"
-    for name in ("sweep_quick.toml", "sweep_large.toml"):
+    for name in ("sweep_quick.toml", "sweep_large.toml", "sweep_stealthy.toml", "sweep_burst.toml"):
         cfg = load_sweep_config(root / name)
         assert cfg.cells()
     quick = load_sweep_config(root / "sweep_quick.toml")
@@ -252,7 +271,7 @@ def test_shipped_examples_parse():
 
 def test_decoders_of_a_scenario_see_the_same_windows():
     """Paired comparison: a cell's windows do not depend on the decoder or on the grid order."""
-    from secest.experiments.sweep import _plan
+    from secest.experiments.sweep.run import _plan
 
     base = {"sweep": {"windows": 4, "systems": 2, "batch": 1}, "system": {"n_states": 3},
             "grid": {"q": [1], "T": [6], "decoder": ["lad", "l0", "irl1"]}}
@@ -290,6 +309,6 @@ def test_phase_table_and_figures_have_one_per_value_of_the_other_axes(tmp_path):
     assert "magnitude=100.0, noise=0.0  (phase.png)" in table
     assert "magnitude=1.0, noise=0.0  (phase_2.png)" in table
     assert table.count("100.0%") == 2 and table.count("25.0%") == 2
-    first = _plot(tmp_path, SimpleNamespace(name="two magnitudes"), rows)
+    first = plot_phases(tmp_path, SimpleNamespace(name="two magnitudes"), rows)
     assert first == tmp_path / "phase.png"
     assert sorted(p.name for p in tmp_path.glob("phase*.png")) == ["phase.png", "phase_2.png"]

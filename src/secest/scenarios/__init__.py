@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import types
-import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
 from ..io import ModelFileError, load_toml
+from ..schema import check_value, parse_table
 
 __all__ = [
     "Scenario",
@@ -164,49 +163,11 @@ _REQUIRED_TOP = ("name", "kind", "seed", "duration")
 
 
 def _convert(value: object, annotation: object, where: str) -> object:
-    """Check ``value`` against a field annotation (str, int, float, tuple[...],
-    dict[str, tuple])."""
-    if isinstance(annotation, str):
-        annotation = eval(  # noqa: S307
-            annotation, {"tuple": tuple, "dict": dict, "str": str, "float": float, "int": int}
-        )
-    origin = typing.get_origin(annotation)
-    if annotation is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ModelFileError(f"{where} must be a number; got {value!r}")
-        return float(value)
-    if annotation is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ModelFileError(f"{where} must be an integer; got {value!r}")
-        return value
-    if annotation is str:
-        if not isinstance(value, str):
-            raise ModelFileError(f"{where} must be a string; got {value!r}")
-        return value
-    if origin is tuple:
-        (item, _) = typing.get_args(annotation)
-        if not isinstance(value, list):
-            raise ModelFileError(f"{where} must be an array; got {value!r}")
-        return tuple(_convert(v, item, f"{where}[{i}]") for i, v in enumerate(value))
-    if origin is dict:
-        _, item = typing.get_args(annotation)
-        if not isinstance(value, dict):
-            raise ModelFileError(f"{where} must be a table; got {value!r}")
-        return {str(k): _convert(v, item, f"{where}.{k}") for k, v in value.items()}
-    if isinstance(annotation, types.UnionType):  # pragma: no cover - not used in the schema
-        raise TypeError(annotation)
-    raise TypeError(f"unsupported annotation {annotation!r}")  # pragma: no cover
+    return check_value(value, annotation, where, ModelFileError)
 
 
 def _section(cls: type, data: object, where: str) -> object:
-    if not isinstance(data, dict):
-        raise ModelFileError(f"{where} must be a table; got {data!r}")
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        raise ModelFileError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(names)}")
-    kwargs = {k: _convert(v, names[k].type, f"{where}.{k}") for k, v in data.items()}
-    return cls(**kwargs)
+    return cls(**parse_table(cls, data, where, ModelFileError))
 
 
 def scenario_from_mapping(data: dict, source: str = "scenario") -> Scenario:

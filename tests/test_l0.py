@@ -618,3 +618,23 @@ def test_certified_budget_follows_theorem_1s_horizons(bound_setting):
     assert certified_budget(sysm, h2) == (2, 2 * h2) and h2 == 46
     complex_eigs = LTISystem(np.array([[0.5, -0.5], [0.5, 0.5]]), np.ones((5, 2)))
     assert certified_budget(complex_eigs, 40) is None  # Theorem 1 does not apply
+
+
+def test_analyze_states_the_budget_form_of_the_guarantee(capsys):
+    """The toy model at q = 1 (T = 6): K = 6 entries anywhere in the window, and condition (iii)
+    checked by enumeration — every z ≠ 0 has |supp(Φz)| > 2K."""
+    import json
+    from pathlib import Path
+
+    from secest.analysis import min_support_over_window
+    from secest.cli import main
+    from secest.io import load_model
+
+    toy = Path(__file__).resolve().parents[1] / "examples" / "toy_model.toml"
+    assert main(["analyze", str(toy), "--q", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["budget"] == {"horizon": 6, "q": 1, "K": 6}
+    assert min_support_over_window(load_model(toy), 6) > 2 * data["budget"]["K"]
+    assert main(["analyze", str(toy)]) == 0
+    assert ("window budget:  any K = q*T = 32 attacked entries in T=16 steps"
+            in capsys.readouterr().out)

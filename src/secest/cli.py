@@ -21,7 +21,7 @@ import numpy as np
 
 from . import __version__
 from ._validation import InputError
-from .analysis import CorrectabilityReport, analyze
+from .analysis import CorrectabilityReport, analyze, certified_budget
 from .io import load_model
 from .systems import LTISystem
 
@@ -103,12 +103,20 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     system = load_model(args.model)
     report = analyze(system, q=args.q)
     rob, why = _robustness(system, report.q, args.horizon or report.horizon, args.noise_std)
+    T = args.horizon or report.horizon
+    budget = None if T is None else certified_budget(system, T)
     if args.json:
         print(json.dumps({**report.to_dict(),
-                          "robustness": None if rob is None else rob.to_dict()}, indent=2))
+                          "robustness": None if rob is None else rob.to_dict(),
+                          "budget": None if budget is None else
+                          {"horizon": T, "q": budget[0], "K": budget[1]}}, indent=2))
     else:
         print(format_report(report, system.sensor_names))
         print(why if rob is None else rob.summary())
+        print("window budget:  " + ("none certified (Theorem 1 gives no horizon)" if T is None
+              else f"none certified at T={T}" if budget is None else
+              f"any K = q*T = {budget[1]} attacked entries in T={T} steps, spread as they like "
+              f"(q={budget[0]}; l0 budget={budget[1]})"))
     return 0
 
 

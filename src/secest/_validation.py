@@ -26,6 +26,44 @@ def _shape_text(shape: tuple[int | None, ...]) -> str:
     return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
 
 
+#: What ``np.asarray`` makes of non-numeric input, for the message (dtype kind → words).
+_NOT_NUMERIC = {
+    "b": "a boolean array",
+    "O": "an array of Python objects",
+    "U": "an array of strings",
+    "S": "an array of bytes",
+    "M": "an array of datetimes",
+    "m": "an array of timedeltas",
+    "V": "a structured array",
+}
+
+
+def _real_float64(name: str, value: object, expected: str) -> np.ndarray:
+    """``value`` as a float64 array: integers and floats convert; complex, boolean, object,
+    string and ragged input is an InputError naming ``name`` (never a silent cast)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as err:  # ragged nested lists, objects numpy refuses
+        raise InputError(
+            f"{name} must be {expected}; got {type(value).__name__} that is not a rectangular "
+            "array of numbers"
+        ) from err
+    kind = arr.dtype.kind
+    if kind == "c":
+        raise InputError(
+            f"{name} must be real; got a complex array (dtype {arr.dtype}): pass its .real "
+            "if the imaginary part is rounding noise"
+        )
+    if kind in _NOT_NUMERIC:
+        if arr.ndim:
+            raise InputError(f"{name} must be {expected}; got {_NOT_NUMERIC[kind]} "
+                             f"(dtype {arr.dtype})")
+        text = repr(value)
+        text = text if len(text) <= 40 else text[:37] + "..."
+        raise InputError(f"{name} must be {expected}; got {type(value).__name__} {text}")
+    return arr.astype(np.float64, copy=False)  # kinds i, u, f: exact or rounded, never a warning
+
+
 def as_array(
     name: str,
     value: object,
@@ -37,14 +75,13 @@ def as_array(
 ) -> np.ndarray:
     """Return ``value`` as a float64 array of ``ndim`` dimensions, checked.
 
+    Integer arrays convert to float; complex, boolean, object and string arrays are an error.
+
     ``shape`` entries that are not None must match; ``labels`` give the name of each
     dimension's expected size for the message (e.g. ``"n_sensors=5"``). NaN is allowed only
     with ``allow_nan`` (it then means a missing value); infinities never are.
     """
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be a numeric array; got {type(value).__name__}") from err
+    arr = _real_float64(name, value, "a numeric array")
     if arr.ndim != ndim:
         raise InputError(f"{name} must be a {ndim}-D array; got shape {arr.shape}")
     if shape is not None:
@@ -77,10 +114,7 @@ def as_float_array(name: str, value: object) -> np.ndarray:
     otherwise; None and non-numeric values are an error."""
     if value is None:
         raise InputError(f"{name} must be a number or a numeric array; got None")
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be a number or a numeric array; got {value!r}") from err
+    return _real_float64(name, value, "a number or a numeric array")
 
 
 def as_covariance(
@@ -155,7 +189,9 @@ def as_int(name: str, value: object, *, low: int | None = None, high: int | None
 
 
 def as_positive_float(name: str, value: object) -> float:
-    """Return ``value`` as a finite float > 0."""
+    """Return ``value`` as a finite float > 0 (booleans and complex numbers are an error)."""
+    if isinstance(value, bool | np.bool_ | complex | np.complexfloating):
+        raise InputError(f"{name} must be a positive number; got {value!r}")
     try:
         out = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError) as err:
@@ -165,18 +201,42 @@ def as_positive_float(name: str, value: object) -> float:
     return out
 
 
+def as_float(name: str, value: object, *, low: float | None = None) -> float:
+    """Return ``value`` as a finite float, ``>= low`` when given (booleans and complex numbers
+    are an error, never a silent cast)."""
+    expected = "a finite number" + ("" if low is None else f" >= {low:g}")
+    if isinstance(value, bool | np.bool_ | complex | np.complexfloating):
+        raise InputError(f"{name} must be {expected}; got {value!r}")
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be {expected}; got {value!r}") from err
+    if not np.isfinite(out) or (low is not None and out < low):
+        raise InputError(f"{name} must be {expected}; got {value!r}")
+    return out
+
+
 def as_names(name: str, value: object, count: int, default_prefix: str) -> tuple[str, ...]:
     """Return ``count`` distinct string names, or defaults ``prefix0, prefix1, ...``."""
     if value is None:
         return tuple(f"{default_prefix}{i}" for i in range(count))
-    if isinstance(value, str) or not all(isinstance(v, str) for v in value):  # type: ignore[union-attr]
+    items = None if isinstance(value, str) else _items(value)
+    if items is None or not all(isinstance(v, str) for v in items):
         raise InputError(f"{name} must be a sequence of strings; got {value!r}")
-    names = tuple(value)  # type: ignore[arg-type]
+    names = tuple(str(v) for v in items)  # plain str: numpy's str_ prints as np.str_('…')
     if len(names) != count:
         raise InputError(f"{name} has {len(names)} names; expected {count}")
     if len(set(names)) != count:
         raise InputError(f"{name} has repeated names: {names}")
     return names
+
+
+def _items(value: object) -> list | None:
+    """``value``'s items as a list (iterated once), or None when it is not iterable."""
+    try:
+        return list(value)  # type: ignore[call-overload]
+    except TypeError:
+        return None
 
 
 def readonly(arr: np.ndarray) -> np.ndarray:

@@ -112,11 +112,11 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
                           {"horizon": T, "q": budget[0], "K": budget[1]}}, indent=2))
     else:
         print(format_report(report, system.sensor_names))
-        print(why if rob is None else rob.summary())
         print("window budget:  " + ("none certified (Theorem 1 gives no horizon)" if T is None
               else f"none certified at T={T}" if budget is None else
               f"any K = q*T = {budget[1]} attacked entries in T={T} steps, spread as they like "
               f"(q={budget[0]}; l0 budget={budget[1]})"))
+        print(why if rob is None else rob.summary())
     return 0
 
 

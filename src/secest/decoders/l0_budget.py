@@ -20,8 +20,9 @@ the same leaf test and verified on the whole window: every row of ``s`` steps wi
 ``s·p ≥ n + REDUNDANCY`` (a burst leaves whole steps clean: for bursts of ``2q`` sensors on
 half the steps most triples of steps are clean), in shuffled chunks of ``COMBO_CHUNK``; the
 longest consistent run of steps at either end of the window (an attacker who spends the
-budget where ``|Φz|`` is largest hits the first steps of a stable system); the per-step tree
-of level ``q`` (attacks spread over every step). On small windows (``C(rows, n + REDUNDANCY)
+budget where ``|Φz|`` is largest hits the first steps of a stable system); the per-step trees
+of level ``q`` over the greedy steps and over the steps from ``T/3`` on (attacks spread over
+every step, crowding the first steps). On small windows (``C(rows, n + REDUNDANCY)
 ≤ max_leaves``) every row subset of that size is tried instead, and finding none within the
 certified budget is ``NO_EXPLANATION``. Otherwise the search is not exhaustive and "none
 found" is ``SOLVER_FAILED`` with that said: a budget attack that leaves no step clean and puts
@@ -45,9 +46,12 @@ from .l0 import (
     RANK_RTOL,
     REDUNDANCY,
     REFIT_SCHEDULE,
+    _Budget,
     _Explanation,
     _failed,
     _full_rank,
+    _Level,
+    _step_order,
     _survivors,
 )
 from .result import DecodeStatus
@@ -109,13 +113,12 @@ class BudgetSearch:
     def solve(self, r: np.ndarray, x_guess: np.ndarray | None) -> Solution:
         """The sparsest explanation with at most ``budget`` attacked entries in the window.
 
-        Candidate clean sets, cheapest and likeliest first: the guess, every row of a few steps
-        (``_step_combos``: bursts leave whole steps clean), then ``p − q'`` rows at each of the
-        search steps (the per-step trees, levels ``q' = 0, …, q``: attacks spread over every
-        step). Each survivor of the leaf test is verified on the whole window. An explanation
-        with ``t ≤ K_c = q_c·T`` attacked entries, where Theorem 1's budget form applies, is the
-        only one with at most ``2K_c − t ≥ t`` (condition (iii)), hence the unique sparsest: the
-        search stops there. Beyond that nothing is certified: two different explanations give
+        Candidate clean sets, cheapest and likeliest first (module notes): the guess, then
+        chunks of whole-step leaves, the clean runs at the window's ends, and chunks of the
+        per-step trees' leaves in turn. Each survivor of the leaf test is verified on the
+        whole window. An explanation with ``t ≤ K_c = q_c·T`` attacked entries, where
+        Theorem 1's budget form applies, is the unique sparsest (condition (iii)): the search
+        stops there. Beyond that nothing is certified: two different explanations give
         ``NOT_UNIQUE``, one gives ``UNCERTIFIED`` (its ``x0``, not a success), none
         ``SOLVER_FAILED`` (the search is not exhaustive over budget supports).
         """
@@ -224,18 +227,33 @@ class BudgetSearch:
                 self._chunks = [(rows[full], L)]
                 self.exhaustive = True
                 return self._chunks
-            spread = []
-            # the per-step tree at level q (it holds a clean leaf whenever every search step
-            # has at most q attacked sensors; lower levels' leaves are supersets of its leaves)
-            for level in [self.m._level(self.m.q)]:
+            # per-step trees at level q (each holds a clean leaf whenever every one of its
+            # search steps has at most q attacked sensors): over the greedy steps of the whole
+            # window, and over the steps from T/3 on — an attacker spending the budget where
+            # |Φz| is largest crowds the first steps of a stable system (later starts give
+            # trees too badly conditioned to stay within max_leaves)
+            trees = [self.m._level(self.m.q)]
+            for start in (self.m.window.horizon // 3,):
+                late = [g if k >= start else g[:0] for k, g in enumerate(self.m._groups)]
+                if start and any(g.size for g in late):
+                    try:
+                        trees.append(_Level(Phi, late, _step_order(Phi, late, n), self.m.q,
+                                            self.m.max_leaves))
+                    except _Budget:
+                        pass
+            spread: list[list] = []
+            for level in trees:
                 if isinstance(level, int):
                     continue
+                parts = []
                 for rows, L in zip(level.rows, level.nulls, strict=True):
                     for part in np.array_split(np.arange(rows.shape[0]),
                                                max(1, rows.shape[0] // COMBO_CHUNK)):
-                        spread.append((rows[part], np.ascontiguousarray(L[part])))
-            pairs = itertools.zip_longest(self.step_combos(), spread)
-            self._chunks = [c for pair in pairs for c in pair if c is not None]
+                        parts.append((rows[part], np.ascontiguousarray(L[part])))
+                spread.append(parts)
+            lists = [self.step_combos(), *spread]
+            self._chunks = [c for group in itertools.zip_longest(*lists) for c in group
+                            if c is not None]
         return self._chunks
 
     def clean_ends(self, r: np.ndarray, leaf_tol: float) -> list[np.ndarray]:

@@ -131,8 +131,13 @@ class BudgetSearch:
         found: list[_Explanation] = []
         tried = 0
 
+        rejected: list[_Explanation] = []  # verified fits with more than K entries
+
         def verdict(e: _Explanation | None, what: str) -> Solution | None:
-            if e is None or e.total > K:
+            if e is None:
+                return None
+            if e.total > K:
+                rejected.append(e)
                 return None
             if cert is not None and e.total <= cert[1]:
                 if self.m.tol is not None:
@@ -147,8 +152,9 @@ class BudgetSearch:
             found.append(e)
             return None
 
-        def covered(rows: np.ndarray) -> bool:
-            return any(np.abs(r[rows] - f.pred[rows]).max() <= tol for f in found)
+        def fits(e: _Explanation, c: np.ndarray) -> np.ndarray:
+            # leaves whose rows a verified fit explains give that fit again: skip them
+            return np.abs(r[c] - e.pred[c]).max(axis=1) <= tol
 
         if x_guess is not None and np.all(np.isfinite(x_guess)):
             sol = verdict(self.m._refit(np.asarray(x_guess, dtype=float), r, tol, (1.0,)),
@@ -167,14 +173,21 @@ class BudgetSearch:
                     if sol is not None:
                         return sol
             for c in _survivors([rows_c], [L_c], r, leaf_tol):
-                for rows in c:
-                    if covered(rows):
+                alive = np.ones(c.shape[0], dtype=bool)
+                for e in itertools.chain(found, rejected):
+                    alive &= ~fits(e, c)
+                for j in range(c.shape[0]):
+                    if not alive[j]:
                         continue
                     tried += 1
+                    rows = c[j]
                     x = np.linalg.lstsq(Phi[rows], r[rows], rcond=None)[0]
-                    sol = verdict(self.m._refit(x, r, tol, schedule), "a candidate clean set")
+                    e = self.m._refit(x, r, tol, schedule)
+                    sol = verdict(e, "a candidate clean set")
                     if sol is not None:
                         return sol
+                    if e is not None:  # now in found or rejected
+                        alive &= ~fits(e, c)
         if not found and self.exhaustive and cert is not None and K <= cert[1]:
             # every explanation's clean rows (≥ rows − K) have rank n by condition (iii), so
             # one of the enumerated subsets lies inside them: none exists

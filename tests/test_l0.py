@@ -200,7 +200,9 @@ def noisy_quadrotor():
 
     quad = quadrotor()
     sens = ("p_x", "p_y", "p_z", "theta_y", "v_z")
-    design = design_secure_gain(quad.open_loop(*sens), Q=quad.Q, R=quad.R)
+    # the margin design, whose x axis the clean sensors see at ~1e-4 (the docstrings below);
+    # under the conditioning design (the default since 4278991) state 7 is off by 0.9 here
+    design = design_secure_gain(quad.open_loop(*sens), Q=quad.Q, R=quad.R, objective="margin")
     sysm = LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*sens))
     dec = SecureDecoder(sysm, 46, method="l0", tol=0.04, attack_tol=0.06)
     return sysm, dec

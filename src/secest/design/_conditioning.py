@@ -14,6 +14,7 @@ import warnings
 import numpy as np
 import scipy.optimize as sopt
 
+from ._margin import FAIL, fill_budget_rows
 from .sensor_loss import SensorLoss
 
 __all__ = ["ConditioningProblem", "maximise_conditioning"]
@@ -35,7 +36,7 @@ class ConditioningProblem:
     ``min σ_S`` met so far against the real ones.
     """
 
-    FAIL = -1e3
+    FAIL = FAIL
 
     def __init__(self, es, loss: SensorLoss, ref_lqr, *, cost_budget, gain_budget,
                  min_separation, margin_floor, max_shift, inner):
@@ -55,7 +56,7 @@ class ConditioningProblem:
         key = z.tobytes()
         if key == self._key and self._cache is not None:
             return self._cache
-        es, n = self.es, self.es.n
+        es = self.es
         width = z.size
         try:
             with np.errstate(all="ignore"):
@@ -79,21 +80,8 @@ class ConditioningProblem:
         w /= w.sum()
         d_ent = np.einsum("ij,ijk->ik", w, ev["d_entries"]) / floor  # per mode (δ_i, a_i)
         jac[0] = es._flatten(d_ent)
-        # cost_budget − J / J_lqr ≥ 0
-        vals[1] = self.cost_budget * (1 - self.inner) - ev["cost"] / self.lqr.cost
-        jac[1] = -ev["d_cost"] / self.lqr.cost
-        row = 2
-        if self.gain_budget is not None:
-            vals[row] = self.gain_budget * (1 - self.inner) - ev["gain_norm"] / self.lqr.gain_norm
-            jac[row] = -ev["d_gain"] / self.lqr.gain_norm
-            row += 1
-        # λ_{i+1} − λ_i − min_separation ≥ 0
-        vals[row:] = np.diff(ev["poles"]) - self.min_sep
-        idx = np.arange(n - 1)
-        jac[row + idx, idx] = -1.0
-        jac[row + idx, idx + 1] = 1.0
-        bad = ~np.isfinite(vals) | ~np.isfinite(jac).all(axis=1)
-        vals[bad], jac[bad] = self.FAIL, 0.0
+        fill_budget_rows(ev, vals, jac, 1, self.lqr, self.cost_budget, self.gain_budget,
+                         self.min_sep, shrink=self.inner)
         self._track(z, ev, sig)
         out = (f, df, vals, jac)
         self._key, self._cache = key, out

@@ -8,7 +8,35 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MarginConstraints"]
+__all__ = ["FAIL", "MarginConstraints", "fill_budget_rows"]
+
+FAIL = -1e3  # value of every constraint where the eigenvector matrix is singular
+
+
+def fill_budget_rows(ev, vals, jac, row, lqr, cost_budget, gain_budget, min_sep, *,
+                     shrink=0.0, cols=slice(None)):
+    """Fill the rows both design problems share, from ``row`` on: the cost budget, the gain
+    budget (if any) and the pole separations; non-finite rows are set to :data:`FAIL`.
+
+    ``shrink`` tightens the budgets (``budget · (1 − shrink)``); ``cols`` are the Jacobian's
+    columns of the pole and coefficient variables (the margin problem has one more, ``t``).
+    """
+    # cost_budget − J / J_lqr ≥ 0
+    vals[row] = cost_budget * (1 - shrink) - ev["cost"] / lqr.cost
+    jac[row, cols] = -ev["d_cost"] / lqr.cost
+    row += 1
+    if gain_budget is not None:
+        # gain_budget − ‖G‖₂ / ‖G_lqr‖₂ ≥ 0
+        vals[row] = gain_budget * (1 - shrink) - ev["gain_norm"] / lqr.gain_norm
+        jac[row, cols] = -ev["d_gain"] / lqr.gain_norm
+        row += 1
+    # λ_{i+1} − λ_i − min_separation ≥ 0
+    vals[row:] = np.diff(ev["poles"]) - min_sep
+    idx = np.arange(ev["poles"].size - 1)
+    jac[row + idx, idx] = -1.0
+    jac[row + idx, idx + 1] = 1.0
+    bad = ~np.isfinite(vals) | ~np.isfinite(jac).all(axis=1)
+    vals[bad], jac[bad] = FAIL, 0.0
 
 
 class MarginConstraints:
@@ -19,7 +47,7 @@ class MarginConstraints:
     so that SLSQP's value and Jacobian calls at the same point share it.
     """
 
-    FAIL = -1e3  # value of every constraint where the eigenvector matrix is singular
+    FAIL = FAIL
 
     def __init__(self, es, ref_lqr, cost_budget, gain_budget, min_separation):
         self.es, self.lqr = es, ref_lqr
@@ -53,23 +81,8 @@ class MarginConstraints:
                 jac[rows, i] = ev["d_entries"][i, :, 0]
                 jac[rows, n + i * (m - 1) : n + (i + 1) * (m - 1)] = ev["d_entries"][i, :, 1:]
             jac[: n * p, -1] = -1.0
-            row = n * p
-            # cost_budget − J / J_lqr ≥ 0
-            vals[row] = self.cost_budget - ev["cost"] / self.lqr.cost
-            jac[row, :-1] = -ev["d_cost"] / self.lqr.cost
-            row += 1
-            if self.gain_budget is not None:
-                # gain_budget − ‖G‖₂ / ‖G_lqr‖₂ ≥ 0
-                vals[row] = self.gain_budget - ev["gain_norm"] / self.lqr.gain_norm
-                jac[row, :-1] = -ev["d_gain"] / self.lqr.gain_norm
-                row += 1
-            # λ_{i+1} − λ_i − min_separation ≥ 0
-            vals[row:] = np.diff(ev["poles"]) - self.min_sep
-            idx = np.arange(n - 1)
-            jac[row + idx, idx] = -1.0
-            jac[row + idx, idx + 1] = 1.0
-            bad = ~np.isfinite(vals) | ~np.isfinite(jac).all(axis=1)
-            vals[bad], jac[bad] = self.FAIL, 0.0
+            fill_budget_rows(ev, vals, jac, n * p, self.lqr, self.cost_budget, self.gain_budget,
+                             self.min_sep, cols=slice(0, -1))
         self._key, self._cache = key, (vals, jac)
         return vals, jac
 

@@ -67,3 +67,14 @@ def sorted_poles(lam: np.ndarray) -> np.ndarray:
     """Poles sorted by real, then imaginary part."""
     lam = np.asarray(lam, dtype=complex)
     return lam[np.lexsort((lam.imag, lam.real))]
+
+
+def pole_array(poles: object, n: int) -> np.ndarray:
+    """``poles`` as a complex array of shape ``(n,)``, or an InputError naming what came."""
+    try:
+        arr = np.asarray(poles, dtype=complex)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"poles must be a numeric array; got {type(poles).__name__}") from err
+    if arr.ndim != 1 or arr.size != n:
+        raise InputError(f"poles has shape {arr.shape}; expected ({n},) (n_states={n})")
+    return arr

@@ -17,7 +17,7 @@ import scipy.linalg as sla
 import scipy.signal as ssig
 
 from .._validation import InputError, SecestWarning, as_array, freeze_arrays
-from ._plant import plant, sorted_poles, weight
+from ._plant import plant, pole_array, sorted_poles, weight
 
 __all__ = ["DARE_RTOL", "LQRResult", "PlacementResult", "lqr", "place", "quadratic_cost"]
 
@@ -260,12 +260,7 @@ def place(A: object, B: object = None, poles: object = None, *,
     n = A.shape[0]
     if poles is None:
         raise InputError(f"poles is required (n_states={n} closed-loop poles); got None")
-    try:
-        poles_arr = np.asarray(poles, dtype=complex)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"poles must be a numeric array; got {type(poles).__name__}") from err
-    if poles_arr.ndim != 1 or poles_arr.size != n:
-        raise InputError(f"poles has shape {poles_arr.shape}; expected ({n},) (n_states={n})")
+    poles_arr = pole_array(poles, n)
     if not np.isfinite(poles_arr).all():
         raise InputError("poles contains non-finite entries; expected finite values")
     if method not in ("YT", "KNV0"):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import InputError, as_array, as_positive_float
+from ._plant import pole_array
 
 __all__ = ["reference_poles"]
 
@@ -85,12 +86,7 @@ def _isotonic(y: np.ndarray) -> np.ndarray:
 
 def check_reference(poles: object, n: int, max_shift: float) -> np.ndarray:
     """Reference poles given by the user: ``n`` distinct reals with room for ``max_shift``."""
-    try:
-        arr = np.asarray(poles, dtype=complex)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"poles must be a numeric array; got {type(poles).__name__}") from err
-    if arr.ndim != 1 or arr.size != n:
-        raise InputError(f"poles has shape {arr.shape}; expected ({n},) (n_states={n})")
+    arr = pole_array(poles, n)
     if not np.isfinite(arr).all() or np.abs(arr.imag).max() > 0:
         raise InputError("poles must be finite and real; got complex or non-finite entries")
     ref = np.sort(arr.real)

@@ -14,7 +14,6 @@ import csv
 import os
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -280,8 +279,3 @@ def _with_files(summary: EstimateSummary, files: list[str]) -> EstimateSummary:
     d = {f: getattr(summary, f) for f in EstimateSummary.__dataclass_fields__}
     d["files"] = tuple(files)
     return EstimateSummary(**d)
-
-
-def output_paths(out: str | os.PathLike, summary: EstimateSummary) -> list[Path]:
-    """The files ``estimate_file`` wrote."""
-    return [Path(out) / f for f in summary.files]

@@ -542,11 +542,6 @@ def _axis_line(m: AxisModel, horizon: int) -> str:
             f"correctable q = {m.correctable_q} at T = {horizon}")
 
 
-def format_axes(result: ReplayResult) -> str:
-    """Per axis: the sensors (simulated ones marked) and the correctable q."""
-    return "\n".join(_axis_line(a.model, result.config.horizon) for a in result.axes.values())
-
-
 def format_metrics(result: ReplayResult) -> str:
     """The estimators' table (RMS and max distance to the EKF reference)."""
     est = result.metrics()["estimators"]

@@ -215,3 +215,19 @@ def test_analyze_prints_and_writes_the_robustness_figures(capsys):
     assert data["robustness"]["noise_std"] == 0.01
     assert main(["analyze", str(toy), "--noise-std", "-1"]) == 2
     assert capsys.readouterr().err == "secest: error: --noise-std must be > 0; got -1.0\n"
+
+
+def test_a_window_of_rank_below_n_has_no_finite_l0_radius():
+    """One sensor left (p = 3, 2q = 2 lost) that sees one of two modes: Φ of rank 1, whose
+    second singular value is rounding only (~1e-17), not a radius of ~1e16."""
+    R = np.linalg.qr(np.random.default_rng(3).normal(size=(2, 2)))[0]
+    A = R @ np.diag([0.5, 0.8]) @ R.T
+    C = np.vstack([R.T[0] + R.T[1], R.T[0] - 0.5 * R.T[1], R.T[0]])  # the last: mode 0 only
+    sys_ = LTISystem(A, C, sensor_names=["a", "b", "c"])
+    assert np.linalg.matrix_rank(_phi(A, C[2:], 6)) == 1
+    rep = robustness(sys_, 6, 1, noise_std=0.01)
+    assert rep.l0_sensors_persistent == ("a", "b")
+    assert rep.l0_sigma_persistent == 0.0 and math.isinf(rep.l0_radius)
+    assert "  l0 not unique at any noise: losing a, b all window" in rep.summary()
+    d = json.loads(json.dumps(rep.to_dict(), allow_nan=False))
+    assert d["l0_radius"] is None and d["l0_radius_persistent"] is None

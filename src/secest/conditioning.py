@@ -118,21 +118,24 @@ class RobustnessReport:
         return np.where(self.l1_support, -scale * w, 0.0)
 
     def to_dict(self) -> dict:
-        """Plain JSON-ready dictionary."""
+        """Plain JSON-ready dictionary (an infinite figure as ``None``: JSON has no infinity)."""
+        def finite(v: float) -> float | None:
+            return v if math.isfinite(v) else None
+
         return {
             "q": self.q,
             "horizon": self.horizon,
             "noise_std": self.noise_std,
             "loss_sigma_min": self.loss_sigma_min,
             "loss_sensors": list(self.loss_sensors),
-            "x0_noise": self.x0_noise,
+            "x0_noise": finite(self.x0_noise),
             "l0_tol": self.l0_tol,
             "l0_rows": self.l0_rows,
             "l0_sigma_persistent": self.l0_sigma_persistent,
             "l0_sensors_persistent": list(self.l0_sensors_persistent),
             "l0_sigma_sampled": self.l0_sigma_sampled,
-            "l0_radius_persistent": self.l0_radius_persistent,
-            "l0_radius": self.l0_radius,
+            "l0_radius_persistent": finite(self.l0_radius_persistent),
+            "l0_radius": finite(self.l0_radius),
             "l1_ratio": self.l1_ratio,
             "l1_witness": self.l1_witness.tolist(),
             "l1_defeated": self.l1_defeated,
@@ -146,11 +149,17 @@ class RobustnessReport:
             f"robustness at q={self.q}, T={self.horizon}, noise std {self.noise_std:g}:",
             f"  worst persistent loss of {self.q} ({lost}): sigma_min {self.loss_sigma_min:.3g}"
             f" -> x0 noise {self.x0_noise:.3g}",
-            f"  l0 unique up to {self.l0_radius:.3g} (tol {self.l0_tol:g}; sigma_min "
-            f"{self.l0_sigma_persistent:.3g} losing "
-            f"{', '.join(self.l0_sensors_persistent) or 'none'} all window, "
-            f"{self.l0_sigma_sampled:.3g} over per-step sets)",
         ]
+        l0_lost = ", ".join(self.l0_sensors_persistent) or "none"
+        if math.isinf(self.l0_radius):
+            lines.append(
+                f"  l0 not unique at any noise: losing {l0_lost} all window (or a per-step "
+                f"set) leaves rows of rank < n at working precision (tol {self.l0_tol:g})")
+        else:
+            lines.append(
+                f"  l0 unique up to {self.l0_radius:.3g} (tol {self.l0_tol:g}; sigma_min "
+                f"{self.l0_sigma_persistent:.3g} losing {l0_lost} all window, "
+                f"{self.l0_sigma_sampled:.3g} over per-step sets)")
         verdict = (f"defeated by a {self.q}-per-step attack on {', '.join(self.l1_sensors)}"
                    if self.l1_defeated else f"not shown defeated (< {L1_BREAK_RATIO:g})")
         lines.append(f"  l1 ratio >= {self.l1_ratio:.3f}: l1 {verdict}")
@@ -264,8 +273,13 @@ def robustness(
 
 # ----------------------------------------------------------------------------------------- l0
 def _sigma_min(M: np.ndarray, n: int) -> float:
+    """Smallest of the ``n`` singular values of ``M``; 0 below the rank tolerance
+    ``σ_max · max(M.shape) · ε`` (NumPy's ``matrix_rank``), where the computed value is only
+    rounding and would give a radius that changes with the BLAS."""
     sv = np.linalg.svd(M, compute_uv=False)
-    return float(sv[-1]) if sv.size >= n else 0.0
+    if sv.size < n:
+        return 0.0
+    return float(sv[-1]) if sv[-1] > sv[0] * max(M.shape) * np.finfo(float).eps else 0.0
 
 
 def _l0_sigmas(blocks: np.ndarray, lost: int, n_samples: int, gen: np.random.Generator):

@@ -59,7 +59,9 @@ def test_quadrotor_table(capsys):
     assert "theorem 1 applies   no" in out
     assert "ok: full support on all 3 sensors: q=1" in out
     assert "robustness at q=1, T=28, noise std 0.01:" in out
-    assert "  worst persistent loss of 1 (" in out and "l0 unique up to" in out
+    assert "  worst persistent loss of 1 (" in out
+    # one sensor left of 3 (2q = 2 lost) over 28 steps cannot pin 10 states at working precision
+    assert "  l0 not unique at any noise: losing " in out
 
 
 def test_model_file_with_identity_weights(capsys):

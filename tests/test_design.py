@@ -181,7 +181,8 @@ def test_place_puts_the_poles_where_asked(seed):
     A, B = _random_system(seed, n=5, m=2)
     rng = np.random.default_rng(seed)
     poles = np.sort(rng.uniform(0.1, 0.9, size=5))
-    poles[1:] = np.maximum(poles[1:], poles[:-1] + 0.02)  # distinct
+    for i in range(1, poles.size):  # apart by 0.02 at least (cumulative: a vectorised maximum
+        poles[i] = max(poles[i], poles[i - 1] + 0.02)  # compared with the unraised neighbour)
     res = place(A, B, poles)
     assert isinstance(res, PlacementResult)
     got = np.sort(np.linalg.eigvals(A + B @ res.G).real)

@@ -344,3 +344,31 @@ def sensor_losses(system: LTISystem, horizon: int, q: int) -> list[tuple[float, 
         out.append((smin, lost, vt[-1].copy()))
     out.sort(key=lambda item: item[0])
     return out
+
+
+def certified_budget(system: LTISystem, horizon: int) -> tuple[int, int] | None:
+    """The budget form of Theorem 1 at a horizon: ``(q, K = q·T)`` or None.
+
+    The uniqueness argument does not depend on how the attacked entries are spread over the
+    window (the paper's remark at the end of Section III): where Theorem 1 gives condition
+    (iii), ``|supp(Φz)| > 2qT`` for every ``z ≠ 0``, two explanations of a window with at most
+    ``K = qT`` attacked entries each agree on at least ``Tp − 2K`` rows, so their difference is
+    0 — any attack with ``Σ_k |supp(e(k))| ≤ qT`` is correctable, bursts of ``2q`` (or more)
+    sensors at some steps included. ``q`` is the largest value ``≤ max_correctable`` whose
+    Theorem-1 horizon is at most ``horizon``; None when Theorem 1 does not apply (or ``q = 0``).
+    For small systems :func:`min_support_over_window` gives the exact support, whose half bounds
+    the budget from above.
+
+    Raises
+    ------
+    InputError
+        If ``system`` is not an LTISystem or ``horizon`` is not a positive integer.
+    """
+    T = as_int("horizon", horizon, low=1)
+    rep = analyze(system)
+    if not rep.theorem_applies or not rep.max_correctable:
+        return None
+    for q in range(rep.max_correctable, 0, -1):
+        if theorem1_horizon(rep.supports, system.n_sensors, q) <= T:
+            return q, q * T
+    return None

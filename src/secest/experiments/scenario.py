@@ -26,6 +26,7 @@ from ..design import lqr as design_lqr
 from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
 from ..metrics import attack_estimate_rmse, path_metrics, position_error, rmse
 from ..models import quadrotor
+from ..progress import Progress
 from ..scenarios import Scenario
 from ..simulate import simulate_receiver, simulate_tracking
 from ..systems import LTISystem
@@ -42,23 +43,6 @@ PRIOR_STD = 10.0
 #: couplings of ~1e-12), the tree does not close and grows to the budget: 57-125 s a run at
 #: 200 000. Over the budget l0 answers solver_failed: the window is reported and skipped.
 L0_MAX_LEAVES = 20_000
-
-
-class Progress:
-    """One line per stage on stderr when it is a terminal; silent otherwise."""
-
-    def __init__(self, stream=None, enabled: bool | None = None) -> None:
-        import sys
-
-        self.stream = sys.stderr if stream is None else stream
-        isatty = getattr(self.stream, "isatty", lambda: False)
-        self.enabled = bool(isatty()) if enabled is None else enabled
-        self._t0 = time.perf_counter()
-
-    def __call__(self, message: str) -> None:
-        if self.enabled:
-            elapsed = time.perf_counter() - self._t0
-            print(f"[{elapsed:6.1f} s] {message}", file=self.stream, flush=True)
 
 
 def _silent(message: str) -> None:

@@ -194,7 +194,7 @@ def _run_filter(system, Y, X0, oracle, values, options):
     sigma = max(values["noise"], KF_SIGMA_FLOOR)
     kw = {"gate": options["gate"]} if "gate" in options else {}
     kf = GatedKalmanFilter(system, Q=0.0, R=sigma**2, x0=np.zeros(system.n_states), P0=1.0, **kw)
-    AT = np.linalg.matrix_power(system.A, T - 1)
+    to_end = system.propagator(T - 1).power  # x0 carried to the window's last step
     est = np.empty_like(X0)
     times = np.empty(N)
     status = []
@@ -208,7 +208,7 @@ def _run_filter(system, Y, X0, oracle, values, options):
         times[i] = time.perf_counter() - t0
         ok = bool(np.all(np.isfinite(est[i])))
         status.append("success" if ok else "failed")
-    return est, status, times, X0 @ AT.T, oracle @ AT.T
+    return est, status, times, X0 @ to_end.T, oracle @ to_end.T
 
 
 class SerialExecutor(cf.Executor):

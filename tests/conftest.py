@@ -25,4 +25,4 @@ def reproduce_full(tmp_path_factory):
     from secest.experiments.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("reproduce_full")
-    return out, reproduce(out)
+    return out, reproduce(out, draws=1)  # the seed's draw: what the claims and goldens read

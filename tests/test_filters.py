@@ -225,7 +225,9 @@ def test_secure_filter_without_attack_is_the_kalman_filter(correction):
     T = secest.analyze(sys, q=1).horizon
     _, Y = outputs(sys, [2.0, -1.0, 0.5], 3 * T)
     kf = KalmanFilter(sys, Q=0.01, R=0.01, P0=4.0).filter(Y)
-    skf = SecureKalmanFilter(sys, Q=0.01, R=0.01, P0=4.0, horizon=T, correction=correction)
+    # the paper's Algorithm 1 (prior start, no gate): exactly the Kalman filter without attack
+    skf = SecureKalmanFilter(sys, Q=0.01, R=0.01, P0=4.0, horizon=T, correction=correction,
+                             start="prior", gate=None)
     tr = skf.filter(Y)
     assert not tr.decoded[: T - 1].any() and tr.decoded[T - 1 :].all()
     assert not tr.flagged.any()
@@ -307,7 +309,7 @@ def test_secure_filter_with_inputs_removes_a_bias():
     tr = SecureKalmanFilter(sys, Q=1e-6, R=1e-4, horizon=T).filter(attack.apply(Y), U)
     assert tr.flagged[T:, 3].all() and not tr.flagged[:, [0, 1, 2, 4]].any()
     clean = KalmanFilter(sys, Q=1e-6, R=1e-4).filter(Y, U)
-    np.testing.assert_allclose(tr.x[:T], clean.x[:T])
+    np.testing.assert_allclose(tr.x[: T - 1], clean.x[: T - 1])  # before the first window
     assert np.abs(tr.x[T:] - X[T:]).max() < 2 * np.abs(clean.x[T:] - X[T:]).max() + 1e-3
 
 
@@ -447,3 +449,138 @@ def test_state_is_not_exposed_for_mutation_and_window_copies_its_input():
         buf[:] = row  # one buffer reused for every step
         xs.append(skf.step(buf).x)
     np.testing.assert_array_equal(np.array(xs), ref.x)
+
+
+# -- public parts, shared decodes, one tolerance ------------------------------------------------
+def test_kalman_filter_without_process_noise_is_batch_least_squares():
+    # Q = 0: x(k) = A^k x(0), so the filter's x̂(N−1) is the least-squares fit of every
+    # measurement with the prior as N(x0, P0), carried to the end (solved independently here)
+    sys = random_system(11, n=3, p=2)
+    rng = np.random.default_rng(1)
+    N, R, P0, prior = 30, 0.04, 2.0, np.array([0.5, -1.0, 0.2])
+    _, Y = outputs(sys, [1.0, 2.0, -1.0], N)
+    Y = Y + rng.normal(scale=0.2, size=Y.shape)
+    Phi = sys.observability(N)
+    # min ‖(Φ x0 − y)/√R‖² + ‖(x0 − prior)/√P0‖²  (stacked, lstsq)
+    A_ls = np.vstack([Phi / np.sqrt(R), np.eye(3) / np.sqrt(P0)])
+    b_ls = np.concatenate([Y.ravel() / np.sqrt(R), prior / np.sqrt(P0)])
+    x0_ls = np.linalg.lstsq(A_ls, b_ls, rcond=None)[0]
+    cov0 = np.linalg.inv(A_ls.T @ A_ls)
+    AN = np.linalg.matrix_power(sys.A, N - 1)
+    trace = KalmanFilter(sys, Q=0.0, R=R, x0=prior, P0=P0).filter(Y)
+    np.testing.assert_allclose(trace.x[-1], AN @ x0_ls, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(trace.P[-1], AN @ cov0 @ AN.T, rtol=1e-6, atol=1e-12)
+
+
+def test_predict_and_update_are_the_step_and_drop_is_missing():
+    sys = random_system(12, n=3, p=4, m=1)
+    rng = np.random.default_rng(2)
+    Y, U = rng.normal(size=(6, 4)), rng.normal(size=(6, 1))
+    a, b = KalmanFilter(sys, 0.01, 0.1), KalmanFilter(sys, 0.01, 0.1)
+    drop = np.array([False, True, False, True])
+    for k in range(6):
+        ea = a.step(np.where(drop, np.nan, Y[k]), None if k == 0 else U[k - 1])
+        if k:
+            b.predict(U[k - 1])
+        eb = b.update(Y[k], drop=drop)
+        np.testing.assert_allclose(eb.x, ea.x, rtol=1e-12)
+        np.testing.assert_allclose(eb.P, ea.P, rtol=1e-12)
+        assert eb.rejected.tolist() == drop.tolist() and not eb.used[drop].any()
+    with pytest.raises(secest.InputError, match=r"drop must be a boolean array of shape "
+                                                r"\(n_sensors,\)=\(4,\); got int64 of shape"):
+        b.update(Y[0], drop=[0, 1, 0, 1])
+
+
+def _attacked_stream(sys, N, rng):
+    X, Y = outputs(sys, [1.0, -2.0, 0.5], N)
+    Y = Y + rng.normal(scale=0.01, size=Y.shape)
+    Y[:, 0] += np.linspace(0, 5, N)  # ramp on sensor 0
+    Y[np.arange(N), rng.integers(1, sys.n_sensors, N)] += rng.normal(scale=3.0, size=N)
+    return X, Y
+
+
+@pytest.mark.parametrize("correction", CORRECTIONS)
+def test_fed_decode_results_give_the_same_filter_as_its_own_decoder(correction):
+    sys = random_system(13)
+    rng = np.random.default_rng(3)
+    _, Y = _attacked_stream(sys, 40, rng)
+    own = SecureKalmanFilter(sys, 1e-4, 1e-4, 8, correction=correction, attack_tol=0.05)
+    fed = SecureKalmanFilter(sys, 1e-4, 1e-4, 8, correction=correction, attack_tol=0.05,
+                             method=None)
+    stream = secest.StreamingDecoder(sys, 8, attack_tol=0.05)
+    results = [stream.update(y) for y in Y]
+    a, b = own.filter(Y), fed.filter(Y, decoded=results)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.flagged, b.flagged)
+    # one tolerance: the filter's flags are the decoder's newest row of `attacked`
+    for k, res in enumerate(results):
+        if res is not None:
+            assert b.flagged[k].tolist() == res.attacked[-1].tolist()
+            np.testing.assert_allclose(
+                b.x_secure[k], np.linalg.matrix_power(sys.A, 7) @ res.x0, rtol=1e-10
+            )
+    assert b.flagged[8:, 0].mean() > 0.9  # the ramp is flagged
+    with pytest.raises(secest.InputError, match=r"this filter has no decoder \(method=None\); "
+                                                r"pass decoded="):
+        fed.step(Y[0])
+    with pytest.raises(secest.InputError, match="decoded must be a DecodeResult or None; got int"):
+        fed.step(Y[0], decoded=3)
+    with pytest.raises(secest.InputError, match=r"decoded has 2 entries; expected one per row "
+                                                r"of Ys \(40\)"):
+        fed.filter(Y, decoded=results[:2])
+
+
+def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
+    # the first decoded window restarts the filter at the weighted least-squares fit of the rows
+    # not attacked, with covariance (Φ_Sᵀ R⁻¹ Φ_S)⁻¹, carried to the window end (closed form)
+    sys = random_system(15)
+    T, N, sigma = 8, 12, 0.01
+    rng = np.random.default_rng(5)
+    X, Y = outputs(sys, [1.0, -2.0, 0.5], N)
+    Y = Y + rng.normal(scale=sigma, size=Y.shape)
+    E = np.zeros_like(Y)
+    E[:, 0] = 10.0 + np.arange(N)  # large: every attacked entry is flagged
+    E[np.arange(N), 1 + np.arange(N) % 4] += 50.0 * (1 + np.arange(N) % 3)
+    Y = Y + E
+    R = np.full(5, sigma**2) * np.array([1.0, 2.0, 1.0, 3.0, 1.0])
+    opts = {"decoder_options": {"tol": 0.1}}
+    skf = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, **opts)
+    tr = skf.filter(Y)
+    k = T - 1
+    clean = (E[:T] == 0).ravel()
+    W = 1 / np.sqrt(np.tile(R, T))[clean]
+    Phi = sys.observability(T)[clean] * W[:, None]
+    x0 = np.linalg.lstsq(Phi, Y[:T].ravel()[clean] * W, rcond=None)[0]
+    AT = np.linalg.matrix_power(sys.A, T - 1)
+    assert tr.flagged[k].tolist() == (E[k] != 0).tolist()
+    np.testing.assert_allclose(tr.x[k], AT @ x0, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(tr.P[k], AT @ np.linalg.inv(Phi.T @ Phi) @ AT.T, rtol=1e-6)
+    # the paper's start (the prior, run through the attacked first window) is far off
+    prior = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, start="prior",
+                               **opts)
+    assert np.abs(prior.filter(Y).x[k] - X[k]).max() > 10 * np.abs(tr.x[k] - X[k]).max()
+    with pytest.raises(secest.InputError, match=r"start must be one of \['window', 'prior'\]; "
+                                                r"got 'x'"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, start="x")
+
+
+@pytest.mark.parametrize("restart_after", [10, None])
+def test_filter_that_lost_the_clean_data_restarts_from_an_l0_window(restart_after):
+    sys = random_system(16)
+    T, N, sigma = 8, 40, 0.01
+    rng = np.random.default_rng(6)
+    X, Y = _attacked_stream(sys, N, rng)
+    skf = SecureKalmanFilter(sys, 1e-8, sigma**2, T, method="l0", attack_tol=6 * sigma,
+                             restart_after=restart_after, decoder_options={"tol": 4 * sigma})
+    for k in range(20):
+        skf.step(Y[k])
+    assert np.abs(skf.x - X[19]).max() < 0.05
+    skf.kf.restart(skf.x + 5.0, 1e-6 * np.eye(3))  # lock lost: confident and 5 off
+    for k in range(20, N):
+        est = skf.step(Y[k])
+    if restart_after is None:  # the gate throws the clean data out from then on
+        assert np.abs(est.x - X[-1]).max() > 1.0
+    else:
+        assert np.abs(est.x - X[-1]).max() < 0.05
+    with pytest.raises(secest.InputError, match="restart_after must be"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, restart_after=0)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ._validation import InputError, as_array, as_int, as_names, as_positive_float, freeze_arrays
 
-__all__ = ["LTISystem", "as_system", "is_system"]
+__all__ = ["LTISystem", "Propagator", "as_system", "is_system"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +124,29 @@ class LTISystem:
                 "whose outputs stay finite: rescale the model or shorten the window"
             )
         return Phi
+
+    def propagator(self, steps: int) -> Propagator:
+        """The map that carries ``x(0)`` to ``x(steps)`` under known inputs, prepared once.
+
+        The one place that carries a window's ``x0`` to its last step (``steps = T − 1``) or
+        one step on (``steps = 1``): ``x(s) = Aˢ x(0) + Σ_{j<s} A^(s−1−j) B u(j)``.
+
+        Examples
+        --------
+        >>> import numpy as np, secest
+        >>> sys = secest.LTISystem(np.diag([0.5, 2.0]), np.eye(2))
+        >>> sys.propagator(3)(np.ones(2)).tolist()
+        [0.125, 8.0]
+        """
+        s = as_int("steps", steps, low=0)
+        n, m = self.n_states, self.n_inputs
+        power = np.eye(n)
+        inputs = np.zeros((n, s * m)) if m else None
+        for j in range(s - 1, -1, -1):  # column block j is A^(s-1-j) B
+            if inputs is not None:
+                inputs[:, j * m : (j + 1) * m] = power @ self.B
+            power = power @ self.A
+        return Propagator(steps=s, power=power, inputs=inputs)
 
     def forced_response(self, U: object) -> np.ndarray:
         """Output response to known inputs from a zero initial state.
@@ -303,3 +326,34 @@ def as_system(obj: object, name: str = "system") -> LTISystem:
     raise InputError(
         f"{name} must be an LTISystem or a python-control StateSpace; got {type(obj).__name__}"
     )
+
+
+@dataclass(frozen=True, slots=True)
+class Propagator:
+    """``x(steps)`` from ``x(0)`` and the inputs ``u(0) … u(steps−1)``; see
+    :meth:`LTISystem.propagator`.
+
+    Attributes
+    ----------
+    steps : int
+    power : ndarray, shape (n_states, n_states)
+        ``A^steps``.
+    inputs : ndarray, shape (n_states, steps * n_inputs) or None
+        ``[A^(steps−1) B, …, A B, B]``; None without ``B``.
+    """
+
+    steps: int
+    power: np.ndarray
+    inputs: np.ndarray | None
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "power", "inputs")
+
+    def __call__(self, x0: np.ndarray, U: np.ndarray | None = None) -> np.ndarray:
+        """``Aˢ x0 + Σ_j A^(s−1−j) B u(j)``; ``U`` of shape (≥ steps, n_inputs), rows past
+        ``steps`` unused; ``x0`` of shape (n_states,) or (N, n_states). Not validated (an inner
+        loop's helper; callers validate once)."""
+        x = x0 @ self.power.T  # x(s) = Aˢ x(0) ...
+        if U is not None and self.inputs is not None and self.steps:
+            x = x + self.inputs @ U[: self.steps].ravel()  # ... + Σ A^(s−1−j) B u(j)
+        return x

@@ -31,7 +31,8 @@ from . import (
 def run_reproduce(out: Path) -> dict:
     from secest.experiments.reproduce import reproduce
 
-    return reproduce_figures(reproduce(out, progress=lambda m: print(f"  {m}", file=sys.stderr)))
+    return reproduce_figures(reproduce(out, draws=1,  # the seed's draw: all that is pinned
+                                       progress=lambda m: print(f"  {m}", file=sys.stderr)))
 
 
 def read_sweep_rows(path: Path) -> list[dict]:

@@ -8,11 +8,11 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -24,18 +24,24 @@ from ..decoders.secure import DEFAULT_METHOD
 from ..design import design_secure_gain
 from ..design import lqr as design_lqr
 from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
-from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
 from ..metrics import attack_estimate_rmse, path_metrics, position_error, rmse
 from ..models import quadrotor
-from ..scenarios import Scenario, to_mapping
+from ..scenarios import Scenario
 from ..simulate import simulate_receiver, simulate_tracking
 from ..systems import LTISystem
 
-__all__ = ["ScenarioRun", "run_scenario", "write_run", "Progress"]
+__all__ = ["ScenarioRun", "run_scenario", "run_mitm", "run_gps", "extra_states", "write_run",
+           "scenario_toml", "figures", "Progress"]
 
 POSITIONS = ("p_x", "p_y", "p_z")
 #: the receiver's prior on the state: zero mean, this standard deviation (m, m/s, rad)
 PRIOR_STD = 10.0
+#: l0's search budget in the scenarios (its default is 200 000). A level tree needs 10⁴ leaves
+#: on the quadrotor's 5 sensors at q = 2; where the rows left clean by 2 sensors stay
+#: numerically rank-deficient over many steps (a draw whose design sees an axis only through
+#: couplings of ~1e-12), the tree does not close and grows to the budget: 57-125 s a run at
+#: 200 000. Over the budget l0 answers solver_failed: the window is reported and skipped.
+L0_MAX_LEAVES = 20_000
 
 
 class Progress:
@@ -148,64 +154,118 @@ def _method_options(s: Scenario, method: str) -> dict:
     """Options a compared method needs under noise (l0: its consistency threshold)."""
     if method == "l0":
         r_std = s.estimator.kf_measurement_std or s.noise.measurement_std
-        return {"tol": s.estimator.l0_tol_sigmas * r_std} if r_std > 0 else {}
+        out = {"max_leaves": L0_MAX_LEAVES}
+        return out | ({"tol": s.estimator.l0_tol_sigmas * r_std} if r_std > 0 else {})
     return {}
 
 
-def _secure_stream(system, T, method, tol, Ys, E_true, options=None):
-    """The SE alone: decode the window ending at each step; x̂(k) = A^(T−1) x0 of that window."""
-    N, p = Ys.shape
-    n = system.n_states
+@dataclass(frozen=True, slots=True)
+class _Decoded:
+    """One method's single pass over a stream: every window's result, once."""
+
+    results: tuple  # DecodeResult per step, None while the window fills
+    seconds: np.ndarray  # decode time of each decoded window
+
+
+def _decode_stream(system, T, method, tol, Ys, options=None) -> _Decoded:
+    """Decode the window ending at each step, once; the SE and every KF+SE on it share this."""
     stream = StreamingDecoder(system, horizon=T, method=method, attack_tol=tol, **(options or {}))
-    shift = np.linalg.matrix_power(system.A, T - 1)
-    x_hat = np.full((N, n), np.nan)
+    results, seconds = [], []
+    for k in range(Ys.shape[0]):
+        t0 = time.perf_counter()
+        res = stream.update(Ys[k])
+        dt = time.perf_counter() - t0
+        results.append(res)
+        if res is not None:
+            seconds.append(dt)
+    return _Decoded(tuple(results), np.array(seconds))
+
+
+def _with_fallback(primary: _Decoded, backup: _Decoded) -> _Decoded:
+    """``primary``'s answers, ``backup``'s where ``primary`` has none (``success`` False)."""
+    results, seconds, i = [], [], 0
+    for r, b in zip(primary.results, backup.results, strict=True):
+        if r is None:
+            results.append(None)
+            continue
+        ok = r.success
+        results.append(r if ok else b)
+        seconds.append(primary.seconds[i] + (0.0 if ok else backup.seconds[i]))
+        i += 1
+    return _Decoded(tuple(results), np.array(seconds))
+
+
+def _secure_estimates(system, T, decoded: _Decoded, tol, E_true):
+    """The SE alone: x̂(k) = the window's x0 carried to its end. A window the method cannot
+    answer (``success`` False) is skipped: x̂ is the previous estimate carried one step, so a
+    receiver always has a position; before the first answer there is none (NaN, not scored).
+    """
+    N, p = E_true.shape
+    end, step = system.propagator(T - 1), system.propagator(1)
+    x_hat = np.full((N, system.n_states), np.nan)
     e_hat = np.full((N, p), np.nan)
     exact = np.zeros(N, dtype=bool)
     support = np.zeros(N, dtype=bool)
-    decoded = np.zeros(N, dtype=bool)
-    seconds = []
-    for k in range(N):
-        t0 = time.perf_counter()
-        res = stream.update(Ys[k])
-        seconds.append(time.perf_counter() - t0)
+    answered = np.zeros(N, dtype=bool)
+    for k, res in enumerate(decoded.results):
         if res is None:
             continue
-        decoded[k] = True
-        x_hat[k] = shift @ res.x0
+        if res.success:
+            answered[k] = True
+            x_hat[k] = end(res.x0)
+            window = E_true[k - T + 1 : k + 1]
+            exact[k] = bool(np.all(np.abs(res.attack - window) <= tol))
+            support[k] = bool(np.array_equal(res.attacked[-1], E_true[k] != 0))
+        elif k > 0:
+            x_hat[k] = step(x_hat[k - 1])  # skipped: carried on (NaN before the first answer)
         e_hat[k] = res.attack[-1]
-        window = E_true[k - T + 1 : k + 1]
-        exact[k] = bool(np.all(np.abs(res.attack - window) <= tol))
-        support[k] = bool(np.array_equal(np.abs(res.attack[-1]) > tol, E_true[k] != 0))
-    decode_s = np.array(seconds)[decoded]
-    return x_hat, e_hat, exact[decoded], decode_s, support[decoded]
+    windows = np.array([r is not None for r in decoded.results])
+    return x_hat, e_hat, exact[windows], support[windows], answered[windows]
 
 
-def _corrections(s: Scenario) -> list[tuple[str, str]]:
-    """KF+SE variants run: the configured correction as "KF+SE", and drop-flagged beside it."""
-    out = [("KF+SE", s.estimator.correction)]
-    if s.estimator.correction != "drop-flagged":
-        out.append(("KF+SE (drop-flagged)", "drop-flagged"))
+#: The paper's Algorithm 1 as written: l1 decoder, ỹ = y − ê(k), plain KF from the prior.
+PAPER_KFSE = {"correction": "subtract-all", "gate": None, "start": "prior"}
+
+
+def _kfse_rows(s: Scenario) -> list[tuple[str, str, dict]]:
+    """(row name, method, filter options) of every KF+SE a scenario compares: the paper's
+    Algorithm 1 as the reference row, then the default estimator with the scenario's decoder
+    (and with each compared decoder)."""
+    ours = {"correction": s.estimator.correction, "gate": s.estimator.gate, "start": "window"}
+    rows = [("KF+SE (paper)", DEFAULT_METHOD, PAPER_KFSE), ("KF+SE", _method(s), ours)]
+    rows += [(f"KF+SE ({m})", m, ours) for m in s.estimator.compare_methods if m != _method(s)]
+    return rows
+
+
+def _se_rows(s: Scenario) -> dict[str, str]:
+    """Method -> SE row name: the paper's l1 as "SE", every other decoder run as "SE (m)"."""
+    out = {DEFAULT_METHOD: "SE"}
+    for m in (_method(s), *s.estimator.compare_methods):
+        out.setdefault(m, f"SE ({m})")
     return out
 
 
-def _estimators(s: Scenario, system: LTISystem, T: int, **prior) -> dict:
-    """Every estimator a scenario compares, by row name, on one model and prior."""
+def _estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: bool = True,
+                **prior) -> dict:
+    """Every estimator a scenario compares, by row name, on one model and prior. Without
+    ``own_decoders`` the KF+SE filters are fed decode results by the caller (one decode of each
+    window per method, shared)."""
     Qf, Rf = _filter_noise(s, system.n_states, system.n_sensors)
     tol = _attack_tol(s)
     out = {
         "KF": KalmanFilter(system, Qf, Rf, **prior),
         "KF (gated)": GatedKalmanFilter(system, Qf, Rf, gate=s.estimator.gate, **prior),
     }
-    for name, correction in _corrections(s):
+    for name, m, options in _kfse_rows(s):
         out[name] = SecureKalmanFilter(
-            system, Qf, Rf, T, method=_method(s), attack_tol=tol, correction=correction, **prior
-        )
-    for m in s.estimator.compare_methods:
-        out[f"KF+SE ({m})"] = SecureKalmanFilter(
-            system, Qf, Rf, T, method=m, attack_tol=tol, correction=s.estimator.correction,
-            decoder_options=_method_options(s, m), **prior,
+            system, Qf, Rf, T, method=m if own_decoders else None, attack_tol=tol,
+            decoder_options=_method_options(s, m) if own_decoders else None, **options, **prior,
         )
     return out
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
 
 
 def _tag(name: str) -> str:
@@ -215,21 +275,54 @@ def _tag(name: str) -> str:
 
 
 def _design(quad, sensors, s: Scenario, objective: str = "conditioning"):
-    return design_secure_gain(quad.open_loop(*sensors), Q=quad.Q, R=quad.R, objective=objective,
-                              cost_budget=s.controller.cost_budget, rng=s.controller.design_seed)
+    return _design_cached(tuple(sensors), s.controller.cost_budget, s.controller.design_seed,
+                          objective)
 
 
-def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> ScenarioRun:
-    """MITM on the telemetry link: the UAV's own loop is untouched; compare KF, SE, KF+SE."""
+@functools.lru_cache(maxsize=64)
+def _design_cached(sensors: tuple[str, ...], cost_budget: float, seed: int, objective: str):
+    # deterministic per (sensors, budget, seed) and frozen: one design per process serves the
+    # MITM draw and the GPS set with the same sensors, and both GPS estimator models
     quad = quadrotor()
-    rng = np.random.default_rng(s.seed)
-    design_rng, attack_rng, noise_rng = rng.spawn(3)
+    return design_secure_gain(quad.open_loop(*sensors), Q=quad.Q, R=quad.R, objective=objective,
+                              cost_budget=cost_budget, rng=seed)
+
+
+def extra_states(s: Scenario) -> tuple[str, ...]:
+    """The states a MITM scenario measures beyond ``[model].measure``, drawn by its seed."""
+    quad = quadrotor()
+    design_rng = np.random.default_rng(s.seed).spawn(3)[0]
     others = [n for n in quad.state_names if n not in s.model.measure]
     if s.model.random_extra > len(others):
         raise InputError(
             f"[model].random_extra must be at most {len(others)}; got {s.model.random_extra}"
         )
     extra = design_rng.choice(others, size=s.model.random_extra, replace=False)
+    return tuple(sorted((str(e) for e in extra), key=quad.state_names.index))
+
+
+def run_mitm(
+    s: Scenario,
+    progress: Callable[[str], None] = _silent,
+    *,
+    extra: tuple[str, ...] | None = None,
+    lqr_loop: bool = True,
+) -> ScenarioRun:
+    """MITM on the telemetry link: the UAV's own loop is untouched; compare KF, SE, KF+SE.
+
+    ``extra`` replaces the seed's draw of the extra measured states (same attack and noise
+    streams: they come from the seed); ``lqr_loop=False`` skips decoding the LQR loop beside
+    the flown one (a figure's comparison, not a metric).
+    """
+    quad = quadrotor()
+    rng = np.random.default_rng(s.seed)
+    _, attack_rng, noise_rng = rng.spawn(3)
+    if extra is None:
+        extra = extra_states(s)
+    others = [n for n in quad.state_names if n not in s.model.measure]
+    bad = [e for e in extra if e not in others]
+    if bad:
+        raise InputError(f"extra names {bad}, not among the unmeasured states {others}")
     sensors = tuple(s.model.measure) + tuple(sorted(extra, key=quad.state_names.index))
     n, p, dt = quad.n_states, len(sensors), quad.dt
     N = _steps(s, dt)
@@ -252,68 +345,87 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
     x0 = np.zeros(n)
     x0[[quad.state_names.index(k) for k in POSITIONS]] = s.reference.start
     attack = _attack(s, sensors, N, dt, attack_rng)
-    estimators = _estimators(s, system, T, x0=np.zeros(n), P0=np.full(n, PRIOR_STD**2))
-    progress(f"MITM: simulating {N} steps (T={T}, q={q}) with {', '.join(estimators)}")
+    filters = _estimators(s, system, T, own_decoders=False, x0=np.zeros(n),
+                          P0=np.full(n, PRIOR_STD**2))
+    progress(f"MITM: simulating {N} steps (T={T}, q={q}) with {', '.join(filters)}")
     traj = simulate_receiver(
-        system, x0, N, estimators=estimators,
+        system, x0, N, estimators={k: filters[k] for k in ("KF", "KF (gated)")},
         process_cov=_noise_cov(s.noise.process_std, n),
         meas_cov=_noise_cov(s.noise.measurement_std, p),
         attack=attack, rng=noise_rng,
     )
-    progress("MITM: SE alone on every window")
-    se = {"SE": _secure_stream(system, T, method, tol, traj.measurements, traj.attack)}
-    for m in s.estimator.compare_methods:
-        progress(f"MITM: SE with method {m!r} on every window")
-        se[f"SE ({m})"] = _secure_stream(
-            system, T, m, tol, traj.measurements, traj.attack, _method_options(s, m)
-        )
-    x_se, e_se, exact_se, decode_s, _ = se["SE"]
+    Ys = traj.measurements
+    # each window decoded once per method; the SE row and the KF+SE rows share the results
+    se_name = _se_rows(s)
+    decoded, se = {}, {}
+    for m, name in se_name.items():
+        progress(f"MITM: decoding every window with {m!r}")
+        decoded[m] = _decode_stream(system, T, m, tol, Ys, _method_options(s, m))
+        se[name] = _secure_estimates(system, T, decoded[m], tol, traj.attack)
+    if method != DEFAULT_METHOD:
+        # the default KF+SE: where its decoder (l0) cannot answer a window, l1's answer of the
+        # same window stands in (its time added: l1 runs only then)
+        decoded["KF+SE"] = _with_fallback(decoded[method], decoded[DEFAULT_METHOD])
+    estimates = dict(traj.estimates)
+    for name, m, _ in _kfse_rows(s):
+        estimates[name] = filters[name].filter(Ys, decoded=decoded.get(name, decoded[m]).results)
+    e_se = se["SE"][1]
 
     # The decoder on the LQR loop, for the paper's heatmap comparison: the UAV flies the LQR loop
     # through the same attack; the window length is the secure design's (LQR gives none).
     other = "lqr" if fly == "secure" else "secure"
-    progress(f"MITM: SE on the {other} loop for comparison")
-    traj_other = simulate_receiver(
-        systems[other], x0, N,
-        process_cov=_noise_cov(s.noise.process_std, n),
-        meas_cov=_noise_cov(s.noise.measurement_std, p),
-        attack=attack, rng=np.random.default_rng(s.seed + 1),
-    )
-    _, e_other, exact_other, *_ = _secure_stream(
-        systems[other], T, method, tol, traj_other.measurements, traj_other.attack
-    )
+    if lqr_loop:
+        progress(f"MITM: SE on the {other} loop for comparison")
+        traj_other = simulate_receiver(
+            systems[other], x0, N,
+            process_cov=_noise_cov(s.noise.process_std, n),
+            meas_cov=_noise_cov(s.noise.measurement_std, p),
+            attack=attack, rng=np.random.default_rng(s.seed + 1),
+        )
+        _, e_other, exact_other, *_ = _secure_estimates(
+            systems[other], T,
+            _decode_stream(systems[other], T, DEFAULT_METHOD, tol, traj_other.measurements),
+            tol, traj_other.attack,
+        )
 
     pos = [quad.state_names.index(k) for k in POSITIONS]
     valid = np.arange(N) >= T - 1  # every method scored where the SE has an estimate
     true_pos = traj.states[:, pos]
-    kf_implied = traj.measurements - traj.estimates["KF"].x @ C.T  # what the KF leaves unexplained
-    gated_implied = traj.measurements - traj.estimates["KF (gated)"].x @ C.T
-    x_est = {"KF": traj.estimates["KF"].x, "KF (gated)": traj.estimates["KF (gated)"].x}
-    e_est = {"KF": kf_implied, "KF (gated)": gated_implied}
-    decoder_of = {"KF": None, "KF (gated)": None}
-    for name, (xs, es, *_) in se.items():
-        x_est[name], e_est[name], decoder_of[name] = xs, es, name
-    kfse = ([name for name, _ in _corrections(s)]
-            + [f"KF+SE ({m})" for m in s.estimator.compare_methods])
-    for name in kfse:
-        x_est[name] = traj.estimates[name].x
-        e_est[name] = traj.estimates[name].attack_estimate
-        # KF+SE decodes the same windows as the SE with the same method
-        decoder_of[name] = (f"SE ({name[7:-1]})" if name[7:-1] in s.estimator.compare_methods
-                            else "SE")
+    x_est = {"KF": estimates["KF"].x, "KF (gated)": estimates["KF (gated)"].x}
+    # what the KFs leave unexplained is their attack estimate
+    e_est = {name: Ys - x_est[name] @ C.T for name in x_est}
+    method_of = {"KF": None, "KF (gated)": None}
+    for m, name in se_name.items():
+        x_est[name], e_est[name], method_of[name] = se[name][0], se[name][1], m
+    for name, m, _ in _kfse_rows(s):
+        x_est[name], e_est[name] = estimates[name].x, estimates[name].attack_estimate
+        method_of[name] = m  # the same windows as the SE with that method
     metrics = {}
     for name, xs in x_est.items():
         d = position_error(xs[:, pos], true_pos)
-        dec = se.get(decoder_of[name])
-        metrics[name] = {
-            "position_rmse": rmse(xs[valid][:, pos] - true_pos[valid]),
-            "final_position_error": float(d[-1]),
+        m = method_of[name]
+        scored = valid & np.isfinite(xs).all(axis=1)
+        row = {
+            # None: the method answered no window (no estimate to score)
+            "position_rmse": _finite(rmse(xs[scored][:, pos] - true_pos[scored])),
+            "final_position_error": _finite(float(d[-1])),
             "attack_estimate_rmse": attack_estimate_rmse(e_est[name][valid], traj.attack[valid]),
-            "exact_window_fraction": None if dec is None else float(dec[2].mean()),
-            "decode_ms_median": None if dec is None else float(np.median(dec[3]) * 1e3),
+            "exact_window_fraction": None,
+            "decode_ms_median": None,
             # windows whose flagged set at the newest step is the true attacked set
-            "support_fraction": None if dec is None else float(dec[4].mean()),
+            "support_fraction": None,
+            # windows the method could not answer (skipped: the last answer carried on)
+            "unanswered_windows": None,
         }
+        if m is not None:
+            _, _, exact, support, answered = se[se_name[m]]
+            row.update(
+                exact_window_fraction=float(exact.mean()),
+                decode_ms_median=float(np.median(decoded.get(name, decoded[m]).seconds) * 1e3),
+                support_fraction=float(support.mean()),
+                unanswered_windows=int((~answered).sum()),
+            )
+        metrics[name] = row
     info = {
         "sensors": list(sensors),
         "q": q,
@@ -324,7 +436,6 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         "flown_design": fly,
         "report": report,
         "designs": design.to_dict(),  # the secure design and its LQR reference
-        f"exact_window_fraction_{other}_loop": float(exact_other.mean()),
         # how well x0 is determined when the attacker holds the same sensors all window long
         "sensor_loss_sigma_min": {
             name: {
@@ -343,11 +454,13 @@ def run_mitm(s: Scenario, progress: Callable[[str], None] = _silent) -> Scenario
         "attack_mask": traj.attack_mask,
         **{f"x_{_tag(name)}": xs for name, xs in x_est.items()},
         f"attack_estimate_{fly}": e_se,
-        f"attack_estimate_{other}": e_other,
-        f"attack_{other}": traj_other.attack,
         "supports_secure": np.asarray(design.report.supports),
         "supports_lqr": np.asarray(analyze(systems["lqr"]).supports),
     }
+    if lqr_loop:
+        info[f"exact_window_fraction_{other}_loop"] = float(exact_other.mean())
+        arrays[f"attack_estimate_{other}"] = e_other
+        arrays[f"attack_{other}"] = traj_other.attack
     return ScenarioRun(s, metrics, arrays, info)
 
 
@@ -432,97 +545,5 @@ def run_scenario(s: Scenario, progress: Callable[[str], None] = _silent) -> Scen
     return run_mitm(s, progress) if s.kind == "mitm" else run_gps(s, progress)
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return repr(v)
-
-
-def scenario_toml(s: Scenario) -> str:
-    """The resolved scenario as TOML (every parameter explicit); loads back to the same."""
-    data = to_mapping(s)
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, body in data.items():
-        if not isinstance(body, dict):
-            continue
-        lines.append(f"\n[{section}]")
-        tables = {}
-        for k, v in body.items():
-            if isinstance(v, dict):
-                tables[k] = v
-            else:
-                lines.append(f"{k} = {_toml_value(v)}")
-        for k, table in tables.items():
-            lines.append(f"\n[{section}.{k}]")
-            lines.extend(f'"{kk}" = {_toml_value(vv)}' for kk, vv in table.items())
-    return "\n".join(lines) + "\n"
-
-
-def write_run(run: ScenarioRun, out: str | Path) -> list[Path]:
-    """Write a run: ``config.toml``, ``metrics.json``, ``trajectories.npz`` and its figures."""
-
-    out = Path(out)
-    written = [
-        write_text_atomic(out / "config.toml", scenario_toml(run.scenario)),
-        write_json_atomic(out / "metrics.json", {"metrics": run.metrics, "info": run.info}),
-        save_npz_atomic(out / "trajectories.npz", **run.arrays),
-    ]
-    written.extend(figures(run, out))
-    return written
-
-
-def figures(run: ScenarioRun, out: Path) -> list[Path]:
-    """The figures of one run (MITM: supports, heatmaps, trajectories; GPS: the grid)."""
-    from .. import plots
-
-    a, info = run.arrays, run.info
-    quad = quadrotor()
-    pos = [quad.state_names.index(k) for k in POSITIONS]
-    if run.scenario.kind == "mitm":
-        fly = info["flown_design"]
-        other = "lqr" if fly == "secure" else "secure"
-        label = {"secure": "secure design", "lqr": "LQR"}
-        rows = [
-            (f"SE, {label['lqr']}", a["attack_estimate_lqr"],
-             a["attack"] if fly == "lqr" else a[f"attack_{other}"]),
-            (f"SE, {label['secure']}", a["attack_estimate_secure"],
-             a["attack"] if fly == "secure" else a[f"attack_{other}"]),
-        ]
-        T = info["horizon"]
-        rows = [(lab, est[T - 1 :], true[T - 1 :]) for lab, est, true in rows]
-        return [
-            plots.plot_supports(
-                out / "supports.png",
-                {
-                    "LQR (q = 0)": a["supports_lqr"],
-                    f"secure design (q = {info['designs']['secure']['max_correctable']}, "
-                    f"min margin {info['designs']['secure']['margin']:.2f})": a["supports_secure"],
-                },
-                len(info["sensors"]),
-                title=f"|supp(C v_i)| with sensors {', '.join(info['sensors'])}",
-            ),
-            plots.plot_attack_heatmaps(
-                out / "attack_heatmaps.png", rows, info["sensors"], quad.dt, t0=(T - 1) * quad.dt
-            ),
-            plots.plot_mitm_trajectories(
-                out / "mitm_trajectories.png",
-                a["states"][:, pos],
-                {name: a[f"x_{_tag(name)}"][:, pos] for name in run.metrics},
-            ),
-        ]
-    labels = list(run.metrics)
-    methods = list(run.metrics[labels[0]])
-    actual = {(m, label): a[f"states_{_tag(m)}_{label}"][:, pos]
-              for m in methods for label in labels}
-    name = ("gps_spoofing.png" if info["model"] == run.scenario.estimator.model
-            else "gps_spoofing_open_loop.png")
-    return [
-        plots.plot_gps_grid(
-            out / name, a["reference"][:, pos], actual, methods, labels,
-            title=f"GPS spoofing, {info['model']} estimator model: desired vs actual path",
-        )
-    ]
+# the run's files (config, metrics, arrays, figures) live in .output, which imports from here
+from .output import figures, scenario_toml, write_run  # noqa: E402

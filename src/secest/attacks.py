@@ -435,14 +435,7 @@ def stealthy(
     N = as_int("n_steps", n_steps, low=1)
     idx = np.arange(p) if sensors is None else _sensors(sensors, p)
     q = as_int("q", q, low=1, high=idx.size)
-    if z is None:
-        scale = as_positive_float("scale", scale)
-        v = as_rng(rng).normal(size=n)
-        z = scale * v / np.linalg.norm(v)
-    else:
-        z = as_array("z", z, 1, (n,), labels=(f"n_states={n}",))
-        if not np.any(z):
-            raise InputError("z must be non-zero; got the zero vector")
+    z = _direction(z, scale, rng, n)
     values = np.zeros((N, p))
     mask = np.zeros((N, p), dtype=bool)
     xz = z.copy()
@@ -589,14 +582,7 @@ def budget_adversary(
         raise InputError(
             f"budget={budget} exceeds n_steps * max_per_step = {N * cap}; expected at most that"
         )
-    if z is None:
-        scale = as_positive_float("scale", scale)
-        v = as_rng(rng).normal(size=n)
-        z = scale * v / np.linalg.norm(v)
-    else:
-        z = as_array("z", z, 1, (n,), labels=(f"n_states={n}",))
-        if not np.any(z):
-            raise InputError("z must be non-zero; got the zero vector")
+    z = _direction(z, scale, rng, n)
     out = (system.observability(N) @ z).reshape(N, p)  # Φ z, step by step
     values = np.zeros((N, p))
     mask = np.zeros((N, p), dtype=bool)
@@ -614,3 +600,15 @@ def budget_adversary(
             if left == 0:
                 break
     return Attack(values, mask)
+
+
+def _direction(z: object, scale: object, rng: object, n: int) -> np.ndarray:
+    """The attacker's state offset ``z``: as given (non-zero), else random of norm ``scale``."""
+    if z is None:
+        scale = as_positive_float("scale", scale)
+        v = as_rng(rng).normal(size=n)
+        return scale * v / np.linalg.norm(v)
+    z = as_array("z", z, 1, (n,), labels=(f"n_states={n}",))
+    if not np.any(z):
+        raise InputError("z must be non-zero; got the zero vector")
+    return z

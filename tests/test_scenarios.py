@@ -60,6 +60,11 @@ BASE = {"name": "x", "kind": "mitm", "seed": 1, "duration": 1.0}
          r"\[reference\].path must be 'hold' or 'circle'; got 'square'"),
         ({"estimator": {"horizon": -1}},
          r"\[estimator\].horizon must be >= 0 \(0: Theorem 1's\); got -1"),
+        ({"model": {"vehicle": "plane"}},
+         r"\[model\].vehicle must be 'quadrotor' \(the one model shipped\); got 'plane'"),
+        ({"model": {"random_extra": -1}}, r"\[model\].random_extra must be >= 0; got -1"),
+        ({"reference": {"start": [1e308, 0.0, 0.0]}},
+         r"\[reference\].start must be within 1e6 m of the origin; got \[1e\+308, 0.0, 0.0\]"),
     ],
 )
 def test_bad_scenarios_name_the_key(changes, message):
@@ -90,3 +95,13 @@ def test_negative_seed_is_rejected_with_its_name(tmp_path, capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.strip() == "secest: error: --seed must be >= 0; got -1"
+
+
+def test_a_duration_shorter_than_the_window_is_refused_before_any_decoding():
+    from secest.experiments.scenario import run_scenario
+
+    short = load_scenario("mitm").replace(duration=0.5)  # 20 steps at 40 Hz, T = 46
+    with pytest.raises(InputError, match=(r"duration=0.5 s gives 20 steps, fewer than the window "
+                                          r"T=46 of the secure design; expected a duration of at "
+                                          r"least 1.15 s")):
+        run_scenario(short)

@@ -79,6 +79,14 @@ def _steps(s: Scenario, dt: float) -> int:
     return max(2, int(round(s.duration / dt)))
 
 
+def _check_window_fits(s: Scenario, N: int, T: int, dt: float, label: str) -> None:
+    if N < T:  # no window would ever be decoded, and no metric scored
+        raise InputError(
+            f"duration={s.duration} s gives {N} steps, fewer than the window T={T} of {label}; "
+            f"expected a duration of at least {T * dt:g} s"
+        )
+
+
 def _index(names: tuple[str, ...], wanted: tuple[str, ...], where: str) -> list[int]:
     out = []
     for w in wanted:
@@ -324,6 +332,7 @@ def run_mitm(
     }
     system = systems[fly]
     q, T, report = _q_and_horizon(s, system, f"the {fly} design")
+    _check_window_fits(s, N, T, dt, f"the {fly} design")
     method, tol = _method(s), _attack_tol(s)
 
     x0 = np.zeros(n)
@@ -493,6 +502,7 @@ def run_gps(
         closed = quad.closed_loop(G, *sensors)
         q, T, report = _q_and_horizon(s, LTISystem(closed.A, closed.C),
                                       f"measurement set {label!r}")
+        _check_window_fits(s, N, T, dt, f"measurement set {label!r}")
         if model == "closed-loop":
             est_system, filter_input = closed, "reference"
         else:

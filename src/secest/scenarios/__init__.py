@@ -206,6 +206,20 @@ def scenario_from_mapping(data: dict, source: str = "scenario") -> Scenario:
 def _check_values(s: Scenario, source: str) -> None:
     if s.seed < 0:  # SeedSequence needs a non-negative entropy
         raise ModelFileError(f"{source}: seed must be >= 0; got {s.seed}")
+    if s.model.vehicle != "quadrotor":
+        raise ModelFileError(
+            f"{source}: [model].vehicle must be 'quadrotor' (the one model shipped); "
+            f"got {s.model.vehicle!r}"
+        )
+    if s.model.random_extra < 0:
+        raise ModelFileError(
+            f"{source}: [model].random_extra must be >= 0; got {s.model.random_extra}"
+        )
+    if not all(abs(v) <= 1e6 for v in s.reference.start):
+        raise ModelFileError(
+            f"{source}: [reference].start must be within 1e6 m of the origin; "
+            f"got {list(s.reference.start)}"
+        )
     if s.controller.design not in ("secure", "lqr"):
         raise ModelFileError(
             f"{source}: [controller].design must be 'secure' or 'lqr'; got {s.controller.design!r}"

@@ -167,6 +167,10 @@ class Method(ABC):
     #: the answer scales with ``r``: the front end solves ``r / ‖r‖∞`` (a method whose options
     #: hold absolute tolerances says False, for an instance, as a property)
     scale_free: bool = True
+    #: a scale-free method is handed data rescaled by a power of two when its largest entry is
+    #: outside ``2**±rescale_beyond`` (None: the front end's default); HiGHS's tolerances are
+    #: absolute, so the HiGHS-backed methods ask for a narrower band
+    rescale_beyond: ClassVar[int | None] = None
 
     def __init__(self, window: Window, **options: object) -> None:
         self.window = window

@@ -48,6 +48,7 @@ class LAD(Method):
 
     name = "lad"
     exact_l1 = True
+    rescale_beyond = 16  # HiGHS's feasibility tolerances are absolute (1e-7)
 
     def __init__(self, window: Window) -> None:
         super().__init__(window)

@@ -233,7 +233,7 @@ class SecureDecoder:
             return _zero_window(n, r.size)
         guess = _on_scale(guess, s) if method.warm_start else None
         e = int(np.frexp(s)[1])
-        if abs(e) <= RESCALE_EXP or not method.scale_free:
+        if abs(e) <= (method.rescale_beyond or RESCALE_EXP) or not method.scale_free:
             return method.solve(r, guess)
         if guess is not None:
             guess = Guess(*(None if g is None else np.ldexp(g, -e)
@@ -374,7 +374,8 @@ class SecureDecoder:
         s = np.abs(R).max(axis=1, initial=0.0)
         zero = s == 0.0
         e = np.frexp(s)[1]
-        e[(np.abs(e) <= RESCALE_EXP) | zero | (not method.scale_free)] = 0
+        band = method.rescale_beyond or RESCALE_EXP
+        e[(np.abs(e) <= band) | zero | (not method.scale_free)] = 0
         live = np.flatnonzero(~zero)
         X = np.zeros((N, n))
         E = np.zeros((N, rows))

@@ -148,6 +148,11 @@ def solver_failed(window: Window, n_rows: int, message: str, path: str) -> Solut
     )
 
 
+#: Data whose largest entry is outside ``2**±RESCALE_EXP`` is scaled by a power of two (exact)
+#: before a ``scale_free`` method sees it: inside, such scaling changes no bit of the answer.
+RESCALE_EXP = 64
+
+
 class Method(ABC):
     """A decoding method: prepared once for a ``Window``, then ``solve``\\ d for many ``r``.
 
@@ -168,9 +173,9 @@ class Method(ABC):
     #: hold absolute tolerances says False, for an instance, as a property)
     scale_free: bool = True
     #: a scale-free method is handed data rescaled by a power of two when its largest entry is
-    #: outside ``2**±rescale_beyond`` (None: the front end's default); HiGHS's tolerances are
-    #: absolute, so the HiGHS-backed methods ask for a narrower band
-    rescale_beyond: ClassVar[int | None] = None
+    #: outside ``2**±rescale_beyond``; HiGHS's tolerances are absolute, so the HiGHS-backed
+    #: methods ask for a narrower band than the default
+    rescale_beyond: ClassVar[int] = RESCALE_EXP
 
     def __init__(self, window: Window, **options: object) -> None:
         self.window = window

@@ -14,7 +14,7 @@ import numpy as np
 
 from .._validation import InputError, as_array, as_float, as_int
 from ..systems import LTISystem
-from .base import METHODS, BatchSolution, Guess, Method, Solution, Window
+from .base import METHODS, RESCALE_EXP, BatchSolution, Guess, Method, Solution, Window
 from .result import SUCCESS_STATUSES, BatchDecodeResult, DecodeResult, DecodeStatus
 
 __all__ = ["SecureDecoder", "DEFAULT_METHOD", "ATTACK_RTOL"]
@@ -24,9 +24,6 @@ DEFAULT_METHOD = "fast"
 #: Default threshold for ``attacked``: ``|Ê| > ATTACK_RTOL · ‖Y − ΓU‖∞`` of the window.
 ATTACK_RTOL = 1e-6
 _MASK_CACHE_SIZE = 32
-#: Data whose largest entry is outside ``2**±RESCALE_EXP`` is scaled by a power of two (exact)
-#: before a ``scale_free`` method sees it: inside, such scaling changes no bit of the answer.
-RESCALE_EXP = 64
 _TINY = np.finfo(float).tiny
 
 
@@ -233,7 +230,7 @@ class SecureDecoder:
             return _zero_window(n, r.size)
         guess = _on_scale(guess, s) if method.warm_start else None
         e = int(np.frexp(s)[1])
-        if abs(e) <= (method.rescale_beyond or RESCALE_EXP) or not method.scale_free:
+        if abs(e) <= method.rescale_beyond or not method.scale_free:
             return method.solve(r, guess)
         if guess is not None:
             guess = Guess(*(None if g is None else np.ldexp(g, -e)
@@ -374,8 +371,7 @@ class SecureDecoder:
         s = np.abs(R).max(axis=1, initial=0.0)
         zero = s == 0.0
         e = np.frexp(s)[1]
-        band = method.rescale_beyond or RESCALE_EXP
-        e[(np.abs(e) <= band) | zero | (not method.scale_free)] = 0
+        e[(np.abs(e) <= method.rescale_beyond) | zero | (not method.scale_free)] = 0
         live = np.flatnonzero(~zero)
         X = np.zeros((N, n))
         E = np.zeros((N, rows))

@@ -14,6 +14,7 @@ import scipy.optimize
 
 from secest import DecodeStatus, SecureDecoder
 from secest.decoders import CERT_RTOL, certify_l1
+from secest.decoders.certificate import certify_l1_many
 
 from .helpers import attacked_window, independent_lad, random_system
 
@@ -217,12 +218,16 @@ def test_a_figure_equal_to_the_tolerance_passes(window):
         assert fig > 1e-8, name  # the defect dominates the other figures (all < 1e-10)
         assert certify_l1(Phi, r, x, E, ww, rtol=fig).ok, name
         assert not certify_l1(Phi, r, x, E, ww, rtol=fig * (1 - 1e-9)).ok, name
+        ok, _ = certify_l1_many(Phi, r[None], x[None], E[None], ww[None], rtol=fig)
+        assert ok.tolist() == [True], name  # the batched form judges with the same <=
+        ok, _ = certify_l1_many(Phi, r[None], x[None], E[None], ww[None], rtol=fig * (1 - 1e-9))
+        assert ok.tolist() == [False], name
 
 
 def test_many_windows_at_once_are_certified_one_by_one(window):
     """The batched certificate judges each window on its own scale: windows of scales 1e-3 to
     1e3, certified and defective, give each window's own ok and gap."""
-    from secest.decoders.certificate import certificate_figures, certify_l1_many
+    from secest.decoders.certificate import certificate_figures
 
     _, _, _, Phi, r, _, x_star, w = window
     cases = [(x_star, r - Phi @ x_star, w)] + list(_defects(Phi, r, x_star, w).values())

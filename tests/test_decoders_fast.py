@@ -59,13 +59,16 @@ def test_paper_setting_every_window_is_the_certified_optimum(engine):
     ref = SecureDecoder(sys, T, method="lad")
     windows = [attacked_window(rng, sys, T, 2) for _ in range(12)]
     paths = set()
+    truths = 0
     for x0, Y, E in windows:
         res = dec.decode(Y)
         assert res.status == DecodeStatus.OPTIMAL
         assert res.objective == pytest.approx(ref.decode(Y).objective, rel=1e-7)
         paths.add(res.path)
         if _is_truth(res, E):
+            truths += 1
             np.testing.assert_allclose(res.x0, x0, rtol=1e-6, atol=1e-6)
+    assert truths == 5  # 5 of these 12 windows have the true attack as their l1 optimum
     # both a degenerate exact fit (prediction) and a generic vertex (simplex) occur here
     assert paths <= FAST_PATHS | {"highs-fallback"}
     assert "fast-predict" in paths and "fast-simplex" in paths
@@ -100,6 +103,7 @@ def test_decode_many_equals_decode_per_window(engine):
     assert batch.x0.shape == (20, 8) and batch.attack.shape == (20, T, 5)
     assert batch.objective.shape == (20,) and batch.success.all()
     ref = SecureDecoder(sys, T, method="lad")
+    truths = 0
     for i, Y in enumerate(Ys):
         one = dec.decode(Y)
         assert batch.objective[i] == pytest.approx(ref.decode(Y).objective, rel=1e-7)
@@ -108,7 +112,9 @@ def test_decode_many_equals_decode_per_window(engine):
         assert batch.path[i] in FAST_PATHS | {"highs-fallback"}
         np.testing.assert_array_equal(batch.attacked[i], one.attacked)
         if _is_truth(one, data[i][2]):
+            truths += 1
             np.testing.assert_allclose(batch.x0[i], data[i][0], rtol=1e-6, atol=1e-6)
+    assert truths == 8  # q = 0, 1 (and two windows of q = 2) have the true attack as optimum
     assert batch.attack[3, 5, 1] == 0.0 and np.isfinite(batch.x0).all()
 
 

@@ -66,12 +66,10 @@ def test_l0_never_succeeds_outside_the_model_with_an_x0_no_explanation_has(setti
     explanations = brute_force_explanations(Phi, Y.ravel(), T, p, q)
     assert not any(np.allclose(x, x0, atol=1e-6) for x in explanations)  # x0 needs q + 1
     res = SecureDecoder(system, T, method="l0").decode(Y)
-    if not explanations:
-        assert not res.success, (res.status, res.message)
-    if res.success:
-        assert res.attacked.sum(axis=1).max() <= q
-        assert len(explanations) == 1
-        np.testing.assert_allclose(res.x0, explanations[0], rtol=1e-6, atol=1e-8)
+    # a burst of q + 1 gross errors leaves no choice of p − q clean sensors per step consistent
+    # (the brute force, for these seeds): l0 must say so, not succeed on some x0
+    assert explanations == []
+    assert not res.success, (res.status, res.message)
 
 
 @pytest.mark.parametrize("seed", range(2))
@@ -100,22 +98,25 @@ def test_streaming_l0_warm_start_does_not_carry_x0_across_a_burst(setting):
     N, burst_step = 3 * T, T + 1
     x = rng.normal(size=system.n_states)
     stream = StreamingDecoder(system, T, method="l0")
-    Ys = []
+    Ys, Xs = [], []
     outside = 0
     for k in range(N):
         y = system.C @ x
         idx = rng.choice(p, size=q + 1 if k == burst_step else q, replace=False)
         y[idx] += rng.normal(size=idx.size) * 100 * (1 + np.abs(y).max())
         Ys.append(y)
+        Xs.append(x)
         res = stream.update(y)
         x = system.A @ x
         if res is None:
             continue
         window = np.array(Ys[-T:])
-        if k - T + 1 <= burst_step <= k:
+        if k - T + 1 <= burst_step <= k:  # the burst is in the window: outside the model
             outside += 1
-            if not brute_force_explanations(Phi, window.ravel(), T, p, q):
-                assert not res.success, (k, res.status, res.message)
-        if res.success:
+            assert brute_force_explanations(Phi, window.ravel(), T, p, q) == [], k
+            assert not res.success, (k, res.status, res.message)
+        else:  # q attacked per step: inside the model, the true state
+            assert res.success, (k, res.status, res.message)
             assert res.attacked.sum(axis=1).max() <= q, k
+            np.testing.assert_allclose(res.x0, Xs[k - T + 1], rtol=1e-6, atol=1e-8)
     assert outside == T

@@ -9,7 +9,9 @@ from pathlib import Path
 from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
 from ..models import quadrotor
 from ..scenarios import Scenario, to_mapping
-from .scenario import POSITIONS, ScenarioRun, _tag
+from .config import POSITIONS
+from .estimators import _tag
+from .result import ScenarioRun
 
 __all__ = ["figures", "scenario_toml", "write_run"]
 

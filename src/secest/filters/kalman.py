@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
+from scipy.linalg.lapack import dposv as _dposv
 
 from .._validation import InputError, as_array, as_covariance, as_positive_float
 from ..systems import LTISystem
@@ -239,41 +240,38 @@ class KalmanFilter:
     def _update(self, y: np.ndarray, drop: np.ndarray | None, record: dict | None = None
                 ) -> Estimate:
         """:meth:`update` on validated input; ``record`` fills the Estimate's decoder fields
-        (:class:`SecureKalmanFilter` passes them, so one record is built per step)."""
+        (:class:`SecureKalmanFilter` passes them, so one record is built per step).
+
+        The per-step cost is numpy call overhead, not flops (n, p ≈ 10): the common case (every
+        sensor reported) indexes nothing, subsets are taken with ``take`` (not ``np.ix_``), and
+        ``K`` comes from LAPACK's Cholesky solve ``dposv`` directly (no finiteness scan, no
+        error-state context: the inputs are validated and ``S`` is positive definite).
+        """
         C, R = self.system.C, self.R
-        p = self.system.n_sensors
         x_prior, P_prior = self._x, self._P
         missing = np.isnan(y)
-        if missing.any():
-            a = np.flatnonzero(~missing)
-            C_a, R_a = C[a], R[np.ix_(a, a)]
-            innovation, std = np.zeros(p), np.zeros(p)
-        else:  # the common case: every sensor reported, no indexing
-            a, C_a, R_a = None, C, R
-        PCt = P_prior @ C_a.T
-        S_a = C_a @ PCt + R_a  # S = C P⁻ Cᵀ + R (reported sensors)
-        if a is None:
-            innovation = y - C @ x_prior  # ν = ỹ − C x⁻
-            std = np.sqrt(S_a.diagonal())
-        else:
-            innovation[a] = y[a] - C_a @ x_prior
-            std[a] = np.sqrt(S_a.diagonal())
         available = ~missing
+        PCt = P_prior @ C.T  # P⁻ Cᵀ, every sensor (p is small: cheaper than indexing first)
+        S_full = C @ PCt + R  # S = C P⁻ Cᵀ + R
+        if missing.any():
+            innovation = np.where(missing, 0.0, y - C @ x_prior)  # ν = ỹ − C x⁻ (reported)
+            std = np.where(missing, 0.0, np.sqrt(S_full.diagonal()))
+        else:  # the common case: every sensor reported
+            innovation = y - C @ x_prior
+            std = np.sqrt(S_full.diagonal())
         rejected = self._reject(innovation, std, available)
         if drop is not None:
             rejected = rejected | (drop & available)
         used = available & ~rejected
-        keep = used if a is None else used[a]  # positions within the reported sensors
-        if keep.all():
-            S, PCt_u, C_u, R_u = S_a, PCt, C_a, R_a
-            nu = innovation if a is None else innovation[a]
+        if used.all():
+            S, PCt_u, C_u, R_u, nu = S_full, PCt, C, R, innovation
         else:
-            k_idx = np.flatnonzero(keep)
-            u_idx = k_idx if a is None else a[k_idx]
-            S, PCt_u, C_u = S_a[np.ix_(k_idx, k_idx)], PCt[:, k_idx], C[u_idx]
-            R_u, nu = R[np.ix_(u_idx, u_idx)], innovation[u_idx]
+            idx = np.flatnonzero(used)
+            S = S_full.take(idx, 0).take(idx, 1)
+            PCt_u, C_u = PCt.take(idx, 1), C.take(idx, 0)
+            R_u, nu = R.take(idx, 0).take(idx, 1), innovation.take(idx)
         if nu.size:
-            K = np.linalg.solve(S, PCt_u.T).T  # K = P⁻ Cᵀ S⁻¹ (S symmetric positive definite)
+            K = _gain(S, PCt_u)  # K = P⁻ Cᵀ S⁻¹
             x = x_prior + K @ nu  # x = x⁻ + K ν
             I_KC = self._eye - K @ C_u
             # Joseph form P = (I − K C) P⁻ (I − K C)ᵀ + K R Kᵀ: stays symmetric PSD
@@ -297,7 +295,7 @@ class KalmanFilter:
             rejected=rejected,
             attack_estimate=self._zeros if record is None else record["attack_estimate"],
             flagged=self._none if record is None else record["flagged"],
-            corrected=np.where(missing, 0.0, y),
+            corrected=np.where(missing, 0.0, y),  # a copy: y may be the caller's array
             **({} if record is None else {k: record[k] for k in _DECODER_FIELDS}),
         )
         self.k += 1
@@ -399,6 +397,16 @@ class GatedKalmanFilter(KalmanFilter):
     def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray) -> np.ndarray:
         # |ν_i| > gate · sqrt(S_ii), only among the sensors that reported
         return available & (np.abs(nu) > self.gate * std)
+
+
+def _gain(S: np.ndarray, PCt: np.ndarray) -> np.ndarray:
+    """``K = P⁻ Cᵀ S⁻¹`` by Cholesky (``S`` symmetric positive definite: ``R`` is, and
+    ``C P⁻ Cᵀ`` is PSD); ``np.linalg.solve`` only if LAPACK reports ``S`` not positive definite
+    (rounding in a nearly singular ``S``)."""
+    _, Kt, info = _dposv(S, PCt.T)  # S Kᵀ = C P⁻ (S = Sᵀ)
+    if info != 0:
+        return np.linalg.solve(S, PCt.T).T
+    return Kt.T
 
 
 def _readonly(arr: np.ndarray) -> np.ndarray:

@@ -96,10 +96,14 @@ class Estimate:
     x_secure: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        freeze_arrays(
-            self, "x", "P", "x_prior", "P_prior", "innovation", "innovation_std", "used",
-            "missing", "rejected", "attack_estimate", "flagged", "corrected", "x_secure",
-        )
+        # one Estimate per filter step: the fields are read directly (freeze_arrays' getattr
+        # and isinstance per name add microseconds to every step)
+        for arr in (self.x, self.P, self.x_prior, self.P_prior, self.innovation,
+                    self.innovation_std, self.used, self.missing, self.rejected,
+                    self.attack_estimate, self.flagged, self.corrected):
+            arr.setflags(write=False)
+        if self.x_secure is not None:
+            self.x_secure.setflags(write=False)
 
 
 @dataclass(frozen=True, slots=True)

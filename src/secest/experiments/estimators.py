@@ -1,0 +1,131 @@
+"""The estimators a scenario compares (its rows: KF, KF (gated), SE per decoder, KF+SE) and the
+one decode of each window per method that the SE and KF+SE rows share."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..decoders import StreamingDecoder
+from ..decoders.secure import DEFAULT_METHOD
+from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
+from ..scenarios import Scenario
+from ..systems import LTISystem
+from .config import _attack_tol, _filter_noise, _method, _method_options
+
+
+@dataclass(frozen=True, slots=True)
+class _Decoded:
+    """One method's single pass over a stream: every window's result, once."""
+
+    results: tuple  # DecodeResult per step, None while the window fills
+    seconds: np.ndarray  # decode time of each decoded window
+
+
+def _decode_stream(system, T, method, tol, Ys, options=None) -> _Decoded:
+    """Decode the window ending at each step, once; the SE and every KF+SE on it share this."""
+    stream = StreamingDecoder(system, horizon=T, method=method, attack_tol=tol, **(options or {}))
+    results, seconds = [], []
+    for k in range(Ys.shape[0]):
+        t0 = time.perf_counter()
+        res = stream.update(Ys[k])
+        dt = time.perf_counter() - t0
+        results.append(res)
+        if res is not None:
+            seconds.append(dt)
+    return _Decoded(tuple(results), np.array(seconds))
+
+
+def _with_fallback(primary: _Decoded, backup: _Decoded) -> _Decoded:
+    """``primary``'s answers, ``backup``'s where ``primary`` has none (``success`` False)."""
+    results, seconds, i = [], [], 0
+    for r, b in zip(primary.results, backup.results, strict=True):
+        if r is None:
+            results.append(None)
+            continue
+        ok = r.success
+        results.append(r if ok else b)
+        seconds.append(primary.seconds[i] + (0.0 if ok else backup.seconds[i]))
+        i += 1
+    return _Decoded(tuple(results), np.array(seconds))
+
+
+def _secure_estimates(system, T, decoded: _Decoded, tol, E_true):
+    """The SE alone: x̂(k) = the window's x0 carried to its end. A window the method cannot
+    answer (``success`` False) is skipped: x̂ is the previous estimate carried one step, so a
+    receiver always has a position; before the first answer there is none (NaN, not scored).
+    """
+    N, p = E_true.shape
+    end, step = system.propagator(T - 1), system.propagator(1)
+    x_hat = np.full((N, system.n_states), np.nan)
+    e_hat = np.full((N, p), np.nan)
+    exact = np.zeros(N, dtype=bool)
+    support = np.zeros(N, dtype=bool)
+    answered = np.zeros(N, dtype=bool)
+    for k, res in enumerate(decoded.results):
+        if res is None:
+            continue
+        if res.success:
+            answered[k] = True
+            x_hat[k] = end(res.x0)
+            window = E_true[k - T + 1 : k + 1]
+            exact[k] = bool(np.all(np.abs(res.attack - window) <= tol))
+            support[k] = bool(np.array_equal(res.attacked[-1], E_true[k] != 0))
+        elif k > 0:
+            x_hat[k] = step(x_hat[k - 1])  # skipped: carried on (NaN before the first answer)
+        e_hat[k] = res.attack[-1]
+    windows = np.array([r is not None for r in decoded.results])
+    return x_hat, e_hat, exact[windows], support[windows], answered[windows]
+
+#: The paper's Algorithm 1 as written: l1 decoder, ỹ = y − ê(k), plain KF from the prior.
+PAPER_KFSE = {"correction": "subtract-all", "gate": None, "start": "prior"}
+
+
+def _kfse_rows(s: Scenario) -> list[tuple[str, str, dict]]:
+    """(row name, method, filter options) of every KF+SE a scenario compares: the paper's
+    Algorithm 1 as the reference row, then the default estimator with the scenario's decoder
+    (and with each compared decoder)."""
+    ours = {"correction": s.estimator.correction, "gate": s.estimator.gate, "start": "window"}
+    rows = [("KF+SE (paper)", DEFAULT_METHOD, PAPER_KFSE), ("KF+SE", _method(s), ours)]
+    rows += [(f"KF+SE ({m})", m, ours) for m in s.estimator.compare_methods if m != _method(s)]
+    return rows
+
+
+def _se_rows(s: Scenario) -> dict[str, str]:
+    """Method -> SE row name: the paper's l1 as "SE", every other decoder run as "SE (m)"."""
+    out = {DEFAULT_METHOD: "SE"}
+    for m in (_method(s), *s.estimator.compare_methods):
+        out.setdefault(m, f"SE ({m})")
+    return out
+
+
+def _estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: bool = True,
+                **prior) -> dict:
+    """Every estimator a scenario compares, by row name, on one model and prior. Without
+    ``own_decoders`` the KF+SE filters are fed decode results by the caller (one decode of each
+    window per method, shared)."""
+    Qf, Rf = _filter_noise(s, system.n_states, system.n_sensors)
+    tol = _attack_tol(s)
+    out = {
+        "KF": KalmanFilter(system, Qf, Rf, **prior),
+        "KF (gated)": GatedKalmanFilter(system, Qf, Rf, gate=s.estimator.gate, **prior),
+    }
+    for name, m, options in _kfse_rows(s):
+        out[name] = SecureKalmanFilter(
+            system, Qf, Rf, T, method=m if own_decoders else None, attack_tol=tol,
+            decoder_options=_method_options(s, m) if own_decoders else None, **options, **prior,
+        )
+    return out
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def _tag(name: str) -> str:
+    """Array-key form of a method name: "KF+SE (drop-flagged)" -> "KFSE_drop_flagged"."""
+    return (name.replace("+", "").replace(" (", "_").replace(")", "").replace("-", "_")
+            .replace(" ", "_"))

@@ -167,6 +167,7 @@ def test_the_same_window_undegraded_is_optimal(window, method):
     system, T, Y, *_ = window
     res = SecureDecoder(system, T, method=method).decode(Y)
     assert res.status == DecodeStatus.OPTIMAL and res.success
+    assert 0.0 <= res.gap <= CERT_RTOL  # the certificate's gap is reported, not NaN
 
 
 # -- scale, boundaries and batches --------------------------------------------------------------

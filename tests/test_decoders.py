@@ -204,17 +204,22 @@ def test_attack_tol_that_is_not_a_number_is_an_input_error(bad):
 
 @pytest.mark.parametrize(("method", "module", "path"), [("lad", "lad", "highs-dual"),
                                                          ("qr-lp", "qr_lp", "highs-qr")])
-def test_lp_solver_failure_is_reported_with_nan_x0(method, module, path, monkeypatch):
+@pytest.mark.parametrize(("status", "message", "has_x"), [(4, "numerical difficulties", False),
+                                                          (1, "iteration limit reached", True)])
+def test_lp_solver_failure_is_reported_with_nan_x0(method, module, path, status, message, has_x,
+                                                   monkeypatch):
+    """A HiGHS status other than 0 is a failure even when the solver hands back some x."""
     import importlib
     from types import SimpleNamespace
 
     mod = importlib.import_module(f"secest.decoders.{module}")
-    monkeypatch.setattr(mod, "linprog", lambda *a, **k: SimpleNamespace(
-        status=4, message="numerical difficulties", x=None))
+    monkeypatch.setattr(mod, "linprog", lambda c, *a, **k: SimpleNamespace(
+        status=status, message=message, x=np.zeros(len(c)) if has_x else None))
     rng = np.random.default_rng(0)
     sys = random_system(rng, n=3, p=4)
     res = SecureDecoder(sys, 6, method=method).decode(attacked_window(rng, sys, 6, 1)[1])
     assert res.status == DecodeStatus.SOLVER_FAILED and not res.success
-    assert res.message == "HiGHS status 4: numerical difficulties"
+    assert res.message == f"HiGHS status {status}: {message}"
+    assert res.path == path
     assert np.isnan(res.x0).all() and res.x0.shape == (3,)
     assert not res.attacked.any()

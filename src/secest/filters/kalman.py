@@ -117,9 +117,9 @@ class KalmanFilter:
             semi-definite.
         """
         n = self.system.n_states
-        self._x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",)).copy()
-        self._P = np.array(as_covariance("P", P, n, definite=False), dtype=float)
-        self._P = 0.5 * (self._P + self._P.T)
+        x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",)).copy()
+        P = np.array(as_covariance("P", P, n, definite=False), dtype=float)
+        self._x, self._P = x, 0.5 * (P + P.T)  # both checked first: a bad P changes nothing
 
     @property
     def x(self) -> np.ndarray:

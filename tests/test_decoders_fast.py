@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from scipy.optimize import linprog
 
 from secest import DecodeStatus, InputError, SecureDecoder
 from secest.decoders import _lad_numpy, certify_l1
@@ -197,6 +198,44 @@ def test_numba_certificate_figures_match_certify_l1():
         np.testing.assert_allclose(attack, r - Phi @ x, rtol=1e-12, atol=1e-12)
         assert out[4] == pytest.approx(np.abs(r - Phi @ x).sum())
         assert out[5] == pytest.approx(np.abs(r).max())
+
+
+def test_witness_farkas_exit_changes_no_verdict(monkeypatch):
+    """The witness search stops at an iterate proving no witness exists (hᵀλ > ‖Φ_Z λ‖₁): on
+    windows whose true-state fit is and is not the l1 optimum, the verdict and the refitted
+    ``x`` are those of the search without that exit; a witness found is one the LP (HiGHS)
+    finds feasible; both kinds occur. With numba the kernel's path (predicted or not) agrees."""
+    rng = np.random.default_rng(5)
+    sys = random_system(rng, n=10, p=5)
+    T = 30
+    Phi = sys.observability(T)
+    col_scale = np.abs(Phi).sum(0).max()
+    win = Window(Phi, np.arange(T * 5), T, 5)
+    verdicts = []
+    for i in range(16):
+        x0, Y, _ = attacked_window(rng, sys, T, 2 if i % 4 else 1)
+        r = Y.ravel()
+        res = r - Phi @ x0
+        ztol = _lad_numpy.ZERO_RTOL * np.abs(r).max()
+        got = _lad_numpy.witness(Phi, r, x0.copy(), res.copy(), ztol, _lad_numpy.NEWTON_ITERS,
+                                 col_scale)
+        with monkeypatch.context() as mp:
+            mp.setattr(_lad_numpy, "FARKAS_RTOL", np.inf)  # the exit disabled
+            ref = _lad_numpy.witness(Phi, r, x0.copy(), res.copy(), ztol,
+                                     _lad_numpy.NEWTON_ITERS, col_scale)
+        found = got[2] is not None
+        assert found == (ref[2] is not None)
+        np.testing.assert_allclose(got[0], ref[0], rtol=1e-12, atol=1e-12)
+        Z = np.abs(res) <= ztol
+        h = -(Phi[~Z].T @ np.sign(res[~Z]))
+        lp = linprog(np.zeros(Z.sum()), A_eq=Phi[Z].T, b_eq=h, bounds=(-1, 1), method="highs")
+        if found:
+            assert lp.status == 0
+        if HAVE_NUMBA:
+            fb = FastLAD(win, engine="numba").solve_fast(r, x0, None)
+            assert fb is not None and (fb.code == _lad_numpy.PREDICTED) == found
+        verdicts.append(found)
+    assert any(verdicts) and not all(verdicts)
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")

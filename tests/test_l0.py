@@ -142,10 +142,11 @@ def test_options_are_validated():
     sysm = _two_sensor_system()
     with pytest.raises(InputError, match=r"q must be in \[0, 1\]; got 2"):
         SecureDecoder(sysm, horizon=4, method="l0", q=2)
-    with pytest.raises(InputError, match=r"tol must be a number >= 0; got 'x'"):
-        SecureDecoder(sysm, horizon=4, method="l0", tol="x")
-    with pytest.raises(InputError, match=r"tol must be a finite number >= 0; got -1.0"):
-        SecureDecoder(sysm, horizon=4, method="l0", tol=-1)
+    for bad, shown in (("x", "'x'"), (-1, "-1"), (float("nan"), "nan"), (True, "True"),
+                       (1j, "1j"), (float("inf"), "inf")):
+        with pytest.raises(InputError, match=rf"^tol must be a finite number >= 0; got {shown}$"):
+            SecureDecoder(sysm, horizon=4, method="l0", tol=bad)
+    assert SecureDecoder(sysm, horizon=4, method="l0", tol=np.float32(0.5)).full.tol == 0.5
     with pytest.raises(InputError, match=r"max_leaves must be in \[1, inf\]; got 0"):
         SecureDecoder(sysm, horizon=4, method="l0", max_leaves=0)
     with pytest.raises(

@@ -19,8 +19,8 @@ from .certificate import CERT_RTOL, certificate_figures
 
 __all__ = [
     "ZERO_RTOL", "BOUND_TOL", "DEFAULT_MAX_PIVOTS", "DEFAULT_IRLS_ITERS", "NEWTON_ITERS",
-    "PERTURB_RTOL", "REFACTOR_EVERY", "FastSolution", "irls", "pick_basis", "witness",
-    "dual_simplex", "solve_window", "perturbation",
+    "PERTURB_RTOL", "REFACTOR_EVERY", "FARKAS_RTOL", "FastSolution", "irls", "pick_basis",
+    "witness", "dual_simplex", "solve_window", "perturbation",
 ]
 
 #: A residual ``|r_i − φ_iᵀx| ≤ ZERO_RTOL · ‖r‖∞`` counts as zero (the row is fitted exactly).
@@ -47,6 +47,10 @@ LU_RTOL = 1e-14
 INDEPENDENCE_RTOL = 1e-4
 #: The witness's equality ``Φ_Zᵀ w_Z = h`` must hold to this times the column scale.
 WITNESS_RTOL = 1e-10
+#: The witness search stops when a Newton iterate ``λ`` proves that no witness exists (Farkas:
+#: ``hᵀλ > ‖Φ_Z λ‖₁`` means ``Φ_Zᵀ w_Z = h`` has no solution with ``|w_Z| ≤ 1``), with this
+#: relative margin over the rounding of the two sides.
+FARKAS_RTOL = 1e-9
 _TINY = np.finfo(float).tiny
 _PERTURB_CACHE: dict[int, np.ndarray] = {}
 
@@ -164,7 +168,10 @@ def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol
             newton_iters: int, col_scale: float):
     """Refit ``x`` on its zero rows ``Z`` and look for ``w_Z`` in the box with
     ``Φ_Zᵀ w_Z = h = −Φ_Nᵀ sign(res_N)``: the projection of 0 onto that set, by semismooth
-    Newton on its dual (``w_Z = clip(Φ_Z λ)``; the first step is the minimum-norm dual).
+    Newton on its dual (``w_Z = clip(Φ_Z λ)``; the first step is the minimum-norm dual). The
+    search stops early when an iterate ``λ`` is a Farkas certificate that no witness exists
+    (``hᵀλ > ‖Φ_Z λ‖₁``, beyond ``FARKAS_RTOL``): on a window whose l1 optimum is not the
+    predicted fit the Newton steps could not succeed, and they were most of its cost.
 
     Returns ``(x, res, w, zero_rows)``; ``w`` is None when no witness was found.
     """
@@ -186,6 +193,10 @@ def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol
     tol = WITNESS_RTOL * col_scale
     for it in range(newton_iters + 1):
         v = PZ @ lam
+        hl = float(h @ lam)
+        l1 = float(np.abs(v).sum())
+        if hl > l1 + FARKAS_RTOL * (l1 + float(np.abs(h * lam).sum())):
+            break  # for every |w_Z| ≤ 1: (Φ_Zᵀw_Z)ᵀλ ≤ ‖Φ_Z λ‖₁ < hᵀλ, so no witness
         wz = np.clip(v, -1.0, 1.0)
         free = np.abs(v) < 1.0
         g = PZ.T @ wz - h

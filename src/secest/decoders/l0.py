@@ -85,14 +85,26 @@ noisy rows.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import InputError, as_int
+from .._validation import InputError, as_float, as_int
 from .base import Guess, Method, Solution, Window, register_method
+from .l0_guarantee import _certified_budget, _theorem1
+from .l0_tree import (
+    _TINY,
+    LEAF_FACTOR,
+    MAX_LEAVES,
+    RANK_RTOL,
+    REDUNDANCY,
+    _Budget,
+    _full_rank,
+    _Level,
+    _step_order,
+    _survivors,
+)
 from .result import DecodeStatus
 
 __all__ = [
@@ -102,127 +114,12 @@ __all__ = [
 
 #: Default consistency threshold relative to the window's ``‖r‖∞`` (noise-free data).
 L0_RTOL = 1e-6
-#: Leaf test threshold, in multiples of ``tol``.
-LEAF_FACTOR = 4.0
-#: Extra rows (beyond ``n``) every leaf carries, so the leaf test can reject attacked rows.
-REDUNDANCY = 2
 #: Thresholds of the refit, in multiples of ``tol`` (the last one repeats until the set settles).
 REFIT_SCHEDULE = (25.0, 8.0, 3.0, 1.0)
 #: Most least-squares refits per candidate.
 REFIT_ITERS = 8
 #: Rounds of the deleted-residual polish of an answer found under Theorem 1.
 POLISH_ROUNDS = 3
-#: Whole-step leaves tested at once in the budget search (it stops at the first chunk that
-#: holds an explanation).
-COMBO_CHUNK = 512
-#: Default budget: a level whose tree would need more leaves than this is not searched.
-MAX_LEAVES = 200_000
-#: A stacked ``Φ_S`` counts as rank ``n`` when ``σ_min / σ_max > RANK_RTOL``.
-RANK_RTOL = 1e-9
-_TINY = np.finfo(float).tiny
-
-
-class _Budget(Exception):
-    """The tree of a level needs more leaves than ``max_leaves``."""
-
-
-class _Level:
-    """The precomputed leaves of one level ``q'`` (data-independent)."""
-
-    def __init__(self, Phi: np.ndarray, groups: list[np.ndarray], order: list[int], q: int,
-                 max_leaves: int) -> None:
-        n = Phi.shape[1]
-        self.q = q
-        # leaves grouped by size s: rows (N, s) and left-null bases L (N, s - n, s)
-        self.rows: list[np.ndarray] = []
-        self.nulls: list[np.ndarray] = []
-        # branches that never reach rank n: their rows and left-null bases (if any redundancy)
-        self.deficient_rows: list[np.ndarray] = []
-        self.deficient_nulls: list[np.ndarray] = []
-        self.n_leaves = 0
-        open_ = np.zeros((1, 0), dtype=np.intp)
-        for k in order:
-            rows_k = groups[k]
-            s = rows_k.size - q
-            if s <= 0:
-                continue
-            subsets = np.array(list(itertools.combinations(rows_k, s)), dtype=np.intp)
-            total = open_.shape[0] * subsets.shape[0]
-            if self.n_leaves + total > max_leaves:
-                raise _Budget(self.n_leaves + total)
-            new = np.concatenate(
-                [np.repeat(open_, subsets.shape[0], axis=0), np.tile(subsets, (open_.shape[0], 1))],
-                axis=1,
-            )
-            done, U = _rank_and_basis(Phi, new, n)
-            if done.any():
-                self.rows.append(new[done])
-                self.nulls.append(U[done])
-                self.n_leaves += int(done.sum())
-            open_ = new[~done]
-            if open_.shape[0] == 0:
-                break
-        self.deficient_ranks = np.zeros(0, dtype=int)
-        if open_.shape[0]:
-            # the window ran out of steps: full-rank branches become leaves with what redundancy
-            # they have; the others never determine x0 (each consistent one is a continuum)
-            size = open_.shape[1]
-            U, sv, _ = np.linalg.svd(Phi[open_], full_matrices=True)
-            rank = (sv > RANK_RTOL * np.maximum(sv[:, :1], _TINY)).sum(axis=1)
-            full = rank == n
-            if full.any():
-                self.rows.append(open_[full])
-                self.nulls.append(np.ascontiguousarray(np.swapaxes(U[full][:, :, n:], 1, 2)))
-                self.n_leaves += int(full.sum())
-            if (~full).any():
-                r_max = int(rank[~full].max())
-                self.deficient_rows.append(open_[~full])
-                self.deficient_nulls.append(
-                    np.ascontiguousarray(np.swapaxes(U[~full][:, :, r_max:size], 1, 2))
-                )
-                self.deficient_ranks = rank[~full]
-
-
-def _rank_and_basis(Phi: np.ndarray, rows: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Which stacks ``Φ[rows]`` are leaves (rank n, ``REDUNDANCY`` spare rows), and their L."""
-    s = rows.shape[1]
-    if s < n + REDUNDANCY:
-        return np.zeros(rows.shape[0], dtype=bool), np.zeros((rows.shape[0], 0, s))
-    mats = Phi[rows]  # (N, s, n)
-    U, sv, _ = np.linalg.svd(mats, full_matrices=True)
-    done = sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], _TINY)
-    L = np.swapaxes(U[:, :, n:], 1, 2)  # (N, s - n, s): L Φ_S = 0, orthonormal rows
-    return done, np.ascontiguousarray(L)
-
-
-def _step_order(Phi: np.ndarray, groups: list[np.ndarray], n: int) -> list[int]:
-    """Steps in greedy order of how much they add to the row-normalised stack's conditioning.
-
-    Each pick maximises ``log det(G + εI)`` of the Gram matrix of the chosen steps' unit rows; the
-    remaining steps follow in time order (only rank-deficient branches reach them).
-    """
-    norms = np.linalg.norm(Phi, axis=1)
-    unit = Phi / np.maximum(norms, _TINY)[:, None]
-    candidates = [k for k, g in enumerate(groups) if g.size]
-    order: list[int] = []
-    G = np.zeros((n, n))
-    eps = 1e-6
-    for _ in range(min(len(candidates), 2 * n)):
-        best, best_val = None, -np.inf
-        for k in candidates:
-            if k in order:
-                continue
-            B = unit[groups[k]]
-            val = np.linalg.slogdet(G + B.T @ B + eps * np.eye(n))[1]
-            if val > best_val + 1e-12:
-                best, best_val = k, val
-        if best is None:
-            break
-        order.append(best)
-        B = unit[groups[best]]
-        G = G + B.T @ B
-    order += [k for k in candidates if k not in order]
-    return order
 
 
 @dataclass(frozen=True, slots=True)
@@ -292,14 +189,7 @@ class L0(Method):
         if q is None:
             q = math.ceil(p / 2 - 1)
         self.q = as_int("q", q, low=0, high=p - 1)
-        if tol is not None:
-            try:
-                tol = float(tol)  # type: ignore[arg-type]
-            except (TypeError, ValueError) as err:
-                raise InputError(f"tol must be a number >= 0; got {tol!r}") from err
-            if not np.isfinite(tol) or tol < 0:
-                raise InputError(f"tol must be a finite number >= 0; got {tol!r}")
-        self.tol = tol
+        self.tol = None if tol is None else as_float("tol", tol, low=0.0)
         self.max_leaves = as_int("max_leaves", max_leaves, low=1)
         if not isinstance(exhaustive, bool | np.bool_):
             raise InputError(f"exhaustive must be True or False; got {exhaustive!r}")
@@ -570,91 +460,7 @@ class L0(Method):
         )
 
 
-def _survivors(rows_list: list[np.ndarray], nulls: list[np.ndarray], r: np.ndarray,
-               leaf_tol: float) -> list[np.ndarray]:
-    """Leaves passing ``‖L_S r_S‖∞ ≤ leaf_tol``, per leaf size, best first."""
-    out: list[np.ndarray] = []
-    for rows, L in zip(rows_list, nulls, strict=True):
-        if L.shape[1]:
-            z = np.abs(np.matmul(L, r[rows][:, :, None])[:, :, 0]).max(axis=1)
-        else:  # a leaf of exactly n rows (the window ran out of steps): no test, verify it
-            z = np.zeros(rows.shape[0])
-        ok = np.flatnonzero(z <= leaf_tol)
-        if ok.size:
-            out.append(rows[ok[np.argsort(z[ok], kind="stable")]])
-    return out
-
-
-def _full_rank(M: np.ndarray, n: int) -> bool:
-    if M.shape[0] < n:
-        return False
-    sv = np.linalg.svd(M, compute_uv=False)
-    return bool(sv[-1] > RANK_RTOL * max(float(sv[0]), _TINY))
-
-
-def _theorem1(window: Window, q: int) -> str | None:
-    """Why Theorem 1 makes any explanation with ≤ q attacks per step unique, or None.
-
-    Only for complete windows (missing rows void condition (iii) as stated); ``A`` and ``C`` are
-    read back from Φ: ``C`` is its first block row and ``Φ[:-p] A = Φ[p:]``.
-    """
-    from ..analysis import analyze, max_correctable
-
-    T, p = window.horizon, window.n_sensors
-    if q > max_correctable(p):
-        return None
-    system = _window_system(window)
-    if system is None:
-        return None
-    try:
-        rep = analyze(system, q)
-    except InputError:
-        return None
-    if not rep.theorem_applies or rep.horizon is None or rep.max_correctable is None:
-        return None
-    if q > rep.max_correctable or T < rep.horizon:
-        return None
-    return f"q={q} <= max_correctable={rep.max_correctable}, T={T} >= horizon={rep.horizon}"
-
-
 def _failed(n: int, r: np.ndarray, status: DecodeStatus, message: str) -> Solution:
     return Solution(
         x0=np.full(n, np.nan), status=status, message=message, path="l0", attack=np.zeros(r.size)
     )
-
-
-def _window_system(window: Window):
-    """``LTISystem(A, C)`` read back from a complete window's Φ, or None.
-
-    Only complete windows (missing rows void condition (iii) as stated): ``C`` is Φ's first
-    block row and ``Φ[:-p] A = Φ[p:]``.
-    """
-    from ..systems import LTISystem
-
-    T, p, n = window.horizon, window.n_sensors, window.n_states
-    if window.rows.size != T * p or T < 2:
-        return None
-    Phi = window.Phi
-    top = Phi[:-p]
-    if not _full_rank(top, n):
-        return None
-    A = np.linalg.lstsq(top, Phi[p:], rcond=None)[0]
-    if np.abs(top @ A - Phi[p:]).max() > 1e-9 * max(float(np.abs(Phi).max()), _TINY):
-        return None
-    try:
-        return LTISystem(A, Phi[:p])
-    except InputError:
-        return None
-
-
-def _certified_budget(window: Window) -> tuple[int, int] | None:
-    """Theorem 1's budget form for the window's system and horizon (see ``certified_budget``)."""
-    from ..analysis import certified_budget
-
-    system = _window_system(window)
-    if system is None:
-        return None
-    try:
-        return certified_budget(system, window.horizon)
-    except InputError:
-        return None

@@ -39,16 +39,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .base import Solution
-from .l0 import (
+from .l0 import REFIT_SCHEDULE, _Explanation, _failed
+from .l0_tree import (
     _TINY,
     COMBO_CHUNK,
     LEAF_FACTOR,
     RANK_RTOL,
     REDUNDANCY,
-    REFIT_SCHEDULE,
     _Budget,
-    _Explanation,
-    _failed,
     _full_rank,
     _Level,
     _step_order,

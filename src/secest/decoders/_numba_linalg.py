@@ -1,0 +1,168 @@
+"""Small dense kernels of the compiled fast path, without allocation (numba).
+
+Products with Φ read column-wise (``PhiT`` = Φᵀ, contiguous, so that the loops vectorise), Gram
+matrices, and the n × n solves (Gauss–Jordan inverse, Cholesky): at ``n ≈ 10`` LAPACK's call
+overhead would dominate. Used by :mod:`secest.decoders._numba_simplex` and
+:mod:`secest.decoders._fast_numba`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_TINY = np.finfo(np.float64).tiny
+
+_FM = {"reassoc", "contract", "nsz", "arcp"}  # reassociation lets LLVM vectorise the dot products
+
+
+@njit(cache=True)
+def _res_t(PhiT, r, x, out):
+    """out = r − Φx, from Φᵀ (n, m): a loop over the n columns the compiler vectorises."""
+    n, m = PhiT.shape
+    for i in range(m):
+        out[i] = r[i]
+    for a in range(n):
+        xa = x[a]
+        for i in range(m):
+            out[i] -= PhiT[a, i] * xa
+
+
+@njit(cache=True)
+def _mul_t(PhiT, d, out):
+    """out = Φd, from Φᵀ."""
+    n, m = PhiT.shape
+    for i in range(m):
+        out[i] = 0.0
+    for a in range(n):
+        da = d[a]
+        for i in range(m):
+            out[i] += PhiT[a, i] * da
+
+
+@njit(cache=True, fastmath=_FM)
+def _atv(PhiT, v, out):
+    """out = Φᵀv."""
+    n, m = PhiT.shape
+    for a in range(n):
+        s = 0.0
+        for i in range(m):
+            s += PhiT[a, i] * v[i]
+        out[a] = s
+
+
+@njit(cache=True, fastmath=_FM)
+def _gram_sel(PhiT, mask, G, FT):
+    """G = Φ_Sᵀ Φ_S over the rows S where mask holds (full symmetric); FT is workspace (n, m)."""
+    n, m = PhiT.shape
+    k = 0
+    for i in range(m):
+        if mask[i]:
+            for a in range(n):
+                FT[a, k] = PhiT[a, i]
+            k += 1
+    for a in range(n):
+        for b in range(a, n):
+            s = 0.0
+            for i in range(k):
+                s += FT[a, i] * FT[b, i]
+            G[a, b] = s
+            G[b, a] = s
+
+
+@njit(cache=True, fastmath=_FM)
+def _gram_weighted(PhiT, wts, G):
+    """G = Φᵀ diag(wts) Φ."""
+    n, m = PhiT.shape
+    for a in range(n):
+        for b in range(a, n):
+            s = 0.0
+            for i in range(m):
+                s += PhiT[a, i] * PhiT[b, i] * wts[i]
+            G[a, b] = s
+            G[b, a] = s
+
+
+# -- small dense linear algebra without allocation (n ≈ 10: LAPACK's call overhead dominates) ----
+
+
+@njit(cache=True)
+def _lu_inverse(M, out, work):
+    """out = M⁻¹ by Gauss–Jordan with partial pivoting (M is left intact). False if singular."""
+    n = M.shape[0]
+    for a in range(n):
+        for b in range(n):
+            work[a, b] = M[a, b]
+            out[a, b] = 1.0 if a == b else 0.0
+    big = 0.0
+    for a in range(n):
+        for b in range(n):
+            big = max(big, abs(M[a, b]))
+    for c in range(n):
+        piv = c
+        pv = abs(work[c, c])
+        for a in range(c + 1, n):
+            if abs(work[a, c]) > pv:
+                pv = abs(work[a, c])
+                piv = a
+        if pv <= 1e-14 * big:
+            return False
+        if piv != c:
+            for b in range(n):
+                t = work[c, b]
+                work[c, b] = work[piv, b]
+                work[piv, b] = t
+                t = out[c, b]
+                out[c, b] = out[piv, b]
+                out[piv, b] = t
+        inv = 1.0 / work[c, c]
+        for b in range(n):
+            work[c, b] *= inv
+            out[c, b] *= inv
+        for a in range(n):
+            if a != c:
+                f = work[a, c]
+                if f != 0.0:
+                    for b in range(n):
+                        work[a, b] -= f * work[c, b]
+                        out[a, b] -= f * out[c, b]
+    return True
+
+
+@njit(cache=True)
+def _cholesky(G, L):
+    """Lower Cholesky factor of the SPD G (upper triangle read). False if not positive definite."""
+    n = G.shape[0]
+    tr = 0.0
+    for a in range(n):
+        tr = max(tr, G[a, a])
+    for j in range(n):
+        s = G[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 1e-13 * tr:
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = G[j, i]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    return True
+
+
+@njit(cache=True)
+def _chol_solve(L, b):
+    """b ← (L Lᵀ)⁻¹ b in place."""
+    n = L.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * b[k]
+        b[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * b[k]
+        b[i] = s / L[i, i]

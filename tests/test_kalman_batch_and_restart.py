@@ -55,6 +55,8 @@ def test_an_empty_batch_and_a_single_row():
      "Ys contains infinite entries; expected finite values or NaN"),
     (np.zeros((5, 4)), np.zeros((3, 1)),
      "Us has 3 rows; expected N=5 or N-1=4 (row k is u(k), applied between steps k and k+1)"),
+    (np.zeros((0, 4)), np.zeros((2, 1)),
+     "Us has 2 rows; expected N=0 or N-1=0 (row k is u(k), applied between steps k and k+1)"),
     (np.zeros((5, 4)), np.zeros((5, 2)),
      "Us has 2 columns; expected n_inputs=1 (shape (any, 1), got (5, 2))"),
     (np.zeros((5, 4)), np.zeros(5), "Us must be a 2-D array; got shape (5,)"),

@@ -4,7 +4,8 @@
 and not used, NaN in ``Ys`` is a missing entry, every other bad input is an InputError naming
 the argument. ``restart(x, P)`` continues from ``(x, P)``: the next step predicts from them,
 i.e. equals a fresh filter whose prior is the prediction ``(A x + B u, A P Aᵀ + Q)`` worked out
-here by hand.
+here by hand. A single step's row is checked as strictly as a batch (the fast path for float64
+rows included), and the model arrays the filter keeps are read-only.
 """
 
 import numpy as np
@@ -117,3 +118,46 @@ def test_restart_with_bad_input_names_the_argument(x, P, message):
     assert str(err.value) == message
     np.testing.assert_array_equal(kf.x, np.zeros(3))  # nothing changed, not even x
     np.testing.assert_array_equal(kf.P, np.eye(3))
+
+
+# -- one step's inputs and the filter's fixed arrays ---------------------------------------------
+@pytest.mark.parametrize(("y", "message"), [
+    (np.array([1.0, np.inf, 1.0, 1.0]),  # a float64 row of the right shape: the fast check
+     "y contains infinite entries; expected finite values or NaN"),
+    (np.ones(4, dtype=complex),
+     "y must be real; got a complex array (dtype complex128): pass its .real if the imaginary "
+     "part is rounding noise"),
+])
+def test_a_bad_measurement_row_is_an_input_error(y, message):
+    kf = _kf()
+    with pytest.raises(InputError) as err:
+        kf.step(y)
+    assert str(err.value) == message
+    assert kf.k == 0
+
+
+def test_an_input_without_an_input_matrix_is_an_input_error():
+    kf = KalmanFilter(LTISystem(A, C), Q=Q, R=R)
+    with pytest.raises(InputError) as err:
+        kf.step(np.ones(4), [1.0])
+    assert str(err.value) == "u was given but the system has no input matrix B; pass u=None"
+
+
+def test_a_float32_row_is_filtered_like_the_same_float64_row():
+    y = np.array([0.5, -1.25, 2.0, 0.75])  # exact in float32
+    a, b = _kf().step(y.astype(np.float32)), _kf().step(y)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert a.x.dtype == np.float64
+
+
+def test_the_model_arrays_and_a_plain_filter_s_flags_are_read_only():
+    kf = _kf(x0=[1.0, 2.0, 3.0], P0=2.0)
+    for name in ("Q", "R", "x0", "P0"):
+        arr = getattr(kf, name)
+        assert arr.dtype == np.float64, name
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 0.0
+    est = kf.step(np.ones(4))
+    assert est.flagged.dtype == bool and not est.flagged.any() and est.flagged.shape == (4,)
+    with pytest.raises(ValueError, match="read-only"):
+        est.flagged[0] = True

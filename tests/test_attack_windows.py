@@ -107,8 +107,8 @@ def test_replay_of_a_single_sensor_record():
 
 @pytest.mark.parametrize(("call", "message"), [
     (lambda: ramp(5, 0, 0, 1.0), r"n_sensors must be in \[1, inf\]; got 0"),
-    (lambda: sinusoid(5, 3, 0, np.inf, 4.0), "amplitude must be finite; got inf"),
-    (lambda: sinusoid(5, 3, 0, 1.0, 4.0, phase=np.nan), "phase must be finite; got nan"),
+    (lambda: sinusoid(5, 3, 0, np.inf, 4.0), "amplitude must be a finite number; got inf"),
+    (lambda: sinusoid(5, 3, 0, 1.0, 4.0, phase=np.nan), "phase must be a finite number; got nan"),
     (lambda: replay(np.ones((5, 3)), [0], n_steps=0), r"n_steps must be in \[1, inf\]; got 0"),
 ])
 def test_bad_attack_parameters_are_named(call, message):

@@ -9,6 +9,7 @@ import secest
 from secest.attacks import (
     Attack,
     bias,
+    budget_adversary,
     combine,
     gaussian_noise,
     no_attack,
@@ -171,9 +172,9 @@ def test_bad_inputs_raise_clear_errors():
         r"no_attack for no attack\)$",
     ):
         ramp(10, 5, 0, 0.0)
-    with pytest.raises(secest.InputError, match="^slope must be finite; got nan$"):
+    with pytest.raises(secest.InputError, match="^slope must be a finite number; got nan$"):
         ramp(10, 5, 0, np.nan)
-    with pytest.raises(secest.InputError, match="value must be a number; got 'a'"):
+    with pytest.raises(secest.InputError, match="value must be a finite number; got 'a'"):
         bias(10, 5, 0, "a")
     with pytest.raises(
         secest.InputError,
@@ -316,3 +317,40 @@ def test_budget_adversary_with_q_per_step_is_the_stealthy_attack():
     np.testing.assert_allclose(a.values, b.values)
     with pytest.raises(secest.InputError, match=r"budget=19 exceeds n_steps \* max_per_step = 18"):
         budget_adversary(sysm, 9, 19, max_per_step=2, z=z)
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: ramp(10, 5, 0, True), r"^slope must be a finite number; got True$"),
+        (lambda: bias(10, 5, 0, np.complex128(2.0)),
+         r"^value must be a finite number; got np\.complex128\(2\+0j\)$"),
+        (lambda: sinusoid(10, 5, 0, 1j, 4.0), r"^amplitude must be a finite number; got 1j$"),
+        (lambda: sinusoid(10, 5, 0, 1.0, 4.0, phase=np.bool_(True)),
+         r"^phase must be a finite number; got np\.True_$"),
+    ],
+)
+def test_attack_sizes_refuse_booleans_and_complex_numbers(make, message):
+    # a boolean slope was a silent ramp of 1, a complex value a ComplexWarning cast to real
+    with pytest.raises(secest.InputError, match=message):
+        make()
+
+
+def test_stealthy_is_the_budget_adversary_at_q_per_step():
+    # independent check: per step, the q entries of C A^k z of largest magnitude
+    rng = np.random.default_rng(3)
+    A = np.diag([0.9, 1.05, -0.8])
+    C = rng.normal(size=(5, 3))
+    system = secest.LTISystem(A, C)
+    z = np.array([1.0, -0.5, 0.25])
+    a = stealthy(system, 12, 2, z=z)
+    x = z.copy()
+    for k in range(12):
+        out = C @ x
+        top = set(np.argsort(-np.abs(out))[:2].tolist())
+        assert set(np.flatnonzero(a.mask[k]).tolist()) == top
+        np.testing.assert_allclose(a.values[k, sorted(top)], out[sorted(top)], rtol=1e-12)
+        x = A @ x
+    b = budget_adversary(system, 12, 24, max_per_step=2, z=z)
+    np.testing.assert_array_equal(a.mask, b.mask)
+    np.testing.assert_array_equal(a.values, b.values)

@@ -83,18 +83,19 @@ def test_console_script_runs_without_traceback(tmp_path):
 def test_run_without_scenario_or_out_is_a_usage_error(tmp_path, capsys):
     import argparse
 
-    from secest.cli import _cmd_run, _UsageError
+    from secest.cli import UsageError
+    from secest.cli.experiments import cmd_run
 
     args = argparse.Namespace(list=False, scenario=None, out=str(tmp_path / "o"), seed=None)
-    with pytest.raises(_UsageError, match=r"^secest run: give a SCENARIO file or name, or --list$"):
-        _cmd_run(args)
+    with pytest.raises(UsageError, match=r"^secest run: give a SCENARIO file or name, or --list$"):
+        cmd_run(args)
     args = argparse.Namespace(list=False, scenario="mitm", out=None, seed=None)
     with pytest.raises(
-        _UsageError,
+        UsageError,
         match=r"^secest run: the following arguments "
         r"are required: --out$",
     ):
-        _cmd_run(args)
+        cmd_run(args)
     # what a user sees: one line, exit 2
     assert main(["run", "--out", str(tmp_path / "o")]) == 2
     assert capsys.readouterr().err == (
@@ -129,7 +130,7 @@ def _raise(exc):
     ],
 )
 def test_a_library_bug_is_an_internal_error_on_one_line(monkeypatch, capsys, exc, shown):
-    monkeypatch.setattr("secest.cli.analyze", _raise(exc))
+    monkeypatch.setattr("secest.cli.model.analyze", _raise(exc))
     assert main(["analyze", str(TOY)]) == 3
     captured = capsys.readouterr()
     assert captured.err == "secest: internal error: " + shown + (
@@ -144,7 +145,7 @@ def test_a_library_bug_is_an_internal_error_on_one_line(monkeypatch, capsys, exc
      ["analyze", "--debug", str(TOY), "--q", "1"]],
 )
 def test_debug_re_raises_with_the_traceback(monkeypatch, capsys, argv):
-    monkeypatch.setattr("secest.cli.analyze", _raise(RuntimeError("boom")))
+    monkeypatch.setattr("secest.cli.model.analyze", _raise(RuntimeError("boom")))
     with pytest.raises(RuntimeError, match="^boom$"):
         main(argv)
     assert capsys.readouterr().err == ""
@@ -153,7 +154,7 @@ def test_debug_re_raises_with_the_traceback(monkeypatch, capsys, argv):
 def test_debug_re_raises_user_errors_too_and_is_off_by_default(monkeypatch, capsys):
     from secest import InputError
 
-    monkeypatch.setattr("secest.cli.analyze", _raise(InputError("q must be >= 0; got -1")))
+    monkeypatch.setattr("secest.cli.model.analyze", _raise(InputError("q must be >= 0; got -1")))
     assert main(["analyze", str(TOY)]) == 2
     assert capsys.readouterr().err == "secest: error: q must be >= 0; got -1\n"
     with pytest.raises(InputError, match=r"^q must be >= 0; got -1$"):
@@ -171,7 +172,7 @@ def test_debug_re_raises_user_errors_too_and_is_off_by_default(monkeypatch, caps
     ],
 )
 def test_file_errors_are_user_errors(monkeypatch, capsys, exc, line):
-    monkeypatch.setattr("secest.cli.load_model", _raise(exc))
+    monkeypatch.setattr("secest.cli.model.load_model", _raise(exc))
     assert main(["analyze", "model.toml"]) == 2
     assert capsys.readouterr().err == line
 
@@ -183,23 +184,23 @@ def test_a_toml_decode_error_is_a_user_error(monkeypatch, capsys):
         tomllib.loads("A = [[1.0\n")
     except tomllib.TOMLDecodeError as err:
         decode_error = err
-    monkeypatch.setattr("secest.cli.load_model", _raise(decode_error))
+    monkeypatch.setattr("secest.cli.model.load_model", _raise(decode_error))
     assert main(["analyze", "model.toml"]) == 2
     assert capsys.readouterr().err == f"secest: error: {decode_error}\n"
 
 
 def test_interrupt_exits_130_on_one_line(monkeypatch, capsys):
-    monkeypatch.setattr("secest.cli.analyze", _raise(KeyboardInterrupt()))
+    monkeypatch.setattr("secest.cli.model.analyze", _raise(KeyboardInterrupt()))
     assert main(["analyze", str(TOY)]) == 130
     assert capsys.readouterr().err == "secest: interrupted\n"
 
 
 def test_internal_error_in_a_real_process_has_no_traceback():
     code = (
-        "import sys, secest.cli as cli\n"
+        "import sys, secest.cli as cli, secest.cli.model as model\n"
         "def boom(*a, **k):\n"
         "    raise RuntimeError('boom')\n"
-        "cli.analyze = boom\n"
+        "model.analyze = boom\n"
         f"sys.exit(cli.main(['analyze', {str(TOY)!r}] + sys.argv[1:]))\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

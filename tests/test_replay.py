@@ -10,6 +10,7 @@ import pytest
 from secest import InputError
 from secest.cli import main
 from secest.telemetry import replay as rp
+from secest.telemetry.flight_model import nearest_on_grid
 from secest.telemetry.ulog import project, read_ulog
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -123,8 +124,8 @@ def test_known_input_rotates_specific_force_to_ned():
 
 def test_bin_takes_the_nearest_sample_per_step():
     grid = np.arange(0.0, 1.0, 0.1)
-    out = rp._bin(np.array([0.01, 0.04, 0.26, 0.33, 2.0]), np.array([1.0, 2.0, 3.0, 4.0, 5.0]),
-                  grid, 0.1)
+    out = nearest_on_grid(np.array([0.01, 0.04, 0.26, 0.33, 2.0]),
+                          np.array([1.0, 2.0, 3.0, 4.0, 5.0]), grid, 0.1)
     expected = np.full(grid.size, np.nan)
     expected[0] = 1.0  # 0.01 is nearer to 0.0 than 0.04
     expected[3] = 4.0  # 0.33 is nearer to 0.3 than 0.26; 2.0 is past the grid

@@ -22,6 +22,7 @@ __all__ = [
     "ModelFileError",
     "load_toml",
     "load_model",
+    "read_matrix",
     "system_from_mapping",
     "write_bytes_atomic",
     "write_text_atomic",
@@ -65,9 +66,9 @@ def system_from_mapping(data: dict, source: str = "model") -> LTISystem:
             raise ModelFileError(f"{source}: missing key {key!r} (a matrix as an array of rows)")
     try:
         return LTISystem(
-            _matrix(data["A"], "A", source),
-            _matrix(data["C"], "C", source),
-            B=None if data.get("B") is None else _matrix(data["B"], "B", source),
+            read_matrix(data["A"], "A", source),
+            read_matrix(data["C"], "C", source),
+            B=None if data.get("B") is None else read_matrix(data["B"], "B", source),
             dt=data.get("dt"),
             sensor_names=data.get("sensors"),
             state_names=data.get("states"),
@@ -79,7 +80,9 @@ def system_from_mapping(data: dict, source: str = "model") -> LTISystem:
         raise ModelFileError(f"{source}: {err}") from err
 
 
-def _matrix(value: object, key: str, source: str) -> np.ndarray:
+def read_matrix(value: object, key: str, source: str) -> np.ndarray:
+    """A matrix from a parsed TOML value (an array of rows of numbers); errors name ``source``
+    and ``key``. Finiteness and shape are the caller's checks (``LTISystem``, the weights)."""
     if not isinstance(value, list) or not all(isinstance(row, list) for row in value):
         raise ModelFileError(f"{source}: {key} must be an array of rows (e.g. [[1, 0], [0, 1]])")
     lengths = {len(row) for row in value}

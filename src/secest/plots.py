@@ -15,6 +15,8 @@ import numpy as np
 from .io import write_bytes_atomic
 
 __all__ = [
+    "pyplot",
+    "save_figure",
     "plot_supports",
     "plot_attack_heatmaps",
     "plot_mitm_trajectories",
@@ -25,7 +27,8 @@ __all__ = [
 _DPI = 130
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's ``pyplot`` on the Agg backend; an ImportError names the extra."""
     try:
         import matplotlib
     except ImportError as err:
@@ -36,8 +39,9 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: str | Path) -> Path:
-    plt = _pyplot()
+def save_figure(fig, path: str | Path) -> Path:
+    """Write ``fig`` as PNG to ``path`` atomically, close it, and return the path."""
+    plt = pyplot()
     buf = _io.BytesIO()
     fig.savefig(buf, format="png", dpi=_DPI, bbox_inches="tight")
     plt.close(fig)
@@ -52,7 +56,7 @@ def plot_supports(
     title: str = "Eigenvector supports |supp(C v_i)|",
 ) -> Path:
     """Grouped bars of ``|supp(C v_i)|`` per eigenvector for each design, dashed line at ``p``."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
     names = list(supports)
     n = len(next(iter(supports.values())))
@@ -68,7 +72,7 @@ def plot_supports(
     ax.set_title(title)
     ax.legend(loc="upper center", fontsize=8, ncol=len(names) + 1)
     ax.grid(axis="y", alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_attack_heatmaps(
@@ -85,7 +89,7 @@ def plot_attack_heatmaps(
     (red positive, blue negative, white zero) on a symmetric scale shared within each row's
     estimated and true panels; the error panel has its own symmetric scale.
     """
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.colors import SymLogNorm
 
     fig, axes = plt.subplots(len(rows), 3, figsize=(13, 2.3 * len(rows) + 0.6), squeeze=False)
@@ -120,7 +124,7 @@ def plot_attack_heatmaps(
             cb.set_label("m or rad (symlog)", fontsize=7)
             cb.ax.tick_params(labelsize=7)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _xy(ax, arr: np.ndarray, **kw):
@@ -136,7 +140,7 @@ def plot_mitm_trajectories(
 
     Left column: horizontal plane (x, y); right column: altitude (−z) against x.
     """
-    plt = _pyplot()
+    plt = pyplot()
     names = list(estimates)
     fig, axes = plt.subplots(
         len(names), 2, figsize=(10.0, 2.9 * len(names) + 0.8), squeeze=False, layout="constrained"
@@ -159,7 +163,7 @@ def plot_mitm_trajectories(
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=9)
     fig.suptitle("MITM on the telemetry link: true vs estimated path", fontsize=12)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_gps_grid(
@@ -173,7 +177,7 @@ def plot_gps_grid(
 ) -> Path:
     """Desired vs actual horizontal path for each (method, number of measurements): a grid with
     methods as rows and measurement sets as columns."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(
         len(methods), len(measurement_sets),
         figsize=(4.3 * len(measurement_sets), 4.0 * len(methods)),
@@ -193,7 +197,7 @@ def plot_gps_grid(
             ax.set_aspect("equal", adjustable="datalim")
             ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(title, fontsize=12)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_phase(
@@ -208,7 +212,7 @@ def plot_phase(
 
     ``rate`` and ``time_ms`` map ``(T, decoder, q)`` to the cell's rate (0–1) and milliseconds.
     """
-    plt = _pyplot()
+    plt = pyplot()
     Ts = sorted({k[0] for k in rate})
     decs = list(dict.fromkeys(k[1] for k in rate))
     qs = sorted({k[2] for k in rate})
@@ -240,4 +244,4 @@ def plot_phase(
     ax.set_title("time per window", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
     fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return save_figure(fig, path)

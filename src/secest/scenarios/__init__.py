@@ -25,6 +25,7 @@ __all__ = [
     "AttackSection",
     "ReferenceSection",
     "load_scenario",
+    "read_section",
     "scenario_from_mapping",
     "list_scenarios",
     "scenario_path",
@@ -166,7 +167,9 @@ def _convert(value: object, annotation: object, where: str) -> object:
     return check_value(value, annotation, where, ModelFileError)
 
 
-def _section(cls: type, data: object, where: str) -> object:
+def read_section(cls: type, data: object, where: str) -> object:
+    """One table of a scenario file (``[attack]``, ``[noise]``, …) as its dataclass ``cls``,
+    checked against the dataclass's fields; errors are ``ModelFileError`` naming ``where``."""
     return cls(**parse_table(cls, data, where, ModelFileError))
 
 
@@ -188,7 +191,7 @@ def scenario_from_mapping(data: dict, source: str = "scenario") -> Scenario:
     if not duration > 0:
         raise ModelFileError(f"{source}: duration must be > 0 seconds; got {duration}")
     sections = {
-        name: _section(cls, data.get(name, {}), f"{source}: [{name}]")
+        name: read_section(cls, data.get(name, {}), f"{source}: [{name}]")
         for name, cls in _SECTIONS.items()
     }
     scen = Scenario(

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..plots import _pyplot, _save
+from ..plots import pyplot, save_figure
 
 __all__ = ["plot_estimates", "plot_replay"]
 
@@ -25,7 +25,7 @@ def plot_estimates(
     sensors: Sequence[str],
 ) -> Path:
     """One panel per state (the secure estimate) and a raster of the flagged sensors."""
-    plt = _pyplot()
+    plt = pyplot()
     n = len(states)
     fig, axes = plt.subplots(n + 1, 1, figsize=(8.0, 1.7 * n + 1.9), sharex=True,
                              squeeze=False, layout="constrained",
@@ -46,7 +46,7 @@ def plot_estimates(
     ax.set_ylabel("flagged")
     ax.set_xlabel("time (s)")
     fig.suptitle("secure estimate (SecureKalmanFilter) and sensors flagged attacked", fontsize=11)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_replay(
@@ -60,7 +60,7 @@ def plot_replay(
     title: str,
 ) -> Path:
     """Position of one axis: the reference, the attacked sensors, each estimator; and the error."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, ax_err) = plt.subplots(2, 1, figsize=(9.0, 6.4), sharex=True,
                                      layout="constrained", gridspec_kw={"height_ratios": [2, 1]})
     ax.plot(t, reference, color="k", lw=2.2, label="reference (PX4 EKF)")
@@ -83,4 +83,4 @@ def plot_replay(
     ax_err.set_xlabel("time (s)")
     ax_err.grid(alpha=0.3, which="both")
     fig.suptitle(f"{title}\n{REFERENCE_NOTE}", fontsize=10)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -18,23 +18,30 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from .. import attacks
 from .._validation import InputError, as_int, as_positive_float
-from ..analysis import max_correctable, min_support_over_window
 from ..decoders import METHODS
 from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
-from ..io import load_toml, save_npz_atomic, write_json_atomic
-from ..scenarios import AttackSection
-from ..systems import LTISystem
-from .staging import staged_dir
+from ..io import load_toml
+from ..scenarios import AttackSection, read_section
+from .flight_model import (
+    GRAVITY,
+    AxisModel,
+    attitude_at,
+    axis_model,
+    known_input,
+    lead_in_noise_std,
+    nearest_on_grid,
+    rotation,
+)
 from .ulog import FlightLog
 
 __all__ = [
     "AXES",
+    "GRAVITY",
     "AxisModel",
     "AxisReplay",
     "ReplayConfig",
@@ -42,15 +49,12 @@ __all__ = [
     "axis_model",
     "default_attack",
     "load_attack",
+    "known_input",
     "replay_log",
-    "write_replay",
 ]
 
 AXES = {"n": 0, "e": 1, "d": 2}
-GRAVITY = 9.80665  # m/s², NED down
 MIN_IMU_RATE = 50.0  # Hz: below this the known input is poorly sampled
-#: Smallest noise std a sensor is given (m or m/s): a quantised sensor can look noiseless.
-MIN_NOISE_STD = 0.02
 ESTIMATORS = ("KF", "KF (gated)", "SE", "KF+SE")
 
 
@@ -90,133 +94,14 @@ def load_attack(path: str | os.PathLike) -> AttackSection:
     ``start`` is in seconds after ``t0``; ``target`` and ``noise_from`` name replay sensors
     (``gps0.pos``, ``gps0.vel``, ``baro.pos``, ``range.pos``, ``vio.pos``, ``sim1.pos``, …).
     """
-    from ..scenarios import _section  # the scenario files' one schema checker
-
     data = load_toml(path)
     if "attack" not in data:
         raise InputError(f"{path}: no [attack] table; expected one as in the scenario files")
-    section = _section(AttackSection, data["attack"], f"{path}: [attack]")
+    section = read_section(AttackSection, data["attack"], f"{path}: [attack]")
     if section.signal not in ("ramp", "sinusoid"):
         raise InputError(f"{path}: [attack].signal must be 'ramp' or 'sinusoid'; "
                          f"got {section.signal!r}")
     return section
-
-
-# -- resampling ------------------------------------------------------------------------------
-def _rotation(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices body FRD → NED of unit quaternions ``q = [w, x, y, z]`` (N, 3, 3)."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=1)
-
-
-def _attitude_at(log: FlightLog, t: np.ndarray) -> np.ndarray:
-    """Attitude quaternions at times ``t`` (component-wise interpolation, sign-continuous)."""
-    q = np.array(log.att_q, dtype=float)
-    flip = np.concatenate([[1.0], np.sign(np.sum(q[1:] * q[:-1], axis=1))])
-    q = q * np.cumprod(np.where(flip == 0, 1.0, flip))[:, None]
-    out = np.column_stack([np.interp(t, log.att_t, q[:, i]) for i in range(4)])
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
-def known_input(log: FlightLog, grid: np.ndarray, dt: float) -> np.ndarray:
-    """NED acceleration (specific force rotated, plus gravity), averaged per step ``[t_k, t_k+dt)``;
-    steps without an IMU sample take the interpolated value."""
-    a = np.einsum("nij,nj->ni", _rotation(_attitude_at(log, log.imu_t)), log.accel_body)
-    a[:, 2] += GRAVITY
-    idx = np.floor((log.imu_t - grid[0]) / dt).astype(np.int64)
-    inside = (idx >= 0) & (idx < grid.size)
-    sums = np.zeros((grid.size, 3))
-    counts = np.zeros(grid.size)
-    np.add.at(sums, idx[inside], a[inside])
-    np.add.at(counts, idx[inside], 1.0)
-    have = counts > 0
-    out = np.empty((grid.size, 3))
-    mid = grid + dt / 2
-    for i in range(3):
-        out[have, i] = sums[have, i] / counts[have]
-        out[~have, i] = np.interp(mid[~have], log.imu_t, a[:, i])
-    return out
-
-
-def _bin(t_s: np.ndarray, values: np.ndarray, grid: np.ndarray, dt: float) -> np.ndarray:
-    """Per grid step, the finite sample nearest to ``t_k`` within ``±dt/2``; NaN if none."""
-    out = np.full(grid.size, np.nan)
-    ok = np.isfinite(values)
-    t_s, values = t_s[ok], values[ok]
-    if not t_s.size:
-        return out
-    k = np.rint((t_s - grid[0]) / dt).astype(np.int64)
-    inside = (k >= 0) & (k < grid.size)
-    k, t_s, values = k[inside], t_s[inside], values[inside]
-    dist = np.abs(t_s - grid[k])
-    order = np.lexsort((-dist, k))  # per k, the nearest sample last: it wins the assignment
-    out[k[order]] = values[order]
-    return out
-
-
-@dataclass(frozen=True, slots=True)
-class AxisModel:
-    """One axis: the model, its sensors and what was calibrated."""
-
-    axis: str
-    system: LTISystem
-    simulated: tuple[str, ...]
-    relative: tuple[str, ...]
-    offsets: dict
-    noise_std: np.ndarray
-    position_sources: int
-    correctable_q: int
-
-
-def axis_model(
-    axis: str, sensors: list[str], noise_std: np.ndarray, *, dt: float, bias: bool,
-    horizon: int, simulated=(), relative=(), offsets=None,
-) -> AxisModel:
-    """``[p, v(, b)]`` model with one row of ``C`` per sensor (``*.pos`` or ``*.vel``) and the
-    exact correctable ``q`` at ``horizon`` (``min |supp(Φ z)| > 2 q T``)."""
-    if bias:
-        A = np.array([[1.0, dt, -dt * dt / 2], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
-        B = np.array([[dt * dt / 2], [dt], [0.0]])
-        states = (f"p_{axis}", f"v_{axis}", f"b_{axis}")
-    else:
-        A = np.array([[1.0, dt], [0.0, 1.0]])
-        B = np.array([[dt * dt / 2], [dt]])
-        states = (f"p_{axis}", f"v_{axis}")
-    n = A.shape[0]
-    C = np.zeros((len(sensors), n))
-    for i, s in enumerate(sensors):
-        C[i, 0 if s.endswith(".pos") else 1] = 1.0
-    system = LTISystem(A, C, B=B, dt=dt, sensor_names=tuple(sensors), state_names=states,
-                       input_names=(f"a_{axis}",))
-    support = min_support_over_window(system, horizon)
-    q = 0
-    while q + 1 <= max_correctable(len(sensors)) and support > 2 * (q + 1) * horizon:
-        q += 1
-    return AxisModel(axis, system, tuple(simulated), tuple(relative), dict(offsets or {}),
-                     np.asarray(noise_std, float), sum(s.endswith(".pos") for s in sensors), q)
-
-
-def _noise_std(y: np.ndarray, steps: np.ndarray, block: int = 10) -> float:
-    """Robust std of a sensor's residual to a quadratic in time over blocks of ``block`` steps
-    (the lead-in's white noise; slow drifts, such as a GPS's wander, are not in it)."""
-    res = []
-    for start in range(0, steps.size - block + 1, block):
-        k = steps[start : start + block]
-        v = y[k]
-        ok = np.isfinite(v)
-        if ok.sum() >= 5:
-            coef = np.polyfit(k[ok], v[ok], 2)
-            r = v[ok] - np.polyval(coef, k[ok])
-            res.append(r * math.sqrt(ok.sum() / (ok.sum() - 3)))
-    if not res:
-        return MIN_NOISE_STD
-    r = np.concatenate(res)
-    return max(float(1.4826 * np.median(np.abs(r - np.median(r)))), MIN_NOISE_STD)
 
 
 # -- the replay ------------------------------------------------------------------------------
@@ -374,7 +259,7 @@ def replay_log(
     # rangefinder: distance along the body z axis → vertical, with the attitude at the sample
     rng_series = None
     if log.range is not None and log.range.t.size:
-        cos_tilt = _rotation(_attitude_at(log, log.range.t))[:, 2, 2]
+        cos_tilt = rotation(attitude_at(log, log.range.t))[:, 2, 2]
         rng_series = (log.range.t, log.range.pos[:, 2] * cos_tilt)
     rngen = np.random.default_rng(config.seed)
     notes: list[str] = []
@@ -384,8 +269,8 @@ def replay_log(
         names, cols, relative, simulated = [], [], [], []
         for g in log.gps:
             names.append(f"{g.name}.pos")
-            cols.append(_bin(g.t, g.pos[:, i], grid, dt))
-            vel = _bin(g.t, g.vel[:, i], grid, dt)
+            cols.append(nearest_on_grid(g.t, g.pos[:, i], grid, dt))
+            vel = nearest_on_grid(g.t, g.vel[:, i], grid, dt)
             if np.isfinite(vel).any():
                 names.append(f"{g.name}.vel")
                 cols.append(vel)
@@ -393,17 +278,17 @@ def replay_log(
         if ax == "d":
             if log.baro is not None:
                 names.append("baro.pos")
-                cols.append(_bin(log.baro.t, log.baro.pos[:, 2], grid, dt))
+                cols.append(nearest_on_grid(log.baro.t, log.baro.pos[:, 2], grid, dt))
                 relative.append("baro.pos")
             if rng_series is not None:
                 names.append("range.pos")
-                cols.append(_bin(rng_series[0], rng_series[1], grid, dt))
+                cols.append(nearest_on_grid(rng_series[0], rng_series[1], grid, dt))
                 relative.append("range.pos")
         if log.vio is not None:
             names.append("vio.pos")
-            cols.append(_bin(log.vio.t, log.vio.pos[:, i], grid, dt))
+            cols.append(nearest_on_grid(log.vio.t, log.vio.pos[:, i], grid, dt))
             relative.append("vio.pos")
-            vel = _bin(log.vio.t, log.vio.vel[:, i], grid, dt)
+            vel = nearest_on_grid(log.vio.t, log.vio.vel[:, i], grid, dt)
             if np.isfinite(vel).any():
                 names.append("vio.vel")
                 cols.append(vel)
@@ -432,7 +317,7 @@ def replay_log(
                                  "lead-in before the attack; cannot calibrate its offset")
             offsets[s] = float(np.nanmedian(diff))
             Y[:, c] -= offsets[s]
-        noise = np.array([_noise_std(Y[:, c], lead) for c in range(Y.shape[1])])
+        noise = np.array([lead_in_noise_std(Y[:, c], lead) for c in range(Y.shape[1])])
         model = axis_model(ax, names, noise, dt=dt, bias=config.bias, horizon=T,
                            simulated=simulated, relative=relative, offsets=offsets)
         lines.append(_axis_line(model, T))
@@ -534,69 +419,8 @@ def _run_axis(model: AxisModel, Y_clean, E, u, reference, attack_cfg, T, config)
     return AxisReplay(model, Y_clean, Y, U, reference, estimates, metrics, attack_cfg.target)
 
 
-# -- output ----------------------------------------------------------------------------------
 def _axis_line(m: AxisModel, horizon: int) -> str:
     sensors = ", ".join(s + (" (simulated)" if s in m.simulated else "")
                         for s in m.system.sensor_names)
     return (f"axis {m.axis}: {sensors}; {m.position_sources} position source(s), "
             f"correctable q = {m.correctable_q} at T = {horizon}")
-
-
-def format_metrics(result: ReplayResult) -> str:
-    """The estimators' table (RMS and max distance to the EKF reference)."""
-    est = result.metrics()["estimators"]
-    lines = [f"{'estimator':<12} {'rmse_m':>8} {'max_m':>8} {'us/window':>10}"]
-    for name, m in est.items():
-        lines.append(f"{name:<12} {m['rmse_m']:>8.3f} {m['max_m']:>8.3f} "
-                     f"{m['us_per_window']:>10.1f}")
-    lines.append("distance to the log's vehicle_local_position (PX4's EKF estimate, not ground "
-                 "truth)")
-    return "\n".join(lines)
-
-
-def write_replay(result: ReplayResult, out: str | os.PathLike, *, plot: bool = True) -> list[str]:
-    """Write ``metrics.json``, ``replay.npz`` and ``replay_<axis>.png`` (with matplotlib) into
-    ``out`` (staged: all or nothing). Returns the file names; no PNG without matplotlib."""
-    files = []
-    with staged_dir(out) as tmp:
-        write_json_atomic(tmp / "metrics.json", result.metrics())
-        files.append("metrics.json")
-        arrays = {"t": result.t}
-        for ax, a in result.axes.items():
-            arrays[f"{ax}_sensors"] = np.array(a.model.system.sensor_names)
-            arrays[f"{ax}_simulated"] = np.array(a.model.simulated, dtype=str)
-            arrays[f"{ax}_Y_clean"] = a.Y_clean
-            arrays[f"{ax}_Y"] = a.Y
-            arrays[f"{ax}_U"] = a.U
-            arrays[f"{ax}_reference"] = a.reference
-            for name, x in a.estimates.items():
-                arrays[f"{ax}_{_key(name)}"] = x
-        save_npz_atomic(tmp / "replay.npz", **arrays)
-        files.append("replay.npz")
-        if plot:
-            try:
-                from .figures import plot_replay
-
-                for ax, a in result.axes.items():
-                    names = list(a.model.system.sensor_names)
-                    measured = {}
-                    for c, s in enumerate(names):
-                        if s.endswith(".pos"):
-                            label = s + (" (simulated)" if s in a.model.simulated else "")
-                            if s == a.attack_target:
-                                label += " — attacked"
-                            measured[label] = a.Y[:, c]
-                    rms = {k: v["rmse_m"] for k, v in a.metrics.items()}
-                    title = (f"{Path(result.log).name}, axis {ax}: attack on {a.attack_target}; "
-                             + ", ".join(f"{k} {v:.2f} m" for k, v in rms.items()) + " RMS")
-                    plot_replay(tmp / f"replay_{ax}.png", result.t - result.t[0], a.reference,
-                                measured, a.estimates, axis=ax, title=title)
-                    files.append(f"replay_{ax}.png")
-            except ImportError:
-                pass
-    return files
-
-
-def _key(name: str) -> str:
-    """Array-key form of an estimator name: "KF (gated)" -> "KF_gated", "KF+SE" -> "KFSE"."""
-    return name.replace("+", "").replace(" (", "_").replace(")", "").replace(" ", "_")

@@ -47,7 +47,8 @@ def quadratic_cost(A: object, B: object = None, G: object = None, Q: object = No
     Returns
     -------
     float
-        ``J(G)``; ``inf`` when ``A + BG`` is not Schur stable.
+        ``J(G)``; ``inf`` when ``A + BG`` is not Schur stable or ``J(G)`` exceeds the float
+        range (a gain near it, e.g. for an input matrix near 1e-300).
 
     Raises
     ------
@@ -66,11 +67,16 @@ def quadratic_cost(A: object, B: object = None, G: object = None, Q: object = No
 
 
 def _cost(A_cl: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> float:
-    if np.abs(np.linalg.eigvals(A_cl)).max() >= 1.0:
+    if not np.isfinite(A_cl).all() or np.abs(np.linalg.eigvals(A_cl)).max() >= 1.0:
         return math.inf
-    # X = A_clᵀ X A_cl + Q + Gᵀ R G
-    X = sla.solve_discrete_lyapunov(A_cl.T, Q + G.T @ R @ G)
-    return float(np.trace(X))
+    with np.errstate(over="ignore", invalid="ignore"):
+        W = Q + G.T @ R @ G  # a gain near the float range: Gᵀ R G may overflow
+        if not np.isfinite(W).all():
+            return math.inf  # J(G) >= trace(Gᵀ R G) is beyond the float range
+        # X = A_clᵀ X A_cl + Q + Gᵀ R G
+        X = sla.solve_discrete_lyapunov(A_cl.T, W)
+        cost = float(np.trace(X))
+    return cost if np.isfinite(cost) else math.inf
 
 
 # -------------------------------------------------------------------------------------------- LQR
@@ -155,21 +161,39 @@ def lqr(A: object, B: object = None, Q: object = None, R: object = None) -> LQRR
     n, m = B.shape
     Q = weight("Q", Q, n, f"n_states={n}", definite=False)
     R = weight("R", R, m, f"n_inputs={m}", definite=True)
-    try:
-        P = sla.solve_discrete_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as err:
-        raise InputError(
-            f"the DARE for (A, B, Q, R) has no stabilising solution; expected (A, B) stabilisable "
-            f"and no unobservable mode of (A, Q) on the unit circle ({err})"
-        ) from err
-    P = (P + P.T) / 2
-    BtP = B.T @ P
-    # K = (R + BᵀPB)⁻¹ BᵀPA, solved with Cholesky since R + BᵀPB is positive definite
-    K = sla.solve(R + BtP @ B, BtP @ A, assume_a="pos")
-    G = -K
-    # DARE(P) = AᵀPA − P − AᵀPB K + Q
-    residual = A.T @ P @ A - P - A.T @ P @ B @ K + Q
-    rel = float(np.linalg.norm(residual) / max(np.linalg.norm(P), 1.0))
+    no_solution = ("the DARE for (A, B, Q, R) has no stabilising solution; expected (A, B) "
+                   "stabilisable and no unobservable mode of (A, Q) on the unit circle")
+    big = float(np.abs(B).max())
+    if not 2.0**-BALANCE_EXP <= big <= 2.0**BALANCE_EXP:
+        no_solution += f", and an input matrix scaled nearer 1 (max |B| = {big:.3g})"
+    # scipy's solver leaks RuntimeWarnings on badly scaled data (B near 1e-300 or 1e300): its
+    # answer is checked here instead (finite, stabilising, DARE residual)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", sla.LinAlgWarning)
+        try:
+            Bs, Rs = _balanced_input(B, R)  # the same P, from better-scaled data
+            P = sla.solve_discrete_are(A, Bs, Q, Rs)
+        except (np.linalg.LinAlgError, ValueError) as err:
+            raise InputError(f"{no_solution} ({err})") from err
+        P = (P + P.T) / 2
+        BtP = B.T @ P
+        # K = (R + BᵀPB)⁻¹ BᵀPA, solved with Cholesky since R + BᵀPB is positive definite
+        try:
+            K = sla.solve(R + BtP @ B, BtP @ A, assume_a="pos")
+        except (np.linalg.LinAlgError, ValueError) as err:
+            raise InputError(f"{no_solution} ({err})") from err
+        G = -K
+        A_cl = A + B @ G
+        # DARE(P) = AᵀPA − P − AᵀPB K + Q
+        residual = A.T @ P @ A - P - A.T @ P @ B @ K + Q
+        rel = float(np.linalg.norm(residual) / max(np.linalg.norm(P), 1.0))
+    if not (np.isfinite(P).all() and np.isfinite(A_cl).all() and np.isfinite(rel)):
+        raise InputError(f"{no_solution} (the solver's answer is not finite)")
+    radius = float(np.abs(np.linalg.eigvals(A_cl)).max())
+    if radius >= 1.0:
+        raise InputError(f"{no_solution} (the solver's gain leaves a closed-loop pole of "
+                         f"modulus {radius:.6g} >= 1)")
     if rel > DARE_RTOL:
         warnings.warn(
             f"lqr: DARE residual {rel:.2e} exceeds DARE_RTOL={DARE_RTOL:g}; the gain may be "
@@ -177,7 +201,6 @@ def lqr(A: object, B: object = None, Q: object = None, R: object = None) -> LQRR
             SecestWarning,
             stacklevel=2,
         )
-    A_cl = A + B @ G
     return LQRResult(
         G=G,
         A_closed=A_cl,
@@ -189,6 +212,27 @@ def lqr(A: object, B: object = None, Q: object = None, R: object = None) -> LQRR
         Q=Q,
         R=R,
     )
+
+
+#: :func:`lqr` rescales ``B`` by a power of two when its largest entry lies outside
+#: ``2^±BALANCE_EXP`` (inside it the data are used as given, bit for bit).
+BALANCE_EXP = 16
+
+
+def _balanced_input(B: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(B / s, R / s²)`` for a power of two ``s`` near ``max |B|``: the input ``û = s u``
+    has the same cost and leaves the DARE's ``P`` unchanged, while the solver sees ``B`` near 1.
+    Left as given inside ``2^±BALANCE_EXP`` or where ``R / s²`` would leave the float range."""
+    big = float(np.abs(B).max())
+    e = 0 if big == 0 else math.frexp(big)[1]
+    if abs(e) <= BALANCE_EXP:
+        return B, R
+    s = math.ldexp(1.0, e)
+    with np.errstate(over="ignore", under="ignore"):
+        Rs = R / s / s
+    if not np.isfinite(Rs).all() or np.abs(Rs).max() < np.finfo(float).tiny:
+        return B, R
+    return B / s, Rs
 
 
 # ---------------------------------------------------------------------------------- pole placement

@@ -544,7 +544,7 @@ def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
     Y = Y + E
     R = np.full(5, sigma**2) * np.array([1.0, 2.0, 1.0, 3.0, 1.0])
     opts = {"decoder_options": {"tol": 0.1}}
-    skf = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, **opts)
+    skf = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, fusion="none", **opts)
     tr = skf.filter(Y)
     k = T - 1
     clean = (E[:T] == 0).ravel()
@@ -554,10 +554,13 @@ def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
     AT = np.linalg.matrix_power(sys.A, T - 1)
     assert tr.flagged[k].tolist() == (E[k] != 0).tolist()
     np.testing.assert_allclose(tr.x[k], AT @ x0, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(tr.P[k], AT @ np.linalg.inv(Phi.T @ Phi) @ AT.T, rtol=1e-6)
+    # the window's model is deterministic: the process noise over its T − 1 steps is added
+    Qw = sum(np.linalg.matrix_power(sys.A, i) @ (1e-8 * np.eye(3)) @ np.linalg.matrix_power(
+        sys.A, i).T for i in range(T - 1))
+    np.testing.assert_allclose(tr.P[k], AT @ np.linalg.inv(Phi.T @ Phi) @ AT.T + Qw, rtol=1e-6)
     # the paper's start (the prior, run through the attacked first window) is far off
     prior = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, start="prior",
-                               **opts)
+                               fusion="none", **opts)
     assert np.abs(prior.filter(Y).x[k] - X[k]).max() > 10 * np.abs(tr.x[k] - X[k]).max()
     with pytest.raises(secest.InputError, match=r"start must be one of \['window', 'prior'\]; "
                                                 r"got 'x'"):
@@ -571,7 +574,8 @@ def test_filter_that_lost_the_clean_data_restarts_from_an_l0_window(restart_afte
     rng = np.random.default_rng(6)
     X, Y = _attacked_stream(sys, N, rng)
     skf = SecureKalmanFilter(sys, 1e-8, sigma**2, T, method="l0", attack_tol=6 * sigma,
-                             restart_after=restart_after, decoder_options={"tol": 4 * sigma})
+                             restart_after=restart_after, fusion="none",
+                             decoder_options={"tol": 4 * sigma})
     for k in range(20):
         skf.step(Y[k])
     assert np.abs(skf.x - X[19]).max() < 0.05
@@ -584,3 +588,69 @@ def test_filter_that_lost_the_clean_data_restarts_from_an_l0_window(restart_afte
         assert np.abs(est.x - X[-1]).max() < 0.05
     with pytest.raises(secest.InputError, match="restart_after must be"):
         SecureKalmanFilter(sys, 0.1, 0.1, 8, restart_after=0)
+
+
+@pytest.mark.parametrize("P0", [1.0, 100.0])
+def test_fused_estimate_is_the_batch_map_on_every_clean_row(P0):
+    # fusion="window" with l0 and Q = 0: at every exact window the estimate is the maximum a
+    # posteriori x(k) given the prior and every row so far without its attacked entries (the
+    # lagged filter's rows plus the window's), i.e. the batch weighted least squares (closed
+    # form here, independent of the filter's recursion)
+    sys = random_system(15)
+    T, N, sigma = 8, 30, 0.01
+    rng = np.random.default_rng(5)
+    X, Y = outputs(sys, [1.0, -2.0, 0.5], N)
+    Y = Y + rng.normal(scale=sigma, size=Y.shape)
+    E = np.zeros_like(Y)
+    E[:, 0] = 10.0 + np.arange(N)  # large: every attacked entry is flagged
+    E[np.arange(N), 1 + np.arange(N) % 4] += 50.0 * (1 + np.arange(N) % 3)
+    Y = Y + E
+    R = np.full(5, sigma**2) * np.array([1.0, 2.0, 1.0, 3.0, 1.0])
+    skf = SecureKalmanFilter(sys, 0.0, R, T, method="l0", attack_tol=0.5, P0=P0,
+                             decoder_options={"tol": 0.1})
+    tr = skf.filter(Y)
+    assert (tr.flagged[T - 1:] == (E[T - 1:] != 0)).all()
+    Phi_all = sys.observability(N)
+    for k in (T - 1, T, 2 * T + 3, N - 1):
+        clean = (E[: k + 1] == 0).ravel()
+        W = 1 / np.sqrt(np.tile(R, k + 1))[clean]
+        Phi = Phi_all[: (k + 1) * 5][clean] * W[:, None]
+        info = Phi.T @ Phi + np.eye(3) / P0  # prior N(0, P0 I)
+        x0 = np.linalg.solve(info, Phi.T @ (Y[: k + 1].ravel()[clean] * W))
+        Ak = np.linalg.matrix_power(sys.A, k)
+        np.testing.assert_allclose(tr.x[k], Ak @ x0, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(tr.P[k], Ak @ np.linalg.solve(info, Ak.T), rtol=1e-6,
+                                   atol=1e-14)
+        assert np.abs(tr.x[k] - X[k]).max() < 0.05
+    # without fusion the filter restarts from the first window only: a different estimate
+    plain = SecureKalmanFilter(sys, 0.0, R, T, method="l0", attack_tol=0.5, P0=P0,
+                               fusion="none", decoder_options={"tol": 0.1}).filter(Y)
+    assert np.abs(plain.x[N - 1] - tr.x[N - 1]).max() > 1e-9
+    with pytest.raises(secest.InputError, match=r"fusion must be one of \['window', 'none'\]; "
+                                                r"got 'x'"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 8, fusion="x")
+
+
+@pytest.mark.parametrize("consistency", [0.999, None])
+def test_window_that_disagrees_with_the_lagged_filter_is_not_fused(monkeypatch, consistency):
+    # the lagged filter is made confident and 5 off: the next exact window disagrees with it
+    # far beyond the χ² quantile, so it is not fused and the inner filter's own update stands;
+    # without the test (None) the fusion follows the wrong lagged filter
+    import secest.filters.secure as secure_mod
+
+    monkeypatch.setattr(secure_mod, "FUSION_CONSISTENCY", consistency)
+    sys = random_system(16)
+    T, N, sigma = 8, 30, 0.01
+    rng = np.random.default_rng(6)
+    X, Y = _attacked_stream(sys, N, rng)
+    skf = SecureKalmanFilter(sys, 1e-8, sigma**2, T, method="l0", attack_tol=6 * sigma,
+                             decoder_options={"tol": 4 * sigma})
+    for k in range(20):
+        est = skf.step(Y[k])
+    assert np.abs(est.x - X[19]).max() < 0.05
+    skf._lag.restart(skf._lag.x + 5.0, 1e-8 * np.eye(3))
+    est = skf.step(Y[20])
+    if consistency is None:
+        assert np.abs(est.x - X[20]).max() > 1.0
+    else:
+        assert np.abs(est.x - X[20]).max() < 0.05

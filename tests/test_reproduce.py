@@ -72,7 +72,7 @@ def test_mitm_l0_finds_the_attacked_sensors_where_l1_does_not(full):
 def test_mitm_default_kfse_recovers_the_path_where_algorithm_1_does_not(full):
     mitm = full[1]["mitm"]
     ours, paper = mitm["KF+SE"], mitm["KF+SE (paper)"]
-    # issue 9's floor (0.1 m at <= 1 ms a window); measured 4.7 mm, 0.19 ms on the seed's draw
+    # issue 9's floor (0.1 m at <= 1 ms a window); measured 3.2 mm, 0.18 ms on the seed's draw
     assert ours["position_rmse"] < 0.01 and ours["final_position_error"] < 0.01
     assert ours["decode_ms_median"] < 1.0 and ours["unanswered_windows"] == 0
     # at least as good as the SE alone (l0, 1.4 cm) and much better than the gated KF (0.28 m)
@@ -133,3 +133,15 @@ def test_mitm_draws_are_every_pair_once_with_the_seed_draw_first():
     assert len(draws) == 21 == len(set(draws))  # C(7, 2) pairs of the unmeasured states
     assert draws[0] == extra_states(s) == ("theta_y", "v_z")
     assert all(len(d) == 2 and "p_x" not in d for d in draws)
+
+
+def test_mitm_default_kfse_keeps_the_floor_on_the_worst_draw():
+    # issue 9: <= 0.2 m on the worst of the 21 draws; the worst for every estimator but the KF
+    # is v_y,v_z (docs/results.md). Measured: KF+SE 0.159 m, SE (l0) 0.492 m, KF (gated) 6.52 m
+    from secest.experiments.scenario import run_mitm
+    from secest.scenarios import load_scenario
+
+    m = run_mitm(load_scenario("mitm"), extra=("v_y", "v_z"), lqr_loop=False).metrics
+    ours = m["KF+SE"]["position_rmse"]
+    assert ours < 0.2
+    assert ours < m["SE (l0)"]["position_rmse"] / 2 and ours < m["KF (gated)"]["position_rmse"] / 10

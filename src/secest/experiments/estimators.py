@@ -81,7 +81,7 @@ def _secure_estimates(system, T, decoded: _Decoded, tol, E_true):
     return x_hat, e_hat, exact[windows], support[windows], answered[windows]
 
 #: The paper's Algorithm 1 as written: l1 decoder, ỹ = y − ê(k), plain KF from the prior.
-PAPER_KFSE = {"correction": "subtract-all", "gate": None, "start": "prior"}
+PAPER_KFSE = {"correction": "subtract-all", "gate": None, "start": "prior", "fusion": "none"}
 
 
 def _kfse_rows(s: Scenario) -> list[tuple[str, str, dict]]:

@@ -155,11 +155,16 @@ def run_mitm(
     for name, m, _ in _kfse_rows(s):
         x_est[name], e_est[name] = estimates[name].x, estimates[name].attack_estimate
         method_of[name] = m  # the same windows as the SE with that method
+    # every row is scored on the same steps: from T − 1 on, where each estimator that answered
+    # at all has an estimate (a decoder that cannot answer the first windows moves every row's
+    # first scored step, not only its own)
+    has = {name: valid & np.isfinite(xs).all(axis=1) for name, xs in x_est.items()}
+    common = np.logical_and.reduce([valid, *(h for h in has.values() if h.any())])
     metrics = {}
     for name, xs in x_est.items():
         d = position_error(xs[:, pos], true_pos)
         m = method_of[name]
-        scored = valid & np.isfinite(xs).all(axis=1)
+        scored = common & has[name]
         row = {
             # None: the method answered no window (no estimate to score)
             "position_rmse": _finite(rmse(xs[scored][:, pos] - true_pos[scored])),
@@ -186,6 +191,7 @@ def run_mitm(
         "q": q,
         "horizon": T,
         "steps": N,
+        "scored_steps": int(common.sum()),  # the steps every row's position_rmse is over
         "method": method,
         "attack_tol": tol,
         "flown_design": fly,

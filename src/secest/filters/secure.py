@@ -12,15 +12,17 @@ import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+from scipy.stats import chi2
 
 from .._validation import InputError, as_array, as_int
 from .._validation import as_float_array as _as_float_array
 from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
-from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
+from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _gain, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
-__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "STARTS", "SecureKalmanFilter"]
+__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "FUSIONS", "STARTS", "SecureKalmanFilter"]
 
 #: Default threshold of :class:`SecureKalmanFilter`: ``|ê_i(k)| > ATTACK_SIGMAS · sqrt(R_ii)``
 #: flags sensor ``i`` as attacked at step ``k``.
@@ -29,10 +31,15 @@ ATTACK_SIGMAS = 4.0
 CORRECTIONS = ("drop-flagged", "subtract-flagged", "subtract-all")
 #: Where :class:`SecureKalmanFilter` starts from once the first window is decoded (see its Notes).
 STARTS = ("window", "prior")
+#: What :class:`SecureKalmanFilter` does with a window an exact method answered (see its Notes).
+FUSIONS = ("window", "none")
 #: ``start="window"``: after this many steps in a row in which the gate threw out a sensor the
 #: decoder judged clean, the filter restarts from the next window an exact method answers (it
 #: had lost the clean data; PX4 EKF2 resets to GPS after a rejection timeout in the same spirit).
 RESTART_AFTER = 10
+#: ``fusion="window"``: a window whose clean rows disagree with the lagged filter beyond this
+#: χ² quantile (n degrees of freedom) is not fused once the filter has started (see the Notes).
+FUSION_CONSISTENCY = 0.999
 #: Methods whose answer is a verified sparsest explanation of the window: the only ones the
 #: filter restarts from after its start (an l1 optimum can put the attack on clean sensors, and
 #: restarting from it throws a good filter away: measured on the MITM draws, docs/reproduction)
@@ -85,6 +92,12 @@ class SecureKalmanFilter:
         With ``start="window"``: after this many steps in a row in which the gate threw out a
         sensor the decoder judged clean, restart from the next window an exact method (``l0``)
         answers. Default ``RESTART_AFTER`` (10); None: never.
+    fusion : {"window", "none"}, optional
+        ``"window"`` (default): at every window an exact method (``l0``) answers, the estimate
+        is the fusion of that window's clean rows with a lagged filter over the rows that have
+        left the window (see Notes); between such windows the filter runs as ``correction``,
+        ``gate`` and ``start`` say. ``"none"``: never (the filter of ``correction``, ``gate``
+        and ``start`` alone). Has no effect with an l1 method, whose flags are not trusted.
     decoder_options : mapping, optional
         Options of the decoding method, passed to :class:`secest.StreamingDecoder` (e.g.
         ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
@@ -128,9 +141,25 @@ class SecureKalmanFilter:
     catches what the flags miss. If the gate keeps rejecting sensors the decoder calls clean, the
     filter has lost the clean data, and it restarts from an exact answer (``restart_after``); a
     start from an l1 window is replaced by the first exact answer. The paper's Algorithm 1 is
-    ``correction="subtract-all", gate=None, start="prior"`` (with the default l1 method).
+    ``correction="subtract-all", gate=None, start="prior", fusion="none"`` (with the default l1
+    method).
     Measured comparisons: ``bench/bench_kfse_correction.py`` (random systems, and ``--mitm``
     for the MITM scenario) and ``docs/reproduction.md``.
+
+    *Fusing an exact window* (``fusion="window"``). An exact answer says which rows of the
+    whole window are clean, and a later window may revise what an earlier one said of a row.
+    A second, *lagged* Kalman filter therefore runs ``T`` steps behind: a row enters it when it
+    leaves the window, with the sensors left out that the newest exact window holding it
+    flagged — every one that did: an entry any of them called attacked stays out — (a row no
+    exact window held is left out whole). At a window an exact method
+    answers, the estimate is the maximum a posteriori ``x(k−T+1)`` given the lagged filter's
+    prediction ``(x⁻, P⁻)`` and the window's clean rows — ``W Φ_S = Q_S R_S`` (``W`` the
+    whitening of ``R`` per step) makes them the measurement ``R_S x = R_S x0 + Q_Sᵀ W Ê_S`` of
+    unit noise, one Kalman update of ``(x⁻, P⁻)`` — carried to ``k`` (covariance
+    ``M P Mᵀ + Σ_{i<T−1} Aⁱ Q Aⁱᵀ``, ``M = A^(T−1)``); the inner filter restarts from it.
+    Every row enters once (no window is counted twice, as fusing overlapping windows'
+    estimates would), and the result is at least as informed as the window fit alone (SE) and
+    as the inner filter's clean rows. Measured on the MITM draws: ``docs/reproduction.md``.
 
     A window whose decode fails (unobservable after dropping missing entries, solver failure)
     gives ``ê(k) = 0``; the step's ``decode_status`` says why. NaN entries are missing in both
@@ -152,6 +181,7 @@ class SecureKalmanFilter:
         gate: float | None = DEFAULT_GATE,
         start: str = "window",
         restart_after: int | None = RESTART_AFTER,
+        fusion: str = "window",
         decoder_options: Mapping[str, object] | None = None,
     ) -> None:
         if gate is None:
@@ -165,6 +195,9 @@ class SecureKalmanFilter:
         if start not in STARTS:
             raise InputError(f"start must be one of {list(STARTS)}; got {start!r}")
         self.start = start
+        if fusion not in FUSIONS:
+            raise InputError(f"fusion must be one of {list(FUSIONS)}; got {fusion!r}")
+        self.fusion = fusion
         self.restart_after = (None if restart_after is None or start == "prior"
                               else as_int("restart_after", restart_after, low=1))
         self.attack_tol = _readonly(self._tolerance(attack_tol))
@@ -185,8 +218,30 @@ class SecureKalmanFilter:
             self.horizon = self.decoder.horizon
         # x̂_SE(k): the window's x0 carried to its newest step (one prepared map)
         self._window_end = system.propagator(self.horizon - 1)
-        self._Phi = system.observability(self.horizon) if start == "window" else None
+        # fusion only with results an exact method may give (an own l1 decoder never does)
+        self._fuse = fusion == "window" and (method is None or method in EXACT_METHODS)
+        if start == "window" or self._fuse:
+            self._prepare_window_fit()
+        if self._fuse:
+            self._lag = KalmanFilter(system, self.kf.Q, self.kf.R, x0=x0, P0=P0)
+            self._chi2 = (None if FUSION_CONSISTENCY is None
+                          else float(chi2.ppf(FUSION_CONSISTENCY, system.n_states)))
         self.reset()
+
+    def _prepare_window_fit(self) -> None:
+        """Φ of the window, whitened once when ``R`` is diagonal, and the process noise the
+        window's deterministic model leaves out, ``Σ_{i<T−1} Aⁱ Q Aⁱᵀ``."""
+        T, A, Q, R = self.horizon, self.system.A, self.kf.Q, self.kf.R
+        self._Phi = self.system.observability(T)
+        r = np.diag(R)
+        diagonal = bool(np.all(R == np.diag(r)))
+        #: 1/sqrt(R_ii) per window row, when R is diagonal (else whitened step by step)
+        self._w = np.tile(1.0 / np.sqrt(r), T) if diagonal else None
+        self._WPhi = self._Phi * self._w[:, None] if diagonal else None
+        Qw = np.zeros_like(Q)
+        for _ in range(T - 1):
+            Qw = A @ Qw @ A.T + Q  # Σ_{i<T−1} Aⁱ Q Aⁱᵀ
+        self._Q_window = 0.5 * (Qw + Qw.T)
 
     def _tolerance(self, attack_tol: object) -> np.ndarray:
         p = self.system.n_sensors
@@ -233,6 +288,16 @@ class SecureKalmanFilter:
         self._started = self.start == "prior"  # "window": not yet restarted from a window
         self._lost = 0  # steps in a row with a sensor judged clean gated out
         self._start_exact = False  # the start came from an exact method's window
+        if self._fuse:
+            # rows k−T … k by slot row % (T+1): y, the input u(row−1), the sensors an exact
+            # window holding the row flagged, and whether one did
+            T1, p = self.horizon + 1, self.system.n_sensors
+            self._lag.reset()
+            self._Yr = np.zeros((T1, p))
+            self._Ur = np.zeros((T1, m)) if m else None
+            self._Fr = np.ones((T1, p), dtype=bool)
+            self._Kr = np.zeros(T1, dtype=bool)
+            self._slots = np.arange(T1)
 
     def steady_state(self) -> SteadyState:
         """The inner Kalman filter's steady state (see :meth:`KalmanFilter.steady_state`)."""
@@ -289,6 +354,8 @@ class SecureKalmanFilter:
             self._U[-2:] = 0.0
             if u is not None and kf.k > 0:
                 self._U[-2] = u
+        if self._fuse:
+            self._advance_lag(y, u)
         if kf.k > 0:
             kf.predict(u)
         p = self.system.n_sensors
@@ -314,6 +381,18 @@ class SecureKalmanFilter:
         else:  # drop-flagged
             est = kf._update(y, flagged, record)
         exact = res is not None and res.method in EXACT_METHODS
+        if self._fuse and exact and x_secure is not None:
+            # the window's rows: an entry any exact answer flagged stays out of the lagged filter
+            k = kf.k - 1
+            slots = self._slots[(np.arange(k - self.horizon + 1, k + 1)) % (self.horizon + 1)]
+            self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | res.attacked | res.missing
+            self._Kr[slots] = True
+            fused = self._fuse_window(res, k)
+            if fused is not None:
+                kf._x, kf._P = fused  # the inner filter continues from the fusion
+                self._started = self._start_exact = True
+                self._lost = 0
+                return dataclasses.replace(est, x=fused[0], P=fused[1])
         if est.missing.all():  # nothing reported: the step keeps the prediction
             return est
         if (self.start == "window" and x_secure is not None
@@ -345,40 +424,109 @@ class SecureKalmanFilter:
         self._started = True
         return True
 
+    def _advance_lag(self, y: np.ndarray, u: np.ndarray | None) -> None:
+        """``fusion="window"``: row ``k − T`` leaves the window and enters the lagged filter
+        (with the sensors an exact window holding it flagged left out; the whole row if none
+        held it); row ``k`` takes its slot."""
+        T1, k, lag = self.horizon + 1, self.kf.k, self._lag
+        if k >= self.horizon:
+            j = k - self.horizon  # the row leaving the window
+            slot = j % T1
+            if j > 0:  # x(j−1) → x(j) with u(j−1), kept with row j
+                lag.predict(None if self._Ur is None else self._Ur[slot])
+            if self._Kr[slot]:
+                lag._update(self._Yr[slot], self._Fr[slot])
+            else:
+                lag.k += 1
+        slot = k % T1
+        self._Yr[slot] = y
+        if self._Ur is not None:
+            self._Ur[slot] = 0.0 if u is None or k == 0 else u
+        self._Kr[slot] = False
+
+    def _fuse_window(self, res: DecodeResult, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """``fusion="window"``: the lagged filter's prediction of ``x(k−T+1)`` updated with the
+        window's clean rows, carried to ``k`` (see the class Notes); None if those rows do not
+        determine ``x0``."""
+        info = self._window_info(res)
+        if info is None:
+            return None
+        H, z = info
+        T1, lag = self.horizon + 1, self._lag
+        s = k - self.horizon + 1  # the window's first row
+        if s == 0:
+            x, P = lag.x0, lag.P0  # no row has left the window: the prior of x(0)
+        else:  # the lagged filter holds x(s−1): predict x(s) with u(s−1), kept with row s
+            A = self.system.A
+            x = A @ lag._x  # x⁻ = A x (+ B u)
+            if self._Ur is not None:
+                x = x + self.system.B @ self._Ur[s % T1]
+            P = A @ lag._P @ A.T + lag.Q  # P⁻ = A P Aᵀ + Q
+        # the window as a measurement z = H x0 + v, v ~ N(0, I): one Kalman update
+        n = self.system.n_states
+        S = H @ P @ H.T + np.eye(n)  # S = H P Hᵀ + I
+        nu = z - H @ x  # ν = z − H x⁻
+        if self._started and self._chi2 is not None:
+            c, low = cho_factor(S, check_finite=False)
+            if nu @ cho_solve((c, low), nu, check_finite=False) > self._chi2:
+                return None  # νᵀ S⁻¹ ν beyond the quantile: the window or the lag is wrong
+        K = _gain(S, P @ H.T)  # K = P Hᵀ S⁻¹
+        x0 = x + K @ nu
+        I_KH = np.eye(n) - K @ H
+        P0 = I_KH @ P @ I_KH.T + K @ K.T  # Joseph form
+        M = self._window_end.power
+        Pk = M @ P0 @ M.T + self._Q_window
+        return self._window_end(x0, self._U), 0.5 * (Pk + Pk.T)
+
+    def _window_info(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
+        """The window's clean rows ``S`` as ``(H, z)`` with ``z = H x0 + v``, ``v ~ N(0, I)``:
+        ``W Φ_S = Q_S H`` (QR; ``W`` the whitening of ``R`` per step) and
+        ``z = H x̂0 + Q_Sᵀ W Ê_S`` (``r_S − Φ_S x̂0 = Ê_S``: the decoder's residual). None when
+        those rows have rank < n (within 1e-12 of the largest pivot)."""
+        T, p = self.horizon, self.system.n_sensors
+        clean = ~(res.attacked | res.missing)
+        if self._WPhi is not None:  # diagonal R: the whitened Φ is prepared
+            c = clean.ravel()
+            WPhi_S, We = self._WPhi[c], res.attack.ravel()[c] * self._w[c]
+        else:
+            R = self.kf.R
+            rows, rhs = [], []
+            for k in range(T):  # whiten step by step: R_S is block diagonal over the steps
+                c = np.flatnonzero(clean[k])
+                if c.size == 0:
+                    continue
+                L = np.linalg.cholesky(R[np.ix_(c, c)])  # R_c = L Lᵀ
+                rows.append(np.linalg.solve(L, self._Phi[k * p + c]))
+                rhs.append(np.linalg.solve(L, res.attack[k, c]))
+            if not rows:
+                return None
+            WPhi_S, We = np.vstack(rows), np.concatenate(rhs)
+        if WPhi_S.shape[0] < self.system.n_states:
+            return None
+        Qm, H = np.linalg.qr(WPhi_S)  # W Φ_S = Q H
+        d = np.abs(np.diag(H))
+        if d.min() <= 1e-12 * d.max():
+            return None  # rank < n: these rows do not determine x0
+        return H, H @ res.x0 + Qm.T @ We
+
     def _window_fit(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
         """``start="window"``: restart from the least-squares fit of the window's rows judged
         clean, with its covariance, carried to the window's end (see the class Notes).
 
         The fit refines the decoder's ``x0`` (an l0 answer is one point of the noise-level set,
-        not the least-squares point): ``δ = argmin ‖W (Φ_S δ − Ê_S)‖`` over the clean rows
-        ``S``, since ``r_S − Φ_S x0 = Ê_S``, with ``W`` the whitening of ``R`` per step; the
-        covariance is ``(Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹``. A window whose clean rows do not determine ``x0``
-        (rank < n) does not restart the filter; the next one is tried.
+        not the least-squares point): with ``(H, z)`` of :meth:`_window_info`, ``x0 = H⁻¹ z``
+        and its covariance ``H⁻¹ H⁻ᵀ = (Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹``. A window whose clean rows do not
+        determine ``x0`` (rank < n) does not restart the filter; the next one is tried.
         """
-        T, p = self.horizon, self.system.n_sensors
-        clean = ~(res.attacked | res.missing)
-        R = self.kf.R
-        rows, rhs = [], []
-        for k in range(T):  # whiten step by step: R_S is block diagonal over the steps
-            c = np.flatnonzero(clean[k])
-            if c.size == 0:
-                continue
-            L = np.linalg.cholesky(R[np.ix_(c, c)])  # R_c = L Lᵀ
-            rows.append(np.linalg.solve(L, self._Phi[k * p + c]))
-            rhs.append(np.linalg.solve(L, res.attack[k, c]))
-        if not rows:
+        info = self._window_info(res)
+        if info is None:
             return None
-        Qm, Rm = np.linalg.qr(np.vstack(rows))  # W Φ_S = Q R
-        d = np.abs(np.diag(Rm))
-        if d.size < self.system.n_states or d.min() <= 1e-12 * d.max():
-            return None  # rank < n: these rows do not determine x0
-        delta = np.linalg.solve(Rm, Qm.T @ np.concatenate(rhs))  # δ = R⁻¹ Qᵀ W Ê_S
-        Rinv = np.linalg.solve(Rm, np.eye(Rm.shape[0]))
-        cov0 = Rinv @ Rinv.T  # (Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹ = R⁻¹ R⁻ᵀ
+        H, z = info
+        Hinv = np.linalg.solve(H, np.eye(H.shape[0]))
+        cov0 = Hinv @ Hinv.T
         M = self._window_end.power
-        x = self._window_end(res.x0 + delta, self._U)
-        P = M @ cov0 @ M.T
-        return x, 0.5 * (P + P.T)
+        P = M @ cov0 @ M.T + self._Q_window
+        return self._window_end(Hinv @ z, self._U), 0.5 * (P + P.T)
 
     def filter(self, Ys: object, Us: object = None, *, decoded: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch (as :meth:`KalmanFilter.filter`).

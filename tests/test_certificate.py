@@ -168,6 +168,7 @@ def test_the_same_window_undegraded_is_optimal(window, method):
     res = SecureDecoder(system, T, method=method).decode(Y)
     assert res.status == DecodeStatus.OPTIMAL and res.success
     assert 0.0 <= res.gap <= CERT_RTOL  # the certificate's gap is reported, not NaN
+    assert res.path == {"lad": "highs-dual", "qr-lp": "highs-qr"}[method]
 
 
 # -- scale, boundaries and batches --------------------------------------------------------------

@@ -35,13 +35,14 @@ golden: $(STAMP)
 	$(PY) -m tests.golden --write
 
 # Mutation testing of the core modules, outside `make test` (docs/testing.md). One module at a
-# time: make mutate MUTANTS='secest.decoders.certificate*'
+# time: make mutate MUTANTS='secest.decoders.certificate*'  (MUTATE_JOBS=2 only on a quiet machine)
+MUTATE_JOBS ?= 1
 $(VENV)/.mutate-installed: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[mutate]'
 	touch $@
 
 mutate: $(VENV)/.mutate-installed
-	nice -n 15 $(VENV)/bin/mutmut run $(MUTANTS)
+	nice -n 15 $(VENV)/bin/mutmut run --max-children $(MUTATE_JOBS) $(MUTANTS)
 	$(PY) -m tests.mutation_score
 
 clean:

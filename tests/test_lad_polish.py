@@ -66,3 +66,31 @@ def test_too_few_or_dependent_fitted_rows_leave_x0_unchanged():
     x0 = x_true + 1e-13
     np.testing.assert_array_equal(polish_zero_rows(Phi2, Phi2 @ x0, x0), x0)
 
+
+
+def test_exactly_n_fitted_rows_are_enough_to_refit():
+    """Nine of twelve rows attacked: the three clean rows determine x0 alone. The candidate's
+    offset is given the sign for which it is the worse of the two in l1 (checked), so the
+    refit must be taken."""
+    rng = np.random.default_rng(5)
+    Phi = rng.normal(size=(12, 3))
+    x_true = rng.normal(size=3)
+    r = Phi @ x_true
+    r[3:] += rng.uniform(2.0, 6.0, size=9) * rng.choice([-1.0, 1.0], size=9)
+    delta = 1e-12 * np.linalg.norm(x_true) * np.array([1.0, -0.5, 0.25])
+    x0 = max((x_true + delta, x_true - delta), key=lambda x: _l1(Phi, r, x))
+    assert _l1(Phi, r, x0) > _l1(Phi, r, x_true)
+    x = polish_zero_rows(Phi, r, x0)
+    assert np.abs(x - x_true).max() <= 1e-13 * np.linalg.norm(x_true)
+
+
+def test_the_fitted_rows_are_chosen_relative_to_the_data_s_scale():
+    """A row off by 1e-7·‖r‖∞ is not fitted at any scale of the data: at 1e-3 an absolute
+    threshold of 1e-9 would take it in and bend the refit by about 1e-7 relative."""
+    Phi, r, x_true = _window()
+    r = r.copy()
+    r[10] += 1e-7 * np.abs(r).max()
+    x0 = x_true + 1e-12 * np.linalg.norm(x_true)
+    for s in (1e-3, 1.0, 1e3):
+        x = polish_zero_rows(Phi, s * r, s * x0)
+        assert np.abs(x - s * x_true).max() <= 1e-13 * s * np.linalg.norm(x_true), s

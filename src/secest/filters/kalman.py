@@ -247,6 +247,32 @@ class KalmanFilter:
         ``K`` comes from LAPACK's Cholesky solve ``dposv`` directly (no finiteness scan, no
         error-state context: the inputs are validated and ``S`` is positive definite).
         """
+        x_prior, P_prior = self._x, self._P
+        innovation, std, used, missing, rejected = self._correct(y, drop)
+        # x, P, x_prior, P_prior are never changed in place (each step makes new arrays), so the
+        # read-only record shares them
+        est = Estimate(
+            k=self.k,
+            x=self._x,
+            P=self._P,
+            x_prior=x_prior,
+            P_prior=P_prior,
+            innovation=innovation,
+            innovation_std=std,
+            used=used,
+            missing=missing,
+            rejected=rejected,
+            attack_estimate=self._zeros if record is None else record["attack_estimate"],
+            flagged=self._none if record is None else record["flagged"],
+            corrected=np.where(missing, 0.0, y),  # a copy: y may be the caller's array
+            **({} if record is None else {k: record[k] for k in _DECODER_FIELDS}),
+        )
+        self.k += 1
+        return est
+
+    def _correct(self, y: np.ndarray, drop: np.ndarray | None):
+        """The update's algebra on validated input: sets ``x``, ``P`` (the step counter is the
+        caller's) and returns ``(innovation, std, used, missing, rejected)`` for the record."""
         C, R = self.system.C, self.R
         x_prior, P_prior = self._x, self._P
         missing = np.isnan(y)
@@ -279,27 +305,8 @@ class KalmanFilter:
             P = 0.5 * (P + P.T)
         else:
             x, P = x_prior, P_prior
-        # x, P, x_prior, P_prior are never changed in place (each step makes new arrays), so the
-        # read-only record shares them
         self._x, self._P = x, P
-        est = Estimate(
-            k=self.k,
-            x=x,
-            P=P,
-            x_prior=x_prior,
-            P_prior=P_prior,
-            innovation=innovation,
-            innovation_std=std,
-            used=used,
-            missing=missing,
-            rejected=rejected,
-            attack_estimate=self._zeros if record is None else record["attack_estimate"],
-            flagged=self._none if record is None else record["flagged"],
-            corrected=np.where(missing, 0.0, y),  # a copy: y may be the caller's array
-            **({} if record is None else {k: record[k] for k in _DECODER_FIELDS}),
-        )
-        self.k += 1
-        return est
+        return innovation, std, used, missing, rejected
 
     def step(self, y: object, u: object = None) -> Estimate:
         """Advance one step: :meth:`predict` with ``u(k−1)`` (not at step 0), then

@@ -12,14 +12,16 @@ import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dgeqrf as _dgeqrf
+from scipy.linalg.lapack import dormqr as _dormqr
+from scipy.linalg.lapack import dposv as _dposv
 from scipy.stats import chi2
 
 from .._validation import InputError, as_array, as_int
 from .._validation import as_float_array as _as_float_array
 from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
-from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _gain, _readonly, _run_batch
+from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
 __all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "FUSIONS", "STARTS", "SecureKalmanFilter"]
@@ -242,6 +244,7 @@ class SecureKalmanFilter:
         for _ in range(T - 1):
             Qw = A @ Qw @ A.T + Q  # Σ_{i<T−1} Aⁱ Q Aⁱᵀ
         self._Q_window = 0.5 * (Qw + Qw.T)
+        self._eye = np.eye(self.system.n_states)
 
     def _tolerance(self, attack_tol: object) -> np.ndarray:
         p = self.system.n_sensors
@@ -435,9 +438,8 @@ class SecureKalmanFilter:
             if j > 0:  # x(j−1) → x(j) with u(j−1), kept with row j
                 lag.predict(None if self._Ur is None else self._Ur[slot])
             if self._Kr[slot]:
-                lag._update(self._Yr[slot], self._Fr[slot])
-            else:
-                lag.k += 1
+                lag._correct(self._Yr[slot], self._Fr[slot])  # no record: x, P only
+            lag.k += 1
         slot = k % T1
         self._Yr[slot] = y
         if self._Ur is not None:
@@ -464,15 +466,17 @@ class SecureKalmanFilter:
             P = A @ lag._P @ A.T + lag.Q  # P⁻ = A P Aᵀ + Q
         # the window as a measurement z = H x0 + v, v ~ N(0, I): one Kalman update
         n = self.system.n_states
-        S = H @ P @ H.T + np.eye(n)  # S = H P Hᵀ + I
+        S = H @ P @ H.T + self._eye  # S = H P Hᵀ + I
         nu = z - H @ x  # ν = z − H x⁻
-        if self._started and self._chi2 is not None:
-            c, low = cho_factor(S, check_finite=False)
-            if nu @ cho_solve((c, low), nu, check_finite=False) > self._chi2:
-                return None  # νᵀ S⁻¹ ν beyond the quantile: the window or the lag is wrong
-        K = _gain(S, P @ H.T)  # K = P Hᵀ S⁻¹
+        # one Cholesky solve S [Kᵀ | a] = [H P | ν]: the gain and S⁻¹ ν of the χ² test
+        _, sol, info = _dposv(S, np.column_stack((H @ P, nu)))
+        if info != 0:  # S not positive definite to rounding: solve it the general way
+            sol = np.linalg.solve(S, np.column_stack((H @ P, nu)))
+        if self._started and self._chi2 is not None and nu @ sol[:, n] > self._chi2:
+            return None  # νᵀ S⁻¹ ν beyond the quantile: the window or the lag is wrong
+        K = sol[:, :n].T  # K = P Hᵀ S⁻¹
         x0 = x + K @ nu
-        I_KH = np.eye(n) - K @ H
+        I_KH = self._eye - K @ H
         P0 = I_KH @ P @ I_KH.T + K @ K.T  # Joseph form
         M = self._window_end.power
         Pk = M @ P0 @ M.T + self._Q_window
@@ -501,13 +505,19 @@ class SecureKalmanFilter:
             if not rows:
                 return None
             WPhi_S, We = np.vstack(rows), np.concatenate(rhs)
-        if WPhi_S.shape[0] < self.system.n_states:
+        n = self.system.n_states
+        if WPhi_S.shape[0] < n:
             return None
-        Qm, H = np.linalg.qr(WPhi_S)  # W Φ_S = Q H
+        # W Φ_S = Q H by LAPACK directly (numpy's qr costs more in call overhead than in flops)
+        qr, tau, _, info = _dgeqrf(WPhi_S)
+        H = np.triu(qr[:n])
         d = np.abs(np.diag(H))
-        if d.min() <= 1e-12 * d.max():
+        if info != 0 or d.min() <= 1e-12 * d.max():
             return None  # rank < n: these rows do not determine x0
-        return H, H @ res.x0 + Qm.T @ We
+        QtWe, _, info = _dormqr("L", "T", qr, tau, We[:, None], lwork=max(1, n))  # Qᵀ W Ê_S
+        if info != 0:
+            return None
+        return H, H @ res.x0 + QtWe[:n, 0]
 
     def _window_fit(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
         """``start="window"``: restart from the least-squares fit of the window's rows judged

@@ -374,7 +374,7 @@ def profile_streaming(T, streams):
         t0 = time.perf_counter_ns()
         out = orig(*a)
         records.append((time.perf_counter_ns() - t0, out[0], out[1]))
-        saved.append((a[3].copy(), a[11], a[12]))  # r, x, w
+        saved.append((a[3].copy(), a[12], a[13]))  # r, x, w
         return out
 
     for system, Ys, *_ in streams:

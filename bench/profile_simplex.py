@@ -59,16 +59,15 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict
     simplex = [c for c in calls if c[1][0] == k.SIMPLEX]
     t_kernel, t_simplex, t_pick, pivots = [], [], [], []
     for args, _ in simplex:
-        Phi, PhiT, pert, r, x_guess, _, x_alt, use_alt, iopt, fopt = args[:10]
+        Phi, PhiT, pert, r, x_guess, _, x_alt, use_alt, pref, iopt, fopt = args[:11]
         m, n = Phi.shape
         t_kernel.append(_best(orig, *args))
         score = np.empty(m)
         k._res_t(PhiT, r, x_alt if use_alt else x_guess, score)
         score = np.abs(score)
         basis = np.empty(n, np.int64)
-        none = np.empty(0, np.int64)
-        t_pick.append(_best(k._pick_basis, Phi, score, none, basis))
-        k._pick_basis(Phi, score, none, basis)
+        t_pick.append(_best(k._pick_basis, Phi, score, pref, basis))
+        k._pick_basis(Phi, score, pref, basis)
         w = np.empty(m)
 
         def simplex_from_start(basis=basis, Phi=Phi, PhiT=PhiT, r=r, pert=pert, iopt=iopt,

@@ -244,6 +244,39 @@ def test_witness_farkas_exit_changes_no_verdict(monkeypatch):
     assert any(verdicts) and not all(verdicts)
 
 
+def test_next_rows_shifts_the_basis_one_step():
+    """Rows of step k+1 in the next window are rows of step k here: ``b − p``; step 0 leaves;
+    the entering step's rows close the list."""
+    got = _lad_numpy.next_rows(np.array([12, 0, 7, 4, 5]), 5, 20)
+    assert got.tolist() == [7, 2, 0, 15, 16, 17, 18, 19]
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_pick_basis_takes_the_candidates_first_by_score(engine):
+    """The candidates (duplicates, −1 and out-of-range entries ignored) by increasing score,
+    ties by index, then every row by score; dependent rows skipped. The compiled pick is the
+    numpy one."""
+    rng = np.random.default_rng(8)
+    Phi = rng.normal(size=(40, 6))
+    Phi[5] = 2 * Phi[3]  # dependent on row 3
+    score = rng.uniform(size=40)
+    score[[3, 5, 9]] = 0.25  # a tie: by index
+    pref = np.array([9, -1, 5, 40, 3, 9, 30], np.int64)
+    want = [3, 9, 30] if score[30] > 0.25 else [30, 3, 9]
+    rest = [int(i) for i in np.argsort(score, kind="stable") if i not in (3, 5, 9, 30)]
+    want = want + rest[:3]
+    if engine == "numpy":
+        got = _lad_numpy.pick_basis(Phi, score, pref)
+    else:
+        from secest.decoders import _fast_numba
+        got = np.empty(6, np.int64)
+        assert _fast_numba._pick_basis(Phi, score, pref, got)
+    assert list(got) == want
+    # no candidates: the score order alone (row 5 is skipped as dependent if reached)
+    plain = [int(i) for i in np.argsort(score, kind="stable") if i != 5][:6]
+    assert list(_lad_numpy.pick_basis(Phi, score)) == plain
+
+
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 def test_numba_kernel_is_the_numpy_algorithm_compiled():
     """Window by window the two engines take the same path, pivot as often, end on the same
@@ -266,7 +299,8 @@ def test_numba_kernel_is_the_numpy_algorithm_compiled():
             guess = x  # the exact fit
         elif i % 4 == 3:
             alt = x + 1e-2 * rng.normal(size=10)
-        fa, fb = a.solve_fast(r, guess, alt), b.solve_fast(r, guess, alt)
+        pref = rng.choice(T * 5, size=12) if i % 2 else None  # candidate rows for the start
+        fa, fb = a.solve_fast(r, guess, alt, pref), b.solve_fast(r, guess, alt, pref)
         assert (fa is None) == (fb is None)
         if fa is None:
             continue

@@ -199,6 +199,7 @@ def test_compiled_step_answers_as_the_front_end():
     Ys[70:95] = 0.0
     Ys[110:] *= 1e-200
     paths = set()
+    bases = 0
     for opts in ({}, {"max_pivots": 3}):
         a = StreamingDecoder(sysm, T, **opts)
         b = StreamingDecoder(sysm, T, **opts)
@@ -219,5 +220,10 @@ def test_compiled_step_answers_as_the_front_end():
                 if b._ws[j]:
                     np.testing.assert_allclose(a._xs[j], b._xs[j], rtol=1e-9,
                                                atol=1e-9 * np.abs(b._xs[j]).max())
+            if b._ws[3]:  # a generic vertex's basis, for the next window's start
+                assert sorted(a._bs) == sorted(b._bs)
+                assert ra.path == "fast-simplex"
+                bases += 1
             paths.add(ra.path)
     assert {"fast-predict", "fast-simplex", "zero-window", "highs-fallback"} <= paths
+    assert bases > 10

@@ -23,6 +23,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._numba_linalg import (  # noqa: F401  (re-exported: bench/ and tests use them here)
     _FM,
     _TINY,
@@ -207,13 +208,15 @@ def _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, dual):
 
 
 @njit(cache=True)
-def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iopt, fopt, col_scale,
-                  x, w, attack, basis, figs):
+def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pref, iopt, fopt,
+                  col_scale, x, w, attack, basis, figs):
     """One window, certified inside: (code, pivots, zero_rows); fills x, w, attack, basis, figs.
 
     ``x_guess`` predicts an exact fit (many zero rows); ``x_alt``, when the prediction does not
     certify, picks the dual simplex's starting basis (its n best-fitted rows) instead of the
-    prediction. ``iopt = (max_pivots, irls_iters, newton_iters)``, ``fopt = (zero_rtol,
+    prediction; every start basis takes the candidate rows ``pref`` first (empty: none; the
+    previous optimal basis one step on). ``iopt = (max_pivots, irls_iters, newton_iters,
+    block)``, ``fopt = (zero_rtol,
     bound_tol, cert_rtol)``. ``basis`` is filled on the simplex path (−1 otherwise). The
     certificate's figures (``figs``: reconstruction, dual infeasibility, bound violation, gap,
     then ``‖Ê‖₁`` and ``‖r‖∞`` when it has 6 entries) use ``certify_l1``'s formulas; the caller
@@ -250,9 +253,8 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
         if abs(res[i]) <= ztol:
             nz += 1
     have_basis = False
-    no_pref = np.empty(0, dtype=np.int64)
     if nz <= n:  # the guess is not an exact fit: snap it to the vertex of its n best rows
-        if not _pick_basis(Phi, np.abs(res), no_pref, basis):
+        if not _pick_basis(Phi, np.abs(res), pref, basis):
             return FAILED, 0, 0
         have_basis = True
         if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
@@ -264,12 +266,12 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
         return PREDICTED, 0, nz
     if use_alt:
         _res_t(PhiT, r, x_alt, v)
-        if not _pick_basis(Phi, np.abs(v), no_pref, basis):
+        if not _pick_basis(Phi, np.abs(v), pref, basis):
             return FAILED, 0, 0
     elif not have_basis:
         # (among the zero rows of a degenerate vertex, the smallest residuals — rounding — pick
         # a start nearer the optimum than zero rows in index order)
-        if not _pick_basis(Phi, np.abs(res), no_pref, basis):
+        if not _pick_basis(Phi, np.abs(res), pref, basis):
             return FAILED, 0, 0
     ok, piv = _dual_simplex2(Phi, PhiT, r, perturb, basis, max_pivots, bound_tol, w)
     if not ok:
@@ -310,21 +312,41 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, iop
 
 
 @njit(cache=True)
+def _next_rows(basis, block, m, out):
+    """``_lad_numpy.next_rows`` into ``out``: the basis rows one step on, then the entering
+    step's rows; returns how many."""
+    c = 0
+    for a in range(basis.shape[0]):
+        if basis[a] >= block:
+            out[c] = basis[a] - block
+            c += 1
+    for i in range(m - block, m):
+        out[c] = i
+        c += 1
+    return c
+
+
+@njit(cache=True)
 def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, lo, hi):
     """window_kernel over windows lo..hi−1 in order.
 
     With ``use_shift`` (consecutive windows of one trajectory are likely) each window's guess is
     the last exact fit propagated by ``A_shift`` (``Φ[p:] = Φ[:−p] A``) when that fits more than
-    n rows exactly, else IRLS; a generic vertex's x propagated seeds the simplex's basis. A wrong
-    guess only costs the test: every answer is certified the same way.
+    n rows exactly, else IRLS; a generic vertex's x propagated seeds the simplex's basis, its
+    basis one step on (``block = iopt[3]`` rows a step) the candidates. A wrong guess only costs
+    the test: every answer is certified the same way.
     """
     m, n = Phi.shape
+    block = iopt[3]
     xt = np.empty(n)
     xa = np.empty(n)
     xg = np.empty(n)
     xs = np.empty(n)
     res = np.empty(m)
+    pref = np.empty(n + max(block, 0), dtype=np.int64)
+    none = pref[:0]
+    npref = 0
     have_t = False
     have_a = False
     ztol_rel = fopt[0]
@@ -356,12 +378,14 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
                 for b in range(n):
                     s += A_shift[a, b] * xa[b]
                 xs[a] = s
-        c, p, z = window_kernel(Phi, PhiT, perturb, r, xg, use, xs, ua, iopt, fopt, col_scale,
+        c, p, z = window_kernel(Phi, PhiT, perturb, r, xg, use, xs, ua,
+                                pref[:npref] if ua else none, iopt, fopt, col_scale,
                                 X[k], W[k], E[k], Bases[k], figures[k])
         codes[k] = c
         pivots[k] = p
         zeros[k] = z
         have_a = False
+        npref = 0
         if c != FAILED:
             if z > n:
                 for a in range(n):
@@ -371,6 +395,8 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
                 for a in range(n):
                     xa[a] = X[k, a]
                 have_a = True
+                if c == SIMPLEX and block > 0:
+                    npref = _next_rows(Bases[k], block, m, pref)
 
 
 @njit(cache=True)
@@ -414,15 +440,16 @@ def _propagate(A, x, out):
 
 
 @njit(cache=True)
-def stream_step(Yb, y, ws, xs, A, Phi, PhiT, perturb, iopt, fopt, col_scale, tol_abs, tol_rel,
-                rescale_exp, x, w, attack, attacked, basis, figs):
+def stream_step(Yb, y, ws, xs, bs, A, Phi, PhiT, perturb, iopt, fopt, col_scale, tol_abs,
+                tol_rel, rescale_exp, x, w, attack, attacked, basis, figs):
     """One ``StreamingDecoder.update`` of a system without known inputs, compiled.
 
     ``y`` (p,) enters the ring buffer ``Yb`` (T, p) unless it holds an infinite entry
     (``NOT_FINITE``, nothing changed). If the window then has a missing entry, is all zero or
     lies beyond ``2**±rescale_exp`` the code is ``GENERAL`` and the caller decodes the shifted
     window through the front end. Otherwise the warm state — ``ws = (have_track, have_prev,
-    prev_generic)``, ``xs = (x_track, x_prev)`` — is propagated by ``A`` into the guess, exactly
+    prev_generic, have_basis)``, ``xs = (x_track, x_prev)``, ``bs`` the previous optimal basis
+    (a generic vertex's) — is propagated by ``A`` into the guess, exactly
     as ``StreamingDecoder._guess`` does, ``window_kernel`` decodes (its code is returned; FAILED:
     the caller falls back to HiGHS and records that answer), the warm state is updated as
     ``StreamingDecoder._remember`` does, and ``attacked = |attack| > tol`` with ``tol = tol_abs``
@@ -477,17 +504,22 @@ def stream_step(Yb, y, ws, xs, A, Phi, PhiT, perturb, iopt, fopt, col_scale, tol
         for a in range(n):
             if not abs(xp[a]) <= limit:
                 use_p = False
+    pref = np.empty(n + p, dtype=np.int64)  # the previous optimal basis one step on
+    npref = _next_rows(bs, p, m, pref) if ws[3] == 1 else 0
     if use_t:
         code, piv, zeros = window_kernel(Phi, PhiT, perturb, r, xt, True, xp, use_p and generic,
-                                         iopt, fopt, col_scale, x, w, attack, basis, figs)
+                                         pref[:npref], iopt, fopt, col_scale, x, w, attack,
+                                         basis, figs)
     else:
-        code, piv, zeros = window_kernel(Phi, PhiT, perturb, r, xp, use_p, xp, False, iopt, fopt,
-                                         col_scale, x, w, attack, basis, figs)
+        code, piv, zeros = window_kernel(Phi, PhiT, perturb, r, xp, use_p, xp, False,
+                                         pref[:npref], iopt, fopt, col_scale, x, w, attack,
+                                         basis, figs)
     if code == FAILED or not (figs[1] <= fopt[2] and figs[2] <= fopt[2] and figs[3] <= fopt[2]):
         return FAILED, piv, zeros
     # the warm state (StreamingDecoder._remember)
     ws[1] = 1
     ws[2] = 0
+    ws[3] = 0
     for a in range(n):
         xp[a] = x[a]
     if zeros > n:
@@ -496,6 +528,10 @@ def stream_step(Yb, y, ws, xs, A, Phi, PhiT, perturb, iopt, fopt, col_scale, tol
             xt[a] = x[a]
     else:
         ws[2] = 1
+        if code == SIMPLEX:
+            ws[3] = 1
+            for a in range(n):
+                bs[a] = basis[a]
     tol = tol_abs if tol_abs >= 0.0 else tol_rel * max(figs[5], _TINY)
     for i in range(m):
         attacked[i] = abs(attack[i]) > tol

@@ -20,7 +20,7 @@ from .certificate import CERT_RTOL, certificate_figures
 __all__ = [
     "ZERO_RTOL", "BOUND_TOL", "DEFAULT_MAX_PIVOTS", "DEFAULT_IRLS_ITERS", "NEWTON_ITERS",
     "PERTURB_RTOL", "REFACTOR_EVERY", "FARKAS_RTOL", "FastSolution", "irls", "pick_basis",
-    "witness", "dual_simplex", "solve_window", "perturbation",
+    "witness", "dual_simplex", "next_rows", "solve_window", "perturbation",
 ]
 
 #: A residual ``|r_i − φ_iᵀx| ≤ ZERO_RTOL · ‖r‖∞`` counts as zero (the row is fitted exactly).
@@ -136,15 +136,22 @@ def irls(Phi: np.ndarray, r: np.ndarray, iters: int) -> np.ndarray | None:
     return x
 
 
-def pick_basis(Phi: np.ndarray, score: np.ndarray) -> np.ndarray | None:
-    """``n`` independent rows, greedily by increasing ``score`` among the ``3n`` best-scored
-    (then among all rows): a row joins when Gram–Schmidt (two rounds) leaves at least
-    ``INDEPENDENCE_RTOL`` of its norm. None when no ``n`` independent rows are found."""
+def pick_basis(Phi: np.ndarray, score: np.ndarray,
+               pref: np.ndarray | None = None) -> np.ndarray | None:
+    """``n`` independent rows, greedily: the candidate rows ``pref`` first (by increasing
+    ``score``, ties by index), then every row by increasing ``score`` (ties by index); a row
+    joins when Gram–Schmidt (two rounds) leaves at least ``INDEPENDENCE_RTOL`` of its norm.
+    None when no ``n`` independent rows are found."""
     m, n = Phi.shape
     Q = np.zeros((0, n))
     basis: list[int] = []
     best = np.argsort(score, kind="stable")
-    for order in (best[: min(m, 3 * n)], best):
+    orders = [best[: min(m, 3 * n)], best]
+    if pref is not None and len(pref):
+        cand = np.unique(np.asarray(pref, dtype=np.int64))  # sorted: ties by index
+        cand = cand[(cand >= 0) & (cand < m)]
+        orders.insert(0, cand[np.argsort(score[cand], kind="stable")])
+    for order in orders:
         for i in order:
             if i in basis:
                 continue
@@ -162,6 +169,14 @@ def pick_basis(Phi: np.ndarray, score: np.ndarray) -> np.ndarray | None:
             if len(basis) == n:
                 return np.array(basis, dtype=np.int64)
     return None
+
+
+def next_rows(basis: np.ndarray, block: int, rows: int) -> np.ndarray:
+    """The start-basis candidates of the next window from this window's optimal ``basis``:
+    its rows one step on (``b − block`` for ``b ≥ block``; the first step's rows leave) and
+    every row of the step that enters (the last ``block`` rows)."""
+    kept = basis[basis >= block] - block
+    return np.concatenate([kept, np.arange(rows - block, rows)]).astype(np.int64)
 
 
 def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol: float,
@@ -299,11 +314,13 @@ def _certified(Phi, r, x, w, col_scale, rtol):
     return attack, figs, bool((figs[1:] <= rtol).all())
 
 
-def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None,
+def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=None,
                  max_pivots=DEFAULT_MAX_PIVOTS, irls_iters=DEFAULT_IRLS_ITERS,
                  newton_iters=NEWTON_ITERS, rtol=CERT_RTOL) -> FastSolution | None:
     """One window, certified: the prediction's witness, else the dual simplex (from ``x_alt``'s
-    best-fitted rows when given), else a clean-up without perturbation. None if nothing
+    best-fitted rows when given), else a clean-up without perturbation. Every start basis takes
+    the candidate rows ``pref`` first (the previous optimal basis one step on,
+    :func:`next_rows`). None if nothing
     certified (the caller falls back to HiGHS).
 
     ``x_guess`` predicts an exact fit (default: IRLS); a guess fitting at most ``n`` rows is
@@ -318,7 +335,7 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None,
     res = r - Phi @ x
     basis = None
     if int((np.abs(res) <= ztol).sum()) <= n:  # not an exact fit: snap to a vertex
-        basis = pick_basis(Phi, np.abs(res))
+        basis = pick_basis(Phi, np.abs(res), pref)
         if basis is None:
             return None
         x = _fit_basis(Phi, r, basis)
@@ -331,9 +348,9 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None,
         if ok:
             return FastSolution(x, attack, w, None, PREDICTED, 0, nz, figs)
     if x_alt is not None:
-        basis = pick_basis(Phi, np.abs(r - Phi @ x_alt))
+        basis = pick_basis(Phi, np.abs(r - Phi @ x_alt), pref)
     elif basis is None:
-        basis = pick_basis(Phi, np.abs(res))
+        basis = pick_basis(Phi, np.abs(res), pref)
     if basis is None:
         return None
     pivots = 0
@@ -359,14 +376,16 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None,
     return None
 
 
-def solve_consecutive(Phi, R, perturb, col_scale, A_shift, **kw) -> list[FastSolution | None]:
+def solve_consecutive(Phi, R, perturb, col_scale, A_shift, block=0,
+                      **kw) -> list[FastSolution | None]:
     """:func:`solve_window` over the rows of ``R`` in order, each guessed from its predecessor:
-    the last exact fit propagated by ``A_shift`` (``Φ[p:] = Φ[:−p] A``) when that fits more than
-    ``n`` rows exactly (else IRLS), and a generic vertex's ``x`` propagated as ``x_alt``.
+    the last exact fit propagated by ``A_shift`` (``Φ[p:] = Φ[:−p] A``, ``p = block``) when that
+    fits more than ``n`` rows exactly (else IRLS), and a generic vertex's ``x`` propagated as
+    ``x_alt``, its basis one step on (:func:`next_rows`) as the start's candidates.
     ``A_shift`` None: every window cold. (The compiled ``_batch_range`` is this loop.)"""
     m, n = Phi.shape
     out: list[FastSolution | None] = []
-    x_track = x_gen = None
+    x_track = x_gen = pref = None
     for r in R:
         guess = alt = None
         if A_shift is not None and x_track is not None:
@@ -376,12 +395,15 @@ def solve_consecutive(Phi, R, perturb, col_scale, A_shift, **kw) -> list[FastSol
                 guess = x_track
         if A_shift is not None and x_gen is not None:
             alt = A_shift @ x_gen
-        sol = solve_window(Phi, r, perturb, col_scale, x_guess=guess, x_alt=alt, **kw)
+        sol = solve_window(Phi, r, perturb, col_scale, x_guess=guess, x_alt=alt,
+                           pref=pref if alt is not None else None, **kw)
         out.append(sol)
-        x_gen = None
+        x_gen = pref = None
         if sol is not None:
             if sol.zeros > n:
                 x_track = sol.x0
             else:
                 x_gen = sol.x0
+                if sol.basis is not None and block > 0:
+                    pref = next_rows(sol.basis, block, m)
     return out

@@ -11,33 +11,53 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
+
 _TINY = np.finfo(np.float64).tiny
 
 _FM = {"reassoc", "contract", "nsz", "arcp"}  # reassociation lets LLVM vectorise the dot products
+_FMA = {"contract"}  # fused multiply-adds only: the order of the sums stays as written
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FMA)
 def _res_t(PhiT, r, x, out):
-    """out = r − Φx, from Φᵀ (n, m): a loop over the n columns the compiler vectorises."""
+    """out = r − Φx, from Φᵀ (n, m): loops over the rows the compiler vectorises, five columns
+    of Φ per pass (fewer loads and stores of ``out``)."""
     n, m = PhiT.shape
     for i in range(m):
         out[i] = r[i]
-    for a in range(n):
+    a = 0
+    while a + 5 <= n:
+        x0, x1, x2, x3, x4 = x[a], x[a + 1], x[a + 2], x[a + 3], x[a + 4]
+        for i in range(m):
+            out[i] -= (PhiT[a, i] * x0 + PhiT[a + 1, i] * x1 + PhiT[a + 2, i] * x2
+                       + PhiT[a + 3, i] * x3 + PhiT[a + 4, i] * x4)
+        a += 5
+    while a < n:
         xa = x[a]
         for i in range(m):
             out[i] -= PhiT[a, i] * xa
+        a += 1
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FMA)
 def _mul_t(PhiT, d, out):
-    """out = Φd, from Φᵀ."""
+    """out = Φd, from Φᵀ (as :func:`_res_t`)."""
     n, m = PhiT.shape
     for i in range(m):
         out[i] = 0.0
-    for a in range(n):
+    a = 0
+    while a + 5 <= n:
+        d0, d1, d2, d3, d4 = d[a], d[a + 1], d[a + 2], d[a + 3], d[a + 4]
+        for i in range(m):
+            out[i] += (PhiT[a, i] * d0 + PhiT[a + 1, i] * d1 + PhiT[a + 2, i] * d2
+                       + PhiT[a + 3, i] * d3 + PhiT[a + 4, i] * d4)
+        a += 5
+    while a < n:
         da = d[a]
         for i in range(m):
             out[i] += PhiT[a, i] * da
+        a += 1
 
 
 @njit(cache=True, fastmath=_FM)

@@ -11,78 +11,139 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._numba_linalg import _FM, _TINY, _atv, _lu_inverse, _mul_t, _res_t
 
 
 @njit(cache=True)
-def _pick_basis(Phi, score, pref, basis):
-    """Greedy: preferred rows in order, then rows by increasing score, kept if independent enough.
+def _independent(Phi, i, Q, v, k):
+    """Row ``i`` against the orthonormal rows ``Q[:k]``: True, and ``Q[k]`` set, when its part
+    orthogonal to them is more than ``INDEPENDENCE_RTOL = 1e-4`` of its norm.
 
-    The score buffer (the ``3n`` best-scored rows, sorted) is built only if the preferred rows do
-    not already give ``n`` independent ones.
+    Two rounds of Gram–Schmidt decide, as in the numpy engine; a one-shot ``‖v‖² − ‖Q v‖²``
+    rejects first, cheaply, when it is below a quarter of the threshold (its rounding is ~1e-16
+    of ‖v‖², far inside that margin): on an ill-conditioned Φ most rows tried are dependent.
+    """
+    n = Phi.shape[1]
+    norm2 = 0.0
+    for j in range(n):
+        v[j] = Phi[i, j]
+        norm2 += v[j] * v[j]
+    if norm2 == 0.0:
+        return False
+    c2 = 0.0
+    for a in range(k):
+        s = 0.0
+        for j in range(n):
+            s += Q[a, j] * v[j]
+        c2 += s * s
+    if norm2 - c2 < 0.25e-8 * norm2:
+        return False
+    for _ in range(2):
+        for a in range(k):
+            s = 0.0
+            for j in range(n):
+                s += Q[a, j] * v[j]
+            for j in range(n):
+                v[j] -= s * Q[a, j]
+    nv = 0.0
+    for j in range(n):
+        nv += v[j] * v[j]
+    nv = np.sqrt(nv)
+    if nv <= 1e-4 * np.sqrt(norm2):
+        return False
+    for j in range(n):
+        Q[k, j] = v[j] / nv
+    return True
+
+
+@njit(cache=True)
+def _pick_basis(Phi, score, pref, basis):
+    """Greedy: the candidate rows ``pref`` first, then every row, each by increasing score (ties
+    by index), kept if independent enough — the numpy engine's order and choices.
+
+    The sorted order is produced in chunks of the ``3n`` next best-scored rows (one pass over
+    the rows into a short sorted buffer each), so that a pick that needs few rows sorts few.
     """
     m, n = Phi.shape
-    Q = np.zeros((n, n))
+    Q = np.empty((n, n))
     v = np.empty(n)
     k = 0
-    order = pref
-    for pass_ in range(3):
-        if pass_ == 1:
-            kc = min(m, 3 * n)
-            # the kc best-scored rows, sorted (insertion into a short sorted buffer)
-            order = np.empty(kc, dtype=np.int64)
-            keys = np.empty(kc)
-            filled = 0
-            for i in range(m):
-                sc = score[i]
-                if filled == kc and sc >= keys[kc - 1]:
-                    continue
-                pos = filled if filled < kc else kc - 1
-                while pos > 0 and keys[pos - 1] > sc:
-                    if pos < kc:
-                        keys[pos] = keys[pos - 1]
-                        order[pos] = order[pos - 1]
-                    pos -= 1
-                keys[pos] = sc
-                order[pos] = i
-                if filled < kc:
-                    filled += 1
-        elif pass_ == 2:  # the best-scored rows were dependent: try every row
-            order = np.argsort(score, kind="mergesort")
-        for c in range(order.size):
-            i = order[c]
-            if i < 0 or i >= m:
+    # the candidates, valid and sorted by (score, index): insertion into a short list
+    np_ = 0
+    cand = np.empty(pref.size, dtype=np.int64)
+    for c in range(pref.size):
+        i = pref[c]
+        if i < 0 or i >= m:
+            continue
+        sc = score[i]
+        pos = np_
+        while pos > 0 and (score[cand[pos - 1]] > sc
+                           or (score[cand[pos - 1]] == sc and cand[pos - 1] > i)):
+            cand[pos] = cand[pos - 1]
+            pos -= 1
+        cand[pos] = i
+        np_ += 1
+    for c in range(np_):
+        i = cand[c]
+        already = False
+        for a in range(k):
+            already |= basis[a] == i
+        if already or not _independent(Phi, i, Q, v, k):
+            continue
+        basis[k] = i
+        k += 1
+        if k == n:
+            return True
+    kc = min(m, 3 * n)
+    order = np.empty(kc, dtype=np.int64)
+    keys = np.empty(kc)
+    last_s = -np.inf
+    last_i = -1
+    done = 0
+    while done < m:
+        filled = 0
+        for i in range(m):
+            sc = score[i]
+            if not (sc > last_s or (sc == last_s and i > last_i)):
+                continue  # already in an earlier chunk
+            if filled == kc and sc >= keys[kc - 1]:
                 continue
+            pos = filled if filled < kc else kc - 1
+            while pos > 0 and keys[pos - 1] > sc:
+                if pos < kc:
+                    keys[pos] = keys[pos - 1]
+                    order[pos] = order[pos - 1]
+                pos -= 1
+            keys[pos] = sc
+            order[pos] = i
+            if filled < kc:
+                filled += 1
+        if filled == 0:
+            break
+        for c in range(filled):
+            i = order[c]
             already = False
             for a in range(k):
-                if basis[a] == i:
-                    already = True
-            if already:
+                already |= basis[a] == i
+            if already or not _independent(Phi, i, Q, v, k):
                 continue
-            norm0 = 0.0
-            for j in range(n):
-                v[j] = Phi[i, j]
-                norm0 += v[j] * v[j]
-            norm0 = np.sqrt(norm0)
-            if norm0 == 0.0:
-                continue
-            for a in range(k):  # two rounds of Gram–Schmidt
-                s = 0.0
-                for j in range(n):
-                    s += Q[a, j] * v[j]
-                for j in range(n):
-                    v[j] -= s * Q[a, j]
+            basis[k] = i
+            k += 1
+            if k == n:
+                return True
+        done += filled
+        last_s = keys[filled - 1]
+        last_i = order[filled - 1]
+    if done < m:  # rows no comparison reaches (a NaN score): the rest of the stable order
+        full = np.argsort(score, kind="mergesort")
+        for c in range(done, m):
+            i = full[c]
+            already = False
             for a in range(k):
-                s = 0.0
-                for j in range(n):
-                    s += Q[a, j] * v[j]
-                for j in range(n):
-                    v[j] -= s * Q[a, j]
-            nv = np.sqrt((v * v).sum())
-            if nv <= 1e-4 * norm0:
+                already |= basis[a] == i
+            if already or not _independent(Phi, i, Q, v, k):
                 continue
-            for j in range(n):
-                Q[k, j] = v[j] / nv
             basis[k] = i
             k += 1
             if k == n:

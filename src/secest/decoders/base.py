@@ -82,7 +82,8 @@ class Guess:
         The previous window's ``x0`` when that was a generic vertex, propagated: its best-fitted
         rows are a start basis for a simplex.
     basis : ndarray of int, optional
-        Rows of this window (indices into ``Window.rows``) predicted in the optimal basis.
+        Rows of this window (indices into ``Window.rows``) a start basis takes first: the
+        previous window's optimal basis one step on, and the rows of the step that entered.
     """
 
     x0: np.ndarray | None = None
@@ -191,7 +192,7 @@ class Method(ABC):
     def stepper(self, A: np.ndarray, decoder: object) -> object | None:
         """A compiled streaming update for this (complete) window of a system ``x⁺ = A x``
         without known inputs, or None (the default: ``StreamingDecoder`` then goes through
-        ``decoder``'s front end). It is called as ``step(Y, y, ws, xs)`` with the stream's
+        ``decoder``'s front end). It is called as ``step(Y, y, ws, xs, bs)`` with the stream's
         ring buffer and warm state and does in one call what ``StreamingDecoder.update`` does
         for a finite row; see :class:`secest.decoders.fast.CompiledStep`."""
         return None

@@ -62,6 +62,7 @@ CERT_MESSAGE = (
     f"{CERT_RTOL:.0e}"
 )
 _PATH = {1: "fast-predict", 2: "fast-simplex"}
+_NO_ROWS = np.empty(0, np.int64)
 
 
 def _shift_matrix(window: Window) -> np.ndarray | None:
@@ -159,7 +160,8 @@ class FastLAD(Method):
         self._PhiT = np.ascontiguousarray(Phi.T)
         self._col_scale = max(float(np.abs(Phi).sum(axis=0).max(initial=0.0)), _TINY)
         self._pert = PERTURB_RTOL * perturbation(rows)
-        self._iopt = np.array([self.max_pivots, self.irls_iters, NEWTON_ITERS], np.int64)
+        self._iopt = np.array([self.max_pivots, self.irls_iters, NEWTON_ITERS,
+                               window.n_sensors], np.int64)
         self._fopt = np.array([ZERO_RTOL, BOUND_TOL, CERT_RTOL])
         self._shift = _shift_matrix(window)
 
@@ -170,11 +172,12 @@ class FastLAD(Method):
         return int(sum(a.nbytes for a in arrays if a is not None))
 
     # -- one window -----------------------------------------------------------------------------
-    def _numpy_one(self, r, x_guess, x_alt) -> FastSolution | None:
-        return _lad_numpy.solve_window(self._Phi, r, self._pert, self._col_scale, x_guess=x_guess,
-                            x_alt=x_alt, max_pivots=self.max_pivots, irls_iters=self.irls_iters)
+    def _numpy_one(self, r, x_guess, x_alt, pref) -> FastSolution | None:
+        return _lad_numpy.solve_window(
+            self._Phi, r, self._pert, self._col_scale, x_guess=x_guess, x_alt=x_alt, pref=pref,
+            max_pivots=self.max_pivots, irls_iters=self.irls_iters)
 
-    def _numba_one(self, r, x_guess, x_alt) -> FastSolution | None:
+    def _numba_one(self, r, x_guess, x_alt, pref) -> FastSolution | None:
         k = self._k
         rows, n = self._Phi.shape
         x = np.empty(n)
@@ -186,7 +189,8 @@ class FastLAD(Method):
         use_alt = x_alt is not None
         code, pivots, zeros = k.window_kernel(
             self._Phi, self._PhiT, self._pert, r, x_guess if use else x, use,
-            x_alt if use_alt else x, use_alt, self._iopt, self._fopt, self._col_scale,
+            x_alt if use_alt else x, use_alt, _NO_ROWS if pref is None else pref, self._iopt,
+            self._fopt, self._col_scale,
             x, w, attack, basis, figs,
         )
         # the kernel certified its answer; re-check its figures here (they are the certificate)
@@ -195,11 +199,15 @@ class FastLAD(Method):
         return FastSolution(x, attack, w, basis if code == SIMPLEX else None, int(code),
                             int(pivots), int(zeros), figs)
 
-    def solve_fast(self, r: np.ndarray, x_guess=None, x_alt=None) -> FastSolution | None:
-        """The fast path alone on the chosen engine: a certified answer or None."""
+    def solve_fast(self, r: np.ndarray, x_guess=None, x_alt=None,
+                   pref=None) -> FastSolution | None:
+        """The fast path alone on the chosen engine: a certified answer or None. ``pref``: rows
+        a start basis takes first (:func:`secest.decoders._lad_numpy.next_rows`)."""
+        if pref is not None:
+            pref = np.ascontiguousarray(pref, dtype=np.int64)
         if self._k is not None:
-            return self._numba_one(r, x_guess, x_alt)
-        return self._numpy_one(r, x_guess, x_alt)
+            return self._numba_one(r, x_guess, x_alt, pref)
+        return self._numpy_one(r, x_guess, x_alt, pref)
 
     def stepper(self, A: np.ndarray, decoder) -> CompiledStep | None:
         """The compiled streaming update (numba engine only; see :class:`CompiledStep`)."""
@@ -215,8 +223,13 @@ class FastLAD(Method):
 
     def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
         """Decode ``r``; ``guess.x0`` predicts an exact fit, ``guess.x_alt`` (a generic vertex)
-        seeds the dual simplex's basis. Both only steer the search: the answer is certified."""
-        fs = self.solve_fast(r, guess.x0 if guess else None, guess.x_alt if guess else None)
+        seeds the dual simplex's basis, ``guess.basis`` (the previous optimal basis one step on)
+        are the rows that basis takes first. They only steer the search: the answer is
+        certified."""
+        if guess is None:
+            fs = self.solve_fast(r)
+        else:
+            fs = self.solve_fast(r, guess.x0, guess.x_alt, guess.basis)
         if fs is None:
             return self._highs(r)
         objective = float(fs.figures[4]) if fs.figures.size > 4 else float(np.abs(fs.attack).sum())
@@ -247,7 +260,7 @@ class FastLAD(Method):
             ok = codes != FAILED
         else:
             sols = _lad_numpy.solve_consecutive(
-                self._Phi, R, self._pert, self._col_scale, self._shift,
+                self._Phi, R, self._pert, self._col_scale, self._shift, self.window.n_sensors,
                 max_pivots=self.max_pivots, irls_iters=self.irls_iters,
             )
             for i, fs in enumerate(sols):
@@ -288,9 +301,10 @@ class FastLAD(Method):
 class CompiledStep:
     """One ``StreamingDecoder.update`` of a system without known inputs in one compiled call.
 
-    ``step(Y, y, ws, xs)`` shifts the finite row ``y`` into the ring buffer ``Y`` and, when the
-    window is complete, nonzero and within ``2**±RESCALE_EXP``, runs what the front end would:
-    the guess from the warm state ``(ws, xs)`` (as ``StreamingDecoder._guess``), the window
+    ``step(Y, y, ws, xs, bs)`` shifts the finite row ``y`` into the ring buffer ``Y`` and, when
+    the window is complete, nonzero and within ``2**±RESCALE_EXP``, runs what the front end
+    would: the guess from the warm state ``(ws, xs, bs)`` (as ``StreamingDecoder._guess``), the
+    window
     kernel with its certificate, the warm state's update (as ``StreamingDecoder._remember``)
     and the ``attacked`` flags with the decoder's threshold. Returns None when ``y`` has an
     infinite entry (nothing changed: the caller's validation reports it), else a
@@ -312,7 +326,7 @@ class CompiledStep:
         self._rescale = RESCALE_EXP
         self.GENERAL = self._k.GENERAL
 
-    def __call__(self, Y, y, ws, xs) -> StepOutcome | None:
+    def __call__(self, Y, y, ws, xs, bs) -> StepOutcome | None:
         k, m = self._k, self._m
         rows, n = m._Phi.shape
         x = np.empty(n)
@@ -322,7 +336,7 @@ class CompiledStep:
         basis = np.empty(n, np.int64)
         figs = np.empty(6)
         code, pivots, zeros = k.stream_step(
-            Y, y, ws, xs, self._A, m._Phi, m._PhiT, m._pert, m._iopt, m._fopt, m._col_scale,
+            Y, y, ws, xs, bs, self._A, m._Phi, m._PhiT, m._pert, m._iopt, m._fopt, m._col_scale,
             self._tol_abs, self._tol_rel, self._rescale, x, w, attack, attacked, basis, figs,
         )
         if code == k.NOT_FINITE:

@@ -19,6 +19,7 @@ import numpy as np
 
 from .._validation import InputError, as_array
 from ..systems import LTISystem
+from ._lad_numpy import next_rows
 from .base import Guess, Method, Solution
 from .result import DecodeResult, DecodeStatus
 from .secure import DEFAULT_METHOD, SecureDecoder
@@ -87,9 +88,11 @@ class StreamingDecoder:
                     G[k * p : (k + 1) * p, j * m : (j + 1) * m] = blocks[k - 1 - j]
             self._Gamma = G
         # warm state: ws = (have the exact-fit track, have the previous x0, the previous optimum
-        # was a generic vertex), xs = (last exact-fit x0 propagated, previous window's x0)
-        self._ws = np.zeros(3, np.int64)
+        # was a generic vertex, its basis is known), xs = (last exact-fit x0 propagated, previous
+        # window's x0), bs = that generic vertex's basis (rows of a complete window)
+        self._ws = np.zeros(4, np.int64)
         self._xs = np.zeros((2, system.n_states))
+        self._bs = np.zeros(system.n_states, np.int64)
         full = self.decoder.full
         #: one compiled call per update where the method offers it (no known inputs)
         self._step = full.stepper(system.A, self.decoder) if system.B is None else None
@@ -145,7 +148,7 @@ class StreamingDecoder:
         if (step is not None and u is None and u_prev is None and type(y) is np.ndarray
                 and y.dtype == np.float64 and y.shape == (p,) and self._count >= self.horizon - 1):
             # one compiled call: ring buffer, finiteness, guess, decode, warm state, flags
-            out = step(self._Y, y, self._ws, self._xs)
+            out = step(self._Y, y, self._ws, self._xs, self._bs)
             if out is not None:
                 nan_row = out.code == step.GENERAL and bool(np.isnan(y).any())
                 self._n_nan += int(nan_row) - int(self._nan_rows[0])
@@ -203,7 +206,7 @@ class StreamingDecoder:
         r = flat if missing is None else flat[~missing]
         guess = None
         if method is not None and method.warm_start:
-            guess = self._guess(u_first)
+            guess = self._guess(u_first, method is dec.full)
         sol = dec.solve(method, r, guess)
         self._remember(method, sol)
         return dec.result(sol, r, missing)
@@ -218,12 +221,18 @@ class StreamingDecoder:
                 x = x + self.system.B @ u_first
         return x if np.isfinite(x).all() else None
 
-    def _guess(self, u_first: np.ndarray | None) -> Guess:
+    def _guess(self, u_first: np.ndarray | None, complete: bool) -> Guess:
         """The previous answers propagated one step: the exact-fit track is the better guess
         after a window whose optimum was not an exact fit of the data (an l1 "spontaneous
         error" jumps; the true state does not); such a generic vertex, propagated, is where a
-        simplex starts if needed. (The compiled step does the same in ``stream_step``.)"""
+        simplex starts if needed, its basis one step on (with the entering step's rows) the
+        rows that start takes first when this window is ``complete`` too. (The compiled step
+        does the same in ``stream_step``.)"""
         ws, xs = self._ws, self._xs
+        basis = None
+        if complete and ws[3]:
+            p = self.system.n_sensors
+            basis = next_rows(self._bs, p, self.horizon * p)
         x_track = self._propagate(xs[0] if ws[0] else None, u_first)
         ws[0] = x_track is not None
         if x_track is not None:
@@ -234,13 +243,13 @@ class StreamingDecoder:
             if x_prev is not None:
                 xs[1] = x_prev
         if x_track is None:
-            return Guess(x0=x_prev)
-        return Guess(x0=x_track, x_alt=x_prev if ws[2] else None)
+            return Guess(x0=x_prev, basis=basis)
+        return Guess(x0=x_track, x_alt=x_prev if ws[2] else None, basis=basis)
 
     def _remember(self, method: Method | None, sol: Solution) -> None:
         """Keep what the next window's guess needs from this answer."""
         ws, xs = self._ws, self._xs
-        ws[2] = 0
+        ws[2] = ws[3] = 0
         if method is None:  # unobservable: nothing to carry
             ws[0] = ws[1] = 0
             return
@@ -254,3 +263,6 @@ class StreamingDecoder:
             xs[0] = sol.x0
         else:
             ws[2] = 1
+            if sol.basis is not None and method is self.decoder.full:
+                ws[3] = 1
+                self._bs[:] = sol.basis

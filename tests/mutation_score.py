@@ -2,7 +2,8 @@
 
 Reads the results mutmut keeps under ``mutants/`` (run ``make mutate`` first) and prints, per
 source file, killed / checked mutants and the score; survivors are listed by name
-(``mutmut show <name>`` gives the diff). See docs/testing.md.
+(``mutmut show <name>`` gives the diff). ``python -m tests.mutation_score --log FILE`` counts
+the verdicts of a saved ``mutmut run`` output instead. See docs/testing.md.
 """
 
 from __future__ import annotations
@@ -10,8 +11,35 @@ from __future__ import annotations
 import sys
 from collections import Counter
 
+#: mutmut's verdict marks at the start of each result line of ``mutmut run``'s output
+_MARKS = {"🎉": "killed", "⏰": "timeout", "🙁": "survived", "🫥": "no tests",
+          "🤔": "suspicious", "🔇": "skipped", "🧙": "caught by type check"}
+
+
+def score_log(path: str) -> int:
+    """Per-module counts from a saved ``mutmut run`` output (``make mutate > log``): mutmut
+    resets its stored results when sources or tests change, the log keeps the run's verdicts."""
+    counts: dict[str, Counter] = {}
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            mark, _, name = line.strip().partition(" ")
+            if mark in _MARKS and name.startswith("secest."):
+                module = name.split(".x")[0]  # secest.decoders.lad.x_polish… → secest.decoders.lad
+                counts.setdefault(module, Counter())[_MARKS[mark]] += 1
+    if not counts:
+        print(f"no mutant verdicts in {path}")
+        return 1
+    for module, c in sorted(counts.items()):
+        total = sum(c.values())
+        killed = c["killed"] + c["timeout"] + c["caught by type check"]
+        detail = ", ".join(f"{k}: {v}" for k, v in sorted(c.items()))
+        print(f"{module:<40} {killed:>5} / {total:<5} {100 * killed / total:5.1f}%  {detail}")
+    return 0
+
 
 def main() -> int:
+    if len(sys.argv) == 3 and sys.argv[1] == "--log":
+        return score_log(sys.argv[2])
     try:
         from mutmut.__main__ import walk_mutatable_files
         from mutmut.mutation.data import SourceFileMutationData

@@ -72,7 +72,7 @@ def test_mitm_l0_finds_the_attacked_sensors_where_l1_does_not(full):
 def test_mitm_default_kfse_recovers_the_path_where_algorithm_1_does_not(full):
     mitm = full[1]["mitm"]
     ours, paper = mitm["KF+SE"], mitm["KF+SE (paper)"]
-    # issue 9's floor (0.1 m at <= 1 ms a window); measured 3.2 mm, 0.18 ms on the seed's draw
+    # issue 9's floor (0.1 m at <= 1 ms a window); measured 3.2 mm, 0.15 ms on the seed's draw
     assert ours["position_rmse"] < 0.01 and ours["final_position_error"] < 0.01
     assert ours["decode_ms_median"] < 1.0 and ours["unanswered_windows"] == 0
     # at least as good as the SE alone (l0, 1.4 cm) and much better than the gated KF (0.28 m)

@@ -41,3 +41,23 @@ def test_too_many_random_extra_sensors_is_rejected_before_simulating():
     s = s.replace(model=dataclasses.replace(s.model, random_extra=99))
     with pytest.raises(InputError, match=r"\[model\].random_extra must be at most \d+; got 99"):
         run.run_scenario(s)
+
+
+def test_every_row_is_scored_on_the_same_steps():
+    # on (v_x, v_y) l0 cannot answer the first window: no row is scored there, not only SE (l0)
+    # (recomputed here from the run's arrays; per-row scoring would score the KFs from T − 1)
+    from secest.models import quadrotor
+
+    r = run.run_mitm(load_scenario("mitm").replace(duration=2.0), extra=("v_x", "v_y"),
+                     lqr_loop=False)
+    a, T = r.arrays, r.info["horizon"]
+    answered = np.isfinite(a["x_SE_l0"]).all(axis=1)
+    assert r.metrics["SE (l0)"]["unanswered_windows"] == 1 and not answered[T - 1]
+    steps = np.flatnonzero(answered)
+    assert steps[0] == T and r.info["scored_steps"] == steps.size == len(answered) - T
+    pos = [quadrotor().state_names.index(k) for k in ("p_x", "p_y", "p_z")]
+    for name, key in (("KF", "x_KF"), ("KF (gated)", "x_KF_gated"), ("KF+SE", "x_KFSE"),
+                      ("SE (l0)", "x_SE_l0"), ("KF+SE (paper)", "x_KFSE_paper")):
+        err = a[key][steps][:, pos] - a["states"][steps][:, pos]
+        expected = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+        assert r.metrics[name]["position_rmse"] == pytest.approx(expected, rel=1e-12), name

@@ -72,3 +72,35 @@ def test_a_clean_window_is_explained_at_level_0():
         assert res.path == "l0-level0" and not res.attacked.any()
         assert "0 attacked entries, at most 0 per step" in res.message
         np.testing.assert_allclose(res.x0, x0, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("T", [2, 3])
+def test_the_shortcut_uses_the_horizon_of_the_q_it_decodes_with(T):
+    """q = 0 below max_correctable = 1: Theorem 1's horizon for q = 0 (2 here, from analyze) is
+    shorter than for q = 1 (4), so windows of 2 and 3 steps already get the shortcut."""
+    system = _system()
+    h0 = analyze(system, 0).horizon
+    assert h0 <= T < analyze(system).horizon
+    x0 = np.random.default_rng(0).normal(size=2)
+    Y = (system.observability(T) @ x0).reshape(T, 3)
+    res = SecureDecoder(system, T, method="l0", q=0).decode(Y)
+    tol = L0_RTOL * np.abs(Y).max()
+    assert res.message == (
+        "sparsest explanation: 0 attacked entries, at most 0 per step, from level 0; unique by "
+        f"Theorem 1 (q=0 <= max_correctable=1, T={T} >= horizon={h0}) up to the residual "
+        f"tolerance {tol:.3g}"
+    )
+
+
+def test_a_one_step_window_counts_every_tying_explanation():
+    """T = 1, p = 3, q = 1: any two rows fit some x0 exactly, so the brute force finds three
+    explanations with one attacked entry each — all of them must be seen (leaves of exactly n
+    rows, which have no leaf test)."""
+    system = _system()
+    Y = (system.C @ np.array([0.3, -1.1]))[None].copy()
+    Y[0, 1] += 5.0
+    assert len(brute_force_explanations(system.C, Y.ravel(), 1, 3, 1)) == 3
+    res = SecureDecoder(system, 1, method="l0").decode(Y)
+    assert res.message == ("3 distinct explanations with 1 attacked entries (at most 1 per step) "
+                           "fit the window: x0 is not identifiable")
+    assert res.status == "not_unique" and np.isnan(res.x0).all()

@@ -354,3 +354,11 @@ def test_stealthy_is_the_budget_adversary_at_q_per_step():
     b = budget_adversary(system, 12, 24, max_per_step=2, z=z)
     np.testing.assert_array_equal(a.mask, b.mask)
     np.testing.assert_array_equal(a.values, b.values)
+
+
+def test_an_offset_whose_outputs_overflow_is_an_input_error_without_a_warning():
+    system = secest.LTISystem(np.diag([0.5, 0.6]), 1e30 * np.ones((3, 2)))
+    with pytest.raises(secest.InputError, match=r"^Φ z overflows float64 \(max \|z\| = 1e\+300\)"):
+        stealthy(system, 4, 1, z=[1e300, 1e300])
+    with pytest.raises(secest.InputError, match=r"^Φ z overflows float64"):
+        budget_adversary(system, 4, 2, scale=1e300, rng=0)

@@ -13,7 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from secest import InputError
+from secest import InputError, LTISystem
 from secest.cli import main
 from secest.experiments.sweep import (
     SweepConfigError,
@@ -177,6 +177,10 @@ def test_a_different_config_in_the_same_folder_is_refused(tmp_path):
         ({"grid": {"T": [1]}}, r"\[grid\] T=1 with measured=5 gives 5 rows; expected at least "
                                r"n_states=10"),
         ({"grid": {"noise": [-0.1]}}, r"\[grid\] noise entries must be finite numbers >= 0"),
+        ({"grid": {"magnitude": [1e308]}}, r"^cfg.toml: \[grid\] magnitude entries must be at "
+                                           r"most 1e\+280 \(beyond it the windows' data leave "
+                                           r"the float range\); got 1e\+308$"),
+        ({"grid": {"noise": [1e300]}}, r"\[grid\] noise entries must be at most 1e\+280"),
         ({"grid": {"attack": ["ramp"]}}, r"\[grid\] attack entries must be one of"),
         ({"grid": {"decoder": ["l2"]}}, r"\[grid\] decoder entries must be one of"),
         ({"grid": {"system": ["nope.toml"]}}, r"\[grid\] system: model file .*nope.toml"),
@@ -316,3 +320,14 @@ def test_phase_table_and_figures_have_one_per_value_of_the_other_axes(tmp_path):
     first = plot_phases(tmp_path, SimpleNamespace(name="two magnitudes"), rows)
     assert first == tmp_path / "phase.png"
     assert sorted(p.name for p in tmp_path.glob("phase*.png")) == ["phase.png", "phase_2.png"]
+
+
+@pytest.mark.parametrize("kind", ["random", "stealthy"])
+def test_an_attack_beyond_the_float_range_is_an_input_error_without_a_warning(kind):
+    # the signal is O(1e30) here, so magnitude 1e280 overflows once scaled by it
+    rng = np.random.default_rng(0)
+    system = LTISystem(np.diag([0.5, 0.6]), 1e30 * np.ones((3, 2)) + np.eye(3, 2))
+    with pytest.raises(InputError, match=r"^\[grid\] magnitude = 1e\+280 times the "
+                                                r"window's signal scale \(.*\) exceeds the float"):
+        attack_windows(rng, system, 2, 4, 1, kind, 1e280, 0.0)
+

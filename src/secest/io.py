@@ -1,16 +1,21 @@
 """Files in and out: model files (TOML) and atomic writes of results.
 
 Every result file is written to a temporary file in the same folder and moved into place with
-``os.replace``, so an interrupted run never leaves a half-written file behind.
+``os.replace``, so an interrupted run never leaves a half-written file behind; a command that
+writes several files stages them in a hidden folder (:func:`staged_folder`) that becomes the
+output folder only when all are written.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
+import shutil
 import tempfile
 import tomllib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +33,7 @@ __all__ = [
     "write_text_atomic",
     "write_json_atomic",
     "save_npz_atomic",
+    "staged_folder",
 ]
 
 MODEL_KEYS = {"A", "C", "B", "dt", "sensors", "states", "inputs", "name", "description"}
@@ -143,3 +149,42 @@ def save_npz_atomic(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     return write_bytes_atomic(path, buf.getvalue())
+
+
+@contextlib.contextmanager
+def staged_folder(out: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary folder; on success its files become ``out``'s.
+
+    ``out`` is created by renaming the temporary folder when it does not exist; when it exists
+    (a folder), each file is moved into it with ``os.replace`` (each one atomic), keeping files
+    it already holds that the run did not write.
+
+    Raises
+    ------
+    InputError
+        If ``out`` exists and is not a folder.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    parent = out.parent if str(out.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.", suffix=".tmp"))
+    except OSError as err:  # name the folder the user asked for, not the temporary one
+        raise type(err)(err.errno, err.strerror, str(out)) from err
+    try:
+        yield tmp
+        if out.exists():
+            for item in sorted(tmp.iterdir()):
+                os.replace(item, out / item.name)
+            tmp.rmdir()
+        else:
+            # mkdtemp makes the folder 0700; give it the mode mkdir would
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o777 & ~mask)
+            os.rename(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)

@@ -123,7 +123,11 @@ def _agree_on_largest(system: LTISystem, N: int, idx: np.ndarray, z: np.ndarray,
     """``e = Φ z`` on the ``budget`` entries (among sensors ``idx``) where ``|Φ z|`` is largest,
     at most ``cap`` at one step; zero elsewhere."""
     p = system.n_sensors
-    out = (system.observability(N) @ z).reshape(N, p)  # Φ z, step by step
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = (system.observability(N) @ z).reshape(N, p)  # Φ z, step by step
+    if not np.isfinite(out).all():
+        raise InputError(f"Φ z overflows float64 (max |z| = {np.abs(z).max():.3g}); expected a "
+                         "smaller z or scale")
     values = np.zeros((N, p))
     mask = np.zeros((N, p), dtype=bool)
     # entries by decreasing |Φz| (stable: ties by step, then sensor), greedily under the cap;

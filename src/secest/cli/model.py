@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .._validation import InputError
+from .._validation import InputError, as_int
 from ..analysis import CorrectabilityReport, analyze, certified_budget
 from ..io import load_model
 from ..systems import LTISystem
@@ -121,10 +121,12 @@ def add_commands(sub) -> None:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
+    # a horizon of 0 is an error, not "Theorem 1's" (the default is None)
+    horizon = None if args.horizon is None else as_int("--horizon", args.horizon, low=1)
     system = load_model(args.model)
     report = analyze(system, q=args.q)
-    rob, why = _robustness(system, report.q, args.horizon or report.horizon, args.noise_std)
-    T = args.horizon or report.horizon
+    T = report.horizon if horizon is None else horizon
+    rob, why = _robustness(system, report.q, T, args.noise_std)
     budget = None if T is None else certified_budget(system, T)
     if args.json:
         print(json.dumps({**report.to_dict(),

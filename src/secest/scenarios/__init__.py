@@ -278,7 +278,11 @@ def _check_values(s: Scenario, source: str) -> None:
 def load_scenario(path: str | os.PathLike) -> Scenario:
     """Load a scenario file: a path, or the name of a shipped scenario (``"mitm"``)."""
     p = Path(path)
-    if not p.exists() and not p.suffix and str(path) in list_scenarios():
+    if not p.exists() and not p.suffix and not p.parent.name:
+        # a bare name: a shipped scenario, or an error naming them
+        if str(path) not in list_scenarios():
+            raise ModelFileError(f"{path}: no such file, and no shipped scenario of that name; "
+                                 f"expected a scenario file or one of {list_scenarios()}")
         p = scenario_path(str(path))
     return scenario_from_mapping(load_toml(p), source=str(path))
 

@@ -21,10 +21,9 @@ from .._validation import InputError, as_int
 from ..analysis import analyze
 from ..decoders import DEFAULT_METHOD, METHODS
 from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
-from ..io import ModelFileError, load_toml, system_from_mapping, write_json_atomic
+from ..io import ModelFileError, load_toml, staged_folder, system_from_mapping, write_json_atomic
 from ..systems import LTISystem
 from .csvdata import DEFAULT_CHUNK_ROWS, read_measurements
-from .staging import staged_dir
 
 __all__ = [
     "DEFAULT_PROCESS_STD",
@@ -224,7 +223,7 @@ def estimate_file(
     secure_s = 0.0
     trace = _Thinned(len(states), len(sensors))
     written: list[str] = []
-    with staged_dir(out) as tmp:
+    with staged_folder(out) as tmp:
         with (tmp / "estimates.csv").open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(header)

@@ -9,8 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..io import save_npz_atomic, write_json_atomic
-from .staging import staged_dir
+from ..io import save_npz_atomic, staged_folder, write_json_atomic
 
 if TYPE_CHECKING:
     from .replay import ReplayResult
@@ -34,7 +33,7 @@ def write_replay(result: ReplayResult, out: str | os.PathLike, *, plot: bool = T
     """Write ``metrics.json``, ``replay.npz`` and ``replay_<axis>.png`` (with matplotlib) into
     ``out`` (staged: all or nothing). Returns the file names; no PNG without matplotlib."""
     files = []
-    with staged_dir(out) as tmp:
+    with staged_folder(out) as tmp:
         write_json_atomic(tmp / "metrics.json", result.metrics())
         files.append("metrics.json")
         arrays = {"t": result.t}

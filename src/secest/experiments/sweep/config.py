@@ -225,6 +225,11 @@ def parse_sweep_config(data: Mapping, source: str = "config", base_dir: str = ".
     )
 
 
+#: Largest ``noise`` (a std) and ``magnitude`` (relative to the window's signal, itself O(1) to
+#: O(100) for the random systems) a sweep accepts: the decoders are tested on data up to 1e300.
+MAX_GRID_SIZE = 1e280
+
+
 def _grid_value(source: str, key: str, v, base_dir: str):
     where = f"{source}: [grid] {key}"
     if key in ("q", "T", "measured"):
@@ -237,6 +242,9 @@ def _grid_value(source: str, key: str, v, base_dir: str):
     if key in ("noise", "magnitude"):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise SweepConfigError(f"{where} entries must be finite numbers >= 0; got {v!r}")
+        if v > MAX_GRID_SIZE:
+            raise SweepConfigError(f"{where} entries must be at most {MAX_GRID_SIZE:g} (beyond "
+                                   f"it the windows' data leave the float range); got {v!r}")
         return float(v)
     if key in ("attack", "pattern"):
         allowed = ATTACKS if key == "attack" else PATTERNS

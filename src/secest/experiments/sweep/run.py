@@ -46,6 +46,11 @@ def random_system(rng: np.random.Generator, n_states: int, n_sensors: int,
     return LTISystem(A, C)
 
 
+#: Largest attack (a std, or max |Φz|) a window may get: the decoders are tested on data up to
+#: 1e300, and a Gaussian value beyond the float range then needs a draw of 1e8 stds.
+MAX_ATTACK = 1e300
+
+
 def attack_window(rng: np.random.Generator, system: LTISystem, Phi: np.ndarray, q: int,
                   kind: str, magnitude: float, pattern: str = "per-step") -> tuple:
     """One window's ``x0 ~ N(0, I)``, clean measurements and attack (from :mod:`secest.attacks`).
@@ -66,11 +71,20 @@ def attack_window(rng: np.random.Generator, system: LTISystem, Phi: np.ndarray, 
     clean = (Phi @ x0).reshape(T, p)
     if q == 0 or kind == "none" or magnitude == 0:
         return x0, clean, attacks.no_attack(T, p)
-    std = magnitude * float(np.abs(clean).max())
+    with np.errstate(over="ignore", invalid="ignore"):
+        std = magnitude * float(np.abs(clean).max())
+        z = rng.normal(size=n) if kind == "stealthy" else None
+        if z is not None:
+            z *= magnitude * float(np.linalg.norm(x0)) / np.linalg.norm(z)
+        peak = std if z is None else float(np.abs(Phi @ z).max())
+    if not peak <= MAX_ATTACK:  # also NaN
+        raise InputError(
+            f"[grid] magnitude = {magnitude:g} times the window's signal scale "
+            f"({float(np.abs(clean).max()):.3g}) exceeds the float range; expected attacks of "
+            f"at most {MAX_ATTACK:g}"
+        )
     size = min(2 * q, p - 1)
     if kind == "stealthy":
-        z = rng.normal(size=n)
-        z *= magnitude * np.linalg.norm(x0) / np.linalg.norm(z)
         if pattern == "burst":
             return x0, clean, attacks.budget_adversary(system, T, q * T, max_per_step=size, z=z)
         return x0, clean, attacks.stealthy(system, T, q, z=z)

@@ -1,0 +1,52 @@
+"""Bad input a new user gives the CLI: one line on stderr, exit 2, no traceback, and no output
+left half-written."""
+
+from pathlib import Path
+
+from secest.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+TOY = ROOT / "examples" / "toy_model.toml"
+
+
+def _one_error_line(capsys, expected):
+    err = capsys.readouterr().err
+    assert err == f"secest: error: {expected}\n"
+
+
+def test_a_zero_horizon_is_an_error_not_the_theorems_default(capsys):
+    # `--horizon 0` used to fall back silently to Theorem 1's horizon (0 is falsy)
+    assert main(["analyze", str(TOY), "--horizon", "0"]) == 2
+    _one_error_line(capsys, "--horizon must be in [1, inf]; got 0")
+
+
+def test_an_unknown_scenario_name_lists_the_shipped_ones(capsys, tmp_path):
+    assert main(["run", "nosuch", "--out", str(tmp_path / "o")]) == 2
+    _one_error_line(capsys, "nosuch: no such file, and no shipped scenario of that name; "
+                            "expected a scenario file or one of ['gps_spoofing', 'mitm']")
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_out_path_under_a_file_is_named(capsys, tmp_path):
+    # a folder cannot be made under a regular file (whoever runs the tests)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    data = tmp_path / "y.csv"
+    data.write_text("time,s1,s2,s3,s4,s5,u0\n" + "".join(
+        f"{k / 10},1,2,3,4,5,0\n" for k in range(20)))
+    code = main(["estimate", str(TOY), str(data), "--out", str(blocker / "sub" / "out"),
+                 "--noise-std", "0.1", "--no-plot"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"secest: error: {blocker / 'sub' / 'out'}: ") and err.count("\n") == 1
+
+
+def test_design_with_a_vanishing_input_matrix_answers_without_warnings(capsys, tmp_path):
+    # B = 1e-300: the input is useless, so LQR is the open loop (used to leak scipy's
+    # RuntimeWarning from the DARE solver, and overflow in the cost of large gains)
+    model = tmp_path / "tiny.toml"
+    model.write_text("A = [[0.5]]\nB = [[1e-300]]\nC = [[1.0], [1.0], [1.0]]\n")
+    assert main(["design", str(model), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    assert '"cost": 1.3333333333' in captured.out

@@ -230,7 +230,9 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(secest.InputError, match=r"k must be in \[0, 9\]; got 10"):
         a.apply(np.zeros(3), 10)
     sys = random_system(6)
-    with pytest.raises(secest.InputError, match="system must be an LTISystem; got ndarray"):
+    with pytest.raises(secest.InputError,
+                       match="^system must be an LTISystem or a python-control StateSpace; "
+                             "got ndarray$"):
         stealthy(np.eye(3), 10, 1)
     with pytest.raises(secest.InputError, match=r"q must be in \[1, 5\]; got 0"):
         stealthy(sys, 10, 0)
@@ -362,3 +364,14 @@ def test_an_offset_whose_outputs_overflow_is_an_input_error_without_a_warning():
         stealthy(system, 4, 1, z=[1e300, 1e300])
     with pytest.raises(secest.InputError, match=r"^Φ z overflows float64"):
         budget_adversary(system, 4, 2, scale=1e300, rng=0)
+
+
+def test_adversaries_take_a_python_control_statespace():
+    control = pytest.importorskip("control")
+    sys = random_system(6)
+    ss = control.ss(sys.A, np.zeros((sys.n_states, 1)), sys.C, 0, dt=1.0)
+    z = np.linspace(1.0, 2.0, sys.n_states)
+    np.testing.assert_array_equal(stealthy(ss, 12, 2, z=z).values, stealthy(sys, 12, 2, z=z).values)
+    np.testing.assert_array_equal(budget_adversary(ss, 12, 5, z=z).mask,
+                                  budget_adversary(sys, 12, 5, z=z).mask)
+

@@ -332,3 +332,35 @@ def test_tracking_leaves_the_callers_reference_writeable():
     assert xr.flags.writeable
     xr[0, 0] = 7.0
     assert run.reference[0, 0] == 0.0 and not run.reference.flags.writeable
+
+
+def test_tracking_takes_the_plant_as_a_system_as_the_design_functions_do():
+    """``simulate_tracking(plant, G=…, …)`` with an LTISystem or a python-control StateSpace
+    is the array call ``simulate_tracking(A0, B, C, G, …)``, to the bit."""
+    A0, B, g, hover, lo, hi = quad_matrices()
+    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    N = 30
+    xr = np.zeros((N, 10))
+    xr[:, 0] = 2.0
+    x0 = np.zeros(10)
+    plant = secest.LTISystem(A0, POSITIONS, B=B, dt=0.025)
+
+    def run(*args, **kw):
+        kf = KalmanFilter(plant, 1e-6, 1e-4, x0=x0, P0=1e-6)
+        return simulate_tracking(*args, estimator=kf, reference=xr, x0=x0, g=g, u_min=lo,
+                                 u_max=hi, meas_cov=1e-4, rng=3, **kw)
+
+    want = run(A0, B, POSITIONS, G)
+    for system in (plant, plant.to_statespace()):
+        got = run(system, G=G)
+        np.testing.assert_array_equal(got.states, want.states)
+        np.testing.assert_array_equal(got.estimate.x, want.estimate.x)
+    with pytest.raises(secest.InputError, match=r"^B and C come from the system given as the "
+                                                r"first argument; got them again \(pass G, "
+                                                r"estimator, reference, x0 by keyword\)$"):
+        simulate_tracking(plant, B, POSITIONS, G, KalmanFilter(plant, 1e-6, 1e-4), xr, x0)
+    with pytest.raises(secest.InputError, match=r"^G is required; got None$"):
+        simulate_tracking(plant, estimator=KalmanFilter(plant, 1e-6, 1e-4), reference=xr, x0=x0)
+    with pytest.raises(secest.InputError, match=r"^the system has no input matrix B"):
+        simulate_tracking(secest.LTISystem(A0, POSITIONS), G=G, estimator=None, reference=xr,
+                          x0=x0)

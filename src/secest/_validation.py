@@ -188,14 +188,20 @@ def as_int(name: str, value: object, *, low: int | None = None, high: int | None
     return value
 
 
+def _real_number(name: str, value: object, expected: str) -> float:
+    """``value`` as a float (maybe non-finite); booleans, complex numbers and non-numbers are
+    an error "``name`` must be ``expected``" (never a silent cast)."""
+    if isinstance(value, bool | np.bool_ | complex | np.complexfloating):
+        raise InputError(f"{name} must be {expected}; got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be {expected}; got {value!r}") from err
+
+
 def as_positive_float(name: str, value: object) -> float:
     """Return ``value`` as a finite float > 0 (booleans and complex numbers are an error)."""
-    if isinstance(value, bool | np.bool_ | complex | np.complexfloating):
-        raise InputError(f"{name} must be a positive number; got {value!r}")
-    try:
-        out = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be a positive number; got {value!r}") from err
+    out = _real_number(name, value, "a positive number")
     if not np.isfinite(out) or out <= 0:
         raise InputError(f"{name} must be a positive finite number; got {value!r}")
     return out
@@ -205,12 +211,7 @@ def as_float(name: str, value: object, *, low: float | None = None) -> float:
     """Return ``value`` as a finite float, ``>= low`` when given (booleans and complex numbers
     are an error, never a silent cast)."""
     expected = "a finite number" + ("" if low is None else f" >= {low:g}")
-    if isinstance(value, bool | np.bool_ | complex | np.complexfloating):
-        raise InputError(f"{name} must be {expected}; got {value!r}")
-    try:
-        out = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be {expected}; got {value!r}") from err
+    out = _real_number(name, value, expected)
     if not np.isfinite(out) or (low is not None and out < low):
         raise InputError(f"{name} must be {expected}; got {value!r}")
     return out

@@ -18,7 +18,7 @@ import numpy as np
 from ._validation import InputError, as_array, as_int, as_rng, freeze_arrays
 from .attacks import Attack
 from .filters import Estimate, FilterTrace, as_covariance
-from .systems import LTISystem, as_system
+from .systems import LTISystem, as_system, plant_matrices
 
 __all__ = ["FILTER_INPUTS", "Trajectory", "simulate_receiver", "simulate_tracking"]
 
@@ -140,6 +140,42 @@ def _check_attack(attack: object, N: int, p: int) -> Attack | None:
     return attack
 
 
+def _noises(rng: object, process_cov: object, meas_cov: object, n: int, p: int,
+            N: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(W, V)``: process and measurement noise for ``N`` steps, drawn up front from separate
+    child streams of ``rng`` (the same seed gives the same noise whichever estimator runs)."""
+    w_rng, v_rng = as_rng(rng).spawn(2)
+    return (_noise(w_rng, process_cov, n, N, "process_cov"),
+            _noise(v_rng, meas_cov, p, N, "meas_cov"))
+
+
+def _reset(estimator: object) -> None:
+    if callable(getattr(estimator, "reset", None)):
+        estimator.reset()  # type: ignore[attr-defined]
+
+
+def _trajectory(X: np.ndarray, Yc: np.ndarray, Y: np.ndarray, attack: Attack | None,
+                W: np.ndarray, V: np.ndarray, steps: Mapping[str, list[Estimate]], *,
+                inputs: np.ndarray | None, reference: np.ndarray | None,
+                saturated: np.ndarray | None) -> Trajectory:
+    """The run's record: the attack as applied (``Y − Yc``), its support, each estimator's
+    trace."""
+    (N, n), p = X.shape, Y.shape[1]
+    return Trajectory(
+        states=X,
+        measurements=Y,
+        clean=Yc,
+        attack=Y - Yc,
+        attack_mask=np.zeros((N, p), dtype=bool) if attack is None else attack.mask.copy(),
+        inputs=inputs,
+        reference=reference,
+        saturated=saturated,
+        process_noise=W,
+        measurement_noise=V,
+        estimates={name: FilterTrace.from_estimates(s, n, p) for name, s in steps.items()},
+    )
+
+
 def _measure(C, x, v, attack: Attack | None, k: int):
     clean = C @ x + v  # y = C x + v
     y = clean if attack is None else attack.apply(clean, k)
@@ -217,12 +253,9 @@ def simulate_receiver(
     estimators = dict(estimators or {})
     for name, est in estimators.items():
         _check_estimator(name, est)
-    w_rng, v_rng = as_rng(rng).spawn(2)
-    W = _noise(w_rng, process_cov, n, N, "process_cov")
-    V = _noise(v_rng, meas_cov, p, N, "meas_cov")
+    W, V = _noises(rng, process_cov, meas_cov, n, p, N)
     for est in estimators.values():
-        if callable(getattr(est, "reset", None)):
-            est.reset()  # type: ignore[attr-defined]
+        _reset(est)
 
     X = np.empty((N, n))
     Yc = np.empty((N, p))
@@ -237,30 +270,19 @@ def simulate_receiver(
         x = system.A @ x + W[k]  # x(k+1) = A x(k) + B u(k) + w(k)
         if U is not None:
             x = x + system.B @ U[k]
-    return Trajectory(
-        states=X,
-        measurements=Y,
-        clean=Yc,
-        attack=Y - Yc,
-        attack_mask=np.zeros((N, p), dtype=bool) if attack is None else attack.mask.copy(),
-        inputs=None if U is None else U.copy(),
-        reference=None,
-        saturated=None,
-        process_noise=W,
-        measurement_noise=V,
-        estimates={name: FilterTrace.from_estimates(s, n, p) for name, s in steps.items()},
-    )
+    return _trajectory(X, Yc, Y, attack, W, V, steps,
+                       inputs=None if U is None else U.copy(), reference=None, saturated=None)
 
 
 # -- closed loop (GPS spoofing) ------------------------------------------------------------------
 def simulate_tracking(
     A0: object,
-    B: object,
-    C: object,
-    G: object,
-    estimator: object,
-    reference: object,
-    x0: object,
+    B: object = None,
+    C: object = None,
+    G: object = None,
+    estimator: object = None,
+    reference: object = None,
+    x0: object = None,
     *,
     g: object = None,
     u_ff: object = None,
@@ -281,8 +303,11 @@ def simulate_tracking(
 
     Parameters
     ----------
-    A0, B : array_like, shapes (n, n) and (n, m)
-        Open-loop dynamics.
+    A0 : array_like, shape (n, n), or LTISystem or python-control StateSpace
+        Open-loop dynamics; a system brings its ``B`` and ``C`` (give the other arguments by
+        keyword: ``simulate_tracking(plant, G=G, estimator=kf, reference=Xr, x0=x0)``).
+    B : array_like, shape (n, m)
+        Inputs.
     C : array_like, shape (p, n)
         Sensors (the estimator's ``C`` should match).
     G : array_like, shape (m, n)
@@ -330,14 +355,13 @@ def simulate_tracking(
         range of ``B`` when ``u_ff`` is defaulted, a bad ``filter_input``, attack, estimator or
         ``rng``.
     """
-    A0 = as_array("A0", A0, 2)
-    n = A0.shape[0]
-    if A0.shape != (n, n) or n == 0:
-        raise InputError(f"A0 must be a non-empty square matrix; got shape {A0.shape}")
-    B = as_array("B", B, 2, (n, None), labels=(f"n_states={n}", None))
-    m = B.shape[1]
-    C = as_array("C", C, 2, (None, n), labels=(None, f"n_states={n}"))
-    p = C.shape[0]
+    A0, B, C = plant_matrices(A0, B, C, need_C=True, a_name="A0",
+                              after="G, estimator, reference, x0")
+    (n, m), p = B.shape, C.shape[0]
+    for arg, value in (("G", G), ("estimator", estimator), ("reference", reference),
+                       ("x0", x0)):
+        if value is None:
+            raise InputError(f"{arg} is required; got None")
     G = as_array("G", G, 2, (m, n), labels=(f"n_inputs={m}", f"n_states={n}"))
     Xr = as_array("reference", reference, 2, (None, n), labels=(None, f"n_states={n}"))
     N = Xr.shape[0]
@@ -367,11 +391,8 @@ def simulate_tracking(
         raise InputError(f"filter_input must be one of {list(FILTER_INPUTS)}; got {filter_input!r}")
     attack = _check_attack(attack, N, p)
     _check_estimator(name, estimator)
-    w_rng, v_rng = as_rng(rng).spawn(2)
-    W = _noise(w_rng, process_cov, n, N, "process_cov")
-    V = _noise(v_rng, meas_cov, p, N, "meas_cov")
-    if callable(getattr(estimator, "reset", None)):
-        estimator.reset()  # type: ignore[attr-defined]
+    W, V = _noises(rng, process_cov, meas_cov, n, p, N)
+    _reset(estimator)
 
     X = np.empty((N, n))
     Yc = np.empty((N, p))
@@ -393,16 +414,6 @@ def simulate_tracking(
             u_filter = U[k] - Uff[k]
         elif filter_input == "reference":
             u_filter = -(G @ Xr[k])  # x(k+1) = (A0 + B G) x + B (−G x_r) + B G (x̂ − x)
-    return Trajectory(
-        states=X,
-        measurements=Y,
-        clean=Yc,
-        attack=Y - Yc,
-        attack_mask=np.zeros((N, p), dtype=bool) if attack is None else attack.mask.copy(),
-        inputs=U,
-        reference=Xr.copy(),  # the Trajectory freezes it: not the caller's array
-        saturated=sat,
-        process_noise=W,
-        measurement_noise=V,
-        estimates={name: FilterTrace.from_estimates(steps, n, p)},
-    )
+    # the Trajectory freezes the reference: a copy, not the caller's array
+    return _trajectory(X, Yc, Y, attack, W, V, {name: steps},
+                       inputs=U, reference=Xr.copy(), saturated=sat)

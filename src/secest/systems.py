@@ -15,7 +15,7 @@ import numpy as np
 
 from ._validation import InputError, as_array, as_int, as_names, as_positive_float, freeze_arrays
 
-__all__ = ["LTISystem", "Propagator", "as_system", "is_system"]
+__all__ = ["LTISystem", "Propagator", "as_system", "is_system", "plant_matrices"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -326,6 +326,53 @@ def as_system(obj: object, name: str = "system") -> LTISystem:
     raise InputError(
         f"{name} must be an LTISystem or a python-control StateSpace; got {type(obj).__name__}"
     )
+
+
+def plant_matrices(A: object, B: object, C: object = None, *, need_C: bool = False,
+                   after: str = "Q, R",
+                   a_name: str = "A") -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Checked ``(A, B, C)`` from arrays or from a system given as ``A``: the one coercion of
+    a plant for the functions that take either (design, closed-loop simulation).
+
+    With a system, ``B`` and ``C`` come from it and must not be given again (the other arguments
+    ``after`` are then passed by keyword). ``C`` is checked when given or ``need_C``. ``a_name``
+    is the state matrix's name in messages (``A0`` for an open loop).
+
+    Raises
+    ------
+    InputError
+        If a matrix has the wrong shape or is not finite, a system has no ``B``, or ``B``/``C``
+        are given beside a system.
+    """
+    system = as_system(A) if is_system(A) else None
+    if system is not None:
+        if B is not None or C is not None:
+            raise InputError(
+                f"B and C come from the system given as the first argument; got them again "
+                f"(pass {after} by keyword)"
+            )
+        if system.B is None:
+            raise InputError(
+                "the system has no input matrix B; expected one (LTISystem(A, C, B=B))"
+            )
+        A, B, C = system.A, system.B, system.C
+    A = as_array(a_name, A, 2)
+    if A.shape[0] != A.shape[1] or A.shape[0] == 0:
+        raise InputError(f"{a_name} must be a non-empty square matrix; got shape {A.shape}")
+    n = A.shape[0]
+    if B is None:
+        raise InputError("B is required (the input matrix, shape (n_states, n_inputs)); got None")
+    B = as_array("B", B, 2, (n, None), labels=(f"n_states={n}", None))
+    if B.shape[1] == 0:
+        raise InputError("B must have at least one column (input); got 0 columns")
+    if C is None:
+        if need_C:
+            raise InputError("C is required (the sensors, shape (n_sensors, n_states)); got None")
+        return A, B, None
+    C = as_array("C", C, 2, (None, n), labels=(None, f"n_states={n}"))
+    if C.shape[0] == 0:
+        raise InputError("C must have at least one row (sensor); got 0 rows")
+    return A, B, C
 
 
 @dataclass(frozen=True, slots=True)

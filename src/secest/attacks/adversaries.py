@@ -9,7 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .._validation import InputError, as_array, as_int, as_positive_float, as_rng
-from ..systems import LTISystem
+from ..systems import LTISystem, as_system
 from ._support import sensor_indices
 from .attack import Attack
 
@@ -35,7 +35,7 @@ def stealthy(
 
     Parameters
     ----------
-    system : LTISystem
+    system : LTISystem or python-control StateSpace
     n_steps : int
     q : int
         Sensors attacked per step, ``1 <= q <= len(sensors)``.
@@ -53,7 +53,7 @@ def stealthy(
     InputError
         For a bad system, sizes, ``q``, ``z``, ``scale``, sensors or ``rng``.
     """
-    N, idx = _window(system, n_steps, sensors)
+    system, N, idx = _window(system, n_steps, sensors)
     q = as_int("q", q, low=1, high=idx.size)
     return _agree_on_largest(system, N, idx, _direction(z, scale, rng, system.n_states),
                              cap=q, budget=q * N)
@@ -83,7 +83,7 @@ def budget_adversary(
 
     Parameters
     ----------
-    system : LTISystem
+    system : LTISystem or python-control StateSpace
     n_steps : int
     budget : int
         Attacked entries in the window, ``1 <= budget <= n_steps · len(sensors)``.
@@ -98,7 +98,7 @@ def budget_adversary(
         For a bad system, sizes, budget, ``max_per_step``, ``z``, ``scale``, sensors or ``rng``,
         or a budget above ``n_steps · max_per_step``.
     """
-    N, idx = _window(system, n_steps, sensors)
+    system, N, idx = _window(system, n_steps, sensors)
     cap = idx.size if max_per_step is None else as_int(
         "max_per_step", max_per_step, low=1, high=idx.size)
     budget = as_int("budget", budget, low=1, high=N * idx.size)
@@ -110,12 +110,13 @@ def budget_adversary(
                              cap=cap, budget=budget)
 
 
-def _window(system: object, n_steps: object, sensors: object) -> tuple[int, np.ndarray]:
-    """``(N, sensor indices)`` of an adversary's window, checked."""
-    if not isinstance(system, LTISystem):
-        raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+def _window(system: object, n_steps: object,
+            sensors: object) -> tuple[LTISystem, int, np.ndarray]:
+    """``(system, N, sensor indices)`` of an adversary's window, checked (the system may be a
+    python-control StateSpace)."""
+    system = as_system(system)
     N = as_int("n_steps", n_steps, low=1)
-    return N, sensor_indices(sensors, system.n_sensors, all_if_none=True)
+    return system, N, sensor_indices(sensors, system.n_sensors, all_if_none=True)
 
 
 def _agree_on_largest(system: LTISystem, N: int, idx: np.ndarray, z: np.ndarray, *,

@@ -257,19 +257,22 @@ def simulate_receiver(
     for est in estimators.values():
         _reset(est)
 
+    # the attack does not reach the loop: the whole run first, the attack applied once, then
+    # every estimator over the same measurements
     X = np.empty((N, n))
     Yc = np.empty((N, p))
-    Y = np.empty((N, p))
-    steps: dict[str, list[Estimate]] = {name: [] for name in estimators}
     for k in range(N):
         X[k] = x
-        Yc[k], Y[k] = _measure(system.C, x, V[k], attack, k)
-        u_prev = None if U is None or k == 0 else U[k - 1]
-        for name, est in estimators.items():
-            steps[name].append(_step(name, est, Y[k], u_prev))
+        Yc[k] = system.C @ x + V[k]  # y = C x + v
         x = system.A @ x + W[k]  # x(k+1) = A x(k) + B u(k) + w(k)
         if U is not None:
             x = x + system.B @ U[k]
+    Y = Yc.copy() if attack is None else attack.apply(Yc)
+    steps: dict[str, list[Estimate]] = {name: [] for name in estimators}
+    for k in range(N):
+        u_prev = None if U is None or k == 0 else U[k - 1]
+        for name, est in estimators.items():
+            steps[name].append(_step(name, est, Y[k], u_prev))
     return _trajectory(X, Yc, Y, attack, W, V, steps,
                        inputs=None if U is None else U.copy(), reference=None, saturated=None)
 

@@ -58,6 +58,9 @@ BASE = {"name": "x", "kind": "mitm", "seed": 1, "duration": 1.0}
          r"\[estimator\].model must be 'closed-loop' or 'open-loop'; got 'magic'"),
         ({"reference": {"path": "square"}},
          r"\[reference\].path must be 'hold' or 'circle'; got 'square'"),
+        ({"estimator": {"correction": "none"}},
+         r"\[estimator\].correction must be 'subtract-all', 'subtract-flagged' or "
+         r"'drop-flagged'; got 'none'"),
         ({"estimator": {"horizon": -1}},
          r"\[estimator\].horizon must be >= 0 \(0: Theorem 1's\); got -1"),
         ({"model": {"vehicle": "plane"}},

@@ -167,6 +167,22 @@ def _convert(value: object, annotation: object, where: str) -> object:
     return check_value(value, annotation, where, ModelFileError)
 
 
+#: The keys that take one of a few words: (section, key, the words).
+_CHOICES = (
+    ("controller", "design", ("secure", "lqr")),
+    ("attack", "signal", ("ramp", "sinusoid")),
+    ("estimator", "model", ("closed-loop", "open-loop")),
+    ("estimator", "correction", ("subtract-all", "subtract-flagged", "drop-flagged")),
+    ("reference", "path", ("hold", "circle")),
+)
+
+
+def _one_of(words: tuple[str, ...]) -> str:
+    """``'a', 'b' or 'c'``."""
+    quoted = [repr(w) for w in words]
+    return ", ".join(quoted[:-1]) + " or " + quoted[-1]
+
+
 def read_section(cls: type, data: object, where: str) -> object:
     """One table of a scenario file (``[attack]``, ``[noise]``, …) as its dataclass ``cls``,
     checked against the dataclass's fields; errors are ``ModelFileError`` naming ``where``."""
@@ -223,28 +239,12 @@ def _check_values(s: Scenario, source: str) -> None:
             f"{source}: [reference].start must be within 1e6 m of the origin; "
             f"got {list(s.reference.start)}"
         )
-    if s.controller.design not in ("secure", "lqr"):
-        raise ModelFileError(
-            f"{source}: [controller].design must be 'secure' or 'lqr'; got {s.controller.design!r}"
-        )
-    if s.attack.signal not in ("ramp", "sinusoid"):
-        raise ModelFileError(
-            f"{source}: [attack].signal must be 'ramp' or 'sinusoid'; got {s.attack.signal!r}"
-        )
-    if s.estimator.model not in ("closed-loop", "open-loop"):
-        raise ModelFileError(
-            f"{source}: [estimator].model must be 'closed-loop' or 'open-loop'; "
-            f"got {s.estimator.model!r}"
-        )
-    if s.estimator.correction not in ("subtract-all", "subtract-flagged", "drop-flagged"):
-        raise ModelFileError(
-            f"{source}: [estimator].correction must be 'subtract-all', 'subtract-flagged' or "
-            f"'drop-flagged'; got {s.estimator.correction!r}"
-        )
-    if s.reference.path not in ("hold", "circle"):
-        raise ModelFileError(
-            f"{source}: [reference].path must be 'hold' or 'circle'; got {s.reference.path!r}"
-        )
+    for section, key, allowed in _CHOICES:
+        value = getattr(getattr(s, section), key)
+        if value not in allowed:
+            raise ModelFileError(
+                f"{source}: [{section}].{key} must be {_one_of(allowed)}; got {value!r}"
+            )
     if len(s.reference.start) != 3:
         raise ModelFileError(
             f"{source}: [reference].start must have 3 entries (x, y, z); "

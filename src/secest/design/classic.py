@@ -63,10 +63,12 @@ def quadratic_cost(A: object, B: object = None, G: object = None, Q: object = No
     G = as_array("G", G, 2, (m, n), labels=(f"n_inputs={m}", f"n_states={n}"))
     Q = weight("Q", Q, n, f"n_states={n}", definite=False)
     R = weight("R", R, m, f"n_inputs={m}", definite=True)
-    return _cost(A + B @ G, G, Q, R)
+    return closed_loop_cost(A + B @ G, G, Q, R)
 
 
-def _cost(A_cl: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> float:
+def closed_loop_cost(A_cl: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> float:
+    """:func:`quadratic_cost` of checked arrays, given the closed loop ``A_cl = A + B G`` (the
+    design optimiser's inner loop)."""
     if not np.isfinite(A_cl).all() or np.abs(np.linalg.eigvals(A_cl)).max() >= 1.0:
         return math.inf
     with np.errstate(over="ignore", invalid="ignore"):

@@ -26,7 +26,7 @@ from ..systems import LTISystem
 from ._conditioning import ConditioningProblem, maximise_conditioning
 from ._margin import MarginConstraints
 from ._plant import plant
-from .classic import LQRResult, _cost, lqr
+from .classic import LQRResult, closed_loop_cost, lqr
 from .eigenstructure import Eigenstructure, start_coefficients
 from .poles import check_reference, reference_poles
 from .sensor_loss import SensorLoss
@@ -410,7 +410,7 @@ def _assess(G, A0, B, C, Q, R, ref, ref_lqr, *, objective, margin_floor, horizon
     sigma = sensor_loss_conditioning(LTISystem(A_cl, C), horizon, q).sigma_min
     lqr_sigma = sensor_loss_conditioning(LTISystem(ref_lqr.A_closed, C), horizon, q).sigma_min
     poles = np.sort(np.linalg.eigvals(A_cl).real)
-    cost = _cost(A_cl, G, Q, R)
+    cost = closed_loop_cost(A_cl, G, Q, R)
     cost_ratio = cost / ref_lqr.cost
     gain_norm = float(np.linalg.norm(G, 2))
     gain_ratio = gain_norm / ref_lqr.gain_norm

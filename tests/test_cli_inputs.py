@@ -50,3 +50,17 @@ def test_design_with_a_vanishing_input_matrix_answers_without_warnings(capsys, t
     captured = capsys.readouterr()
     assert captured.err == ""
     assert '"cost": 1.3333333333' in captured.out
+
+
+def test_a_problem_too_large_for_the_memory_is_a_user_error(capsys, monkeypatch):
+    # e.g. `estimate --horizon 100000` asks the decoder for a 373 GiB matrix: that is the
+    # request, not a bug of secest (it printed "internal error: MemoryError"); simulated here,
+    # since whether a huge allocation fails at once depends on the machine's overcommit
+    def too_big(*args, **kwargs):
+        raise MemoryError("Unable to allocate 373. GiB for an array with shape (500000, 100000)")
+
+    monkeypatch.setattr("secest.cli.model.analyze", too_big)
+    assert main(["analyze", str(TOY)]) == 2
+    _one_error_line(capsys, "out of memory (Unable to allocate 373. GiB for an array with shape "
+                            "(500000, 100000)); expected a smaller problem (a shorter --horizon "
+                            "or fewer sensors or steps)")

@@ -4,7 +4,8 @@ One module per command group registers its subcommands (``add_commands``) and ru
 (``cmd_<name>(args) -> int``): :mod:`.model` (analyze, design), :mod:`.experiments` (run,
 reproduce, sweep), :mod:`.telemetry` (estimate, replay); :mod:`._common` holds the parsers.
 Errors a user can cause (bad values: ``InputError``; files that cannot be read or written:
-``OSError``) print one line ``secest: error: …`` and exit 2. Anything else is a bug of secest:
+``OSError``; a request too large for the memory: ``MemoryError``) print one line
+``secest: error: …`` and exit 2. Anything else is a bug of secest:
 one line ``secest: internal error: <type>: <message> (run with --debug for the traceback)``
 and exit 3. ``--debug`` (before or after the command) lets every exception propagate, with its
 traceback.
@@ -63,8 +64,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     -------
     int
         ``EXIT_USAGE`` (2) for a user error (bad arguments, ``InputError``, a file that cannot
-        be read or written), ``EXIT_INTERNAL`` (3) for anything else, which is a bug: one line
-        names the exception; ``--debug`` re-raises it with its traceback instead.
+        be read or written, a problem too large for the memory), ``EXIT_INTERNAL`` (3) for
+        anything else, which is a bug: one line names the exception; ``--debug`` re-raises it
+        with its traceback instead.
     """
     parser = build_parser()
     debug = False
@@ -94,6 +96,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if debug:
             raise
         print(f"secest: error: {_one_line(_file_error_text(err))}", file=sys.stderr)
+        return EXIT_USAGE
+    except MemoryError as err:
+        # what was asked for does not fit (a window of 10^5 steps): the request, not a bug
+        if debug:
+            raise
+        print(f"secest: error: out of memory ({_one_line(str(err)) or 'MemoryError'}); "
+              "expected a smaller problem (a shorter --horizon or fewer sensors or steps)",
+              file=sys.stderr)
         return EXIT_USAGE
     except Exception as err:
         if debug:

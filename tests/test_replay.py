@@ -196,3 +196,23 @@ def test_not_a_ulog(tmp_path, capsys):
     bad.write_bytes(b"not a log")
     assert main(["replay", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "not a readable ULog file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        # a model rate of 1 GHz asked for a 289 GiB grid (was an internal MemoryError)
+        (["--rate", "1e9"], r"^secest: error: --rate must be at most 1000 Hz \(a PX4 log's "
+                            r"fastest topics\); got 1e\+09$"),
+        (["--t0", "nan"], r"^secest: error: --t0 nan --t1 [0-9.]+: expected lo <= t0 < t1"),
+        (["--horizon", "1"], r"^secest: error: --horizon must be in \[2, inf\]; got 1$"),
+    ],
+)
+def test_bad_replay_options_exit_2_with_one_line(tmp_path, capsys, option, message):
+    import re
+
+    out = tmp_path / "out"
+    assert main(["replay", str(MOTOR), "--axis", "d", "--out", str(out), *option]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and re.search(message, err.strip()), err
+    assert not out.exists()

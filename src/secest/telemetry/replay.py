@@ -54,6 +54,8 @@ __all__ = [
 ]
 
 AXES = {"n": 0, "e": 1, "d": 2}
+#: Fastest model rate (Hz) a replay accepts: no PX4 topic is logged faster.
+MAX_RATE = 1000.0
 MIN_IMU_RATE = 50.0  # Hz: below this the known input is poorly sampled
 ESTIMATORS = ("KF", "KF (gated)", "SE", "KF+SE")
 
@@ -218,6 +220,9 @@ def replay_log(
     """
     start_clock = time.perf_counter()
     rate = as_positive_float("--rate", config.rate)
+    if rate > MAX_RATE:
+        raise InputError(f"--rate must be at most {MAX_RATE:g} Hz (a PX4 log's fastest topics); "
+                         f"got {rate:g}")
     dt = 1.0 / rate
     T = as_int("--horizon", config.horizon, low=2)
     q_req = as_int("--q", config.q, low=0)

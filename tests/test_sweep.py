@@ -181,6 +181,7 @@ def test_a_different_config_in_the_same_folder_is_refused(tmp_path):
                                            r"most 1e\+280 \(beyond it the windows' data leave "
                                            r"the float range\); got 1e\+308$"),
         ({"grid": {"noise": [1e300]}}, r"\[grid\] noise entries must be at most 1e\+280"),
+        ({"grid": {"T": [10**8]}}, r"\[grid\] T entries must be at most 10000 steps"),
         ({"grid": {"attack": ["ramp"]}}, r"\[grid\] attack entries must be one of"),
         ({"grid": {"decoder": ["l2"]}}, r"\[grid\] decoder entries must be one of"),
         ({"grid": {"system": ["nope.toml"]}}, r"\[grid\] system: model file .*nope.toml"),

@@ -225,6 +225,9 @@ def parse_sweep_config(data: Mapping, source: str = "config", base_dir: str = ".
     )
 
 
+#: Longest window a sweep accepts (Theorem 1's horizons are tens of steps; T = 10^8 ran on
+#: without an answer).
+MAX_T = 10_000
 #: Largest ``noise`` (a std) and ``magnitude`` (relative to the window's signal, itself O(1) to
 #: O(100) for the random systems) a sweep accepts: the decoders are tested on data up to 1e300.
 MAX_GRID_SIZE = 1e280
@@ -238,6 +241,9 @@ def _grid_value(source: str, key: str, v, base_dir: str):
         low = 0 if key == "q" else 1
         if v < low:
             raise SweepConfigError(f"{where} entries must be >= {low}; got {v}")
+        if key == "T" and v > MAX_T:
+            raise SweepConfigError(f"{where} entries must be at most {MAX_T} steps (the windows "
+                                   f"are decoded whole); got {v}")
         return v
     if key in ("noise", "magnitude"):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:

@@ -332,3 +332,25 @@ def test_an_attack_beyond_the_float_range_is_an_input_error_without_a_warning(ki
                                                 r"window's signal scale \(.*\) exceeds the float"):
         attack_windows(rng, system, 2, 4, 1, kind, 1e280, 0.0)
 
+
+
+def test_a_dask_cluster_starts_while_another_holds_the_dashboard_port():
+    # two sweeps (or another program) on one machine: the scheduler's HTTP port 8787 taken
+    # made LocalCluster fail ("Port 8787 is already in use"); it now takes a free port
+    pytest.importorskip("distributed")
+    import socket
+
+    holder = socket.socket()
+    try:
+        holder.bind(("", 8787))
+        holder.listen()
+    except OSError:
+        pass  # already held by someone else: the situation under test
+    try:
+        executor, close = make_executor(1, engine="dask")
+        try:
+            assert executor.submit(sum, [1, 2]).result() == 3
+        finally:
+            close()
+    finally:
+        holder.close()

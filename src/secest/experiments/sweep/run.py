@@ -259,8 +259,10 @@ def make_executor(workers: int = 1, engine: str = "process", scheduler: str | No
             client = Client(scheduler)
             cluster = None
         else:
+            # ":0": any free port for the scheduler's HTTP server (None still binds 8787,
+            # which another sweep or program on the machine may hold)
             cluster = LocalCluster(n_workers=max(workers, 1), threads_per_worker=1,
-                                   processes=True, dashboard_address=None)
+                                   processes=True, dashboard_address=":0")
             client = Client(cluster)
 
         def close():

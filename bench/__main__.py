@@ -521,6 +521,9 @@ def main(argv=None) -> int:
         case, _ = bench_case(name, [system], T, q, N, rng, args.quick)
         case["support_margin"] = margin
         cases.append(case)
+    from .bench_l0 import format_row, measure
+
+    extra["l0_streaming"] = measure(rng, N, args.systems)
     try:
         __import__("highspy")
         extra["highspy"] = "benchmarked: warm-started LAD dual row"
@@ -535,6 +538,9 @@ def main(argv=None) -> int:
     print("\nmemory per stream (T=46):", extra["memory_per_stream"])
     print("streaming profile (T=46):", {k: (round(v, 2) if isinstance(v, float) else v)
                                         for k, v in extra["streaming_profile"].items()})
+    print("\nl0 (streaming, ms per update; the quadrotor with 1 cm noise and tol = 4 cm):")
+    for row in extra["l0_streaming"]:
+        print(format_row(row))
     print("optional:", {k: extra[k] for k in ("highspy", "cvxpy", "quadrotor") if k in extra})
     elapsed = time.perf_counter() - t_start
     doc = {

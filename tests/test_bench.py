@@ -33,6 +33,9 @@ def test_bench_quick_run_writes_a_table_with_every_fast_answer_optimal(tmp_path)
         assert rows["lad (LAD dual, scipy HiGHS)"]["certified_optimal"] >= 0.9, case["case"]
     # timings are reported, never asserted (they depend on the machine): only that they are
     assert isinstance(doc["calibration"]["numpy_solve_10x10_us"], float)
+    # l0 streams: every window explained (noise-free random systems; the quadrotor within tol)
+    assert doc["l0_streaming"] and all(r["success"] == 1.0 for r in doc["l0_streaming"])
+    assert "l0 stream" in proc.stdout
     prof = doc["streaming_profile"]
     if "note" not in prof:  # numba present: the profile pools every stream
         assert 0 < prof["share_predicted"] + prof["share_simplex"] <= 1.0

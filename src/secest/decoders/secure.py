@@ -379,6 +379,8 @@ class SecureDecoder:
         path = ["zero-window"] * N
         message = [_zero_window(n, 0).message] * N
         gap = np.zeros(N)
+        if live.size == N and not e.any():  # the common batch: every window as it is
+            return method.solve_batch(R)
         if live.size:
             el = e[live][:, None]
             sol = method.solve_batch(np.ldexp(R[live], -el))

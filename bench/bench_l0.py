@@ -1,0 +1,125 @@
+"""``python -m bench.bench_l0``: streaming ``method="l0"`` per window — p50 / p95 / p99 / max.
+
+Two cases, issue 12's: the quadrotor with the secure gain (5 sensors, q = its max_correctable,
+1 cm measurement noise on every sensor, ``tol = 4 cm``) and the random systems of ``make bench``
+(n = 10, p = 5, q = 2, noise-free, T = 46, pooled over systems). Each stream answers ``T + 2``
+windows before its timing (the level trees are built once per window shape, on the first call:
+that is a warm-up, not a per-window cost). Wall time and thread CPU time per update, side by
+side: on a loaded machine the wall-time tail holds the waits for a core, the CPU tail the
+decoder's own work. The paths say which windows Theorem 1's shortcut answered (``l0-guess``)
+and which searched a level's tree (``l0-level{q}``). The machine's load average is printed.
+
+    .venv/bin/python -m bench.bench_l0 [--windows 1000] [--systems 5]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import secest  # noqa: E402
+
+from .__main__ import (  # noqa: E402
+    _CPU,
+    _paths,
+    _timed,
+    attacked_stream,
+    quadrotor_case,
+    random_system,
+)
+
+NOISE = 0.01  # 1 cm (and 0.01 rad)
+
+
+def stream_l0(system, T, Ys, **options):
+    """µs per ``StreamingDecoder(method="l0").update`` (wall, CPU) and the results."""
+    s = secest.StreamingDecoder(system, T, method="l0", **options)
+    for y in Ys[: T + 2]:
+        s.update(y)
+    s.reset()
+    for y in Ys[: T - 1]:
+        s.update(y)
+    res, wall = _timed(s.update, Ys[T - 1 :])
+    return wall, _CPU[0], res
+
+
+def _summary(name, wall, cpu, res, x_err):
+    pct = lambda t, q: float(np.percentile(t, q))  # noqa: E731
+    return {"case": name, "windows": len(res),
+            "wall_ms": {k: pct(wall, q) / 1e3 for k, q in (("p50", 50), ("p95", 95), ("p99", 99),
+                                                           ("max", 100))},
+            "cpu_ms": {k: pct(cpu, q) / 1e3 for k, q in (("p50", 50), ("p99", 99), ("max", 100))},
+            "success": float(np.mean([r.success for r in res])),
+            "max_x0_error": x_err, "paths": _paths([r.path for r in res])}
+
+
+def format_row(row) -> str:
+    w, c = row["wall_ms"], row["cpu_ms"]
+    paths = ", ".join(f"{k} {v}" for k, v in sorted(row["paths"].items()))
+    err = "" if row["max_x0_error"] is None else f", max |x̂0 − x0| {row['max_x0_error']:.2g}"
+    return (f"{row['case']:36s} p50 {w['p50']:6.3f} ms  p95 {w['p95']:6.3f}  p99 {w['p99']:6.3f}"
+            f"  max {w['max']:7.3f}  | CPU p50 {c['p50']:6.3f} p99 {c['p99']:6.3f} max "
+            f"{c['max']:7.3f}  | success {100 * row['success']:.1f}%{err}  | {paths}")
+
+
+def measure(rng, windows=1000, systems=5) -> list[dict]:
+    """The two cases' rows (times in ms): the quadrotor with 1 cm noise, the random systems."""
+    rows = []
+    quad = quadrotor_case()
+    if quad is not None:
+        name, system, T, _ = quad
+        q = secest.analyze(system).max_correctable or 1
+        steps = windows + T - 1
+        X = np.empty((steps, system.n_states))
+        Y = np.empty((steps, system.n_sensors))
+        x = rng.normal(size=system.n_states)
+        for k in range(steps):
+            X[k], Y[k] = x, system.C @ x
+            x = system.A @ x
+        E = np.zeros_like(Y)  # q sensors attacked per step, drawn anew, ~100× the signal
+        for k in range(steps):
+            idx = rng.choice(system.n_sensors, size=q, replace=False)
+            E[k, idx] = rng.normal(size=q) * 1e2 * (1 + np.abs(Y[k]).max())
+        Yn = Y + E + rng.normal(0.0, NOISE, size=Y.shape)
+        wall, cpu, res = stream_l0(system, T, Yn, q=q, tol=4 * NOISE)
+        err = max(float(np.abs(r.x0 - X[i]).max()) for i, r in enumerate(res))  # window i: x(i)
+        rows.append(_summary(f"l0 stream, {name.split(',')[0]}, q={q}, 1 cm", wall, cpu, res,
+                             err))
+    walls, cpus, results = [], [], []
+    for _ in range(systems):
+        sysr = random_system(rng)
+        Ys = attacked_stream(rng, sysr, windows // systems + 46 - 1, 2)
+        w, c, r = stream_l0(sysr, 46, Ys, q=2)
+        walls.append(w)
+        cpus.append(c)
+        results += r
+    rows.append(_summary("l0 stream, random n=10 p=5 q=2 T=46", np.concatenate(walls),
+                         np.concatenate(cpus), results, None))
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.bench_l0",
+                                 description=__doc__.split("\n")[0])
+    ap.add_argument("--windows", type=int, default=1000)
+    ap.add_argument("--systems", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=2016)
+    args = ap.parse_args(argv)
+    load = os.getloadavg()
+    print(f"bench_l0 — load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; BLAS threads "
+          f"{os.environ.get('OPENBLAS_NUM_THREADS')}")
+    for row in measure(np.random.default_rng(args.seed), args.windows, args.systems):
+        print(format_row(row))
+    load = os.getloadavg()
+    print(f"load average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -4,7 +4,10 @@ solves by dual simplex (the l1 "spontaneous errors"), n = 10, p = 5, q = 2, T = 
 Captures the kernel calls of three streams, then times on each simplex window (best of 20, warm
 caches): the whole kernel, the dual simplex alone from the same start basis, and the start-basis
 selection. What is left (residuals, refits, the failed witness search, the certificate) is the
-difference. Needs numba.
+difference. Then, on the simplex windows that follow one: how many rows of the previous optimal
+basis stay in the window and how many of those are in the new optimum, whether the start basis
+picked by score alone already holds them, and the pivots from the start picked with and without
+them as candidates. Needs numba.
 """
 
 from __future__ import annotations
@@ -43,7 +46,8 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict
 
     def capture(*a):
         out = orig(*a)
-        calls.append(([x.copy() if isinstance(x, np.ndarray) else x for x in a], out))
+        calls.append(([x.copy() if isinstance(x, np.ndarray) else x for x in a], out,
+                      a[15].copy()))  # the final basis (filled on the simplex path)
         return out
 
     k.window_kernel = capture
@@ -54,11 +58,12 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict
             stream._step = None  # through the front end: one Python-level kernel call a window
             for y in attacked_stream(rng, system, steps + T - 1, 2):
                 stream.update(y)
+            calls.append(None)  # a new stream
     finally:
         k.window_kernel = orig
-    simplex = [c for c in calls if c[1][0] == k.SIMPLEX]
+    simplex = [c for c in calls if c is not None and c[1][0] == k.SIMPLEX]
     t_kernel, t_simplex, t_pick, pivots = [], [], [], []
-    for args, _ in simplex:
+    for args, _, _ in simplex:
         Phi, PhiT, pert, r, x_guess, _, x_alt, use_alt, pref, iopt, fopt = args[:11]
         m, n = Phi.shape
         t_kernel.append(_best(orig, *args))
@@ -77,7 +82,7 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict
         t_simplex.append(_best(simplex_from_start))
         pivots.append(simplex_from_start()[1])
     out = {
-        "windows": len(calls), "simplex_windows": len(simplex),
+        "windows": sum(c is not None for c in calls), "simplex_windows": len(simplex),
         "kernel_median_us": float(np.median(t_kernel)),
         "dual_simplex_median_us": float(np.median(t_simplex)),
         "pivots_median": float(np.median(pivots)),
@@ -86,9 +91,55 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict
     }
     out["rest_median_us"] = out["kernel_median_us"] - out["dual_simplex_median_us"] - out[
         "start_basis_median_us"]
+    out.update(_warm_basis(k, calls, p=5))
     return out
+
+
+def _warm_basis(k, calls, p):
+    """How far apart consecutive optima are, and what the previous optimal basis gives as a
+    start: on each simplex window whose predecessor was one, the previous basis's rows that stay
+    in the window, how many of them are in the new optimum, and the pivots from the start basis
+    picked with and without the candidates (``next_rows``)."""
+    from secest.decoders._lad_numpy import next_rows
+
+    kept, shared, piv_with, piv_without, same = [], [], [], [], 0
+    prev = None
+    none = np.empty(0, np.int64)
+    for c in calls:
+        if c is None:
+            prev = None
+            continue
+        args, out, basis = c
+        Phi, PhiT, pert, r, x_guess, _, x_alt, use_alt, _, iopt, fopt = args[:11]
+        m, n = Phi.shape
+        if out[0] == k.SIMPLEX and use_alt and prev is not None:
+            stay = {int(b) - p for b in prev if b >= p}
+            kept.append(len(stay))
+            shared.append(len(stay & {int(b) for b in basis}))
+            score = np.empty(m)
+            k._res_t(PhiT, r, x_alt, score)
+            score = np.abs(score)
+            starts = []
+            for pref in (none, next_rows(prev, p, m)):
+                b = np.empty(n, np.int64)
+                k._pick_basis(Phi, score, pref, b)
+                w = np.empty(m)
+                starts.append(b.copy())
+                (piv_with if pref.size else piv_without).append(
+                    k._dual_simplex2(Phi, PhiT, r, pert, b, iopt[0], fopt[1], w)[1])
+            prev_rows = next_rows(prev, p, m)[: len(stay)]
+            same += set(prev_rows.tolist()) <= set(starts[0].tolist())
+        prev = basis if out[0] == k.SIMPLEX else None
+    if not kept:
+        return {}
+    return {"consecutive_simplex_windows": len(kept),
+            "previous_basis_rows_kept_mean": float(np.mean(kept)),
+            "of_them_in_new_optimum_mean": float(np.mean(shared)),
+            "score_start_holds_previous_basis": int(same),
+            "pivots_mean_score_start": float(np.mean(piv_without)),
+            "pivots_mean_with_candidates": float(np.mean(piv_with))}
 
 
 if __name__ == "__main__":
     for key, val in main().items():
-        print(f"{key:24s} {val:10.1f}" if isinstance(val, float) else f"{key:24s} {val:10d}")
+        print(f"{key:34s} {val:10.1f}" if isinstance(val, float) else f"{key:34s} {val:10d}")

@@ -64,3 +64,27 @@ def test_the_default_q_is_max_correctable_and_its_horizon_by_the_formula():
     # T = max(n = 2, T_2) = 2
     rep = analyze(LTISystem(np.diag([0.5, 0.7]), np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])))
     assert rep.reasons == () and rep.q == 0 and rep.horizon == 2 and rep.max_correctable == 0
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (([3, 3], 0, 0), "n_sensors must be in [1, inf]; got 0"),
+    (([3, 3], "x", 0), "n_sensors must be an integer; got 'x'"),
+    (([3, 3], 3, -1), "q must be in [0, inf]; got -1"),
+    (([3, 3], 3, 1.5), "q must be an integer; got 1.5"),
+    (([], 3, 0), "supports must all exceed 2q=0; got min None"),
+    (([2, 3], 3, 1), "supports must all exceed 2q=2; got min 2"),
+])
+def test_theorem1_horizon_s_bad_arguments_are_named(args, message):
+    from secest import InputError
+    from secest.analysis import theorem1_horizon
+
+    with pytest.raises(InputError) as err:
+        theorem1_horizon(*args)
+    assert str(err.value) == message
+
+
+def test_theorem1_horizon_of_one_sensor_and_one_state():
+    # n = 1: no m ≥ 2 term, so T = n = 1 (one sensor is a valid p)
+    from secest.analysis import theorem1_horizon
+
+    assert theorem1_horizon([1], 1, 0) == 1

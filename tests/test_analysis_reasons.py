@@ -88,3 +88,14 @@ def test_theorem1_horizon_of_one_sensor_and_one_state():
     from secest.analysis import theorem1_horizon
 
     assert theorem1_horizon([1], 1, 0) == 1
+
+
+def test_a_zero_eigenvector_bound_is_exact_even_where_theorem_1_does_not_apply():
+    # complex eigenvalues (a rotation), and a third sensor that sees nothing: each eigenvector
+    # e1 ± i e2 is seen by 2 of the 3 sensors, so floor((2 − 1)/2) = 0 attacked sensors are all
+    # any estimator can correct — max_correctable is known (0) although the theorem is void
+    C = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    rep = analyze(LTISystem(_rot(0.3), C))
+    assert rep.supports.tolist() == [2, 2]
+    assert (rep.upper_bound, rep.max_correctable, rep.q, rep.horizon) == (0, 0, 0, None)
+    assert rep.reasons == ("A has complex eigenvalues", NO_HORIZON)

@@ -13,7 +13,8 @@ tests/data/ekf_failure_trim.ulg --axis n --sim-receivers 2 --t1 66 --out OUT``.
 import sys
 from pathlib import Path
 
-from secest.telemetry.replay import ReplayConfig, format_metrics, replay_log, write_replay
+from secest.telemetry.replay import ReplayConfig, replay_log
+from secest.telemetry.replay_output import format_metrics, write_replay
 from secest.telemetry.ulog import read_ulog
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,7 +11,8 @@ one other sensor per step. Same as ``secest replay tests/data/motor_failure_trim
 import sys
 from pathlib import Path
 
-from secest.telemetry.replay import ReplayConfig, format_metrics, replay_log, write_replay
+from secest.telemetry.replay import ReplayConfig, replay_log
+from secest.telemetry.replay_output import format_metrics, write_replay
 from secest.telemetry.ulog import read_ulog
 
 ROOT = Path(__file__).resolve().parents[1]

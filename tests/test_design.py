@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from scipy.optimize._numdiff import approx_derivative
 
@@ -177,6 +177,7 @@ def test_quadratic_cost_unstable_is_inf_and_shape_errors():
 
 # -------------------------------------------------------------------------------------- place
 @given(seed=st.integers(0, 2**32 - 1))
+@example(seed=415443)  # scipy's default stop left these poles 2e-6 off
 def test_place_puts_the_poles_where_asked(seed):
     A, B = _random_system(seed, n=5, m=2)
     rng = np.random.default_rng(seed)

@@ -268,6 +268,12 @@ class PlacementResult:
         freeze_arrays(self, "G", "A_closed", "poles", "requested_poles")
 
 
+#: ``place_poles``'s stopping rule in :func:`place` (relative change of the eigenvector
+#: determinant) and its sweep limit.
+PLACE_RTOL = 1e-10
+PLACE_MAXITER = 200
+
+
 def place(A: object, B: object = None, poles: object = None, *,
           method: str = "YT") -> PlacementResult:
     """Gain ``G`` of ``u = G x`` that places the eigenvalues of ``A + B G`` at ``poles``.
@@ -285,7 +291,8 @@ def place(A: object, B: object = None, poles: object = None, *,
         Real or complex poles (complex ones in conjugate pairs), none repeated more than
         ``rank(B)`` times.
     method : {"YT", "KNV0"}
-        ``place_poles``'s algorithm.
+        ``place_poles``'s algorithm, iterated to ``PLACE_RTOL`` (at most ``PLACE_MAXITER``
+        sweeps) rather than scipy's looser default.
 
     Returns
     -------
@@ -321,7 +328,11 @@ def place(A: object, B: object = None, poles: object = None, *,
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # convergence notes; checked below
-            fsf = ssig.place_poles(A, B, poles_arr, method=method)
+            # scipy's default stop (rtol 1e-3 on the eigenvector determinant, 30 sweeps) can
+            # leave YT's eigenvectors so ill-conditioned that the placed poles are off by 2e-6
+            # (tests/test_design.py's seed 415443); iterating on costs microseconds.
+            fsf = ssig.place_poles(A, B, poles_arr, method=method, rtol=PLACE_RTOL,
+                                   maxiter=PLACE_MAXITER)
     except (ValueError, np.linalg.LinAlgError) as err:
         raise InputError(f"place_poles cannot place these poles for (A, B): {err}") from err
     G = -np.asarray(fsf.gain_matrix, dtype=float)

@@ -63,10 +63,12 @@ def quadratic_cost(A: object, B: object = None, G: object = None, Q: object = No
     G = as_array("G", G, 2, (m, n), labels=(f"n_inputs={m}", f"n_states={n}"))
     Q = weight("Q", Q, n, f"n_states={n}", definite=False)
     R = weight("R", R, m, f"n_inputs={m}", definite=True)
-    return _cost(A + B @ G, G, Q, R)
+    return closed_loop_cost(A + B @ G, G, Q, R)
 
 
-def _cost(A_cl: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> float:
+def closed_loop_cost(A_cl: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> float:
+    """:func:`quadratic_cost` of checked arrays, given the closed loop ``A_cl = A + B G`` (the
+    design optimiser's inner loop)."""
     if not np.isfinite(A_cl).all() or np.abs(np.linalg.eigvals(A_cl)).max() >= 1.0:
         return math.inf
     with np.errstate(over="ignore", invalid="ignore"):
@@ -266,6 +268,12 @@ class PlacementResult:
         freeze_arrays(self, "G", "A_closed", "poles", "requested_poles")
 
 
+#: ``place_poles``'s stopping rule in :func:`place` (relative change of the eigenvector
+#: determinant) and its sweep limit.
+PLACE_RTOL = 1e-10
+PLACE_MAXITER = 200
+
+
 def place(A: object, B: object = None, poles: object = None, *,
           method: str = "YT") -> PlacementResult:
     """Gain ``G`` of ``u = G x`` that places the eigenvalues of ``A + B G`` at ``poles``.
@@ -283,7 +291,8 @@ def place(A: object, B: object = None, poles: object = None, *,
         Real or complex poles (complex ones in conjugate pairs), none repeated more than
         ``rank(B)`` times.
     method : {"YT", "KNV0"}
-        ``place_poles``'s algorithm.
+        ``place_poles``'s algorithm, iterated to ``PLACE_RTOL`` (at most ``PLACE_MAXITER``
+        sweeps) rather than scipy's looser default.
 
     Returns
     -------
@@ -319,7 +328,11 @@ def place(A: object, B: object = None, poles: object = None, *,
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # convergence notes; checked below
-            fsf = ssig.place_poles(A, B, poles_arr, method=method)
+            # scipy's default stop (rtol 1e-3 on the eigenvector determinant, 30 sweeps) can
+            # leave YT's eigenvectors so ill-conditioned that the placed poles are off by 2e-6
+            # (tests/test_design.py's seed 415443); iterating on costs microseconds.
+            fsf = ssig.place_poles(A, B, poles_arr, method=method, rtol=PLACE_RTOL,
+                                   maxiter=PLACE_MAXITER)
     except (ValueError, np.linalg.LinAlgError) as err:
         raise InputError(f"place_poles cannot place these poles for (A, B): {err}") from err
     G = -np.asarray(fsf.gain_matrix, dtype=float)

@@ -654,3 +654,41 @@ def test_window_that_disagrees_with_the_lagged_filter_is_not_fused(monkeypatch, 
         assert np.abs(est.x - X[20]).max() > 1.0
     else:
         assert np.abs(est.x - X[20]).max() < 0.05
+
+
+@pytest.mark.parametrize("exact_first", [False, True])
+def test_lagged_filter_does_not_run_away_without_exact_windows(exact_first):
+    # unstable A, all-zero measurements, l1 results handed in (as the experiments' "KF+SE
+    # (fast)" row runs): no window is exact (or only the first), and the lagged filter used to
+    # predict on every step without data until its covariance overflowed (step ~879 here)
+    import warnings
+
+    sys = secest.LTISystem(np.diag([1.5, 0.9, 0.5]), random_system(3).C)
+    T, N = 4, 1000
+    Y = np.zeros((N, 5))
+    dec = secest.StreamingDecoder(sys, horizon=T)
+    results = [dec.update(y) for y in Y]
+    if exact_first:
+        l0 = secest.StreamingDecoder(sys, horizon=T, method="l0")
+        results[:T] = [l0.update(y) for y in Y[:T]]
+        assert results[T - 1].method == "l0" and results[T - 1].success
+    skf = SecureKalmanFilter(sys, 0.01, 0.01, T, method=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tr = skf.filter(Y, decoded=results)
+    assert np.isfinite(tr.x).all() and np.isfinite(tr.P).all()
+    assert skf._lag_from is None  # stopped T steps after the last exact window
+    assert np.abs(skf._lag.P).max() < 1e3
+
+
+def test_handed_in_result_of_another_horizon_is_refused():
+    sys = random_system(4)
+    Y = outputs(sys, [1.0, 0.0, -1.0], 10)[1]
+    res = secest.StreamingDecoder(sys, horizon=10)
+    for y in Y:
+        r = res.update(y)
+    for start in ("window", "prior"):
+        skf = SecureKalmanFilter(sys, 0.01, 0.01, 8, method=None, start=start)
+        with pytest.raises(secest.InputError, match=r"^decoded covers 10 steps; "
+                                                    r"expected horizon=8$"):
+            skf.step(Y[0], decoded=r)

@@ -152,8 +152,11 @@ class SecureKalmanFilter:
     whole window are clean, and a later window may revise what an earlier one said of a row.
     A second, *lagged* Kalman filter therefore runs ``T`` steps behind: a row enters it when it
     leaves the window, with the sensors left out that the newest exact window holding it
-    flagged — every one that did: an entry any of them called attacked stays out — (a row no
-    exact window held is left out whole). At a window an exact method
+    flagged — every one that did: an entry any of them called attacked stays out. The lagged
+    filter starts at the first exact window (its prior ``x0, P0`` is that window's first row's)
+    and stops when a row no exact window held leaves (more than ``T`` steps without one: it
+    would predict without data, and diverge with an unstable ``A``); the next exact window
+    starts it again from the prior. At a window an exact method
     answers, the estimate is the maximum a posteriori ``x(k−T+1)`` given the lagged filter's
     prediction ``(x⁻, P⁻)`` and the window's clean rows — ``W Φ_S = Q_S R_S`` (``W`` the
     whitening of ``R`` per step) makes them the measurement ``R_S x = R_S x0 + Q_Sᵀ W Ê_S`` of
@@ -296,6 +299,10 @@ class SecureKalmanFilter:
             # window holding the row flagged, and whether one did
             T1, p = self.horizon + 1, self.system.n_sensors
             self._lag.reset()
+            #: first row of the lagged filter (its prior x0, P0 is that row's), None while it
+            #: is stopped: it starts at an exact window and stops T steps after the last one
+            self._lag_from: int | None = None
+            self._last_exact = -1
             self._Yr = np.zeros((T1, p))
             self._Ur = np.zeros((T1, m)) if m else None
             self._Fr = np.ones((T1, p), dtype=bool)
@@ -346,8 +353,10 @@ class SecureKalmanFilter:
                 raise InputError("this filter has no decoder (method=None); pass decoded=")
             # u(k−1) belongs to the previous row of the window
             res = self.decoder.update(y, u_prev=u if kf.k > 0 else None)
-        elif decoded is None or isinstance(decoded, DecodeResult):
-            res = decoded
+        elif decoded is None:
+            res = None
+        elif isinstance(decoded, DecodeResult):
+            res = self._check_decoded(decoded)
         else:
             raise InputError(
                 f"decoded must be a DecodeResult or None; got {type(decoded).__name__}"
@@ -390,6 +399,10 @@ class SecureKalmanFilter:
             slots = self._slots[(np.arange(k - self.horizon + 1, k + 1)) % (self.horizon + 1)]
             self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | res.attacked | res.missing
             self._Kr[slots] = True
+            self._last_exact = k
+            if self._lag_from is None:  # (re)start the lagged filter at the window's first row
+                self._lag.reset()
+                self._lag_from = k - self.horizon + 1
             fused = self._fuse_window(res, k)
             if fused is not None:
                 kf._x, kf._P = fused  # the inner filter continues from the fusion
@@ -419,6 +432,19 @@ class SecureKalmanFilter:
                     est = dataclasses.replace(est, x=kf.x, P=kf.P)
         return est
 
+    def _check_decoded(self, res: DecodeResult) -> DecodeResult:
+        """A handed-in result must cover this filter's window: ``(horizon, n_sensors)``."""
+        T, p = self.horizon, self.system.n_sensors
+        steps, sensors = np.shape(res.attack)
+        if steps != T:
+            raise InputError(f"decoded covers {steps} steps; expected horizon={T}")
+        if sensors != p or np.shape(res.x0) != (self.system.n_states,):
+            raise InputError(
+                f"decoded has {sensors} sensors and {np.size(res.x0)} states; expected "
+                f"n_sensors={p}, n_states={self.system.n_states}"
+            )
+        return res
+
     def _start_from_window(self, res: DecodeResult) -> bool:
         fit = self._window_fit(res)
         if fit is None:
@@ -432,10 +458,14 @@ class SecureKalmanFilter:
         (with the sensors an exact window holding it flagged left out; the whole row if none
         held it); row ``k`` takes its slot."""
         T1, k, lag = self.horizon + 1, self.kf.k, self._lag
-        if k >= self.horizon:
-            j = k - self.horizon  # the row leaving the window
+        j = k - self.horizon  # the row leaving the window
+        if self._lag_from is not None and j > self._last_exact:
+            # no exact window holds row j (none for more than T steps): the lag stops rather
+            # than predict on without data (an unstable A overflows), until the next one
+            self._lag_from = None
+        if self._lag_from is not None and j >= self._lag_from:
             slot = j % T1
-            if j > 0:  # x(j−1) → x(j) with u(j−1), kept with row j
+            if j > self._lag_from:  # x(j−1) → x(j) with u(j−1), kept with row j
                 lag.predict(None if self._Ur is None else self._Ur[slot])
             if self._Kr[slot]:
                 lag._correct(self._Yr[slot], self._Fr[slot])  # no record: x, P only
@@ -456,8 +486,8 @@ class SecureKalmanFilter:
         H, z = info
         T1, lag = self.horizon + 1, self._lag
         s = k - self.horizon + 1  # the window's first row
-        if s == 0:
-            x, P = lag.x0, lag.P0  # no row has left the window: the prior of x(0)
+        if s == self._lag_from:
+            x, P = lag.x0, lag.P0  # the lagged filter starts here: the prior, as of x(s)
         else:  # the lagged filter holds x(s−1): predict x(s) with u(s−1), kept with row s
             A = self.system.A
             x = A @ lag._x  # x⁻ = A x (+ B u)

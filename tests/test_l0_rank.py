@@ -1,4 +1,4 @@
-"""The rank test l0 groups explanations and polishes answers with (``l0_tree._full_rank``): a
+"""The rank test l0 groups explanations and polishes answers with (``l0_tree.full_rank``): a
 stack of rows is "rank n" when it has at least n rows and ``σ_min / σ_max > RANK_RTOL``.
 
 Matrices are built from chosen singular values (random orthogonal factors), so the expected
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from secest.decoders.l0 import RANK_RTOL
-from secest.decoders.l0_tree import _full_rank
+from secest.decoders.l0_tree import full_rank
 
 
 def _with_singular_values(rows, sv, seed=0):
@@ -30,9 +30,9 @@ def _with_singular_values(rows, sv, seed=0):
 @pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
 def test_full_rank_is_the_singular_value_ratio(rows, sv, full, scale):
     M = scale * _with_singular_values(rows, sv)
-    assert _full_rank(M, 3) is full
+    assert full_rank(M, 3) is full
 
 
 def test_fewer_rows_than_states_is_never_full_rank():
-    assert _full_rank(np.eye(3)[:2], 3) is False
+    assert full_rank(np.eye(3)[:2], 3) is False
     assert RANK_RTOL == 1e-9  # the ratios above are chosen around it

@@ -86,24 +86,25 @@ noisy rows.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from .._validation import InputError, as_float, as_int
 from .base import Guess, Method, Solution, Window, register_method
-from .l0_guarantee import _certified_budget, _theorem1
+from .l0_budget import BudgetSearch
+from .l0_explanation import REFIT_SCHEDULE, Explanation, failed_solution
+from .l0_guarantee import budget_form, theorem1
 from .l0_tree import (
-    _TINY,
     LEAF_FACTOR,
     MAX_LEAVES,
     RANK_RTOL,
     REDUNDANCY,
-    _Budget,
-    _full_rank,
-    _Level,
-    _step_order,
-    _survivors,
+    TINY,
+    BudgetExceeded,
+    Level,
+    full_rank,
+    step_order,
+    survivors,
 )
 from .result import DecodeStatus
 
@@ -114,23 +115,10 @@ __all__ = [
 
 #: Default consistency threshold relative to the window's ``‖r‖∞`` (noise-free data).
 L0_RTOL = 1e-6
-#: Thresholds of the refit, in multiples of ``tol`` (the last one repeats until the set settles).
-REFIT_SCHEDULE = (25.0, 8.0, 3.0, 1.0)
 #: Most least-squares refits per candidate.
 REFIT_ITERS = 8
 #: Rounds of the deleted-residual polish of an answer found under Theorem 1.
 POLISH_ROUNDS = 3
-
-
-@dataclass(frozen=True, slots=True)
-class _Explanation:
-    """An ``x0`` with at most ``level`` inconsistent rows per step (internal)."""
-
-    x: np.ndarray
-    pred: np.ndarray  # Φ x
-    clean: np.ndarray  # bool per row: |r − Φx| ≤ tol
-    worst: int  # most inconsistent rows at one step
-    total: int  # inconsistent rows in all
 
 
 @register_method
@@ -200,28 +188,26 @@ class L0(Method):
         # reduceat boundaries: rows are sorted by index, hence by step
         present = [k for k in range(window.horizon) if self._groups[k].size]
         self._starts = np.array([self._groups[k][0] for k in present], dtype=np.intp)
-        self._order = _step_order(window.Phi, self._groups, window.n_states)
-        self._levels: dict[int, _Level | int] = {}
+        self._order = step_order(window.Phi, self._groups, window.n_states)
+        self._levels: dict[int, Level | int] = {}
         #: why the first explanation found is the only one (None: search every leaf)
         self.theorem: str | None = None
         #: budget mode: Theorem 1's budget form ``(q_c, K_c = q_c·T)`` for this window, or None
         self.certified: tuple[int, int] | None = None
         if self.budget is None:
-            self.theorem = None if self.exhaustive else _theorem1(window, self.q)
+            self.theorem = None if self.exhaustive else theorem1(window, self.q)
         else:
-            from .l0_budget import BudgetSearch
-
-            self.certified = _certified_budget(window)
+            self.certified = budget_form(window)
             self._budget_search = BudgetSearch(self)
 
-    def _level(self, q: int) -> _Level | int:
+    def _level(self, q: int) -> Level | int:
         """The tree of level ``q``, built on first use; an int (leaves needed) if over budget."""
         if q not in self._levels:
             try:
-                self._levels[q] = _Level(
+                self._levels[q] = Level(
                     self.window.Phi, self._groups, self._order, q, self.max_leaves
                 )
-            except _Budget as over:
+            except BudgetExceeded as over:
                 self._levels[q] = int(over.args[0])
         return self._levels[q]
 
@@ -229,7 +215,7 @@ class L0(Method):
     def _tol(self, r: np.ndarray) -> float:
         if self.tol is not None:
             return self.tol
-        return L0_RTOL * max(float(np.abs(r).max(initial=0.0)), _TINY)
+        return L0_RTOL * max(float(np.abs(r).max(initial=0.0)), TINY)
 
     def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
         return self.solve_guess(r, None if guess is None else guess.x0)
@@ -265,23 +251,23 @@ class L0(Method):
             if found is None:
                 continue
             if isinstance(found, str):
-                return _failed(n, r, DecodeStatus.NOT_UNIQUE, found)
+                return failed_solution(n, r, DecodeStatus.NOT_UNIQUE, found)
             return found
         if skipped:
             q, need = skipped[0]
-            return _failed(
+            return failed_solution(
                 n, r, DecodeStatus.SOLVER_FAILED,
                 f"no explanation with at most {q - 1} attacked sensors per step, and level q={q} "
                 f"needs {need} candidates > max_leaves={self.max_leaves}",
             )
-        return _failed(
+        return failed_solution(
             n, r, DecodeStatus.NO_EXPLANATION,
             f"no x0 explains the window with at most q={self.q} attacked sensors per step "
             f"(residual tolerance {tol:.3g}; with noise or rounded data pass tol ≈ 4σ)",
         )
 
     def _refit(self, x: np.ndarray, r: np.ndarray, tol: float,
-               schedule: tuple[float, ...] = REFIT_SCHEDULE) -> _Explanation | None:
+               schedule: tuple[float, ...] = REFIT_SCHEDULE) -> Explanation | None:
         """Refit ``x`` by least squares on the rows within ``REFIT_SCHEDULE · tol``.
 
         The threshold shrinks to ``tol`` and the refit stops when the set of rows settles: a
@@ -309,9 +295,9 @@ class L0(Method):
         if clean.sum() < n:
             return None
         per_step = np.add.reduceat((~clean).astype(np.intp), self._starts)
-        return _Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
+        return Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
 
-    def _polish(self, e: _Explanation, r: np.ndarray, tol: float) -> _Explanation:
+    def _polish(self, e: Explanation, r: np.ndarray, tol: float) -> Explanation:
         """Drop the clean rows that the fit leaving them out predicts beyond ``tol``, and refit.
 
         Such a row is called clean only because it pins ``x0`` itself (its leverage is high): the
@@ -331,7 +317,7 @@ class L0(Method):
                 break
             trial = keep.copy()
             trial[rows[drop]] = False
-            if not _full_rank(Phi[trial], n):
+            if not full_rank(Phi[trial], n):
                 break
             x = np.linalg.lstsq(Phi[trial], r[trial], rcond=None)[0]
             pred = Phi @ x
@@ -340,10 +326,10 @@ class L0(Method):
             if per_step.max(initial=0) > e.worst:
                 break
             keep = trial & clean
-            e = _Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
+            e = Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
         return e
 
-    def _single(self, e: _Explanation, r: np.ndarray, tol: float, path: str,
+    def _single(self, e: Explanation, r: np.ndarray, tol: float, path: str,
                 what: str) -> Solution:
         """The answer under Theorem 1: the first explanation found is the only one."""
         if self.tol is not None:  # noise-free, an explanation's clean rows are all clean
@@ -356,12 +342,12 @@ class L0(Method):
         return Solution(x0=e.x, status=DecodeStatus.OPTIMAL, message=msg, path=path,
                         attack=r - e.pred)
 
-    def _explanations(self, level: _Level, r: np.ndarray, tol: float,
-                      seed: _Explanation | None) -> Solution | str | None:
+    def _explanations(self, level: Level, r: np.ndarray, tol: float,
+                      seed: Explanation | None) -> Solution | str | None:
         """The unique sparsest explanation at this level, a NOT_UNIQUE message, or None."""
         Phi = self.window.Phi
         leaf_tol = LEAF_FACTOR * tol
-        cands = _survivors(level.rows, level.nulls, r, leaf_tol)
+        cands = survivors(level.rows, level.nulls, r, leaf_tol)
         for rows, L, in zip(level.deficient_rows, level.deficient_nulls, strict=True):
             if L.shape[1]:
                 z = np.matmul(L, r[rows][:, :, None])[:, :, 0]
@@ -375,10 +361,10 @@ class L0(Method):
                 )
         # noise-free (default tol) a clean leaf's x is exact: no loose first cuts needed
         schedule = REFIT_SCHEDULE if self.tol is not None else (1.0,)
-        found: list[_Explanation] = []
+        found: list[Explanation] = []
         alive = [np.ones(c.shape[0], dtype=bool) for c in cands]
 
-        def cover(e: _Explanation) -> None:
+        def cover(e: Explanation) -> None:
             # a leaf whose rows e fits gives e again (up to the tolerance): skip it
             for c, a in zip(cands, alive, strict=True):
                 a &= ~(np.abs(r[c] - e.pred[c]).max(axis=1) <= tol)
@@ -406,17 +392,17 @@ class L0(Method):
             return None
         return self._decide(found, r, tol, level.q)
 
-    def _decide(self, found: list[_Explanation], r: np.ndarray, tol: float,
+    def _decide(self, found: list[Explanation], r: np.ndarray, tol: float,
                 q: int) -> Solution | str:
         """Group the explanations (same = their common clean rows determine x0) and choose."""
         Phi = self.window.Phi
         n = Phi.shape[1]
         found = sorted(found, key=lambda e: e.total)
-        groups: list[tuple[np.ndarray, list[_Explanation]]] = []  # (common clean rows, members)
+        groups: list[tuple[np.ndarray, list[Explanation]]] = []  # (common clean rows, members)
         for e in found:
             for g, (common, members) in enumerate(groups):
                 both = common & e.clean
-                if _full_rank(Phi[both], n):
+                if full_rank(Phi[both], n):
                     groups[g] = (both, members + [e])
                     break
             else:
@@ -441,7 +427,7 @@ class L0(Method):
             if np.add.reduceat(bad.astype(np.intp), self._starts).max(initial=0) <= q:
                 x, pred = x_c, pred_c
                 sv = np.linalg.svd(Phi[common], compute_uv=False)
-                spread = 2 * tol * math.sqrt(int(common.sum())) / max(float(sv[-1]), _TINY)
+                spread = 2 * tol * math.sqrt(int(common.sum())) / max(float(sv[-1]), TINY)
                 note = (
                     f"; {len(members)} explanations agree up to the tolerance: x0 is the least-"
                     f"squares fit on the {int(common.sum())} rows all of them call clean, "
@@ -458,9 +444,3 @@ class L0(Method):
             x0=x, status=DecodeStatus.OPTIMAL, message=msg, path=f"l0-level{q}",
             attack=r - pred,
         )
-
-
-def _failed(n: int, r: np.ndarray, status: DecodeStatus, message: str) -> Solution:
-    return Solution(
-        x0=np.full(n, np.nan), status=status, message=message, path="l0", attack=np.zeros(r.size)
-    )

@@ -39,18 +39,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .base import Solution
-from .l0 import REFIT_SCHEDULE, _Explanation, _failed
+from .l0_explanation import REFIT_SCHEDULE, Explanation, failed_solution
 from .l0_tree import (
-    _TINY,
     COMBO_CHUNK,
     LEAF_FACTOR,
     RANK_RTOL,
     REDUNDANCY,
-    _Budget,
-    _full_rank,
-    _Level,
-    _step_order,
-    _survivors,
+    TINY,
+    BudgetExceeded,
+    Level,
+    full_rank,
+    step_order,
+    survivors,
 )
 from .result import DecodeStatus
 
@@ -99,7 +99,7 @@ class BudgetSearch:
                 if size < n:
                     continue
                 U, sv, _ = np.linalg.svd(Phi[rows], full_matrices=True)
-                full = np.flatnonzero(sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], _TINY))
+                full = np.flatnonzero(sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], TINY))
                 # shuffled (fixed seed) and cut in chunks: the search stops at the first chunk
                 # holding a verified explanation, and neighbouring combinations share steps
                 full = full[gen.permutation(full.size)]
@@ -126,12 +126,12 @@ class BudgetSearch:
         leaf_tol = LEAF_FACTOR * tol
         schedule = REFIT_SCHEDULE if self.m.tol is not None else (1.0,)
         cert = self.m.certified
-        found: list[_Explanation] = []
+        found: list[Explanation] = []
         tried = 0
 
-        rejected: list[_Explanation] = []  # verified fits with more than K entries
+        rejected: list[Explanation] = []  # verified fits with more than K entries
 
-        def verdict(e: _Explanation | None, what: str) -> Solution | None:
+        def verdict(e: Explanation | None, what: str) -> Solution | None:
             if e is None:
                 return None
             if e.total > K:
@@ -150,7 +150,7 @@ class BudgetSearch:
             found.append(e)
             return None
 
-        def fits(e: _Explanation, c: np.ndarray) -> np.ndarray:
+        def fits(e: Explanation, c: np.ndarray) -> np.ndarray:
             # leaves whose rows a verified fit explains give that fit again: skip them
             return np.abs(r[c] - e.pred[c]).max(axis=1) <= tol
 
@@ -170,7 +170,7 @@ class BudgetSearch:
                     sol = verdict(self.m._refit(x, r, tol, schedule), "a clean run of steps")
                     if sol is not None:
                         return sol
-            for c in _survivors([rows_c], [L_c], r, leaf_tol):
+            for c in survivors([rows_c], [L_c], r, leaf_tol):
                 alive = np.ones(c.shape[0], dtype=bool)
                 for e in itertools.chain(found, rejected):
                     alive &= ~fits(e, c)
@@ -189,13 +189,13 @@ class BudgetSearch:
         if not found and self.exhaustive and cert is not None and K <= cert[1]:
             # every explanation's clean rows (≥ rows − K) have rank n by condition (iii), so
             # one of the enumerated subsets lies inside them: none exists
-            return _failed(
+            return failed_solution(
                 n, r, DecodeStatus.NO_EXPLANATION,
                 f"no x0 explains the window with at most budget={K} attacked entries "
                 f"(every subset of {n + REDUNDANCY} rows tried; residual tolerance {tol:.3g})",
             )
         if not found:
-            return _failed(
+            return failed_solution(
                 n, r, DecodeStatus.SOLVER_FAILED,
                 f"no explanation with at most budget={K} attacked entries found ({tried} "
                 f"candidate clean sets verified; the budget search tries whole clean steps and "
@@ -205,8 +205,8 @@ class BudgetSearch:
         found.sort(key=lambda e: e.total)
         best = found[0]
         for e in found[1:]:
-            if not _full_rank(Phi[best.clean & e.clean], n):
-                return _failed(
+            if not full_rank(Phi[best.clean & e.clean], n):
+                return failed_solution(
                     n, r, DecodeStatus.NOT_UNIQUE,
                     f"distinct explanations with {best.total} and {e.total} attacked entries "
                     f"(budget {K}) fit the window: x0 is not identifiable",
@@ -233,7 +233,7 @@ class BudgetSearch:
                 rows = np.array(list(itertools.combinations(range(Phi.shape[0]), size)),
                                 dtype=np.intp)
                 U, sv, _ = np.linalg.svd(Phi[rows], full_matrices=True)
-                full = np.flatnonzero(sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], _TINY))
+                full = np.flatnonzero(sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], TINY))
                 L = np.ascontiguousarray(np.swapaxes(U[full][:, :, n:], 1, 2))
                 self._chunks = [(rows[full], L)]
                 self.exhaustive = True
@@ -248,9 +248,9 @@ class BudgetSearch:
                 late = [g if k >= start else g[:0] for k, g in enumerate(self.m._groups)]
                 if start and any(g.size for g in late):
                     try:
-                        trees.append(_Level(Phi, late, _step_order(Phi, late, n), self.m.q,
+                        trees.append(Level(Phi, late, step_order(Phi, late, n), self.m.q,
                                             self.m.max_leaves))
-                    except _Budget:
+                    except BudgetExceeded:
                         pass
             spread: list[list] = []
             for level in trees:
@@ -300,11 +300,11 @@ class BudgetSearch:
                 else:
                     hi = mid
             rows = np.arange(Phi.shape[0])[rows_of(lo)]
-            if rows.size >= n + REDUNDANCY and _full_rank(Phi[rows], n):
+            if rows.size >= n + REDUNDANCY and full_rank(Phi[rows], n):
                 out.append(rows)
         return out
 
-    def polish(self, e: _Explanation, r: np.ndarray, tol: float) -> _Explanation:
+    def polish(self, e: Explanation, r: np.ndarray, tol: float) -> Explanation:
         """:meth:`_polish` with the window's count in place of the per-step one."""
         Phi = self.m.window.Phi
         rows = np.flatnonzero(e.clean)
@@ -315,7 +315,7 @@ class BudgetSearch:
             return e
         keep = e.clean.copy()
         keep[rows[drop]] = False
-        if not _full_rank(Phi[keep], Phi.shape[1]):
+        if not full_rank(Phi[keep], Phi.shape[1]):
             return e
         x = np.linalg.lstsq(Phi[keep], r[keep], rcond=None)[0]
         pred = Phi @ x
@@ -323,4 +323,4 @@ class BudgetSearch:
         if (~clean).sum() > e.total:
             return e
         per_step = np.add.reduceat((~clean).astype(np.intp), self.m._starts)
-        return _Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
+        return Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))

@@ -1,7 +1,7 @@
 """When Theorem 1 makes the l0 decoder's answer unique: the window's system read back from Φ.
 
-:func:`_theorem1` says why any explanation with at most ``q`` attacked sensors per step is
-unique (or None), :func:`_certified_budget` gives Theorem 1's budget form; both rebuild
+:func:`theorem1` says why any explanation with at most ``q`` attacked sensors per step is
+unique (or None), :func:`budget_form` gives Theorem 1's budget form; both rebuild
 ``LTISystem(A, C)`` from a complete window (:func:`_window_system`).
 """
 
@@ -11,10 +11,12 @@ import numpy as np
 
 from .._validation import InputError
 from .base import Window
-from .l0_tree import _TINY, _full_rank
+from .l0_tree import TINY, full_rank
+
+__all__ = ["theorem1", "budget_form"]
 
 
-def _theorem1(window: Window, q: int) -> str | None:
+def theorem1(window: Window, q: int) -> str | None:
     """Why Theorem 1 makes any explanation with ≤ q attacks per step unique, or None.
 
     Only for complete windows (missing rows void condition (iii) as stated); ``A`` and ``C`` are
@@ -52,10 +54,10 @@ def _window_system(window: Window):
         return None
     Phi = window.Phi
     top = Phi[:-p]
-    if not _full_rank(top, n):
+    if not full_rank(top, n):
         return None
     A = np.linalg.lstsq(top, Phi[p:], rcond=None)[0]
-    if np.abs(top @ A - Phi[p:]).max() > 1e-9 * max(float(np.abs(Phi).max()), _TINY):
+    if np.abs(top @ A - Phi[p:]).max() > 1e-9 * max(float(np.abs(Phi).max()), TINY):
         return None
     try:
         return LTISystem(A, Phi[:p])
@@ -63,7 +65,7 @@ def _window_system(window: Window):
         return None
 
 
-def _certified_budget(window: Window) -> tuple[int, int] | None:
+def budget_form(window: Window) -> tuple[int, int] | None:
     """Theorem 1's budget form for the window's system and horizon (see ``certified_budget``)."""
     from ..analysis import certified_budget
 

@@ -1,9 +1,9 @@
 """The l0 decoder's search tree: the precomputed leaves of a level and the leaf test.
 
 A level ``q'`` keeps, for every choice of ``rows − q'`` clean rows per step along a greedy step
-order (:func:`_step_order`), the stacks that reach rank ``n`` with ``REDUNDANCY`` spare rows and
+order (:func:`step_order`), the stacks that reach rank ``n`` with ``REDUNDANCY`` spare rows and
 their orthonormal left-null bases ``L`` (``L Φ_S = 0``); a window's survivors are the leaves with
-``‖L_S r_S‖∞`` within the leaf tolerance (:func:`_survivors`). Data-independent: built once per
+``‖L_S r_S‖∞`` within the leaf tolerance (:func:`survivors`). Data-independent: built once per
 window shape by :class:`secest.decoders.l0.L0` (and :mod:`secest.decoders.l0_budget`).
 """
 
@@ -13,7 +13,10 @@ import itertools
 
 import numpy as np
 
-__all__ = ["LEAF_FACTOR", "REDUNDANCY", "COMBO_CHUNK", "MAX_LEAVES", "RANK_RTOL"]
+__all__ = [
+    "LEAF_FACTOR", "REDUNDANCY", "COMBO_CHUNK", "MAX_LEAVES", "RANK_RTOL", "TINY",
+    "BudgetExceeded", "Level", "full_rank", "step_order", "survivors",
+]
 
 #: Leaf test threshold, in multiples of ``tol``.
 LEAF_FACTOR = 4.0
@@ -26,14 +29,14 @@ COMBO_CHUNK = 512
 MAX_LEAVES = 200_000
 #: A stacked ``Φ_S`` counts as rank ``n`` when ``σ_min / σ_max > RANK_RTOL``.
 RANK_RTOL = 1e-9
-_TINY = np.finfo(float).tiny
+TINY = np.finfo(float).tiny
 
 
-class _Budget(Exception):
+class BudgetExceeded(Exception):
     """The tree of a level needs more leaves than ``max_leaves``."""
 
 
-class _Level:
+class Level:
     """The precomputed leaves of one level ``q'`` (data-independent)."""
 
     def __init__(self, Phi: np.ndarray, groups: list[np.ndarray], order: list[int], q: int,
@@ -56,7 +59,7 @@ class _Level:
             subsets = np.array(list(itertools.combinations(rows_k, s)), dtype=np.intp)
             total = open_.shape[0] * subsets.shape[0]
             if self.n_leaves + total > max_leaves:
-                raise _Budget(self.n_leaves + total)
+                raise BudgetExceeded(self.n_leaves + total)
             new = np.concatenate(
                 [np.repeat(open_, subsets.shape[0], axis=0), np.tile(subsets, (open_.shape[0], 1))],
                 axis=1,
@@ -75,7 +78,7 @@ class _Level:
             # they have; the others never determine x0 (each consistent one is a continuum)
             size = open_.shape[1]
             U, sv, _ = np.linalg.svd(Phi[open_], full_matrices=True)
-            rank = (sv > RANK_RTOL * np.maximum(sv[:, :1], _TINY)).sum(axis=1)
+            rank = (sv > RANK_RTOL * np.maximum(sv[:, :1], TINY)).sum(axis=1)
             full = rank == n
             if full.any():
                 self.rows.append(open_[full])
@@ -97,19 +100,19 @@ def _rank_and_basis(Phi: np.ndarray, rows: np.ndarray, n: int) -> tuple[np.ndarr
         return np.zeros(rows.shape[0], dtype=bool), np.zeros((rows.shape[0], 0, s))
     mats = Phi[rows]  # (N, s, n)
     U, sv, _ = np.linalg.svd(mats, full_matrices=True)
-    done = sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], _TINY)
+    done = sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], TINY)
     L = np.swapaxes(U[:, :, n:], 1, 2)  # (N, s - n, s): L Φ_S = 0, orthonormal rows
     return done, np.ascontiguousarray(L)
 
 
-def _step_order(Phi: np.ndarray, groups: list[np.ndarray], n: int) -> list[int]:
+def step_order(Phi: np.ndarray, groups: list[np.ndarray], n: int) -> list[int]:
     """Steps in greedy order of how much they add to the row-normalised stack's conditioning.
 
     Each pick maximises ``log det(G + εI)`` of the Gram matrix of the chosen steps' unit rows; the
     remaining steps follow in time order (only rank-deficient branches reach them).
     """
     norms = np.linalg.norm(Phi, axis=1)
-    unit = Phi / np.maximum(norms, _TINY)[:, None]
+    unit = Phi / np.maximum(norms, TINY)[:, None]
     candidates = [k for k, g in enumerate(groups) if g.size]
     order: list[int] = []
     G = np.zeros((n, n))
@@ -132,7 +135,7 @@ def _step_order(Phi: np.ndarray, groups: list[np.ndarray], n: int) -> list[int]:
     return order
 
 
-def _survivors(rows_list: list[np.ndarray], nulls: list[np.ndarray], r: np.ndarray,
+def survivors(rows_list: list[np.ndarray], nulls: list[np.ndarray], r: np.ndarray,
                leaf_tol: float) -> list[np.ndarray]:
     """Leaves passing ``‖L_S r_S‖∞ ≤ leaf_tol``, per leaf size, best first."""
     out: list[np.ndarray] = []
@@ -147,8 +150,8 @@ def _survivors(rows_list: list[np.ndarray], nulls: list[np.ndarray], r: np.ndarr
     return out
 
 
-def _full_rank(M: np.ndarray, n: int) -> bool:
+def full_rank(M: np.ndarray, n: int) -> bool:
     if M.shape[0] < n:
         return False
     sv = np.linalg.svd(M, compute_uv=False)
-    return bool(sv[-1] > RANK_RTOL * max(float(sv[0]), _TINY))
+    return bool(sv[-1] > RANK_RTOL * max(float(sv[0]), TINY))

@@ -33,6 +33,8 @@ def test_motor_failure_vertical_secure_beats_the_plain_kf(motor_d, capsys):
     best_secure = min(v["rmse_m"] for k, v in est.items() if "SE" in k)
     assert best_secure * 5 <= est["KF"]["rmse_m"], est  # the target: >= 5x closer
     assert est["SE"]["rmse_m"] < 1.0 < 5.0 < est["KF"]["rmse_m"]
+    # KF+SE too (measured 1.04 m): with SecureKalmanFilter's 5-sigma gate it drifted ~1 km
+    assert est["KF+SE"]["rmse_m"] < 1.5, est
     for row in est.values():
         assert set(row) == {"rmse_m", "max_m", "us_per_window"} and row["us_per_window"] > 0
     axis = metrics["axes"]["d"]

@@ -389,7 +389,10 @@ def _run_axis(model: AxisModel, Y_clean, E, u, reference, attack_cfg, T, config)
     filters = {
         "KF": KalmanFilter(system, Q, R, x0=x0, P0=P0),
         "KF (gated)": GatedKalmanFilter(system, Q, R, x0=x0, P0=P0),
-        "KF+SE": SecureKalmanFilter(system, Q, R, T, x0=x0, P0=P0,
+        # No innovation gate in KF+SE: a real log's model errors (a 10 Hz IMU as known input)
+        # are far beyond Q, so a 5-sigma gate locks every sensor out, as it does the gated KF
+        # (hundreds of metres on motor_failure); here the decoder is the defence.
+        "KF+SE": SecureKalmanFilter(system, Q, R, T, x0=x0, P0=P0, gate=None,
                                     **({} if config.method is None else
                                        {"method": config.method})),
     }

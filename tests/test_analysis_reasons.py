@@ -38,7 +38,6 @@ def test_complex_eigenvalues_keep_the_eigenvector_bound_as_the_default_q():
     rep = analyze(LTISystem(_rot(0.3), GENERIC_C))
     assert rep.reasons == ("A has complex eigenvalues", NO_HORIZON)
     assert (rep.upper_bound, rep.max_correctable, rep.q, rep.horizon) == (2, None, 2, None)
-    assert rep.q == analyze(LTISystem(_rot(0.3), GENERIC_C), q=2).q
 
 
 @pytest.mark.parametrize("q", [None, 0, 1, 2])

@@ -26,17 +26,21 @@ def test_lqr_with_a_vanishing_input_is_the_open_loop_cost():
     assert res.G[0, 0] == pytest.approx(-1e-300 * (4.0 / 3.0) * 0.5, rel=1e-12)
 
 
-@pytest.mark.parametrize("b", [1e-20, 1e20, 1e150])
+UNSTABLE_A = np.array([[1.1, 1.0], [0.0, 0.6]])  # one unstable mode
+
+
+def test_lqr_with_a_vanishing_input_on_an_unstable_mode_is_an_input_error():
+    # an unstable mode with B = 1e-20 needs a P near 1e40 the Schur solver does not reach:
+    # a clear error, not a wrong gain
+    with pytest.raises(InputError, match=r"no stabilising solution.*max \|B\| = 1e-20"):
+        lqr(UNSTABLE_A, np.array([[1e-20], [1e-20]]))
+
+
+@pytest.mark.parametrize("b", [1e20, 1e150])
 def test_lqr_with_a_badly_scaled_input_matches_value_iteration(b):
-    A = np.array([[1.1, 1.0], [0.0, 0.6]])  # one unstable mode
+    A = UNSTABLE_A
     B = np.array([[b], [b]])
     Q, R = np.eye(2), np.eye(1)
-    if b < 1:
-        # an unstable mode with B = 1e-20 needs a P near 1e40 the Schur solver does not reach:
-        # a clear error, not a wrong gain
-        with pytest.raises(InputError, match=r"no stabilising solution.*max \|B\| = 1e-20"):
-            lqr(A, B)
-        return
     res = lqr(A, B, Q, R)
     P = _riccati_by_iteration(A, B, Q, R)
     np.testing.assert_allclose(res.P, P, rtol=1e-9)

@@ -33,7 +33,8 @@ def test_a_candidate_within_the_polish_tolerance_is_refitted_to_the_clean_rows()
     assert np.abs(r - Phi @ x0)[[0, 2, 3]].max() <= POLISH_RTOL * np.abs(r).max()  # "fitted"
     x = polish_zero_rows(Phi, r, x0)
     assert np.abs(x - x_true).max() <= 1e-14 * np.linalg.norm(x_true) * 10
-    assert np.abs(x0 - x_true).max() >= 0.4 * delta  # the candidate was 100× further off
+    # the refit is the clean rows' exact solution: 100× nearer than the candidate (measured 1400×)
+    assert np.abs(x - x_true).max() * 100 <= np.abs(x0 - x_true).max()
     assert _l1(Phi, r, x) <= _l1(Phi, r, x0)
 
 

@@ -208,6 +208,16 @@ def _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, dual):
 
 
 @njit(cache=True)
+def _count_zeros(res, ztol):
+    """Rows fitted exactly: ``|res_i| ≤ ztol``."""
+    nz = 0
+    for i in range(res.shape[0]):
+        if abs(res[i]) <= ztol:
+            nz += 1
+    return nz
+
+
+@njit(cache=True)
 def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pref, iopt, fopt,
                   col_scale, x, w, attack, basis, figs):
     """One window, certified inside: (code, pivots, zero_rows); fills x, w, attack, basis, figs.
@@ -216,11 +226,10 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     certify, picks the dual simplex's starting basis (its n best-fitted rows) instead of the
     prediction; every start basis takes the candidate rows ``pref`` first (empty: none; the
     previous optimal basis one step on). ``iopt = (max_pivots, irls_iters, newton_iters,
-    block)``, ``fopt = (zero_rtol,
-    bound_tol, cert_rtol)``. ``basis`` is filled on the simplex path (−1 otherwise). The
-    certificate's figures (``figs``: reconstruction, dual infeasibility, bound violation, gap,
-    then ``‖Ê‖₁`` and ``‖r‖∞`` when it has 6 entries) use ``certify_l1``'s formulas; the caller
-    re-checks them.
+    block)``, ``fopt = (zero_rtol, bound_tol, cert_rtol)``. ``basis`` is filled on the simplex
+    path (−1 otherwise). The certificate's figures (``figs``: reconstruction, dual
+    infeasibility, bound violation, gap, then ``‖Ê‖₁`` and ``‖r‖∞`` when it has 6 entries) use
+    ``certify_l1``'s formulas; the caller re-checks them.
     """
     m, n = Phi.shape
     max_pivots, irls_iters, newton_iters = iopt[0], iopt[1], iopt[2]
@@ -248,10 +257,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     _res_t(PhiT, r, x, res)
     for a in range(n):
         basis[a] = -1
-    nz = 0
-    for i in range(m):
-        if abs(res[i]) <= ztol:
-            nz += 1
+    nz = _count_zeros(res, ztol)
     have_basis = False
     if nz <= n:  # the guess is not an exact fit: snap it to the vertex of its n best rows
         if not _pick_basis(Phi, np.abs(res), pref, basis):
@@ -273,41 +279,27 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         # a start nearer the optimum than zero rows in index order)
         if not _pick_basis(Phi, np.abs(res), pref, basis):
             return FAILED, 0, 0
-    ok, piv = _dual_simplex2(Phi, PhiT, r, perturb, basis, max_pivots, bound_tol, w)
-    if not ok:
-        return FAILED, piv, 0
-    if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
-        return FAILED, piv, 0
-    _res_t(PhiT, r, x, res)
+    # first on the perturbed program; if its optimum does not certify (a gap of the
+    # perturbation's size), clean up without perturbation from the final basis, as HiGHS does
+    pert = np.empty(m)
+    piv = 0
     nz = 0
-    for i in range(m):
-        if abs(res[i]) <= ztol:
-            nz += 1
-    if _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
-        return SIMPLEX, piv, nz
-    if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
-        found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
-                             lam, g, FT, v, wz)
-        if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+    for clean_up in range(2):
+        for i in range(m):
+            pert[i] = 0.0 if clean_up else perturb[i]
+        ok, p = _dual_simplex2(Phi, PhiT, r, pert, basis, max_pivots, bound_tol, w)
+        piv += p
+        if not ok or not _fit_basis(Phi, r, basis, x, PB, work, Binv):
+            return FAILED, piv, 0
+        _res_t(PhiT, r, x, res)
+        nz = _count_zeros(res, ztol)
+        if _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
             return SIMPLEX, piv, nz
-    # the perturbed program's optimum is not the unperturbed one (a gap of the perturbation's
-    # size): clean up without perturbation from the final basis, as HiGHS does
-    ok, piv2 = _dual_simplex2(Phi, PhiT, r, np.zeros(m), basis, max_pivots, bound_tol, w)
-    piv += piv2
-    if not ok or not _fit_basis(Phi, r, basis, x, PB, work, Binv):
-        return FAILED, piv, 0
-    _res_t(PhiT, r, x, res)
-    nz = 0
-    for i in range(m):
-        if abs(res[i]) <= ztol:
-            nz += 1
-    if _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
-        return SIMPLEX, piv, nz
-    if nz > n:
-        found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
-                             lam, g, FT, v, wz)
-        if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
-            return SIMPLEX, piv, nz
+        if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
+            found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L,
+                                 h, lam, g, FT, v, wz)
+            if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+                return SIMPLEX, piv, nz
     return FAILED, piv, nz
 
 
@@ -324,6 +316,21 @@ def _next_rows(basis, block, m, out):
         out[c] = i
         c += 1
     return c
+
+
+@njit(cache=True)
+def _propagate(A, x, out):
+    """out = A x; False when it overflowed (then it is no guess)."""
+    n = x.shape[0]
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += A[a, b] * x[b]
+        out[a] = s
+    for a in range(n):
+        if not np.isfinite(out[a]):
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -357,27 +364,14 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
             for a in range(n):
                 xg[a] = X_guess[k, a]
         elif use_shift and have_t:
-            for a in range(n):
-                s = 0.0
-                for b in range(n):
-                    s += A_shift[a, b] * xt[b]
-                xg[a] = s
-            for a in range(n):
-                xt[a] = xg[a]
+            _propagate(A_shift, xt, xg)  # (an overflow fits no row: IRLS runs)
+            xt[:] = xg
             _res_t(PhiT, r, xg, res)
             ztol = ztol_rel * max(np.abs(r).max(), _TINY)
-            nz = 0
-            for i in range(m):
-                if abs(res[i]) <= ztol:
-                    nz += 1
-            use = nz > n
+            use = _count_zeros(res, ztol) > n
         ua = use_shift and have_a
         if ua:
-            for a in range(n):
-                s = 0.0
-                for b in range(n):
-                    s += A_shift[a, b] * xa[b]
-                xs[a] = s
+            _propagate(A_shift, xa, xs)
         c, p, z = window_kernel(Phi, PhiT, perturb, r, xg, use, xs, ua,
                                 pref[:npref] if ua else none, iopt, fopt, col_scale,
                                 X[k], W[k], E[k], Bases[k], figures[k])
@@ -388,12 +382,10 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
         npref = 0
         if c != FAILED:
             if z > n:
-                for a in range(n):
-                    xt[a] = X[k, a]
+                xt[:] = X[k]
                 have_t = True
             else:
-                for a in range(n):
-                    xa[a] = X[k, a]
+                xa[:] = X[k]
                 have_a = True
                 if c == SIMPLEX and block > 0:
                     npref = _next_rows(Bases[k], block, m, pref)
@@ -422,21 +414,6 @@ def batch_kernel_parallel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, us
 # -- one streaming update in one call -------------------------------------------------------------
 #: stream_step's codes beyond window_kernel's: the caller decodes the (shifted) window itself
 NOT_FINITE, GENERAL = -2, -1
-
-
-@njit(cache=True)
-def _propagate(A, x, out):
-    """out = A x; False when it overflowed (then it is no guess)."""
-    n = x.shape[0]
-    for a in range(n):
-        s = 0.0
-        for b in range(n):
-            s += A[a, b] * x[b]
-        out[a] = s
-    for a in range(n):
-        if not np.isfinite(out[a]):
-            return False
-    return True
 
 
 @njit(cache=True)
@@ -486,24 +463,15 @@ def stream_step(Yb, y, ws, xs, bs, A, Phi, PhiT, perturb, iopt, fopt, col_scale,
     generic = ws[2] == 1
     if have_t:
         have_t = _propagate(A, xt, tmp)
-        for a in range(n):
-            xt[a] = tmp[a]
+        xt[:] = tmp
     use_p = False
     if have_p and (not have_t or generic):
         use_p = _propagate(A, xp, tmp)
-        for a in range(n):
-            xp[a] = tmp[a]
+        xp[:] = tmp
     ws[0] = 1 if have_t else 0
     limit = s * 2.0**rescale_exp  # a guess off the data's scale would only overflow
-    use_t = have_t
-    if use_t:
-        for a in range(n):
-            if not abs(xt[a]) <= limit:
-                use_t = False
-    if use_p:
-        for a in range(n):
-            if not abs(xp[a]) <= limit:
-                use_p = False
+    use_t = have_t and np.all(np.abs(xt) <= limit)  # (NaN: no guess)
+    use_p = use_p and np.all(np.abs(xp) <= limit)
     pref = np.empty(n + p, dtype=np.int64)  # the previous optimal basis one step on
     npref = _next_rows(bs, p, m, pref) if ws[3] == 1 else 0
     if use_t:
@@ -520,18 +488,15 @@ def stream_step(Yb, y, ws, xs, bs, A, Phi, PhiT, perturb, iopt, fopt, col_scale,
     ws[1] = 1
     ws[2] = 0
     ws[3] = 0
-    for a in range(n):
-        xp[a] = x[a]
+    xp[:] = x
     if zeros > n:
         ws[0] = 1
-        for a in range(n):
-            xt[a] = x[a]
+        xt[:] = x
     else:
         ws[2] = 1
         if code == SIMPLEX:
             ws[3] = 1
-            for a in range(n):
-                bs[a] = basis[a]
+            bs[:] = basis
     tol = tol_abs if tol_abs >= 0.0 else tol_rel * max(figs[5], _TINY)
     for i in range(m):
         attacked[i] = abs(attack[i]) > tol

@@ -58,6 +58,19 @@ def _independent(Phi, i, Q, v, k):
 
 
 @njit(cache=True)
+def _offer(Phi, i, Q, v, basis, k):
+    """Row ``i`` joins the ``k`` rows of ``basis`` unless it is one of them or depends on them
+    (:func:`_independent`): returns the new count."""
+    for a in range(k):
+        if basis[a] == i:
+            return k
+    if not _independent(Phi, i, Q, v, k):
+        return k
+    basis[k] = i
+    return k + 1
+
+
+@njit(cache=True)
 def _pick_basis(Phi, score, pref, basis):
     """Greedy: the candidate rows ``pref`` first, then every row, each by increasing score (ties
     by index), kept if independent enough — the numpy engine's order and choices.
@@ -85,14 +98,7 @@ def _pick_basis(Phi, score, pref, basis):
         cand[pos] = i
         np_ += 1
     for c in range(np_):
-        i = cand[c]
-        already = False
-        for a in range(k):
-            already |= basis[a] == i
-        if already or not _independent(Phi, i, Q, v, k):
-            continue
-        basis[k] = i
-        k += 1
+        k = _offer(Phi, cand[c], Q, v, basis, k)
         if k == n:
             return True
     kc = min(m, 3 * n)
@@ -122,14 +128,7 @@ def _pick_basis(Phi, score, pref, basis):
         if filled == 0:
             break
         for c in range(filled):
-            i = order[c]
-            already = False
-            for a in range(k):
-                already |= basis[a] == i
-            if already or not _independent(Phi, i, Q, v, k):
-                continue
-            basis[k] = i
-            k += 1
+            k = _offer(Phi, order[c], Q, v, basis, k)
             if k == n:
                 return True
         done += filled
@@ -138,14 +137,7 @@ def _pick_basis(Phi, score, pref, basis):
     if done < m:  # rows no comparison reaches (a NaN score): the rest of the stable order
         full = np.argsort(score, kind="mergesort")
         for c in range(done, m):
-            i = full[c]
-            already = False
-            for a in range(k):
-                already |= basis[a] == i
-            if already or not _independent(Phi, i, Q, v, k):
-                continue
-            basis[k] = i
-            k += 1
+            k = _offer(Phi, full[c], Q, v, basis, k)
             if k == n:
                 return True
     return False

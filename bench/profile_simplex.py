@@ -7,7 +7,10 @@ selection. What is left (residuals, refits, the failed witness search, the certi
 difference. Then, on the simplex windows that follow one: how many rows of the previous optimal
 basis stay in the window and how many of those are in the new optimum, whether the start basis
 picked by score alone already holds them, and the pivots from the start picked with and without
-them as candidates. Needs numba.
+them as candidates. With ``--starts`` (``main(starts=True)``), the pivots on every simplex
+window from each start the kernel could take: the basis picked by the residuals of the
+propagated generic vertex (the kernel's start where there is one), of the exact-fit track's
+prediction, and of IRLS (the cold start). Needs numba.
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ def _best(f, *a, reps=20):
     return best / 1e3
 
 
-def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict:
+def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7,
+         starts: bool = False) -> dict:
     k = fastmod._load_numba()
     if k is None:
         raise SystemExit("numba is not installed: pip install 'secest[fast]'")
@@ -92,6 +96,42 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7) -> dict
     out["rest_median_us"] = out["kernel_median_us"] - out["dual_simplex_median_us"] - out[
         "start_basis_median_us"]
     out.update(_warm_basis(k, calls, p=5))
+    if starts:
+        out.update(_start_pivots(k, simplex))
+    return out
+
+
+def _start_pivots(k, simplex):
+    """Mean pivots of the dual simplex on the simplex windows from the basis picked (with the
+    kernel's candidates) by the residuals of each start point: the propagated generic vertex
+    (``x_alt``, where the kernel had one), the exact-fit track's prediction (``x_guess``, where
+    it had one) and IRLS from least squares."""
+    piv = {"vertex": [], "prediction": [], "irls": []}
+    for args, _, _ in simplex:
+        Phi, PhiT, pert, r, x_guess, use_guess, x_alt, use_alt, pref, iopt, fopt = args[:11]
+        m, n = Phi.shape
+        points = {}
+        if use_alt:
+            points["vertex"] = x_alt
+        if use_guess:
+            points["prediction"] = x_guess
+        x = np.empty(n)
+        if k.irls_fast(PhiT, r, iopt[1], x, np.empty((n, n)), np.empty((n, n)), np.empty(m),
+                       np.empty(m)):
+            points["irls"] = x
+        for name, point in points.items():
+            score = np.empty(m)
+            k._res_t(PhiT, r, point, score)
+            basis = np.empty(n, np.int64)
+            if k._pick_basis(Phi, np.abs(score), pref, basis):
+                ok, p = k._dual_simplex2(Phi, PhiT, r, pert, basis, iopt[0], fopt[1], np.empty(m))
+                if ok:
+                    piv[name].append(p)
+    out = {}
+    for name, p in piv.items():
+        out[f"start_{name}_windows"] = len(p)
+        if p:
+            out[f"start_{name}_pivots_mean"] = float(np.mean(p))
     return out
 
 
@@ -141,5 +181,7 @@ def _warm_basis(k, calls, p):
 
 
 if __name__ == "__main__":
-    for key, val in main().items():
+    import sys
+
+    for key, val in main(starts="--starts" in sys.argv[1:]).items():
         print(f"{key:34s} {val:10.1f}" if isinstance(val, float) else f"{key:34s} {val:10d}")

@@ -45,7 +45,7 @@ def test_bench_quick_run_writes_a_table_with_every_fast_answer_optimal(tmp_path)
 def test_profile_simplex_splits_the_kernel_time():
     pytest.importorskip("numba")
     code = ("import json; from bench.profile_simplex import main; "
-            "print(json.dumps(main(systems=1, steps=60)))")
+            "print(json.dumps(main(systems=1, steps=60, starts=True)))")
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -53,3 +53,7 @@ def test_profile_simplex_splits_the_kernel_time():
     assert 0 < out["simplex_windows"] <= out["windows"] == 60
     assert out["kernel_median_us"] > 0 and out["dual_simplex_median_us"] > 0  # no timing order
     assert out["pivots_median"] >= 1
+    # --starts: every simplex window is retried from IRLS, the others where the kernel had them
+    assert 0 < out["start_irls_windows"] <= out["simplex_windows"]
+    assert out["start_vertex_windows"] <= out["simplex_windows"]
+    assert out["start_irls_pivots_mean"] >= 1

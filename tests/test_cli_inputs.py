@@ -3,6 +3,8 @@ left half-written."""
 
 from pathlib import Path
 
+import pytest
+
 from secest.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,3 +66,35 @@ def test_a_problem_too_large_for_the_memory_is_a_user_error(capsys, monkeypatch)
     _one_error_line(capsys, "out of memory (Unable to allocate 373. GiB for an array with shape "
                             "(500000, 100000)); expected a smaller problem (a shorter --horizon "
                             "or fewer sensors or steps)")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        # an infinite duration was an internal OverflowError
+        ("duration = 12.0", "duration = inf", "duration must be at most 10000 seconds; got inf"),
+        # NaN reached the filters as "R contains 5 non-finite entries" (no key named)
+        ("measurement_std = 0.01", "measurement_std = nan",
+         "[noise].measurement_std must be in [0, 1e6]; got nan"),
+        ("attack_tol_sigmas = 6.0", "attack_tol_sigmas = nan",
+         "[estimator].attack_tol_sigmas must be in [1e-09, 1e6]; got nan"),
+        # a 1e308 noise std became "values contains 33 non-finite entries"
+        ("noise_std = 5.0", "noise_std = 1e308",
+         "[attack].noise_std must be in [0, 1e6]; got 1e+308"),
+        # a ramp of 1e300 m/s leaked overflow RuntimeWarnings from the scores, exit 0
+        ("slope = 1.0", "slope = 1e300",
+         "[attack].slope must be in [-1e6, 1e6]; got 1e+300"),
+        ("slope = 1.0", "slope = 1e5",
+         "[attack].slope * duration must be within 1e6 (the ramp's end); got 100000.0 * 12.0"),
+    ],
+)
+def test_bad_scenario_values_name_the_key(capsys, tmp_path, old, new, message):
+    from secest.scenarios import scenario_path
+
+    text = scenario_path("mitm").read_text()
+    assert old in text
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(text.replace(old, new, 1))
+    assert main(["run", str(scenario), "--out", str(tmp_path / "o")]) == 2
+    _one_error_line(capsys, f"{scenario}: {message}")
+    assert not (tmp_path / "o").exists()

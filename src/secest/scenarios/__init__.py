@@ -167,6 +167,29 @@ def _convert(value: object, annotation: object, where: str) -> object:
     return check_value(value, annotation, where, ModelFileError)
 
 
+#: Longest scenario (s): 10^4 s is 4·10^5 steps at 40 Hz.
+MAX_DURATION = 1e4
+#: Largest size (m, m/s or rad) of a start, a signal or a noise std: a vehicle's scale, far
+#: below where the scores' squares leave the float range.
+MAX_SIZE = 1e6
+#: The numeric keys checked here, with their ranges (section, key, low, high); NaN and inf are
+#: outside every range. Other keys are checked by the functions they go to, or above.
+_RANGES = (
+    ("noise", "process_std", 0.0, MAX_SIZE),
+    ("noise", "measurement_std", 0.0, MAX_SIZE),
+    ("attack", "start", 0.0, MAX_DURATION),
+    ("attack", "slope", -MAX_SIZE, MAX_SIZE),
+    ("attack", "amplitude", -MAX_SIZE, MAX_SIZE),
+    ("attack", "period", 1e-9, MAX_DURATION),
+    ("attack", "noise_std", 0.0, MAX_SIZE),
+    ("estimator", "attack_tol_sigmas", 1e-9, MAX_SIZE),
+    ("estimator", "l0_tol_sigmas", 1e-9, MAX_SIZE),
+    ("estimator", "gate", 1e-9, MAX_SIZE),
+    ("estimator", "kf_measurement_std", 0.0, MAX_SIZE),
+    ("estimator", "kf_process_std", 0.0, MAX_SIZE),
+    ("reference", "radius", 0.0, MAX_SIZE),
+    ("reference", "period", 1e-9, MAX_DURATION),
+)
 #: The keys that take one of a few words: (section, key, the words).
 _CHOICES = (
     ("controller", "design", ("secure", "lqr")),
@@ -175,6 +198,11 @@ _CHOICES = (
     ("estimator", "correction", ("subtract-all", "subtract-flagged", "drop-flagged")),
     ("reference", "path", ("hold", "circle")),
 )
+
+
+def _g(x: float) -> str:
+    """A bound as the files write it: 1e6, not 1e+06."""
+    return f"{x:g}".replace("e+0", "e").replace("e+", "e")
 
 
 def _one_of(words: tuple[str, ...]) -> str:
@@ -206,6 +234,10 @@ def scenario_from_mapping(data: dict, source: str = "scenario") -> Scenario:
     duration = _convert(data["duration"], float, f"{source}: duration")
     if not duration > 0:
         raise ModelFileError(f"{source}: duration must be > 0 seconds; got {duration}")
+    if not duration <= MAX_DURATION:  # also inf
+        raise ModelFileError(
+            f"{source}: duration must be at most {_g(MAX_DURATION)} seconds; got {duration}"
+        )
     sections = {
         name: read_section(cls, data.get(name, {}), f"{source}: [{name}]")
         for name, cls in _SECTIONS.items()
@@ -234,10 +266,21 @@ def _check_values(s: Scenario, source: str) -> None:
         raise ModelFileError(
             f"{source}: [model].random_extra must be >= 0; got {s.model.random_extra}"
         )
-    if not all(abs(v) <= 1e6 for v in s.reference.start):
+    if not all(abs(v) <= MAX_SIZE for v in s.reference.start):
         raise ModelFileError(
-            f"{source}: [reference].start must be within 1e6 m of the origin; "
+            f"{source}: [reference].start must be within {_g(MAX_SIZE)} m of the origin; "
             f"got {list(s.reference.start)}"
+        )
+    for section, key, low, high in _RANGES:
+        value = getattr(getattr(s, section), key)
+        if not low <= value <= high:  # also NaN and inf
+            raise ModelFileError(
+                f"{source}: [{section}].{key} must be in [{_g(low)}, {_g(high)}]; got {value!r}"
+            )
+    if abs(s.attack.slope) * s.duration > MAX_SIZE:
+        raise ModelFileError(
+            f"{source}: [attack].slope * duration must be within {_g(MAX_SIZE)} (the ramp's end); "
+            f"got {s.attack.slope!r} * {s.duration!r}"
         )
     for section, key, allowed in _CHOICES:
         value = getattr(getattr(s, section), key)
@@ -254,15 +297,6 @@ def _check_values(s: Scenario, source: str) -> None:
         raise ModelFileError(
             f"{source}: [model].measurement_sets is required for kind 'gps_spoofing'"
         )
-    for key, value in (
-        ("[noise].process_std", s.noise.process_std),
-        ("[noise].measurement_std", s.noise.measurement_std),
-        ("[attack].noise_std", s.attack.noise_std),
-        ("[estimator].kf_measurement_std", s.estimator.kf_measurement_std),
-        ("[estimator].kf_process_std", s.estimator.kf_process_std),
-    ):
-        if value < 0:
-            raise ModelFileError(f"{source}: {key} must be >= 0; got {value}")
     if s.estimator.q < -1:
         raise ModelFileError(
             f"{source}: [estimator].q must be >= -1 (-1: the most correctable); "

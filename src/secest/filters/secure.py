@@ -12,6 +12,7 @@ import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
+from scipy.linalg import solve_triangular as _solve_triangular
 from scipy.linalg.lapack import dgeqrf as _dgeqrf
 from scipy.linalg.lapack import dormqr as _dormqr
 from scipy.linalg.lapack import dposv as _dposv
@@ -156,12 +157,17 @@ class SecureKalmanFilter:
     filter starts at the first exact window (its prior ``x0, P0`` is that window's first row's)
     and stops when a row no exact window held leaves (more than ``T`` steps without one: it
     would predict without data, and diverge with an unstable ``A``); the next exact window
-    starts it again from the prior. At a window an exact method
-    answers, the estimate is the maximum a posteriori ``x(k−T+1)`` given the lagged filter's
-    prediction ``(x⁻, P⁻)`` and the window's clean rows — ``W Φ_S = Q_S R_S`` (``W`` the
-    whitening of ``R`` per step) makes them the measurement ``R_S x = R_S x0 + Q_Sᵀ W Ê_S`` of
-    unit noise, one Kalman update of ``(x⁻, P⁻)`` — carried to ``k`` (covariance
-    ``M P Mᵀ + Σ_{i<T−1} Aⁱ Q Aⁱᵀ``, ``M = A^(T−1)``); the inner filter restarts from it.
+    starts it again from the prior. At a window ``s … k`` an exact method answers, the
+    estimate is a copy of the lagged filter carried on over the window's rows ``s … k`` with
+    that window's flags (``T`` Kalman steps, inputs and process noise as in any Kalman
+    filter): the conditional mean and covariance of ``x(k)`` given the prior and every entry
+    the exact windows left in (``tests/test_filters_fusion.py`` checks it against the dense
+    Gaussian conditional of the whole record, ``Q ≠ 0``); the inner filter restarts from it.
+    Once the filter has started, a window is not fused when its clean rows disagree with the
+    lagged filter's prediction ``(x⁻, P⁻)`` of ``x(s)``: ``νᵀ S⁻¹ ν`` beyond the
+    ``FUSION_CONSISTENCY`` χ² quantile (n degrees of freedom), with ``ν`` the generalized
+    least-squares fit of ``x(s)`` on those rows (noise ``R`` per step plus the process noise
+    inside the window) minus ``x⁻``, and ``S`` the sum of the two covariances.
     Every row enters once (no window is counted twice, as fusing overlapping windows'
     estimates would), and the result is at least as informed as the window fit alone (SE) and
     as the inner filter's clean rows. Measured on the MITM draws: ``docs/reproduction.md``.
@@ -229,6 +235,7 @@ class SecureKalmanFilter:
             self._prepare_window_fit()
         if self._fuse:
             self._lag = KalmanFilter(system, self.kf.Q, self.kf.R, x0=x0, P0=P0)
+            self._run = KalmanFilter(system, self.kf.Q, self.kf.R, x0=x0, P0=P0)
             self._chi2 = (None if FUSION_CONSISTENCY is None
                           else float(chi2.ppf(FUSION_CONSISTENCY, system.n_states)))
         self.reset()
@@ -248,6 +255,19 @@ class SecureKalmanFilter:
             Qw = A @ Qw @ A.T + Q  # Σ_{i<T−1} Aⁱ Q Aⁱᵀ
         self._Q_window = 0.5 * (Qw + Qw.T)
         self._eye = np.eye(self.system.n_states)
+        #: covariance of the window's rows given x(s) when Q ≠ 0: R per step plus the process
+        #: noise w(s) … w(k−1) reaching row t through C A^(t−1−j) (the fusion's χ² test)
+        self._Sigma = None
+        if np.any(Q):
+            C, n, p = self.system.C, self.system.n_states, self.system.n_sensors
+            G = np.zeros((T * p, (T - 1) * n))
+            for t in range(1, T):
+                Ak = np.eye(n)
+                for j in range(t - 1, -1, -1):  # C A^(t−1−j) for j = t−1 … 0
+                    G[t * p:(t + 1) * p, j * n:(j + 1) * n] = C @ Ak
+                    Ak = A @ Ak
+            Sigma = np.kron(np.eye(T), R) + G @ np.kron(np.eye(T - 1), Q) @ G.T
+            self._Sigma = 0.5 * (Sigma + Sigma.T)
 
     def _tolerance(self, attack_tol: object) -> np.ndarray:
         p = self.system.n_sensors
@@ -477,14 +497,14 @@ class SecureKalmanFilter:
         self._Kr[slot] = False
 
     def _fuse_window(self, res: DecodeResult, k: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """``fusion="window"``: the lagged filter's prediction of ``x(k−T+1)`` updated with the
-        window's clean rows, carried to ``k`` (see the class Notes); None if those rows do not
-        determine ``x0``."""
-        info = self._window_info(res)
+        """``fusion="window"``: the lagged filter's prediction of ``x(k−T+1)`` carried on over
+        the window's rows with its flags (see the class Notes); None if the clean rows do not
+        determine ``x0`` or fail the consistency test."""
+        info = self._window_info(res, process_noise=True)
         if info is None:
             return None
         H, z = info
-        T1, lag = self.horizon + 1, self._lag
+        T1, lag, run = self.horizon + 1, self._lag, self._run
         s = k - self.horizon + 1  # the window's first row
         if s == self._lag_from:
             x, P = lag.x0, lag.P0  # the lagged filter starts here: the prior, as of x(s)
@@ -504,22 +524,35 @@ class SecureKalmanFilter:
             sol = np.linalg.solve(S, np.column_stack((H @ P, nu)))
         if self._started and self._chi2 is not None and nu @ sol[:, n] > self._chi2:
             return None  # νᵀ S⁻¹ ν beyond the quantile: the window or the lag is wrong
-        K = sol[:, :n].T  # K = P Hᵀ S⁻¹
-        x0 = x + K @ nu
-        I_KH = self._eye - K @ H
-        P0 = I_KH @ P @ I_KH.T + K @ K.T  # Joseph form
-        M = self._window_end.power
-        Pk = M @ P0 @ M.T + self._Q_window
-        return self._window_end(x0, self._U), 0.5 * (Pk + Pk.T)
+        # the estimate: a copy of the lagged filter run over rows s … k with this window's
+        # flags (the process noise inside the window enters as it does in any Kalman filter)
+        run._x, run._P = x, P
+        for t in range(s, k + 1):
+            slot = t % T1
+            if t > s:  # x(t−1) → x(t) with u(t−1), kept with row t
+                run.predict(None if self._Ur is None else self._Ur[slot])
+            run._correct(self._Yr[slot], res.attacked[t - s])  # NaN entries are missing
+        return run._x, run._P
 
-    def _window_info(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
+    def _window_info(self, res: DecodeResult, process_noise: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
         """The window's clean rows ``S`` as ``(H, z)`` with ``z = H x0 + v``, ``v ~ N(0, I)``:
-        ``W Φ_S = Q_S H`` (QR; ``W`` the whitening of ``R`` per step) and
+        ``W Φ_S = Q_S H`` (QR; ``W`` the whitening of ``R`` per step, or with ``process_noise``
+        of the rows' whole noise given ``x0``, ``R`` plus the process noise in the window) and
         ``z = H x̂0 + Q_Sᵀ W Ê_S`` (``r_S − Φ_S x̂0 = Ê_S``: the decoder's residual). None when
         those rows have rank < n (within 1e-12 of the largest pivot)."""
         T, p = self.horizon, self.system.n_sensors
         clean = ~(res.attacked | res.missing)
-        if self._WPhi is not None:  # diagonal R: the whitened Φ is prepared
+        if process_noise and self._Sigma is not None:
+            # the rows' noise given x(s) is v + the process noise inside the window:
+            # whiten with the Cholesky factor of that covariance restricted to the clean rows
+            c = clean.ravel()
+            if c.sum() < self.system.n_states:
+                return None
+            L = np.linalg.cholesky(self._Sigma[np.ix_(c, c)])
+            WPhi_S = _solve_triangular(L, self._Phi[c], lower=True)
+            We = _solve_triangular(L, res.attack.ravel()[c], lower=True)
+        elif self._WPhi is not None:  # diagonal R: the whitened Φ is prepared
             c = clean.ravel()
             WPhi_S, We = self._WPhi[c], res.attack.ravel()[c] * self._w[c]
         else:

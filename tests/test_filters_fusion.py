@@ -1,0 +1,95 @@
+"""``SecureKalmanFilter(fusion="window")`` against the Gaussian conditional of the whole record.
+
+At every exact window ``s … k`` the fused estimate is the conditional mean and covariance of
+``x(k)`` given the entries the fusion trusts: rows before ``s`` without every entry an exact
+window holding them flagged (the union), rows ``s … k`` without this window's flags. The
+reference is the dense solve of ``test_kalman_gaussian_conditioning.Trajectory`` (dense ``Q``,
+``R``, ``P0``, inputs): nothing shared with the filter's recursion.
+"""
+
+import dataclasses
+
+import numpy as np
+
+import secest
+from secest import LTISystem, SecureKalmanFilter
+
+from .test_kalman_gaussian_conditioning import N, Trajectory, _model, p
+
+T = 3
+
+
+def _record(seed=7):
+    rng, A, B, C, Q, R, P0, x0, Us = _model(seed)
+    x = x0 + np.linalg.cholesky(P0) @ rng.normal(size=x0.size)
+    Ys = np.empty((N, p))
+    for k in range(N):
+        if k:
+            x = A @ x + B @ Us[k - 1] + np.linalg.cholesky(Q) @ rng.normal(size=x.size)
+        Ys[k] = C @ x + np.linalg.cholesky(R) @ rng.normal(size=p)
+    Ys[:, 0] += 50.0  # sensor 0 attacked throughout
+    return LTISystem(A, C, B=B), Q, R, P0, x0, Us, Ys
+
+
+def _flags(k):
+    """The exact window ending at k: sensor 0 attacked; windows 4 and 5 also call sensor 2 of
+    row 4 attacked, window 6 (which still holds row 4) revises it to clean."""
+    F = np.zeros((T, p), dtype=bool)
+    F[:, 0] = True
+    if k in (4, 5):
+        F[4 - (k - T + 1), 2] = True
+    return F
+
+
+def test_fused_estimate_is_the_gaussian_conditional_at_q_nonzero():
+    sys, Q, R, P0, x0, Us, Ys = _record()
+    ref = Trajectory(sys.A, sys.B, sys.C, Q, R, P0, x0, Us)
+    dec = secest.StreamingDecoder(sys, horizon=T)
+    skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0)
+    union = np.zeros((N, p), dtype=bool)  # what every exact window so far flagged, per row
+    for k in range(N):
+        u = Us[k - 1] if k else None
+        res = dec.update(Ys[k], u_prev=u)
+        if res is not None:  # the decoder's x0 and residual, with the flags of _flags(k)
+            assert res.success
+            res = dataclasses.replace(res, method="l0", attacked=_flags(k))
+            union[k - T + 1:k + 1] |= res.attacked
+        est = skf.step(Ys[k], u, decoded=res)
+        if res is None:
+            continue
+        s = k - T + 1
+        used = [~union[j] for j in range(s)] + [~f for f in _flags(k)]
+        x_ref, P_ref = ref.posterior(k, Ys, used)
+        np.testing.assert_allclose(est.x, x_ref, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(est.P, P_ref, rtol=1e-8, atol=1e-10)
+    assert union[4, 2] and not _flags(6)[4 - 4, 2]
+
+
+def test_consistent_windows_pass_the_chi2_test_at_its_quantile_with_q_nonzero():
+    # no attack, every window's flags right: the prior-vs-window test must reject about
+    # 1 − FUSION_CONSISTENCY = 0.1 % of the windows; a test that leaves the process noise
+    # inside the window out (the rows as a rigid path of x(s)) rejected several per cent
+    from secest.filters.secure import FUSION_CONSISTENCY
+
+    rng, A, B, C, Q, R, P0, x0, _ = _model(3)
+    sys = LTISystem(A * 0.9, C)  # stable: a long record
+    n_steps = 600
+    x = x0.copy()
+    Ys = np.empty((n_steps, p))
+    for k in range(n_steps):
+        if k:
+            x = sys.A @ x + np.linalg.cholesky(Q) @ rng.normal(size=x.size)
+        Ys[k] = C @ x + np.linalg.cholesky(R) @ rng.normal(size=p)
+    dec = secest.StreamingDecoder(sys, horizon=T)
+    skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0)
+    fused = []
+    fuse = skf._fuse_window
+    skf._fuse_window = lambda res, k: fused.append(fuse(res, k)) or fused[-1]
+    for y in Ys:
+        res = dec.update(y)
+        if res is not None:
+            res = dataclasses.replace(res, method="l0", attacked=np.zeros((T, p), dtype=bool))
+        skf.step(y, decoded=res)
+    rejected = sum(f is None for f in fused[1:]) / (len(fused) - 1)  # the first is untested
+    assert len(fused) == n_steps - T + 1
+    assert rejected < 4 * (1 - FUSION_CONSISTENCY)

@@ -93,3 +93,35 @@ def test_consistent_windows_pass_the_chi2_test_at_its_quantile_with_q_nonzero():
     rejected = sum(f is None for f in fused[1:]) / (len(fused) - 1)  # the first is untested
     assert len(fused) == n_steps - T + 1
     assert rejected < 4 * (1 - FUSION_CONSISTENCY)
+
+
+def test_window_start_with_dense_r_is_the_generalized_least_squares_fit():
+    # start="window" at Q = 0 with a dense R: the restart is the GLS fit of x(s) on the first
+    # window's clean entries, noise R per step (block diagonal), carried to the window's end
+    from .test_filters import random_system
+
+    sys = random_system(15)
+    rng = np.random.default_rng(2)
+    L = np.tril(rng.normal(size=(5, 5))) * 0.01 + np.eye(5) * 0.01
+    R = L @ L.T
+    n_steps, x = 8, np.array([1.0, -2.0, 0.5])
+    Ys = np.empty((n_steps, 5))
+    for k in range(n_steps):
+        Ys[k] = sys.C @ x + L @ rng.normal(size=5)
+        x = sys.A @ x
+    Ys[:, 0] += 20.0
+    dec = secest.StreamingDecoder(sys, horizon=n_steps, method="l0", attack_tol=0.2, tol=0.1)
+    skf = SecureKalmanFilter(sys, 0.0, R, n_steps, method=None, fusion="none", gate=None,
+                             attack_tol=0.2)
+    for y in Ys:
+        res = dec.update(y)
+        est = skf.step(y, decoded=res)
+    assert res.success and res.attacked[:, 0].all() and res.attacked.sum() == n_steps
+    c = ~res.attacked.ravel()
+    Phi = sys.observability(n_steps)[c]
+    Sinv = np.linalg.inv(np.kron(np.eye(n_steps), R)[np.ix_(c, c)])
+    cov = np.linalg.inv(Phi.T @ Sinv @ Phi)
+    x0 = cov @ Phi.T @ Sinv @ Ys.ravel()[c]
+    M = np.linalg.matrix_power(sys.A, n_steps - 1)
+    np.testing.assert_allclose(est.x, M @ x0, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(est.P, M @ cov @ M.T, rtol=1e-7, atol=1e-14)

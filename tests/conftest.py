@@ -3,15 +3,9 @@ one full reproduction run of a session."""
 
 import os
 
-# The pinned results (tests/golden) are those of single-threaded BLAS, as `make` runs them: with
-# threaded BLAS the secure design's optimiser lands on another local optimum (docs/uav.md). Set
-# before numpy is first imported, so a plain `pytest` gives what `make test` gives.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-import matplotlib  # noqa: E402
-import pytest  # noqa: E402
-from hypothesis import HealthCheck, settings  # noqa: E402
+import matplotlib  # single-threaded BLAS for the pinned results: tests/__init__.py, first
+import pytest
+from hypothesis import HealthCheck, settings
 
 matplotlib.use("Agg")
 

@@ -146,3 +146,12 @@ def test_sensor_loss_conditioning_finds_the_sensor_that_sees_a_state_alone():
     assert sensor_loss_conditioning(LTISystem(A, C), 10, 0).sigma_min > rep.sigma_min
     with pytest.raises(InputError, match=r"q must be in \[0, 2\]; got 3"):
         sensor_loss_conditioning(LTISystem(A, C), 10, 3)
+
+
+def test_supports_of_a_model_at_the_float_limit_without_overflow():
+    # supports and margins do not depend on C's scale: C = 1e308 (C V overflowed in the norm,
+    # a RuntimeWarning, which the suite turns into an error) gives what C = 1 gives
+    big = analyze(LTISystem(np.array([[1e308]]), np.array([[1e308]])))
+    one = analyze(LTISystem(np.array([[0.5]]), np.array([[1.0]])))
+    assert big.supports.tolist() == one.supports.tolist() == [1]
+    assert big.margins.tolist() == one.margins.tolist() == [1.0]

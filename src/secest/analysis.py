@@ -110,6 +110,9 @@ def _eigen_supports(A: np.ndarray, C: np.ndarray):
     lam, V = np.linalg.eig(A)
     order = np.lexsort((lam.imag, lam.real))
     lam, V = lam[order], V[:, order]
+    big = float(np.abs(C).max()) if C.size else 0.0
+    if big > 0.0:  # supports and margins are scale-free: C by a power of two near 1 (exact),
+        C = np.ldexp(C, -np.frexp(big)[1])  # so C V cannot overflow (C entries of 1e308)
     CV = C @ V
     norms = np.linalg.norm(CV, axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):

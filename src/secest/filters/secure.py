@@ -509,11 +509,9 @@ class SecureKalmanFilter:
         if s == self._lag_from:
             x, P = lag.x0, lag.P0  # the lagged filter starts here: the prior, as of x(s)
         else:  # the lagged filter holds x(s−1): predict x(s) with u(s−1), kept with row s
-            A = self.system.A
-            x = A @ lag._x  # x⁻ = A x (+ B u)
-            if self._Ur is not None:
-                x = x + self.system.B @ self._Ur[s % T1]
-            P = A @ lag._P @ A.T + lag.Q  # P⁻ = A P Aᵀ + Q
+            run._x, run._P = lag._x, lag._P
+            run.predict(None if self._Ur is None else self._Ur[s % T1])
+            x, P = run._x, run._P
         # the window as a measurement z = H x0 + v, v ~ N(0, I): one Kalman update
         n = self.system.n_states
         S = H @ P @ H.T + self._eye  # S = H P Hᵀ + I

@@ -530,19 +530,25 @@ def test_fed_decode_results_give_the_same_filter_as_its_own_decoder(correction):
         fed.filter(Y, decoded=results[:2])
 
 
-def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
-    # the first decoded window restarts the filter at the weighted least-squares fit of the rows
-    # not attacked, with covariance (Φ_Sᵀ R⁻¹ Φ_S)⁻¹, carried to the window end (closed form)
+def _flagged_run(N):
+    """random_system(15) over N steps, T = 8, 1 cm noise (R per sensor 1..3 × σ²): a ramp on
+    sensor 0 and a large error on one more sensor per step, every attacked entry flaggable."""
     sys = random_system(15)
-    T, N, sigma = 8, 12, 0.01
+    T, sigma = 8, 0.01
     rng = np.random.default_rng(5)
     X, Y = outputs(sys, [1.0, -2.0, 0.5], N)
     Y = Y + rng.normal(scale=sigma, size=Y.shape)
     E = np.zeros_like(Y)
     E[:, 0] = 10.0 + np.arange(N)  # large: every attacked entry is flagged
     E[np.arange(N), 1 + np.arange(N) % 4] += 50.0 * (1 + np.arange(N) % 3)
-    Y = Y + E
     R = np.full(5, sigma**2) * np.array([1.0, 2.0, 1.0, 3.0, 1.0])
+    return sys, T, N, X, Y + E, E, R
+
+
+def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
+    # the first decoded window restarts the filter at the weighted least-squares fit of the rows
+    # not attacked, with covariance (Φ_Sᵀ R⁻¹ Φ_S)⁻¹, carried to the window end (closed form)
+    sys, T, N, X, Y, E, R = _flagged_run(12)
     opts = {"decoder_options": {"tol": 0.1}}
     skf = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, fusion="none", **opts)
     tr = skf.filter(Y)
@@ -596,16 +602,7 @@ def test_fused_estimate_is_the_batch_map_on_every_clean_row(P0):
     # posteriori x(k) given the prior and every row so far without its attacked entries (the
     # lagged filter's rows plus the window's), i.e. the batch weighted least squares (closed
     # form here, independent of the filter's recursion)
-    sys = random_system(15)
-    T, N, sigma = 8, 30, 0.01
-    rng = np.random.default_rng(5)
-    X, Y = outputs(sys, [1.0, -2.0, 0.5], N)
-    Y = Y + rng.normal(scale=sigma, size=Y.shape)
-    E = np.zeros_like(Y)
-    E[:, 0] = 10.0 + np.arange(N)  # large: every attacked entry is flagged
-    E[np.arange(N), 1 + np.arange(N) % 4] += 50.0 * (1 + np.arange(N) % 3)
-    Y = Y + E
-    R = np.full(5, sigma**2) * np.array([1.0, 2.0, 1.0, 3.0, 1.0])
+    sys, T, N, X, Y, E, R = _flagged_run(30)
     skf = SecureKalmanFilter(sys, 0.0, R, T, method="l0", attack_tol=0.5, P0=P0,
                              decoder_options={"tol": 0.1})
     tr = skf.filter(Y)

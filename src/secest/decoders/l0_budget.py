@@ -38,20 +38,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import l0_tree as tree
 from .base import Solution
 from .l0_explanation import REFIT_SCHEDULE, Explanation, failed_solution
-from .l0_tree import (
-    COMBO_CHUNK,
-    LEAF_FACTOR,
-    RANK_RTOL,
-    REDUNDANCY,
-    TINY,
-    BudgetExceeded,
-    Level,
-    full_rank,
-    step_order,
-    survivors,
-)
 from .result import DecodeStatus
 
 if TYPE_CHECKING:
@@ -80,7 +69,7 @@ class BudgetSearch:
             Phi, n = self.m.window.Phi, self.m.window.n_states
             present = [g for g in self.m._groups if g.size]
             p = max(g.size for g in present)
-            s = min(len(present), -(-(n + REDUNDANCY) // p))
+            s = min(len(present), -(-(n + tree.REDUNDANCY) // p))
             total = math.comb(len(present), s)
             if total <= self.m.max_leaves:
                 picks = list(itertools.combinations(range(len(present)), s))
@@ -99,11 +88,11 @@ class BudgetSearch:
                 if size < n:
                     continue
                 U, sv, _ = np.linalg.svd(Phi[rows], full_matrices=True)
-                full = np.flatnonzero(sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], TINY))
+                full = np.flatnonzero(sv[:, -1] > tree.RANK_RTOL * np.maximum(sv[:, 0], tree.TINY))
                 # shuffled (fixed seed) and cut in chunks: the search stops at the first chunk
                 # holding a verified explanation, and neighbouring combinations share steps
                 full = full[gen.permutation(full.size)]
-                for chunk in np.array_split(full, max(1, full.size // COMBO_CHUNK)):
+                for chunk in np.array_split(full, max(1, full.size // tree.COMBO_CHUNK)):
                     L = np.ascontiguousarray(np.swapaxes(U[chunk][:, :, n:], 1, 2))
                     self._combos.append((rows[chunk], L))
         return self._combos
@@ -123,7 +112,7 @@ class BudgetSearch:
         n = self.m.window.n_states
         K = self.m.budget
         tol = self.m._tol(r)
-        leaf_tol = LEAF_FACTOR * tol
+        leaf_tol = tree.LEAF_FACTOR * tol
         schedule = REFIT_SCHEDULE if self.m.tol is not None else (1.0,)
         cert = self.m.certified
         found: list[Explanation] = []
@@ -170,7 +159,7 @@ class BudgetSearch:
                     sol = verdict(self.m._refit(x, r, tol, schedule), "a clean run of steps")
                     if sol is not None:
                         return sol
-            for c in survivors([rows_c], [L_c], r, leaf_tol):
+            for c in tree.survivors([rows_c], [L_c], r, leaf_tol):
                 alive = np.ones(c.shape[0], dtype=bool)
                 for e in itertools.chain(found, rejected):
                     alive &= ~fits(e, c)
@@ -192,7 +181,7 @@ class BudgetSearch:
             return failed_solution(
                 n, r, DecodeStatus.NO_EXPLANATION,
                 f"no x0 explains the window with at most budget={K} attacked entries "
-                f"(every subset of {n + REDUNDANCY} rows tried; residual tolerance {tol:.3g})",
+                f"(every subset of {n + tree.REDUNDANCY} rows tried; residual tolerance {tol:.3g})",
             )
         if not found:
             return failed_solution(
@@ -205,7 +194,7 @@ class BudgetSearch:
         found.sort(key=lambda e: e.total)
         best = found[0]
         for e in found[1:]:
-            if not full_rank(Phi[best.clean & e.clean], n):
+            if not tree.full_rank(Phi[best.clean & e.clean], n):
                 return failed_solution(
                     n, r, DecodeStatus.NOT_UNIQUE,
                     f"distinct explanations with {best.total} and {e.total} attacked entries "
@@ -227,13 +216,13 @@ class BudgetSearch:
         every step) in turn."""
         if self._chunks is None:
             Phi, n = self.m.window.Phi, self.m.window.n_states
-            size = min(Phi.shape[0], n + REDUNDANCY)
+            size = min(Phi.shape[0], n + tree.REDUNDANCY)
             if math.comb(Phi.shape[0], size) <= self.m.max_leaves:
                 # small windows: every row subset of that size, an exhaustive search
                 rows = np.array(list(itertools.combinations(range(Phi.shape[0]), size)),
                                 dtype=np.intp)
                 U, sv, _ = np.linalg.svd(Phi[rows], full_matrices=True)
-                full = np.flatnonzero(sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], TINY))
+                full = np.flatnonzero(sv[:, -1] > tree.RANK_RTOL * np.maximum(sv[:, 0], tree.TINY))
                 L = np.ascontiguousarray(np.swapaxes(U[full][:, :, n:], 1, 2))
                 self._chunks = [(rows[full], L)]
                 self.exhaustive = True
@@ -248,9 +237,9 @@ class BudgetSearch:
                 late = [g if k >= start else g[:0] for k, g in enumerate(self.m._groups)]
                 if start and any(g.size for g in late):
                     try:
-                        trees.append(Level(Phi, late, step_order(Phi, late, n), self.m.q,
+                        trees.append(tree.Level(Phi, late, tree.step_order(Phi, late, n), self.m.q,
                                             self.m.max_leaves))
-                    except BudgetExceeded:
+                    except tree.BudgetExceeded:
                         pass
             spread: list[list] = []
             for level in trees:
@@ -259,7 +248,7 @@ class BudgetSearch:
                 parts = []
                 for rows, L in zip(level.rows, level.nulls, strict=True):
                     for part in np.array_split(np.arange(rows.shape[0]),
-                                               max(1, rows.shape[0] // COMBO_CHUNK)):
+                                               max(1, rows.shape[0] // tree.COMBO_CHUNK)):
                         parts.append((rows[part], np.ascontiguousarray(L[part])))
                 spread.append(parts)
             lists = [self.step_combos(), *spread]
@@ -300,7 +289,7 @@ class BudgetSearch:
                 else:
                     hi = mid
             rows = np.arange(Phi.shape[0])[rows_of(lo)]
-            if rows.size >= n + REDUNDANCY and full_rank(Phi[rows], n):
+            if rows.size >= n + tree.REDUNDANCY and tree.full_rank(Phi[rows], n):
                 out.append(rows)
         return out
 
@@ -315,7 +304,7 @@ class BudgetSearch:
             return e
         keep = e.clean.copy()
         keep[rows[drop]] = False
-        if not full_rank(Phi[keep], Phi.shape[1]):
+        if not tree.full_rank(Phi[keep], Phi.shape[1]):
             return e
         x = np.linalg.lstsq(Phi[keep], r[keep], rcond=None)[0]
         pred = Phi @ x

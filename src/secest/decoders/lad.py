@@ -9,11 +9,10 @@ polished on the rows it fits exactly; the primal ``w`` is the certificate's witn
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linprog
+from scipy.optimize import OptimizeResult, linprog
 
-from .base import Guess, Method, Solution, Window, register_method, solver_failed
-from .certificate import certify_l1
-from .result import DecodeStatus
+from .base import Window, register_method
+from .highs_program import HighsProgram
 
 __all__ = ["LAD", "polish_zero_rows"]
 
@@ -43,34 +42,25 @@ def polish_zero_rows(Phi: np.ndarray, r: np.ndarray, x0: np.ndarray) -> np.ndarr
 
 
 @register_method
-class LAD(Method):
+class LAD(HighsProgram):
     """``method="lad"``: least-absolute-deviation regression via its LP dual, HiGHS."""
 
     name = "lad"
-    exact_l1 = True
-    rescale_beyond = 16  # HiGHS's feasibility tolerances are absolute (1e-7)
+    path = "highs-dual"
 
     def __init__(self, window: Window) -> None:
         super().__init__(window)
         self._A_eq = np.ascontiguousarray(window.Phi.T)  # Φᵀ w = 0
         self._b_eq = np.zeros(window.n_states)
 
-    def solve(self, r: np.ndarray, guess: Guess | None = None) -> Solution:
-        Phi = self.window.Phi
+    def _linprog(self, r: np.ndarray) -> OptimizeResult:
         # max rᵀw  ⇔  min −rᵀw,  s.t. Φᵀw = 0, −1 ≤ w ≤ 1
-        res = linprog(-r, A_eq=self._A_eq, b_eq=self._b_eq, bounds=(-1, 1), method="highs")
-        if res.status != 0 or res.x is None:
-            message = f"HiGHS status {res.status}: {res.message}"
-            return solver_failed(self.window, r.size, message, "highs-dual")
+        return linprog(-r, A_eq=self._A_eq, b_eq=self._b_eq, bounds=(-1, 1), method="highs")
+
+    def _read(
+        self, r: np.ndarray, res: OptimizeResult
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        Phi = self.window.Phi
         w = res.x
         x0 = polish_zero_rows(Phi, r, -res.eqlin.marginals)  # x = −(equality duals)
-        attack = r - Phi @ x0
-        cert = certify_l1(Phi, r, x0, attack, w)
-        return Solution(
-            x0=x0,
-            status=DecodeStatus.OPTIMAL if cert.ok else DecodeStatus.UNCERTIFIED,
-            message=cert.message,
-            path="highs-dual",
-            attack=attack,
-            gap=cert.gap,
-        )
+        return x0, r - Phi @ x0, w

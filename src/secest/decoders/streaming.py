@@ -40,7 +40,7 @@ class StreamingDecoder:
     method : str, optional
         Any ``SecureDecoder`` method; ``"fast"`` (the default) is warm-started window to window.
     attack_tol : float, optional
-        As in :class:`SecureDecoder`.
+        Keyword only, as in :class:`SecureDecoder`.
     **options
         Method options, as in :class:`SecureDecoder`.
 
@@ -58,16 +58,10 @@ class StreamingDecoder:
     True
     """
 
-    def __init__(
-        self,
-        system: LTISystem,
-        horizon: int,
-        method: str = DEFAULT_METHOD,
-        *,
-        attack_tol: float | None = None,
-        **options: object,
-    ) -> None:
-        self.decoder = SecureDecoder(system, horizon, method, attack_tol=attack_tol, **options)
+    def __init__(self, system: LTISystem, horizon: int, method: str = DEFAULT_METHOD,
+                 **options: object) -> None:
+        # attack_tol and the method's options are the decoder's: it validates them
+        self.decoder = SecureDecoder(system, horizon, method, **options)
         self.system = system
         self.horizon = T = self.decoder.horizon
         p, m = system.n_sensors, system.n_inputs

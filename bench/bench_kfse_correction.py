@@ -106,12 +106,12 @@ def mitm(extra: tuple[str, ...] | None = None) -> None:
     a, info = run.arrays, run.info
     quad = sc.quadrotor()
     sensors = tuple(info["sensors"])
-    design = sc._design(quad, sensors, s)
+    design = sc.secure_design(quad, sensors, s)
     system = secest.LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*sensors))
     T, tol = info["horizon"], info["attack_tol"]
     Ys, X, E = a["measurements"], a["states"], a["attack"]
     n, p = system.n_states, system.n_sensors
-    Qf, Rf = sc._filter_noise(s, n, p)
+    Qf, Rf = sc.filter_noise(s, n, p)
     prior = {"x0": np.zeros(n), "P0": np.full(n, sc.PRIOR_STD**2)}
     pos = [quad.state_names.index(k) for k in sc.POSITIONS]
     valid = np.isfinite(a["x_SE_l0"]).all(axis=1)  # the steps the scenario scores
@@ -131,7 +131,7 @@ def mitm(extra: tuple[str, ...] | None = None) -> None:
     print(f"MITM, sensors {', '.join(sensors)}, T={T}: position RMSE (m) over the steps "
           "the scenario scores (from l0's first answer)")
     print(f"{'estimator':46s} {'l1 (fast)':>10s} {'l0':>10s}")
-    decoded = {m: sc._decode_stream(system, T, m, tol, Ys, sc._method_options(s, m))
+    decoded = {m: sc.decode_stream(system, T, m, tol, Ys, sc.method_options(s, m))
                for m in ("fast", "l0")}
     for name, opt in options.items():
         row = [score(SecureKalmanFilter(system, Qf, Rf, T, method=None, attack_tol=tol,
@@ -161,10 +161,10 @@ def _draw(extra: tuple[str, ...]) -> tuple[str, float, float, float, float]:
     run = sc.run_mitm(s, extra=extra, lqr_loop=False)
     a, T = run.arrays, run.info["horizon"]
     quad = sc.quadrotor()
-    design = sc._design(quad, tuple(run.info["sensors"]), s)
+    design = sc.secure_design(quad, tuple(run.info["sensors"]), s)
     system = secest.LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*run.info["sensors"]))
     n, p = system.n_states, system.n_sensors
-    Qf, Rf = sc._filter_noise(s, n, p)
+    Qf, Rf = sc.filter_noise(s, n, p)
     prior = {"x0": np.zeros(n), "P0": np.full(n, sc.PRIOR_STD**2)}
     pos = [quad.state_names.index(k) for k in sc.POSITIONS]
     X = a["states"]

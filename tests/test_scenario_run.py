@@ -17,14 +17,14 @@ def test_attack_target_or_noise_sensor_not_measured_is_named():
     bad_target = s.replace(attack=dataclasses.replace(s.attack, target="p_q"))
     with pytest.raises(InputError, match=r"\[attack\].target names 'p_q', which is not measured; "
                                          r"measured: \('p_x', 'p_y', 'p_z'\)"):
-        run._attack(bad_target, sensors, 10, 0.1, rng)
+        run.make_attack(bad_target, sensors, 10, 0.1, rng)
     bad_pool = s.replace(attack=dataclasses.replace(s.attack, target="p_x", noise_from=("v_x",)))
     with pytest.raises(
         InputError,
         match=r"\[attack\].noise_from names 'v_x', "
         r"which is not measured",
     ):
-        run._attack(bad_pool, sensors, 10, 0.1, rng)
+        run.make_attack(bad_pool, sensors, 10, 0.1, rng)
 
 
 def test_no_theorem_horizon_asks_for_one():
@@ -33,7 +33,7 @@ def test_no_theorem_horizon_asks_for_one():
     system = LTISystem(np.eye(2) * 0.5, np.eye(2))
     with pytest.raises(InputError, match=r"Theorem 1 gives no horizon for the test design \(.*\); "
                                          r"set \[estimator\].horizon to a number"):
-        run._q_and_horizon(s, system, "the test design")
+        run.q_and_horizon(s, system, "the test design")
 
 
 def test_too_many_random_extra_sensors_is_rejected_before_simulating():

@@ -30,15 +30,15 @@ PRIOR_STD = 10.0
 L0_MAX_LEAVES = 20_000
 
 
-def _method(s: Scenario) -> str:
+def decoder_method(s: Scenario) -> str:
     return DEFAULT_METHOD if s.estimator.method == "default" else s.estimator.method
 
 
-def _steps(s: Scenario, dt: float) -> int:
+def n_steps(s: Scenario, dt: float) -> int:
     return max(2, int(round(s.duration / dt)))
 
 
-def _check_window_fits(s: Scenario, N: int, T: int, dt: float, label: str) -> None:
+def check_window_fits(s: Scenario, N: int, T: int, dt: float, label: str) -> None:
     if N < T:  # no window would ever be decoded, and no metric scored
         raise InputError(
             f"duration={s.duration} s gives {N} steps, fewer than the window T={T} of {label}; "
@@ -55,7 +55,7 @@ def _index(names: tuple[str, ...], wanted: tuple[str, ...], where: str) -> list[
     return out
 
 
-def _attack(s: Scenario, sensors: tuple[str, ...], N: int, dt: float, rng) -> attacks.Attack:
+def make_attack(s: Scenario, sensors: tuple[str, ...], N: int, dt: float, rng) -> attacks.Attack:
     """The scenario's attack: a signal on ``target`` plus noise on ``noise_count`` other sensors."""
     a = s.attack
     (target,) = _index(sensors, (a.target,), "[attack].target")
@@ -73,7 +73,7 @@ def _attack(s: Scenario, sensors: tuple[str, ...], N: int, dt: float, rng) -> at
     return signal + noise
 
 
-def _q_and_horizon(s: Scenario, system: LTISystem, label: str) -> tuple[int, int, dict]:
+def q_and_horizon(s: Scenario, system: LTISystem, label: str) -> tuple[int, int, dict]:
     p = system.n_sensors
     q = max_correctable(p) if s.estimator.q == -1 else s.estimator.q
     report = analyze(system, q=min(q, max_correctable(p)))
@@ -86,22 +86,22 @@ def _q_and_horizon(s: Scenario, system: LTISystem, label: str) -> tuple[int, int
     return q, int(T), report.to_dict()
 
 
-def _noise_cov(std: float, size: int) -> np.ndarray | None:
+def noise_cov(std: float, size: int) -> np.ndarray | None:
     return None if std == 0 else np.full(size, std**2)
 
 
-def _filter_noise(s: Scenario, n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
+def filter_noise(s: Scenario, n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
     q_std = s.estimator.kf_process_std or s.noise.process_std or 1e-3
     r_std = s.estimator.kf_measurement_std or s.noise.measurement_std or 1e-3
     return np.full(n, q_std**2), np.full(p, r_std**2)
 
 
-def _attack_tol(s: Scenario) -> float:
+def attack_tol(s: Scenario) -> float:
     r_std = s.estimator.kf_measurement_std or s.noise.measurement_std or 1e-3
     return s.estimator.attack_tol_sigmas * r_std
 
 
-def _method_options(s: Scenario, method: str) -> dict:
+def method_options(s: Scenario, method: str) -> dict:
     """Options a compared method needs under noise (l0: its consistency threshold)."""
     if method == "l0":
         r_std = s.estimator.kf_measurement_std or s.noise.measurement_std
@@ -110,7 +110,7 @@ def _method_options(s: Scenario, method: str) -> dict:
     return {}
 
 
-def _design(quad, sensors, s: Scenario, objective: str = "conditioning"):
+def secure_design(quad, sensors, s: Scenario, objective: str = "conditioning"):
     return _design_cached(tuple(sensors), s.controller.cost_budget, s.controller.design_seed,
                           objective)
 

@@ -14,18 +14,18 @@ from ..decoders.secure import DEFAULT_METHOD
 from ..filters import GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
 from ..scenarios import Scenario
 from ..systems import LTISystem
-from .config import _attack_tol, _filter_noise, _method, _method_options
+from .config import attack_tol, decoder_method, filter_noise, method_options
 
 
 @dataclass(frozen=True, slots=True)
-class _Decoded:
+class DecodedStream:
     """One method's single pass over a stream: every window's result, once."""
 
     results: tuple  # DecodeResult per step, None while the window fills
     seconds: np.ndarray  # decode time of each decoded window
 
 
-def _decode_stream(system, T, method, tol, Ys, options=None) -> _Decoded:
+def decode_stream(system, T, method, tol, Ys, options=None) -> DecodedStream:
     """Decode the window ending at each step, once; the SE and every KF+SE on it share this."""
     stream = StreamingDecoder(system, horizon=T, method=method, attack_tol=tol, **(options or {}))
     results, seconds = [], []
@@ -36,10 +36,10 @@ def _decode_stream(system, T, method, tol, Ys, options=None) -> _Decoded:
         results.append(res)
         if res is not None:
             seconds.append(dt)
-    return _Decoded(tuple(results), np.array(seconds))
+    return DecodedStream(tuple(results), np.array(seconds))
 
 
-def _with_fallback(primary: _Decoded, backup: _Decoded) -> _Decoded:
+def with_fallback(primary: DecodedStream, backup: DecodedStream) -> DecodedStream:
     """``primary``'s answers, ``backup``'s where ``primary`` has none (``success`` False)."""
     results, seconds, i = [], [], 0
     for r, b in zip(primary.results, backup.results, strict=True):
@@ -50,10 +50,10 @@ def _with_fallback(primary: _Decoded, backup: _Decoded) -> _Decoded:
         results.append(r if ok else b)
         seconds.append(primary.seconds[i] + (0.0 if ok else backup.seconds[i]))
         i += 1
-    return _Decoded(tuple(results), np.array(seconds))
+    return DecodedStream(tuple(results), np.array(seconds))
 
 
-def _secure_estimates(system, T, decoded: _Decoded, tol, E_true):
+def secure_estimates(system, T, decoded: DecodedStream, tol, E_true):
     """The SE alone: x̂(k) = the window's x0 carried to its end. A window the method cannot
     answer (``success`` False) is skipped: x̂ is the previous estimate carried one step, so a
     receiver always has a position; before the first answer there is none (NaN, not scored).
@@ -84,48 +84,49 @@ def _secure_estimates(system, T, decoded: _Decoded, tol, E_true):
 PAPER_KFSE = {"correction": "subtract-all", "gate": None, "start": "prior", "fusion": "none"}
 
 
-def _kfse_rows(s: Scenario) -> list[tuple[str, str, dict]]:
+def kfse_rows(s: Scenario) -> list[tuple[str, str, dict]]:
     """(row name, method, filter options) of every KF+SE a scenario compares: the paper's
     Algorithm 1 as the reference row, then the default estimator with the scenario's decoder
     (and with each compared decoder)."""
     ours = {"correction": s.estimator.correction, "gate": s.estimator.gate, "start": "window"}
-    rows = [("KF+SE (paper)", DEFAULT_METHOD, PAPER_KFSE), ("KF+SE", _method(s), ours)]
-    rows += [(f"KF+SE ({m})", m, ours) for m in s.estimator.compare_methods if m != _method(s)]
+    method = decoder_method(s)
+    rows = [("KF+SE (paper)", DEFAULT_METHOD, PAPER_KFSE), ("KF+SE", method, ours)]
+    rows += [(f"KF+SE ({m})", m, ours) for m in s.estimator.compare_methods if m != method]
     return rows
 
 
-def _se_rows(s: Scenario) -> dict[str, str]:
+def se_rows(s: Scenario) -> dict[str, str]:
     """Method -> SE row name: the paper's l1 as "SE", every other decoder run as "SE (m)"."""
     out = {DEFAULT_METHOD: "SE"}
-    for m in (_method(s), *s.estimator.compare_methods):
+    for m in (decoder_method(s), *s.estimator.compare_methods):
         out.setdefault(m, f"SE ({m})")
     return out
 
 
-def _estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: bool = True,
+def make_estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: bool = True,
                 **prior) -> dict:
     """Every estimator a scenario compares, by row name, on one model and prior. Without
     ``own_decoders`` the KF+SE filters are fed decode results by the caller (one decode of each
     window per method, shared)."""
-    Qf, Rf = _filter_noise(s, system.n_states, system.n_sensors)
-    tol = _attack_tol(s)
+    Qf, Rf = filter_noise(s, system.n_states, system.n_sensors)
+    tol = attack_tol(s)
     out = {
         "KF": KalmanFilter(system, Qf, Rf, **prior),
         "KF (gated)": GatedKalmanFilter(system, Qf, Rf, gate=s.estimator.gate, **prior),
     }
-    for name, m, options in _kfse_rows(s):
+    for name, m, options in kfse_rows(s):
         out[name] = SecureKalmanFilter(
             system, Qf, Rf, T, method=m if own_decoders else None, attack_tol=tol,
-            decoder_options=_method_options(s, m) if own_decoders else None, **options, **prior,
+            decoder_options=method_options(s, m) if own_decoders else None, **options, **prior,
         )
     return out
 
 
-def _finite(v: float) -> float | None:
+def finite_or_none(v: float) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def _tag(name: str) -> str:
+def array_tag(name: str) -> str:
     """Array-key form of a method name: "KF+SE (drop-flagged)" -> "KFSE_drop_flagged"."""
     return (name.replace("+", "").replace(" (", "_").replace(")", "").replace("-", "_")
             .replace(" ", "_"))

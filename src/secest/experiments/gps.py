@@ -16,17 +16,17 @@ from ..simulate import simulate_tracking
 from ..systems import LTISystem
 from .config import (
     POSITIONS,
-    _attack,
-    _attack_tol,
-    _check_window_fits,
-    _design,
-    _method,
-    _noise_cov,
-    _q_and_horizon,
-    _steps,
+    attack_tol,
+    check_window_fits,
+    decoder_method,
+    make_attack,
+    n_steps,
+    noise_cov,
+    q_and_horizon,
+    secure_design,
 )
-from .estimators import _estimators, _tag
-from .result import ScenarioRun, _silent
+from .estimators import array_tag, make_estimators
+from .result import ScenarioRun, silent
 
 
 def circle_reference(quad, s: Scenario, N: int) -> np.ndarray:
@@ -49,16 +49,16 @@ def circle_reference(quad, s: Scenario, N: int) -> np.ndarray:
 
 
 def run_gps(
-    s: Scenario, progress: Callable[[str], None] = _silent, *, model: str | None = None
+    s: Scenario, progress: Callable[[str], None] = silent, *, model: str | None = None
 ) -> ScenarioRun:
     """GPS spoofing: LQG tracking on KF or KF+SE estimates, for each measurement set."""
     quad = quadrotor()
     model = model or s.estimator.model
     dt = quad.dt
-    N = _steps(s, dt)
+    N = n_steps(s, dt)
     reference = circle_reference(quad, s, N)
     pos = [quad.state_names.index(k) for k in POSITIONS]
-    method, tol = _method(s), _attack_tol(s)
+    method, tol = decoder_method(s), attack_tol(s)
     metrics: dict = {}
     arrays: dict = {"time": np.arange(N) * dt, "reference": reference}
     info: dict = {"model": model, "method": method, "attack_tol": tol, "steps": N, "sets": {}}
@@ -68,21 +68,21 @@ def run_gps(
         progress(f"GPS spoofing, {label} measurements: designing the secure gain")
         # GPS keeps the margin design its claims were judged with: under the conditioning gain
         # KF+SE's path error exceeds KF's on 3 sensors (142 vs 66 m); to be re-judged
-        design = (_design(quad, sensors, s, objective="margin")
+        design = (secure_design(quad, sensors, s, objective="margin")
                   if s.controller.design == "secure" else None)
         G = design.G if design is not None else design_lqr(quad.A0, quad.B, quad.Q, quad.R).G
         closed = quad.closed_loop(G, *sensors)
-        q, T, report = _q_and_horizon(s, LTISystem(closed.A, closed.C),
+        q, T, report = q_and_horizon(s, LTISystem(closed.A, closed.C),
                                       f"measurement set {label!r}")
-        _check_window_fits(s, N, T, dt, f"measurement set {label!r}")
+        check_window_fits(s, N, T, dt, f"measurement set {label!r}")
         if model == "closed-loop":
             est_system, filter_input = closed, "reference"
         else:
             est_system, filter_input = quad.open_loop(*sensors), "control"
         # same attack and noise for both estimators: seeds from the scenario seed and the set
         attack_seed, noise_seed = np.random.SeedSequence(s.seed, spawn_key=(int(label),)).spawn(2)
-        attack = _attack(s, sensors, N, dt, np.random.default_rng(attack_seed))
-        estimators = _estimators(s, est_system, T, x0=reference[0], P0=np.full(n, 1.0))
+        attack = make_attack(s, sensors, N, dt, np.random.default_rng(attack_seed))
+        estimators = make_estimators(s, est_system, T, x0=reference[0], P0=np.full(n, 1.0))
         metrics[label] = {}
         info["sets"][label] = {"sensors": list(sensors), "q": q, "horizon": T, "report": report,
                                "attacked_per_step_max": int(attack.max_per_step),
@@ -93,13 +93,13 @@ def run_gps(
             traj = simulate_tracking(
                 quad.A0, quad.B, quad.measure(*sensors), G, est, reference, reference[0],
                 g=quad.g, u_min=quad.u_min, u_max=quad.u_max,
-                process_cov=_noise_cov(s.noise.process_std, n),
-                meas_cov=_noise_cov(s.noise.measurement_std, p),
+                process_cov=noise_cov(s.noise.process_std, n),
+                meas_cov=noise_cov(s.noise.measurement_std, p),
                 attack=attack, filter_input=filter_input, name=name,
                 rng=np.random.default_rng(noise_seed),
             )
             metrics[label][name] = path_metrics(traj.states[:, pos], reference[:, pos])
-            tag = _tag(name)
+            tag = array_tag(name)
             arrays[f"states_{tag}_{label}"] = traj.states
             arrays[f"estimate_{tag}_{label}"] = traj.estimates[name].x
         arrays[f"attack_{label}"] = traj.attack

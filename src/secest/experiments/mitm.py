@@ -19,27 +19,27 @@ from ..systems import LTISystem
 from .config import (
     POSITIONS,
     PRIOR_STD,
-    _attack,
-    _attack_tol,
-    _check_window_fits,
-    _design,
-    _method,
-    _method_options,
-    _noise_cov,
-    _q_and_horizon,
-    _steps,
+    attack_tol,
+    check_window_fits,
+    decoder_method,
+    make_attack,
+    method_options,
+    n_steps,
+    noise_cov,
+    q_and_horizon,
+    secure_design,
 )
 from .estimators import (
-    _decode_stream,
-    _estimators,
-    _finite,
-    _kfse_rows,
-    _se_rows,
-    _secure_estimates,
-    _tag,
-    _with_fallback,
+    array_tag,
+    decode_stream,
+    finite_or_none,
+    kfse_rows,
+    make_estimators,
+    se_rows,
+    secure_estimates,
+    with_fallback,
 )
-from .result import ScenarioRun, _silent
+from .result import ScenarioRun, silent
 
 
 def extra_states(s: Scenario) -> tuple[str, ...]:
@@ -57,7 +57,7 @@ def extra_states(s: Scenario) -> tuple[str, ...]:
 
 def run_mitm(
     s: Scenario,
-    progress: Callable[[str], None] = _silent,
+    progress: Callable[[str], None] = silent,
     *,
     extra: tuple[str, ...] | None = None,
     lqr_loop: bool = True,
@@ -79,11 +79,11 @@ def run_mitm(
         raise InputError(f"extra names {bad}, not among the unmeasured states {others}")
     sensors = tuple(s.model.measure) + tuple(sorted(extra, key=quad.state_names.index))
     n, p, dt = quad.n_states, len(sensors), quad.dt
-    N = _steps(s, dt)
+    N = n_steps(s, dt)
     C = quad.measure(*sensors)
 
     progress(f"MITM: designing the secure gain for {', '.join(sensors)}")
-    design = _design(quad, sensors, s)
+    design = secure_design(quad, sensors, s)
     lqr = design_lqr(quad.A0, quad.B, quad.Q, quad.R)
     gains = {"secure": design.G, "lqr": lqr.G}
     fly = s.controller.design
@@ -93,36 +93,36 @@ def run_mitm(
         for name, G in gains.items()
     }
     system = systems[fly]
-    q, T, report = _q_and_horizon(s, system, f"the {fly} design")
-    _check_window_fits(s, N, T, dt, f"the {fly} design")
-    method, tol = _method(s), _attack_tol(s)
+    q, T, report = q_and_horizon(s, system, f"the {fly} design")
+    check_window_fits(s, N, T, dt, f"the {fly} design")
+    method, tol = decoder_method(s), attack_tol(s)
 
     x0 = np.zeros(n)
     x0[[quad.state_names.index(k) for k in POSITIONS]] = s.reference.start
-    attack = _attack(s, sensors, N, dt, attack_rng)
-    filters = _estimators(s, system, T, own_decoders=False, x0=np.zeros(n),
+    attack = make_attack(s, sensors, N, dt, attack_rng)
+    filters = make_estimators(s, system, T, own_decoders=False, x0=np.zeros(n),
                           P0=np.full(n, PRIOR_STD**2))
     progress(f"MITM: simulating {N} steps (T={T}, q={q}) with {', '.join(filters)}")
     traj = simulate_receiver(
         system, x0, N, estimators={k: filters[k] for k in ("KF", "KF (gated)")},
-        process_cov=_noise_cov(s.noise.process_std, n),
-        meas_cov=_noise_cov(s.noise.measurement_std, p),
+        process_cov=noise_cov(s.noise.process_std, n),
+        meas_cov=noise_cov(s.noise.measurement_std, p),
         attack=attack, rng=noise_rng,
     )
     Ys = traj.measurements
     # each window decoded once per method; the SE row and the KF+SE rows share the results
-    se_name = _se_rows(s)
+    se_name = se_rows(s)
     decoded, se = {}, {}
     for m, name in se_name.items():
         progress(f"MITM: decoding every window with {m!r}")
-        decoded[m] = _decode_stream(system, T, m, tol, Ys, _method_options(s, m))
-        se[name] = _secure_estimates(system, T, decoded[m], tol, traj.attack)
+        decoded[m] = decode_stream(system, T, m, tol, Ys, method_options(s, m))
+        se[name] = secure_estimates(system, T, decoded[m], tol, traj.attack)
     if method != DEFAULT_METHOD:
         # the default KF+SE: where its decoder (l0) cannot answer a window, l1's answer of the
         # same window stands in (its time added: l1 runs only then)
-        decoded["KF+SE"] = _with_fallback(decoded[method], decoded[DEFAULT_METHOD])
+        decoded["KF+SE"] = with_fallback(decoded[method], decoded[DEFAULT_METHOD])
     estimates = dict(traj.estimates)
-    for name, m, _ in _kfse_rows(s):
+    for name, m, _ in kfse_rows(s):
         estimates[name] = filters[name].filter(Ys, decoded=decoded.get(name, decoded[m]).results)
     e_se = se["SE"][1]
 
@@ -133,13 +133,13 @@ def run_mitm(
         progress(f"MITM: SE on the {other} loop for comparison")
         traj_other = simulate_receiver(
             systems[other], x0, N,
-            process_cov=_noise_cov(s.noise.process_std, n),
-            meas_cov=_noise_cov(s.noise.measurement_std, p),
+            process_cov=noise_cov(s.noise.process_std, n),
+            meas_cov=noise_cov(s.noise.measurement_std, p),
             attack=attack, rng=np.random.default_rng(s.seed + 1),
         )
-        _, e_other, exact_other, *_ = _secure_estimates(
+        _, e_other, exact_other, *_ = secure_estimates(
             systems[other], T,
-            _decode_stream(systems[other], T, DEFAULT_METHOD, tol, traj_other.measurements),
+            decode_stream(systems[other], T, DEFAULT_METHOD, tol, traj_other.measurements),
             tol, traj_other.attack,
         )
 
@@ -152,7 +152,7 @@ def run_mitm(
     method_of = {"KF": None, "KF (gated)": None}
     for m, name in se_name.items():
         x_est[name], e_est[name], method_of[name] = se[name][0], se[name][1], m
-    for name, m, _ in _kfse_rows(s):
+    for name, m, _ in kfse_rows(s):
         x_est[name], e_est[name] = estimates[name].x, estimates[name].attack_estimate
         method_of[name] = m  # the same windows as the SE with that method
     # every row is scored on the same steps: from T − 1 on, where each estimator that answered
@@ -167,8 +167,8 @@ def run_mitm(
         scored = common & has[name]
         row = {
             # None: the method answered no window (no estimate to score)
-            "position_rmse": _finite(rmse(xs[scored][:, pos] - true_pos[scored])),
-            "final_position_error": _finite(float(d[-1])),
+            "position_rmse": finite_or_none(rmse(xs[scored][:, pos] - true_pos[scored])),
+            "final_position_error": finite_or_none(float(d[-1])),
             "attack_estimate_rmse": attack_estimate_rmse(e_est[name][valid], traj.attack[valid]),
             "exact_window_fraction": None,
             "decode_ms_median": None,
@@ -213,7 +213,7 @@ def run_mitm(
         "measurements": traj.measurements,
         "attack": traj.attack,
         "attack_mask": traj.attack_mask,
-        **{f"x_{_tag(name)}": xs for name, xs in x_est.items()},
+        **{f"x_{array_tag(name)}": xs for name, xs in x_est.items()},
         f"attack_estimate_{fly}": e_se,
         "supports_secure": np.asarray(design.report.supports),
         "supports_lqr": np.asarray(analyze(systems["lqr"]).supports),

@@ -10,7 +10,7 @@ from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
 from ..models import quadrotor
 from ..scenarios import Scenario, to_mapping
 from .config import POSITIONS
-from .estimators import _tag
+from .estimators import array_tag
 from .result import ScenarioRun
 
 __all__ = ["figures", "scenario_toml", "write_run"]
@@ -95,12 +95,12 @@ def figures(run: ScenarioRun, out: Path) -> list[Path]:
             plots.plot_mitm_trajectories(  # from k = T − 1, where every estimator is scored
                 out / "mitm_trajectories.png",
                 a["states"][T - 1 :, pos],
-                {name: a[f"x_{_tag(name)}"][T - 1 :, pos] for name in run.metrics},
+                {name: a[f"x_{array_tag(name)}"][T - 1 :, pos] for name in run.metrics},
             ),
         ]
     labels = list(run.metrics)
     methods = list(run.metrics[labels[0]])
-    actual = {(m, label): a[f"states_{_tag(m)}_{label}"][:, pos]
+    actual = {(m, label): a[f"states_{array_tag(m)}_{label}"][:, pos]
               for m in methods for label in labels}
     name = ("gps_spoofing.png" if info["model"] == run.scenario.estimator.model
             else "gps_spoofing_open_loop.png")

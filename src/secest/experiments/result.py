@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from ..scenarios import Scenario
 
 
-def _silent(message: str) -> None:
-    pass
+def silent(message: str) -> None:
+    """The progress callback that prints nothing."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,31 +21,31 @@ from .config import (  # noqa: F401 - re-exported
     L0_MAX_LEAVES,
     POSITIONS,
     PRIOR_STD,
-    _attack,
-    _attack_tol,
-    _design,
-    _filter_noise,
-    _method,
-    _method_options,
-    _q_and_horizon,
+    attack_tol,
+    decoder_method,
+    filter_noise,
+    make_attack,
+    method_options,
+    q_and_horizon,
+    secure_design,
 )
 from .estimators import (  # noqa: F401 - re-exported
     PAPER_KFSE,
-    _decode_stream,
-    _estimators,
-    _secure_estimates,
-    _tag,
-    _with_fallback,
+    array_tag,
+    decode_stream,
+    make_estimators,
+    secure_estimates,
+    with_fallback,
 )
 from .gps import circle_reference, run_gps
 from .mitm import extra_states, run_mitm
 from .output import figures, scenario_toml, write_run
-from .result import ScenarioRun, _silent
+from .result import ScenarioRun, silent
 
 __all__ = ["ScenarioRun", "run_scenario", "run_mitm", "run_gps", "extra_states", "write_run",
            "scenario_toml", "figures", "Progress", "circle_reference"]
 
 
-def run_scenario(s: Scenario, progress: Callable[[str], None] = _silent) -> ScenarioRun:
+def run_scenario(s: Scenario, progress: Callable[[str], None] = silent) -> ScenarioRun:
     """Run a scenario by its ``kind``."""
     return run_mitm(s, progress) if s.kind == "mitm" else run_gps(s, progress)

@@ -227,3 +227,43 @@ def test_compiled_step_answers_as_the_front_end():
             paths.add(ra.path)
     assert {"fast-predict", "fast-simplex", "zero-window", "highs-fallback"} <= paths
     assert bases > 10
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_compiled_step_allocates_nothing_per_window():
+    """The compiled update works in the decoder's workspace: a step that decodes a window (both
+    paths: the prediction and the simplex) makes no more allocations in numba's runtime than a
+    step that returns at once (the arguments' own wrappers), so the count is per call, not per
+    pivot or per window. The old kernel allocated ~27 arrays a window and fails this."""
+    from numba.core.runtime import _nrt_python as nrt
+
+    rng = np.random.default_rng(4)
+    sysm = random_system(rng, n=8, p=5)
+    T = 20
+    Y = _stream(rng, sysm, T + 60, 2)
+    stream = StreamingDecoder(sysm, T)
+    for y in Y[: T + 2]:
+        stream.update(y)
+    step = stream._step
+    was = nrt.memsys_stats_enabled()
+    nrt.memsys_enable_stats()
+    try:
+        def allocs(y):
+            before = nrt.memsys_get_stats_alloc()
+            out = step(y)
+            return nrt.memsys_get_stats_alloc() - before, out
+
+        paths = set()
+        for y in Y[T + 2 :]:
+            n_decode, out = allocs(y)
+            paths.add(out.solution.path)
+            n_noop, general = allocs(np.full(5, np.nan))  # a missing entry: returns at once
+            assert general.code == step.GENERAL
+            stream.reset()  # (the NaN row entered the buffer: refill it for the next window)
+            for yy in Y[: T - 1]:
+                stream.update(yy)
+            assert n_decode == n_noop
+    finally:
+        if not was:
+            nrt.memsys_disable_stats()
+    assert {"fast-predict", "fast-simplex"} <= paths

@@ -16,7 +16,8 @@ import hashlib
 from pathlib import Path
 
 #: The modules of the compiled fast path: an edit to any of them recompiles all.
-FILES = ("_numba_linalg.py", "_numba_simplex.py", "_fast_numba.py")
+FILES = ("_numba_linalg.py", "_numba_simplex.py", "_numba_witness.py", "_fast_numba.py",
+         "_numba_stream.py")
 _HERE = Path(__file__).resolve().parent
 
 

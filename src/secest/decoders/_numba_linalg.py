@@ -19,6 +19,27 @@ _FM = {"reassoc", "contract", "nsz", "arcp"}  # reassociation lets LLVM vectoris
 _FMA = {"contract"}  # fused multiply-adds only: the order of the sums stays as written
 
 
+@njit(cache=True)
+def _absmax(v):
+    """max |v_i| without a temporary (``np.abs(v).max()`` allocates); NaN if any entry is."""
+    s = 0.0
+    for i in range(v.shape[0]):
+        a = abs(v[i])
+        if a != a:
+            return a
+        s = max(s, a)
+    return s
+
+
+@njit(cache=True)
+def _within(v, limit):
+    """Every |v_i| ≤ limit (False for a NaN entry), without a temporary."""
+    for i in range(v.shape[0]):
+        if not abs(v[i]) <= limit:
+            return False
+    return True
+
+
 @njit(cache=True, fastmath=_FMA)
 def _res_t(PhiT, r, x, out):
     """out = r − Φx, from Φᵀ (n, m): loops over the rows the compiler vectorises, five columns

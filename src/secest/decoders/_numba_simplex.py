@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
-from ._numba_linalg import _FM, _TINY, _atv, _lu_inverse, _mul_t, _res_t
+from ._numba_linalg import _FM, _TINY, _absmax, _atv, _lu_inverse, _mul_t, _res_t
 
 
 @njit(cache=True)
@@ -71,20 +71,40 @@ def _offer(Phi, i, Q, v, basis, k):
 
 
 @njit(cache=True)
+def scratch_sizes(m, n):
+    """Float and int scratch of :func:`_pick_ws` and :func:`_dual_simplex_ws` for m rows and n
+    columns (the window kernel carves them from its workspace)."""
+    return max(n * n + 4 * n, 6 * m + 5 * n), max(m + 3 * n, 2 * m)
+
+
+@njit(cache=True)
 def _pick_basis(Phi, score, pref, basis):
+    """:func:`_pick_ws` with its own scratch (for callers outside the window kernel)."""
+    m, n = Phi.shape
+    nf, ni = scratch_sizes(m, n)
+    return _pick_ws(Phi, score, pref, basis, np.empty(nf), np.empty(ni, np.int64))
+
+
+@njit(cache=True)
+def _pick_ws(Phi, score, pref, basis, sf, si):
     """Greedy: the candidate rows ``pref`` first, then every row, each by increasing score (ties
     by index), kept if independent enough — the numpy engine's order and choices.
 
     The sorted order is produced in chunks of the ``3n`` next best-scored rows (one pass over
     the rows into a short sorted buffer each), so that a pick that needs few rows sorts few.
+    ``sf``, ``si``: float and int scratch (:func:`scratch_sizes`; ``pref`` has at most m rows).
     """
     m, n = Phi.shape
-    Q = np.empty((n, n))
-    v = np.empty(n)
+    Q = sf[: n * n].reshape(n, n)
+    v = sf[n * n : n * n + n]
     k = 0
     # the candidates, valid and sorted by (score, index): insertion into a short list
     np_ = 0
-    cand = np.empty(pref.size, dtype=np.int64)
+    kc = min(m, 3 * n)
+    if pref.size + kc <= si.size:
+        cand = si[: pref.size]
+    else:  # more candidates than rows (duplicates): not from the scratch
+        cand = np.empty(pref.size, dtype=np.int64)
     for c in range(pref.size):
         i = pref[c]
         if i < 0 or i >= m:
@@ -101,9 +121,8 @@ def _pick_basis(Phi, score, pref, basis):
         k = _offer(Phi, cand[c], Q, v, basis, k)
         if k == n:
             return True
-    kc = min(m, 3 * n)
-    order = np.empty(kc, dtype=np.int64)
-    keys = np.empty(kc)
+    order = si[si.size - kc :]
+    keys = sf[n * n + n : n * n + n + kc]
     last_s = -np.inf
     last_i = -1
     done = 0
@@ -234,45 +253,55 @@ def _long_step(alpha, u, res, slack, ct, cw, ci, flips):
 
 @njit(cache=True)
 def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w):
-    """The bounded dual simplex (Barrodale–Roberts with long steps), allocation-light, priced by
-    exact dual steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²: n is small)."""
+    """:func:`_dual_simplex_ws` with its own scratch (for callers outside the window kernel)."""
     m, n = Phi.shape
-    scale = max(np.abs(r0).max(), _TINY)
-    r = np.empty(m)
+    nf, ni = scratch_sizes(m, n)
+    return _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w,
+                            np.empty((n, n)), np.empty((n, n)), np.empty((n, n)),
+                            np.empty(nf), np.empty(ni, np.int64))
+
+
+@njit(cache=True)
+def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB, work, Binv,
+                     sf, si):
+    """The bounded dual simplex (Barrodale–Roberts with long steps), without allocation (``PB``,
+    ``work``, ``Binv``: n × n, ``sf``/``si``: :func:`scratch_sizes`), priced by exact dual
+    steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²: n is small)."""
+    m, n = Phi.shape
+    scale = max(_absmax(r0), _TINY)
+    r = sf[:m]
+    res = sf[m : 2 * m]
+    u = sf[2 * m : 3 * m]
+    alpha = sf[3 * m : 4 * m]
+    tc = sf[4 * m : 5 * m]
+    cw = sf[5 * m : 6 * m]
+    o = 6 * m
+    x = sf[o : o + n]
+    g = sf[o + n : o + 2 * n]
+    wB = sf[o + 2 * n : o + 3 * n]
+    z = sf[o + 3 * n : o + 4 * n]
+    d = sf[o + 4 * n : o + 5 * n]
+    cand = si[:m]
+    flips = si[m : 2 * m]
     for i in range(m):
         r[i] = r0[i] + scale * perturb[i]
-    PB = np.empty((n, n))
-    work = np.empty((n, n))
-    Binv = np.empty((n, n))
     for a in range(n):
         for b in range(n):
             PB[a, b] = Phi[basis[a], b]
     if not _lu_inverse(PB, Binv, work):
         return False, 0
-    x = np.zeros(n)
     for a in range(n):
         s = 0.0
         for b in range(n):
             s += Binv[a, b] * r[basis[b]]
         x[a] = s
-    res = np.empty(m)
     _res_t(PhiT, r, x, res)
-    u = np.empty(m)
     for i in range(m):
         u[i] = 1.0 if res[i] >= 0.0 else -1.0
     for a in range(n):
         u[basis[a]] = 0.0
         res[basis[a]] = 0.0
-    g = np.zeros(n)  # g = Φᵀu
-    _atv(PhiT, u, g)
-    wB = np.empty(n)
-    z = np.empty(n)
-    d = np.empty(n)
-    alpha = np.empty(m)
-    cand = np.empty(m, dtype=np.int64)
-    tc = np.empty(m)
-    cw = np.empty(m)
-    flips = np.empty(m, dtype=np.int64)
+    _atv(PhiT, u, g)  # g = Φᵀu
     for pivot in range(max_pivots + 1):
         lmax = -1
         best = 0.0

@@ -192,9 +192,10 @@ class Method(ABC):
     def stepper(self, A: np.ndarray, decoder: object) -> object | None:
         """A compiled streaming update for this (complete) window of a system ``x⁺ = A x``
         without known inputs, or None (the default: ``StreamingDecoder`` then goes through
-        ``decoder``'s front end). It is called as ``step(Y, y, ws, xs, bs)`` with the stream's
-        ring buffer and warm state and does in one call what ``StreamingDecoder.update`` does
-        for a finite row; see :class:`secest.decoders.fast.CompiledStep`."""
+        ``decoder``'s front end). The step holds the stream's ring buffer and warm state
+        (``step.state = (Y, ws, xs, bs)``); ``step(y)`` does in one call what
+        ``StreamingDecoder.update`` does for a finite row; see
+        :class:`secest.decoders.fast.CompiledStep`."""
         return None
 
 

@@ -92,10 +92,24 @@ def _numba_threads() -> int:
 def _load_numba():
     """The compiled kernels, or None when numba is not installed (the numpy path then runs)."""
     try:
-        from . import _fast_numba
+        from . import _fast_numba, _numba_stream  # noqa: F401  (the streaming step too)
     except ImportError:
         return None
     return _fast_numba
+
+
+#: The window kernel's workspaces by (rows, n): compiled kernels run holding the GIL (none is
+#: ``nogil``), so one workspace serves every decoder of a shape in a process, and it stays in
+#: cache across many streams (the batch loops carve their own, one per thread)
+_WORKSPACES: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _workspace(kernels, rows: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    ws = _WORKSPACES.get((rows, n))
+    if ws is None:
+        nf, ni = kernels.work_sizes(rows, n)
+        ws = _WORKSPACES[(rows, n)] = (np.empty(nf), np.empty(ni, np.int64))
+    return ws
 
 
 #: ``engine=`` values: ``"auto"`` uses numba when it is installed, else numpy.
@@ -154,21 +168,30 @@ class FastLAD(Method):
         self._k = kernels
         self.engine = "numba" if kernels is not None else "numpy"
         self._fallback: LAD | None = None
-        Phi = np.ascontiguousarray(window.Phi)
-        rows, n = Phi.shape
-        self._Phi = Phi
-        self._PhiT = np.ascontiguousarray(Phi.T)
-        self._col_scale = max(float(np.abs(Phi).sum(axis=0).max(initial=0.0)), _TINY)
-        self._pert = PERTURB_RTOL * perturbation(rows)
+        rows, n = window.Phi.shape
+        # Φ, Φᵀ, the perturbation, fopt and the column scale in one buffer (``prep``: one
+        # argument of the compiled streaming step), the arrays the kernels take as its views
+        mn = rows * n
+        prep = np.empty(2 * mn + rows + 4)
+        self._prep = prep
+        self._Phi = prep[:mn].reshape(rows, n)
+        self._Phi[:] = window.Phi
+        self._PhiT = prep[mn : 2 * mn].reshape(n, rows)
+        self._PhiT[:] = window.Phi.T
+        self._pert = prep[2 * mn : 2 * mn + rows]
+        self._pert[:] = PERTURB_RTOL * perturbation(rows)
+        self._fopt = prep[2 * mn + rows : 2 * mn + rows + 3]
+        self._fopt[:] = (ZERO_RTOL, BOUND_TOL, CERT_RTOL)
+        self._col_scale = max(float(np.abs(window.Phi).sum(axis=0).max(initial=0.0)), _TINY)
+        prep[-1] = self._col_scale
         self._iopt = np.array([self.max_pivots, self.irls_iters, NEWTON_ITERS,
                                window.n_sensors], np.int64)
-        self._fopt = np.array([ZERO_RTOL, BOUND_TOL, CERT_RTOL])
         self._shift = _shift_matrix(window)
 
     @property
     def prepared_bytes(self) -> int:
         """Memory of the matrices prepared for this window (Φ, Φᵀ, perturbation, shift)."""
-        arrays = (self._Phi, self._PhiT, self._pert, self._shift)
+        arrays = (self._prep, self._shift)
         return int(sum(a.nbytes for a in arrays if a is not None))
 
     # -- one window -----------------------------------------------------------------------------
@@ -187,11 +210,12 @@ class FastLAD(Method):
         figs = np.empty(6)
         use = x_guess is not None
         use_alt = x_alt is not None
+        wf, wi = _workspace(k, rows, n)
         code, pivots, zeros = k.window_kernel(
             self._Phi, self._PhiT, self._pert, r, x_guess if use else x, use,
             x_alt if use_alt else x, use_alt, _NO_ROWS if pref is None else pref, self._iopt,
             self._fopt, self._col_scale,
-            x, w, attack, basis, figs,
+            x, w, attack, basis, figs, wf, wi,
         )
         # the kernel certified its answer; re-check its figures here (they are the certificate)
         if code == FAILED or not max(figs[1], figs[2], figs[3]) <= CERT_RTOL:
@@ -301,53 +325,72 @@ class FastLAD(Method):
 class CompiledStep:
     """One ``StreamingDecoder.update`` of a system without known inputs in one compiled call.
 
-    ``step(Y, y, ws, xs, bs)`` shifts the finite row ``y`` into the ring buffer ``Y`` and, when
-    the window is complete, nonzero and within ``2**±RESCALE_EXP``, runs what the front end
-    would: the guess from the warm state ``(ws, xs, bs)`` (as ``StreamingDecoder._guess``), the
-    window
-    kernel with its certificate, the warm state's update (as ``StreamingDecoder._remember``)
-    and the ``attacked`` flags with the decoder's threshold. Returns None when ``y`` has an
-    infinite entry (nothing changed: the caller's validation reports it), else a
-    :class:`StepOutcome` whose ``code`` is ``GENERAL`` when the caller must decode the shifted
-    window through the front end; where the kernel did not certify, the answer is HiGHS's (as
-    in :meth:`FastLAD.solve`). The answers are the front end's: tested equal.
+    Owns the stream's state (``state``: views ``(Y, ws, xs, bs)`` the ``StreamingDecoder``
+    uses as its ring buffer and warm state) packed with the system's ``A`` and the decoder's
+    threshold into two flat buffers, so that the compiled
+    :func:`secest.decoders._numba_stream.stream_step` takes nine arguments. ``step(y)`` shifts
+    the finite row ``y`` into the ring buffer and, when the window is complete, nonzero and
+    within ``2**±RESCALE_EXP``, runs what the front end would: the guess from the warm state
+    (as ``StreamingDecoder._guess``), the window kernel with its certificate, the warm state's
+    update (as ``StreamingDecoder._remember``) and the ``attacked`` flags with the decoder's
+    threshold. Returns None when ``y`` has an infinite entry (nothing changed: the caller's
+    validation reports it), else a :class:`StepOutcome` whose ``code`` is ``GENERAL`` when the
+    caller must decode the shifted window through the front end; where the kernel did not
+    certify, the answer is HiGHS's (as in :meth:`FastLAD.solve`). The answers are the front
+    end's: tested equal.
     """
 
-    __slots__ = ("GENERAL", "_k", "_m", "_A", "_tol_abs", "_tol_rel", "_rescale")
+    __slots__ = ("GENERAL", "state", "_m", "_run", "_NOT_FINITE", "_sf", "_si", "_wf", "_wi",
+                 "_w", "_figs", "_basis", "_n", "_rows")
 
     def __init__(self, method: FastLAD, A: np.ndarray, decoder) -> None:
+        from . import _numba_stream as ks
         from .secure import ATTACK_RTOL, RESCALE_EXP
 
-        self._k = method._k
+        win = method.window
+        T, p = win.horizon, win.n_sensors
+        rows, n = method._Phi.shape
+        nf, ni = ks.state_sizes(T, p, n)
+        sf, si = np.zeros(nf), np.zeros(ni, np.int64)
+        sf[:rows] = np.nan  # the ring buffer starts all NaN
+        o = rows + 2 * n
+        sf[o : o + n * n] = np.asarray(A, dtype=float).ravel()
+        o += n * n
+        sf[o] = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
+        sf[o + 1] = ATTACK_RTOL
+        self._w = sf[o + 2 : o + 2 + rows]
+        self._figs = sf[o + 2 + rows : o + 8 + rows]
+        si[:3] = (T, p, RESCALE_EXP)
+        h = ks._HEAD
+        self._basis = si[h + n : h + 2 * n]
+        #: the stream's ring buffer and warm state (views into the packed buffers)
+        self.state = (sf[:rows].reshape(T, p), si[3:h], sf[rows : rows + 2 * n].reshape(2, n),
+                      si[h : h + n])
+        self._sf, self._si = sf, si
+        self._wf, self._wi = _workspace(method._k, rows, n)
         self._m = method
-        self._A = np.ascontiguousarray(A, dtype=float)
-        self._tol_abs = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
-        self._tol_rel = ATTACK_RTOL
-        self._rescale = RESCALE_EXP
-        self.GENERAL = self._k.GENERAL
+        self._run = ks.stream_step
+        self._n, self._rows = n, rows
+        self.GENERAL, self._NOT_FINITE = ks.GENERAL, ks.NOT_FINITE
 
-    def __call__(self, Y, y, ws, xs, bs) -> StepOutcome | None:
-        k, m = self._k, self._m
-        rows, n = m._Phi.shape
-        x = np.empty(n)
-        w = np.empty(rows)
-        attack = np.empty(rows)
-        attacked = np.empty(rows, dtype=np.bool_)
-        basis = np.empty(n, np.int64)
-        figs = np.empty(6)
-        code, pivots, zeros = k.stream_step(
-            Y, y, ws, xs, bs, self._A, m._Phi, m._PhiT, m._pert, m._iopt, m._fopt, m._col_scale,
-            self._tol_abs, self._tol_rel, self._rescale, x, w, attack, attacked, basis, figs,
-        )
-        if code == k.NOT_FINITE:
+    def __call__(self, y: np.ndarray) -> StepOutcome | None:
+        m = self._m
+        n = self._n
+        out = np.empty(n + self._rows)  # x0 and the attack: the result's own arrays
+        attacked = np.empty(self._rows, dtype=np.bool_)
+        code, pivots, zeros = self._run(m._prep, m._iopt, self._sf, self._si, self._wf,
+                                        self._wi, y, out, attacked)
+        if code == self._NOT_FINITE:
             return None
         if code < 0:
             return StepOutcome(int(code), None, False)
         if code == FAILED:  # as solve() with this guess: HiGHS answers
-            return StepOutcome(int(code), m._highs(Y.reshape(-1)), True)
+            return StepOutcome(int(code), m._highs(self.state[0].reshape(-1)), True)
+        figs = self._figs
         return StepOutcome(int(code), Solution(
-            x, DecodeStatus.OPTIMAL, CERT_MESSAGE, _PATH[int(code)], attack, float(figs[3]),
-            basis if code == SIMPLEX else None, int(zeros), float(figs[4]), attacked,
+            out[:n], DecodeStatus.OPTIMAL, CERT_MESSAGE, _PATH[int(code)], out[n:],
+            float(figs[3]), self._basis.copy() if code == SIMPLEX else None, int(zeros),
+            float(figs[4]), attacked,
         ), False)
 
 

@@ -88,8 +88,11 @@ class StreamingDecoder:
         self._xs = np.zeros((2, system.n_states))
         self._bs = np.zeros(system.n_states, np.int64)
         full = self.decoder.full
-        #: one compiled call per update where the method offers it (no known inputs)
+        #: one compiled call per update where the method offers it (no known inputs); the step
+        #: then holds the ring buffer and the warm state (packed for its call), used here too
         self._step = full.stepper(system.A, self.decoder) if system.B is None else None
+        if self._step is not None:
+            self._Y, self._ws, self._xs, self._bs = self._step.state
         self._nan_rows: deque[bool] = deque([True] * T, maxlen=T)  # the buffer starts all NaN
         self._n_nan = T
 
@@ -142,7 +145,7 @@ class StreamingDecoder:
         if (step is not None and u is None and u_prev is None and type(y) is np.ndarray
                 and y.dtype == np.float64 and y.shape == (p,) and self._count >= self.horizon - 1):
             # one compiled call: ring buffer, finiteness, guess, decode, warm state, flags
-            out = step(self._Y, y, self._ws, self._xs, self._bs)
+            out = step(y)
             if out is not None:
                 nan_row = out.code == step.GENERAL and bool(np.isnan(y).any())
                 self._n_nan += int(nan_row) - int(self._nan_rows[0])

@@ -1,0 +1,198 @@
+"""The compiled fast path's certificate side (numba): IRLS, the witness, the certificate's figures.
+
+:func:`irls_fast` (the cold-start guess), :func:`_witness` (the refit on the zero rows and the
+semismooth Newton search for a dual witness there, with its Farkas exit) and
+:func:`_figures_ok` (``certify_l1``'s four figures): the numba copies of
+:func:`secest.decoders._lad_numpy.irls`, :func:`~secest.decoders._lad_numpy.witness` and
+:func:`secest.decoders.certificate.certificate_figures` (same steps, tested equal). ``Z`` (the
+zero rows) is any integer or bool array: the window kernel carves it from its int workspace.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
+from ._numba_linalg import (
+    _FM,
+    _TINY,
+    _absmax,
+    _atv,
+    _chol_solve,
+    _cholesky,
+    _gram_sel,
+    _gram_weighted,
+    _mul_t,
+    _res_t,
+)
+
+
+@njit(cache=True)
+def irls_fast(PhiT, r, iters, x, G, L, wts, res):
+    """A few IRLS steps from least squares (the cold-start guess), Cholesky on the normal form."""
+    n, m = PhiT.shape
+    scale = max(_absmax(r), _TINY)
+    for i in range(m):
+        wts[i] = 1.0
+    for it in range(iters + 1):
+        _gram_weighted(PhiT, wts, G)
+        for i in range(m):
+            res[i] = wts[i] * r[i]
+        _atv(PhiT, res, x)
+        if not _cholesky(G, L):
+            return False
+        _chol_solve(L, x)
+        if it == iters:
+            break
+        _res_t(PhiT, r, x, res)
+        for i in range(m):
+            wts[i] = 1.0 / max(abs(res[i]), 1e-12 * scale)
+    return True
+
+
+@njit(cache=True)
+def _clip_free(Z, v, w, wz):
+    """On Z: w = wz = clip(v, −1, 1), v ← 1 where strictly inside (free) else 0; off Z: wz = v = 0.
+
+    Branch-free (selects): which rows are in Z and which clip is data, not a predictable pattern.
+    Returns the number of free rows.
+    """
+    m = v.shape[0]
+    nfree = 0
+    for i in range(m):
+        s = v[i]
+        z = Z[i] != 0
+        c = min(max(s, -1.0), 1.0)
+        f = z and abs(s) < 1.0
+        w[i] = c if z else w[i]
+        wz[i] = c if z else 0.0
+        v[i] = 1.0 if f else 0.0
+        nfree += 1 if f else 0
+    return nfree
+
+
+@njit(cache=True)
+def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam, g, FT, v,
+             wz):
+    """Refit x on its zero rows Z and look for w_Z in the box with Φ_Zᵀw_Z = −Φ_Nᵀ sign(res_N).
+
+    The witness is the projection of 0 onto {Φ_Zᵀw = h} ∩ [−1, 1]^Z, found by a semismooth
+    Newton method on its dual: ``w = clip(Φ_Z λ)``, ``Φ_Zᵀ clip(Φ_Z λ) = h`` (the first step from
+    λ = 0 is the minimum-norm dual; then Newton on the free rows, which releases as well as
+    clamps). True when ``‖Φ_Zᵀw_Z − h‖∞ ≤ 1e-10 · col_scale``. Returns (found, zero_rows); fills
+    x (refitted), res and w.
+    """
+    m, n = Phi.shape
+    nz = 0
+    for i in range(m):
+        z = abs(res[i]) <= ztol
+        Z[i] = z
+        if z:
+            nz += 1
+            v[i] = res[i]
+            wz[i] = 0.0
+        else:
+            v[i] = 0.0
+            s = 1.0 if res[i] > 0 else -1.0
+            w[i] = s
+            wz[i] = -s
+    if nz <= n:
+        return False, nz
+    _gram_sel(PhiT, Z, G, FT)
+    if not _cholesky(G, L):
+        return False, nz
+    _atv(PhiT, v, g)  # Φ_Zᵀ res_Z
+    _atv(PhiT, wz, h)  # h = −Φ_Nᵀ sign(res_N)
+    _chol_solve(L, g)  # refit on Z: x += (Φ_ZᵀΦ_Z)⁻¹ Φ_Zᵀ res_Z
+    for a in range(n):
+        x[a] += g[a]
+        lam[a] = h[a]
+    _res_t(PhiT, r, x, res)
+    _chol_solve(L, lam)  # λ = (Φ_ZᵀΦ_Z)⁻¹ h: the minimum-norm dual is Φ_Z λ
+    tol = 1e-10 * col_scale
+    # FT[0] marks the rows free in G (all of Z so far): G is updated by the rows that enter or
+    # leave the free set, not rebuilt (the witness found is checked exactly, not through G)
+    free = FT[0]
+    for i in range(m):
+        free[i] = 1.0 if Z[i] != 0 else 0.0
+    for it in range(newton_iters + 1):
+        # w_Z = clip(Φ_Z λ); g = Φ_Zᵀ w_Z − h; the free rows are those strictly inside the box
+        _mul_t(PhiT, lam, v)
+        # a Farkas certificate that no witness exists: hᵀλ > ‖Φ_Z λ‖₁ (FARKAS_RTOL = 1e-9)
+        l1 = 0.0
+        for i in range(m):
+            l1 += abs(v[i]) if Z[i] != 0 else 0.0
+        hl = 0.0
+        hab = 0.0
+        for a in range(n):
+            hl += h[a] * lam[a]
+            hab += abs(h[a] * lam[a])
+        if hl > l1 + 1e-9 * (l1 + hab):
+            return False, nz
+        nfree = _clip_free(Z, v, w, wz)
+        _atv(PhiT, wz, g)
+        worst = 0.0
+        for a in range(n):
+            g[a] -= h[a]
+            worst = max(worst, abs(g[a]))
+        if worst <= tol:
+            return True, nz
+        if it == newton_iters or nfree < n:
+            return False, nz
+        # Newton on the free rows F (v is their indicator now): (Φ_FᵀΦ_F) δ = g, λ ← λ − δ
+        for i in range(m):
+            dv = v[i] - free[i]
+            if dv != 0.0:
+                for a in range(n):
+                    pa = dv * Phi[i, a]
+                    for b in range(n):
+                        G[a, b] += pa * Phi[i, b]
+                free[i] = v[i]
+        if not _cholesky(G, L):
+            return False, nz
+        _chol_solve(L, g)
+        for a in range(n):
+            lam[a] -= g[a]
+    return False, nz
+
+
+@njit(cache=True, fastmath=_FM)
+def _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, dual):
+    """attack = r − Φx and certify_l1's four figures into figs; True if all within rtol."""
+    n, m = PhiT.shape
+    _res_t(PhiT, r, x, attack)
+    _atv(PhiT, w, dual)
+    r_inf = _TINY
+    r_one = 0.0
+    e_one = 0.0
+    rw = 0.0
+    bound = 0.0
+    for i in range(m):
+        ar = abs(r[i])
+        r_inf = max(r_inf, ar)
+        r_one += ar
+        e_one += abs(attack[i])
+        rw += r[i] * w[i]
+        bound = max(bound, abs(w[i]) - 1.0)
+    r_one = max(r_one, _TINY)
+    dmax = 0.0
+    for a in range(n):
+        dmax = max(dmax, abs(dual[a]))
+    figs[0] = 0.0  # the attack is r − Φx as computed: Φx + Ê = r holds to its rounding
+    figs[1] = dmax / max(col_scale, _TINY)
+    figs[2] = bound
+    figs[3] = abs(e_one - rw) / r_one
+    if figs.shape[0] > 5:
+        figs[4] = e_one  # the objective ‖Ê‖₁
+        figs[5] = r_inf  # ‖r‖∞, the data's scale
+    return figs[1] <= rtol and figs[2] <= rtol and figs[3] <= rtol
+
+
+@njit(cache=True)
+def _count_zeros(res, ztol):
+    """Rows fitted exactly: ``|res_i| ≤ ztol``."""
+    nz = 0
+    for i in range(res.shape[0]):
+        if abs(res[i]) <= ztol:
+            nz += 1
+    return nz

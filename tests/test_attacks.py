@@ -157,91 +157,64 @@ def test_attack_is_frozen_and_read_only():
         a.mask = None  # type: ignore[misc]
 
 
-def test_bad_inputs_raise_clear_errors():
-    with pytest.raises(secest.InputError, match=r"sensors entry must be in \[0, 4\]; got 5"):
-        ramp(10, 5, 5, 1.0)
-    with pytest.raises(secest.InputError, match=r"sensors has repeated sensors: \[1, 1\]"):
-        bias(10, 5, [1, 1], 1.0)
-    with pytest.raises(secest.InputError, match="sensors must name at least one sensor"):
-        bias(10, 5, [], 1.0)
-    with pytest.raises(secest.InputError, match="sensors must be a sensor index or a sequence"):
-        bias(10, 5, "x", 1.0)
-    with pytest.raises(
-        secest.InputError,
-        match=r"^slope must be non-zero; got 0 \(use "
-        r"no_attack for no attack\)$",
-    ):
-        ramp(10, 5, 0, 0.0)
-    with pytest.raises(secest.InputError, match="^slope must be a finite number; got nan$"):
-        ramp(10, 5, 0, np.nan)
-    with pytest.raises(secest.InputError, match="value must be a finite number; got 'a'"):
-        bias(10, 5, 0, "a")
-    with pytest.raises(
-        secest.InputError,
-        match=r"^value must be non-zero; got 0 \(use "
-        r"no_attack for no attack\)$",
-    ):
-        bias(10, 5, 0, 0)
-    with pytest.raises(secest.InputError, match="period must be a positive finite number"):
-        sinusoid(10, 5, 0, 1.0, period=0)
-    with pytest.raises(secest.InputError, match=r"start must be in \[0, 9\]; got 10"):
-        ramp(10, 5, 0, 1.0, start=10)
-    with pytest.raises(secest.InputError, match=r"stop must be in \[4, 10\]; got 3"):
-        ramp(10, 5, 0, 1.0, start=3, stop=3)
-    with pytest.raises(secest.InputError, match=r"n_steps must be in \[1, inf\]; got 0"):
-        no_attack(0, 5)
-    with pytest.raises(secest.InputError, match=r"count must be in \[1, 2\]; got 3"):
-        gaussian_noise(10, 5, [0, 1], 1.0, count=3)
-    with pytest.raises(secest.InputError, match="std must be a positive finite number"):
-        gaussian_noise(10, 5, [0, 1], -1.0)
-    with pytest.raises(secest.InputError, match="rng must be a numpy Generator"):
-        gaussian_noise(10, 5, [0, 1], 1.0, rng="seed")
-    with pytest.raises(secest.InputError, match="recorded has 10 rows; expected n_steps=9"):
-        replay(np.ones((10, 3)), 0, n_steps=9)
-    with pytest.raises(secest.InputError, match="recorded must have at least one row"):
-        replay(np.ones((0, 3)), 0)
-    with pytest.raises(secest.InputError, match="recorded contains 1 non-finite"):
-        replay(np.array([[1.0, np.nan]]), 0)
-    with pytest.raises(
-        secest.InputError,
-        match=r"^a replayed \(replaced\) entry overlaps another "
-        r"attack; expected replay on its own sensors",
-    ):
-        replay(np.ones((10, 3)), 0) + ramp(10, 3, 0, 1.0)
-    with pytest.raises(secest.InputError, match=r"attacks\[1\] has shape \(10, 4\); expected"):
-        combine(ramp(10, 3, 0, 1.0), ramp(10, 4, 0, 1.0))
-    with pytest.raises(secest.InputError, match="combine needs at least one Attack"):
-        combine()
-    with pytest.raises(secest.InputError, match=r"attacks\[0\] must be an Attack; got int"):
-        combine(3)
+#: every bad input to the attack generators and to Attack itself: (call, message)
+BAD_INPUTS = [
+    (lambda: ramp(10, 5, 5, 1.0), r"sensors entry must be in \[0, 4\]; got 5"),
+    (lambda: bias(10, 5, [1, 1], 1.0), r"sensors has repeated sensors: \[1, 1\]"),
+    (lambda: bias(10, 5, [], 1.0), "sensors must name at least one sensor"),
+    (lambda: bias(10, 5, "x", 1.0), "sensors must be a sensor index or a sequence"),
+    (lambda: ramp(10, 5, 0, 0.0),
+     r"^slope must be non-zero; got 0 \(use no_attack for no attack\)$"),
+    (lambda: ramp(10, 5, 0, np.nan), "^slope must be a finite number; got nan$"),
+    (lambda: bias(10, 5, 0, "a"), "value must be a finite number; got 'a'"),
+    (lambda: bias(10, 5, 0, 0), r"^value must be non-zero; got 0 \(use no_attack for no attack\)$"),
+    (lambda: sinusoid(10, 5, 0, 1.0, period=0), "period must be a positive finite number"),
+    (lambda: ramp(10, 5, 0, 1.0, start=10), r"start must be in \[0, 9\]; got 10"),
+    (lambda: ramp(10, 5, 0, 1.0, start=3, stop=3), r"stop must be in \[4, 10\]; got 3"),
+    (lambda: no_attack(0, 5), r"n_steps must be in \[1, inf\]; got 0"),
+    (lambda: gaussian_noise(10, 5, [0, 1], 1.0, count=3), r"count must be in \[1, 2\]; got 3"),
+    (lambda: gaussian_noise(10, 5, [0, 1], -1.0), "std must be a positive finite number"),
+    (lambda: gaussian_noise(10, 5, [0, 1], 1.0, rng="seed"), "rng must be a numpy Generator"),
+    (lambda: replay(np.ones((10, 3)), 0, n_steps=9), "recorded has 10 rows; expected n_steps=9"),
+    (lambda: replay(np.ones((0, 3)), 0), "recorded must have at least one row"),
+    (lambda: replay(np.array([[1.0, np.nan]]), 0), "recorded contains 1 non-finite"),
+    (lambda: replay(np.ones((10, 3)), 0) + ramp(10, 3, 0, 1.0),
+     r"^a replayed \(replaced\) entry overlaps another attack; expected replay on its own sensors"),
+    (lambda: combine(ramp(10, 3, 0, 1.0), ramp(10, 4, 0, 1.0)),
+     r"attacks\[1\] has shape \(10, 4\); expected"),
+    (lambda: combine(), "combine needs at least one Attack"),
+    (lambda: combine(3), r"attacks\[0\] must be an Attack; got int"),
+    (lambda: Attack(np.ones((2, 2)), np.zeros((2, 2), dtype=bool)),
+     "values is non-zero outside mask"),
+    (lambda: Attack(np.zeros((2, 2)), np.zeros((2, 3), dtype=bool)),
+     r"mask has shape \(2, 3\); expected values' shape"),
+    (lambda: Attack(np.zeros((2, 2)), np.zeros((2, 2), dtype=bool), np.ones((2, 2), dtype=bool)),
+     "replaced has entries outside mask"),
+    (lambda: Attack(np.zeros((2, 2)), np.zeros((2, 2), dtype=bool), np.ones((1, 2), dtype=bool)),
+     r"replaced has shape \(1, 2\)"),
+    (lambda: ramp(10, 3, 0, 1.0).apply(np.zeros((9, 3))), r"Y has 9 rows; expected n_steps=10"),
+    (lambda: ramp(10, 3, 0, 1.0).apply(np.zeros(3), 10), r"k must be in \[0, 9\]; got 10"),
+    (lambda: stealthy(np.eye(3), 10, 1),
+     "^system must be an LTISystem or a python-control StateSpace; got ndarray$"),
+    (lambda: stealthy(random_system(6), 10, 0), r"q must be in \[1, 5\]; got 0"),
+    (lambda: stealthy(random_system(6), 10, 1, z=np.zeros(3)),
+     "^z must be non-zero; got the zero vector$"),
+    (lambda: stealthy(random_system(6), 10, 1, z=np.ones(2)),
+     r"z has 2 entries; expected n_states=3"),
+    (lambda: stealthy(random_system(6), 10, 1, scale=0.0),
+     "scale must be a positive finite number"),
+]
+
+
+@pytest.mark.parametrize(("call", "message"), BAD_INPUTS, ids=[m for _, m in BAD_INPUTS])
+def test_bad_inputs_raise_clear_errors(call, message):
+    with pytest.raises(secest.InputError, match=message):
+        call()
+
+
+def test_an_attack_adds_only_to_an_attack():
     with pytest.raises(TypeError):
         ramp(10, 3, 0, 1.0) + 1
-    with pytest.raises(secest.InputError, match="values is non-zero outside mask"):
-        Attack(np.ones((2, 2)), np.zeros((2, 2), dtype=bool))
-    with pytest.raises(secest.InputError, match=r"mask has shape \(2, 3\); expected values' shape"):
-        Attack(np.zeros((2, 2)), np.zeros((2, 3), dtype=bool))
-    with pytest.raises(secest.InputError, match="replaced has entries outside mask"):
-        Attack(np.zeros((2, 2)), np.zeros((2, 2), dtype=bool), np.ones((2, 2), dtype=bool))
-    with pytest.raises(secest.InputError, match=r"replaced has shape \(1, 2\)"):
-        Attack(np.zeros((2, 2)), np.zeros((2, 2), dtype=bool), np.ones((1, 2), dtype=bool))
-    a = ramp(10, 3, 0, 1.0)
-    with pytest.raises(secest.InputError, match=r"Y has 9 rows; expected n_steps=10"):
-        a.apply(np.zeros((9, 3)))
-    with pytest.raises(secest.InputError, match=r"k must be in \[0, 9\]; got 10"):
-        a.apply(np.zeros(3), 10)
-    sys = random_system(6)
-    with pytest.raises(secest.InputError,
-                       match="^system must be an LTISystem or a python-control StateSpace; "
-                             "got ndarray$"):
-        stealthy(np.eye(3), 10, 1)
-    with pytest.raises(secest.InputError, match=r"q must be in \[1, 5\]; got 0"):
-        stealthy(sys, 10, 0)
-    with pytest.raises(secest.InputError, match="^z must be non-zero; got the zero vector$"):
-        stealthy(sys, 10, 1, z=np.zeros(3))
-    with pytest.raises(secest.InputError, match=r"z has 2 entries; expected n_states=3"):
-        stealthy(sys, 10, 1, z=np.ones(2))
-    with pytest.raises(secest.InputError, match="scale must be a positive finite number"):
-        stealthy(sys, 10, 1, scale=0.0)
 
 
 def test_attack_copies_the_callers_values():

@@ -346,14 +346,19 @@ def test_secure_design_reports_failure_when_the_budget_is_too_tight(quad):
     assert f"cost_ratio {d.cost_ratio:.4g} exceeds cost_budget=1.0001" in d.message
 
 
-def test_secure_design_jacobian_matches_finite_differences(quad):
-    """The analytic derivatives the optimiser uses agree with central differences."""
-    C = quad.measure(*FIVE)
+def _eigenstructure(quad, C, rng):
+    """The optimiser's eigenstructure of ``(A0, B, C)`` about the LQR's reference poles, from a
+    start drawn from ``rng``; and the LQR design."""
     ref_lqr = lqr(quad.A0, quad.B, quad.Q, quad.R)
     ref = reference_poles(ref_lqr.poles, max_pole=0.979, min_pole=0.021)
+    start = eigenstructure.start_coefficients(quad.A0, quad.B, ref, rng)
+    return eigenstructure.Eigenstructure(quad.A0, quad.B, C, quad.Q, quad.R, ref, start), ref_lqr
+
+
+def test_secure_design_jacobian_matches_finite_differences(quad):
+    """The analytic derivatives the optimiser uses agree with central differences."""
     rng = np.random.default_rng(1)
-    es = eigenstructure.Eigenstructure(quad.A0, quad.B, C, quad.Q, quad.R, ref,
-                             eigenstructure.start_coefficients(quad.A0, quad.B, ref, rng))
+    es, _ = _eigenstructure(quad, quad.measure(*FIVE), rng)
     z = np.concatenate([rng.uniform(-0.01, 0.01, 10), rng.normal(scale=0.3, size=20)])
     ev = es.evaluate(z, jac=True)
     assert ev["cost"] == pytest.approx(quadratic_cost(quad.A0, quad.B, ev["G"], quad.Q, quad.R))
@@ -520,12 +525,8 @@ def test_sensor_loss_sigmas_and_gradient_against_brute_force_and_differences(sys
 def test_conditioning_problem_gradients_match_finite_differences(quad):
     """The objective and constraint Jacobians SLSQP is given, through the eigenstructure."""
     C = quad.measure(*MITM)
-    ref_lqr = lqr(quad.A0, quad.B, quad.Q, quad.R)
-    ref = reference_poles(ref_lqr.poles, max_pole=0.979, min_pole=0.021)
     rng = np.random.default_rng(2)
-    es = eigenstructure.Eigenstructure(quad.A0, quad.B, C, quad.Q, quad.R, ref,
-                                       eigenstructure.start_coefficients(quad.A0, quad.B, ref,
-                                                                         rng))
+    es, ref_lqr = _eigenstructure(quad, C, rng)
     prob = _conditioning.ConditioningProblem(
         es, sensor_loss.SensorLoss(C, 46, 1), ref_lqr, cost_budget=2.0, gain_budget=2.0,
         min_separation=0.003, margin_floor=0.01, max_shift=0.02, inner=1e-3)

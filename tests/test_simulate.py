@@ -26,15 +26,24 @@ def lqr_gain(A, B, Q, R):
     return -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
 
 
-def quad_matrices():
-    """The quadrotor's (A0, B, g, hover thrust, limits), from secest.models."""
-    q = quadrotor()
-    return q.A0, q.B, q.g, q.hover_thrust, q.u_min, q.u_max
-
-
 QUAD_Q = np.diag([20.0, 1, 0.01, 0.01, 20, 1, 0.01, 0.01, 20, 1])
 QUAD_R = 8 * np.diag([1.0, 1, 0.1])
 POSITIONS = np.eye(10)[[0, 4, 8]]
+
+
+def quad_loop():
+    """The quadrotor's (A0, B, G, g, hover thrust, limits): secest.models' plant, this file's
+    LQR gain ``G``."""
+    q = quadrotor()
+    G = lqr_gain(q.A0, q.B, QUAD_Q, QUAD_R)
+    return q.A0, q.B, G, q.g, q.hover_thrust, q.u_min, q.u_max
+
+
+def x_step(N, metres):
+    """The reference of ``N`` steps holding ``p_x = metres``, every other state at 0."""
+    xr = np.zeros((N, 10))
+    xr[:, 0] = metres
+    return xr
 
 
 # -- receiver side -------------------------------------------------------------------------------
@@ -119,8 +128,7 @@ def test_receiver_kf_se_beats_kf_under_the_mitm_attack():
 
 # -- closed-loop tracking ------------------------------------------------------------------------
 def test_tracking_hover_holds_with_gravity_feedforward():
-    A0, B, g, hover, lo, hi = quad_matrices()
-    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    A0, B, G, g, hover, lo, hi = quad_loop()
     xr = np.zeros(10)
     xr[[0, 4, 8]] = [1.0, 2.0, -3.0]
     N = 40
@@ -137,11 +145,9 @@ def test_tracking_hover_holds_with_gravity_feedforward():
 def test_tracking_saturates_and_filter_sees_the_applied_input():
     """A 20 m step saturates the angle command; the open-loop filter fed the clipped input
     (``filter_input="control"``) still tracks the state exactly."""
-    A0, B, g, hover, lo, hi = quad_matrices()
-    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    A0, B, G, g, hover, lo, hi = quad_loop()
     N = 120
-    xr = np.zeros((N, 10))
-    xr[:, 0] = 20.0
+    xr = x_step(N, 20.0)
     x0 = np.zeros(10)
     kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B=B), 1e-6, 1e-4, x0=x0, P0=1e-6)
     run = simulate_tracking(A0, B, POSITIONS, G, kf, xr, x0, g=g, u_min=lo, u_max=hi)
@@ -155,8 +161,7 @@ def test_tracking_saturates_and_filter_sees_the_applied_input():
 
 
 def test_tracking_reference_mode_matches_the_closed_loop_model():
-    A0, B, g, hover, lo, hi = quad_matrices()
-    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    A0, B, G, g, hover, lo, hi = quad_loop()
     N = 60
     xr = np.zeros((N, 10))
     xr[:, [0, 4, 8]] = [0.5, -0.5, -1.0]
@@ -172,8 +177,7 @@ def test_tracking_reference_mode_matches_the_closed_loop_model():
 
 
 def test_a_biased_estimate_bends_the_real_path():
-    A0, B, g, hover, lo, hi = quad_matrices()
-    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    A0, B, G, g, hover, lo, hi = quad_loop()
     N = 400
     xr = np.zeros((N, 10))
     kf = KalmanFilter(secest.LTISystem(A0, POSITIONS, B=B), 1e-6, 1e-2, P0=1e-2)
@@ -337,11 +341,9 @@ def test_tracking_leaves_the_callers_reference_writeable():
 def test_tracking_takes_the_plant_as_a_system_as_the_design_functions_do():
     """``simulate_tracking(plant, G=…, …)`` with an LTISystem or a python-control StateSpace
     is the array call ``simulate_tracking(A0, B, C, G, …)``, to the bit."""
-    A0, B, g, hover, lo, hi = quad_matrices()
-    G = lqr_gain(A0, B, QUAD_Q, QUAD_R)
+    A0, B, G, g, hover, lo, hi = quad_loop()
     N = 30
-    xr = np.zeros((N, 10))
-    xr[:, 0] = 2.0
+    xr = x_step(N, 2.0)
     x0 = np.zeros(10)
     plant = secest.LTISystem(A0, POSITIONS, B=B, dt=0.025)
 

@@ -146,15 +146,7 @@ class Quadrotor:
 
     def open_loop(self, *sensors: str) -> LTISystem:
         """``LTISystem(A0, C, B)`` measuring ``sensors`` (state names); ``g`` is left out."""
-        return LTISystem(
-            self.A0,
-            self.measure(*sensors),
-            B=self.B,
-            dt=self.dt,
-            sensor_names=tuple(sensors),
-            state_names=self.state_names,
-            input_names=self.input_names,
-        )
+        return self._measured(self.A0, sensors)
 
     def closed_loop(self, G: object, *sensors: str) -> LTISystem:
         """``LTISystem(A0 + B G, C, B)`` under ``u = G x + u_ext``, measuring ``sensors``.
@@ -169,8 +161,13 @@ class Quadrotor:
         """
         G = as_array("G", G, 2, (self.n_inputs, self.n_states),
                      labels=(f"n_inputs={self.n_inputs}", f"n_states={self.n_states}"))
+        return self._measured(self.A0 + self.B @ G, sensors)
+
+    def _measured(self, A: np.ndarray, sensors: tuple[str, ...]) -> LTISystem:
+        """``LTISystem(A, C, B)`` with this model's ``B``, ``dt`` and names, measuring
+        ``sensors``."""
         return LTISystem(
-            self.A0 + self.B @ G,
+            A,
             self.measure(*sensors),
             B=self.B,
             dt=self.dt,

@@ -78,7 +78,8 @@ def test_bad_q_and_system_are_rejected():
         analyze(sys, q=2)
     with pytest.raises(InputError, match="q must be an integer; got 0.5"):
         analyze(sys, q=0.5)
-    with pytest.raises(InputError, match="system must be an LTISystem; got ndarray"):
+    with pytest.raises(InputError, match="system must be an LTISystem or a python-control "
+                                         "StateSpace; got ndarray"):
         analyze(np.eye(2))
     with pytest.raises(InputError, match="p must be in"):
         secest.max_correctable(0)
@@ -155,3 +156,31 @@ def test_supports_of_a_model_at_the_float_limit_without_overflow():
     one = analyze(LTISystem(np.array([[0.5]]), np.array([[1.0]])))
     assert big.supports.tolist() == one.supports.tolist() == [1]
     assert big.margins.tolist() == one.margins.tolist() == [1.0]
+
+
+def test_every_analysis_takes_a_python_control_statespace_as_its_ltisystem():
+    from secest.analysis import certified_budget, sensor_loss_conditioning, sensor_losses
+
+    sys = random_system(np.random.default_rng(4), n=3, p=5)
+    ss = sys.to_statespace()
+    assert analyze(ss, q=1).to_dict() == analyze(sys, q=1).to_dict()
+    assert certified_budget(ss, 20) == certified_budget(sys, 20) is not None
+    assert min_support_over_window(ss, 2) == min_support_over_window(sys, 2)
+    a, b = sensor_loss_conditioning(ss, 6, 2), sensor_loss_conditioning(sys, 6, 2)
+    assert (a.sigma_min, a.worst_sensors) == (b.sigma_min, b.worst_sensors)
+    for (s1, lost1, d1), (s2, lost2, d2) in zip(sensor_losses(ss, 6, 2), sensor_losses(sys, 6, 2),
+                                                 strict=True):
+        assert (s1, lost1) == (s2, lost2)
+        np.testing.assert_array_equal(d1, d2)
+
+
+def test_sensor_losses_direction_is_a_null_vector_when_fewer_rows_than_states_are_left():
+    """One step, 1 of 2 sensors left on 3 states: the rows left see a 2-D subspace of nothing,
+    and the reported direction is in it (the SVD must then give all of Vᵀ, not the thin one)."""
+    from secest.analysis import sensor_losses
+
+    sys = random_system(np.random.default_rng(5), n=3, p=2)
+    for smin, lost, d in sensor_losses(sys, 1, 1):
+        keep = [i for i in range(2) if i not in lost]
+        assert smin == 0.0 and np.linalg.norm(d) == pytest.approx(1.0)
+        np.testing.assert_allclose(sys.C[keep] @ d, 0.0, atol=1e-12)

@@ -104,7 +104,8 @@ def test_sensor_loss_report_fields_and_errors():
     assert rep.sigma_min == pytest.approx(_sigma_min_without(LTISystem(A, C), 1, (0,)))
     with pytest.raises(ValueError, match="read-only"):
         rep.worst_direction[0] = 0.0
-    with pytest.raises(InputError, match="system must be an LTISystem; got ndarray"):
+    with pytest.raises(InputError, match="system must be an LTISystem or a python-control "
+                                         "StateSpace; got ndarray"):
         sensor_loss_conditioning(A, 4, 1)
     with pytest.raises(InputError, match=r"horizon must be in \[1, inf\]; got 0"):
         sensor_loss_conditioning(LTISystem(A, C), 0, 1)

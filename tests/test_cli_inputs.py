@@ -98,3 +98,27 @@ def test_bad_scenario_values_name_the_key(capsys, tmp_path, old, new, message):
     assert main(["run", str(scenario), "--out", str(tmp_path / "o")]) == 2
     _one_error_line(capsys, f"{scenario}: {message}")
     assert not (tmp_path / "o").exists()
+
+
+def test_a_horizon_too_long_for_the_robustness_figures_is_refused_up_front(capsys):
+    # `--horizon 1000` used to take 130 s and 1.3 GB, and longer ones never answered
+    assert main(["analyze", str(TOY), "--horizon", "100000"]) == 2
+    _one_error_line(capsys, "--horizon must be at most 2000 for the robustness figures (a window "
+                            "of at most MAX_WINDOW_ROWS=10000 rows on 5 sensors); got 100000")
+
+
+def test_a_theorem_horizon_too_long_for_the_robustness_figures_is_said_so(capsys, tmp_path):
+    """Theorem 1's own horizon past the robustness limit (24 states, 21 sensors, q = 10:
+    T = 484, 10 164 rows): the analysis, and one line instead of the figures (not an error:
+    the user did not ask for that window)."""
+    import numpy as np
+
+    A = np.diag(np.linspace(0.5, 0.95, 24))
+    C = np.random.default_rng(0).normal(size=(21, 24))
+    model = tmp_path / "m.toml"
+    model.write_text(f"A = {A.tolist()}\nC = {C.tolist()}\n")
+    assert main(["analyze", str(model)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "horizon T for q=10:       484" in out
+    assert out[-1] == ("robustness: not computed, the window T=484 is longer than 476 steps "
+                       "(MAX_WINDOW_ROWS=10000 rows); pass a shorter --horizon")

@@ -10,6 +10,7 @@ import pytest
 
 import secest
 from secest import InputError, LTISystem, RobustnessReport, SecureDecoder, robustness
+from secest.conditioning import MAX_WINDOW_ROWS
 
 from .helpers import random_system
 
@@ -186,7 +187,8 @@ def test_deterministic_for_a_seed(small):
 
 def test_errors(small):
     sys_, _ = small
-    with pytest.raises(InputError, match="^system must be an LTISystem; got ndarray$"):
+    with pytest.raises(InputError, match="^system must be an LTISystem or a python-control "
+                                         "StateSpace; got ndarray$"):
         robustness(np.eye(2), 4, 1)
     with pytest.raises(InputError, match="^q must be"):
         robustness(sys_, 4, 3)
@@ -196,6 +198,41 @@ def test_errors(small):
         robustness(sys_, 0, 1)
     with pytest.raises(InputError, match="^n_ascents must be"):
         robustness(sys_, 4, 1, n_ascents=0)
+    # a window too long to answer fast is refused up front (it used to take minutes and GBs:
+    # a dense LP quadratic in the window and a full SVD building a (rows × rows) U)
+    T = MAX_WINDOW_ROWS // 5 + 1
+    with pytest.raises(InputError, match=rf"^horizon={T} gives a window of {5 * T} rows on 5 "
+                                         rf"sensors; expected at most MAX_WINDOW_ROWS="
+                                         rf"{MAX_WINDOW_ROWS} \(horizon <= {T - 1}\)$"):
+        robustness(sys_, T, 1)
+
+
+def test_a_python_control_statespace_gives_the_report_of_its_ltisystem(small):
+    sys_, rep = small
+    again = robustness(sys_.to_statespace(), 4, 2, noise_std=0.02, n_samples=6, rng=1)
+    assert again.to_dict() == rep.to_dict()
+    np.testing.assert_array_equal(again.l1_attack(sys_.to_statespace(), 2.0),
+                                  rep.l1_attack(sys_, 2.0))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_each_ascent_step_solves_the_linearised_lp_as_the_primal_form_does(seed):
+    """The step's LP, max cᵀz over ‖Φz‖₁ ≤ 1, solved in its dual form (n rows), against the
+    primal form (Φz ≤ t, −Φz ≤ t, Σt ≤ 1) solved independently by HiGHS."""
+    import scipy.optimize as sopt
+
+    from secest.conditioning import _max_over_l1_ball
+
+    rng = np.random.default_rng(seed)
+    n, R = int(rng.integers(2, 6)), int(rng.integers(8, 40))
+    Phi = rng.normal(size=(R, n)) * 10.0 ** rng.uniform(-3, 3)
+    c = (np.sign(rng.normal(size=R)) * (rng.random(R) < 0.4)) @ Phi
+    A_ub = np.block([[Phi, -np.eye(R)], [-Phi, -np.eye(R)], [np.zeros((1, n)), np.ones((1, R))]])
+    b_ub = np.concatenate([np.zeros(2 * R), [1.0]])
+    primal = sopt.linprog(np.concatenate([-c, np.zeros(R)]), A_ub=A_ub, b_ub=b_ub,
+                          bounds=[(None, None)] * n + [(0, None)] * R, method="highs")
+    z = _max_over_l1_ball(Phi, c)
+    assert c @ z / np.abs(Phi @ z).sum() == pytest.approx(-primal.fun, rel=1e-9)
 
 
 # ------------------------------------------------------------------------------------- the CLI

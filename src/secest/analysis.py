@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validation import InputError, as_int, freeze_arrays
-from .systems import LTISystem
+from .systems import LTISystem, as_system
 
 __all__ = [
     "SUPPORT_RTOL",
@@ -156,7 +156,7 @@ def analyze(system: LTISystem, q: int | None = None) -> CorrectabilityReport:
 
     Parameters
     ----------
-    system : LTISystem
+    system : LTISystem or python-control StateSpace
         The closed loop ``A`` and the sensors ``C``.
     q : int, optional
         Attacked sensors per step to give the horizon for; default ``max_correctable`` (or the
@@ -169,7 +169,7 @@ def analyze(system: LTISystem, q: int | None = None) -> CorrectabilityReport:
     Raises
     ------
     InputError
-        If ``system`` is not an LTISystem or ``q`` is out of range.
+        If ``system`` is neither an LTISystem nor a StateSpace, or ``q`` is out of range.
 
     Notes
     -----
@@ -183,8 +183,7 @@ def analyze(system: LTISystem, q: int | None = None) -> CorrectabilityReport:
     Chang, Qie et al., "Secure Estimation for Unmanned Aerial Vehicles against Adversarial Cyber
     Attacks", ICAS 2016, Theorem 1 and Proposition 1.
     """
-    if not isinstance(system, LTISystem):
-        raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+    system = as_system(system)
     A, C = system.A, system.C
     n, p = system.n_states, system.n_sensors
     q_limit = max_correctable(p)
@@ -258,6 +257,7 @@ def min_support_over_window(system: LTISystem, horizon: int, *, max_subsets: int
     InputError
         If the enumeration would exceed ``max_subsets`` subsets (the system is too large).
     """
+    system = as_system(system)
     T = as_int("horizon", horizon, low=1)
     Phi = system.observability(T)
     rows, n = Phi.shape
@@ -324,8 +324,7 @@ def sensor_loss_conditioning(system: LTISystem, horizon: int, q: int) -> SensorL
     InputError
         If ``q`` is not in ``[0, n_sensors − 1]`` or ``horizon`` is not a positive integer.
     """
-    if not isinstance(system, LTISystem):
-        raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+    system = as_system(system)
     q = as_int("q", q, low=0, high=system.n_sensors - 1)
     T = as_int("horizon", horizon, low=1)
     losses = sensor_losses(system, T, q)
@@ -337,12 +336,16 @@ def sensor_loss_conditioning(system: LTISystem, horizon: int, q: int) -> SensorL
 def sensor_losses(system: LTISystem, horizon: int, q: int) -> list[tuple[float, tuple, np.ndarray]]:
     """``(σ_min, lost sensor indices, worst unit direction)`` for every set of ``q`` sensors held
     all window, smallest ``σ_min`` first (ties in the order of ``itertools.combinations``)."""
+    system = as_system(system)
     p, n = system.n_sensors, system.n_states
     blocks = system.observability(horizon).reshape(horizon, p, n)
     out = []
     for lost in itertools.combinations(range(p), q):
         keep = [i for i in range(p) if i not in lost]
-        _, sv, vt = np.linalg.svd(blocks[:, keep, :].reshape(-1, n))  # vt[-1]: a null vector
+        M = blocks[:, keep, :].reshape(-1, n)
+        # vt[-1]: a null vector. Full vt only with fewer rows than states: the full SVD also
+        # builds U, (rows × rows), quadratic in the horizon
+        _, sv, vt = np.linalg.svd(M, full_matrices=M.shape[0] < n)
         smin = float(sv[-1]) if sv.size == n else 0.0  # fewer rows than states: rank deficient
         out.append((smin, lost, vt[-1].copy()))
     out.sort(key=lambda item: item[0])
@@ -365,8 +368,10 @@ def certified_budget(system: LTISystem, horizon: int) -> tuple[int, int] | None:
     Raises
     ------
     InputError
-        If ``system`` is not an LTISystem or ``horizon`` is not a positive integer.
+        If ``system`` is neither an LTISystem nor a StateSpace, or ``horizon`` is not a
+        positive integer.
     """
+    system = as_system(system)
     T = as_int("horizon", horizon, low=1)
     rep = analyze(system)
     if not rep.theorem_applies or not rep.max_correctable:

@@ -26,14 +26,19 @@ import scipy.optimize as sopt
 
 from ._validation import InputError, as_int, as_positive_float, as_rng, freeze_arrays
 from .analysis import max_correctable, sensor_losses
-from .systems import LTISystem
+from .systems import LTISystem, as_system
 
-__all__ = ["L0_TOL_PER_NOISE", "L1_BREAK_RATIO", "RobustnessReport", "robustness"]
+__all__ = ["L0_TOL_PER_NOISE", "L1_BREAK_RATIO", "MAX_WINDOW_ROWS", "RobustnessReport",
+           "robustness"]
 
 #: The l0 decoder's consistency threshold per unit of sensor noise std (``tol ≈ 4σ``).
 L0_TOL_PER_NOISE = 4.0
 #: The l1 ratio at which some ``q``-per-step attack defeats l1 decoding.
 L1_BREAK_RATIO = 0.5
+#: The longest window :func:`robustness` takes, in rows ``horizon · n_sensors``: its work grows
+#: with the rows (a linear program over them per ascent step, a descent over the steps), to
+#: several seconds at this size; Theorem 1's horizons are tens of steps.
+MAX_WINDOW_ROWS = 10_000
 _ASCENT_ITERS = 30
 _TINY = np.finfo(float).tiny
 
@@ -114,6 +119,7 @@ class RobustnessReport:
         ``Φ(x0 − scale·z)`` plus ``scale·(Φz)`` off the support, whose l1 norm is not larger
         than ``‖E‖₁`` when :attr:`l1_defeated`.
         """
+        system = as_system(system)
         w = (system.observability(self.horizon) @ self.l1_witness).reshape(self.horizon, -1)
         return np.where(self.l1_support, -scale * w, 0.0)
 
@@ -181,10 +187,10 @@ def robustness(
 
     Parameters
     ----------
-    system : LTISystem
+    system : LTISystem or python-control StateSpace
         The closed loop ``A`` and sensors ``C`` the decoder sees.
     horizon : int
-        Window length ``T``.
+        Window length ``T``, at most ``MAX_WINDOW_ROWS / n_sensors``.
     q : int
         Attacked sensors per step, in ``[0, ⌈p/2 − 1⌉]``.
     noise_std : float
@@ -207,8 +213,8 @@ def robustness(
     Raises
     ------
     InputError
-        If ``system`` is not an LTISystem, or ``horizon``, ``q``, ``noise_std`` or the counts
-        are out of range.
+        If ``system`` is neither an LTISystem nor a StateSpace, or ``horizon``, ``q``,
+        ``noise_std`` or the counts are out of range.
 
     Notes
     -----
@@ -218,10 +224,14 @@ def robustness(
     gives a vertex with a ratio at least as large; the maximum of a convex function over that
     polytope is at a vertex, so on small systems the ascent reaches it.
     """
-    if not isinstance(system, LTISystem):
-        raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+    system = as_system(system)
     p, n = system.n_sensors, system.n_states
     T = as_int("horizon", horizon, low=1)
+    if T * p > MAX_WINDOW_ROWS:
+        raise InputError(
+            f"horizon={T} gives a window of {T * p} rows on {p} sensors; expected at most "
+            f"MAX_WINDOW_ROWS={MAX_WINDOW_ROWS} (horizon <= {MAX_WINDOW_ROWS // p})"
+        )
     q = as_int("q", q, low=0, high=max_correctable(p))
     noise_std = as_positive_float("noise_std", noise_std)
     n_samples = as_int("n_samples", n_samples, low=0)
@@ -349,23 +359,18 @@ def _l1_ratio(Phi, T, p, q, directions, n_starts, n_ascents, gen):
         if np.isfinite(norm) and norm > _TINY:
             starts.append((*_ratio(Phi, z / norm, T, p, q), z / norm))
     starts.sort(key=lambda s: -s[0])
-    # LP in (z, t): max cᵀz  s.t.  Φz − t ≤ 0, −Φz − t ≤ 0, Σt ≤ 1, t ≥ 0
-    A_ub = np.block([[Phi, -np.eye(R)], [-Phi, -np.eye(R)], [np.zeros((1, n)), np.ones((1, R))]])
-    b_ub = np.concatenate([np.zeros(2 * R), [1.0]])
-    bounds = [(None, None)] * n + [(0, None)] * R
     best = (-1.0, np.zeros((T, p), dtype=bool), np.zeros(n))
     for value, mask, z in starts[:n_ascents]:
         for _ in range(_ASCENT_ITERS):
             w = (Phi @ z).reshape(T, p)
             c = (np.sign(w) * mask).reshape(-1) @ Phi
-            sol = sopt.linprog(np.concatenate([-c, np.zeros(R)]), A_ub=A_ub, b_ub=b_ub,
-                               bounds=bounds, method="highs")
-            if sol.status != 0:
+            z_lp = _max_over_l1_ball(Phi, c)
+            if z_lp is None:
                 break
-            norm = np.abs(Phi @ sol.x[:n]).sum()
+            norm = np.abs(Phi @ z_lp).sum()
             if norm <= _TINY:
                 break
-            z_new = sol.x[:n] / norm
+            z_new = z_lp / norm
             new_value, new_mask = _ratio(Phi, z_new, T, p, q)
             if new_value <= value + 1e-12:
                 break
@@ -373,3 +378,24 @@ def _l1_ratio(Phi, T, p, q, directions, n_starts, n_ascents, gen):
         if value > best[0]:
             best = (value, mask, z)
     return best[0], best[2], best[1]
+
+
+def _max_over_l1_ball(Phi: np.ndarray, c: np.ndarray) -> np.ndarray | None:
+    """A maximiser of ``cᵀz`` over ``‖Φz‖₁ ≤ 1`` (up to a positive scale), or None when the
+    solver has no answer.
+
+    Solved as its dual, ``max μ  s.t.  Φᵀλ = μ c,  −1 ≤ λ ≤ 1``: ``n`` equality rows over the
+    ``R = T·p`` box-bounded ``λ``, where the primal form (``Φz ≤ t``, ``−Φz ≤ t``, ``Σt ≤ 1``)
+    has ``2R + 1`` rows over ``n + R`` columns, a dense matrix and a solve time that grow
+    with ``R²``. The dual's equality multipliers are the ``z`` of
+    ``min ‖Φz‖₁  s.t.  cᵀz = 1``, the same direction as the primal's maximiser.
+    """
+    R, n = Phi.shape
+    sol = sopt.linprog(np.concatenate([np.zeros(R), [-1.0]]),  # minimise −μ
+                       A_eq=np.hstack([Phi.T, -c[:, None]]), b_eq=np.zeros(n),
+                       bounds=[(-1.0, 1.0)] * R + [(None, None)], method="highs")
+    if sol.status != 0 or not -sol.fun > 0:
+        return None
+    z = np.asarray(sol.eqlin.marginals, dtype=float)
+    side = float(c @ z)
+    return z / side if side != 0 else None

@@ -123,7 +123,16 @@ def add_commands(sub) -> None:
 def cmd_analyze(args: argparse.Namespace) -> int:
     # a horizon of 0 is an error, not "Theorem 1's" (the default is None)
     horizon = None if args.horizon is None else as_int("--horizon", args.horizon, low=1)
+    from ..conditioning import MAX_WINDOW_ROWS
+
     system = load_model(args.model)
+    longest = MAX_WINDOW_ROWS // system.n_sensors
+    if horizon is not None and horizon > longest:
+        raise InputError(
+            f"--horizon must be at most {longest} for the robustness figures (a window of at "
+            f"most MAX_WINDOW_ROWS={MAX_WINDOW_ROWS} rows on {system.n_sensors} sensors); "
+            f"got {horizon}"
+        )
     report = analyze(system, q=args.q)
     T = report.horizon if horizon is None else horizon
     rob, why = _robustness(system, report.q, T, args.noise_std)
@@ -207,10 +216,14 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 def _robustness(system, q: int | None, horizon: int | None, noise_std: float):
     """The robustness report at ``(q, horizon)``, or None (with the reason) without a horizon."""
-    from ..conditioning import robustness
+    from ..conditioning import MAX_WINDOW_ROWS, robustness
 
     if noise_std <= 0:
         raise InputError(f"--noise-std must be > 0; got {noise_std}")
     if horizon is None or q is None:
         return None, "robustness: no horizon (Theorem 1 gives none here; pass --horizon)"
+    if horizon * system.n_sensors > MAX_WINDOW_ROWS:
+        return None, (f"robustness: not computed, the window T={horizon} is longer than "
+                      f"{MAX_WINDOW_ROWS // system.n_sensors} steps (MAX_WINDOW_ROWS="
+                      f"{MAX_WINDOW_ROWS} rows); pass a shorter --horizon")
     return robustness(system, horizon, q, noise_std=noise_std), None

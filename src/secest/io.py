@@ -181,9 +181,7 @@ def staged_folder(out: str | os.PathLike) -> Iterator[Path]:
             tmp.rmdir()
         else:
             # mkdtemp makes the folder 0700; give it the mode mkdir would
-            mask = os.umask(0)
-            os.umask(mask)
-            os.chmod(tmp, 0o777 & ~mask)
+            os.chmod(tmp, 0o777 & ~_umask())
             os.rename(tmp, out)
     finally:
         if tmp.exists():

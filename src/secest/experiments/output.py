@@ -1,12 +1,13 @@
 """A scenario run on disk: the resolved config as TOML, ``metrics.json``, ``trajectories.npz``
-and the figures (MITM: supports, heatmaps, trajectories; GPS: the grid), each written atomically.
+and the figures (MITM: supports, heatmaps, trajectories; GPS: the grid), staged together and
+moved into place once all are written.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
+from ..io import save_npz_atomic, staged_folder, write_json_atomic, write_text_atomic
 from ..models import quadrotor
 from ..scenarios import Scenario, to_mapping
 from .config import POSITIONS
@@ -47,16 +48,25 @@ def scenario_toml(s: Scenario) -> str:
 
 
 def write_run(run: ScenarioRun, out: str | Path) -> list[Path]:
-    """Write a run: ``config.toml``, ``metrics.json``, ``trajectories.npz`` and its figures."""
+    """Write a run: ``config.toml``, ``metrics.json``, ``trajectories.npz`` and its figures.
 
+    Staged in a temporary folder (:func:`secest.io.staged_folder`): a run that fails part way
+    (a figure that cannot be drawn) leaves ``out`` as it was, not half written.
+
+    Raises
+    ------
+    InputError
+        If ``out`` exists and is not a folder.
+    """
     out = Path(out)
-    written = [
-        write_text_atomic(out / "config.toml", scenario_toml(run.scenario)),
-        write_json_atomic(out / "metrics.json", {"metrics": run.metrics, "info": run.info}),
-        save_npz_atomic(out / "trajectories.npz", **run.arrays),
-    ]
-    written.extend(figures(run, out))
-    return written
+    with staged_folder(out) as tmp:
+        written = [
+            write_text_atomic(tmp / "config.toml", scenario_toml(run.scenario)),
+            write_json_atomic(tmp / "metrics.json", {"metrics": run.metrics, "info": run.info}),
+            save_npz_atomic(tmp / "trajectories.npz", **run.arrays),
+        ]
+        written.extend(figures(run, tmp))
+    return [out / path.relative_to(tmp) for path in written]
 
 
 def figures(run: ScenarioRun, out: Path) -> list[Path]:

@@ -2,6 +2,8 @@
 1e-300 or 1e20 gives the right gain and cost, or an InputError — never a leaked warning
 (pytest runs with ``filterwarnings = error``) or an internal error."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -56,3 +58,19 @@ def test_quadratic_cost_beyond_the_float_range_is_inf_without_a_warning():
 def test_lqr_of_an_unstabilisable_tiny_input_is_an_input_error():
     with pytest.raises(InputError, match=r"^the DARE for \(A, B, Q, R\) has no stabilising "):
         lqr(np.array([[1.2]]), np.array([[1e-300]]))
+
+
+@pytest.mark.parametrize("b", [1e20, 1e-20])
+def test_the_secure_design_names_the_scale_of_b_not_an_uncontrollable_plant(b):
+    """(A0, B) is controllable at every scale; at 1e±20 the rank test of [A0 − λI, B] loses
+    A0 (or B) in rounding. The message says so, not "not controllable" as it used to."""
+    from secest.design import design_secure_gain
+
+    A = np.diag([0.5, 0.7, 0.9])
+    B = b * np.ones((3, 1))
+    C = np.random.default_rng(0).normal(size=(5, 3))
+    big = re.escape(f"{b:.3g}")
+    with pytest.raises(InputError, match=rf"^B is scaled too far from A0 for the eigenstructure "
+                                         rf"design \(max \|B\| = {big}: .*; expected an input "
+                                         r"matrix scaled nearer 1 \(rescale the inputs\)$"):
+        design_secure_gain(A, B, C, n_starts=1, maxiter=5)

@@ -325,6 +325,14 @@ def design_secure_gain(
         )
     for lam in ref:
         rank = np.linalg.matrix_rank(np.hstack([A0 - lam * np.eye(n), B]))
+        big = float(np.abs(B).max())
+        if rank < n and big > 0 and np.linalg.matrix_rank(
+                np.hstack([A0 - lam * np.eye(n), B / big])) == n:  # the scale, not the plant
+            raise InputError(
+                f"B is scaled too far from A0 for the eigenstructure design (max |B| = "
+                f"{big:.3g}: the rank of [A0 - λI, B] at the reference pole {lam:.6g} is lost "
+                "in rounding); expected an input matrix scaled nearer 1 (rescale the inputs)"
+            )
         if rank < n:
             raise InputError(
                 f"(A0, B) is not controllable at the reference pole {lam:.6g}: rank "

@@ -149,6 +149,22 @@ def test_design_bad_weight_in_model_file_names_the_key(tmp_path, capsys):
     assert f"{path}: Q must be an array of rows" in err
 
 
+@pytest.mark.parametrize(("weight", "message"), [
+    ("Q = [[1.0]]", "Q has 1 rows; expected n_states=2 (shape (2, 2), got (1, 1))"),
+    ("R = [[-1.0]]", "R must be positive definite; got smallest eigenvalue -1"),
+    ("Q = [[1.0, 2.0], [0.0, 1.0]]", "Q must be symmetric"),
+])
+def test_design_weight_of_the_wrong_size_or_sign_names_the_file(tmp_path, capsys, weight,
+                                                                message):
+    # the checks the design makes itself used to print without the file
+    path = tmp_path / "m.toml"
+    path.write_text('A = [[1.0, 0.1], [0.0, 1.0]]\nB = [[0.0], [0.1]]\n'
+                    f'C = [[1.0, 0.0], [0.0, 1.0]]\n{weight}\n')
+    assert main(["design", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"secest: error: {path}: {message}") and err.count("\n") == 1, err
+
+
 def test_margin_objective_on_request(capsys):
     code = main(["design", "--quadrotor", "--measure", "p_x,p_y,p_z", "--objective", "margin",
                  "--starts", "1", "--json"])

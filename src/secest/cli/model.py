@@ -157,6 +157,7 @@ DEFAULT_QUADROTOR_SENSORS = "p_x,p_y,p_z,theta_x,theta_y"
 
 def _design_inputs(args: argparse.Namespace):
     """(A0, B, C, Q, R, sensor names) from ``--quadrotor`` or a model file."""
+    from ..design._plant import weight
     from ..io import ModelFileError, load_toml, read_matrix, system_from_mapping
 
     if (args.model is None) == (not args.quadrotor):
@@ -175,9 +176,16 @@ def _design_inputs(args: argparse.Namespace):
         raise ModelFileError(f"{args.model}: missing key 'B' (design needs the input matrix)")
     if measure is not None:
         system = system.with_sensors(measure)
-    Q, R = (None if weights[k] is None else read_matrix(weights[k], k, str(args.model))
-            for k in "QR")
-    return system.A, system.B, system.C, Q, R, system.sensor_names
+    sizes = {"Q": (system.n_states, "n_states"), "R": (system.n_inputs, "n_inputs")}
+    for key, (size, label) in sizes.items():
+        if weights[key] is None:
+            continue
+        W = read_matrix(weights[key], key, str(args.model))
+        try:  # checked here, where the file can be named (the design checks it again)
+            weights[key] = weight(key, W, size, f"{label}={size}", definite=key == "R")
+        except InputError as err:
+            raise ModelFileError(f"{args.model}: {err}") from err
+    return system.A, system.B, system.C, weights["Q"], weights["R"], system.sensor_names
 
 
 def cmd_design(args: argparse.Namespace) -> int:

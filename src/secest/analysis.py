@@ -199,8 +199,9 @@ def analyze(system: LTISystem, q: int | None = None) -> CorrectabilityReport:
         reasons.append(
             f"(A, C) is not observable: rank of the observability matrix is {rank_obs} < n={n}"
         )
-    if np.linalg.matrix_rank(C) < min(C.shape):
-        reasons.append(f"C is not full rank (rank {np.linalg.matrix_rank(C)} < {min(C.shape)})")
+    rank_C = np.linalg.matrix_rank(C)
+    if rank_C < min(C.shape):
+        reasons.append(f"C is not full rank (rank {rank_C} < {min(C.shape)})")
     if np.any(np.abs(lam.imag) > EIG_RTOL * scale):
         reasons.append("A has complex eigenvalues")
     if np.any(lam.real <= EIG_RTOL * scale):

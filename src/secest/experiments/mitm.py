@@ -8,9 +8,8 @@ from collections.abc import Callable
 import numpy as np
 
 from .._validation import InputError
-from ..analysis import analyze, sensor_loss_conditioning
+from ..analysis import sensor_loss_conditioning
 from ..decoders.secure import DEFAULT_METHOD
-from ..design import lqr as design_lqr
 from ..metrics import attack_estimate_rmse, position_error, rmse
 from ..models import quadrotor
 from ..scenarios import Scenario
@@ -84,8 +83,7 @@ def run_mitm(
 
     progress(f"MITM: designing the secure gain for {', '.join(sensors)}")
     design = secure_design(quad, sensors, s)
-    lqr = design_lqr(quad.A0, quad.B, quad.Q, quad.R)
-    gains = {"secure": design.G, "lqr": lqr.G}
+    gains = {"secure": design.G, "lqr": design.lqr.G}  # the design's own LQR reference
     fly = s.controller.design
     systems = {
         name: LTISystem(quad.A0 + quad.B @ G, C, dt=dt, sensor_names=sensors,
@@ -201,7 +199,7 @@ def run_mitm(
         "sensor_loss_sigma_min": {
             name: {
                 str(k): {"sigma_min": r.sigma_min, "worst_sensors": list(r.worst_sensors)}
-                for k in (1, q)
+                for k in dict.fromkeys((1, q))  # once when q = 1
                 for r in [sensor_loss_conditioning(sys_, T, k)]
             }
             for name, sys_ in systems.items()
@@ -216,7 +214,7 @@ def run_mitm(
         **{f"x_{array_tag(name)}": xs for name, xs in x_est.items()},
         f"attack_estimate_{fly}": e_se,
         "supports_secure": np.asarray(design.report.supports),
-        "supports_lqr": np.asarray(analyze(systems["lqr"]).supports),
+        "supports_lqr": np.asarray(design.lqr_report.supports),  # the LQR loop's analysis
     }
     if lqr_loop:
         info[f"exact_window_fraction_{other}_loop"] = float(exact_other.mean())

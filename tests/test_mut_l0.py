@@ -125,3 +125,33 @@ def test_a_stack_exactly_at_the_rank_ratio_is_not_full_rank(scale):
     and σ_min = RANK_RTOL·σ_max is not enough (powers of two keep the product exact)."""
     assert not full_rank(np.diag([scale, scale * RANK_RTOL]), 2)
     assert full_rank(np.diag([scale, scale * RANK_RTOL * (1 + 1e-9)]), 2)
+
+
+def test_the_group_fit_is_refused_where_it_leaves_more_than_q_rows_of_a_step_beyond_2_tol():
+    """Two states; sensors (1, ±ε), (1, 0) see x₁ and two sensors (0, 1) see x₂ (ε = 0.1,
+    tol = 0.4, q = 2, β = 1 = 2.5·tol). The rows seen by x₁'s sensors are 0, except F = 50 at
+    step 1 (attacked for every explanation); x₂'s sensors read β, β | β, −β.
+    - e_b: x₂ ≈ β, clean = every row but F and the −β (2 attacked entries): the least-squares
+      fit on those rows (computed below), all of them within tol (ε·x₂ ≈ 0.1);
+    - e_o: x₂ ≈ −β, clean = x₁'s zero rows and the −β: 4 attacked entries (the guess (0, −1)
+      reaches it: within tol of it are exactly those rows).
+    Their common clean rows (x₁'s zeros, rank 2 through ±ε) fit x0 = (0, 0), which misfits the
+    β rows by β = 2.5·tol > 2·tol: at step 1 it leaves F, β, −β beyond 2·tol, 3 > q, so the
+    common fit is refused and the answer is e_b's own fit, with no group note."""
+    eps, tol, beta = 0.1, 0.4, 1.0
+    C = np.array([[1, eps], [1, -eps], [1, 0], [0, 1], [0, 1]])
+    system = LTISystem(np.eye(2), C)
+    Y = np.array([[0, 0, 0, beta, beta], [0, 0, 50.0, beta, -beta]])
+    r = Y.ravel()
+    Phi = system.observability(2)
+    clean_b = [0, 1, 2, 3, 4, 5, 6, 8]
+    x_b = np.linalg.lstsq(Phi[clean_b], r[clean_b], rcond=None)[0]
+    assert np.abs(Phi[clean_b] @ x_b - r[clean_b]).max() <= tol
+    np.testing.assert_allclose(x_b, [0.0, 3 * beta / (3 + 4 * eps**2)], atol=1e-12)
+    dec = SecureDecoder(system, 2, method="l0", tol=tol, exhaustive=True)
+    sol = dec.full.solve_guess(r, np.array([0.0, -1.0]))
+    assert sol.message == (
+        "unique sparsest explanation: 2 attacked entries, at most 2 per step (residual "
+        "tolerance 0.4)"
+    )
+    np.testing.assert_allclose(sol.x0, x_b, atol=1e-12)

@@ -210,16 +210,16 @@ def test_witness_farkas_exit_changes_no_verdict(monkeypatch):
     """The witness search stops at an iterate proving no witness exists (hᵀλ > ‖Φ_Z λ‖₁): on
     windows whose true-state fit is and is not the l1 optimum, the verdict and the refitted
     ``x`` are those of the search without that exit; HiGHS checks the verdict both ways (a
-    witness found is feasible, none found is infeasible) except where the search misses a
-    witness that exists, where the decoder still ends on the l1 optimum; both kinds occur.
-    With numba the kernel's path (predicted or not) agrees."""
+    witness found is feasible, none found is infeasible) on every window: the damped Newton
+    search misses no witness that exists (the undamped one missed one in these 16); both
+    kinds occur. With numba the kernel's path (predicted or not) agrees."""
     rng = np.random.default_rng(5)
     sys = random_system(rng, n=10, p=5)
     T = 30
     Phi = sys.observability(T)
     col_scale = np.abs(Phi).sum(0).max()
     win = Window(Phi, np.arange(T * 5), T, 5)
-    verdicts, misses = [], 0
+    verdicts = []
     for i in range(16):
         x0, Y, _ = attacked_window(rng, sys, T, 2 if i % 4 else 1)
         r = Y.ravel()
@@ -238,21 +238,12 @@ def test_witness_farkas_exit_changes_no_verdict(monkeypatch):
         h = -(Phi[~Z].T @ np.sign(res[~Z]))
         lp = linprog(np.zeros(Z.sum()), A_eq=Phi[Z].T, b_eq=h, bounds=(-1, 1), method="highs")
         assert lp.status in (0, 2)  # feasible or infeasible, never a solver failure
-        if lp.status == 0 and not found:
-            # A witness exists but the undamped Newton search missed it (its iterates diverge
-            # on this window, with or without the exit): the decoder must still end on the l1
-            # optimum, which the witness HiGHS found proves is the predicted fit's ‖res‖₁.
-            misses += 1
-            sol = FastLAD(win, engine="numpy").solve(r)
-            assert np.abs(r - Phi @ sol.x0).sum() == pytest.approx(np.abs(res).sum(), rel=1e-9)
-        else:
-            assert (lp.status == 0) == found
+        assert (lp.status == 0) == found
         if HAVE_NUMBA:
             fb = FastLAD(win, engine="numba").solve_fast(r, x0, None)
             assert fb is not None and (fb.code == _lad_numpy.PREDICTED) == found
         verdicts.append(found)
     assert any(verdicts) and not all(verdicts)
-    assert misses <= 2  # a miss costs a simplex pass; most windows must not miss
 
 
 def test_next_rows_shifts_the_basis_one_step():

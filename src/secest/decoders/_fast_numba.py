@@ -65,7 +65,7 @@ FAILED, PREDICTED, SIMPLEX = 0, 1, 2
 def work_sizes(m, n):
     """Lengths of the float and int workspaces of :func:`window_kernel` for m rows, n columns."""
     sf, si = scratch_sizes(m, n)
-    return 4 * m + n * m + 5 * n * n + 3 * n + sf, m + si
+    return 6 * m + n * m + 5 * n * n + 4 * n + sf, m + si
 
 
 @njit(cache=True)
@@ -111,7 +111,11 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     h = wf[o : o + n]
     lam = wf[o + n : o + 2 * n]
     g = wf[o + 2 * n : o + 3 * n]
-    sf = wf[o + 3 * n :]  # the start pick's and the simplex's scratch
+    dl = wf[o + 3 * n : o + 4 * n]
+    o += 4 * n
+    vl = wf[o : o + m]
+    u = wf[o + m : o + 2 * m]
+    sf = wf[o + 2 * m :]  # the start pick's and the simplex's scratch
     Z = wi[:m]
     si = wi[m:]
     if use_guess:
@@ -133,7 +137,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
             return FAILED, 0, 0
         _res_t(PhiT, r, x, res)
     found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam,
-                         g, FT, v, wz)
+                         g, FT, v, wz, vl, u, dl)
     if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
         return PREDICTED, 0, nz
     if use_alt:
@@ -165,7 +169,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
             return SIMPLEX, piv, nz
         if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
             found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L,
-                                 h, lam, g, FT, v, wz)
+                                 h, lam, g, FT, v, wz, vl, u, dl)
             if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
                 return SIMPLEX, piv, nz
     return FAILED, piv, nz

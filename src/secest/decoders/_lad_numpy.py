@@ -51,6 +51,10 @@ WITNESS_RTOL = 1e-10
 #: ``hᵀλ > ‖Φ_Z λ‖₁`` means ``Φ_Zᵀ w_Z = h`` has no solution with ``|w_Z| ≤ 1``), with this
 #: relative margin over the rounding of the two sides.
 FARKAS_RTOL = 1e-9
+#: The witness search's Newton steps are damped (Armijo on its dual function, sufficient
+#: decrease ``ARMIJO``) by halving at most ``DAMPING_HALVINGS`` times.
+ARMIJO = 1e-4
+DAMPING_HALVINGS = 20
 _TINY = np.finfo(float).tiny
 _PERTURB_CACHE: dict[int, np.ndarray] = {}
 
@@ -186,7 +190,9 @@ def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol
     Newton on its dual (``w_Z = clip(Φ_Z λ)``; the first step is the minimum-norm dual). The
     search stops early when an iterate ``λ`` is a Farkas certificate that no witness exists
     (``hᵀλ > ‖Φ_Z λ‖₁``, beyond ``FARKAS_RTOL``): on a window whose l1 optimum is not the
-    predicted fit the Newton steps could not succeed, and they were most of its cost.
+    predicted fit the Newton steps could not succeed, and they were most of its cost. Each
+    Newton step is damped (:func:`_damped_step`): undamped, the iterates can cycle and miss a
+    witness that exists (a simplex pass to the same exact fit then pays for it).
 
     Returns ``(x, res, w, zero_rows)``; ``w`` is None when no witness was found.
     """
@@ -222,11 +228,39 @@ def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol
         if it == newton_iters or free.sum() < n:
             break
         PF = PZ[free]
-        L = _cholesky(PF.T @ PF)  # Newton on the free rows: (Φ_FᵀΦ_F) δ = g, λ ← λ − δ
+        L = _cholesky(PF.T @ PF)  # Newton on the free rows: (Φ_FᵀΦ_F) δ = g, λ ← λ − tδ
         if L is None:
             break
-        lam = lam - _chol_solve(L, g)
+        delta = _chol_solve(L, g)
+        t = _damped_step(v, PZ @ delta, float(h @ delta), float(g @ delta))
+        if t == 0.0:
+            break
+        lam = lam - t * delta
     return x, res, None, nz
+
+
+def _huber_sum(v: np.ndarray) -> float:
+    """``Σ ρ(v_i)`` with ``ρ(s) = s²/2`` for ``|s| ≤ 1``, ``|s| − 1/2`` beyond."""
+    a = np.abs(v)
+    return float(np.where(a <= 1.0, 0.5 * a * a, a - 0.5).sum())
+
+
+def _damped_step(v: np.ndarray, u: np.ndarray, hd: float, slope: float) -> float:
+    """The step ``t`` along the Newton direction ``−δ`` of the witness search: the first of
+    1, ½, … , ``2**−DAMPING_HALVINGS`` with Armijo's decrease of the dual function
+    ``ψ(λ) = Σ_Z ρ(φ_iᵀλ) − hᵀλ`` (whose gradient is ``Φ_Zᵀ clip(Φ_Z λ) − h``): ``v = Φ_Z λ``,
+    ``u = Φ_Z δ``, ``hd = hᵀδ``, ``slope = ∇ψᵀδ``. 0 when none decreases ψ (no step is
+    taken). The full step is the undamped search's; damping is what keeps a step that
+    overshoots (the iterates of the undamped search can cycle and miss a witness that exists)
+    from undoing the progress.
+    """
+    psi0 = _huber_sum(v)
+    t = 1.0
+    for _ in range(DAMPING_HALVINGS + 1):
+        if _huber_sum(v - t * u) + t * hd <= psi0 - ARMIJO * t * slope:
+            return t
+        t *= 0.5
+    return 0.0
 
 
 def dual_simplex(Phi: np.ndarray, r0: np.ndarray, perturb: np.ndarray, basis: np.ndarray,

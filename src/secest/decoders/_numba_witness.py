@@ -73,13 +73,14 @@ def _clip_free(Z, v, w, wz):
 
 @njit(cache=True)
 def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam, g, FT, v,
-             wz):
+             wz, vl, u, dl):
     """Refit x on its zero rows Z and look for w_Z in the box with Φ_Zᵀw_Z = −Φ_Nᵀ sign(res_N).
 
     The witness is the projection of 0 onto {Φ_Zᵀw = h} ∩ [−1, 1]^Z, found by a semismooth
     Newton method on its dual: ``w = clip(Φ_Z λ)``, ``Φ_Zᵀ clip(Φ_Z λ) = h`` (the first step from
     λ = 0 is the minimum-norm dual; then Newton on the free rows, which releases as well as
-    clamps). True when ``‖Φ_Zᵀw_Z − h‖∞ ≤ 1e-10 · col_scale``. Returns (found, zero_rows); fills
+    clamps, each step damped by Armijo's rule on the dual function). True when
+    ``‖Φ_Zᵀw_Z − h‖∞ ≤ 1e-10 · col_scale``. Returns (found, zero_rows); fills
     x (refitted), res and w.
     """
     m, n = Phi.shape
@@ -129,6 +130,8 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
             hab += abs(h[a] * lam[a])
         if hl > l1 + 1e-9 * (l1 + hab):
             return False, nz
+        for i in range(m):
+            vl[i] = v[i]  # Φ λ, for the damped step's ψ (v becomes the free rows' indicator)
         nfree = _clip_free(Z, v, w, wz)
         _atv(PhiT, wz, g)
         worst = 0.0
@@ -150,10 +153,45 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
                 free[i] = v[i]
         if not _cholesky(G, L):
             return False, nz
-        _chol_solve(L, g)
         for a in range(n):
-            lam[a] -= g[a]
+            dl[a] = g[a]
+        _chol_solve(L, dl)  # δ
+        _mul_t(PhiT, dl, u)  # Φ δ
+        hd = 0.0
+        slope = 0.0
+        for a in range(n):
+            hd += h[a] * dl[a]
+            slope += g[a] * dl[a]
+        t = _damped_step(Z, vl, u, hd, slope)
+        if t == 0.0:
+            return False, nz
+        for a in range(n):
+            lam[a] -= t * dl[a]
     return False, nz
+
+
+@njit(cache=True)
+def _huber_sum(Z, v, u, t):
+    """``Σ_Z ρ(v_i − t u_i)``, ``ρ(s) = s²/2`` for ``|s| ≤ 1``, ``|s| − 1/2`` beyond."""
+    s = 0.0
+    for i in range(v.shape[0]):
+        if Z[i] != 0:
+            a = abs(v[i] - t * u[i])
+            s += 0.5 * a * a if a <= 1.0 else a - 0.5
+    return s
+
+
+@njit(cache=True)
+def _damped_step(Z, v, u, hd, slope):
+    """``_lad_numpy._damped_step``: the first of 1, ½, …, 2⁻²⁰ (``DAMPING_HALVINGS = 20``) with
+    Armijo's decrease (``ARMIJO = 1e-4``) of ψ along −δ; 0 when none."""
+    psi0 = _huber_sum(Z, v, u, 0.0)
+    t = 1.0
+    for _ in range(21):
+        if _huber_sum(Z, v, u, t) + t * hd <= psi0 - 1e-4 * t * slope:
+            return t
+        t *= 0.5
+    return 0.0
 
 
 @njit(cache=True, fastmath=_FM)

@@ -98,8 +98,14 @@ def attack_windows(rng: np.random.Generator, system: LTISystem, N: int, T: int, 
                    kind: str, magnitude: float, noise: float, pattern: str = "per-step"):
     """``N`` windows ``Y = Φ x0 + E + V`` (see :func:`attack_window`; ``V ~ N(0, noise²)``):
     returns ``(X0, Y, attacked)`` of shapes (N, n), (N, T, p), (N, T, p)."""
-    Phi = system.observability(T)
+    return _windows(rng, system, system.observability(T), N, q, kind, magnitude, noise, pattern)
+
+
+def _windows(rng: np.random.Generator, system: LTISystem, Phi: np.ndarray, N: int, q: int,
+             kind: str, magnitude: float, noise: float, pattern: str):
+    """:func:`attack_windows` on the window's ``Φ``, which the caller has already."""
     p = system.n_sensors
+    T = Phi.shape[0] // p
     X0 = np.empty((N, system.n_states))
     Y = np.empty((N, T, p))
     mask = np.zeros((N, T, p), dtype=bool)
@@ -160,8 +166,8 @@ def _run_task(task: _Task) -> dict:
     T, q = v["T"], v["q"]
     Phi = system.observability(T)
     rng = np.random.default_rng(task.window_seed)
-    X0, Y, mask = attack_windows(rng, system, task.n_windows, T, q, v["attack"],
-                                 v["magnitude"], v["noise"], v["pattern"])
+    X0, Y, mask = _windows(rng, system, Phi, task.n_windows, q, v["attack"], v["magnitude"],
+                           v["noise"], v["pattern"])
     # the oracle: least squares on the rows the attacker left alone
     oracle = np.empty_like(X0)
     for i in range(task.n_windows):

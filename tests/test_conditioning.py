@@ -268,3 +268,23 @@ def test_a_window_of_rank_below_n_has_no_finite_l0_radius():
     assert "  l0 not unique at any noise: losing a, b all window" in rep.summary()
     d = json.loads(json.dumps(rep.to_dict(), allow_nan=False))
     assert d["l0_radius"] is None and d["l0_radius_persistent"] is None
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-150, 1e150, 1e300])
+def test_the_l1_ratio_does_not_depend_on_the_scale_of_c(small, scale):
+    """``Σ top_q |Φz| / ‖Φz‖₁`` is homogeneous in Φ; the ascent's LPs are not (the solver's
+    tolerances are absolute): at C ~ 1e-300 every step looked optimal and the ascent stopped at
+    its best start (0.616 against 0.657 on a 3-state example, before)."""
+    sys_, rep = small
+    scaled = LTISystem(sys_.A, sys_.C * scale, sensor_names=sys_.sensor_names)
+    again = robustness(scaled, 4, 2, noise_std=0.02, n_samples=6, rng=1)
+    assert again.l1_ratio == pytest.approx(rep.l1_ratio, rel=1e-9)
+    # and σ, found by a descent on Gram matrices that overflowed at 1e300 (a RuntimeWarning)
+    # and underflowed to 0 at 1e-300
+    for name in ("loss_sigma_min", "l0_sigma_persistent", "l0_sigma_sampled"):
+        assert getattr(again, name) == pytest.approx(getattr(rep, name) * scale, rel=1e-9)
+    assert again.l0_radius == pytest.approx(rep.l0_radius / scale, rel=1e-9)
+    assert again.l1_sensors == rep.l1_sensors
+    np.testing.assert_array_equal(again.l1_support, rep.l1_support)
+    w = scaled.observability(4) @ again.l1_witness
+    assert np.abs(w).sum() == pytest.approx(1.0)

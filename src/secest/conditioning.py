@@ -247,7 +247,11 @@ def robustness(
     x0_noise = noise_std / loss_sigma if loss_sigma > 0 else math.inf
 
     rows = (p - 2 * q) * T
-    sig_persistent, lost_persistent, sig_sampled = _l0_sigmas(blocks, 2 * q, n_samples, gen)
+    # on Φ·c (c below: a power of two bringing max |Φ| near 1), where the descent's Gram
+    # matrices neither overflow (C ~ 1e300) nor underflow to 0 (C ~ 1e-300); σ(Φ) = σ(Φ·c) / c
+    c = math.ldexp(1.0, -math.frexp(float(np.abs(Phi).max()))[1]) if np.any(Phi) else 1.0
+    sig_persistent, lost_persistent, sig_sampled = _l0_sigmas(blocks * c, 2 * q, n_samples, gen)
+    sig_persistent, sig_sampled = sig_persistent / c, sig_sampled / c
     tol = L0_TOL_PER_NOISE * noise_std
 
     def radius(sigma: float) -> float:
@@ -255,7 +259,11 @@ def robustness(
 
     # starts of the l1 ascent: the directions the other sensors see least, one per lost set
     directions = [d for _, _, d in losses]
-    ratio, z, support = _l1_ratio(Phi, T, p, q, directions, n_starts, n_ascents, gen)
+    # the ratio does not change with the scale of Φ, the LP solver's tolerances do (absolute:
+    # at C ~ 1e-300 every step looked optimal): the ascent runs on Φ·c too, and
+    # ‖(Φ·c) z‖₁ = 1 gives the witness c·z
+    ratio, z, support = _l1_ratio(Phi * c, T, p, q, directions, n_starts, n_ascents, gen)
+    z = z * c
     counts = support.sum(axis=0)
     used = tuple(names[i] for i in np.argsort(-counts, kind="stable") if counts[i] > 0)
     return RobustnessReport(

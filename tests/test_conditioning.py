@@ -288,3 +288,14 @@ def test_the_l1_ratio_does_not_depend_on_the_scale_of_c(small, scale):
     np.testing.assert_array_equal(again.l1_support, rep.l1_support)
     w = scaled.observability(4) @ again.l1_witness
     assert np.abs(w).sum() == pytest.approx(1.0)
+
+
+def test_a_subnormal_window_is_refused_for_its_witness_not_answered_with_nonsense(small):
+    """At C ~ 1e-310 the witness (‖Φz‖₁ = 1) needs |z| ~ 1e310: it used to answer an l1 ratio
+    of -1 (no start survived), now an InputError says why."""
+    sys_, _ = small
+    tiny = LTISystem(sys_.A, sys_.C * 1e-310)
+    with pytest.raises(InputError, match=r"^the window's Φ is too small for the l1 witness "
+                                         r"\(max \|C A\^k\| = [0-9.e-]+: z with ‖Φz‖₁ = 1 "
+                                         r"exceeds the float range\); expected a model"):
+        robustness(tiny, 4, 2)

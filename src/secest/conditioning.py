@@ -249,7 +249,7 @@ def robustness(
     rows = (p - 2 * q) * T
     # on Φ·c (c below: a power of two bringing max |Φ| near 1), where the descent's Gram
     # matrices neither overflow (C ~ 1e300) nor underflow to 0 (C ~ 1e-300); σ(Φ) = σ(Φ·c) / c
-    c = math.ldexp(1.0, -math.frexp(float(np.abs(Phi).max()))[1]) if np.any(Phi) else 1.0
+    c = _unit_scale(Phi)
     sig_persistent, lost_persistent, sig_sampled = _l0_sigmas(blocks * c, 2 * q, n_samples, gen)
     sig_persistent, sig_sampled = sig_persistent / c, sig_sampled / c
     tol = L0_TOL_PER_NOISE * noise_std
@@ -263,7 +263,14 @@ def robustness(
     # at C ~ 1e-300 every step looked optimal): the ascent runs on Φ·c too, and
     # ‖(Φ·c) z‖₁ = 1 gives the witness c·z
     ratio, z, support = _l1_ratio(Phi * c, T, p, q, directions, n_starts, n_ascents, gen)
-    z = z * c
+    with np.errstate(over="ignore"):
+        z = z * c
+    if not np.isfinite(z).all():  # ‖Φz‖₁ = 1 needs |z| ~ 1 / max |Φ|
+        raise InputError(
+            f"the window's Φ is too small for the l1 witness (max |C A^k| = "
+            f"{float(np.abs(Phi).max()):.3g}: z with ‖Φz‖₁ = 1 exceeds the float range); "
+            "expected a model whose outputs are above ~1e-300: rescale the sensors"
+        )
     counts = support.sum(axis=0)
     used = tuple(names[i] for i in np.argsort(-counts, kind="stable") if counts[i] > 0)
     return RobustnessReport(
@@ -287,6 +294,15 @@ def robustness(
         l1_sensors=used,
         sensor_names=names,
     )
+
+
+def _unit_scale(M: np.ndarray) -> float:
+    """A power of two ``c`` (so ``M·c`` is exact) with ``max |M·c|`` in ``[1/2, 1)``, as far as
+    a finite ``c`` reaches (subnormal ``M``); 1 for ``M = 0``."""
+    big = float(np.abs(M).max()) if M.size else 0.0
+    if big == 0:
+        return 1.0
+    return math.ldexp(1.0, min(-math.frexp(big)[1], 1000))
 
 
 # ----------------------------------------------------------------------------------------- l0

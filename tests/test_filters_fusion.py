@@ -84,7 +84,7 @@ def test_consistent_windows_pass_the_chi2_test_at_its_quantile_with_q_nonzero():
     skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0)
     fused = []
     fuse = skf._fuse_window
-    skf._fuse_window = lambda res, k: fused.append(fuse(res, k)) or fused[-1]
+    skf._fuse_window = lambda res, a, k: fused.append(fuse(res, a, k)) or fused[-1]
     for y in Ys:
         res = dec.update(y)
         if res is not None:

@@ -9,6 +9,7 @@ inner filter with what the decoder found.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -18,14 +19,15 @@ from scipy.linalg.lapack import dormqr as _dormqr
 from scipy.linalg.lapack import dposv as _dposv
 from scipy.stats import chi2
 
-from .._validation import InputError, as_array, as_int
+from .._validation import InputError, as_array, as_int, as_positive_float
 from .._validation import as_float_array as _as_float_array
 from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
 from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
-__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "FUSIONS", "STARTS", "SecureKalmanFilter"]
+__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "FUSIONS", "PERSISTENCE", "STARTS",
+           "SecureKalmanFilter"]
 
 #: Default threshold of :class:`SecureKalmanFilter`: ``|ê_i(k)| > ATTACK_SIGMAS · sqrt(R_ii)``
 #: flags sensor ``i`` as attacked at step ``k``.
@@ -43,6 +45,9 @@ RESTART_AFTER = 10
 #: ``fusion="window"``: a window whose clean rows disagree with the lagged filter beyond this
 #: χ² quantile (n degrees of freedom) is not fused once the filter has started (see the Notes).
 FUSION_CONSISTENCY = 0.999
+#: ``fusion="window"``: a sensor an exact window flags in this fraction of the horizon's steps in
+#: a row (at least 2) is left out of the fusion over the whole window (see the Notes).
+PERSISTENCE = 0.25
 #: Methods whose answer is a verified sparsest explanation of the window: the only ones the
 #: filter restarts from after its start (an l1 optimum can put the attack on clean sensors, and
 #: restarting from it throws a good filter away: measured on the MITM draws, docs/reproduction)
@@ -172,6 +177,16 @@ class SecureKalmanFilter:
     estimates would), and the result is at least as informed as the window fit alone (SE) and
     as the inner filter's clean rows. Measured on the MITM draws: ``docs/reproduction.md``.
 
+    *Persistent sensors* (``persistence``). Where a direction of ``x0`` is weakly seen by the
+    other sensors, an exact answer can call a stretch of a persistently attacked sensor clean:
+    the attacked signal crosses the window fit's prediction of it there (within the noise
+    tolerance), and a sparsest explanation takes those entries as clean. Kept in, they pull
+    the weak direction by their attack divided by its singular value. So a sensor the exact
+    window flags in ``persistence · T`` steps in a row is left out of the fusion over the whole
+    window (and, through the union, of the lagged filter): the clean rows it may have cost are
+    variance, the attacked rows it keeps out would be bias. Isolated flags (an attack hopping
+    between sensors) are taken as they are.
+
     A window whose decode fails (unobservable after dropping missing entries, solver failure)
     gives ``ê(k) = 0``; the step's ``decode_status`` says why. NaN entries are missing in both
     the window's program and the update.
@@ -193,6 +208,7 @@ class SecureKalmanFilter:
         start: str = "window",
         restart_after: int | None = RESTART_AFTER,
         fusion: str = "window",
+        persistence: float | None = PERSISTENCE,
         decoder_options: Mapping[str, object] | None = None,
     ) -> None:
         if gate is None:
@@ -209,6 +225,11 @@ class SecureKalmanFilter:
         if fusion not in FUSIONS:
             raise InputError(f"fusion must be one of {list(FUSIONS)}; got {fusion!r}")
         self.fusion = fusion
+        if persistence is not None:
+            persistence = as_positive_float("persistence", persistence)
+            if persistence > 1:
+                raise InputError(f"persistence must be in (0, 1] or None; got {persistence!r}")
+        self.persistence = persistence
         self.restart_after = (None if restart_after is None or start == "prior"
                               else as_int("restart_after", restart_after, low=1))
         self.attack_tol = _readonly(self._tolerance(attack_tol))
@@ -233,6 +254,9 @@ class SecureKalmanFilter:
         self._fuse = fusion == "window" and (method is None or method in EXACT_METHODS)
         if start == "window" or self._fuse:
             self._prepare_window_fit()
+        #: ``persistence`` as a run length in steps (None: off)
+        self._run_length = (None if persistence is None
+                            else max(2, math.ceil(persistence * self.horizon - 1e-9)))
         if self._fuse:
             self._lag = KalmanFilter(system, self.kf.Q, self.kf.R, x0=x0, P0=P0)
             self._run = KalmanFilter(system, self.kf.Q, self.kf.R, x0=x0, P0=P0)
@@ -416,14 +440,15 @@ class SecureKalmanFilter:
         if self._fuse and exact and x_secure is not None:
             # the window's rows: an entry any exact answer flagged stays out of the lagged filter
             k = kf.k - 1
+            attacked = _persistent(res.attacked, self._run_length)
             slots = self._slots[(np.arange(k - self.horizon + 1, k + 1)) % (self.horizon + 1)]
-            self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | res.attacked | res.missing
+            self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | attacked | res.missing
             self._Kr[slots] = True
             self._last_exact = k
             if self._lag_from is None:  # (re)start the lagged filter at the window's first row
                 self._lag.reset()
                 self._lag_from = k - self.horizon + 1
-            fused = self._fuse_window(res, k)
+            fused = self._fuse_window(res, attacked, k)
             if fused is not None:
                 kf._x, kf._P = fused  # the inner filter continues from the fusion
                 self._started = self._start_exact = True
@@ -496,11 +521,13 @@ class SecureKalmanFilter:
             self._Ur[slot] = 0.0 if u is None or k == 0 else u
         self._Kr[slot] = False
 
-    def _fuse_window(self, res: DecodeResult, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+    def _fuse_window(self, res: DecodeResult, attacked: np.ndarray, k: int
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
         """``fusion="window"``: the lagged filter's prediction of ``x(k−T+1)`` carried on over
-        the window's rows with its flags (see the class Notes); None if the clean rows do not
-        determine ``x0`` or fail the consistency test."""
-        info = self._window_info(res, process_noise=True)
+        the window's rows without the entries ``attacked`` (the window's flags, persistent
+        sensors widened; see the class Notes); None if the other rows do not determine ``x0``
+        or fail the consistency test."""
+        info = self._window_info(res, process_noise=True, attacked=attacked)
         if info is None:
             return None
         H, z = info
@@ -529,18 +556,20 @@ class SecureKalmanFilter:
             slot = t % T1
             if t > s:  # x(t−1) → x(t) with u(t−1), kept with row t
                 run.predict(None if self._Ur is None else self._Ur[slot])
-            run._correct(self._Yr[slot], res.attacked[t - s])  # NaN entries are missing
+            run._correct(self._Yr[slot], attacked[t - s])  # NaN entries are missing
         return run._x, run._P
 
-    def _window_info(self, res: DecodeResult, process_noise: bool = False
+    def _window_info(self, res: DecodeResult, process_noise: bool = False,
+                     attacked: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The window's clean rows ``S`` as ``(H, z)`` with ``z = H x0 + v``, ``v ~ N(0, I)``:
+        """The window's clean rows ``S`` (not ``attacked``, default the result's flags, nor
+        missing) as ``(H, z)`` with ``z = H x0 + v``, ``v ~ N(0, I)``:
         ``W Φ_S = Q_S H`` (QR; ``W`` the whitening of ``R`` per step, or with ``process_noise``
         of the rows' whole noise given ``x0``, ``R`` plus the process noise in the window) and
         ``z = H x̂0 + Q_Sᵀ W Ê_S`` (``r_S − Φ_S x̂0 = Ê_S``: the decoder's residual). None when
         those rows have rank < n (within 1e-12 of the largest pivot)."""
         T, p = self.horizon, self.system.n_sensors
-        clean = ~(res.attacked | res.missing)
+        clean = ~((res.attacked if attacked is None else attacked) | res.missing)
         if process_noise and self._Sigma is not None:
             # the rows' noise given x(s) is v + the process noise inside the window:
             # whiten with the Cholesky factor of that covariance restricted to the clean rows
@@ -620,3 +649,23 @@ class SecureKalmanFilter:
                 f"decoded has {len(decoded)} entries; expected one per row of Ys ({n_rows})"
             )
         return _run_batch(self, Ys, Us, decoded)
+
+
+def _persistent(attacked: np.ndarray, run_length: int | None) -> np.ndarray:
+    """``attacked`` (T, p) with every sensor flagged in ``run_length`` steps in a row flagged at
+    every step (``persistence``; the array itself when no sensor is, or ``run_length`` is None)."""
+    if run_length is None:
+        return attacked
+    T, p = attacked.shape
+    # runs of True per sensor: a column of the padded (p, T + 2) array rises at a run's first
+    # step and falls after its last; rises and falls alternate, so they pair in order
+    padded = np.zeros((p, T + 2), dtype=np.int8)
+    padded[:, 1:-1] = attacked.T
+    edges = np.diff(padded, axis=1).ravel()
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    long = starts[ends - starts >= run_length] // (T + 1)
+    if long.size == 0:
+        return attacked
+    out = attacked.copy()
+    out[:, long] = True
+    return out

@@ -10,14 +10,16 @@ medians over seeds, and each correction's ratio to ``subtract-flagged``.
 ``--mitm [extra,states]`` compares the same options on the MITM scenario instead (the shipped
 ``mitm.toml``, the seed's draw of the two extra states or the named pair), each fed the one
 decode per window of l1 (``fast``) and of ``l0``, beside an oracle Kalman filter that drops
-exactly the attacked entries from step 0 (``fusion`` acts on l0's windows only; the oracle's
-process noise makes it forget, so the fusion, whose window part is deterministic, can beat it);
-every row is scored from the first window l0 answers:
+exactly the attacked entries from step 0 (``fusion`` and ``persistence`` act on l0's windows
+only); every row is scored on the steps the scenario scores (from the first window l0 answers):
 
     .venv/bin/python bench/bench_kfse_correction.py --mitm [v_x,omega_y]
 
-``--mitm all`` runs every draw (two processes) and prints, per draw, the scenario's own KF+SE
-row, the same scored from ``k ≥ 3T`` (after the start), SE (l0) from ``k ≥ 3T`` and the oracle:
+``--mitm all`` runs every draw (two processes) and prints, per draw, the scenario's own rows
+(KF (gated), SE (l0), KF+SE), the default KF+SE without the window fusion, without
+``persistence``, and with the filters' process noise assumed ``(1e-3)² I`` (the scenarios'
+assumption before it followed ``[noise]``; the flight has none), the default from ``k ≥ 3T``
+(after the start) and the oracle:
 
     .venv/bin/python bench/bench_kfse_correction.py --mitm all
 """
@@ -97,7 +99,8 @@ def main(n_seeds: int = 10) -> None:
         print(f"{name:28s} {np.median(v):12.4g} {np.median(v / ref):34.3f}")
 
 
-def mitm(extra: tuple[str, ...] | None = None) -> None:
+def _mitm_setup(extra: tuple[str, ...] | None) -> dict:
+    """One MITM draw: the scenario's run, its model and the one decode per window per method."""
     from secest.experiments import scenario as sc
     from secest.scenarios import load_scenario
 
@@ -109,16 +112,41 @@ def mitm(extra: tuple[str, ...] | None = None) -> None:
     design = sc.secure_design(quad, sensors, s)
     system = secest.LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*sensors))
     T, tol = info["horizon"], info["attack_tol"]
-    Ys, X, E = a["measurements"], a["states"], a["attack"]
+    Ys = a["measurements"]
     n, p = system.n_states, system.n_sensors
+    decoded = {m: sc.decode_stream(system, T, m, tol, Ys, sc.method_options(s, m))
+               for m in ("fast", "l0")}
+    # the scenario's KF+SE decoder: l0, with l1's answer where l0 has none
+    decoded["KF+SE"] = sc.with_fallback(decoded["l0"], decoded["fast"])
+    # the steps the scenario scores: from T − 1 on, where every row that answered has an estimate
+    xs = [v for k, v in a.items() if k.startswith("x_")]
+    scored = np.arange(len(Ys)) >= T - 1
+    for x in xs:
+        has = scored & np.isfinite(x).all(axis=1)
+        if has.any():  # a row that never answered moves no step
+            scored = has
     Qf, Rf = sc.filter_noise(s, n, p)
-    prior = {"x0": np.zeros(n), "P0": np.full(n, sc.PRIOR_STD**2)}
-    pos = [quad.state_names.index(k) for k in sc.POSITIONS]
-    valid = np.isfinite(a["x_SE_l0"]).all(axis=1)  # the steps the scenario scores
+    return {"run": run, "system": system, "T": T, "tol": tol, "Ys": Ys, "X": a["states"],
+            "E": a["attack"], "Q": Qf, "R": Rf, "scored": scored, "decoded": decoded,
+            "prior": {"x0": np.zeros(n), "P0": np.full(n, sc.PRIOR_STD**2)},
+            "pos": [quad.state_names.index(k) for k in sc.POSITIONS], "sensors": sensors}
 
-    def score(x: np.ndarray) -> float:
-        return float(np.sqrt(np.mean(np.sum((x[valid][:, pos] - X[valid][:, pos]) ** 2, 1))))
 
+def _score(d: dict, x: np.ndarray, steps: np.ndarray | None = None) -> float:
+    m = d["scored"] if steps is None else steps
+    pos = d["pos"]
+    return float(np.sqrt(np.mean(np.sum((x[m][:, pos] - d["X"][m][:, pos]) ** 2, 1))))
+
+
+def _kfse(d: dict, decoded: str, Q: object = None, **options) -> np.ndarray:
+    """A SecureKalmanFilter on the draw, fed the named one-pass decode."""
+    filt = SecureKalmanFilter(d["system"], d["Q"] if Q is None else Q, d["R"], d["T"],
+                              method=None, attack_tol=d["tol"], **options, **d["prior"])
+    return filt.filter(d["Ys"], decoded=d["decoded"][decoded].results).x
+
+
+def mitm(extra: tuple[str, ...] | None = None) -> None:
+    d = _mitm_setup(extra)
     options = {
         "subtract-all (paper)": {"correction": "subtract-all", "gate": None, "start": "prior",
                                  "fusion": "none"},
@@ -126,62 +154,49 @@ def mitm(extra: tuple[str, ...] | None = None) -> None:
         "drop-flagged + gate": {"start": "prior", "fusion": "none"},
         "drop-flagged + window start": {"gate": None, "fusion": "none"},
         "drop-flagged + gate + window start": {"fusion": "none"},
-        "+ fusion of exact windows (default)": {},
+        "+ fusion of exact windows": {"persistence": None},
+        "+ persistent sensors out (default)": {},
     }
-    print(f"MITM, sensors {', '.join(sensors)}, T={T}: position RMSE (m) over the steps "
-          "the scenario scores (from l0's first answer)")
+    print(f"MITM, sensors {', '.join(d['sensors'])}, T={d['T']}: position RMSE (m) over the "
+          "steps the scenario scores (from l0's first answer)")
     print(f"{'estimator':46s} {'l1 (fast)':>10s} {'l0':>10s}")
-    decoded = {m: sc.decode_stream(system, T, m, tol, Ys, sc.method_options(s, m))
-               for m in ("fast", "l0")}
     for name, opt in options.items():
-        row = [score(SecureKalmanFilter(system, Qf, Rf, T, method=None, attack_tol=tol,
-                                        **opt, **prior).filter(Ys, decoded=decoded[m].results).x)
-               for m in ("fast", "l0")]
+        row = [_score(d, _kfse(d, m, **opt)) for m in ("fast", "l0")]
         print(f"{name:46s} {row[0]:10.4f} {row[1]:10.4f}")
-    oracle = _oracle(system, Qf, Rf, prior, Ys, E)
-    print(f"{'oracle: KF dropping the true attacked entries':46s} {score(oracle):10.4f}")
+    oracle = _oracle(d)
+    print(f"{'oracle: KF dropping the true attacked entries':46s} {_score(d, oracle):10.4f}")
 
 
-def _oracle(system, Qf, Rf, prior, Ys, E) -> np.ndarray:
+def _oracle(d: dict) -> np.ndarray:
     """A Kalman filter that drops exactly the attacked entries from step 0."""
-    oracle = KalmanFilter(system, Qf, Rf, **prior)
+    oracle = KalmanFilter(d["system"], d["Q"], d["R"], **d["prior"])
     xs = []
-    for k, y in enumerate(Ys):
+    for k, y in enumerate(d["Ys"]):
         if k:
             oracle.predict()
-        xs.append(oracle.update(y, drop=E[k] != 0).x)
+        xs.append(oracle.update(y, drop=d["E"][k] != 0).x)
     return np.array(xs)
 
 
-def _draw(extra: tuple[str, ...]) -> tuple[str, float, float, float, float]:
-    from secest.experiments import scenario as sc
-    from secest.scenarios import load_scenario
+#: ``--mitm all``'s columns after the draw's name
+ALL_COLUMNS = ("KF (gated)", "SE (l0)", "KF+SE", "no fusion", "no persist.", "Q=(1e-3)²",
+               "KF+SE k>=3T", "oracle")
 
-    s = load_scenario("mitm")
-    run = sc.run_mitm(s, extra=extra, lqr_loop=False)
-    a, T = run.arrays, run.info["horizon"]
-    quad = sc.quadrotor()
-    design = sc.secure_design(quad, tuple(run.info["sensors"]), s)
-    system = secest.LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*run.info["sensors"]))
-    n, p = system.n_states, system.n_sensors
-    Qf, Rf = sc.filter_noise(s, n, p)
-    prior = {"x0": np.zeros(n), "P0": np.full(n, sc.PRIOR_STD**2)}
-    pos = [quad.state_names.index(k) for k in sc.POSITIONS]
-    X = a["states"]
-    scored = np.isfinite(a["x_SE_l0"]).all(axis=1)  # the steps the scenario scores
-    late = scored & (np.arange(len(X)) >= 3 * T)
 
-    def score(x: np.ndarray, m: np.ndarray) -> float:
-        return float(np.sqrt(np.mean(np.sum((x[m][:, pos] - X[m][:, pos]) ** 2, 1))))
-
-    oracle = _oracle(system, Qf, Rf, prior, a["measurements"], a["attack"])
-    return (",".join(extra), score(a["x_KFSE"], scored), score(a["x_KFSE"], late),
-            score(a["x_SE_l0"], late), score(oracle, scored))
+def _draw(extra: tuple[str, ...]) -> tuple:
+    d = _mitm_setup(extra)
+    a, m = d["run"].arrays, d["run"].metrics
+    late = d["scored"] & (np.arange(len(d["Ys"])) >= 3 * d["T"])
+    n = d["system"].n_states
+    return (",".join(extra), m["KF (gated)"]["position_rmse"], m["SE (l0)"]["position_rmse"],
+            m["KF+SE"]["position_rmse"], _score(d, _kfse(d, "KF+SE", fusion="none")),
+            _score(d, _kfse(d, "KF+SE", persistence=None)),
+            _score(d, _kfse(d, "KF+SE", Q=np.full(n, 1e-3**2))), _score(d, a["x_KFSE"], late),
+            _score(d, _oracle(d)))
 
 
 def mitm_all(workers: int = 2) -> None:
-    """Every draw: the scenario's own KF+SE row (scored as the scenario scores it), the same
-    from k >= 3T (after the start), SE (l0) from k >= 3T, and the oracle over the scored steps."""
+    """Every draw: the scenario's rows, two variants of the default and the oracle."""
     from concurrent.futures import ProcessPoolExecutor
 
     from secest.experiments.reproduce import mitm_draws
@@ -189,16 +204,22 @@ def mitm_all(workers: int = 2) -> None:
 
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(_draw, mitm_draws(load_scenario("mitm"))))
-    print("MITM, every draw: position RMSE (m)")
-    print(f"{'extra states':18s} {'KF+SE':>9s} {'KF+SE k>=3T':>12s} {'SE(l0) k>=3T':>13s} "
-          f"{'oracle':>9s}")
+    print("MITM, every draw: position RMSE (m) over the steps the scenario scores")
+    widths = [max(9, len(c)) for c in ALL_COLUMNS]
+    print(f"{'extra states':18s} " + " ".join(f"{c:>{w}s}" for c, w in zip(ALL_COLUMNS, widths,
+                                                                            strict=True)))
     for r in rows:
-        print(f"{r[0]:18s} {r[1]:9.4f} {r[2]:12.4f} {r[3]:13.4f} {r[4]:9.4f}")
+        print(f"{r[0]:18s} " + " ".join(f"{v:{w}.4f}" for v, w in zip(r[1:], widths,
+                                                                       strict=True)))
     cols = np.array([r[1:] for r in rows])
-    print(f"{'median':18s} " + " ".join(f"{v:{w}.4f}" for v, w in
-                                         zip(np.median(cols, 0), (9, 12, 13, 9), strict=True)))
-    print(f"{'worst':18s} " + " ".join(f"{v:{w}.4f}" for v, w in
-                                        zip(cols.max(0), (9, 12, 13, 9), strict=True)))
+    for label, vals in (("median", np.median(cols, 0)), ("worst", cols.max(0)),
+                        ("within 5 cm", (cols <= 0.05).sum(0))):
+        print(f"{label:18s} " + " ".join(f"{v:{w}.4g}" for v, w in zip(vals, widths,
+                                                                        strict=True)))
+    se = cols[:, 1]
+    worse = (cols > se[:, None]).sum(0)
+    print(f"{'worse than SE(l0)':18s} " + " ".join(f"{v:{w}d}" for v, w in zip(worse, widths,
+                                                                                strict=True)))
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ reference is the dense solve of ``test_kalman_gaussian_conditioning.Trajectory``
 import dataclasses
 
 import numpy as np
+import pytest
 
 import secest
 from secest import LTISystem, SecureKalmanFilter
@@ -125,3 +126,78 @@ def test_window_start_with_dense_r_is_the_generalized_least_squares_fit():
     M = np.linalg.matrix_power(sys.A, n_steps - 1)
     np.testing.assert_allclose(est.x, M @ x0, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(est.P, M @ cov @ M.T, rtol=1e-7, atol=1e-14)
+
+
+def _runs_longest(column):
+    """The longest run of True in a boolean sequence, counted one entry at a time."""
+    best = cur = 0
+    for v in column:
+        cur = cur + 1 if v else 0
+        best = max(best, cur)
+    return best
+
+
+def test_persistent_sensors_are_widened_to_the_whole_window_and_nothing_else():
+    from secest.filters.secure import _persistent
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        T, q = int(rng.integers(1, 12)), int(rng.integers(2, 6))
+        a = rng.random((T, 5)) < rng.uniform(0.1, 0.9)
+        out = _persistent(a, q)
+        for i in range(5):
+            if _runs_longest(a[:, i]) >= q:
+                assert out[:, i].all()
+            else:
+                np.testing.assert_array_equal(out[:, i], a[:, i])
+    a = rng.random((6, 5)) < 0.5
+    assert _persistent(a, None) is a
+
+
+def test_fusion_leaves_a_persistent_sensor_out_of_its_whole_window():
+    # T = 4, persistence 0.5: a sensor flagged 2 steps in a row is out at every step of that
+    # window; the first window (rows 0-3) flags sensor 1 at rows 0, 1 and 3 (2 looks clean:
+    # the crossing of an attacked signal with the fit), sensor 3 at row 2 alone (kept as it
+    # is). Reference: the dense Gaussian conditional with those entries out; rows 0-3 reach
+    # the lagged filter at steps 4-7 with the union of the exact windows' flags, widened)
+    T4 = 4
+    sys, Q, R, P0, x0, Us, Ys = _record(seed=11)
+    ref = Trajectory(sys.A, sys.B, sys.C, Q, R, P0, x0, Us)
+
+    def flags(k):
+        F = np.zeros((T4, p), dtype=bool)
+        F[:, 0] = True
+        if k == 3:
+            F[[0, 1, 3], 1] = True
+            F[2, 3] = True
+        return F
+
+    dec = secest.StreamingDecoder(sys, horizon=T4)
+    skf = SecureKalmanFilter(sys, Q, R, T4, method=None, x0=x0, P0=P0, persistence=0.5)
+    union = np.zeros((N, p), dtype=bool)
+    for k in range(N):
+        u = Us[k - 1] if k else None
+        res = dec.update(Ys[k], u_prev=u)
+        if res is not None:
+            res = dataclasses.replace(res, method="l0", attacked=flags(k))
+        est = skf.step(Ys[k], u, decoded=res)
+        if res is None:
+            continue
+        s = k - T4 + 1
+        window = flags(k)
+        if k == 3:
+            window[:, 1] = True  # sensor 1 widened; sensor 3's single flag is not
+        union[s:k + 1] |= window
+        used = [~union[j] for j in range(s)] + [~f for f in window]
+        x_ref, P_ref = ref.posterior(k, Ys, used)
+        np.testing.assert_allclose(est.x, x_ref, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(est.P, P_ref, rtol=1e-8, atol=1e-10)
+    assert union[2, 1] and not union[2, 2] and union[2, 3]
+
+
+def test_persistence_must_be_a_fraction():
+    sys = secest.LTISystem(np.eye(2) * 0.9, np.eye(2))
+    with pytest.raises(secest.InputError, match=r"persistence must be in \(0, 1\] or None; got 2"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 2, persistence=2.0)
+    with pytest.raises(secest.InputError, match="persistence must be a positive finite number"):
+        SecureKalmanFilter(sys, 0.1, 0.1, 2, persistence=0.0)

@@ -51,8 +51,12 @@ def test_quick_reproduce_writes_every_file_with_the_schema(tmp_path, capsys):
 
 
 def test_mitm_kf_is_pulled_away_by_the_ramp(full):
-    kf = full[1]["mitm"]["KF"]  # measured: 5.76 m RMS, 9.55 m at the end
-    assert kf["position_rmse"] > 4.0 and kf["final_position_error"] > 6.0
+    # the filters know the flight has no process noise (Q = 0): the KF is a growing-memory fit
+    # of the whole flight, pulled by the ramp tens of sensor noises off (measured 0.199 m RMS
+    # at 1 cm noise); its error at the landing has decayed with the stable loop
+    mitm = full[1]["mitm"]
+    assert mitm["KF"]["position_rmse"] > 0.1
+    assert mitm["KF+SE"]["position_rmse"] < mitm["KF"]["position_rmse"] / 20
 
 
 def test_mitm_l1_decoder_fails_on_the_persistent_ramp_and_this_is_shown(full):
@@ -72,14 +76,14 @@ def test_mitm_l0_finds_the_attacked_sensors_where_l1_does_not(full):
 def test_mitm_default_kfse_recovers_the_path_where_algorithm_1_does_not(full):
     mitm = full[1]["mitm"]
     ours, paper = mitm["KF+SE"], mitm["KF+SE (paper)"]
-    # issue 9's floor (0.1 m at <= 1 ms a window); measured 3.2 mm, 0.15 ms on the seed's draw
-    assert ours["position_rmse"] < 0.01 and ours["final_position_error"] < 0.01
+    # issue 9's floor (0.1 m at <= 1 ms a window); measured 2.3 mm, 0.15 ms on the seed's draw
+    assert ours["position_rmse"] < 0.005 and ours["final_position_error"] < 0.01
     assert ours["decode_ms_median"] < 1.0 and ours["unanswered_windows"] == 0
     # at least as good as the SE alone (l0, 1.4 cm) and much better than the gated KF (0.28 m)
     assert ours["position_rmse"] < mitm["SE (l0)"]["position_rmse"]
     assert ours["position_rmse"] < mitm["KF (gated)"]["position_rmse"] / 10
-    # Algorithm 1 as written (subtract l1's ê from the prior on) stays metres off (3.6 m)
-    assert paper["position_rmse"] > 2.0
+    # Algorithm 1 as written (subtract l1's ê from the prior on) stays decimetres off (0.13 m)
+    assert paper["position_rmse"] > 0.1 and ours["position_rmse"] < paper["position_rmse"] / 20
 
 
 def test_gps_kf_deviates_and_kfse_does_better_with_3_and_5_measurements(full):
@@ -136,12 +140,13 @@ def test_mitm_draws_are_every_pair_once_with_the_seed_draw_first():
 
 
 def test_mitm_default_kfse_keeps_the_floor_on_the_worst_draw():
-    # issue 9: <= 0.2 m on the worst of the 21 draws; the worst for every estimator but the KF
-    # is v_y,v_z (docs/results.md). Measured: KF+SE 0.159 m, SE (l0) 0.492 m, KF (gated) 6.52 m
+    # issue 9: <= 0.2 m on the worst of the 21 draws, and the goal of 5 cm; the worst for
+    # KF+SE, SE (l0) and KF (gated) is v_y,v_z (docs/results.md). Measured: KF+SE 0.0402 m,
+    # SE (l0) 0.492 m, KF (gated) 6.52 m
     from secest.experiments.scenario import run_mitm
     from secest.scenarios import load_scenario
 
     m = run_mitm(load_scenario("mitm"), extra=("v_y", "v_z"), lqr_loop=False).metrics
     ours = m["KF+SE"]["position_rmse"]
-    assert ours < 0.2
+    assert ours < 0.05
     assert ours < m["SE (l0)"]["position_rmse"] / 2 and ours < m["KF (gated)"]["position_rmse"] / 10

@@ -61,3 +61,22 @@ def test_every_row_is_scored_on_the_same_steps():
         err = a[key][steps][:, pos] - a["states"][steps][:, pos]
         expected = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
         assert r.metrics[name]["position_rmse"] == pytest.approx(expected, rel=1e-12), name
+
+
+def test_filters_assume_the_scenarios_noise_and_q_may_be_zero():
+    # [estimator].kf_*_std = 0 means "the truth's" ([noise]): MITM's flight has no process
+    # noise, so its filters' Q is 0; R must be positive definite, so a noiseless flight's
+    # filters assume R_FALLBACK_STD
+    from secest.experiments.config import R_FALLBACK_STD, filter_noise
+
+    s = load_scenario("mitm")
+    Q, R = filter_noise(s, 10, 5)
+    np.testing.assert_array_equal(Q, np.zeros(10))
+    np.testing.assert_array_equal(R, np.full(5, s.noise.measurement_std**2))
+    tuned = s.replace(estimator=dataclasses.replace(s.estimator, kf_process_std=2e-3))
+    np.testing.assert_array_equal(filter_noise(tuned, 10, 5)[0], np.full(10, 4e-6))
+    quiet = s.replace(noise=dataclasses.replace(s.noise, measurement_std=0.0))
+    np.testing.assert_array_equal(filter_noise(quiet, 10, 5)[1], np.full(5, R_FALLBACK_STD**2))
+    gps = load_scenario("gps_spoofing")
+    Q_gps = filter_noise(gps, 10, 8)[0]
+    np.testing.assert_array_equal(Q_gps, np.full(10, gps.noise.process_std**2))

@@ -22,6 +22,10 @@ POSITIONS = ("p_x", "p_y", "p_z")
 #: the receiver's prior on the state: zero mean, this standard deviation (m, m/s, rad)
 PRIOR_STD = 10.0
 
+#: the sensor noise std the filters assume in a scenario without measurement noise (R must be
+#: positive definite); also the attack threshold's unit there
+R_FALLBACK_STD = 1e-3
+
 #: l0's search budget in the scenarios (its default is 200 000). A level tree needs 10⁴ leaves
 #: on the quadrotor's 5 sensors at q = 2; where the rows left clean by 2 sensors stay
 #: numerically rank-deficient over many steps (a draw whose design sees an axis only through
@@ -91,13 +95,17 @@ def noise_cov(std: float, size: int) -> np.ndarray | None:
 
 
 def filter_noise(s: Scenario, n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
-    q_std = s.estimator.kf_process_std or s.noise.process_std or 1e-3
-    r_std = s.estimator.kf_measurement_std or s.noise.measurement_std or 1e-3
+    """The Kalman filters' ``Q, R``: ``[estimator]``'s assumed stds, 0 meaning the truth's
+    (``[noise]``). ``Q`` may be 0 (a flight with no process noise, as the paper's MITM: the
+    filters then know the model is exact); ``R`` must be positive definite, so a noiseless
+    scenario's filters assume ``R_FALLBACK_STD``."""
+    q_std = s.estimator.kf_process_std or s.noise.process_std
+    r_std = s.estimator.kf_measurement_std or s.noise.measurement_std or R_FALLBACK_STD
     return np.full(n, q_std**2), np.full(p, r_std**2)
 
 
 def attack_tol(s: Scenario) -> float:
-    r_std = s.estimator.kf_measurement_std or s.noise.measurement_std or 1e-3
+    r_std = s.estimator.kf_measurement_std or s.noise.measurement_std or R_FALLBACK_STD
     return s.estimator.attack_tol_sigmas * r_std
 
 

@@ -206,7 +206,10 @@ BAD_INPUTS = [
 ]
 
 
-@pytest.mark.parametrize(("call", "message"), BAD_INPUTS, ids=[m for _, m in BAD_INPUTS])
+# ids without the patterns' backslashes: mutmut runs tests by node id in-process, and an id
+# with a backslash is not found there
+@pytest.mark.parametrize(("call", "message"), BAD_INPUTS,
+                         ids=[m.replace("\\", "") for _, m in BAD_INPUTS])
 def test_bad_inputs_raise_clear_errors(call, message):
     with pytest.raises(secest.InputError, match=message):
         call()

@@ -83,7 +83,9 @@ def test_two_explanations_in_one_group_are_answered_by_the_fit_on_their_common_r
     )
     assert spread == 4.0
     np.testing.assert_allclose(sol.x0, [0.0], atol=1e-12)
-    np.testing.assert_allclose(sol.attack, r, atol=1e-12)  # r − Φ·0
+    # a method may leave attack None when it is r − Φx0 by construction (decoders.base.Solution)
+    attack = r - dec.phi @ sol.x0 if sol.attack is None else sol.attack
+    np.testing.assert_allclose(attack, r, atol=1e-12)  # r − Φ·0
 
 
 def test_one_explanation_alone_is_its_own_fit():

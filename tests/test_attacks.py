@@ -10,6 +10,7 @@ from secest.attacks import (
     Attack,
     bias,
     budget_adversary,
+    burst,
     combine,
     gaussian_noise,
     no_attack,
@@ -169,6 +170,15 @@ BAD_INPUTS = [
     (lambda: bias(10, 5, 0, "a"), "value must be a finite number; got 'a'"),
     (lambda: bias(10, 5, 0, 0), r"^value must be non-zero; got 0 \(use no_attack for no attack\)$"),
     (lambda: sinusoid(10, 5, 0, 1.0, period=0), "period must be a positive finite number"),
+    # sizes whose signal leaves the float range (they leaked overflow warnings, or an error
+    # about "values", which the caller never passed)
+    (lambda: ramp(10, 5, 0, 1e300, start=2),
+     r"^slope=1e\+300 is too large; expected \|slope\| · 8 steps <= MAX_ATTACK=1e\+300 \(the "
+     r"attack must stay inside the float range\)$"),
+    (lambda: bias(10, 5, 0, -1e308), r"^value=-1e\+308 is too large; expected \|value\| <= "),
+    (lambda: sinusoid(10, 5, 0, 1e301, 4), r"^amplitude=1e\+301 is too large; expected"),
+    (lambda: gaussian_noise(10, 5, [0, 1], 1e308), r"^std=1e\+308 is too large; expected"),
+    (lambda: burst(10, 5, 2, 1e308, n_bursts=2), r"^std=1e\+308 is too large; expected"),
     (lambda: ramp(10, 5, 0, 1.0, start=10), r"start must be in \[0, 9\]; got 10"),
     (lambda: ramp(10, 5, 0, 1.0, start=3, stop=3), r"stop must be in \[4, 10\]; got 3"),
     (lambda: no_attack(0, 5), r"n_steps must be in \[1, inf\]; got 0"),

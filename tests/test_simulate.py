@@ -366,3 +366,22 @@ def test_tracking_takes_the_plant_as_a_system_as_the_design_functions_do():
     with pytest.raises(secest.InputError, match=r"^the system has no input matrix B"):
         simulate_tracking(secest.LTISystem(A0, POSITIONS), G=G, estimator=None, reference=xr,
                           x0=x0)
+
+
+def test_a_run_leaving_the_float_range_is_an_input_error_at_its_first_step():
+    """x0 = 1e308 (C x overflows at once), and an unstable loop run long enough (2^k passes
+    1e308 at k = 1024): one InputError naming the step, not an overflow warning and infinities
+    in the trajectory."""
+    sys = random_system(0)
+    with pytest.raises(secest.InputError, match=r"^the simulated state overflows float64 at "
+                                                r"step 0 \(max \|x\(0\)\| = 1e\+308\); expected"):
+        simulate_receiver(sys, [1e308, 1e308, 1e308], 5)
+    A0, B, C = np.array([[2.0]]), np.array([[1.0]]), np.array([[1.0]])
+    kf = KalmanFilter(secest.LTISystem(A0, C, B=B), 1e-6, 1e-4)
+    with pytest.raises(secest.InputError, match=r"^the simulated state overflows float64 at "
+                                                r"step 1024 \(max \|x\(0\)\| = 1\); expected"):
+        simulate_tracking(A0, B, C, np.zeros((1, 1)), kf, np.zeros((1100, 1)), [1.0])
+    C = 0.5 * np.array([[1.0, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1], [1, -1, 1]])
+    unstable = secest.LTISystem(np.diag([2.0, 0.5, 0.5]), C)  # C x stays finite while x does
+    with pytest.raises(secest.InputError, match=r"overflows float64 at step 1024 "):
+        simulate_receiver(unstable, [1.0, 0.0, 0.0], 1100)

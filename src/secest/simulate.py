@@ -176,6 +176,20 @@ def _trajectory(X: np.ndarray, Yc: np.ndarray, Y: np.ndarray, attack: Attack | N
     )
 
 
+def _check_finite(X: np.ndarray, Yc: np.ndarray, x0: np.ndarray, first: int = 0) -> None:
+    """InputError at the first step whose state or output left the float range (a large
+    ``x0``, an unstable loop over many steps), rather than infinities in the result; ``X`` and
+    ``Yc`` are the steps from ``first`` on."""
+    bad = ~(np.isfinite(X).all(axis=1) & np.isfinite(Yc).all(axis=1))
+    if bad.any():
+        k = first + int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"the simulated state overflows float64 at step {k} (max |x(0)| = "
+            f"{float(np.abs(x0).max()):.3g}); expected a run whose states and outputs stay "
+            "finite: a smaller x0, fewer steps or a stable loop"
+        )
+
+
 def _measure(C, x, v, attack: Attack | None, k: int):
     clean = C @ x + v  # y = C x + v
     y = clean if attack is None else attack.apply(clean, k)
@@ -261,12 +275,14 @@ def simulate_receiver(
     # every estimator over the same measurements
     X = np.empty((N, n))
     Yc = np.empty((N, p))
-    for k in range(N):
-        X[k] = x
-        Yc[k] = system.C @ x + V[k]  # y = C x + v
-        x = system.A @ x + W[k]  # x(k+1) = A x(k) + B u(k) + w(k)
-        if U is not None:
-            x = x + system.B @ U[k]
+    with np.errstate(over="ignore", invalid="ignore"):  # checked below, as one error
+        for k in range(N):
+            X[k] = x
+            Yc[k] = system.C @ x + V[k]  # y = C x + v
+            x = system.A @ x + W[k]  # x(k+1) = A x(k) + B u(k) + w(k)
+            if U is not None:
+                x = x + system.B @ U[k]
+    _check_finite(X, Yc, X[0])
     Y = Yc.copy() if attack is None else attack.apply(Yc)
     steps: dict[str, list[Estimate]] = {name: [] for name in estimators}
     for k in range(N):
@@ -406,13 +422,16 @@ def simulate_tracking(
     u_filter = None
     for k in range(N):
         X[k] = x
-        Yc[k], Y[k] = _measure(C, x, V[k], attack, k)
+        with np.errstate(over="ignore", invalid="ignore"):  # checked here, as one error
+            Yc[k], Y[k] = _measure(C, x, V[k], attack, k)
+        _check_finite(X[k : k + 1], Yc[k : k + 1], X[0], first=k)
         est = _step(name, estimator, Y[k], u_filter)
         steps.append(est)
         u_raw = Uff[k] + G @ (est.x - Xr[k])  # u = u_ff + G (x̂ − x_r)
         U[k] = np.clip(u_raw, lo, hi)
         sat[k] = U[k] != u_raw
-        x = A0 @ x + B @ U[k] + gv + W[k]  # x(k+1) = A0 x + B u + g + w
+        with np.errstate(over="ignore", invalid="ignore"):
+            x = A0 @ x + B @ U[k] + gv + W[k]  # x(k+1) = A0 x + B u + g + w
         if filter_input == "control":
             u_filter = U[k] - Uff[k]
         elif filter_input == "reference":

@@ -10,11 +10,13 @@ chosen sensors, independent of the system), :mod:`.adversaries` (attacks built f
 to agree with another initial state); ``_support`` checks the sensors and steps they act on.
 """
 
+from ._support import MAX_ATTACK
 from .adversaries import budget_adversary, stealthy
 from .attack import Attack, combine
 from .signals import bias, burst, gaussian_noise, no_attack, ramp, replay, sinusoid
 
 __all__ = [
+    "MAX_ATTACK",
     "Attack",
     "bias",
     "budget_adversary",

@@ -45,6 +45,22 @@ def active_steps(N: int, start: object, stop: object) -> np.ndarray:
     return active
 
 
+#: The largest size a signal may reach (a ramp's last value, a bias, an amplitude, a noise
+#: std): inside the float range with room for the measurements it is added to, and for a
+#: Gaussian draw of many standard deviations.
+MAX_ATTACK = 1e300
+
+
+def bounded(name: str, value: float, steps: int = 1) -> float:
+    """``value`` if ``|value| · steps <= MAX_ATTACK`` (the signal's largest entry), else an
+    InputError naming ``name``."""
+    if not abs(value) <= MAX_ATTACK / steps:
+        reach = f"|{name}| · {steps} steps" if steps > 1 else f"|{name}|"
+        raise InputError(f"{name}={value:g} is too large; expected {reach} <= MAX_ATTACK="
+                         f"{MAX_ATTACK:g} (the attack must stay inside the float range)")
+    return value
+
+
 def nonzero_float(name: str, value: object) -> float:
     """A finite, non-zero number (an attack of size 0 is no attack)."""
     out = as_float(name, value)

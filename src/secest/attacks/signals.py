@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .._validation import InputError, as_array, as_float, as_int, as_positive_float, as_rng
-from ._support import active_steps, dims, nonzero_float, on_sensors, sensor_indices
+from ._support import active_steps, bounded, dims, nonzero_float, on_sensors, sensor_indices
 from .attack import Attack
 
 
@@ -39,6 +39,7 @@ def ramp(
     idx = sensor_indices(sensors, p)
     slope = nonzero_float("slope", slope)
     active = active_steps(N, start, stop)
+    bounded("slope", slope, int(active.sum()))
     k = np.arange(N)
     return on_sensors(N, p, idx, active, slope * (k - k[active][0] + 1))
 
@@ -65,7 +66,7 @@ def sinusoid(
     """
     N, p = dims(n_steps, n_sensors)
     idx = sensor_indices(sensors, p)
-    amplitude = as_float("amplitude", amplitude)
+    amplitude = bounded("amplitude", as_float("amplitude", amplitude))
     period = as_positive_float("period", period)
     phase = as_float("phase", phase)
     active = active_steps(N, start, stop)
@@ -91,7 +92,7 @@ def bias(
     """
     N, p = dims(n_steps, n_sensors)
     idx = sensor_indices(sensors, p)
-    value = nonzero_float("value", value)
+    value = bounded("value", nonzero_float("value", value))
     active = active_steps(N, start, stop)
     return on_sensors(N, p, idx, active, np.full(N, value))
 
@@ -121,7 +122,7 @@ def gaussian_noise(
     """
     N, p = dims(n_steps, n_sensors)
     idx = sensor_indices(sensors, p)
-    std = as_positive_float("std", std)
+    std = bounded("std", as_positive_float("std", std))
     count = as_int("count", count, low=1, high=idx.size)
     active = active_steps(N, start, stop)
     # draw for every step (active or not) so the stream does not depend on the window
@@ -222,7 +223,7 @@ def burst(
     N, p = dims(n_steps, n_sensors)
     idx = sensor_indices(sensors, p, all_if_none=True)
     size = as_int("size", size, low=1, high=idx.size)
-    std = as_positive_float("std", std)
+    std = bounded("std", as_positive_float("std", std))
     given = [name for name, v in (("n_bursts", n_bursts), ("steps", steps), ("budget", budget))
              if v is not None]
     if len(given) != 1:

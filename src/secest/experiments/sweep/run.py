@@ -46,9 +46,10 @@ def random_system(rng: np.random.Generator, n_states: int, n_sensors: int,
     return LTISystem(A, C)
 
 
-#: Largest attack (a std, or max |Φz|) a window may get: the decoders are tested on data up to
-#: 1e300, and a Gaussian value beyond the float range then needs a draw of 1e8 stds.
-MAX_ATTACK = 1e300
+#: Largest attack (a std, or max |Φz|) a window may get: the attack generators' own limit (the
+#: decoders are tested on data up to 1e300, and a Gaussian value beyond the float range then
+#: needs a draw of 1e8 stds).
+MAX_ATTACK = attacks.MAX_ATTACK
 
 
 def attack_window(rng: np.random.Generator, system: LTISystem, Phi: np.ndarray, q: int,

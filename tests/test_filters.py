@@ -633,9 +633,9 @@ def test_window_that_disagrees_with_the_lagged_filter_is_not_fused(monkeypatch, 
     # the lagged filter is made confident and 5 off: the next exact window disagrees with it
     # far beyond the χ² quantile, so it is not fused and the inner filter's own update stands;
     # without the test (None) the fusion follows the wrong lagged filter
-    import secest.filters.secure as secure_mod
+    import secest.filters.fusion as fusion_mod
 
-    monkeypatch.setattr(secure_mod, "FUSION_CONSISTENCY", consistency)
+    monkeypatch.setattr(fusion_mod, "FUSION_CONSISTENCY", consistency)
     sys = random_system(16)
     T, N, sigma = 8, 30, 0.01
     rng = np.random.default_rng(6)
@@ -645,7 +645,7 @@ def test_window_that_disagrees_with_the_lagged_filter_is_not_fused(monkeypatch, 
     for k in range(20):
         est = skf.step(Y[k])
     assert np.abs(est.x - X[19]).max() < 0.05
-    skf._lag.restart(skf._lag.x + 5.0, 1e-8 * np.eye(3))
+    skf._fusion._lag.restart(skf._fusion._lag.x + 5.0, 1e-8 * np.eye(3))
     est = skf.step(Y[20])
     if consistency is None:
         assert np.abs(est.x - X[20]).max() > 1.0
@@ -674,8 +674,8 @@ def test_lagged_filter_does_not_run_away_without_exact_windows(exact_first):
         warnings.simplefilter("error")
         tr = skf.filter(Y, decoded=results)
     assert np.isfinite(tr.x).all() and np.isfinite(tr.P).all()
-    assert skf._lag_from is None  # stopped T steps after the last exact window
-    assert np.abs(skf._lag.P).max() < 1e3
+    assert skf._fusion._lag_from is None  # stopped T steps after the last exact window
+    assert np.abs(skf._fusion._lag.P).max() < 1e3
 
 
 def test_handed_in_result_of_another_horizon_is_refused():

@@ -70,7 +70,7 @@ def test_consistent_windows_pass_the_chi2_test_at_its_quantile_with_q_nonzero():
     # no attack, every window's flags right: the prior-vs-window test must reject about
     # 1 − FUSION_CONSISTENCY = 0.1 % of the windows; a test that leaves the process noise
     # inside the window out (the rows as a rigid path of x(s)) rejected several per cent
-    from secest.filters.secure import FUSION_CONSISTENCY
+    from secest.filters.fusion import FUSION_CONSISTENCY
 
     rng, A, B, C, Q, R, P0, x0, _ = _model(3)
     sys = LTISystem(A * 0.9, C)  # stable: a long record
@@ -84,8 +84,8 @@ def test_consistent_windows_pass_the_chi2_test_at_its_quantile_with_q_nonzero():
     dec = secest.StreamingDecoder(sys, horizon=T)
     skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0)
     fused = []
-    fuse = skf._fuse_window
-    skf._fuse_window = lambda res, a, k: fused.append(fuse(res, a, k)) or fused[-1]
+    fuse = skf._fusion.fuse
+    skf._fusion.fuse = lambda res, k, test: fused.append(fuse(res, k, test)) or fused[-1]
     for y in Ys:
         res = dec.update(y)
         if res is not None:
@@ -138,20 +138,20 @@ def _runs_longest(column):
 
 
 def test_persistent_sensors_are_widened_to_the_whole_window_and_nothing_else():
-    from secest.filters.secure import _persistent
+    from secest.filters.fusion import persistent
 
     rng = np.random.default_rng(4)
     for _ in range(200):
         T, q = int(rng.integers(1, 12)), int(rng.integers(2, 6))
         a = rng.random((T, 5)) < rng.uniform(0.1, 0.9)
-        out = _persistent(a, q)
+        out = persistent(a, q)
         for i in range(5):
             if _runs_longest(a[:, i]) >= q:
                 assert out[:, i].all()
             else:
                 np.testing.assert_array_equal(out[:, i], a[:, i])
     a = rng.random((6, 5)) < 0.5
-    assert _persistent(a, None) is a
+    assert persistent(a, None) is a
 
 
 def test_fusion_leaves_a_persistent_sensor_out_of_its_whole_window():

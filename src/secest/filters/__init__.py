@@ -1,10 +1,11 @@
 """Kalman filters: the plain time-varying filter, an innovation-gated one, and KF+SE.
 
 ``kalman`` holds :class:`KalmanFilter` (filterpy's ``predict`` / ``update`` split) and
-:class:`GatedKalmanFilter`; ``secure`` holds :class:`SecureKalmanFilter`, built on their public
-parts behind one secure decoder; ``records`` the :class:`Estimate` / :class:`FilterTrace` they
-return. All share the streaming interface ``step(y, u) -> Estimate`` and the batch convenience
-``filter(Ys, Us) -> FilterTrace``.
+:class:`GatedKalmanFilter`; ``secure`` holds :class:`SecureKalmanFilter`, built on their
+predict / update behind one secure decoder; ``fusion`` what it does with a decoded window beyond
+``ê(k)`` (the window fit, the fusion of exact windows); ``records`` the :class:`Estimate` /
+:class:`FilterTrace` they return. All share the streaming interface ``step(y, u) -> Estimate``
+and the batch convenience ``filter(Ys, Us) -> FilterTrace``.
 """
 
 from .._validation import PSD_RTOL, SYMMETRY_RTOL, as_covariance  # noqa: F401 - re-exported

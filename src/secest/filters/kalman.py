@@ -202,7 +202,10 @@ class KalmanFilter:
         InputError
             If ``u`` has the wrong shape or non-finite entries, or is given without ``B``.
         """
-        u = self._check_u(u)
+        self._predict(self._check_u(u))
+
+    def _predict(self, u: np.ndarray | None) -> None:
+        """:meth:`predict` on a validated ``u``."""
         A = self.system.A
         x = A @ self._x  # x⁻ = A x (+ B u)
         if u is not None:
@@ -330,11 +333,13 @@ class KalmanFilter:
             If ``y`` or ``u`` has the wrong shape or infinite entries, or ``u`` is given for a
             system without ``B``.
         """
-        y = self._check_y(y)
-        u = self._check_u(u)
+        return self._step(self._check_y(y), self._check_u(u))
+
+    def _step(self, y: np.ndarray, u: np.ndarray | None) -> Estimate:
+        """:meth:`step` on validated input (a batch run validates once, not per row)."""
         if self.k > 0:
-            self.predict(u)
-        return self.update(y)
+            self._predict(u)
+        return self._update(y, None)
 
     def filter(self, Ys: object, Us: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch of measurements.
@@ -440,6 +445,8 @@ def _check_batch(system: LTISystem, Ys: object, Us: object):
 
 
 def _run_batch(filt, Ys: object, Us: object, decoded=None) -> FilterTrace:
+    """Reset ``filt`` and run its ``_step`` over the batch, validated once here; ``decoded``
+    (a secure filter's window results, one per row) is handed to the steps in turn."""
     Ys, Us = _check_batch(filt.system, Ys, Us)
     filt.reset()
     kw = {}
@@ -447,5 +454,5 @@ def _run_batch(filt, Ys: object, Us: object, decoded=None) -> FilterTrace:
     for k in range(len(Ys)):
         if decoded is not None:
             kw["decoded"] = decoded[k]
-        out.append(filt.step(Ys[k], None if Us is None or k == 0 else Us[k - 1], **kw))
+        out.append(filt._step(Ys[k], None if Us is None or k == 0 else Us[k - 1], **kw))
     return FilterTrace.from_estimates(out, filt.system.n_states, filt.system.n_sensors)

@@ -2,32 +2,28 @@
 
 ``SecureKalmanFilter`` decodes the window of the last ``T`` measurements (with its own
 :class:`secest.StreamingDecoder`, or with a result handed in by a caller that decodes once for
-several estimators), then runs the public :meth:`KalmanFilter.predict` / :meth:`update` of an
-inner filter with what the decoder found.
+several estimators), then runs the predict / update of an inner :class:`KalmanFilter` with what
+the decoder found; what it does with the whole window (the start from its fit, the fusion of
+exact windows) is :mod:`secest.filters.fusion`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 
 import numpy as np
-from scipy.linalg import solve_triangular as _solve_triangular
-from scipy.linalg.lapack import dgeqrf as _dgeqrf
-from scipy.linalg.lapack import dormqr as _dormqr
-from scipy.linalg.lapack import dposv as _dposv
-from scipy.stats import chi2
 
 from .._validation import InputError, as_array, as_int, as_positive_float
 from .._validation import as_float_array as _as_float_array
 from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
+from .fusion import FUSION_CONSISTENCY, PERSISTENCE, WindowFit, WindowFusion
 from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
-__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "FUSIONS", "PERSISTENCE", "STARTS",
-           "SecureKalmanFilter"]
+__all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "FUSIONS", "FUSION_CONSISTENCY", "PERSISTENCE",
+           "STARTS", "SecureKalmanFilter"]
 
 #: Default threshold of :class:`SecureKalmanFilter`: ``|ê_i(k)| > ATTACK_SIGMAS · sqrt(R_ii)``
 #: flags sensor ``i`` as attacked at step ``k``.
@@ -42,12 +38,6 @@ FUSIONS = ("window", "none")
 #: decoder judged clean, the filter restarts from the next window an exact method answers (it
 #: had lost the clean data; PX4 EKF2 resets to GPS after a rejection timeout in the same spirit).
 RESTART_AFTER = 10
-#: ``fusion="window"``: a window whose clean rows disagree with the lagged filter beyond this
-#: χ² quantile (n degrees of freedom) is not fused once the filter has started (see the Notes).
-FUSION_CONSISTENCY = 0.999
-#: ``fusion="window"``: a sensor an exact window flags in this fraction of the horizon's steps in
-#: a row (at least 2) is left out of the fusion over the whole window (see the Notes).
-PERSISTENCE = 0.25
 #: Methods whose answer is a verified sparsest explanation of the window: the only ones the
 #: filter restarts from after its start (an l1 optimum can put the attack on clean sensors, and
 #: restarting from it throws a good filter away: measured on the MITM draws, docs/reproduction)
@@ -252,46 +242,12 @@ class SecureKalmanFilter:
         self._window_end = system.propagator(self.horizon - 1)
         # fusion only with results an exact method may give (an own l1 decoder never does)
         self._fuse = fusion == "window" and (method is None or method in EXACT_METHODS)
-        if start == "window" or self._fuse:
-            self._prepare_window_fit()
-        #: ``persistence`` as a run length in steps (None: off)
-        self._run_length = (None if persistence is None
-                            else max(2, math.ceil(persistence * self.horizon - 1e-9)))
-        if self._fuse:
-            self._lag = KalmanFilter(system, self.kf.Q, self.kf.R, x0=x0, P0=P0)
-            self._run = KalmanFilter(system, self.kf.Q, self.kf.R, x0=x0, P0=P0)
-            self._chi2 = (None if FUSION_CONSISTENCY is None
-                          else float(chi2.ppf(FUSION_CONSISTENCY, system.n_states)))
+        kf = self.kf
+        self._fit = (WindowFit(system, kf.Q, kf.R, self.horizon)
+                     if start == "window" or self._fuse else None)
+        self._fusion = (WindowFusion(self._fit, kf.Q, kf.R, kf.x0, kf.P0, persistence)
+                        if self._fuse else None)
         self.reset()
-
-    def _prepare_window_fit(self) -> None:
-        """Φ of the window, whitened once when ``R`` is diagonal, and the process noise the
-        window's deterministic model leaves out, ``Σ_{i<T−1} Aⁱ Q Aⁱᵀ``."""
-        T, A, Q, R = self.horizon, self.system.A, self.kf.Q, self.kf.R
-        self._Phi = self.system.observability(T)
-        r = np.diag(R)
-        diagonal = bool(np.all(R == np.diag(r)))
-        #: 1/sqrt(R_ii) per window row, when R is diagonal (else whitened step by step)
-        self._w = np.tile(1.0 / np.sqrt(r), T) if diagonal else None
-        self._WPhi = self._Phi * self._w[:, None] if diagonal else None
-        Qw = np.zeros_like(Q)
-        for _ in range(T - 1):
-            Qw = A @ Qw @ A.T + Q  # Σ_{i<T−1} Aⁱ Q Aⁱᵀ
-        self._Q_window = 0.5 * (Qw + Qw.T)
-        self._eye = np.eye(self.system.n_states)
-        #: covariance of the window's rows given x(s) when Q ≠ 0: R per step plus the process
-        #: noise w(s) … w(k−1) reaching row t through C A^(t−1−j) (the fusion's χ² test)
-        self._Sigma = None
-        if np.any(Q):
-            C, n, p = self.system.C, self.system.n_states, self.system.n_sensors
-            G = np.zeros((T * p, (T - 1) * n))
-            for t in range(1, T):
-                Ak = np.eye(n)
-                for j in range(t - 1, -1, -1):  # C A^(t−1−j) for j = t−1 … 0
-                    G[t * p:(t + 1) * p, j * n:(j + 1) * n] = C @ Ak
-                    Ak = A @ Ak
-            Sigma = np.kron(np.eye(T), R) + G @ np.kron(np.eye(T - 1), Q) @ G.T
-            self._Sigma = 0.5 * (Sigma + Sigma.T)
 
     def _tolerance(self, attack_tol: object) -> np.ndarray:
         p = self.system.n_sensors
@@ -338,20 +294,8 @@ class SecureKalmanFilter:
         self._started = self.start == "prior"  # "window": not yet restarted from a window
         self._lost = 0  # steps in a row with a sensor judged clean gated out
         self._start_exact = False  # the start came from an exact method's window
-        if self._fuse:
-            # rows k−T … k by slot row % (T+1): y, the input u(row−1), the sensors an exact
-            # window holding the row flagged, and whether one did
-            T1, p = self.horizon + 1, self.system.n_sensors
-            self._lag.reset()
-            #: first row of the lagged filter (its prior x0, P0 is that row's), None while it
-            #: is stopped: it starts at an exact window and stops T steps after the last one
-            self._lag_from: int | None = None
-            self._last_exact = -1
-            self._Yr = np.zeros((T1, p))
-            self._Ur = np.zeros((T1, m)) if m else None
-            self._Fr = np.ones((T1, p), dtype=bool)
-            self._Kr = np.zeros(T1, dtype=bool)
-            self._slots = np.arange(T1)
+        if self._fusion is not None:
+            self._fusion.reset()
 
     def steady_state(self) -> SteadyState:
         """The inner Kalman filter's steady state (see :meth:`KalmanFilter.steady_state`)."""
@@ -389,9 +333,11 @@ class SecureKalmanFilter:
             If ``y`` or ``u`` has the wrong shape or infinite entries, ``u`` is given for a
             system without ``B``, or ``decoded`` is missing or not a DecodeResult.
         """
+        return self._step(self.kf._check_y(y), self.kf._check_u(u), decoded)
+
+    def _step(self, y: np.ndarray, u: np.ndarray | None, decoded: object = _OWN) -> Estimate:
+        """:meth:`step` on validated ``y`` and ``u`` (a batch run validates once)."""
         kf = self.kf
-        y = kf._check_y(y)
-        u = kf._check_u(u)
         if decoded is _OWN:
             if self.decoder is None:
                 raise InputError("this filter has no decoder (method=None); pass decoded=")
@@ -410,10 +356,10 @@ class SecureKalmanFilter:
             self._U[-2:] = 0.0
             if u is not None and kf.k > 0:
                 self._U[-2] = u
-        if self._fuse:
-            self._advance_lag(y, u)
+        if self._fusion is not None:
+            self._fusion.advance(kf.k, y, u)
         if kf.k > 0:
-            kf.predict(u)
+            kf._predict(u)
         p = self.system.n_sensors
         e_hat = np.zeros(p)
         flagged = np.zeros(p, dtype=bool)
@@ -437,18 +383,8 @@ class SecureKalmanFilter:
         else:  # drop-flagged
             est = kf._update(y, flagged, record)
         exact = res is not None and res.method in EXACT_METHODS
-        if self._fuse and exact and x_secure is not None:
-            # the window's rows: an entry any exact answer flagged stays out of the lagged filter
-            k = kf.k - 1
-            attacked = _persistent(res.attacked, self._run_length)
-            slots = self._slots[(np.arange(k - self.horizon + 1, k + 1)) % (self.horizon + 1)]
-            self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | attacked | res.missing
-            self._Kr[slots] = True
-            self._last_exact = k
-            if self._lag_from is None:  # (re)start the lagged filter at the window's first row
-                self._lag.reset()
-                self._lag_from = k - self.horizon + 1
-            fused = self._fuse_window(res, attacked, k)
+        if self._fusion is not None and exact and x_secure is not None:
+            fused = self._fusion.fuse(res, kf.k - 1, test=self._started)
             if fused is not None:
                 kf._x, kf._P = fused  # the inner filter continues from the fusion
                 self._started = self._start_exact = True
@@ -498,135 +434,18 @@ class SecureKalmanFilter:
         self._started = True
         return True
 
-    def _advance_lag(self, y: np.ndarray, u: np.ndarray | None) -> None:
-        """``fusion="window"``: row ``k − T`` leaves the window and enters the lagged filter
-        (with the sensors an exact window holding it flagged left out; the whole row if none
-        held it); row ``k`` takes its slot."""
-        T1, k, lag = self.horizon + 1, self.kf.k, self._lag
-        j = k - self.horizon  # the row leaving the window
-        if self._lag_from is not None and j > self._last_exact:
-            # no exact window holds row j (none for more than T steps): the lag stops rather
-            # than predict on without data (an unstable A overflows), until the next one
-            self._lag_from = None
-        if self._lag_from is not None and j >= self._lag_from:
-            slot = j % T1
-            if j > self._lag_from:  # x(j−1) → x(j) with u(j−1), kept with row j
-                lag.predict(None if self._Ur is None else self._Ur[slot])
-            if self._Kr[slot]:
-                lag._correct(self._Yr[slot], self._Fr[slot])  # no record: x, P only
-            lag.k += 1
-        slot = k % T1
-        self._Yr[slot] = y
-        if self._Ur is not None:
-            self._Ur[slot] = 0.0 if u is None or k == 0 else u
-        self._Kr[slot] = False
-
-    def _fuse_window(self, res: DecodeResult, attacked: np.ndarray, k: int
-                     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """``fusion="window"``: the lagged filter's prediction of ``x(k−T+1)`` carried on over
-        the window's rows without the entries ``attacked`` (the window's flags, persistent
-        sensors widened; see the class Notes); None if the other rows do not determine ``x0``
-        or fail the consistency test."""
-        info = self._window_info(res, process_noise=True, attacked=attacked)
-        if info is None:
-            return None
-        H, z = info
-        T1, lag, run = self.horizon + 1, self._lag, self._run
-        s = k - self.horizon + 1  # the window's first row
-        if s == self._lag_from:
-            x, P = lag.x0, lag.P0  # the lagged filter starts here: the prior, as of x(s)
-        else:  # the lagged filter holds x(s−1): predict x(s) with u(s−1), kept with row s
-            run._x, run._P = lag._x, lag._P
-            run.predict(None if self._Ur is None else self._Ur[s % T1])
-            x, P = run._x, run._P
-        # the window as a measurement z = H x0 + v, v ~ N(0, I): one Kalman update
-        n = self.system.n_states
-        S = H @ P @ H.T + self._eye  # S = H P Hᵀ + I
-        nu = z - H @ x  # ν = z − H x⁻
-        # one Cholesky solve S [Kᵀ | a] = [H P | ν]: the gain and S⁻¹ ν of the χ² test
-        _, sol, info = _dposv(S, np.column_stack((H @ P, nu)))
-        if info != 0:  # S not positive definite to rounding: solve it the general way
-            sol = np.linalg.solve(S, np.column_stack((H @ P, nu)))
-        if self._started and self._chi2 is not None and nu @ sol[:, n] > self._chi2:
-            return None  # νᵀ S⁻¹ ν beyond the quantile: the window or the lag is wrong
-        # the estimate: a copy of the lagged filter run over rows s … k with this window's
-        # flags (the process noise inside the window enters as it does in any Kalman filter)
-        run._x, run._P = x, P
-        for t in range(s, k + 1):
-            slot = t % T1
-            if t > s:  # x(t−1) → x(t) with u(t−1), kept with row t
-                run.predict(None if self._Ur is None else self._Ur[slot])
-            run._correct(self._Yr[slot], attacked[t - s])  # NaN entries are missing
-        return run._x, run._P
-
-    def _window_info(self, res: DecodeResult, process_noise: bool = False,
-                     attacked: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The window's clean rows ``S`` (not ``attacked``, default the result's flags, nor
-        missing) as ``(H, z)`` with ``z = H x0 + v``, ``v ~ N(0, I)``:
-        ``W Φ_S = Q_S H`` (QR; ``W`` the whitening of ``R`` per step, or with ``process_noise``
-        of the rows' whole noise given ``x0``, ``R`` plus the process noise in the window) and
-        ``z = H x̂0 + Q_Sᵀ W Ê_S`` (``r_S − Φ_S x̂0 = Ê_S``: the decoder's residual). None when
-        those rows have rank < n (within 1e-12 of the largest pivot)."""
-        T, p = self.horizon, self.system.n_sensors
-        clean = ~((res.attacked if attacked is None else attacked) | res.missing)
-        if process_noise and self._Sigma is not None:
-            # the rows' noise given x(s) is v + the process noise inside the window:
-            # whiten with the Cholesky factor of that covariance restricted to the clean rows
-            c = clean.ravel()
-            if c.sum() < self.system.n_states:
-                return None
-            L = np.linalg.cholesky(self._Sigma[np.ix_(c, c)])
-            WPhi_S = _solve_triangular(L, self._Phi[c], lower=True)
-            We = _solve_triangular(L, res.attack.ravel()[c], lower=True)
-        elif self._WPhi is not None:  # diagonal R: the whitened Φ is prepared
-            c = clean.ravel()
-            WPhi_S, We = self._WPhi[c], res.attack.ravel()[c] * self._w[c]
-        else:
-            R = self.kf.R
-            rows, rhs = [], []
-            for k in range(T):  # whiten step by step: R_S is block diagonal over the steps
-                c = np.flatnonzero(clean[k])
-                if c.size == 0:
-                    continue
-                L = np.linalg.cholesky(R[np.ix_(c, c)])  # R_c = L Lᵀ
-                rows.append(np.linalg.solve(L, self._Phi[k * p + c]))
-                rhs.append(np.linalg.solve(L, res.attack[k, c]))
-            if not rows:
-                return None
-            WPhi_S, We = np.vstack(rows), np.concatenate(rhs)
-        n = self.system.n_states
-        if WPhi_S.shape[0] < n:
-            return None
-        # W Φ_S = Q H by LAPACK directly (numpy's qr costs more in call overhead than in flops)
-        qr, tau, _, info = _dgeqrf(WPhi_S)
-        H = np.triu(qr[:n])
-        d = np.abs(np.diag(H))
-        if info != 0 or d.min() <= 1e-12 * d.max():
-            return None  # rank < n: these rows do not determine x0
-        QtWe, _, info = _dormqr("L", "T", qr, tau, We[:, None], lwork=max(1, n))  # Qᵀ W Ê_S
-        if info != 0:
-            return None
-        return H, H @ res.x0 + QtWe[:n, 0]
-
     def _window_fit(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
         """``start="window"``: restart from the least-squares fit of the window's rows judged
-        clean, with its covariance, carried to the window's end (see the class Notes).
-
-        The fit refines the decoder's ``x0`` (an l0 answer is one point of the noise-level set,
-        not the least-squares point): with ``(H, z)`` of :meth:`_window_info`, ``x0 = H⁻¹ z``
-        and its covariance ``H⁻¹ H⁻ᵀ = (Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹``. A window whose clean rows do not
-        determine ``x0`` (rank < n) does not restart the filter; the next one is tried.
-        """
-        info = self._window_info(res)
-        if info is None:
+        clean (:meth:`WindowFit.fit`: an l0 answer is one point of the noise-level set, not the
+        least-squares point), with its covariance, carried to the window's end (see the class
+        Notes). None when those rows do not determine ``x0``: the next window is tried."""
+        fit = self._fit.fit(res)
+        if fit is None:
             return None
-        H, z = info
-        Hinv = np.linalg.solve(H, np.eye(H.shape[0]))
-        cov0 = Hinv @ Hinv.T
+        x0, cov0 = fit
         M = self._window_end.power
-        P = M @ cov0 @ M.T + self._Q_window
-        return self._window_end(Hinv @ z, self._U), 0.5 * (P + P.T)
+        P = M @ cov0 @ M.T + self._fit.Q_window
+        return self._window_end(x0, self._U), 0.5 * (P + P.T)
 
     def filter(self, Ys: object, Us: object = None, *, decoded: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch (as :meth:`KalmanFilter.filter`).
@@ -650,22 +469,3 @@ class SecureKalmanFilter:
             )
         return _run_batch(self, Ys, Us, decoded)
 
-
-def _persistent(attacked: np.ndarray, run_length: int | None) -> np.ndarray:
-    """``attacked`` (T, p) with every sensor flagged in ``run_length`` steps in a row flagged at
-    every step (``persistence``; the array itself when no sensor is, or ``run_length`` is None)."""
-    if run_length is None:
-        return attacked
-    T, p = attacked.shape
-    # runs of True per sensor: a column of the padded (p, T + 2) array rises at a run's first
-    # step and falls after its last; rises and falls alternate, so they pair in order
-    padded = np.zeros((p, T + 2), dtype=np.int8)
-    padded[:, 1:-1] = attacked.T
-    edges = np.diff(padded, axis=1).ravel()
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    long = starts[ends - starts >= run_length] // (T + 1)
-    if long.size == 0:
-        return attacked
-    out = attacked.copy()
-    out[:, long] = True
-    return out

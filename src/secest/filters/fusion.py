@@ -1,0 +1,257 @@
+"""What :class:`~secest.filters.SecureKalmanFilter` does with a decoded window beyond ``ê(k)``.
+
+:class:`WindowFit` is the window's clean rows as one measurement of its first state (prepared
+once: Φ, its whitening, the process noise inside the window); the filter's ``start="window"``
+restarts from it. :class:`WindowFusion` is ``fusion="window"``: a lagged Kalman filter over the
+rows that have left the window, and at each exact window a copy of it run over the window's
+rows (the class Notes of ``SecureKalmanFilter`` say why).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import solve_triangular as _solve_triangular
+from scipy.linalg.lapack import dgeqrf as _dgeqrf
+from scipy.linalg.lapack import dormqr as _dormqr
+from scipy.linalg.lapack import dposv as _dposv
+from scipy.stats import chi2
+
+from ..decoders import DecodeResult
+from ..systems import LTISystem
+from .kalman import KalmanFilter
+
+__all__ = ["FUSION_CONSISTENCY", "PERSISTENCE", "WindowFit", "WindowFusion", "persistent"]
+
+#: ``fusion="window"``: a window whose clean rows disagree with the lagged filter beyond this
+#: χ² quantile (n degrees of freedom) is not fused once the filter has started (see the Notes).
+FUSION_CONSISTENCY = 0.999
+#: ``fusion="window"``: a sensor an exact window flags in this fraction of the horizon's steps in
+#: a row (at least 2) is left out of the fusion over the whole window (see the Notes).
+PERSISTENCE = 0.25
+#: a window's clean rows determine x0 when the QR's smallest pivot is above this fraction of the
+#: largest (relative: scale-free)
+RANK_RTOL = 1e-12
+
+
+class WindowFit:
+    """The window's clean rows as a measurement ``z = H x0 + v``, ``v ~ N(0, I)``.
+
+    Prepared once per filter: Φ of the window (whitened once when ``R`` is diagonal), the
+    process noise the window's deterministic model leaves out at its end,
+    ``Q_window = Σ_{i<T−1} Aⁱ Q Aⁱᵀ``, and, when ``Q ≠ 0``, the covariance of the window's rows
+    given its first state (``R`` per step plus the process noise inside the window).
+    """
+
+    def __init__(self, system: LTISystem, Q: np.ndarray, R: np.ndarray, horizon: int) -> None:
+        T, A = horizon, system.A
+        self.system, self.horizon, self.R = system, T, R
+        self.Phi = system.observability(T)
+        r = np.diag(R)
+        diagonal = bool(np.all(R == np.diag(r)))
+        #: 1/sqrt(R_ii) per window row, when R is diagonal (else whitened step by step)
+        self._w = np.tile(1.0 / np.sqrt(r), T) if diagonal else None
+        self._WPhi = self.Phi * self._w[:, None] if diagonal else None
+        Qw = np.zeros_like(Q)
+        for _ in range(T - 1):
+            Qw = A @ Qw @ A.T + Q  # Σ_{i<T−1} Aⁱ Q Aⁱᵀ
+        self.Q_window = 0.5 * (Qw + Qw.T)
+        #: covariance of the window's rows given x(s) when Q ≠ 0: R per step plus the process
+        #: noise w(s) … w(k−1) reaching row t through C A^(t−1−j)
+        self._Sigma = None
+        if np.any(Q):
+            C, n, p = system.C, system.n_states, system.n_sensors
+            G = np.zeros((T * p, (T - 1) * n))
+            for t in range(1, T):
+                Ak = np.eye(n)
+                for j in range(t - 1, -1, -1):  # C A^(t−1−j) for j = t−1 … 0
+                    G[t * p:(t + 1) * p, j * n:(j + 1) * n] = C @ Ak
+                    Ak = A @ Ak
+            Sigma = np.kron(np.eye(T), R) + G @ np.kron(np.eye(T - 1), Q) @ G.T
+            self._Sigma = 0.5 * (Sigma + Sigma.T)
+
+    def info(self, res: DecodeResult, attacked: np.ndarray | None = None,
+             process_noise: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
+        """The window's clean rows ``S`` (not ``attacked``, default the result's flags, nor
+        missing) as ``(H, z)`` with ``z = H x0 + v``, ``v ~ N(0, I)``: ``W Φ_S = Q_S H`` (QR;
+        ``W`` the whitening of ``R`` per step, or with ``process_noise`` of the rows' whole
+        noise given ``x0``, ``R`` plus the process noise in the window) and
+        ``z = H x̂0 + Q_Sᵀ W Ê_S`` (``r_S − Φ_S x̂0 = Ê_S``: the decoder's residual). None when
+        those rows have rank < n (a pivot within ``RANK_RTOL`` of the largest)."""
+        T, p, n = self.horizon, self.system.n_sensors, self.system.n_states
+        clean = ~((res.attacked if attacked is None else attacked) | res.missing)
+        if process_noise and self._Sigma is not None:
+            # the rows' noise given x(s) is v + the process noise inside the window:
+            # whiten with the Cholesky factor of that covariance restricted to the clean rows
+            c = clean.ravel()
+            if c.sum() < n:
+                return None
+            L = np.linalg.cholesky(self._Sigma[np.ix_(c, c)])
+            WPhi_S = _solve_triangular(L, self.Phi[c], lower=True)
+            We = _solve_triangular(L, res.attack.ravel()[c], lower=True)
+        elif self._WPhi is not None:  # diagonal R: the whitened Φ is prepared
+            c = clean.ravel()
+            WPhi_S, We = self._WPhi[c], res.attack.ravel()[c] * self._w[c]
+        else:
+            rows, rhs = [], []
+            for k in range(T):  # whiten step by step: R_S is block diagonal over the steps
+                c = np.flatnonzero(clean[k])
+                if c.size == 0:
+                    continue
+                L = np.linalg.cholesky(self.R[np.ix_(c, c)])  # R_c = L Lᵀ
+                rows.append(np.linalg.solve(L, self.Phi[k * p + c]))
+                rhs.append(np.linalg.solve(L, res.attack[k, c]))
+            if not rows:
+                return None
+            WPhi_S, We = np.vstack(rows), np.concatenate(rhs)
+        if WPhi_S.shape[0] < n:
+            return None
+        # W Φ_S = Q H by LAPACK directly (numpy's qr costs more in call overhead than in flops)
+        qr, tau, _, info = _dgeqrf(WPhi_S)
+        H = np.triu(qr[:n])
+        d = np.abs(np.diag(H))
+        if info != 0 or d.min() <= RANK_RTOL * d.max():
+            return None  # rank < n: these rows do not determine x0
+        QtWe, _, info = _dormqr("L", "T", qr, tau, We[:, None], lwork=max(1, n))  # Qᵀ W Ê_S
+        if info != 0:
+            return None
+        return H, H @ res.x0 + QtWe[:n, 0]
+
+    def fit(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
+        """The weighted least-squares fit of ``x0`` on the window's clean rows and its
+        covariance: with ``(H, z)`` of :meth:`info`, ``x0 = H⁻¹ z`` and
+        ``H⁻¹ H⁻ᵀ = (Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹``; None when those rows do not determine ``x0``."""
+        info = self.info(res)
+        if info is None:
+            return None
+        H, z = info
+        Hinv = _solve_triangular(H, np.eye(H.shape[0]))
+        return Hinv @ z, Hinv @ Hinv.T
+
+
+class WindowFusion:
+    """``fusion="window"``: a lagged Kalman filter ``T`` steps behind, and at each exact window a
+    copy of it run over the window's rows with that window's flags.
+
+    Rows ``k−T … k`` are kept by slot ``row % (T+1)``: ``y``, the input ``u(row−1)``, the
+    sensors an exact window holding the row flagged (the union) and whether one did. The lagged
+    filter starts at the first exact window (its prior is that window's first row's) and stops
+    when a row no exact window held leaves (more than ``T`` steps without one).
+    """
+
+    def __init__(self, fit: WindowFit, Q: np.ndarray, R: np.ndarray, x0: np.ndarray,
+                 P0: np.ndarray, persistence: float | None) -> None:
+        system = fit.system
+        self.fit, self.system, self.horizon = fit, system, fit.horizon
+        self._lag = KalmanFilter(system, Q, R, x0=x0, P0=P0)
+        self._run = KalmanFilter(system, Q, R, x0=x0, P0=P0)
+        self._chi2 = (None if FUSION_CONSISTENCY is None
+                      else float(chi2.ppf(FUSION_CONSISTENCY, system.n_states)))
+        #: ``persistence`` as a run length in steps (None: off)
+        self._run_length = (None if persistence is None
+                            else max(2, math.ceil(persistence * self.horizon - 1e-9)))
+        self._eye = np.eye(system.n_states)
+        self.reset()
+
+    def reset(self) -> None:
+        T1, p, m = self.horizon + 1, self.system.n_sensors, self.system.n_inputs
+        self._lag.reset()
+        #: first row of the lagged filter (its prior x0, P0 is that row's), None while it is
+        #: stopped: it starts at an exact window and stops T steps after the last one
+        self._lag_from: int | None = None
+        self._last_exact = -1
+        self._Yr = np.zeros((T1, p))
+        self._Ur = np.zeros((T1, m)) if m else None
+        self._Fr = np.ones((T1, p), dtype=bool)
+        self._Kr = np.zeros(T1, dtype=bool)
+        self._slots = np.arange(T1)
+
+    def advance(self, k: int, y: np.ndarray, u: np.ndarray | None) -> None:
+        """Step ``k`` arrives: row ``k − T`` leaves the window and enters the lagged filter
+        (with the sensors an exact window holding it flagged left out; the whole row if none
+        held it); row ``k`` takes its slot."""
+        T1, lag = self.horizon + 1, self._lag
+        j = k - self.horizon  # the row leaving the window
+        if self._lag_from is not None and j > self._last_exact:
+            # no exact window holds row j (none for more than T steps): the lag stops rather
+            # than predict on without data (an unstable A overflows), until the next one
+            self._lag_from = None
+        if self._lag_from is not None and j >= self._lag_from:
+            slot = j % T1
+            if j > self._lag_from:  # x(j−1) → x(j) with u(j−1), kept with row j
+                lag._predict(None if self._Ur is None else self._Ur[slot])
+            if self._Kr[slot]:
+                lag._correct(self._Yr[slot], self._Fr[slot])  # no record: x, P only
+            lag.k += 1
+        slot = k % T1
+        self._Yr[slot] = y
+        if self._Ur is not None:
+            self._Ur[slot] = 0.0 if u is None or k == 0 else u
+        self._Kr[slot] = False
+
+    def fuse(self, res: DecodeResult, k: int, test: bool) -> tuple[np.ndarray, np.ndarray] | None:
+        """The exact window ``k−T+1 … k``: its flags (persistent sensors widened) join the
+        union of its rows, and the estimate of ``x(k)`` is the lagged filter's prediction of
+        ``x(k−T+1)`` carried on over the window's rows without those entries; None if the other
+        rows do not determine ``x0`` or, with ``test``, fail the χ² consistency test."""
+        T1, s = self.horizon + 1, k - self.horizon + 1  # s: the window's first row
+        attacked = persistent(res.attacked, self._run_length)
+        # an entry any exact answer flagged stays out of the lagged filter
+        slots = self._slots[np.arange(s, k + 1) % T1]
+        self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | attacked | res.missing
+        self._Kr[slots] = True
+        self._last_exact = k
+        lag, run = self._lag, self._run
+        if self._lag_from is None:  # (re)start the lagged filter at the window's first row
+            lag.reset()
+            self._lag_from = s
+        info = self.fit.info(res, attacked, process_noise=True)
+        if info is None:
+            return None
+        H, z = info
+        if s == self._lag_from:
+            x, P = lag.x0, lag.P0  # the lagged filter starts here: the prior, as of x(s)
+        else:  # the lagged filter holds x(s−1): predict x(s) with u(s−1), kept with row s
+            run._x, run._P = lag._x, lag._P
+            run._predict(None if self._Ur is None else self._Ur[s % T1])
+            x, P = run._x, run._P
+        # the window as a measurement z = H x0 + v, v ~ N(0, I): one Kalman update
+        n = self.system.n_states
+        S = H @ P @ H.T + self._eye  # S = H P Hᵀ + I
+        nu = z - H @ x  # ν = z − H x⁻
+        # one Cholesky solve S [Kᵀ | a] = [H P | ν]: the gain and S⁻¹ ν of the χ² test
+        _, sol, info = _dposv(S, np.column_stack((H @ P, nu)))
+        if info != 0:  # S not positive definite to rounding: solve it the general way
+            sol = np.linalg.solve(S, np.column_stack((H @ P, nu)))
+        if test and self._chi2 is not None and nu @ sol[:, n] > self._chi2:
+            return None  # νᵀ S⁻¹ ν beyond the quantile: the window or the lag is wrong
+        # the estimate: a copy of the lagged filter run over rows s … k with this window's
+        # flags (the process noise inside the window enters as it does in any Kalman filter)
+        run._x, run._P = x, P
+        for t in range(s, k + 1):
+            slot = t % T1
+            if t > s:  # x(t−1) → x(t) with u(t−1), kept with row t
+                run._predict(None if self._Ur is None else self._Ur[slot])
+            run._correct(self._Yr[slot], attacked[t - s])  # NaN entries are missing
+        return run._x, run._P
+
+
+def persistent(attacked: np.ndarray, run_length: int | None) -> np.ndarray:
+    """``attacked`` (T, p) with every sensor flagged in ``run_length`` steps in a row flagged at
+    every step (``persistence``; the array itself when no sensor is, or ``run_length`` is None)."""
+    if run_length is None:
+        return attacked
+    T, p = attacked.shape
+    # runs of True per sensor: a column of the padded (p, T + 2) array rises at a run's first
+    # step and falls after its last; rises and falls alternate, so they pair in order
+    padded = np.zeros((p, T + 2), dtype=np.int8)
+    padded[:, 1:-1] = attacked.T
+    edges = np.diff(padded, axis=1).ravel()
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    long = starts[ends - starts >= run_length] // (T + 1)
+    if long.size == 0:
+        return attacked
+    out = attacked.copy()
+    out[:, long] = True
+    return out

@@ -57,3 +57,17 @@ def test_profile_simplex_splits_the_kernel_time():
     assert 0 < out["start_irls_windows"] <= out["simplex_windows"]
     assert out["start_vertex_windows"] <= out["simplex_windows"]
     assert out["start_irls_pivots_mean"] >= 1
+
+
+def test_bench_streaming_reports_the_tail_and_its_make_up():
+    pytest.importorskip("numba")
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench.bench_streaming", "--repeats", "1", "--only", "quadrotor"],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = proc.stdout
+    assert "p99/p50" in out and "above p99" in out and "fast-predict" in out
+    # every window the stream decoded is in one of the path lines (no window lost)
+    counts = [int(line.split()[1]) for line in out.splitlines() if " windows (" in line]
+    assert sum(counts) == 1000

@@ -31,9 +31,11 @@ BOUND_TOL = 1e-10
 DEFAULT_MAX_PIVOTS = 100
 #: IRLS steps used to predict the zero-residual rows of a window with no previous solution.
 DEFAULT_IRLS_ITERS = 4
-#: Semismooth Newton steps of the witness search on a degenerate vertex (more steps certify more
-#: exact fits by prediction; the share is in ``make bench``'s streaming profile).
-NEWTON_ITERS = 8
+#: Semismooth Newton steps of the witness search on a degenerate vertex. More steps certify more
+#: exact fits by prediction but cost the windows that have no witness: damped, the witnesses of
+#: the bench's T = 46 windows need 9–17 steps; 12 gave the lowest median of 8, 12 and 20
+#: (``python -m bench.bench_streaming``, alternating runs).
+NEWTON_ITERS = 12
 #: Relative size of the cost perturbation in the dual simplex.
 PERTURB_RTOL = 1e-7
 #: The explicit basis inverse of the dual simplex is refactored every this many pivots.

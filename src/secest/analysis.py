@@ -265,7 +265,7 @@ def min_support_over_window(system: LTISystem, horizon: int, *, max_subsets: int
     if np.linalg.matrix_rank(Phi) < n:
         return 0  # some z != 0 has Phi z = 0
     if n == 1:
-        return int((np.abs(Phi[:, 0]) > SUPPORT_RTOL * np.abs(Phi).max()).sum())
+        return int(np.count_nonzero(Phi[:, 0]))  # |Φ_j z| > SUPPORT_RTOL·|Φ_j||z| iff Φ_j ≠ 0
     count = math.comb(rows, n - 1)
     if count > max_subsets:
         raise InputError(

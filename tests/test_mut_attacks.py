@@ -196,3 +196,10 @@ def test_replay_starts_at_step_0_by_default():
     a = replay(rec, 1)
     np.testing.assert_array_equal(a.replaced[:, 1], True)
     np.testing.assert_array_equal(a.apply(np.zeros((4, 2)))[:, 1], rec[:, 1])
+
+
+def test_replay_needs_its_sensors_named():
+    """Unlike the generators whose sensors default to all, replay has no default: None is an
+    error, not every sensor."""
+    _raises("sensors must be a sensor index or a sequence of them; got None",
+            replay, np.zeros((4, 2)), None)

@@ -384,6 +384,13 @@ def test_bad_inputs_raise_clear_errors():
         kf.step(np.ones(4))
     with pytest.raises(secest.InputError, match="y contains infinite entries"):
         kf.step([1, 1, np.inf, 1, 1])
+    # a batch is validated once, as a whole, before any step (the steps take it as validated)
+    bad = np.ones((4, 5))
+    bad[2, 1] = np.inf
+    for filt in (KalmanFilter(sys, 0.1, 0.1), SecureKalmanFilter(sys, 0.1, 0.1, 2)):
+        with pytest.raises(secest.InputError, match="Ys contains infinite entries"):
+            filt.filter(bad)
+        assert filt.k == 0
     with pytest.raises(secest.InputError, match="u was given but the system has no input matrix B"):
         kf.step(np.ones(5), [1.0])
     with pytest.raises(secest.InputError, match="Us was given but the system has no input"):

@@ -360,9 +360,7 @@ class SecureKalmanFilter:
             self._fusion.advance(kf.k, y, u)
         if kf.k > 0:
             kf._predict(u)
-        p = self.system.n_sensors
-        e_hat = np.zeros(p)
-        flagged = np.zeros(p, dtype=bool)
+        e_hat, flagged = kf._zeros, kf._none  # read-only: no decode, no attack
         status, x_secure = None, None
         if res is not None:
             status = str(res.status)
@@ -416,10 +414,10 @@ class SecureKalmanFilter:
     def _check_decoded(self, res: DecodeResult) -> DecodeResult:
         """A handed-in result must cover this filter's window: ``(horizon, n_sensors)``."""
         T, p = self.horizon, self.system.n_sensors
-        steps, sensors = np.shape(res.attack)
+        steps, sensors = res.attack.shape  # a DecodeResult's arrays are ndarrays
         if steps != T:
             raise InputError(f"decoded covers {steps} steps; expected horizon={T}")
-        if sensors != p or np.shape(res.x0) != (self.system.n_states,):
+        if sensors != p or res.x0.shape != (self.system.n_states,):
             raise InputError(
                 f"decoded has {sensors} sensors and {np.size(res.x0)} states; expected "
                 f"n_sensors={p}, n_states={self.system.n_states}"

@@ -191,7 +191,8 @@ def test_bad_windows_are_rejected():
         dec.decode(np.zeros((6, 4)), np.zeros((6, 2)))
     with pytest.raises(InputError, match=r"Ys must be a 3-D array"):
         dec.decode_many(np.zeros((6, 4)))
-    with pytest.raises(InputError, match="system must be an LTISystem; got str"):
+    with pytest.raises(InputError, match="system must be an LTISystem or a python-control "
+                       "StateSpace; got str"):
         SecureDecoder("sys", 6)
 
 

@@ -357,7 +357,8 @@ def test_secure_filter_default_threshold_and_gate_option():
 # -- validation --------------------------------------------------------------------------------
 def test_bad_inputs_raise_clear_errors():
     sys = random_system(18)
-    with pytest.raises(secest.InputError, match="system must be an LTISystem; got ndarray"):
+    with pytest.raises(secest.InputError, match="system must be an LTISystem or a python-"
+                       "control StateSpace; got ndarray"):
         KalmanFilter(np.eye(3), 0.1, 0.1)
     with pytest.raises(secest.InputError, match="Q must be positive semi-definite"):
         KalmanFilter(sys, -np.eye(3), 0.1)

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -252,3 +254,51 @@ def test_names_are_plain_strings_from_any_iterable():
     assert LTISystem(A, C, state_names=(s for s in "ab")).state_names == ("a", "b")
     with pytest.raises(InputError, match="^sensor_names must be a sequence of strings; got 3$"):
         LTISystem(A, C, sensor_names=3)
+
+
+def _assert_same_result(a, b):
+    """Two frozen results field by field (arrays exactly, the rest by ==)."""
+    assert type(a) is type(b)
+    for f in dataclasses.fields(a):
+        va, vb = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(va, np.ndarray):
+            np.testing.assert_array_equal(va, vb, err_msg=f.name)
+        else:
+            assert va == vb, f.name
+
+
+@pytest.mark.parametrize("with_inputs", [True, False])
+def test_decoders_and_filters_take_a_control_statespace_like_the_ltisystem(with_inputs):
+    """SecureDecoder, StreamingDecoder, KalmanFilter and SecureKalmanFilter convert a
+    python-control StateSpace through as_system: every answer equals the LTISystem's."""
+    control = pytest.importorskip("control")
+    from secest import KalmanFilter, SecureDecoder, SecureKalmanFilter, StreamingDecoder
+
+    rng = np.random.default_rng(11)
+    n, p, m, T, steps = 3, 6, 2, 5, 12
+    A, C = np.diag([0.95, 0.8, 0.6]), rng.normal(size=(p, n))
+    B = rng.normal(size=(n, m)) if with_inputs else np.zeros((n, 0))
+    ss = control.ss(A, B, C, np.zeros((p, B.shape[1])), dt=0.05)
+    sys = LTISystem(A, C, B=B if with_inputs else None, dt=0.05)
+    Us = rng.normal(size=(steps, m)) if with_inputs else None
+    Ys, x = np.empty((steps, p)), rng.normal(size=n)
+    for k in range(steps):
+        Ys[k] = C @ x + 0.01 * rng.normal(size=p)
+        Ys[k, 1] += 40.0                              # one spoofed sensor throughout
+        x = A @ x + (B @ Us[k] if with_inputs else 0.0)
+    U = None if Us is None else Us[:T]
+    _assert_same_result(SecureDecoder(sys, T).decode(Ys[:T], U),
+                        SecureDecoder(ss, T).decode(Ys[:T], U))
+    sa, sb = StreamingDecoder(sys, T), StreamingDecoder(ss, T)
+    assert isinstance(sb.system, LTISystem) and sb.system.sensor_names == sys.sensor_names
+    for k in range(steps):
+        u = None if Us is None else Us[k]
+        ra, rb = sa.update(Ys[k], u), sb.update(Ys[k], u)
+        assert (ra is None) == (rb is None)
+        if ra is not None:
+            _assert_same_result(ra, rb)
+    _assert_same_result(KalmanFilter(sys, 1e-4, 1e-4).filter(Ys, Us),
+                        KalmanFilter(ss, 1e-4, 1e-4).filter(Ys, Us))
+    a = SecureKalmanFilter(sys, 1e-4, 1e-4, T).filter(Ys, Us)
+    _assert_same_result(a, SecureKalmanFilter(ss, 1e-4, 1e-4, T).filter(Ys, Us))
+    assert a.flagged[T:, 1].all()                     # the answer compared is not a trivial one

@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 
 from .._validation import InputError, as_array, as_float, as_int
-from ..systems import LTISystem
+from ..systems import LTISystem, as_system
 from .base import METHODS, RESCALE_EXP, BatchSolution, Guess, Method, Solution, Window
 from .result import SUCCESS_STATUSES, BatchDecodeResult, DecodeResult, DecodeStatus
 
@@ -129,8 +129,7 @@ class SecureDecoder:
         attack_tol: float | None = None,
         **options: object,
     ) -> None:
-        if not isinstance(system, LTISystem):
-            raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+        system = as_system(system)  # an LTISystem, or a python-control StateSpace converted
         if method not in METHODS:
             raise InputError(f"method must be one of {sorted(METHODS)}; got {method!r}")
         cls = METHODS[method]

@@ -62,7 +62,7 @@ class StreamingDecoder:
                  **options: object) -> None:
         # attack_tol and the method's options are the decoder's: it validates them
         self.decoder = SecureDecoder(system, horizon, method, **options)
-        self.system = system
+        self.system = system = self.decoder.system  # converted once, by the decoder
         self.horizon = T = self.decoder.horizon
         p, m = system.n_sensors, system.n_inputs
         self._Y = np.full((T, p), np.nan)

@@ -12,7 +12,7 @@ from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
 from scipy.linalg.lapack import dposv as _dposv
 
 from .._validation import InputError, as_array, as_covariance, as_positive_float
-from ..systems import LTISystem
+from ..systems import LTISystem, as_system
 from .records import Estimate, FilterTrace, SteadyState
 
 __all__ = ["DEFAULT_GATE", "GatedKalmanFilter", "KalmanFilter"]
@@ -73,8 +73,7 @@ class KalmanFilter:
         x0: object = None,
         P0: object = None,
     ) -> None:
-        if not isinstance(system, LTISystem):
-            raise InputError(f"system must be an LTISystem; got {type(system).__name__}")
+        system = as_system(system)  # an LTISystem, or a python-control StateSpace converted
         n, p = system.n_states, system.n_sensors
         self.system = system
         self.Q = _readonly(as_covariance("Q", Q, n, definite=False))

@@ -205,7 +205,7 @@ class SecureKalmanFilter:
             self.kf: KalmanFilter = KalmanFilter(system, Q, R, x0=x0, P0=P0)
         else:
             self.kf = GatedKalmanFilter(system, Q, R, x0=x0, P0=P0, gate=gate)
-        self.system = system
+        self.system = system = self.kf.system  # converted once, by the inner filter
         if correction not in CORRECTIONS:
             raise InputError(f"correction must be one of {list(CORRECTIONS)}; got {correction!r}")
         self.correction = correction

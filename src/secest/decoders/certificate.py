@@ -8,7 +8,7 @@ data's scale. The same ``w`` also proves the paper's QR form optimal (``w = Q2 Î
 
 :func:`certificate_figures` is the one formula (stacked over windows); :func:`certify_l1` reads
 it for one window. The compiled fast path computes the same figures in
-``secest.decoders._fast_numba._figures_ok`` (a compiled copy, tested equal).
+``secest.decoders._numba_witness._figures_ok`` (a compiled copy, tested equal).
 """
 
 from __future__ import annotations

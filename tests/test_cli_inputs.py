@@ -122,3 +122,24 @@ def test_a_theorem_horizon_too_long_for_the_robustness_figures_is_said_so(capsys
     assert "horizon T for q=10:       484" in out
     assert out[-1] == ("robustness: not computed, the window T=484 is longer than 476 steps "
                        "(MAX_WINDOW_ROWS=10000 rows); pass a shorter --horizon")
+
+
+@pytest.mark.parametrize("command", [
+    ["run", "nosuch"], ["reproduce", "--quick"], ["sweep", "nosuch.toml"],
+    ["replay", "nosuch.ulg"], ["estimate", "nosuch.toml", "nosuch.csv"],
+])
+def test_an_out_that_is_a_file_is_refused_before_any_work(command, capsys, tmp_path, monkeypatch):
+    # the inputs do not exist and reproduce would run for minutes: only a check of --out made
+    # before anything else gives this one line
+    import secest.experiments.reproduce as rep
+
+    def not_run(*args, **kwargs):
+        raise AssertionError("reproduce ran")
+
+    monkeypatch.setattr(rep, "reproduce", not_run)
+    target = tmp_path / "file"
+    target.write_text("x")
+    assert main([*command, "--out", str(target)]) == 2
+    _one_error_line(capsys, f"--out {target}: exists and is not a folder; expected a folder "
+                            "or a new path")
+    assert target.read_text() == "x"

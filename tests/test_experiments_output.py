@@ -63,5 +63,6 @@ def test_a_run_that_fails_part_way_leaves_the_folder_as_it_was(run, tmp_path, mo
 def test_an_out_that_is_a_file_is_refused(run, tmp_path):
     target = tmp_path / "file"
     target.write_text("x")
-    with pytest.raises(InputError, match=f"^--out {target}: exists and is not a folder$"):
+    with pytest.raises(InputError, match=f"^out {target}: exists and is not a folder; "
+                       "expected a folder or a new path$"):
         output.write_run(run, target)

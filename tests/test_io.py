@@ -100,3 +100,19 @@ def test_model_file_names_must_be_a_list_of_strings(tmp_path):
     with pytest.raises(ModelFileError, match=f"^{re.escape(str(path))}: sensor_names must be a "
                        "sequence of strings; got 3$"):
         load_model(path)
+
+
+def test_staged_folder_names_the_callers_argument(tmp_path):
+    from secest import InputError
+    from secest.io import as_folder, staged_folder
+
+    target = tmp_path / "file"
+    target.write_text("x")
+    with pytest.raises(InputError, match=f"^results {re.escape(str(target))}: exists and is not "
+                       "a folder; expected a folder or a new path$"):
+        with staged_folder(target, "results"):
+            pass
+    with pytest.raises(InputError, match=f"^out {re.escape(str(target))}: exists"):
+        as_folder(target)
+    assert as_folder(tmp_path / "new") == tmp_path / "new" and as_folder(tmp_path) == tmp_path
+    assert [p.name for p in tmp_path.iterdir()] == ["file"]  # nothing made, nothing left

@@ -155,6 +155,11 @@ def test_a_different_config_in_the_same_folder_is_refused(tmp_path):
     run_sweep(a, tmp_path, workers=0, plot=False)
     with pytest.raises(InputError, match=r"holds a sweep of a different config"):
         run_sweep(b, tmp_path, workers=0, plot=False)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(InputError, match=f"^out_dir {blocker}: exists and is not a folder; "
+                       "expected a folder or a new path$"):
+        run_sweep(a, blocker, workers=0, plot=False)
 
 
 @pytest.mark.parametrize(

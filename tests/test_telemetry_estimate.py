@@ -234,7 +234,8 @@ def test_an_existing_file_as_out_is_refused(tmp_path, capsys):
     out.write_text("x")
     assert main(["estimate", str(_model_file(tmp_path)), str(data), "--out", str(out),
                  "--horizon", "6"]) == 2
-    assert f"--out {out}: exists and is not a folder" in capsys.readouterr().err
+    assert capsys.readouterr().err == (f"secest: error: --out {out}: exists and is not a folder; "
+                                       "expected a folder or a new path\n")
 
 
 def test_the_figure_trace_is_bounded_and_keeps_every_flag():

@@ -33,6 +33,7 @@ __all__ = [
     "write_text_atomic",
     "write_json_atomic",
     "save_npz_atomic",
+    "as_folder",
     "staged_folder",
 ]
 
@@ -151,13 +152,11 @@ def save_npz_atomic(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
     return write_bytes_atomic(path, buf.getvalue())
 
 
-@contextlib.contextmanager
-def staged_folder(out: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary folder; on success its files become ``out``'s.
+def as_folder(out: str | os.PathLike, name: str = "out") -> Path:
+    """``out`` as a ``Path`` an output folder can be written at: a folder or a new path.
 
-    ``out`` is created by renaming the temporary folder when it does not exist; when it exists
-    (a folder), each file is moved into it with ``os.replace`` (each one atomic), keeping files
-    it already holds that the run did not write.
+    ``name`` is the argument's name in the message (the CLI checks ``--out`` with it before a
+    run, so a long run does not end on this error).
 
     Raises
     ------
@@ -166,7 +165,27 @@ def staged_folder(out: str | os.PathLike) -> Iterator[Path]:
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a folder")
+        raise InputError(
+            f"{name} {out}: exists and is not a folder; expected a folder or a new path"
+        )
+    return out
+
+
+@contextlib.contextmanager
+def staged_folder(out: str | os.PathLike, name: str = "out") -> Iterator[Path]:
+    """Yield a temporary folder; on success its files become ``out``'s.
+
+    ``out`` is created by renaming the temporary folder when it does not exist; when it exists
+    (a folder), each file is moved into it with ``os.replace`` (each one atomic), keeping files
+    it already holds that the run did not write. ``name`` is ``out``'s name in messages (the
+    caller's argument).
+
+    Raises
+    ------
+    InputError
+        If ``out`` exists and is not a folder (:func:`as_folder`).
+    """
+    out = as_folder(out, name)
     parent = out.parent if str(out.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from .._validation import InputError
+from ..io import as_folder
 
 DEBUG_HELP = "on any error, show the full traceback instead of one line"
 
@@ -40,6 +41,12 @@ def check_seed(seed: int | None) -> None:
     """``--seed``, when given, is >= 0."""
     if seed is not None and seed < 0:
         raise InputError(f"--seed must be >= 0; got {seed}")
+
+
+def check_out(out: str | None) -> None:
+    """``--out``, when given, is a folder or a new path (checked before the run, not after)."""
+    if out is not None:
+        as_folder(out, "--out")
 
 
 def check_workers(workers: int) -> None:

@@ -8,7 +8,7 @@ import json
 import os
 
 from ..progress import Progress
-from ._common import UsageError, check_seed, check_workers
+from ._common import UsageError, check_out, check_seed, check_workers
 
 
 def add_commands(sub) -> None:
@@ -52,6 +52,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     )
 
     check_workers(args.workers)
+    check_out(args.out)
     cfg = load_sweep_config(args.config)
     executor, close = make_executor(args.workers, engine=args.engine, scheduler=args.scheduler)
     try:
@@ -77,6 +78,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.out is None:
         raise UsageError("secest run: the following arguments are required: --out")
     check_seed(args.seed)
+    check_out(args.out)
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.replace(seed=args.seed)
@@ -92,6 +94,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     check_seed(args.seed)
     check_workers(args.workers)
+    check_out(args.out)
     results = reproduce(args.out, quick=args.quick, seed=args.seed, workers=args.workers,
                         progress=Progress())
     print(format_results(results))

@@ -8,7 +8,7 @@ import json
 import sys
 
 from .._validation import InputError
-from ._common import NO_MATPLOTLIB
+from ._common import NO_MATPLOTLIB, check_out
 
 
 def add_commands(sub) -> None:
@@ -60,6 +60,7 @@ def add_commands(sub) -> None:
 def cmd_estimate(args: argparse.Namespace) -> int:
     from ..telemetry.estimate import estimate_file, load_estimation_model
 
+    check_out(args.out)
     model = load_estimation_model(args.model, noise_std=args.noise_std,
                                   process_std=args.process_std)
     summary = estimate_file(model, args.data, args.out, q=args.q, horizon=args.horizon,
@@ -76,6 +77,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from ..telemetry.replay_output import format_metrics, write_replay
     from ..telemetry.ulog import read_ulog
 
+    check_out(args.out)
     config = ReplayConfig(
         axes=("n", "e", "d") if args.axis == "all" else (args.axis,),
         rate=args.rate, horizon=args.horizon, q=args.q, bias=not args.no_bias,

@@ -19,7 +19,7 @@ from ... import attacks
 from ..._validation import InputError
 from ...analysis import max_correctable
 from ...decoders import SecureDecoder
-from ...io import load_model, write_json_atomic
+from ...io import as_folder, load_model, write_json_atomic
 from ...progress import Progress
 from ...systems import LTISystem
 from .config import FILTERS, GRID_KEYS, VARIANTS, SweepConfig
@@ -357,10 +357,10 @@ def run_sweep(cfg: SweepConfig, out_dir: str | os.PathLike, *, executor: cf.Exec
     Raises
     ------
     InputError
-        If ``out_dir`` holds a sweep of a different config.
+        If ``out_dir`` holds a sweep of a different config, or is a file.
     """
     t_start = time.perf_counter()
-    out = Path(out_dir)
+    out = as_folder(out_dir, "out_dir")
     cells_dir = out / "cells"
     cells_dir.mkdir(parents=True, exist_ok=True)
     cfg_file = out / "config.json"

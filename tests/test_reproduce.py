@@ -150,3 +150,38 @@ def test_mitm_default_kfse_keeps_the_floor_on_the_worst_draw():
     ours = m["KF+SE"]["position_rmse"]
     assert ours < 0.05
     assert ours < m["SE (l0)"]["position_rmse"] / 2 and ours < m["KF (gated)"]["position_rmse"] / 10
+
+
+def test_an_interrupted_reproduce_leaves_out_as_it_was(tmp_path, monkeypatch):
+    # the runs replaced by a stand-in (the real ones take minutes): what is tested is the writing
+    import numpy as np
+
+    import secest.experiments.reproduce as rep
+
+    class Run:
+        arrays = {"x": np.zeros(3)}
+        metrics = {"SE": dict.fromkeys(rep.DRAW_KEYS, 1.0)}
+        info = {"sensors": ["a", "b"]}
+
+    monkeypatch.setattr(rep, "run_mitm", lambda *args, **kwargs: Run())
+    monkeypatch.setattr(rep, "run_gps", lambda *args, **kwargs: Run())
+    monkeypatch.setattr(rep, "format_results", lambda results: "table\n")
+
+    def interrupted(run, out):
+        raise KeyboardInterrupt  # after the configs and the arrays were written
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.json").write_text("old\n")
+    monkeypatch.setattr(rep, "figures", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        rep.reproduce(out, draws=1, workers=0)
+    assert [p.name for p in out.iterdir()] == ["results.json"]
+    assert (out / "results.json").read_text() == "old\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no staging folder left
+    monkeypatch.setattr(rep, "figures", lambda run, out: [])
+    results = rep.reproduce(out, draws=1, workers=0)
+    assert json.loads((out / "results.json").read_text())["mitm"] == results["mitm"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "config", "gps_spoofing_open_loop_trajectories.npz", "gps_spoofing_trajectories.npz",
+        "mitm_trajectories.npz", "results.json", "results.md"]

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import save_npz_atomic, write_json_atomic, write_text_atomic
+from ..io import as_folder, save_npz_atomic, staged_folder, write_json_atomic, write_text_atomic
 from ..models import quadrotor
 from ..scenarios import Scenario, load_scenario
 from .scenario import extra_states, figures, run_gps, run_mitm, scenario_toml
@@ -181,9 +181,11 @@ def reproduce(
 
     ``workers`` processes share the runs (0 or 1: all in this process). ``draws`` limits the
     MITM draws to the seed's and the next ``draws − 1`` pairs (default: all 21; ``quick``:
-    ``QUICK_DRAWS``). Returns the results mapping written to ``results.json``.
+    ``QUICK_DRAWS``). Returns the results mapping written to ``results.json``. The files are
+    staged (:func:`secest.io.staged_folder`): a run stopped while writing leaves ``out`` as it
+    was; an ``out`` that is a file is refused (``InputError``) before the runs.
     """
-    out = Path(out)
+    out = as_folder(out)  # a file there is refused before the runs, not after
     t0 = time.perf_counter()
     scenarios = {name: load_scenario(name) for name in ("mitm", "gps_spoofing")}
     if quick:
@@ -224,25 +226,27 @@ def reproduce(
         all_draws[",".join(d)] = r
 
     progress("writing figures and tables")
-    for name, s in scenarios.items():
-        write_text_atomic(out / "config" / f"{name}.toml", scenario_toml(s))
-    save_npz_atomic(out / "mitm_trajectories.npz", **mitm.arrays)
-    save_npz_atomic(out / "gps_spoofing_trajectories.npz", **gps.arrays)
-    save_npz_atomic(out / f"{key_other}_trajectories.npz", **gps_other.arrays)
-    for run in (mitm, gps, gps_other):
-        figures(run, out)
-    results = {
-        "mitm": mitm.metrics,
-        "mitm_draws": all_draws,
-        "mitm_summary": _summary(all_draws),
-        "gps_spoofing": gps.metrics,
-        key_other: gps_other.metrics,
-        "info": {"mitm": mitm.info, "gps_spoofing": gps.info, key_other: gps_other.info,
-                 "quick": quick, "workers": workers,
-                 "seconds": round(time.perf_counter() - t0, 2),
-                 "slowest_draw_seconds": max(r["seconds"] for r in all_draws.values())},
-    }
-    write_json_atomic(out / "results.json", results)
-    write_text_atomic(out / "results.md", format_results(results))
+    # staged (secest.io.staged_folder): a failure or an interrupt while writing leaves out as it was
+    with staged_folder(out) as tmp:
+        for name, s in scenarios.items():
+            write_text_atomic(tmp / "config" / f"{name}.toml", scenario_toml(s))
+        save_npz_atomic(tmp / "mitm_trajectories.npz", **mitm.arrays)
+        save_npz_atomic(tmp / "gps_spoofing_trajectories.npz", **gps.arrays)
+        save_npz_atomic(tmp / f"{key_other}_trajectories.npz", **gps_other.arrays)
+        for run in (mitm, gps, gps_other):
+            figures(run, tmp)
+        results = {
+            "mitm": mitm.metrics,
+            "mitm_draws": all_draws,
+            "mitm_summary": _summary(all_draws),
+            "gps_spoofing": gps.metrics,
+            key_other: gps_other.metrics,
+            "info": {"mitm": mitm.info, "gps_spoofing": gps.info, key_other: gps_other.info,
+                     "quick": quick, "workers": workers,
+                     "seconds": round(time.perf_counter() - t0, 2),
+                     "slowest_draw_seconds": max(r["seconds"] for r in all_draws.values())},
+        }
+        write_json_atomic(tmp / "results.json", results)
+        write_text_atomic(tmp / "results.md", format_results(results))
     progress(f"done in {time.perf_counter() - t0:.1f} s: {out}")
     return results

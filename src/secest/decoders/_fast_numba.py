@@ -26,19 +26,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
-from ._numba_linalg import (  # noqa: F401  (re-exported: bench/ and tests use them here)
-    _FM,
-    _TINY,
-    _absmax,
-    _atv,
-    _chol_solve,
-    _cholesky,
-    _gram_sel,
-    _gram_weighted,
-    _lu_inverse,
-    _mul_t,
-    _res_t,
-)
+from ._numba_linalg import _TINY, _absmax, _res_t  # noqa: F401  (bench/ uses _res_t here)
 from ._numba_simplex import (  # noqa: F401
     _dual_simplex2,
     _dual_simplex_ws,

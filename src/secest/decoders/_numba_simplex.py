@@ -285,16 +285,8 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
     flips = si[m : 2 * m]
     for i in range(m):
         r[i] = r0[i] + scale * perturb[i]
-    for a in range(n):
-        for b in range(n):
-            PB[a, b] = Phi[basis[a], b]
-    if not _lu_inverse(PB, Binv, work):
+    if not _fit_basis(Phi, r, basis, x, PB, work, Binv):  # Φ_B⁻¹ and x = Φ_B⁻¹ r_B
         return False, 0
-    for a in range(n):
-        s = 0.0
-        for b in range(n):
-            s += Binv[a, b] * r[basis[b]]
-        x[a] = s
     _res_t(PhiT, r, x, res)
     for i in range(m):
         u[i] = 1.0 if res[i] >= 0.0 else -1.0
@@ -362,17 +354,9 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
         u[q] = 0.0
         res[q] = 0.0
         basis[lv] = q
-        if (pivot + 1) % 16 == 0:
-            for a in range(n):
-                for b in range(n):
-                    PB[a, b] = Phi[basis[a], b]
-            if not _lu_inverse(PB, Binv, work):
+        if (pivot + 1) % 16 == 0:  # refactor: Φ_B⁻¹ and x afresh
+            if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
                 return False, pivot + 1
-            for a in range(n):
-                s = 0.0
-                for b in range(n):
-                    s += Binv[a, b] * r[basis[b]]
-                x[a] = s
             _res_t(PhiT, r, x, res)
             for a in range(n):
                 res[basis[a]] = 0.0

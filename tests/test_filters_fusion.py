@@ -192,7 +192,6 @@ def test_fusion_leaves_a_persistent_sensor_out_of_its_whole_window():
         x_ref, P_ref = ref.posterior(k, Ys, used)
         np.testing.assert_allclose(est.x, x_ref, rtol=1e-8, atol=1e-9)
         np.testing.assert_allclose(est.P, P_ref, rtol=1e-8, atol=1e-10)
-    assert union[2, 1] and not union[2, 2] and union[2, 3]
 
 
 def test_persistence_must_be_a_fraction():
@@ -201,3 +200,94 @@ def test_persistence_must_be_a_fraction():
         SecureKalmanFilter(sys, 0.1, 0.1, 2, persistence=2.0)
     with pytest.raises(secest.InputError, match="persistence must be a positive finite number"):
         SecureKalmanFilter(sys, 0.1, 0.1, 2, persistence=0.0)
+
+
+
+def _widened_by_hand(a, run_length, q):
+    """What :func:`persistent` should widen, one entry at a time: sensors whose longest run
+    reaches ``run_length``, longest first (ties: lower index), at most ``q``, each only if the
+    steps it would add where ``q`` sensors are already out are fewer than its flagged steps."""
+    T, p = a.shape
+    runs = [_runs_longest(a[:, i]) for i in range(p)]
+    order = sorted((i for i in range(p) if runs[i] >= run_length), key=lambda i: (-runs[i], i))
+    out = a.copy()
+    chosen = []
+    for i in order:
+        if len(chosen) == q:
+            break
+        flagged = sum(bool(a[t, i]) for t in range(T))
+        against = sum(1 for t in range(T) if not a[t, i] and sum(out[t]) >= q)
+        if against < flagged:
+            chosen.append(i)
+            for t in range(T):
+                out[t, i] = True
+    return out
+
+
+def test_persistence_widens_within_q_sensors_per_step():
+    from secest.filters.fusion import persistent
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        T, run_length, q = int(rng.integers(1, 12)), int(rng.integers(2, 6)), int(rng.integers(1, 4))
+        a = rng.random((T, 5)) < rng.uniform(0.1, 0.9)
+        np.testing.assert_array_equal(persistent(a, run_length, q), _widened_by_hand(a, run_length, q))
+    # noise rotating every 2 steps over sensors 1-3 beside sensor 0 attacked throughout: each
+    # has a run of 2, but widening any would put 3 sensors out at the 4 steps the others hold
+    a = np.zeros((6, 4), dtype=bool)
+    a[:, 0] = True
+    for t in range(6):
+        a[t, 1 + t // 2] = True
+    assert persistent(a, 2).all()  # without q: everything out
+    assert persistent(a, 2, 2) is a
+    # a persistent sensor 1 that looks clean at one step (the crossing), sensor 3 there
+    b = np.zeros((6, 4), dtype=bool)
+    b[:, 0] = b[[0, 1, 3, 4, 5], 1] = b[2, 3] = True
+    want = b.copy()
+    want[:, 1] = True
+    np.testing.assert_array_equal(persistent(b, 2, 2), want)
+
+
+def test_fusion_does_not_widen_rotating_noise_beyond_q_sensors_per_step():
+    # T = 6, persistence 1/3 (runs of 2): window 5 (rows 0-5) has sensor 0 attacked throughout
+    # and noise rotating over sensors 1, 2, 3 every 2 steps (2 sensors out per step): widening
+    # the rotating sensors would leave out every row, so they are taken as they are. Window 6
+    # (rows 1-6) has sensor 1 persistent but for row 3 (sensor 3 there): sensor 1 is out at
+    # every step of it. Reference: the dense Gaussian conditional (as above)
+    T6 = 6
+    sys, Q, R, P0, x0, Us, Ys = _record(seed=11)
+    ref = Trajectory(sys.A, sys.B, sys.C, Q, R, P0, x0, Us)
+
+    def flags(k):
+        F = np.zeros((T6, p), dtype=bool)
+        F[:, 0] = True
+        if k == 5:
+            for t in range(T6):
+                F[t, 1 + t // 2] = True
+        elif k == 6:
+            F[[0, 1, 3, 4, 5], 1] = True
+            F[2, 3] = True
+        return F
+
+    by_hand = {5: flags(5), 6: flags(6) | np.eye(1, p, 1, dtype=bool), 7: flags(7)}
+    dec = secest.StreamingDecoder(sys, horizon=T6)
+    skf = SecureKalmanFilter(sys, Q, R, T6, method=None, x0=x0, P0=P0, persistence=1 / 3)
+    union = np.zeros((N, p), dtype=bool)
+    fused = 0
+    for k in range(N):
+        u = Us[k - 1] if k else None
+        res = dec.update(Ys[k], u_prev=u)
+        if res is not None:
+            res = dataclasses.replace(res, method="l0", attacked=flags(k))
+        est = skf.step(Ys[k], u, decoded=res)
+        if res is None:
+            continue
+        s = k - T6 + 1
+        window = by_hand[k]
+        union[s:k + 1] |= window
+        used = [~union[j] for j in range(s)] + [~f for f in window]
+        x_ref, P_ref = ref.posterior(k, Ys, used)
+        np.testing.assert_allclose(est.x, x_ref, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(est.P, P_ref, rtol=1e-8, atol=1e-10)
+        fused += 1
+    assert fused == 3

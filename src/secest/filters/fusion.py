@@ -28,7 +28,8 @@ __all__ = ["FUSION_CONSISTENCY", "PERSISTENCE", "WindowFit", "WindowFusion", "pe
 #: χ² quantile (n degrees of freedom) is not fused once the filter has started (see the Notes).
 FUSION_CONSISTENCY = 0.999
 #: ``fusion="window"``: a sensor an exact window flags in this fraction of the horizon's steps in
-#: a row (at least 2) is left out of the fusion over the whole window (see the Notes).
+#: a row (at least 2) is left out of the fusion over the whole window, if that stays within the
+#: answer's own count of attacked sensors per step (:func:`persistent`; see the Notes).
 PERSISTENCE = 0.25
 #: a window's clean rows determine x0 when the QR's smallest pivot is above this fraction of the
 #: largest (relative: scale-free)
@@ -118,11 +119,13 @@ class WindowFit:
             return None
         return H, H @ res.x0 + QtWe[:n, 0]
 
-    def fit(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
-        """The weighted least-squares fit of ``x0`` on the window's clean rows and its
-        covariance: with ``(H, z)`` of :meth:`info`, ``x0 = H⁻¹ z`` and
-        ``H⁻¹ H⁻ᵀ = (Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹``; None when those rows do not determine ``x0``."""
-        info = self.info(res)
+    def fit(self, res: DecodeResult, attacked: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The weighted least-squares fit of ``x0`` on the window's clean rows (not
+        ``attacked``, default the result's flags) and its covariance: with ``(H, z)`` of
+        :meth:`info`, ``x0 = H⁻¹ z`` and ``H⁻¹ H⁻ᵀ = (Φ_Sᵀ R_S⁻¹ Φ_S)⁻¹``; None when those rows
+        do not determine ``x0``."""
+        info = self.info(res, attacked)
         if info is None:
             return None
         H, z = info
@@ -166,6 +169,17 @@ class WindowFusion:
         self._Fr = np.ones((T1, p), dtype=bool)
         self._Kr = np.zeros(T1, dtype=bool)
         self._slots = np.arange(T1)
+        #: the last window's result and its widened flags (:meth:`flags` computes them once)
+        self._flags_of: tuple[DecodeResult, np.ndarray] | None = None
+
+    def flags(self, res: DecodeResult) -> np.ndarray:
+        """The window's flags with its persistent sensors widened (:func:`persistent`, within
+        the most sensors the answer flags at one step), computed once per window: the fusion,
+        the union and a start or restart from the window all use them."""
+        if self._flags_of is None or self._flags_of[0] is not res:
+            q = max(1, int(res.attacked.sum(axis=1).max()))
+            self._flags_of = (res, persistent(res.attacked, self._run_length, q))
+        return self._flags_of[1]
 
     def advance(self, k: int, y: np.ndarray, u: np.ndarray | None) -> None:
         """Step ``k`` arrives: row ``k − T`` leaves the window and enters the lagged filter
@@ -196,7 +210,7 @@ class WindowFusion:
         ``x(k−T+1)`` carried on over the window's rows without those entries; None if the other
         rows do not determine ``x0`` or, with ``test``, fail the χ² consistency test."""
         T1, s = self.horizon + 1, k - self.horizon + 1  # s: the window's first row
-        attacked = persistent(res.attacked, self._run_length)
+        attacked = self.flags(res)
         # an entry any exact answer flagged stays out of the lagged filter
         slots = self._slots[np.arange(s, k + 1) % T1]
         self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | attacked | res.missing
@@ -237,9 +251,16 @@ class WindowFusion:
         return run._x, run._P
 
 
-def persistent(attacked: np.ndarray, run_length: int | None) -> np.ndarray:
-    """``attacked`` (T, p) with every sensor flagged in ``run_length`` steps in a row flagged at
-    every step (``persistence``; the array itself when no sensor is, or ``run_length`` is None)."""
+def persistent(attacked: np.ndarray, run_length: int | None, q: int | None = None) -> np.ndarray:
+    """``attacked`` (T, p) with the sensors flagged in ``run_length`` steps in a row flagged at
+    every step (``persistence``; the array itself when none is, or ``run_length`` is None).
+
+    With ``q`` (the attack model's bound: at most ``q`` sensors attacked per step), at most
+    ``q`` sensors are widened, taken in order of their longest run (ties: the lower index), and
+    a sensor only if the widening keeps the model at most of the steps it adds: the steps where
+    it was not flagged and ``q`` sensors already are (counting those widened before it) must be
+    fewer than the steps it was flagged. Without ``q``, every such sensor is widened.
+    """
     if run_length is None:
         return attacked
     T, p = attacked.shape
@@ -249,9 +270,29 @@ def persistent(attacked: np.ndarray, run_length: int | None) -> np.ndarray:
     padded[:, 1:-1] = attacked.T
     edges = np.diff(padded, axis=1).ravel()
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    long = starts[ends - starts >= run_length] // (T + 1)
+    keep = ends - starts >= run_length
+    long = starts[keep] // (T + 1)
     if long.size == 0:
         return attacked
+    if q is not None:
+        longest = np.zeros(p, dtype=np.int64)
+        np.maximum.at(longest, long, (ends - starts)[keep])
+        candidates = np.flatnonzero(longest)
+        count = attacked.sum(axis=1)  # sensors out per step, as widening proceeds
+        chosen = []
+        for i in candidates[np.lexsort((candidates, -longest[candidates]))]:
+            if len(chosen) == q:
+                break
+            added = ~attacked[:, i]
+            # an attacker within q per step cannot be on sensor i at a step where q others
+            # already are: such steps are evidence against i being attacked throughout
+            against = int(np.count_nonzero(added & (count >= q)))
+            if against < T - int(added.sum()):
+                chosen.append(i)
+                count = count + added
+        long = np.array([i for i in chosen if not attacked[:, i].all()], dtype=np.int64)
+        if long.size == 0:
+            return attacked
     out = attacked.copy()
     out[:, long] = True
     return out

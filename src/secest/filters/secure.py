@@ -173,9 +173,17 @@ class SecureKalmanFilter:
     tolerance), and a sparsest explanation takes those entries as clean. Kept in, they pull
     the weak direction by their attack divided by its singular value. So a sensor the exact
     window flags in ``persistence · T`` steps in a row is left out of the fusion over the whole
-    window (and, through the union, of the lagged filter): the clean rows it may have cost are
-    variance, the attacked rows it keeps out would be bias. Isolated flags (an attack hopping
-    between sensors) are taken as they are.
+    window (and, through the union, of the lagged filter and of a start or restart from the
+    window). This is an assumption about the attacker — that it stays on its sensors — and an
+    attacker within ``q`` can turn it against the filter: noise that rotates over the other
+    sensors every ``persistence · T`` steps would widen them all (more than ``q`` per step, no
+    row left to see ``x0``), and an attack that hops between sensors, run together with noise
+    on another, would throw away rows the window called clean. So a sensor is widened only
+    within the answer's own bound, ``q`` = the most sensors it flags at one step: at most ``q``
+    sensors, longest runs first, and each only if the steps it adds where ``q`` sensors are
+    already out (where an attacker within ``q`` cannot be on it) are fewer than the steps it
+    was flagged (:func:`secest.filters.fusion.persistent`). Measured against both attacks:
+    ``docs/reproduction.md``.
 
     A window whose decode fails (unobservable after dropping missing entries, solver failure)
     gives ``ê(k) = 0``; the step's ``decode_status`` says why. NaN entries are missing in both
@@ -437,7 +445,10 @@ class SecureKalmanFilter:
         clean (:meth:`WindowFit.fit`: an l0 answer is one point of the noise-level set, not the
         least-squares point), with its covariance, carried to the window's end (see the class
         Notes). None when those rows do not determine ``x0``: the next window is tried."""
-        fit = self._fit.fit(res)
+        # with the window fusion, the window's flags with its persistent sensors widened
+        flags = (self._fusion.flags(res) if self._fusion is not None
+                 and res.method in EXACT_METHODS else None)
+        fit = self._fit.fit(res, flags)
         if fit is None:
             return None
         x0, cov0 = fit

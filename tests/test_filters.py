@@ -138,6 +138,22 @@ def test_missing_entries_are_dropped_from_the_update():
     assert not tr.rejected.any()
 
 
+def test_a_huge_finite_measurement_is_not_taken_for_a_missing_one():
+    """A finite y far beyond the filter's scale is used, not taken for missing (NaN), and
+    leaks no warning; the common case's shared "none" record is not a missing flag."""
+    sys = random_system(4)
+    y = np.array([1.0, 2.0, 1e200, 3.0, 4.0])
+    est = KalmanFilter(sys, Q=0.01, R=0.1).step(y)
+    assert not est.missing.any() and est.used.all()
+    assert np.isfinite(est.x).all() and np.abs(est.x).max() > 1e150  # the huge entry moved x
+    np.testing.assert_array_equal(est.corrected, y)
+    # one NaN beside it: only that entry is missing
+    y[0] = np.nan
+    est = KalmanFilter(sys, Q=0.01, R=0.1).step(y)
+    np.testing.assert_array_equal(est.missing, [True, False, False, False, False])
+    assert est.innovation[0] == 0 and est.corrected[0] == 0 and est.used[1:].all()
+
+
 def test_all_missing_step_keeps_the_prediction():
     sys = random_system(5)
     kf = KalmanFilter(sys, Q=0.01, R=0.1)

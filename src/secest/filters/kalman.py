@@ -20,7 +20,6 @@ __all__ = ["DEFAULT_GATE", "GatedKalmanFilter", "KalmanFilter"]
 #: Default innovation gate in standard deviations (PX4 EKF2's default GPS position gate).
 DEFAULT_GATE = 5.0
 #: Estimate fields a secure filter's record sets beside attack_estimate and flagged
-_DECODER_FIELDS = ("decoded", "decode_status", "x_secure")
 
 
 class KalmanFilter:
@@ -102,6 +101,8 @@ class KalmanFilter:
         self._P = self.P0.copy()
         n, p = self.system.n_states, self.system.n_sensors
         self._eye = np.eye(n)
+        # views: the same products as C.T, A.T each step, one attribute lookup
+        self._Ct, self._At = self.system.C.T, self.system.A.T
         self._zeros = _readonly(np.zeros(p))  # shared by the records of plain updates
         self._none = np.zeros(p, dtype=bool)
         self._none.setflags(write=False)
@@ -211,12 +212,17 @@ class KalmanFilter:
         if u is not None:
             x = x + self.system.B @ u
         self._x = x
-        P = A @ self._P @ A.T + self.Q  # P⁻ = A P Aᵀ + Q
-        self._P = 0.5 * (P + P.T)
+        P = A @ self._P @ self._At
+        P += self.Q  # P⁻ = A P Aᵀ + Q
+        P += P.T  # in place, as on a copy (numpy's overlap rule): ½ (P + Pᵀ)
+        P *= 0.5
+        self._P = P
 
-    def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray) -> np.ndarray:
-        """Sensors to leave out of this update, among ``available`` (none for the plain KF)."""
-        return np.zeros_like(available)
+    def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray | None
+                ) -> np.ndarray:
+        """Sensors to leave out of this update, among ``available`` (None: every sensor
+        reported); none for the plain KF (a read-only array the caller does not change)."""
+        return self._none
 
     def update(self, y: object, drop: object = None) -> Estimate:
         """Measurement update with ``y(k)``; the step counter ``k`` then advances.
@@ -240,10 +246,11 @@ class KalmanFilter:
         """
         return self._update(self._check_y(y), self._check_drop(drop))
 
-    def _update(self, y: np.ndarray, drop: np.ndarray | None, record: dict | None = None
+    def _update(self, y: np.ndarray, drop: np.ndarray | None, record: tuple | None = None
                 ) -> Estimate:
-        """:meth:`update` on validated input; ``record`` fills the Estimate's decoder fields
-        (:class:`SecureKalmanFilter` passes them, so one record is built per step).
+        """:meth:`update` on validated input; ``record`` is the Estimate's decoder fields
+        ``(attack_estimate, flagged, decoded, decode_status, x_secure)`` (:class:`SecureKalmanFilter`
+        passes them, so one record is built per step).
 
         The per-step cost is numpy call overhead, not flops (n, p ≈ 10): the common case (every
         sensor reported) indexes nothing, subsets are taken with ``take`` (not ``np.ix_``), and
@@ -252,60 +259,66 @@ class KalmanFilter:
         """
         x_prior, P_prior = self._x, self._P
         innovation, std, used, missing, rejected = self._correct(y, drop)
+        if record is None:
+            record = (self._zeros, self._none, False, None, None)
         # x, P, x_prior, P_prior are never changed in place (each step makes new arrays), so the
         # read-only record shares them
         est = Estimate(
-            k=self.k,
-            x=self._x,
-            P=self._P,
-            x_prior=x_prior,
-            P_prior=P_prior,
-            innovation=innovation,
-            innovation_std=std,
-            used=used,
-            missing=missing,
-            rejected=rejected,
-            attack_estimate=self._zeros if record is None else record["attack_estimate"],
-            flagged=self._none if record is None else record["flagged"],
-            corrected=np.where(missing, 0.0, y),  # a copy: y may be the caller's array
-            **({} if record is None else {k: record[k] for k in _DECODER_FIELDS}),
+            self.k, self._x, self._P, x_prior, P_prior, innovation, std, used, missing,
+            rejected, record[0], record[1],
+            # corrected: a copy (y may be the caller's array), 0 where missing
+            y.copy() if missing is self._none else np.where(missing, 0.0, y),
+            *record[2:],
         )
         self.k += 1
         return est
 
     def _correct(self, y: np.ndarray, drop: np.ndarray | None):
         """The update's algebra on validated input: sets ``x``, ``P`` (the step counter is the
-        caller's) and returns ``(innovation, std, used, missing, rejected)`` for the record."""
-        C, R = self.system.C, self.R
+        caller's) and returns ``(innovation, std, used, missing, rejected)`` for the record.
+
+        Each line is one numpy call on arrays of size n, p ≈ 10, so the count of calls is the
+        cost: the common case (every sensor reported) builds no availability mask, and the
+        in-place forms below give the same numbers as the plain ones (``S += R`` is
+        ``C P⁻ Cᵀ + R``; ``P += P.T`` is computed as if on a copy, numpy's overlap rule)."""
+        C = self.system.C
         x_prior, P_prior = self._x, self._P
+        PCt = P_prior @ self._Ct  # P⁻ Cᵀ, every sensor (p is small: cheaper than indexing first)
+        S_full = C @ PCt
+        S_full += self.R  # S = C P⁻ Cᵀ + R
+        innovation = y - C @ x_prior  # ν = y − C x⁻
+        std = np.sqrt(S_full.diagonal())
         missing = np.isnan(y)
-        available = ~missing
-        PCt = P_prior @ C.T  # P⁻ Cᵀ, every sensor (p is small: cheaper than indexing first)
-        S_full = C @ PCt + R  # S = C P⁻ Cᵀ + R
-        if missing.any():
-            innovation = np.where(missing, 0.0, y - C @ x_prior)  # ν = ỹ − C x⁻ (reported)
-            std = np.where(missing, 0.0, np.sqrt(S_full.diagonal()))
+        if np.count_nonzero(missing):  # (a third of ndarray.any's cost)
+            available = ~missing
+            innovation[missing] = 0.0  # reported as 0 where missing
+            std[missing] = 0.0
+            rejected = self._reject(innovation, std, available)
+            if drop is not None:
+                rejected = rejected | (drop & available)
+            used = available & ~rejected
         else:  # the common case: every sensor reported
-            innovation = y - C @ x_prior
-            std = np.sqrt(S_full.diagonal())
-        rejected = self._reject(innovation, std, available)
-        if drop is not None:
-            rejected = rejected | (drop & available)
-        used = available & ~rejected
-        if used.all():
-            S, PCt_u, C_u, R_u, nu = S_full, PCt, C, R, innovation
+            missing = self._none  # the record shares the read-only "none"
+            rejected = self._reject(innovation, std, None)
+            if drop is not None:
+                rejected = rejected | drop
+            used = ~rejected
+        idx = used.nonzero()[0]  # (np.flatnonzero's wrapper costs more than the call)
+        if idx.size == used.size:
+            S, PCt_u, C_u, R_u, nu = S_full, PCt, C, self.R, innovation
         else:
-            idx = np.flatnonzero(used)
             S = S_full.take(idx, 0).take(idx, 1)
             PCt_u, C_u = PCt.take(idx, 1), C.take(idx, 0)
-            R_u, nu = R.take(idx, 0).take(idx, 1), innovation.take(idx)
+            R_u, nu = self.R.take(idx, 0).take(idx, 1), innovation.take(idx)
         if nu.size:
             K = _gain(S, PCt_u)  # K = P⁻ Cᵀ S⁻¹
             x = x_prior + K @ nu  # x = x⁻ + K ν
             I_KC = self._eye - K @ C_u
             # Joseph form P = (I − K C) P⁻ (I − K C)ᵀ + K R Kᵀ: stays symmetric PSD
-            P = I_KC @ P_prior @ I_KC.T + K @ R_u @ K.T
-            P = 0.5 * (P + P.T)
+            P = I_KC @ P_prior @ I_KC.T
+            P += K @ R_u @ K.T
+            P += P.T
+            P *= 0.5  # ½ (P + Pᵀ)
         else:
             x, P = x_prior, P_prior
         self._x, self._P = x, P
@@ -406,9 +419,11 @@ class GatedKalmanFilter(KalmanFilter):
         self.gate = as_positive_float("gate", gate)
         super().__init__(system, Q, R, x0=x0, P0=P0)
 
-    def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray) -> np.ndarray:
+    def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray | None
+                ) -> np.ndarray:
         # |ν_i| > gate · sqrt(S_ii), only among the sensors that reported
-        return available & (np.abs(nu) > self.gate * std)
+        out = np.abs(nu) > self.gate * std
+        return out if available is None else available & out
 
 
 def _gain(S: np.ndarray, PCt: np.ndarray) -> np.ndarray:

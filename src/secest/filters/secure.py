@@ -371,8 +371,7 @@ class SecureKalmanFilter:
                 else:  # per-sensor tolerances: the decoder's flags are one number's
                     flagged = np.abs(e_hat) > self.attack_tol
                 x_secure = self._window_end(res.x0, self._U)
-        record = {"attack_estimate": e_hat, "flagged": flagged, "decoded": res is not None,
-                  "decode_status": status, "x_secure": x_secure}
+        record = (e_hat, flagged, res is not None, status, x_secure)  # the Estimate's fields
         if self.correction == "subtract-all":
             est = kf._update(y - e_hat, None, record)  # ỹ = y − ê
         elif self.correction == "subtract-flagged":
@@ -388,7 +387,8 @@ class SecureKalmanFilter:
                 self._started = self._start_exact = True
                 self._lost = 0
                 return dataclasses.replace(est, x=fused[0], P=fused[1])
-        if est.missing.all():  # nothing reported: the step keeps the prediction
+        if est.missing is not kf._none and est.missing.all():  # nothing reported: the step
+            # keeps the prediction (missing is the shared read-only "none" when all reported)
             return est
         if (self.start == "window" and x_secure is not None
                 and (not self._started or (exact and not self._start_exact))):
@@ -402,7 +402,8 @@ class SecureKalmanFilter:
             # the clean data; after restart_after such steps in a row, restart it from the
             # next window an exact method answers (an l1 optimum can call clean sensors
             # attacked, and restarting from it would throw a good filter away)
-            self._lost = self._lost + 1 if (est.rejected & ~flagged).any() else 0
+            lost = np.count_nonzero(est.rejected > flagged)  # rejected & ~flagged
+            self._lost = self._lost + 1 if lost else 0
             if self._lost >= self.restart_after and x_secure is not None and exact:
                 fit = self._window_fit(res)
                 if fit is not None:

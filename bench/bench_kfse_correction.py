@@ -22,10 +22,20 @@ assumption before it followed ``[noise]``; the flight has none), the default fro
 (after the start) and the oracle:
 
     .venv/bin/python bench/bench_kfse_correction.py --mitm all
+
+``--persistence 0.1,0.2,0.25,0.35,0.5 --mitm all`` is the sensitivity of the default KF+SE to
+its ``persistence`` (the value was chosen on the shipped MITM draws): per value (and ``none``,
+the rule off) the median / worst position RMSE, the draws within 5 cm and the draws worse than
+SE (l0), on the 21 draws it was chosen on, on the same draws with another seed (other attack and
+noise streams: held out), on the random systems of the first mode (held out), and under two
+attacks that know the rule (see ``ADAPTIVE``):
+
+    .venv/bin/python bench/bench_kfse_correction.py --persistence 0.1,0.2,0.25,0.35,0.5 --mitm all
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -33,6 +43,7 @@ import numpy as np
 import secest
 from secest.attacks import gaussian_noise, ramp
 from secest.filters import CORRECTIONS, GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
+from secest.filters.fusion import PERSISTENCE
 from secest.simulate import simulate_receiver
 
 
@@ -99,12 +110,17 @@ def main(n_seeds: int = 10) -> None:
         print(f"{name:28s} {np.median(v):12.4g} {np.median(v / ref):34.3f}")
 
 
-def _mitm_setup(extra: tuple[str, ...] | None) -> dict:
-    """One MITM draw: the scenario's run, its model and the one decode per window per method."""
+def _mitm_setup(extra: tuple[str, ...] | None, seed: int | None = None) -> dict:
+    """One MITM draw: the scenario's run, its model and the one decode per window per method
+    (``seed`` replaces the scenario's: other attack and noise streams, the same design)."""
+    import dataclasses
+
     from secest.experiments import scenario as sc
     from secest.scenarios import load_scenario
 
     s = load_scenario("mitm")
+    if seed is not None:
+        s = dataclasses.replace(s, seed=seed)
     run = sc.run_mitm(s, extra=extra, lqr_loop=False)  # the truth and the measurements
     a, info = run.arrays, run.info
     quad = sc.quadrotor()
@@ -222,8 +238,170 @@ def mitm_all(workers: int = 2) -> None:
                                                                                 strict=True)))
 
 
+#: ``--persistence``'s held-out MITM variant: the scenario's seed replaced (attack and noise)
+HELD_OUT_SEED = 2017
+#: Attacks that know the persistence rule (run length L = ceil(persistence · T), at least 2),
+#: within the shipped budget of two sensors per step, built from the shipped attack's matrix:
+#: "short runs": the ramp on p_x switched off one step in every L, so no flagged run of p_x is
+#: L long (the rule never fires on it); "p_y dropped": 5 m noise on p_y in bursts of L steps
+#: every T − L + 1 steps (instead of on a random sensor), so every window holds a whole burst
+#: and p_y, clean two thirds of the time, is left out of every fusion.
+ADAPTIVE = ("short runs", "p_y dropped")
+
+
+def _adaptive_attack(d: dict, kind: str, run_length: int) -> np.ndarray:
+    E, T = d["E"].copy(), d["T"]
+    names = list(d["sensors"])
+    px, py = names.index("p_x"), names.index("p_y")
+    steps = np.arange(len(E))
+    if kind == "short runs":
+        E[steps % run_length == run_length - 1, px] = 0.0
+    else:
+        burst = steps % (T - run_length + 1) < run_length
+        others = [i for i in range(len(names)) if i != px]
+        E[np.ix_(burst, others)] = 0.0
+        E[burst, py] = np.random.default_rng(0).normal(0.0, 5.0, int(burst.sum()))
+    return E
+
+
+def _redecode(d: dict, E: np.ndarray) -> dict:
+    """The draw with its attack replaced by ``E`` (the truth and the noise kept): decoded
+    again, and scored from l0's first answer as the scenario does."""
+    from secest.experiments import scenario as sc
+    from secest.scenarios import load_scenario
+
+    s = load_scenario("mitm")
+    Ys = d["Ys"] - d["E"] + E
+    decoded = {m: sc.decode_stream(d["system"], d["T"], m, d["tol"], Ys, sc.method_options(s, m))
+               for m in ("fast", "l0")}
+    decoded["KF+SE"] = sc.with_fallback(decoded["l0"], decoded["fast"])
+    x_se = sc.secure_estimates(d["system"], d["T"], decoded["l0"], d["tol"], E)[0]
+    scored = (np.arange(len(Ys)) >= d["T"] - 1) & np.isfinite(x_se).all(axis=1)
+    return {**d, "Ys": Ys, "E": E, "decoded": decoded, "scored": scored, "x_se": x_se}
+
+
+def _mitm_light(extra: tuple[str, ...], seed: int | None = None) -> dict:
+    """One MITM draw as :func:`secest.experiments.mitm.run_mitm` simulates it (the same model,
+    attack and noise streams; ``seed`` replaces the scenario's), without its estimators: the
+    fields of :func:`_mitm_setup` that :func:`_redecode` needs (it decodes and scores)."""
+    import dataclasses
+
+    from secest.experiments import config as cf
+    from secest.experiments import scenario as sc
+    from secest.scenarios import load_scenario
+
+    s = load_scenario("mitm")
+    if seed is not None:
+        s = dataclasses.replace(s, seed=seed)
+    quad = sc.quadrotor()
+    _, attack_rng, noise_rng = np.random.default_rng(s.seed).spawn(3)
+    sensors = tuple(s.model.measure) + tuple(sorted(extra, key=quad.state_names.index))
+    n, p = quad.n_states, len(sensors)
+    N = cf.n_steps(s, quad.dt)
+    design = sc.secure_design(quad, sensors, s)
+    system = secest.LTISystem(quad.A0 + quad.B @ design.G, quad.measure(*sensors))
+    _, T, _ = cf.q_and_horizon(s, system, "the secure design")
+    x0 = np.zeros(n)
+    x0[[quad.state_names.index(k) for k in sc.POSITIONS]] = s.reference.start
+    attack = cf.make_attack(s, sensors, N, quad.dt, attack_rng)
+    traj = simulate_receiver(system, x0, N, process_cov=cf.noise_cov(s.noise.process_std, n),
+                             meas_cov=cf.noise_cov(s.noise.measurement_std, p), attack=attack,
+                             rng=noise_rng)
+    Qf, Rf = sc.filter_noise(s, n, p)
+    return {"system": system, "T": T, "tol": cf.attack_tol(s), "Ys": traj.measurements,
+            "X": traj.states, "E": np.asarray(traj.attack), "Q": Qf, "R": Rf,
+            "prior": {"x0": np.zeros(n), "P0": np.full(n, sc.PRIOR_STD**2)},
+            "pos": [quad.state_names.index(k) for k in sc.POSITIONS], "sensors": sensors}
+
+
+def _persistence_draw(args: tuple) -> dict:
+    """One draw's rows of ``--persistence``: KF+SE per value (None: the rule off) and SE (l0),
+    on the shipped draw, the held-out seed, and (the default and None only) the adaptive
+    attacks."""
+    extra, values = args
+    out = {}
+    for label, seed in (("tuned", None), ("held-out seed", HELD_OUT_SEED)):
+        base = _mitm_light(extra, seed)
+        d = _redecode(base, base["E"])
+        out[label] = ([_score(d, _kfse(d, "KF+SE", persistence=v)) for v in values],
+                      _score(d, d["x_se"]))
+        if seed is None:
+            shipped = base
+    run_length = max(2, math.ceil(PERSISTENCE * shipped["T"] - 1e-9))  # the default's
+    for kind in ADAPTIVE:
+        d = _redecode(shipped, _adaptive_attack(shipped, kind, run_length))
+        out[kind] = ([_score(d, _kfse(d, "KF+SE", persistence=v)) for v in (PERSISTENCE, None)],
+                     _score(d, d["x_se"]))
+    return out
+
+
+def _random_persistence(values: list, n_seeds: int = 10) -> tuple[list, list]:
+    """The first mode's random systems (held out): the default KF+SE on l0 per value, and SE
+    (l0), state RMSE after the window fills."""
+    N, sigma, q_noise = 200, 0.05, 0.01
+    rows, se = [], []
+    for seed in range(n_seeds):
+        rng = np.random.default_rng(seed)
+        system = random_system(rng)
+        T = secest.analyze(system).horizon
+        p = system.n_sensors
+        attack = ramp(N, p, 0, 0.05, start=20) + gaussian_noise(
+            N, p, range(1, p), 1.0, rng=rng
+        )
+        filters = {str(v): SecureKalmanFilter(
+            system, q_noise**2, sigma**2, T, P0=10.0, method="l0", persistence=v,
+            decoder_options={"tol": 4 * sigma}) for v in values}
+        run = simulate_receiver(
+            system, rng.normal(size=3) * 5, N, estimators=filters,
+            process_cov=q_noise**2, meas_cov=sigma**2, attack=attack, rng=rng,
+        )
+        rows.append([float(np.sqrt(np.mean((run.estimates[str(v)].x[T:] - run.states[T:]) ** 2)))
+                     for v in values])
+        x_se = run.estimates[str(values[0])].x_secure[T:] - run.states[T:]
+        se.append(float(np.sqrt(np.nanmean(x_se**2))))
+    return rows, se
+
+
+def persistence_table(values: list, workers: int = 2) -> None:
+    """``--persistence``: the sensitivity table (see the module docstring)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from secest.experiments.reproduce import mitm_draws
+    from secest.scenarios import load_scenario
+
+    values = [*values, None]
+    draws = mitm_draws(load_scenario("mitm"))
+    with ProcessPoolExecutor(workers) as pool:
+        per_draw = list(pool.map(_persistence_draw, [(e, values) for e in draws]))
+    labels = ["none" if v is None else f"{v:g}" for v in values]
+    groups = [("MITM, 21 draws, seed 2016 (chosen on these)", "tuned"),
+              (f"MITM, 21 draws, seed {HELD_OUT_SEED} (held out)", "held-out seed"),
+              *((f"MITM, 21 draws, adaptive: {k}", k) for k in ADAPTIVE)]
+    print("KF+SE (default but persistence) position RMSE (m) per persistence value")
+    print(f"{'persistence':>12s} {'median':>9s} {'worst':>9s} {'<= 5 cm':>8s} {'> SE(l0)':>9s}")
+    for title, key in groups:
+        cols = np.array([r[key][0] for r in per_draw])
+        se = np.array([r[key][1] for r in per_draw])
+        print(f"{title}; SE (l0): median {np.median(se):.4f}, worst {se.max():.4f}")
+        shown = labels if key in ("tuned", "held-out seed") else [f"{PERSISTENCE:g}", "none"]
+        for j, lab in enumerate(shown):
+            c = cols[:, j]
+            print(f"{lab:>12s} {np.median(c):9.4f} {c.max():9.4f} {int((c <= 0.05).sum()):8d} "
+                  f"{int((c > se).sum()):9d}")
+    rows, se = _random_persistence(values)
+    cols, se = np.array(rows), np.array(se)
+    print(f"random systems, 10 seeds (held out; state RMSE, σ = 0.05); SE (l0): median "
+          f"{np.median(se):.4f}, worst {se.max():.4f}")
+    for j, lab in enumerate(labels):
+        c = cols[:, j]
+        print(f"{lab:>12s} {np.median(c):9.4f} {c.max():9.4f} {'':>8s} {int((c > se).sum()):9d}")
+
+
 if __name__ == "__main__":
-    if len(sys.argv) > 2 and sys.argv[1] == "--mitm" and sys.argv[2] == "all":
+    if len(sys.argv) > 4 and sys.argv[1] == "--persistence" and sys.argv[3:5] == ["--mitm",
+                                                                                   "all"]:
+        persistence_table([float(v) for v in sys.argv[2].split(",")])
+    elif len(sys.argv) > 2 and sys.argv[1] == "--mitm" and sys.argv[2] == "all":
         mitm_all()
     elif len(sys.argv) > 1 and sys.argv[1] == "--mitm":
         mitm(tuple(sys.argv[2].split(",")) if len(sys.argv) > 2 else None)

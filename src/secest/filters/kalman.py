@@ -248,8 +248,8 @@ class KalmanFilter:
     def _update(self, y: np.ndarray, drop: np.ndarray | None, record: tuple | None = None
                 ) -> Estimate:
         """:meth:`update` on validated input; ``record`` is the Estimate's decoder fields
-        ``(attack_estimate, flagged, decoded, decode_status, x_secure)`` (:class:`SecureKalmanFilter`
-        passes them, so one record is built per step).
+        ``(attack_estimate, flagged, decoded, decode_status, x_secure)``
+        (:class:`SecureKalmanFilter` passes them, so one record is built per step).
 
         The per-step cost is numpy call overhead, not flops (n, p ≈ 10): the common case (every
         sensor reported) indexes nothing, subsets are taken with ``take`` (not ``np.ix_``), and

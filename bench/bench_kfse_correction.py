@@ -35,16 +35,29 @@ attacks that know the rule (see ``ADAPTIVE``):
 
 from __future__ import annotations
 
-import math
-import sys
+import os
 
-import numpy as np
+# single-threaded BLAS, as make sets it: l0's sparsest explanation of a window can turn on the
+# last bits of a product, and threaded BLAS sums in another order (the seed's draw: KF+SE
+# 2.3 mm single-threaded, 9.5 mm with OpenBLAS's threads here)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-import secest
-from secest.attacks import gaussian_noise, ramp
-from secest.filters import CORRECTIONS, GatedKalmanFilter, KalmanFilter, SecureKalmanFilter
-from secest.filters.fusion import PERSISTENCE
-from secest.simulate import simulate_receiver
+import math  # noqa: E402
+import sys  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import secest  # noqa: E402
+from secest.attacks import gaussian_noise, ramp  # noqa: E402
+from secest.filters import (  # noqa: E402
+    CORRECTIONS,
+    GatedKalmanFilter,
+    KalmanFilter,
+    SecureKalmanFilter,
+)
+from secest.filters.fusion import PERSISTENCE  # noqa: E402
+from secest.simulate import simulate_receiver  # noqa: E402
 
 
 def random_system(rng: np.random.Generator, n: int = 3, p: int = 5) -> secest.LTISystem:

@@ -216,10 +216,11 @@ BAD_INPUTS = [
 ]
 
 
-# ids without the patterns' backslashes: mutmut runs tests by node id in-process, and an id
-# with a backslash is not found there
+# ids in plain ASCII, without the patterns' backslashes: mutmut runs tests by node id
+# in-process, where an id pytest escaped (a backslash, a non-ASCII '·') is not found
 @pytest.mark.parametrize(("call", "message"), BAD_INPUTS,
-                         ids=[m.replace("\\", "") for _, m in BAD_INPUTS])
+                         ids=[m.replace("\\", "").encode("ascii", "ignore").decode()
+                              for _, m in BAD_INPUTS])
 def test_bad_inputs_raise_clear_errors(call, message):
     with pytest.raises(secest.InputError, match=message):
         call()

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from secest import InputError, LTISystem
-from secest.attacks import Attack, budget_adversary, burst, combine, replay, stealthy
+from secest.attacks import Attack, budget_adversary, burst, combine, ramp, replay, stealthy
 
 
 def _raises(message, fn, *args, **kwargs):
@@ -203,3 +203,13 @@ def test_replay_needs_its_sensors_named():
     error, not every sensor."""
     _raises("sensors must be a sensor index or a sequence of them; got None",
             replay, np.zeros((4, 2)), None)
+
+
+def test_attack_sizes_up_to_max_attack_are_accepted_and_the_reach_is_named():
+    """|value| · steps <= MAX_ATTACK passes at equality; the message names the steps when there
+    are more than one (a ramp over 2 steps reaches 2·slope)."""
+    from secest.attacks import MAX_ATTACK, bias
+
+    assert bias(3, 2, 0, MAX_ATTACK).values[0, 0] == MAX_ATTACK
+    _raises("slope=6e+299 is too large; expected |slope| · 2 steps <= MAX_ATTACK=1e+300 (the "
+            "attack must stay inside the float range)", ramp, 4, 2, 0, 6e299, start=2)

@@ -1,0 +1,96 @@
+"""SecureKalmanFilter's corrections and flags on noise-free data with a known attack.
+
+Noise-free, the l0 window decoder recovers the attack exactly, so each correction has a closed
+reference computed with the plain :class:`KalmanFilter` (itself checked against the Gaussian
+conditional in test_kalman_gaussian_conditioning.py): ``subtract-all`` and ``subtract-flagged``
+filter ``y − ê = y − e``, the clean outputs; ``drop-flagged`` filters ``y`` with the attacked
+entries missing. The attack starts once the first window is full, so every attacked step is
+decoded. Paper's Algorithm 1 settings: prior start, no gate, no fusion.
+"""
+
+import re
+
+import numpy as np
+import pytest
+
+import secest
+from secest.attacks import ramp
+from secest.filters import KalmanFilter, SecureKalmanFilter
+
+from .test_filters import outputs, random_system
+
+Q, R, P0 = 0.01, 0.01, 4.0
+
+
+def _setting():
+    system = random_system(10)
+    T = secest.analyze(system, q=1).horizon
+    N = 3 * T
+    _, Y = outputs(system, [2.0, -1.0, 0.5], N)
+    attack = ramp(N, system.n_sensors, 1, 3.0, start=T)
+    return system, T, Y, attack
+
+
+def _secure(system, T, correction):
+    return SecureKalmanFilter(system, Q=Q, R=R, P0=P0, horizon=T, correction=correction,
+                              start="prior", gate=None, fusion="none", restart_after=None)
+
+
+@pytest.mark.parametrize("correction", ["subtract-all", "subtract-flagged"])
+def test_subtracting_the_decoded_attack_filters_the_clean_outputs(correction):
+    system, T, Y, attack = _setting()
+    tr = _secure(system, T, correction).filter(attack.apply(Y))
+    clean = KalmanFilter(system, Q=Q, R=R, P0=P0).filter(Y)
+    np.testing.assert_array_equal(tr.flagged, attack.mask)
+    np.testing.assert_allclose(tr.attack_estimate[T:], attack.values[T:], atol=1e-8)
+    np.testing.assert_allclose(tr.x, clean.x, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(tr.P, clean.P, rtol=1e-8, atol=1e-12)
+
+
+def test_dropping_the_flagged_entries_filters_the_rest():
+    system, T, Y, attack = _setting()
+    Ya = attack.apply(Y)
+    tr = _secure(system, T, "drop-flagged").filter(Ya)
+    reference = KalmanFilter(system, Q=Q, R=R, P0=P0).filter(np.where(attack.mask, np.nan, Ya))
+    np.testing.assert_array_equal(tr.flagged, attack.mask)
+    np.testing.assert_array_equal(tr.used, ~attack.mask)
+    np.testing.assert_allclose(tr.x, reference.x, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(tr.P, reference.P, rtol=1e-8, atol=1e-12)
+
+
+def _raises(message, **kwargs):
+    system = random_system(10)
+    with pytest.raises(secest.InputError, match=f"^{re.escape(message)}$"):
+        SecureKalmanFilter(system, Q=Q, R=R, **kwargs)
+
+
+def test_bad_settings_are_named():
+    _raises("horizon must be in [1, inf]; got 0", horizon=0)
+    _raises("horizon must be in [1, inf]; got 0", horizon=0, method=None)  # no decoder to say it
+    _raises("decoder_options were given with method=None (no decoder)", horizon=8, method=None,
+            decoder_options={"tol": 1.0})
+    _raises("attack_tol contains 1 non-finite entries; expected finite values", horizon=8,
+            attack_tol=np.inf)
+    _raises("attack_tol must be >= 0; got -1.0", horizon=8, attack_tol=-1.0)
+
+
+def test_the_edges_of_each_setting_s_range_are_accepted():
+    """horizon 1 (no decoder), restart_after 1, persistence 1, attack_tol 0 are all valid."""
+    system = random_system(10)
+    assert SecureKalmanFilter(system, Q=Q, R=R, horizon=1, method=None).horizon == 1
+    for kwargs in ({"restart_after": 1}, {"persistence": 1.0}, {"attack_tol": 0.0}):
+        SecureKalmanFilter(system, Q=Q, R=R, horizon=8, **kwargs)
+
+
+@pytest.mark.parametrize("gate", [None, 2.5])
+def test_the_inner_filter_starts_from_the_given_x0_and_uses_the_given_gate(gate):
+    """Prior start: before the first window the secure filter is the Kalman filter from x0."""
+    system, T, Y, _ = _setting()
+    x0 = np.array([1.0, -2.0, 0.5])
+    skf = SecureKalmanFilter(system, Q=Q, R=R, P0=P0, x0=x0, horizon=T, start="prior",
+                             gate=gate, fusion="none")
+    if gate is not None:
+        assert skf.kf.gate == gate
+    tr = skf.filter(Y[: T - 1])
+    reference = KalmanFilter(system, Q=Q, R=R, P0=P0, x0=x0).filter(Y[: T - 1])
+    np.testing.assert_allclose(tr.x, reference.x, rtol=1e-12, atol=1e-12)

@@ -361,3 +361,27 @@ def test_adversaries_take_a_python_control_statespace():
     np.testing.assert_array_equal(budget_adversary(ss, 12, 5, z=z).mask,
                                   budget_adversary(sys, 12, 5, z=z).mask)
 
+
+
+def test_stealthy_and_budget_adversary_on_the_callers_phi_give_the_same_attack():
+    sys = random_system(3)
+    N = 9
+    Phi = sys.observability(N)
+    for make in (lambda **kw: stealthy(sys, N, 2, rng=4, **kw),
+                 lambda **kw: budget_adversary(sys, N, 11, max_per_step=3, rng=4, **kw)):
+        a, b = make(), make(Phi=Phi)
+        np.testing.assert_array_equal(a.values, b.values)
+        np.testing.assert_array_equal(a.mask, b.mask)
+        assert a.mask.any()
+    # a Φ whose rows disagree tells another story: the caller's is the one used
+    assert not np.array_equal(stealthy(sys, N, 2, rng=4, Phi=2 * Phi).values,
+                              stealthy(sys, N, 2, rng=4).values)
+    p = sys.n_sensors
+    with pytest.raises(secest.InputError, match=rf"^Phi has {(N - 1) * p} rows; expected "
+                       rf"n_steps\*n_sensors={N * p} \(shape \({N * p}, 3\), got "
+                       rf"\({(N - 1) * p}, 3\)\)$"):
+        stealthy(sys, N, 2, rng=4, Phi=sys.observability(N - 1))
+    with pytest.raises(secest.InputError, match="^Phi contains 1 non-finite entries"):
+        bad = Phi.copy()
+        bad[0, 0] = np.nan
+        budget_adversary(sys, N, 5, rng=4, Phi=bad)

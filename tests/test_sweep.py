@@ -359,3 +359,21 @@ def test_a_dask_cluster_starts_while_another_holds_the_dashboard_port():
             close()
     finally:
         holder.close()
+
+
+@pytest.mark.parametrize("pattern", ["per-step", "burst"])
+def test_stealthy_sweep_windows_build_phi_once(pattern, monkeypatch):
+    # the attacks take the sweep's Φ (they built Φ again for every window; the attack on the
+    # caller's Φ equals the one on its own: test_attacks)
+    system = random_system(np.random.default_rng(0), 3, 5)
+    calls = []
+    build = LTISystem.observability
+
+    def counted(self, T):
+        calls.append(T)
+        return build(self, T)
+
+    monkeypatch.setattr(LTISystem, "observability", counted)
+    _, _, mask = attack_windows(np.random.default_rng(1), system, 4, 6, 2, "stealthy", 1.0, 0.0,
+                                pattern=pattern)
+    assert calls == [6] and (mask.sum(axis=(1, 2)) == 12).all()

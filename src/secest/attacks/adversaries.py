@@ -23,6 +23,7 @@ def stealthy(
     scale: float = 1.0,
     sensors: int | Sequence[int] | None = None,
     rng: object = None,
+    Phi: object = None,
 ) -> Attack:
     """Make ``q`` sensors per step agree with the trajectory from ``x0 + z`` instead of ``x0``.
 
@@ -47,15 +48,18 @@ def stealthy(
         Sensors the attacker may use; default all.
     rng : Generator, int or None
         For the random ``z``.
+    Phi : array_like, shape (n_steps * n_sensors, n_states), optional
+        The window's observability matrix ``system.observability(n_steps)``, when the caller
+        has it already (a sweep builds it once for all its windows); default built here.
 
     Raises
     ------
     InputError
-        For a bad system, sizes, ``q``, ``z``, ``scale``, sensors or ``rng``.
+        For a bad system, sizes, ``q``, ``z``, ``scale``, sensors, ``rng`` or ``Phi``'s shape.
     """
-    system, N, idx = _window(system, n_steps, sensors)
+    system, N, idx, Phi = _window(system, n_steps, sensors, Phi)
     q = as_int("q", q, low=1, high=idx.size)
-    return _agree_on_largest(system, N, idx, _direction(z, scale, rng, system.n_states),
+    return _agree_on_largest(Phi, N, idx, _direction(z, scale, rng, system.n_states),
                              cap=q, budget=q * N)
 
 
@@ -69,6 +73,7 @@ def budget_adversary(
     scale: float = 1.0,
     sensors: int | Sequence[int] | None = None,
     rng: object = None,
+    Phi: object = None,
 ) -> Attack:
     """The coordinated attack on a window budget: ``budget`` entries agree with ``x0 + z``.
 
@@ -89,16 +94,16 @@ def budget_adversary(
         Attacked entries in the window, ``1 <= budget <= n_steps · len(sensors)``.
     max_per_step : int, optional
         Most attacked sensors at one step; default all of ``sensors``.
-    z, scale, sensors, rng
+    z, scale, sensors, rng, Phi
         As for :func:`stealthy`.
 
     Raises
     ------
     InputError
-        For a bad system, sizes, budget, ``max_per_step``, ``z``, ``scale``, sensors or ``rng``,
-        or a budget above ``n_steps · max_per_step``.
+        For a bad system, sizes, budget, ``max_per_step``, ``z``, ``scale``, sensors, ``rng`` or
+        ``Phi``'s shape, or a budget above ``n_steps · max_per_step``.
     """
-    system, N, idx = _window(system, n_steps, sensors)
+    system, N, idx, Phi = _window(system, n_steps, sensors, Phi)
     cap = idx.size if max_per_step is None else as_int(
         "max_per_step", max_per_step, low=1, high=idx.size)
     budget = as_int("budget", budget, low=1, high=N * idx.size)
@@ -106,26 +111,32 @@ def budget_adversary(
         raise InputError(
             f"budget={budget} exceeds n_steps * max_per_step = {N * cap}; expected at most that"
         )
-    return _agree_on_largest(system, N, idx, _direction(z, scale, rng, system.n_states),
+    return _agree_on_largest(Phi, N, idx, _direction(z, scale, rng, system.n_states),
                              cap=cap, budget=budget)
 
 
-def _window(system: object, n_steps: object,
-            sensors: object) -> tuple[LTISystem, int, np.ndarray]:
-    """``(system, N, sensor indices)`` of an adversary's window, checked (the system may be a
-    python-control StateSpace)."""
+def _window(system: object, n_steps: object, sensors: object,
+            Phi: object) -> tuple[LTISystem, int, np.ndarray, np.ndarray]:
+    """``(system, N, sensor indices, Φ)`` of an adversary's window, checked (the system may be a
+    python-control StateSpace; ``Φ`` the caller's, or built)."""
     system = as_system(system)
     N = as_int("n_steps", n_steps, low=1)
-    return system, N, sensor_indices(sensors, system.n_sensors, all_if_none=True)
+    idx = sensor_indices(sensors, system.n_sensors, all_if_none=True)
+    n, p = system.n_states, system.n_sensors
+    if Phi is None:
+        return system, N, idx, system.observability(N)
+    Phi = as_array("Phi", Phi, 2, (N * p, n), labels=(f"n_steps*n_sensors={N * p}",
+                                                       f"n_states={n}"))
+    return system, N, idx, Phi
 
 
-def _agree_on_largest(system: LTISystem, N: int, idx: np.ndarray, z: np.ndarray, *,
+def _agree_on_largest(Phi: np.ndarray, N: int, idx: np.ndarray, z: np.ndarray, *,
                       cap: int, budget: int) -> Attack:
     """``e = Φ z`` on the ``budget`` entries (among sensors ``idx``) where ``|Φ z|`` is largest,
     at most ``cap`` at one step; zero elsewhere."""
-    p = system.n_sensors
+    p = Phi.shape[0] // N
     with np.errstate(over="ignore", invalid="ignore"):
-        out = (system.observability(N) @ z).reshape(N, p)  # Φ z, step by step
+        out = (Phi @ z).reshape(N, p)  # Φ z, step by step
     if not np.isfinite(out).all():
         raise InputError(f"Φ z overflows float64 (max |z| = {np.abs(z).max():.3g}); expected a "
                          "smaller z or scale")

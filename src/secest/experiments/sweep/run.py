@@ -87,8 +87,9 @@ def attack_window(rng: np.random.Generator, system: LTISystem, Phi: np.ndarray, 
     size = min(2 * q, p - 1)
     if kind == "stealthy":
         if pattern == "burst":
-            return x0, clean, attacks.budget_adversary(system, T, q * T, max_per_step=size, z=z)
-        return x0, clean, attacks.stealthy(system, T, q, z=z)
+            return x0, clean, attacks.budget_adversary(system, T, q * T, max_per_step=size, z=z,
+                                                       Phi=Phi)
+        return x0, clean, attacks.stealthy(system, T, q, z=z, Phi=Phi)
     if pattern == "burst":
         return x0, clean, attacks.burst(T, p, size, std, budget=q * T, rng=rng)
     sensors = range(p) if kind == "random" else sorted(rng.choice(p, size=q, replace=False))

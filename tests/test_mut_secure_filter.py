@@ -94,3 +94,31 @@ def test_the_inner_filter_starts_from_the_given_x0_and_uses_the_given_gate(gate)
     tr = skf.filter(Y[: T - 1])
     reference = KalmanFilter(system, Q=Q, R=R, P0=P0, x0=x0).filter(Y[: T - 1])
     np.testing.assert_allclose(tr.x, reference.x, rtol=1e-12, atol=1e-12)
+
+
+def test_after_restart_after_gated_steps_the_filter_restarts_from_the_next_exact_window():
+    """An unmodelled jump of the state at step k0 (Q = 1e-6): from k0 on the gate throws out
+    every clean sensor (the decoder flags none), and the windows holding the jump have no l0
+    explanation. The class notes: after ``restart_after`` such steps in a row the filter
+    restarts from the next window an exact method answers — here every window from k0 + T − 1
+    on, so the restart is at step k0 + restart_after − 1, and from there the estimate is the
+    window's exact fit (noise-free: the true state)."""
+    system = random_system(10)
+    T = secest.analyze(system, q=1).horizon
+    N, k0, r = 40, 12, T + 3
+    X = np.empty((N, 3))
+    x = np.array([2.0, -1.0, 0.5])
+    for k in range(N):
+        if k == k0:
+            x = x + np.array([8.0, -6.0, 5.0])
+        X[k] = x
+        x = system.A @ x
+    Y = X @ system.C.T
+    tr = SecureKalmanFilter(system, Q=1e-6, R=1e-4, horizon=T, fusion="none", restart_after=r,
+                            method="l0").filter(Y)
+    err = np.linalg.norm(tr.x - X, axis=1)
+    restart = k0 + r - 1
+    assert not tr.flagged.any() and tr.rejected[k0:restart + 1].all()
+    assert (err[T - 1:k0] < 1e-6).all()  # started from the first window
+    assert (err[k0:restart] > 1.0).all()  # lost: the gate keeps out every clean sensor
+    assert (err[restart:] < 1e-6).all()  # restarted at exactly the r-th such step

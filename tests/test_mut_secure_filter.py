@@ -122,3 +122,41 @@ def test_after_restart_after_gated_steps_the_filter_restarts_from_the_next_exact
     assert (err[T - 1:k0] < 1e-6).all()  # started from the first window
     assert (err[k0:restart] > 1.0).all()  # lost: the gate keeps out every clean sensor
     assert (err[restart:] < 1e-6).all()  # restarted at exactly the r-th such step
+
+
+def _without_decoder(m=1):
+    system = random_system(10, m=m)
+    T = secest.analyze(system, q=1).horizon
+    skf = SecureKalmanFilter(system, Q=Q, R=R, P0=P0, horizon=T, method=None, gate=None,
+                             fusion="none")
+    return system, T, skf
+
+
+def test_handed_in_results_and_inputs_reach_the_steps():
+    """With no decoder and no result handed in, a batch with known inputs is the plain Kalman
+    filter's (the inputs must reach the inner filter); a step asks for ``decoded=``."""
+    system, T, skf = _without_decoder()
+    U = np.random.default_rng(0).normal(size=(3 * T, 1))
+    _, Y = outputs(system, [2.0, -1.0, 0.5], 3 * T, U=U)
+    tr = skf.filter(Y, U, decoded=[None] * len(Y))
+    np.testing.assert_allclose(tr.x, KalmanFilter(system, Q=Q, R=R, P0=P0).filter(Y, U).x,
+                               rtol=1e-12, atol=1e-12)
+    with pytest.raises(secest.InputError,
+                       match=r"^this filter has no decoder \(method=None\); pass decoded=$"):
+        skf.step(Y[0])
+
+
+def test_handed_in_results_are_checked():
+    system, T, skf = _without_decoder()
+    _, Y = outputs(system, [2.0, -1.0, 0.5], T)
+    with pytest.raises(secest.InputError,
+                       match=re.escape(f"decoded has 3 entries; expected one per row of Ys ({T})")):
+        skf.filter(Y, decoded=[None] * 3)
+    with pytest.raises(secest.InputError, match=r"^Ys must be a 2-D array; got shape \(\)$"):
+        skf.filter(5.0, decoded=[])
+    # a result for a 4-sensor system: right horizon and states, wrong sensors
+    other = random_system(10, p=4, m=1)
+    res = secest.SecureDecoder(other, T, method="l0").decode(Y[:, :4])
+    with pytest.raises(secest.InputError, match=re.escape(
+            "decoded has 4 sensors and 3 states; expected n_sensors=5, n_states=3")):
+        skf.filter(Y, decoded=[None] * (T - 1) + [res])

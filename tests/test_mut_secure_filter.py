@@ -160,3 +160,16 @@ def test_handed_in_results_are_checked():
     with pytest.raises(secest.InputError, match=re.escape(
             "decoded has 4 sensors and 3 states; expected n_sensors=5, n_states=3")):
         skf.filter(Y, decoded=[None] * (T - 1) + [res])
+
+
+def test_per_sensor_tolerances_flag_each_sensor_by_its_own():
+    """attack_tol per sensor: sensor 1 (tolerance 5) carries the ramp 3, 6, 9, ...; it is
+    flagged from 6 on, by its own tolerance, not by the others' 0.5 (noise-free, ê = e)."""
+    system, T, Y, attack = _setting()
+    tol = np.array([0.5, 5.0, 0.5, 0.5, 0.5])
+    skf = SecureKalmanFilter(system, Q=Q, R=R, P0=P0, horizon=T, correction="drop-flagged",
+                             start="prior", gate=None, fusion="none", attack_tol=tol)
+    tr = skf.filter(attack.apply(Y))
+    np.testing.assert_allclose(tr.attack_estimate[T:], attack.values[T:], atol=1e-8)
+    np.testing.assert_array_equal(tr.flagged, np.abs(attack.values) > tol)
+    assert tr.flagged[T + 1, 1] and not tr.flagged[T, 1]

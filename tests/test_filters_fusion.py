@@ -229,9 +229,11 @@ def test_persistence_widens_within_q_sensors_per_step():
 
     rng = np.random.default_rng(5)
     for _ in range(300):
-        T, run_length, q = int(rng.integers(1, 12)), int(rng.integers(2, 6)), int(rng.integers(1, 4))
+        T, run_length = int(rng.integers(1, 12)), int(rng.integers(2, 6))
+        q = int(rng.integers(1, 4))
         a = rng.random((T, 5)) < rng.uniform(0.1, 0.9)
-        np.testing.assert_array_equal(persistent(a, run_length, q), _widened_by_hand(a, run_length, q))
+        np.testing.assert_array_equal(persistent(a, run_length, q),
+                                      _widened_by_hand(a, run_length, q))
     # noise rotating every 2 steps over sensors 1-3 beside sensor 0 attacked throughout: each
     # has a run of 2, but widening any would put 3 sensors out at the 4 steps the others hold
     a = np.zeros((6, 4), dtype=bool)

@@ -175,7 +175,11 @@ class SecureKalmanFilter:
     window flags in ``persistence · T`` steps in a row is left out of the fusion over the whole
     window (and, through the union, of the lagged filter): the clean rows it may have cost are
     variance, the attacked rows it keeps out would be bias. Isolated flags (an attack hopping
-    between sensors) are taken as they are.
+    between sensors) are taken as they are. The default ``PERSISTENCE`` was tuned on the MITM
+    scenario's draws; how the figures move with it, on a held-out seed and under an attacker
+    who bursts a clean sensor for ``persistence · T`` steps to get it left out (which the rule
+    does not guard against): ``bench/bench_kfse_correction.py --persistence``,
+    ``docs/reproduction.md``.
 
     A window whose decode fails (unobservable after dropping missing entries, solver failure)
     gives ``ê(k) = 0``; the step's ``decode_status`` says why. NaN entries are missing in both

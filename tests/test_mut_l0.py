@@ -12,8 +12,6 @@ group, answered by the least-squares fit on those common rows, determined to
 rows every explanation calls clean.
 """
 
-import math
-
 import numpy as np
 import pytest
 
@@ -74,14 +72,12 @@ def test_two_explanations_in_one_group_are_answered_by_the_fit_on_their_common_r
     dec = SecureDecoder(_identical_sensors(), 2, method="l0", tol=_TOL, exhaustive=True)
     r = _Y.ravel()
     sol = dec.full.solve_guess(r, np.array([-0.3]))
-    spread = 2 * _TOL * math.sqrt(6) / math.sqrt(6)
     assert sol.status == DecodeStatus.OPTIMAL and sol.path == "l0-level2"
     assert sol.message == (
         "unique sparsest explanation: 3 attacked entries, at most 2 per step (residual "
         "tolerance 2; 2 explanations agree up to the tolerance: x0 is the least-squares fit on "
-        f"the 6 rows all of them call clean, determined to ±{spread:.3g} (2·tol·√rows/σ_min))"
+        "the 6 rows all of them call clean, determined to ±4 (2·tol·√rows/σ_min))"
     )
-    assert spread == 4.0
     np.testing.assert_allclose(sol.x0, [0.0], atol=1e-12)
     # a method may leave attack None when it is r − Φx0 by construction (decoders.base.Solution)
     attack = r - dec.phi @ sol.x0 if sol.attack is None else sol.attack

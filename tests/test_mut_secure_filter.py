@@ -173,3 +173,118 @@ def test_per_sensor_tolerances_flag_each_sensor_by_its_own():
     np.testing.assert_allclose(tr.attack_estimate[T:], attack.values[T:], atol=1e-8)
     np.testing.assert_array_equal(tr.flagged, np.abs(attack.values) > tol)
     assert tr.flagged[T + 1, 1] and not tr.flagged[T, 1]
+
+
+def _jumps(system, N, jumps):
+    """True states (noise-free) with an unmodelled jump of the state at each step in ``jumps``."""
+    X = np.empty((N, system.n_states))
+    x = np.array([2.0, -1.0, 0.5])
+    for k in range(N):
+        if k in jumps:
+            x = x + np.array([8.0, -6.0, 5.0])
+        X[k] = x
+        x = system.A @ x
+    return X
+
+
+def test_the_count_of_lost_steps_starts_at_zero_and_restarts_at_zero():
+    """The start from the first window (step T − 1) is followed at once by a jump (k0 = T), and
+    the restart after it (k1 = k0 + r − 1) by a second jump (k1 + 1): each count of gated steps
+    starts from 0, so the second restart is at k1 + r (a count left at 1 would restart one
+    step early; every window from a jump + T − 1 on has an exact answer, and r − 1 ≥ T).
+    Each reported (x, P) is the filter's, and the restarted P is the window's: a plain Kalman
+    filter from a diffuse prior over the T rows of the window (Q negligible) gives the same."""
+    system = random_system(10)
+    T = secest.analyze(system, q=1).horizon
+    r = T + 3
+    k0 = T
+    k1 = k0 + r - 1
+    k2 = k1 + r
+    N = k2 + 4
+    X = _jumps(system, N, {k0, k1 + 1})
+    Y = X @ system.C.T
+    skf = SecureKalmanFilter(system, Q=1e-12, R=1e-4, horizon=T, fusion="none",
+                             restart_after=r, method="l0")
+    ests = []
+    for k in range(N):
+        est = skf.step(Y[k])
+        np.testing.assert_array_equal(est.x, skf.x)
+        np.testing.assert_array_equal(est.P, skf.P)
+        ests.append(est)
+    err = np.array([np.linalg.norm(e.x - x) for e, x in zip(ests, X, strict=True)])
+    assert not any(e.flagged.any() for e in ests)
+    assert (err[T - 1:k0] < 1e-6).all()  # started from the first window
+    assert (err[k0:k1] > 1.0).all() and (err[k1] < 1e-6)  # lost from k0, restarted at k1
+    assert (err[k1 + 1:k2] > 1.0).all() and (err[k2:] < 1e-6).all()  # again: restarted at k2
+    for k in (k1, k2):
+        diffuse = KalmanFilter(system, Q=1e-12, R=1e-4, P0=1e8).filter(Y[k - T + 1:k + 1])
+        np.testing.assert_allclose(ests[k].P, diffuse.P[-1], rtol=1e-4, atol=1e-12)
+
+
+def test_a_filter_started_from_its_prior_tests_the_first_fused_window():
+    """start="prior" has started from the beginning, so the first exact window is tested
+    against the lagged filter's prediction (here the prior, x0 = 0 with P0 = 1e-6 · I, far
+    from the true state): it is not fused, and the step is the plain Kalman filter on every
+    entry but the one the decoder flags at T − 1 (sensor 1 carries 5 from step 0; a fusion
+    would have left it out at every step of the window)."""
+    system = random_system(10)
+    T = secest.analyze(system, q=1).horizon
+    _, Y = outputs(system, [2.0, -1.0, 0.5], T)
+    Ya = Y.copy()
+    Ya[:, 1] += 5.0
+    kw = {"Q": 1e-6, "R": 1e-4, "P0": 1e-6}
+    tr = SecureKalmanFilter(system, horizon=T, start="prior", fusion="window", gate=None,
+                            method="l0", **kw).filter(Ya)
+    last_dropped = Ya.copy()
+    last_dropped[T - 1, 1] = np.nan
+    all_dropped = Ya.copy()
+    all_dropped[:, 1] = np.nan
+    np.testing.assert_array_equal(tr.flagged[T - 1], [False, True, False, False, False])
+    reference = KalmanFilter(system, **kw).filter(last_dropped)
+    np.testing.assert_allclose(tr.x, reference.x, rtol=1e-10, atol=1e-12)
+    fusion = KalmanFilter(system, **kw).filter(all_dropped)
+    assert np.linalg.norm(tr.x[T - 1] - fusion.x[T - 1]) > 0.05
+
+
+def test_the_first_window_of_an_l1_method_is_a_start():
+    """start="window" with an l1 method (not exact, no fusion): the first decoded window
+    restarts the filter from its fit, which on noise-free data is the true state (the prior
+    x0 = 0 with P0 = 1e-6 · I alone stays far from it)."""
+    system = random_system(10)
+    T = secest.analyze(system, q=1).horizon
+    X, Y = outputs(system, [2.0, -1.0, 0.5], 2 * T)
+    tr = SecureKalmanFilter(system, Q=1e-6, R=1e-4, P0=1e-6, horizon=T, method="fast",
+                            fusion="none").filter(Y)
+    err = np.linalg.norm(tr.x - X, axis=1)
+    assert (err[: T - 1] > 1.0).all() and (err[T - 1:] < 1e-6).all()
+
+
+def test_known_inputs_carry_each_window_to_its_end():
+    """Known inputs (u = None on some steps: zero; u at step 0 has no previous step and is
+    ignored): on noise-free data under a ramp attack the window's estimate x̂_SE(k) is the true
+    x(k) at every decoded step, and so is the filter from its start on."""
+    system = random_system(10, m=1)
+    T = secest.analyze(system, q=1).horizon + 3  # 7 > Theorem 1's 4: rows 2 … T − 3 matter
+    N = 3 * T
+    U = np.random.default_rng(1).normal(size=(N, 1))
+    U[::4] = 0.0  # given as None
+    X, Y = outputs(system, [2.0, -1.0, 0.5], N, U=U)
+    attack = ramp(N, system.n_sensors, 1, 3.0, start=T)
+    Ya = attack.apply(Y)
+    skf = SecureKalmanFilter(system, Q=1e-6, R=1e-4, horizon=T, method="l0", fusion="none")
+    ests = [skf.step(Ya[0], [50.0])]
+    for k in range(1, N):
+        ests.append(skf.step(Ya[k], None if (k - 1) % 4 == 0 else U[k - 1]))
+    for k in range(T - 1, N):
+        np.testing.assert_allclose(ests[k].x_secure, X[k], atol=1e-8)
+        np.testing.assert_allclose(ests[k].x, X[k], atol=1e-8)
+
+
+def test_the_settings_are_kept_as_given():
+    system = random_system(10)
+    skf = SecureKalmanFilter(system, Q=Q, R=R, horizon=8, method="l0",
+                             correction="subtract-flagged", fusion="none", persistence=0.5)
+    assert (skf.method, skf.correction, skf.fusion, skf.persistence) == (
+        "l0", "subtract-flagged", "none", 0.5)
+    assert repr(skf) == ("SecureKalmanFilter(n_states=3, n_sensors=5, horizon=8, method='l0', "
+                         "correction='subtract-flagged', k=0)")

@@ -31,6 +31,11 @@ noise streams: held out), on the random systems of the first mode (held out), an
 attacks that know the rule (see ``ADAPTIVE``):
 
     .venv/bin/python bench/bench_kfse_correction.py --persistence 0.1,0.2,0.25,0.35,0.5 --mitm all
+
+``--adaptive`` runs two more attacks on the rule (see ``ADAPTIVE_ATTACKS``) on two draws over
+three noise seeds: the default KF+SE beside the rule off, SE (l0) and the oracle:
+
+    .venv/bin/python bench/bench_kfse_correction.py --adaptive
 """
 
 from __future__ import annotations
@@ -410,10 +415,72 @@ def persistence_table(values: list, workers: int = 2) -> None:
         print(f"{lab:>12s} {np.median(c):9.4f} {c.max():9.4f} {'':>8s} {int((c > se).sum()):9d}")
 
 
+#: ``--adaptive``: attacks within two sensors per step that turn the persistence rule against
+#: the filter (run length L = ceil(PERSISTENCE · T), at least 2), on the MITM model:
+#: "hop": the scenario's ramp moves to the next sensor every L − 1 steps (never a flagged run
+#: of L on its own), with 5 m noise on one random other sensor each step (which, landing on the
+#: ramp's next sensor, makes runs of L); "rot-noise": the ramp on p_x throughout, the 5 m noise
+#: on the other sensors in turn, L steps each (every noise sensor has a run of L).
+ADAPTIVE_ATTACKS = ("hop", "rot-noise")
+#: ``--adaptive``'s draws (the worst and the seed's) and its seeds (noise and attack streams)
+ADAPTIVE_DRAWS = (("theta_x", "v_z"), ("theta_y", "v_z"))
+ADAPTIVE_SEEDS = (1, 2, 3)
+
+
+def _rule_attack(d: dict, kind: str, run_length: int, rng: np.random.Generator) -> np.ndarray:
+    """The ``ADAPTIVE_ATTACKS`` matrix (N, p) on the draw ``d``, with the scenario's ramp rate."""
+    N, p = d["E"].shape
+    px = list(d["sensors"]).index("p_x")
+    slope = d["E"][1, px] - d["E"][0, px]  # the scenario's ramp on p_x, per step
+    ramp_k = slope * np.arange(N)
+    E = np.zeros((N, p))
+    for t in range(N):
+        if kind == "hop":
+            i = (t // (run_length - 1)) % p
+            E[t, i] = ramp_k[t]
+            E[t, rng.choice([o for o in range(p) if o != i])] = rng.normal() * 5.0
+        else:
+            others = [o for o in range(p) if o != px]
+            E[t, px] = ramp_k[t]
+            E[t, others[(t // run_length) % len(others)]] = rng.normal() * 5.0
+    return E
+
+
+def _adaptive_row(args: tuple) -> tuple:
+    """One row of ``--adaptive``: the default KF+SE, the rule off, SE (l0) and the oracle."""
+    extra, kind, seed = args
+    base = _mitm_light(extra, seed)  # the scenario's model with noise streams of ``seed``
+    run_length = max(2, math.ceil(PERSISTENCE * base["T"] - 1e-9))
+    d = _redecode(base, _rule_attack(base, kind, run_length, np.random.default_rng(seed)))
+    return (",".join(extra), kind, seed, _score(d, _kfse(d, "KF+SE")),
+            _score(d, _kfse(d, "KF+SE", persistence=None)), _score(d, d["x_se"]),
+            _score(d, _oracle(d)))
+
+
+def adaptive_table(workers: int = 2) -> None:
+    """``--adaptive``: the ``ADAPTIVE_ATTACKS`` on ``ADAPTIVE_DRAWS`` over ``ADAPTIVE_SEEDS``."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(e, k, s) for e in ADAPTIVE_DRAWS for k in ADAPTIVE_ATTACKS for s in ADAPTIVE_SEEDS]
+    with ProcessPoolExecutor(workers) as pool:
+        rows = list(pool.map(_adaptive_row, jobs))
+    print("MITM model, attacks on the persistence rule: position RMSE (m), scored from l0's "
+          "first answer")
+    cols = ("KF+SE", "no persist.", "SE (l0)", "oracle")
+    print(f"{'extra states':14s} {'attack':10s} {'seed':>4s} " + " ".join(f"{c:>11s}"
+                                                                         for c in cols))
+    for r in rows:
+        print(f"{r[0]:14s} {r[1]:10s} {r[2]:4d} " + " ".join(f"{v:11.4f}" for v in r[3:]))
+    ratio = np.array([r[3] / r[4] for r in rows])
+    print(f"KF+SE / no persist.: median {np.median(ratio):.2f}, worst {ratio.max():.2f}")
+
+
 if __name__ == "__main__":
     if len(sys.argv) > 4 and sys.argv[1] == "--persistence" and sys.argv[3:5] == ["--mitm",
                                                                                    "all"]:
         persistence_table([float(v) for v in sys.argv[2].split(",")])
+    elif len(sys.argv) > 1 and sys.argv[1] == "--adaptive":
+        adaptive_table()
     elif len(sys.argv) > 2 and sys.argv[1] == "--mitm" and sys.argv[2] == "all":
         mitm_all()
     elif len(sys.argv) > 1 and sys.argv[1] == "--mitm":

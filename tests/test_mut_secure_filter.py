@@ -288,3 +288,22 @@ def test_the_settings_are_kept_as_given():
         "l0", "subtract-flagged", "none", 0.5)
     assert repr(skf) == ("SecureKalmanFilter(n_states=3, n_sensors=5, horizon=8, method='l0', "
                          "correction='subtract-flagged', k=0)")
+
+
+def test_with_fusion_the_count_of_lost_steps_starts_at_zero_after_each_fused_window():
+    """fusion="window": every window before the jump (k0 = 12) is fused, and the count of
+    gated steps starts from 0 after each. The windows holding the jump have no exact answer,
+    and those after it disagree with the lagged filter's prediction (the state jumped), so
+    they are not fused: the filter is lost from k0 and restarts from the window's exact fit
+    at the r-th gated step, k0 + r − 1 (a count left at 1 by a fusion restarts a step early)."""
+    system = random_system(10)
+    T = secest.analyze(system, q=1).horizon
+    N, k0, r = 30, 12, T + 3
+    X = _jumps(system, N, {k0})
+    Y = X @ system.C.T
+    tr = SecureKalmanFilter(system, Q=1e-12, R=1e-4, horizon=T, restart_after=r,
+                            method="l0").filter(Y)
+    err = np.linalg.norm(tr.x - X, axis=1)
+    restart = k0 + r - 1
+    assert not tr.flagged.any() and tr.rejected[k0:restart + 1].all()
+    assert (err[k0:restart] > 1.0).all() and err[restart] < 1e-6

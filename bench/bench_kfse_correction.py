@@ -72,17 +72,36 @@ def random_system(rng: np.random.Generator, n: int = 3, p: int = 5) -> secest.LT
     return secest.LTISystem(A, rng.normal(size=(p, n)))
 
 
+# the random systems (the first mode, and held out for --persistence): steps, sensor noise std,
+# process noise std
+RANDOM_N, RANDOM_SIGMA, RANDOM_Q = 200, 0.05, 0.01
+
+
+def _random_case(seed: int) -> tuple:
+    """Random system ``seed``: its generator (after the draws), the system, its horizon and the
+    attack (a ramp on sensor 0 from step 20 and 1.0 noise on the others)."""
+    rng = np.random.default_rng(seed)
+    system = random_system(rng)
+    T = secest.analyze(system).horizon
+    p = system.n_sensors
+    attack = ramp(RANDOM_N, p, 0, 0.05, start=20) + gaussian_noise(
+        RANDOM_N, p, range(1, p), 1.0, rng=rng
+    )
+    return rng, system, T, attack
+
+
+def _run_random(rng, system, attack, filters):
+    return simulate_receiver(
+        system, rng.normal(size=3) * 5, RANDOM_N, estimators=filters,
+        process_cov=RANDOM_Q**2, meas_cov=RANDOM_SIGMA**2, attack=attack, rng=rng,
+    )
+
+
 def main(n_seeds: int = 10) -> None:
-    N, sigma, q_noise = 200, 0.05, 0.01
+    sigma, q_noise = RANDOM_SIGMA, RANDOM_Q
     rows: dict[str, list[float]] = {}
     for seed in range(n_seeds):
-        rng = np.random.default_rng(seed)
-        system = random_system(rng)
-        T = secest.analyze(system).horizon
-        p = system.n_sensors
-        attack = ramp(N, p, 0, 0.05, start=20) + gaussian_noise(
-            N, p, range(1, p), 1.0, rng=rng
-        )
+        rng, system, T, attack = _random_case(seed)
         filters = {
             "kf": KalmanFilter(system, q_noise**2, sigma**2, P0=10.0),
             "gated": GatedKalmanFilter(system, q_noise**2, sigma**2, P0=10.0),
@@ -111,17 +130,14 @@ def main(n_seeds: int = 10) -> None:
             system, q_noise**2, sigma**2, T, P0=10.0, method="l0", fusion="none",
             decoder_options={"tol": 4 * sigma},
         )
-        run = simulate_receiver(
-            system, rng.normal(size=3) * 5, N, estimators=filters,
-            process_cov=q_noise**2, meas_cov=sigma**2, attack=attack, rng=rng,
-        )
+        run = _run_random(rng, system, attack, filters)
         for name, tr in run.estimates.items():
             err = tr.x[T:] - run.states[T:]
             rows.setdefault(name, []).append(float(np.sqrt(np.mean(err**2))))
         se = run.estimates["subtract-flagged"].x_secure[T:] - run.states[T:]
         rows.setdefault("SE alone", []).append(float(np.sqrt(np.nanmean(se**2))))
     ref = np.array(rows["subtract-flagged"])
-    print(f"N={N}, sigma={sigma}, seeds={n_seeds}; state RMSE after the window fills")
+    print(f"N={RANDOM_N}, sigma={sigma}, seeds={n_seeds}; state RMSE after the window fills")
     print(f"{'filter':28s} {'median RMSE':>12s} {'median ratio to subtract-flagged':>34s}")
     for name, vals in rows.items():
         v = np.array(vals)
@@ -356,23 +372,14 @@ def _persistence_draw(args: tuple) -> dict:
 def _random_persistence(values: list, n_seeds: int = 10) -> tuple[list, list]:
     """The first mode's random systems (held out): the default KF+SE on l0 per value, and SE
     (l0), state RMSE after the window fills."""
-    N, sigma, q_noise = 200, 0.05, 0.01
+    sigma, q_noise = RANDOM_SIGMA, RANDOM_Q
     rows, se = [], []
     for seed in range(n_seeds):
-        rng = np.random.default_rng(seed)
-        system = random_system(rng)
-        T = secest.analyze(system).horizon
-        p = system.n_sensors
-        attack = ramp(N, p, 0, 0.05, start=20) + gaussian_noise(
-            N, p, range(1, p), 1.0, rng=rng
-        )
+        rng, system, T, attack = _random_case(seed)
         filters = {str(v): SecureKalmanFilter(
             system, q_noise**2, sigma**2, T, P0=10.0, method="l0", persistence=v,
             decoder_options={"tol": 4 * sigma}) for v in values}
-        run = simulate_receiver(
-            system, rng.normal(size=3) * 5, N, estimators=filters,
-            process_cov=q_noise**2, meas_cov=sigma**2, attack=attack, rng=rng,
-        )
+        run = _run_random(rng, system, attack, filters)
         rows.append([float(np.sqrt(np.mean((run.estimates[str(v)].x[T:] - run.states[T:]) ** 2)))
                      for v in values])
         x_se = run.estimates[str(values[0])].x_secure[T:] - run.states[T:]

@@ -154,6 +154,36 @@ def test_persistent_sensors_are_widened_to_the_whole_window_and_nothing_else():
     assert persistent(a, None) is a
 
 
+def _assert_fusion_matches_dense(T, persistence, flags, widened):
+    """Run the default filter fed l0 results flagged by ``flags(k)`` on the seed-11 record and
+    check every fused step against the dense Gaussian conditional whose rows leave out
+    ``widened(k)`` in the window and the union of the windows' widened flags before it (the
+    lagged filter's rows). Returns the number of windows checked."""
+    sys, Q, R, P0, x0, Us, Ys = _record(seed=11)
+    ref = Trajectory(sys.A, sys.B, sys.C, Q, R, P0, x0, Us)
+    dec = secest.StreamingDecoder(sys, horizon=T)
+    skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0, persistence=persistence)
+    union = np.zeros((N, p), dtype=bool)
+    fused = 0
+    for k in range(N):
+        u = Us[k - 1] if k else None
+        res = dec.update(Ys[k], u_prev=u)
+        if res is not None:
+            res = dataclasses.replace(res, method="l0", attacked=flags(k))
+        est = skf.step(Ys[k], u, decoded=res)
+        if res is None:
+            continue
+        s = k - T + 1
+        window = widened(k)
+        union[s:k + 1] |= window
+        used = [~union[j] for j in range(s)] + [~f for f in window]
+        x_ref, P_ref = ref.posterior(k, Ys, used)
+        np.testing.assert_allclose(est.x, x_ref, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(est.P, P_ref, rtol=1e-8, atol=1e-10)
+        fused += 1
+    return fused
+
+
 def test_fusion_leaves_a_persistent_sensor_out_of_its_whole_window():
     # T = 4, persistence 0.5: a sensor flagged 2 steps in a row is out at every step of that
     # window; the first window (rows 0-3) flags sensor 1 at rows 0, 1 and 3 (2 looks clean:
@@ -161,8 +191,6 @@ def test_fusion_leaves_a_persistent_sensor_out_of_its_whole_window():
     # is). Reference: the dense Gaussian conditional with those entries out; rows 0-3 reach
     # the lagged filter at steps 4-7 with the union of the exact windows' flags, widened)
     T4 = 4
-    sys, Q, R, P0, x0, Us, Ys = _record(seed=11)
-    ref = Trajectory(sys.A, sys.B, sys.C, Q, R, P0, x0, Us)
 
     def flags(k):
         F = np.zeros((T4, p), dtype=bool)
@@ -172,26 +200,13 @@ def test_fusion_leaves_a_persistent_sensor_out_of_its_whole_window():
             F[2, 3] = True
         return F
 
-    dec = secest.StreamingDecoder(sys, horizon=T4)
-    skf = SecureKalmanFilter(sys, Q, R, T4, method=None, x0=x0, P0=P0, persistence=0.5)
-    union = np.zeros((N, p), dtype=bool)
-    for k in range(N):
-        u = Us[k - 1] if k else None
-        res = dec.update(Ys[k], u_prev=u)
-        if res is not None:
-            res = dataclasses.replace(res, method="l0", attacked=flags(k))
-        est = skf.step(Ys[k], u, decoded=res)
-        if res is None:
-            continue
-        s = k - T4 + 1
+    def widened(k):
         window = flags(k)
         if k == 3:
             window[:, 1] = True  # sensor 1 widened; sensor 3's single flag is not
-        union[s:k + 1] |= window
-        used = [~union[j] for j in range(s)] + [~f for f in window]
-        x_ref, P_ref = ref.posterior(k, Ys, used)
-        np.testing.assert_allclose(est.x, x_ref, rtol=1e-8, atol=1e-9)
-        np.testing.assert_allclose(est.P, P_ref, rtol=1e-8, atol=1e-10)
+        return window
+
+    _assert_fusion_matches_dense(T4, 0.5, flags, widened)
 
 
 def test_persistence_must_be_a_fraction():
@@ -257,8 +272,6 @@ def test_fusion_does_not_widen_rotating_noise_beyond_q_sensors_per_step():
     # (rows 1-6) has sensor 1 persistent but for row 3 (sensor 3 there): sensor 1 is out at
     # every step of it. Reference: the dense Gaussian conditional (as above)
     T6 = 6
-    sys, Q, R, P0, x0, Us, Ys = _record(seed=11)
-    ref = Trajectory(sys.A, sys.B, sys.C, Q, R, P0, x0, Us)
 
     def flags(k):
         F = np.zeros((T6, p), dtype=bool)
@@ -272,24 +285,4 @@ def test_fusion_does_not_widen_rotating_noise_beyond_q_sensors_per_step():
         return F
 
     by_hand = {5: flags(5), 6: flags(6) | np.eye(1, p, 1, dtype=bool), 7: flags(7)}
-    dec = secest.StreamingDecoder(sys, horizon=T6)
-    skf = SecureKalmanFilter(sys, Q, R, T6, method=None, x0=x0, P0=P0, persistence=1 / 3)
-    union = np.zeros((N, p), dtype=bool)
-    fused = 0
-    for k in range(N):
-        u = Us[k - 1] if k else None
-        res = dec.update(Ys[k], u_prev=u)
-        if res is not None:
-            res = dataclasses.replace(res, method="l0", attacked=flags(k))
-        est = skf.step(Ys[k], u, decoded=res)
-        if res is None:
-            continue
-        s = k - T6 + 1
-        window = by_hand[k]
-        union[s:k + 1] |= window
-        used = [~union[j] for j in range(s)] + [~f for f in window]
-        x_ref, P_ref = ref.posterior(k, Ys, used)
-        np.testing.assert_allclose(est.x, x_ref, rtol=1e-8, atol=1e-9)
-        np.testing.assert_allclose(est.P, P_ref, rtol=1e-8, atol=1e-10)
-        fused += 1
-    assert fused == 3
+    assert _assert_fusion_matches_dense(T6, 1 / 3, flags, by_hand.__getitem__) == 3

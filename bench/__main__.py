@@ -23,8 +23,10 @@ where the streaming path's time goes. The table is also written as JSON (``--out
 ``bench/results.json``) with the machine's load average and a calibration line (numpy's 10×10
 solve and Φᵀw timed here).
 
-BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, set below before
-numpy is imported, for this process only): the figures are per window on one core.
+BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, set by the
+``bench`` package before numpy is imported, for this process only): the figures are per window
+on one core.
+on one core.
 Timing is never a test: ``make test`` checks exactness only.
 
     .venv/bin/python -m bench [--windows 1000] [--systems 5] [--out bench/results.json] [--quick]
@@ -32,23 +34,19 @@ Timing is never a test: ``make test`` checks exactness only.
 
 from __future__ import annotations
 
+import argparse
 import os
+import platform
+import sys
+import time
+import tracemalloc
+from pathlib import Path
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import tracemalloc  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import secest  # noqa: E402
-from secest.decoders import fast as fastmod  # noqa: E402
-from secest.io import write_json_atomic  # noqa: E402
+import secest
+from secest.decoders import fast as fastmod
+from secest.io import write_json_atomic
 
 N_QR = {16: 30, 46: 10, 100: 3}  # the paper's form is slow: fewer windows at long horizons
 OPT_RTOL = 1e-7

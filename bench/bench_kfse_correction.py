@@ -5,7 +5,7 @@ correctable), a growing ramp on sensor 0 plus Gaussian noise on one random other
 step, measurement noise σ. Prints the state RMSE (after the window fills) of each filter, as
 medians over seeds, and each correction's ratio to ``subtract-flagged``.
 
-    .venv/bin/python bench/bench_kfse_correction.py [n_seeds]
+    .venv/bin/python -m bench.bench_kfse_correction [n_seeds]
 
 ``--mitm [extra,states]`` compares the same options on the MITM scenario instead (the shipped
 ``mitm.toml``, the seed's draw of the two extra states or the named pair), each fed the one
@@ -13,7 +13,7 @@ decode per window of l1 (``fast``) and of ``l0``, beside an oracle Kalman filter
 exactly the attacked entries from step 0 (``fusion`` and ``persistence`` act on l0's windows
 only); every row is scored on the steps the scenario scores (from the first window l0 answers):
 
-    .venv/bin/python bench/bench_kfse_correction.py --mitm [v_x,omega_y]
+    .venv/bin/python -m bench.bench_kfse_correction --mitm [v_x,omega_y]
 
 ``--mitm all`` runs every draw (two processes) and prints, per draw, the scenario's own rows
 (KF (gated), SE (l0), KF+SE), the default KF+SE without the window fusion, without
@@ -21,7 +21,7 @@ only); every row is scored on the steps the scenario scores (from the first wind
 assumption before it followed ``[noise]``; the flight has none), the default from ``k ≥ 3T``
 (after the start) and the oracle:
 
-    .venv/bin/python bench/bench_kfse_correction.py --mitm all
+    .venv/bin/python -m bench.bench_kfse_correction --mitm all
 
 ``--persistence 0.1,0.2,0.25,0.35,0.5 --mitm all`` is the sensitivity of the default KF+SE to
 its ``persistence`` (the value was chosen on the shipped MITM draws): per value (and ``none``,
@@ -30,39 +30,31 @@ SE (l0), on the 21 draws it was chosen on, on the same draws with another seed (
 noise streams: held out), on the random systems of the first mode (held out), and under two
 attacks that know the rule (see ``ADAPTIVE``):
 
-    .venv/bin/python bench/bench_kfse_correction.py --persistence 0.1,0.2,0.25,0.35,0.5 --mitm all
+    .venv/bin/python -m bench.bench_kfse_correction --persistence 0.1,0.2,0.25,0.35,0.5 --mitm all
 
 ``--adaptive`` runs two more attacks on the rule (see ``ADAPTIVE_ATTACKS``) on two draws over
 three noise seeds: the default KF+SE beside the rule off, SE (l0) and the oracle:
 
-    .venv/bin/python bench/bench_kfse_correction.py --adaptive
+    .venv/bin/python -m bench.bench_kfse_correction --adaptive
 """
 
 from __future__ import annotations
 
-import os
+import math
+import sys
 
-# single-threaded BLAS, as make sets it: l0's sparsest explanation of a window can turn on the
-# last bits of a product, and threaded BLAS sums in another order (the seed's draw: KF+SE
-# 2.3 mm single-threaded, 9.5 mm with OpenBLAS's threads here)
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import math  # noqa: E402
-import sys  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import secest  # noqa: E402
-from secest.attacks import gaussian_noise, ramp  # noqa: E402
-from secest.filters import (  # noqa: E402
+import secest
+from secest.attacks import gaussian_noise, ramp
+from secest.filters import (
     CORRECTIONS,
     GatedKalmanFilter,
     KalmanFilter,
     SecureKalmanFilter,
 )
-from secest.filters.fusion import PERSISTENCE  # noqa: E402
-from secest.simulate import simulate_receiver  # noqa: E402
+from secest.filters.fusion import PERSISTENCE
+from secest.simulate import simulate_receiver
 
 
 def random_system(rng: np.random.Generator, n: int = 3, p: int = 5) -> secest.LTISystem:
@@ -483,6 +475,8 @@ def adaptive_table(workers: int = 2) -> None:
 
 
 if __name__ == "__main__":
+    if not __package__:  # run as a file: the bench package's single-threaded BLAS is not set
+        sys.exit("run it as: .venv/bin/python -m bench.bench_kfse_correction [options]")
     if len(sys.argv) > 4 and sys.argv[1] == "--persistence" and sys.argv[3:5] == ["--mitm",
                                                                                    "all"]:
         persistence_table([float(v) for v in sys.argv[2].split(",")])

@@ -14,18 +14,14 @@ and which searched a level's tree (``l0-level{q}``). The machine's load average 
 
 from __future__ import annotations
 
+import argparse
 import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import argparse  # noqa: E402
+import secest
 
-import numpy as np  # noqa: E402
-
-import secest  # noqa: E402
-
-from .__main__ import (  # noqa: E402
+from .__main__ import (
     _CPU,
     _paths,
     _timed,

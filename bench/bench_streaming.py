@@ -19,19 +19,15 @@ For an A/B of two checkouts, run it under each (``PYTHONPATH=<other>/src``) alte
 
 from __future__ import annotations
 
+import argparse
 import os
+import time
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import time  # noqa: E402
+import secest
 
-import numpy as np  # noqa: E402
-
-import secest  # noqa: E402
-
-from .__main__ import attacked_stream, highspy_warm, quadrotor_case, random_system  # noqa: E402
+from .__main__ import attacked_stream, highspy_warm, quadrotor_case, random_system
 
 T_RANDOM = 46
 PER_SYSTEM = 200

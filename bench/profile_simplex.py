@@ -15,19 +15,14 @@ prediction, and of IRLS (the cold start). Needs numba.
 
 from __future__ import annotations
 
-import os
+import time
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import time  # noqa: E402
+import secest
+from secest.decoders import fast as fastmod
 
-import numpy as np  # noqa: E402
-
-import secest  # noqa: E402
-from secest.decoders import fast as fastmod  # noqa: E402
-
-from .__main__ import attacked_stream, random_system  # noqa: E402
+from .__main__ import attacked_stream, random_system
 
 
 def _best(f, *a, reps=20):

@@ -183,10 +183,10 @@ class SecureKalmanFilter:
     sensors, longest runs first, and each only if the steps it adds where ``q`` sensors are
     already out (where an attacker within ``q`` cannot be on it) are fewer than the steps it
     was flagged (:func:`secest.filters.fusion.persistent`). Measured against both attacks:
-    ``bench/bench_kfse_correction.py --adaptive``. The default ``PERSISTENCE`` was tuned on the
-    MITM scenario's draws; how the figures move with it, on a held-out seed and under an
+    ``python -m bench.bench_kfse_correction --adaptive``. The default ``PERSISTENCE`` was tuned
+    on the MITM scenario's draws; how the figures move with it, on a held-out seed and under an
     attacker who bursts a clean sensor for ``persistence · T`` steps to get it left out:
-    ``bench/bench_kfse_correction.py --persistence``; both in
+    ``python -m bench.bench_kfse_correction --persistence``; both in
     ``docs/reproduction.md``.
 
     A window whose decode fails (unobservable after dropping missing entries, solver failure)

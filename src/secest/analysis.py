@@ -106,13 +106,22 @@ class CorrectabilityReport:
         }
 
 
+def unit_scale(M: np.ndarray) -> float:
+    """A power of two ``c`` (so ``M·c`` is exact) with ``max |M·c|`` in ``[1/2, 1)``, as far as
+    a finite ``c`` reaches (subnormal ``M``); 1 for ``M = 0``."""
+    big = float(np.abs(M).max()) if M.size else 0.0
+    if big == 0:
+        return 1.0
+    return math.ldexp(1.0, min(-math.frexp(big)[1], 1000))
+
+
 def _eigen_supports(A: np.ndarray, C: np.ndarray):
     lam, V = np.linalg.eig(A)
     order = np.lexsort((lam.imag, lam.real))
     lam, V = lam[order], V[:, order]
-    big = float(np.abs(C).max()) if C.size else 0.0
-    if big > 0.0:  # supports and margins are scale-free: C by a power of two near 1 (exact),
-        C = np.ldexp(C, -np.frexp(big)[1])  # so C V cannot overflow (C entries of 1e308)
+    # supports and margins are scale-free: C by a power of two near 1 (exact), so C V cannot
+    # overflow (C entries of 1e308)
+    C = C * unit_scale(C)
     CV = C @ V
     norms = np.linalg.norm(CV, axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):

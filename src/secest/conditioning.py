@@ -25,7 +25,7 @@ import numpy as np
 import scipy.optimize as sopt
 
 from ._validation import InputError, as_int, as_positive_float, as_rng, freeze_arrays
-from .analysis import max_correctable, sensor_losses
+from .analysis import max_correctable, sensor_losses, unit_scale
 from .systems import LTISystem, as_system
 
 __all__ = ["L0_TOL_PER_NOISE", "L1_BREAK_RATIO", "MAX_WINDOW_ROWS", "RobustnessReport",
@@ -249,7 +249,7 @@ def robustness(
     rows = (p - 2 * q) * T
     # on Φ·c (c below: a power of two bringing max |Φ| near 1), where the descent's Gram
     # matrices neither overflow (C ~ 1e300) nor underflow to 0 (C ~ 1e-300); σ(Φ) = σ(Φ·c) / c
-    c = _unit_scale(Phi)
+    c = unit_scale(Phi)
     sig_persistent, lost_persistent, sig_sampled = _l0_sigmas(blocks * c, 2 * q, n_samples, gen)
     sig_persistent, sig_sampled = sig_persistent / c, sig_sampled / c
     tol = L0_TOL_PER_NOISE * noise_std
@@ -294,15 +294,6 @@ def robustness(
         l1_sensors=used,
         sensor_names=names,
     )
-
-
-def _unit_scale(M: np.ndarray) -> float:
-    """A power of two ``c`` (so ``M·c`` is exact) with ``max |M·c|`` in ``[1/2, 1)``, as far as
-    a finite ``c`` reaches (subnormal ``M``); 1 for ``M = 0``."""
-    big = float(np.abs(M).max()) if M.size else 0.0
-    if big == 0:
-        return 1.0
-    return math.ldexp(1.0, min(-math.frexp(big)[1], 1000))
 
 
 # ----------------------------------------------------------------------------------------- l0

@@ -94,25 +94,32 @@ def noise_cov(std: float, size: int) -> np.ndarray | None:
     return None if std == 0 else np.full(size, std**2)
 
 
+def _measurement_std(s: Scenario) -> float:
+    """The sensor noise std the filters assume: ``[estimator]``'s, 0 meaning the truth's
+    (``[noise]``); 0 in a noiseless scenario (callers needing R > 0 fall back to
+    ``R_FALLBACK_STD``)."""
+    return s.estimator.kf_measurement_std or s.noise.measurement_std
+
+
 def filter_noise(s: Scenario, n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
     """The Kalman filters' ``Q, R``: ``[estimator]``'s assumed stds, 0 meaning the truth's
     (``[noise]``). ``Q`` may be 0 (a flight with no process noise, as the paper's MITM: the
     filters then know the model is exact); ``R`` must be positive definite, so a noiseless
     scenario's filters assume ``R_FALLBACK_STD``."""
     q_std = s.estimator.kf_process_std or s.noise.process_std
-    r_std = s.estimator.kf_measurement_std or s.noise.measurement_std or R_FALLBACK_STD
+    r_std = _measurement_std(s) or R_FALLBACK_STD
     return np.full(n, q_std**2), np.full(p, r_std**2)
 
 
 def attack_tol(s: Scenario) -> float:
-    r_std = s.estimator.kf_measurement_std or s.noise.measurement_std or R_FALLBACK_STD
+    r_std = _measurement_std(s) or R_FALLBACK_STD
     return s.estimator.attack_tol_sigmas * r_std
 
 
 def method_options(s: Scenario, method: str) -> dict:
     """Options a compared method needs under noise (l0: its consistency threshold)."""
     if method == "l0":
-        r_std = s.estimator.kf_measurement_std or s.noise.measurement_std
+        r_std = _measurement_std(s)
         out = {"max_leaves": L0_MAX_LEAVES}
         return out | ({"tol": s.estimator.l0_tol_sigmas * r_std} if r_std > 0 else {})
     return {}

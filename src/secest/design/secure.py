@@ -341,8 +341,13 @@ def design_secure_gain(
 
     c0 = start_coefficients(A0, B, ref, gen)
     es = Eigenstructure(A0, B, C, Q, R, ref, c0)
+    # the LQR reference's report and conditioning do not depend on G: computed once here
+    # rather than for every candidate _assess judges
+    lqr_report = analyze(LTISystem(ref_lqr.A_closed, C))
+    lqr_sigma = sensor_loss_conditioning(LTISystem(ref_lqr.A_closed, C), T, q).sigma_min
     judge = {"objective": objective, "margin_floor": margin_floor, "horizon": T, "q": q,
-             "cost_budget": cost_budget, "gain_budget": gain_budget}
+             "cost_budget": cost_budget, "gain_budget": gain_budget,
+             "lqr_report": lqr_report, "lqr_sigma": lqr_sigma}
     if objective == "conditioning":
         cond = ConditioningProblem(es, SensorLoss(C, T, q), ref_lqr, cost_budget=cost_budget,
                                    gain_budget=gain_budget, min_separation=min_separation,
@@ -409,14 +414,13 @@ def design_secure_gain(
 
 
 def _assess(G, A0, B, C, Q, R, ref, ref_lqr, *, objective, margin_floor, horizon, q,
-            cost_budget, gain_budget, message=None) -> SecureDesign:
-    """Recompute every reported number independently and judge the requirements."""
+            cost_budget, gain_budget, lqr_report, lqr_sigma, message=None) -> SecureDesign:
+    """Recompute every reported number of ``G`` independently and judge the requirements
+    (``lqr_report``, ``lqr_sigma``: the LQR reference's, computed once by the caller)."""
     A_cl = A0 + B @ G
     p = C.shape[0]
     report = analyze(LTISystem(A_cl, C))
-    lqr_report = analyze(LTISystem(ref_lqr.A_closed, C))
     sigma = sensor_loss_conditioning(LTISystem(A_cl, C), horizon, q).sigma_min
-    lqr_sigma = sensor_loss_conditioning(LTISystem(ref_lqr.A_closed, C), horizon, q).sigma_min
     poles = np.sort(np.linalg.eigvals(A_cl).real)
     cost = closed_loop_cost(A_cl, G, Q, R)
     cost_ratio = cost / ref_lqr.cost

@@ -83,6 +83,13 @@ class KalmanFilter:
         self.P0 = _readonly(
             np.eye(n) if P0 is None else as_covariance("P0", P0, n, definite=False)
         )
+        # fixed per filter, so made once here rather than at every reset
+        self._eye = np.eye(n)
+        # views: the same products as C.T, A.T each step, one attribute lookup
+        self._Ct, self._At = system.C.T, system.A.T
+        self._zeros = _readonly(np.zeros(p))  # shared by the records of plain updates
+        self._none = np.zeros(p, dtype=bool)
+        self._none.setflags(write=False)
         self.reset()
 
     def __repr__(self) -> str:
@@ -98,13 +105,6 @@ class KalmanFilter:
         self.k = 0
         self._x = self.x0.copy()
         self._P = self.P0.copy()
-        n, p = self.system.n_states, self.system.n_sensors
-        self._eye = np.eye(n)
-        # views: the same products as C.T, A.T each step, one attribute lookup
-        self._Ct, self._At = self.system.C.T, self.system.A.T
-        self._zeros = _readonly(np.zeros(p))  # shared by the records of plain updates
-        self._none = np.zeros(p, dtype=bool)
-        self._none.setflags(write=False)
 
     def restart(self, x: object, P: object) -> None:
         """Continue from the estimate ``x`` with covariance ``P`` (e.g. another estimator's);

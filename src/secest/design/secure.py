@@ -323,9 +323,9 @@ def design_secure_gain(
             f"min_separation={min_separation} must be below the smallest reference-pole gap "
             f"{np.diff(ref).min():.4g}"
         )
+    big = float(np.abs(B).max())  # B's scale: the same for every reference pole
     for lam in ref:
         rank = np.linalg.matrix_rank(np.hstack([A0 - lam * np.eye(n), B]))
-        big = float(np.abs(B).max())
         if rank < n and big > 0 and np.linalg.matrix_rank(
                 np.hstack([A0 - lam * np.eye(n), B / big])) == n:  # the scale, not the plant
             raise InputError(

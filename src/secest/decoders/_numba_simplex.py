@@ -336,8 +336,6 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
             for a in range(n):
                 g[a] -= uj2 * Phi[j, a]
             u[j] = -u[j]
-        if q < 0:
-            return False, pivot
         for a in range(n):
             x[a] += tq * d[a]
         for i in range(m):

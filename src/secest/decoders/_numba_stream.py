@@ -25,12 +25,6 @@ NOT_FINITE, GENERAL = -2, -1
 _HEAD = 7
 
 
-def prep_sizes(m: int, n: int) -> int:
-    """Length of a method's ``prep``: Φ (m·n), Φᵀ (n·m), the perturbation (m), ``fopt`` (3),
-    the column scale."""
-    return 2 * m * n + m + 4
-
-
 def state_sizes(T: int, p: int, n: int) -> tuple[int, int]:
     """Lengths of a stream's float and int state.
 
@@ -61,7 +55,8 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     T, p, rescale_exp = si[0], si[1], si[2]
     m = T * p
     n = out.shape[0] - m
-    # the method's prepared matrices
+    # the method's prepared matrices (``prep``, laid out by ``FastLAD.__init__``: Φ, Φᵀ, the
+    # perturbation, fopt (3), the column scale)
     Phi = prep[: m * n].reshape(m, n)
     PhiT = prep[m * n : 2 * m * n].reshape(n, m)
     perturb = prep[2 * m * n : 2 * m * n + m]

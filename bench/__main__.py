@@ -181,6 +181,12 @@ def highspy_warm(system, T, W):
     return _timed(solve, W[1:])
 
 
+def sliding_windows(Ys, T):
+    """The stream's windows of ``T`` steps as one contiguous array: ``W[i] = Ys[i:i+T]``."""
+    p = Ys.shape[1]
+    return np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(Ys, (T, p))[:, 0])
+
+
 def bench_case(name, systems, T, q, windows, rng, quick):
     """Every method on the same windows: ``windows`` sliding windows split over ``systems`` (one
     attacked trajectory each), times pooled over the systems (one system alone is a lucky or an
@@ -189,9 +195,8 @@ def bench_case(name, systems, T, q, windows, rng, quick):
     per = max(2, windows // len(systems))
     data = []
     for system in systems:
-        p = system.n_sensors
         Ys = attacked_stream(rng, system, per + T - 1, q)
-        W = np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(Ys, (T, p))[:, 0])
+        W = sliding_windows(Ys, T)
         data.append((system, Ys, W))  # W[i] = Ys[i:i+T], (per, T, p)
     acc: dict[str, dict] = {}
 

@@ -31,7 +31,13 @@ import numpy as np  # noqa: E402
 
 import secest  # noqa: E402
 
-from .__main__ import attacked_stream, highspy_warm, quadrotor_case, random_system  # noqa: E402
+from .__main__ import (  # noqa: E402
+    attacked_stream,
+    highspy_warm,
+    quadrotor_case,
+    random_system,
+    sliding_windows,
+)
 
 T_RANDOM = 46
 PER_SYSTEM = 200
@@ -45,11 +51,6 @@ def bench_streams(seed: int = 2016) -> list[tuple]:
         attacked_stream(rng, system, PER_SYSTEM + 16 - 1, 2)
     systems = [random_system(rng) for _ in range(5)]
     return [(s, attacked_stream(rng, s, PER_SYSTEM + T_RANDOM - 1, 2)) for s in systems]
-
-
-def _windows(Ys, T):
-    p = Ys.shape[1]
-    return np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(Ys, (T, p))[:, 0])
 
 
 def time_stream(system, T, Ys, repeats):
@@ -94,7 +95,7 @@ def time_stream(system, T, Ys, repeats):
 
 
 def highspy_best(system, T, Ys, repeats):
-    W = _windows(Ys, T)
+    W = sliding_windows(Ys, T)
     best = None
     for _ in range(repeats):
         out = highspy_warm(system, T, W)

@@ -88,7 +88,7 @@ class BudgetSearch:
                 if size < n:
                     continue
                 U, sv, _ = np.linalg.svd(Phi[rows], full_matrices=True)
-                full = np.flatnonzero(sv[:, -1] > tree.RANK_RTOL * np.maximum(sv[:, 0], tree.TINY))
+                full = np.flatnonzero(tree.full_rank_sv(sv))
                 # shuffled (fixed seed) and cut in chunks: the search stops at the first chunk
                 # holding a verified explanation, and neighbouring combinations share steps
                 full = full[gen.permutation(full.size)]
@@ -222,7 +222,7 @@ class BudgetSearch:
                 rows = np.array(list(itertools.combinations(range(Phi.shape[0]), size)),
                                 dtype=np.intp)
                 U, sv, _ = np.linalg.svd(Phi[rows], full_matrices=True)
-                full = np.flatnonzero(sv[:, -1] > tree.RANK_RTOL * np.maximum(sv[:, 0], tree.TINY))
+                full = np.flatnonzero(tree.full_rank_sv(sv))
                 L = np.ascontiguousarray(np.swapaxes(U[full][:, :, n:], 1, 2))
                 self._chunks = [(rows[full], L)]
                 self.exhaustive = True

@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = [
     "LEAF_FACTOR", "REDUNDANCY", "COMBO_CHUNK", "MAX_LEAVES", "RANK_RTOL", "TINY",
-    "BudgetExceeded", "Level", "full_rank", "step_order", "survivors",
+    "BudgetExceeded", "Level", "full_rank", "full_rank_sv", "step_order", "survivors",
 ]
 
 #: Leaf test threshold, in multiples of ``tol``.
@@ -100,7 +100,7 @@ def _rank_and_basis(Phi: np.ndarray, rows: np.ndarray, n: int) -> tuple[np.ndarr
         return np.zeros(rows.shape[0], dtype=bool), np.zeros((rows.shape[0], 0, s))
     mats = Phi[rows]  # (N, s, n)
     U, sv, _ = np.linalg.svd(mats, full_matrices=True)
-    done = sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], TINY)
+    done = full_rank_sv(sv)
     L = np.swapaxes(U[:, :, n:], 1, 2)  # (N, s - n, s): L Φ_S = 0, orthonormal rows
     return done, np.ascontiguousarray(L)
 
@@ -148,6 +148,12 @@ def survivors(rows_list: list[np.ndarray], nulls: list[np.ndarray], r: np.ndarra
         if ok.size:
             out.append(rows[ok[np.argsort(z[ok], kind="stable")]])
     return out
+
+
+def full_rank_sv(sv: np.ndarray) -> np.ndarray:
+    """Which of a stack's matrices, by their singular values ``sv`` (N, k; descending), have
+    rank k: ``σ_min / σ_max > RANK_RTOL`` (:func:`full_rank`'s test, batched)."""
+    return sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], TINY)
 
 
 def full_rank(M: np.ndarray, n: int) -> bool:

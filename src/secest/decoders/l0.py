@@ -294,6 +294,10 @@ class L0(Method):
         clean = np.abs(r - pred) <= tol
         if clean.sum() < n:
             return None
+        return self._explanation(x, pred, clean)
+
+    def _explanation(self, x: np.ndarray, pred: np.ndarray, clean: np.ndarray) -> Explanation:
+        """``x`` with its prediction and clean rows, counted per step and in all."""
         per_step = np.add.reduceat((~clean).astype(np.intp), self._starts)
         return Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
 
@@ -322,11 +326,11 @@ class L0(Method):
             x = np.linalg.lstsq(Phi[trial], r[trial], rcond=None)[0]
             pred = Phi @ x
             clean = np.abs(r - pred) <= tol
-            per_step = np.add.reduceat((~clean).astype(np.intp), self._starts)
-            if per_step.max(initial=0) > e.worst:
+            polished = self._explanation(x, pred, clean)
+            if polished.worst > e.worst:
                 break
             keep = trial & clean
-            e = Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
+            e = polished
         return e
 
     def _single(self, e: Explanation, r: np.ndarray, tol: float, path: str,

@@ -311,5 +311,4 @@ class BudgetSearch:
         clean = np.abs(r - pred) <= tol
         if (~clean).sum() > e.total:
             return e
-        per_step = np.add.reduceat((~clean).astype(np.intp), self.m._starts)
-        return Explanation(x, pred, clean, int(per_step.max(initial=0)), int((~clean).sum()))
+        return self.m._explanation(x, pred, clean)

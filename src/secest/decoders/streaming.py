@@ -26,8 +26,6 @@ from .secure import DEFAULT_METHOD, SecureDecoder
 
 __all__ = ["StreamingDecoder"]
 
-_TINY = np.finfo(float).tiny
-
 
 class StreamingDecoder:
     """Sliding-window secure decoder for one measurement stream.

@@ -341,7 +341,7 @@ class CompiledStep:
     """
 
     __slots__ = ("GENERAL", "state", "_m", "_run", "_NOT_FINITE", "_sf", "_si", "_wf", "_wi",
-                 "_w", "_figs", "_basis", "_n", "_rows")
+                 "_figs", "_basis", "_n", "_rows")
 
     def __init__(self, method: FastLAD, A: np.ndarray, decoder) -> None:
         from . import _numba_stream as ks
@@ -358,8 +358,7 @@ class CompiledStep:
         o += n * n
         sf[o] = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
         sf[o + 1] = ATTACK_RTOL
-        self._w = sf[o + 2 : o + 2 + rows]
-        self._figs = sf[o + 2 + rows : o + 8 + rows]
+        self._figs = sf[o + 2 + rows : o + 8 + rows]  # (after the witness w, T·p)
         si[:3] = (T, p, RESCALE_EXP)
         h = ks._HEAD
         self._basis = si[h + n : h + 2 * n]

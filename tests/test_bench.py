@@ -55,7 +55,10 @@ def test_profile_simplex_splits_the_kernel_time():
     assert out["pivots_median"] >= 1
     # --starts: every simplex window is retried from IRLS, the others where the kernel had them
     assert 0 < out["start_irls_windows"] <= out["simplex_windows"]
-    assert out["start_vertex_windows"] <= out["simplex_windows"]
+    # the fixed seed has simplex windows after a simplex window (the propagated vertex) and after
+    # an exact fit (the prediction): a start path that never runs fails here
+    assert 0 < out["start_vertex_windows"] <= out["simplex_windows"]
+    assert 0 < out["start_prediction_windows"] <= out["simplex_windows"]
     assert out["start_irls_pivots_mean"] >= 1
 
 

@@ -57,9 +57,12 @@ def work_sizes(m, n):
 
 
 @njit(cache=True)
-def _abs_into(v, out):
-    for i in range(v.shape[0]):
-        out[i] = abs(v[i])
+def _pick_by_fit(Phi, res, score, pref, basis, sf, si):
+    """The start basis: ``pref`` first, then the rows best fitted by the point whose residuals
+    are ``res`` (:func:`._numba_simplex._pick_ws` by ``|res|``, into ``score``)."""
+    for i in range(res.shape[0]):
+        score[i] = abs(res[i])
+    return _pick_ws(Phi, score, pref, basis, sf, si)
 
 
 @njit(cache=True)
@@ -117,8 +120,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     nz = _count_zeros(res, ztol)
     have_basis = False
     if nz <= n:  # the guess is not an exact fit: snap it to the vertex of its n best rows
-        _abs_into(res, v)
-        if not _pick_ws(Phi, v, pref, basis, sf, si):
+        if not _pick_by_fit(Phi, res, v, pref, basis, sf, si):
             return FAILED, 0, 0
         have_basis = True
         if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
@@ -130,14 +132,12 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         return PREDICTED, 0, nz
     if use_alt:
         _res_t(PhiT, r, x_alt, v)
-        _abs_into(v, v)
-        if not _pick_ws(Phi, v, pref, basis, sf, si):
+        if not _pick_by_fit(Phi, v, v, pref, basis, sf, si):
             return FAILED, 0, 0
     elif not have_basis:
         # (among the zero rows of a degenerate vertex, the smallest residuals — rounding — pick
         # a start nearer the optimum than zero rows in index order)
-        _abs_into(res, v)
-        if not _pick_ws(Phi, v, pref, basis, sf, si):
+        if not _pick_by_fit(Phi, res, v, pref, basis, sf, si):
             return FAILED, 0, 0
     # first on the perturbed program; if its optimum does not certify (a gap of the
     # perturbation's size), clean up without perturbation from the final basis, as HiGHS does

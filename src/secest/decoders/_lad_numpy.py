@@ -19,8 +19,8 @@ from .certificate import CERT_RTOL, certificate_figures
 
 __all__ = [
     "ZERO_RTOL", "BOUND_TOL", "DEFAULT_MAX_PIVOTS", "DEFAULT_IRLS_ITERS", "NEWTON_ITERS",
-    "PERTURB_RTOL", "REFACTOR_EVERY", "FARKAS_RTOL", "FastSolution", "irls", "pick_basis",
-    "witness", "dual_simplex", "next_rows", "solve_window", "perturbation",
+    "PERTURB_RTOL", "REFACTOR_EVERY", "FARKAS_RTOL", "IRLS_FLOOR_RTOL", "FastSolution", "irls",
+    "pick_basis", "witness", "dual_simplex", "next_rows", "solve_window", "perturbation",
 ]
 
 #: A residual ``|r_i − φ_iᵀx| ≤ ZERO_RTOL · ‖r‖∞`` counts as zero (the row is fitted exactly).
@@ -36,6 +36,8 @@ DEFAULT_IRLS_ITERS = 4
 #: the bench's T = 46 windows need 9–17 steps; 12 gave the lowest median of 8, 12 and 20
 #: (``python -m bench.bench_streaming``, alternating runs).
 NEWTON_ITERS = 12
+#: IRLS weights are ``1 / max(|residual|, IRLS_FLOOR_RTOL · ‖r‖∞)``.
+IRLS_FLOOR_RTOL = 1e-12
 #: Relative size of the cost perturbation in the dual simplex.
 PERTURB_RTOL = 1e-7
 #: The explicit basis inverse of the dual simplex is refactored every this many pivots.
@@ -126,8 +128,8 @@ def _basis_inverse(Phi: np.ndarray, basis: np.ndarray) -> np.ndarray | None:
 
 def irls(Phi: np.ndarray, r: np.ndarray, iters: int) -> np.ndarray | None:
     """A cold-start guess of the LAD ``x``: least squares, then ``iters`` reweighted steps
-    ``x = (Φᵀ D Φ)⁻¹ Φᵀ D r`` with ``D = diag(1 / max(|r − Φx|, 1e-12 ‖r‖∞))`` (Cholesky).
-    None when a normal matrix is not positive definite."""
+    ``x = (Φᵀ D Φ)⁻¹ Φᵀ D r`` with ``D = diag(1 / max(|r − Φx|, IRLS_FLOOR_RTOL ‖r‖∞))``
+    (Cholesky). None when a normal matrix is not positive definite."""
     scale = max(float(np.abs(r).max(initial=0.0)), _TINY)
     wts = np.ones(r.size)
     x = None
@@ -138,7 +140,7 @@ def irls(Phi: np.ndarray, r: np.ndarray, iters: int) -> np.ndarray | None:
         x = _chol_solve(L, Phi.T @ (wts * r))
         if it == iters:
             break
-        wts = 1.0 / np.maximum(np.abs(r - Phi @ x), 1e-12 * scale)
+        wts = 1.0 / np.maximum(np.abs(r - Phi @ x), IRLS_FLOOR_RTOL * scale)
     return x
 
 

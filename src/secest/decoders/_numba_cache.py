@@ -15,9 +15,10 @@ import functools
 import hashlib
 from pathlib import Path
 
-#: The modules of the compiled fast path: an edit to any of them recompiles all.
-FILES = ("_numba_linalg.py", "_numba_simplex.py", "_numba_witness.py", "_fast_numba.py",
-         "_numba_stream.py")
+#: The modules of the compiled fast path, and the numpy module whose constants (tolerances,
+#: iteration limits) the kernels take as compile-time constants: an edit to any recompiles all.
+FILES = ("_lad_numpy.py", "_numba_layout.py", "_numba_linalg.py", "_numba_simplex.py",
+         "_numba_witness.py", "_fast_numba.py", "_numba_stream.py")
 _HERE = Path(__file__).resolve().parent
 
 

@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
+from ._lad_numpy import CHOL_RTOL, LU_RTOL
 
 _TINY = np.finfo(np.float64).tiny
 
@@ -146,7 +147,7 @@ def _lu_inverse(M, out, work):
             if abs(work[a, c]) > pv:
                 pv = abs(work[a, c])
                 piv = a
-        if pv <= 1e-14 * big:
+        if pv <= LU_RTOL * big:
             return False
         if piv != c:
             for b in range(n):
@@ -181,7 +182,7 @@ def _cholesky(G, L):
         s = G[j, j]
         for k in range(j):
             s -= L[j, k] * L[j, k]
-        if s <= 1e-13 * tr:
+        if s <= CHOL_RTOL * tr:
             return False
         d = np.sqrt(s)
         L[j, j] = d

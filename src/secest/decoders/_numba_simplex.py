@@ -12,13 +12,17 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
+from ._lad_numpy import INDEPENDENCE_RTOL, LU_RTOL, REFACTOR_EVERY
 from ._numba_linalg import _FM, _TINY, _absmax, _atv, _lu_inverse, _mul_t, _res_t
+
+#: a row whose one-shot orthogonal part² is below this fraction of its norm² is rejected at once
+_REJECT2 = 0.25 * INDEPENDENCE_RTOL * INDEPENDENCE_RTOL
 
 
 @njit(cache=True)
 def _independent(Phi, i, Q, v, k):
     """Row ``i`` against the orthonormal rows ``Q[:k]``: True, and ``Q[k]`` set, when its part
-    orthogonal to them is more than ``INDEPENDENCE_RTOL = 1e-4`` of its norm.
+    orthogonal to them is more than ``INDEPENDENCE_RTOL`` of its norm.
 
     Two rounds of Gram–Schmidt decide, as in the numpy engine; a one-shot ``‖v‖² − ‖Q v‖²``
     rejects first, cheaply, when it is below a quarter of the threshold (its rounding is ~1e-16
@@ -37,7 +41,7 @@ def _independent(Phi, i, Q, v, k):
         for j in range(n):
             s += Q[a, j] * v[j]
         c2 += s * s
-    if norm2 - c2 < 0.25e-8 * norm2:
+    if norm2 - c2 < _REJECT2 * norm2:
         return False
     for _ in range(2):
         for a in range(k):
@@ -50,7 +54,7 @@ def _independent(Phi, i, Q, v, k):
     for j in range(n):
         nv += v[j] * v[j]
     nv = np.sqrt(nv)
-    if nv <= 1e-4 * np.sqrt(norm2):
+    if nv <= INDEPENDENCE_RTOL * np.sqrt(norm2):
         return False
     for j in range(n):
         Q[k, j] = v[j] / nv
@@ -352,7 +356,7 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
         u[q] = 0.0
         res[q] = 0.0
         basis[lv] = q
-        if (pivot + 1) % 16 == 0:  # refactor: Φ_B⁻¹ and x afresh
+        if (pivot + 1) % REFACTOR_EVERY == 0:  # refactor: Φ_B⁻¹ and x afresh
             if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
                 return False, pivot + 1
             _res_t(PhiT, r, x, res)
@@ -367,7 +371,7 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
                 z[b] = s
                 zmax = max(zmax, abs(s))
             zl = z[lv]
-            if abs(zl) <= 1e-14 * zmax:
+            if abs(zl) <= LU_RTOL * zmax:
                 return False, pivot + 1
             z[lv] -= 1.0
             for a in range(n):

@@ -4,8 +4,8 @@
 warm state (``StreamingDecoder._guess``), the window kernel with its certificate, the warm
 state's update (``StreamingDecoder._remember``) and the ``attacked`` flags — with its arguments
 packed into a few flat buffers, because numba's dispatch costs ~0.2 µs an argument: the method's
-prepared matrices (``prep``, ``iopt``), the stream's state (``sf``, ``si``; layout in
-:func:`state_sizes`), the shared workspace of the window kernel, the row and the two outputs.
+prepared matrices (``prep``, ``iopt``), the stream's state (``sf``, ``si``), the shared workspace
+of the window kernel, the row and the two outputs (layouts: :mod:`._numba_layout`).
 """
 
 from __future__ import annotations
@@ -17,24 +17,16 @@ from numba import njit
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._fast_numba import FAILED, SIMPLEX, _next_rows, _propagate, window_kernel
+from ._numba_layout import float_state_layout, int_state_layout, prep_layout
 from ._numba_linalg import _TINY, _within
 
 #: stream_step's codes beyond window_kernel's: the caller decodes the (shifted) window itself
 NOT_FINITE, GENERAL = -2, -1
-#: the int state's header: T, p, rescale_exp, then ws (4)
-_HEAD = 7
 
-
-def state_sizes(T: int, p: int, n: int) -> tuple[int, int]:
-    """Lengths of a stream's float and int state.
-
-    Float: the ring buffer Y (T·p), ``xs`` (2·n: the exact-fit track's x0, the previous x0), A
-    (n·n), ``tol_abs``, ``tol_rel``, the witness w (T·p), the certificate's figures (6). Int: T,
-    p, ``rescale_exp``, ``ws`` (4), ``bs`` (n: the previous generic vertex's basis), the basis
-    (n), the start's candidates (n + p).
-    """
-    m = T * p
-    return m + 2 * n + n * n + 2 + m + 6, _HEAD + 3 * n + p
+# the layouts of the packed buffers (:mod:`._numba_layout`), compiled for the step
+_prep_layout = njit(cache=True)(prep_layout)
+_float_state_layout = njit(cache=True)(float_state_layout)
+_int_state_layout = njit(cache=True)(int_state_layout)
 
 
 @njit(cache=True)
@@ -55,28 +47,28 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     T, p, rescale_exp = si[0], si[1], si[2]
     m = T * p
     n = out.shape[0] - m
-    # the method's prepared matrices (``prep``, laid out by ``FastLAD.__init__``: Φ, Φᵀ, the
-    # perturbation, fopt (3), the column scale)
-    Phi = prep[: m * n].reshape(m, n)
-    PhiT = prep[m * n : 2 * m * n].reshape(n, m)
-    perturb = prep[2 * m * n : 2 * m * n + m]
-    fopt = prep[2 * m * n + m : 2 * m * n + m + 3]
-    col_scale = prep[2 * m * n + m + 3]
-    # the stream's state
+    # the method's prepared matrices (``prep``: :func:`._numba_layout.prep_layout`)
+    o_phit, o_pert, o_fopt, o_cs, _ = _prep_layout(m, n)
+    Phi = prep[:o_phit].reshape(m, n)
+    PhiT = prep[o_phit:o_pert].reshape(n, m)
+    perturb = prep[o_pert:o_fopt]
+    fopt = prep[o_fopt:o_cs]
+    col_scale = prep[o_cs]
+    # the stream's state (:func:`._numba_layout.float_state_layout`, ``int_state_layout``)
+    o_xs, o_a, o_tol, o_w, o_figs, nf = _float_state_layout(m, n)
     r = sf[:m]
     Yb = r.reshape(T, p)
-    xt = sf[m : m + n]
-    xp = sf[m + n : m + 2 * n]
-    o = m + 2 * n
-    A = sf[o : o + n * n].reshape(n, n)
-    o += n * n
-    tol_abs, tol_rel = sf[o], sf[o + 1]
-    w = sf[o + 2 : o + 2 + m]
-    figs = sf[o + 2 + m : o + 8 + m]
-    ws = si[3:_HEAD]
-    bs = si[_HEAD : _HEAD + n]
-    basis = si[_HEAD + n : _HEAD + 2 * n]
-    pref = si[_HEAD + 2 * n : _HEAD + 3 * n + p]
+    xt = sf[o_xs : o_xs + n]
+    xp = sf[o_xs + n : o_a]
+    A = sf[o_a:o_tol].reshape(n, n)
+    tol_abs, tol_rel = sf[o_tol], sf[o_tol + 1]
+    w = sf[o_w:o_figs]
+    figs = sf[o_figs:nf]
+    o_ws, o_bs, o_basis, o_pref, ni = _int_state_layout(n, p)
+    ws = si[o_ws:o_bs]
+    bs = si[o_bs:o_basis]
+    basis = si[o_basis:o_pref]
+    pref = si[o_pref:ni]
     x = out[:n]
     attack = out[n:]
     for j in range(p):

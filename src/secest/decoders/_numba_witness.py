@@ -13,6 +13,7 @@ from __future__ import annotations
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
+from ._lad_numpy import ARMIJO, DAMPING_HALVINGS, FARKAS_RTOL, IRLS_FLOOR_RTOL, WITNESS_RTOL
 from ._numba_linalg import (
     _FM,
     _TINY,
@@ -46,7 +47,7 @@ def irls_fast(PhiT, r, iters, x, G, L, wts, res):
             break
         _res_t(PhiT, r, x, res)
         for i in range(m):
-            wts[i] = 1.0 / max(abs(res[i]), 1e-12 * scale)
+            wts[i] = 1.0 / max(abs(res[i]), IRLS_FLOOR_RTOL * scale)
     return True
 
 
@@ -80,7 +81,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     Newton method on its dual: ``w = clip(Φ_Z λ)``, ``Φ_Zᵀ clip(Φ_Z λ) = h`` (the first step from
     λ = 0 is the minimum-norm dual; then Newton on the free rows, which releases as well as
     clamps, each step damped by Armijo's rule on the dual function). True when
-    ``‖Φ_Zᵀw_Z − h‖∞ ≤ 1e-10 · col_scale``. Returns (found, zero_rows); fills
+    ``‖Φ_Zᵀw_Z − h‖∞ ≤ WITNESS_RTOL · col_scale``. Returns (found, zero_rows); fills
     x (refitted), res and w.
     """
     m, n = Phi.shape
@@ -110,7 +111,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
         lam[a] = h[a]
     _res_t(PhiT, r, x, res)
     _chol_solve(L, lam)  # λ = (Φ_ZᵀΦ_Z)⁻¹ h: the minimum-norm dual is Φ_Z λ
-    tol = 1e-10 * col_scale
+    tol = WITNESS_RTOL * col_scale
     # FT[0] marks the rows free in G (all of Z so far): G is updated by the rows that enter or
     # leave the free set, not rebuilt (the witness found is checked exactly, not through G)
     free = FT[0]
@@ -119,7 +120,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     for it in range(newton_iters + 1):
         # w_Z = clip(Φ_Z λ); g = Φ_Zᵀ w_Z − h; the free rows are those strictly inside the box
         _mul_t(PhiT, lam, v)
-        # a Farkas certificate that no witness exists: hᵀλ > ‖Φ_Z λ‖₁ (FARKAS_RTOL = 1e-9)
+        # a Farkas certificate that no witness exists: hᵀλ > ‖Φ_Z λ‖₁ (beyond FARKAS_RTOL)
         l1 = 0.0
         for i in range(m):
             l1 += abs(v[i]) if Z[i] != 0 else 0.0
@@ -128,7 +129,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
         for a in range(n):
             hl += h[a] * lam[a]
             hab += abs(h[a] * lam[a])
-        if hl > l1 + 1e-9 * (l1 + hab):
+        if hl > l1 + FARKAS_RTOL * (l1 + hab):
             return False, nz
         for i in range(m):
             vl[i] = v[i]  # Φ λ, for the damped step's ψ (v becomes the free rows' indicator)
@@ -183,12 +184,12 @@ def _huber_sum(Z, v, u, t):
 
 @njit(cache=True)
 def _damped_step(Z, v, u, hd, slope):
-    """``_lad_numpy._damped_step``: the first of 1, ½, …, 2⁻²⁰ (``DAMPING_HALVINGS = 20``) with
-    Armijo's decrease (``ARMIJO = 1e-4``) of ψ along −δ; 0 when none."""
+    """``_lad_numpy._damped_step``: the first of 1, ½, …, ``2**−DAMPING_HALVINGS`` with
+    Armijo's decrease (``ARMIJO``) of ψ along −δ; 0 when none."""
     psi0 = _huber_sum(Z, v, u, 0.0)
     t = 1.0
-    for _ in range(21):
-        if _huber_sum(Z, v, u, t) + t * hd <= psi0 - 1e-4 * t * slope:
+    for _ in range(DAMPING_HALVINGS + 1):
+        if _huber_sum(Z, v, u, t) + t * hd <= psi0 - ARMIJO * t * slope:
             return t
         t *= 0.5
     return 0.0

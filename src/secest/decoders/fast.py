@@ -47,6 +47,7 @@ from ._lad_numpy import (
     FastSolution,
     perturbation,
 )
+from ._numba_layout import INT_HEAD, float_state_layout, int_state_layout, prep_layout
 from .base import BatchSolution, Guess, Method, Solution, Window, register_method
 from .certificate import CERT_RTOL
 from .lad import LAD
@@ -171,19 +172,19 @@ class FastLAD(Method):
         rows, n = window.Phi.shape
         # Φ, Φᵀ, the perturbation, fopt and the column scale in one buffer (``prep``: one
         # argument of the compiled streaming step), the arrays the kernels take as its views
-        mn = rows * n
-        prep = np.empty(2 * mn + rows + 4)
+        o_phit, o_pert, o_fopt, o_cs, size = prep_layout(rows, n)
+        prep = np.empty(size)
         self._prep = prep
-        self._Phi = prep[:mn].reshape(rows, n)
+        self._Phi = prep[:o_phit].reshape(rows, n)
         self._Phi[:] = window.Phi
-        self._PhiT = prep[mn : 2 * mn].reshape(n, rows)
+        self._PhiT = prep[o_phit:o_pert].reshape(n, rows)
         self._PhiT[:] = window.Phi.T
-        self._pert = prep[2 * mn : 2 * mn + rows]
+        self._pert = prep[o_pert:o_fopt]
         self._pert[:] = PERTURB_RTOL * perturbation(rows)
-        self._fopt = prep[2 * mn + rows : 2 * mn + rows + 3]
+        self._fopt = prep[o_fopt:o_cs]
         self._fopt[:] = (ZERO_RTOL, BOUND_TOL, CERT_RTOL)
         self._col_scale = max(float(np.abs(window.Phi).sum(axis=0).max(initial=0.0)), _TINY)
-        prep[-1] = self._col_scale
+        prep[o_cs] = self._col_scale
         self._iopt = np.array([self.max_pivots, self.irls_iters, NEWTON_ITERS,
                                window.n_sensors], np.int64)
         self._shift = _shift_matrix(window)
@@ -350,21 +351,19 @@ class CompiledStep:
         win = method.window
         T, p = win.horizon, win.n_sensors
         rows, n = method._Phi.shape
-        nf, ni = ks.state_sizes(T, p, n)
+        o_xs, o_a, o_tol, _, o_figs, nf = float_state_layout(rows, n)
+        o_ws, o_bs, o_basis, _, ni = int_state_layout(n, p)
         sf, si = np.zeros(nf), np.zeros(ni, np.int64)
         sf[:rows] = np.nan  # the ring buffer starts all NaN
-        o = rows + 2 * n
-        sf[o : o + n * n] = np.asarray(A, dtype=float).ravel()
-        o += n * n
-        sf[o] = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
-        sf[o + 1] = ATTACK_RTOL
-        self._figs = sf[o + 2 + rows : o + 8 + rows]  # (after the witness w, T·p)
-        si[:3] = (T, p, RESCALE_EXP)
-        h = ks._HEAD
-        self._basis = si[h + n : h + 2 * n]
+        sf[o_a:o_tol] = np.asarray(A, dtype=float).ravel()
+        sf[o_tol] = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
+        sf[o_tol + 1] = ATTACK_RTOL
+        self._figs = sf[o_figs:nf]
+        si[:INT_HEAD] = (T, p, RESCALE_EXP)
+        self._basis = si[o_basis : o_basis + n]
         #: the stream's ring buffer and warm state (views into the packed buffers)
-        self.state = (sf[:rows].reshape(T, p), si[3:h], sf[rows : rows + 2 * n].reshape(2, n),
-                      si[h : h + n])
+        self.state = (sf[:rows].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),
+                      si[o_bs:o_basis])
         self._sf, self._si = sf, si
         self._wf, self._wi = _workspace(method._k, rows, n)
         self._m = method

@@ -1,0 +1,55 @@
+"""Where each array sits in the flat buffers the compiled streaming step takes (pure Python).
+
+:func:`secest.decoders._numba_stream.stream_step` takes a few flat buffers, not one argument an
+array, because numba's dispatch costs ~0.2 µs an argument. Their layouts are written here
+once: :class:`~secest.decoders.fast.FastLAD` (the prepared buffer), ``CompiledStep`` (the
+stream's state) and the compiled step (the same functions compiled) all read them from here.
+Plain Python, so that the numpy engine needs no numba.
+"""
+
+from __future__ import annotations
+
+#: the int state's header: T, p, rescale_exp
+INT_HEAD = 3
+
+
+def prep_layout(m: int, n: int) -> tuple[int, int, int, int, int]:
+    """The method's prepared buffer for m rows, n columns: Φ (m × n) from 0, then Φᵀ (n × m),
+    the perturbation (m), ``fopt`` (3: zero_rtol, bound_tol, cert_rtol) and the column scale.
+
+    Returns the offsets ``(PhiT, perturb, fopt, col_scale)`` and the length.
+    """
+    o_phit = m * n
+    o_pert = 2 * m * n
+    o_fopt = o_pert + m
+    o_cs = o_fopt + 3
+    return o_phit, o_pert, o_fopt, o_cs, o_cs + 1
+
+
+def float_state_layout(m: int, n: int) -> tuple[int, int, int, int, int, int]:
+    """A stream's float state: the ring buffer (m = T·p) from 0, then ``xs`` (2 × n: the
+    exact-fit track's x0, the previous x0), A (n × n), ``tol_abs``, ``tol_rel``, the witness w
+    (m) and the certificate's figures (6).
+
+    Returns the offsets ``(xs, A, tol, w, figs)`` and the length.
+    """
+    o_xs = m
+    o_a = o_xs + 2 * n
+    o_tol = o_a + n * n
+    o_w = o_tol + 2
+    o_figs = o_w + m
+    return o_xs, o_a, o_tol, o_w, o_figs, o_figs + 6
+
+
+def int_state_layout(n: int, p: int) -> tuple[int, int, int, int, int]:
+    """A stream's int state: the header (T, p, rescale_exp) from 0, then ``ws`` (4: have the
+    track, have the previous x0, it was a generic vertex, its basis is known), ``bs`` (n: that
+    vertex's basis), the basis of this window (n) and the start's candidates (n + p).
+
+    Returns the offsets ``(ws, bs, basis, pref)`` and the length.
+    """
+    o_ws = INT_HEAD
+    o_bs = o_ws + 4
+    o_basis = o_bs + n
+    o_pref = o_basis + n
+    return o_ws, o_bs, o_basis, o_pref, o_pref + n + p

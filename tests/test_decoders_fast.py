@@ -363,3 +363,26 @@ def test_bad_options_raise():
 def test_fast_is_the_default():
     sys = random_system(np.random.default_rng(0), n=4, p=5)
     assert SecureDecoder(sys, 8).method == "fast"
+
+
+def test_the_cache_stamp_covers_every_module_the_kernels_import():
+    """numba's cache keys a kernel on its own file; the joint stamp must cover every module of
+    the package a compiled module imports (their functions are compiled in, their constants
+    frozen), or an edit there would leave stale kernels running."""
+    import ast
+    from pathlib import Path
+
+    from secest.decoders import _numba_cache
+
+    here = Path(_numba_cache.__file__).parent
+    missing = set()
+    for name in _numba_cache.FILES:
+        if name == "_lad_numpy.py":  # the numpy engine: no kernels of its own
+            continue
+        for node in ast.walk(ast.parse((here / name).read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                mods = [node.module] if node.module else [a.name for a in node.names]
+                for mod in mods:
+                    if mod != "_numba_cache" and f"{mod}.py" not in _numba_cache.FILES:
+                        missing.add(f"{name} imports {mod}")
+    assert not missing

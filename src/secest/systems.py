@@ -398,9 +398,11 @@ class Propagator:
 
     def __call__(self, x0: np.ndarray, U: np.ndarray | None = None) -> np.ndarray:
         """``Aˢ x0 + Σ_j A^(s−1−j) B u(j)``; ``U`` of shape (≥ steps, n_inputs), rows past
-        ``steps`` unused; ``x0`` of shape (n_states,) or (N, n_states). Not validated (an inner
-        loop's helper; callers validate once)."""
+        ``steps`` unused; ``x0`` of shape (n_states,) or (N, n_states), with ``U`` then of
+        shape (≥ steps, n_inputs) or (N, ≥ steps, n_inputs). Not validated (an inner loop's
+        helper; callers validate once)."""
         x = x0 @ self.power.T  # x(s) = Aˢ x(0) ...
         if U is not None and self.inputs is not None and self.steps:
-            x = x + self.inputs @ U[: self.steps].ravel()  # ... + Σ A^(s−1−j) B u(j)
+            used = U[..., : self.steps, :]  # ... + Σ A^(s−1−j) B u(j)
+            x = x + used.reshape(*used.shape[:-2], -1) @ self.inputs.T
         return x

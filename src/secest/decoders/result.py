@@ -48,6 +48,11 @@ class DecodeResult:
         ``unobservable`` or ``solver_failed`` (and, for ``l0``, ``not_unique`` or
         ``no_explanation``): there is no
         estimate then, and ``attack`` is zero; check ``success`` before using ``x0``.
+    x_end : ndarray, shape (n_states,)
+        The decoded state at the window's newest step, ``x(T−1) = A^(T−1) x0 +
+        Σ_{j<T−1} A^(T−2−j) B u(j)`` with the window's known inputs: the secure estimate of
+        the current state. Computed once, by the decoder that built the result, with its
+        ``window_end`` map. NaN where ``x0`` is; infinite where it overflows float64.
     attack : ndarray, shape (T, n_sensors)
         Estimated attack ``Ê = Y − ΓU − Φ x0`` (reshaped); zero at missing entries.
     attacked : ndarray of bool, shape (T, n_sensors)
@@ -71,6 +76,7 @@ class DecodeResult:
     """
 
     x0: np.ndarray
+    x_end: np.ndarray
     attack: np.ndarray
     attacked: np.ndarray
     objective: float
@@ -83,7 +89,7 @@ class DecodeResult:
     gap: float = float("nan")
 
     def __post_init__(self) -> None:
-        freeze_arrays(self, "x0", "attack", "attacked", "missing")
+        freeze_arrays(self, "x0", "x_end", "attack", "attacked", "missing")
 
     @property
     def last_attack(self) -> np.ndarray:
@@ -100,6 +106,8 @@ class BatchDecodeResult:
     x0 : ndarray, shape (N, n_states)
         Row ``i`` is all NaN when ``status[i]`` is not a success with an estimate (see
         :class:`DecodeResult`).
+    x_end : ndarray, shape (N, n_states)
+        Each window's decoded state at its newest step (see :class:`DecodeResult`).
     attack : ndarray, shape (N, T, n_sensors)
     attacked : ndarray of bool, shape (N, T, n_sensors)
     objective : ndarray, shape (N,)
@@ -110,6 +118,7 @@ class BatchDecodeResult:
     """
 
     x0: np.ndarray
+    x_end: np.ndarray
     attack: np.ndarray
     attacked: np.ndarray
     objective: np.ndarray
@@ -119,7 +128,7 @@ class BatchDecodeResult:
     method: str
 
     def __post_init__(self) -> None:
-        freeze_arrays(self, "x0", "attack", "attacked", "objective", "success")
+        freeze_arrays(self, "x0", "x_end", "attack", "attacked", "objective", "success")
 
     def __len__(self) -> int:
         return self.x0.shape[0]

@@ -3,7 +3,9 @@
 It validates the window, subtracts the known-input response, drops missing (NaN) entries from
 the program, brings the data to unit scale, hands the residual to the chosen method, and turns
 the method's answer into a frozen :class:`DecodeResult` (one function, :meth:`result`; batches
-in :meth:`_batch_result`) with the attacked entries flagged.
+in :meth:`_batch_result`) with the attacked entries flagged and the decoded state carried to the
+window's newest step (``x_end``, with the one map :attr:`SecureDecoder.window_end`: no caller
+carries ``x0`` itself).
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ DEFAULT_METHOD = "fast"
 ATTACK_RTOL = 1e-6
 _MASK_CACHE_SIZE = 32
 _TINY = np.finfo(float).tiny
+#: ``x_end`` is computed without an overflow guard while ``max|x0| · max row sum |A^(T−1)|``
+#: stays below this (no partial sum can then overflow; the guard costs more than the product)
+_SAFE = 2.0**1000
 
 
 def _unobservable(n: int, rows: int) -> Solution:
@@ -157,6 +162,10 @@ class SecureDecoder:
         Phi.setflags(write=False)
         self.phi = Phi
         self._cls = cls
+        #: the map carrying a window's x0 to its newest step, ``x(T−1)`` (``x_end`` of every
+        #: result; the filters' window fits carry their refitted x0 with its ``power``)
+        self.window_end = system.propagator(T - 1)
+        self._end_gain = float(np.abs(self.window_end.power).sum(axis=1).max())
         self._all_rows = np.arange(T * p)
         #: the method prepared for the complete window
         self.full = cls(Window(Phi, self._all_rows, T, p), **options)
@@ -171,17 +180,17 @@ class SecureDecoder:
         )
 
     # -- inputs -------------------------------------------------------------------------------
-    def _residual(self, Y: object, U: object) -> np.ndarray:
-        """Validated ``Y − ΓU`` of shape (T, p); NaN marks missing entries."""
+    def _residual(self, Y: object, U: object) -> tuple[np.ndarray, np.ndarray | None]:
+        """Validated ``Y − ΓU`` of shape (T, p) (NaN marks missing entries) and ``U``."""
         T, p = self.horizon, self.system.n_sensors
         Y = as_array("Y", Y, 2, (T, p), allow_nan=True, labels=(f"horizon={T}", f"n_sensors={p}"))
         if U is None:
-            return Y
+            return Y, None
         m = self.system.n_inputs
         U = as_array("U", U, 2, (T, m), labels=(f"horizon={T}", f"n_inputs={m}"))
         with np.errstate(over="ignore", invalid="ignore"):
             R = Y - self.system.forced_response(U)
-        return self.check_finite("Y - Gamma U", R)
+        return self.check_finite("Y - Gamma U", R), U
 
     @staticmethod
     def check_finite(name: str, R: np.ndarray) -> np.ndarray:
@@ -256,12 +265,13 @@ class SecureDecoder:
             If ``Y`` or ``U`` has the wrong shape or infinite entries, ``U`` is given for a
             system without ``B``, or ``Y − ΓU`` overflows.
         """
-        flat = self._residual(Y, U).ravel()
+        R, U = self._residual(Y, U)
+        flat = R.ravel()
         missing = np.isnan(flat)
         if not missing.any():
             missing = None
         r = flat if missing is None else flat[~missing]
-        return self.result(self.solve(self.method_for(missing), r), r, missing)
+        return self.result(self.solve(self.method_for(missing), r), r, missing, U)
 
     def attack_threshold(self, r_inf: float) -> float:
         """The ``attacked`` threshold for a window whose largest ``|Y − ΓU|`` is ``r_inf``."""
@@ -269,9 +279,26 @@ class SecureDecoder:
             return self.attack_tol
         return ATTACK_RTOL * max(r_inf, _TINY)
 
-    def result(self, sol: Solution, r: np.ndarray, missing: np.ndarray | None) -> DecodeResult:
+    def x_end(self, x0: np.ndarray, U: np.ndarray | None = None) -> np.ndarray:
+        """``x0`` (shape (n,) or (N, n)) carried to the window's newest step with the window's
+        inputs ``U`` ((T, m) or (N, T, m); None: none), by :attr:`window_end`; infinite, not a
+        warning, where it overflows."""
+        to_end = self.window_end
+        if U is None or to_end.inputs is None:
+            # |x_end| <= max row sum |A^(T−1)| · max|x0|: only near the float range can it
+            # overflow (a NaN x0 takes the guarded path, or gives NaN without a warning)
+            big = max(map(abs, x0.ravel().tolist()), default=0.0)
+            if big * self._end_gain < _SAFE:
+                return x0 @ to_end.power.T
+            U = None
+        with np.errstate(over="ignore", invalid="ignore"):
+            return to_end(x0, U)
+
+    def result(self, sol: Solution, r: np.ndarray, missing: np.ndarray | None,
+               U: np.ndarray | None = None) -> DecodeResult:
         """The :class:`DecodeResult` of ``sol`` for the observed residual ``r`` (``missing``:
-        flat bool mask of the left-out entries, None when nothing is missing)."""
+        flat bool mask of the left-out entries, None when nothing is missing; ``U``: the
+        window's known inputs, (T, m), None when there are none)."""
         T, p = self.horizon, self.system.n_sensors
         attack_obs = sol.attack
         if attack_obs is None:
@@ -294,6 +321,7 @@ class SecureDecoder:
             attacked = np.abs(attack) > tol
         return DecodeResult(
             x0=sol.x0,
+            x_end=self.x_end(sol.x0, U),
             attack=attack,
             attacked=attacked,
             objective=objective,
@@ -359,7 +387,8 @@ class SecureDecoder:
             E[i, ~missing[i]] = one.attack if one.attack is not None else (
                 r - method.window.Phi @ one.x0)
             status[i], path[i] = one.status, one.path
-        return self._batch_result(X, E, np.where(missing, 0.0, flat), tuple(status), tuple(path))
+        return self._batch_result(X, E, np.where(missing, 0.0, flat), tuple(status), tuple(path),
+                                  Us)
 
     def _solve_batch(self, R: np.ndarray) -> BatchSolution:
         """``self.full``'s batch answer for complete windows, each brought to unit scale as
@@ -389,9 +418,9 @@ class SecureDecoder:
                 status[i], path[i], message[i] = sol.status[j], sol.path[j], sol.message[j]
         return BatchSolution(X, E, tuple(status), tuple(path), tuple(message), gap)
 
-    def _batch_result(self, X, E, R, status, path) -> BatchDecodeResult:
+    def _batch_result(self, X, E, R, status, path, Us=None) -> BatchDecodeResult:
         """The one place a :class:`BatchDecodeResult` is built (attacks on every row, zero at
-        missing entries; ``R`` the residuals with zeros there)."""
+        missing entries; ``R`` the residuals with zeros there; ``Us`` the windows' inputs)."""
         N = X.shape[0]
         T, p = self.horizon, self.system.n_sensors
         if self.attack_tol is None:
@@ -402,6 +431,7 @@ class SecureDecoder:
         attack = E.reshape(N, T, p)
         return BatchDecodeResult(
             x0=X,
+            x_end=self.x_end(X, Us),
             attack=attack,
             attacked=np.abs(attack) > tol,
             objective=_l1_rows(E),

@@ -7,7 +7,8 @@ window's answer steers the next through a :class:`~secest.decoders.base.Guess`: 
 fit (a ``Solution`` fitting more than ``n`` rows) propagated one step predicts the zero-residual
 rows, and a generic vertex propagated seeds the simplex. What steers only speeds the search: the
 answer is the one :meth:`SecureDecoder.decode` gives (certified, or re-solved by HiGHS). The
-decoder is used through its public interface only (``method_for``, ``solve``, ``result``).
+decoder is used through its public interface only (``method_for``, ``solve``, ``result``);
+``result`` also carries the window's ``x0`` to its newest step (``x_end``) with the ring's inputs.
 """
 
 from __future__ import annotations
@@ -204,7 +205,7 @@ class StreamingDecoder:
             guess = self._guess(u_first, method is dec.full)
         sol = dec.solve(method, r, guess)
         self._remember(method, sol)
-        return dec.result(sol, r, missing)
+        return dec.result(sol, r, missing, None if self._Gamma is None else self._U)
 
     def _propagate(self, x: np.ndarray | None, u_first: np.ndarray | None) -> np.ndarray | None:
         """x0 of this window from the previous window's x0: x(k+1) = A x(k) + B u(k)."""

@@ -54,12 +54,13 @@ def with_fallback(primary: DecodedStream, backup: DecodedStream) -> DecodedStrea
 
 
 def secure_estimates(system, T, decoded: DecodedStream, tol, E_true):
-    """The SE alone: x̂(k) = the window's x0 carried to its end. A window the method cannot
-    answer (``success`` False) is skipped: x̂ is the previous estimate carried one step, so a
-    receiver always has a position; before the first answer there is none (NaN, not scored).
+    """The SE alone: x̂(k) = the window's x0 carried to its end (the result's ``x_end``). A
+    window the method cannot answer (``success`` False) is skipped: x̂ is the previous estimate
+    carried one step, so a receiver always has a position; before the first answer there is
+    none (NaN, not scored).
     """
     N, p = E_true.shape
-    end, step = system.propagator(T - 1), system.propagator(1)
+    step = system.propagator(1)
     x_hat = np.full((N, system.n_states), np.nan)
     e_hat = np.full((N, p), np.nan)
     exact = np.zeros(N, dtype=bool)
@@ -70,7 +71,7 @@ def secure_estimates(system, T, decoded: DecodedStream, tol, E_true):
             continue
         if res.success:
             answered[k] = True
-            x_hat[k] = end(res.x0)
+            x_hat[k] = res.x_end
             window = E_true[k - T + 1 : k + 1]
             exact[k] = bool(np.all(np.abs(res.attack - window) <= tol))
             support[k] = bool(np.array_equal(res.attacked[-1], E_true[k] != 0))

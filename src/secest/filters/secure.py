@@ -250,8 +250,12 @@ class SecureKalmanFilter:
                 **dict(decoder_options or {}),
             )
             self.horizon = self.decoder.horizon
-        # x̂_SE(k): the window's x0 carried to its newest step (one prepared map)
-        self._window_end = system.propagator(self.horizon - 1)
+        # x̂_SE(k) is the result's x_end (the decoder carries x0 to the window's newest step);
+        # a window fit carries its correction of x0 with the same map's A^(T−1): the own
+        # decoder's, or (method=None, no decoder here) the one LTISystem.propagator builds
+        to_end = (system.propagator(self.horizon - 1) if self.decoder is None
+                  else self.decoder.decoder.window_end)
+        self._end_power = to_end.power
         # fusion only with results an exact method may give (an own l1 decoder never does)
         self._fuse = fusion == "window" and (method is None or method in EXACT_METHODS)
         kf = self.kf
@@ -300,9 +304,6 @@ class SecureKalmanFilter:
         self.kf.reset()
         if self.decoder is not None:
             self.decoder.reset()
-        m = self.system.n_inputs
-        # u(k−T+1) … u(k−1) of the window (the decoder holds the measurements): for x̂_SE(k)
-        self._U = np.zeros((self.horizon, m)) if m else None
         self._started = self.start == "prior"  # "window": not yet restarted from a window
         self._lost = 0  # steps in a row with a sensor judged clean gated out
         self._start_exact = False  # the start came from an exact method's window
@@ -363,11 +364,6 @@ class SecureKalmanFilter:
             raise InputError(
                 f"decoded must be a DecodeResult or None; got {type(decoded).__name__}"
             )
-        if self._U is not None:
-            self._U[:-1] = self._U[1:]  # ring shift; row T−1 (u(k)) is not known yet
-            self._U[-2:] = 0.0
-            if u is not None and kf.k > 0:
-                self._U[-2] = u
         if self._fusion is not None:
             self._fusion.advance(kf.k, y, u)
         if kf.k > 0:
@@ -382,7 +378,7 @@ class SecureKalmanFilter:
                     flagged = res.attacked[-1]
                 else:  # per-sensor tolerances: the decoder's flags are one number's
                     flagged = np.abs(e_hat) > self.attack_tol
-                x_secure = self._window_end(res.x0, self._U)
+                x_secure = res.x_end
         record = (e_hat, flagged, res is not None, status, x_secure)  # the Estimate's fields
         if self.correction == "subtract-all":
             est = kf._update(y - e_hat, None, record)  # ỹ = y − ê
@@ -449,7 +445,9 @@ class SecureKalmanFilter:
         """``start="window"``: restart from the least-squares fit of the window's rows judged
         clean (:meth:`WindowFit.fit`: an l0 answer is one point of the noise-level set, not the
         least-squares point), with its covariance, carried to the window's end (see the class
-        Notes). None when those rows do not determine ``x0``: the next window is tried."""
+        Notes): the decoder's ``x_end`` plus ``A^(T−1)`` times the refit's change of ``x0``
+        (the map is affine; the window's inputs are in ``x_end`` already). None when those
+        rows do not determine ``x0``: the next window is tried."""
         # with the window fusion, the window's flags with its persistent sensors widened
         flags = (self._fusion.flags(res) if self._fusion is not None
                  and res.method in EXACT_METHODS else None)
@@ -457,9 +455,9 @@ class SecureKalmanFilter:
         if fit is None:
             return None
         x0, cov0 = fit
-        M = self._window_end.power
+        M = self._end_power
         P = M @ cov0 @ M.T + self._fit.Q_window
-        return self._window_end(x0, self._U), 0.5 * (P + P.T)
+        return res.x_end + M @ (x0 - res.x0), 0.5 * (P + P.T)
 
     def filter(self, Ys: object, Us: object = None, *, decoded: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch (as :meth:`KalmanFilter.filter`).

@@ -21,6 +21,7 @@ import numpy as np
 
 import secest
 from secest.decoders import fast as fastmod
+from secest.decoders._lad_numpy import fit_score, inverse_row_norms
 
 from .__main__ import attacked_stream, random_system
 
@@ -68,7 +69,7 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7,
         t_kernel.append(_best(orig, *args))
         score = np.empty(m)
         k._res_t(PhiT, r, x_alt if use_alt else x_guess, score)
-        score = np.abs(score)
+        score = fit_score(score, inverse_row_norms(Phi))  # the kernel's score
         basis = np.empty(n, np.int64)
         t_pick.append(_best(k._pick_basis, Phi, score, pref, basis))
         k._pick_basis(Phi, score, pref, basis)
@@ -118,7 +119,7 @@ def _start_pivots(k, simplex):
             score = np.empty(m)
             k._res_t(PhiT, r, point, score)
             basis = np.empty(n, np.int64)
-            if k._pick_basis(Phi, np.abs(score), pref, basis):
+            if k._pick_basis(Phi, fit_score(score, inverse_row_norms(Phi)), pref, basis):
                 ok, p = k._dual_simplex2(Phi, PhiT, r, pert, basis, iopt[0], fopt[1], np.empty(m))
                 if ok:
                     piv[name].append(p)
@@ -153,7 +154,7 @@ def _warm_basis(k, calls, p):
             shared.append(len(stay & {int(b) for b in basis}))
             score = np.empty(m)
             k._res_t(PhiT, r, x_alt, score)
-            score = np.abs(score)
+            score = fit_score(score, inverse_row_norms(Phi))
             starts = []
             for pref in (none, next_rows(prev, p, m)):
                 b = np.empty(n, np.int64)

@@ -386,3 +386,21 @@ def test_the_cache_stamp_covers_every_module_the_kernels_import():
                     if mod != "_numba_cache" and f"{mod}.py" not in _numba_cache.FILES:
                         missing.add(f"{name} imports {mod}")
     assert not missing
+
+
+def test_the_start_pick_scores_a_row_by_the_distance_to_its_hyperplane():
+    """``fit_score``: how far x is from the nearest point z with φ_iᵀz = r_i (found here by
+    projection, checked to lie on the hyperplane); a zero row scores 0 (no basis takes it)."""
+    rng = np.random.default_rng(3)
+    Phi = rng.normal(size=(12, 4)) * rng.uniform(1e-3, 10.0, size=(12, 1))
+    Phi[7] = 0.0
+    r, x = rng.normal(size=12), rng.normal(size=4)
+    got = _lad_numpy.fit_score(r - Phi @ x, _lad_numpy.inverse_row_norms(Phi))
+    for i in range(12):
+        if i == 7:
+            assert got[i] == 0.0
+            continue
+        phi = Phi[i]
+        z = x + (r[i] - phi @ x) * phi / (phi @ phi)
+        assert phi @ z == pytest.approx(r[i], abs=1e-9 * (1 + abs(r[i])))
+        assert got[i] == pytest.approx(np.linalg.norm(z - x), rel=1e-12)

@@ -57,17 +57,18 @@ def work_sizes(m, n):
 
 
 @njit(cache=True)
-def _pick_by_fit(Phi, res, score, pref, basis, sf, si):
-    """The start basis: ``pref`` first, then the rows best fitted by the point whose residuals
-    are ``res`` (:func:`._numba_simplex._pick_ws` by ``|res|``, into ``score``)."""
+def _pick_by_fit(Phi, res, rinv, score, pref, basis, sf, si):
+    """The start basis: ``pref`` first, then the rows nearest the point whose residuals are
+    ``res`` (:func:`._numba_simplex._pick_ws` by ``|res_i| / ‖φ_i‖``, ``rinv`` = 1/‖φ_i‖,
+    into ``score``: ``_lad_numpy.fit_score``)."""
     for i in range(res.shape[0]):
-        score[i] = abs(res[i])
+        score[i] = abs(res[i]) * rinv[i]
     return _pick_ws(Phi, score, pref, basis, sf, si)
 
 
 @njit(cache=True)
 def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pref, iopt, fopt,
-                  col_scale, x, w, attack, basis, figs, wf, wi):
+                  col_scale, x, w, attack, basis, figs, wf, wi, rinv):
     """One window, certified inside: (code, pivots, zero_rows); fills x, w, attack, basis, figs.
 
     ``x_guess`` predicts an exact fit (many zero rows); ``x_alt``, when the prediction does not
@@ -78,7 +79,8 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     path (−1 otherwise). The certificate's figures (``figs``: reconstruction, dual
     infeasibility, bound violation, gap, then ``‖Ê‖₁`` and ``‖r‖∞`` when it has 6 entries) use
     ``certify_l1``'s formulas; the caller re-checks them. ``wf``, ``wi``: the workspaces
-    (:func:`work_sizes`), nothing else is allocated.
+    (:func:`work_sizes`), nothing else is allocated. ``rinv``: 1/‖φ_i‖ of each row (0 for a
+    zero row; ``_lad_numpy.inverse_row_norms``), the start pick's scale.
     """
     m, n = Phi.shape
     max_pivots, irls_iters, newton_iters = iopt[0], iopt[1], iopt[2]
@@ -120,7 +122,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     nz = _count_zeros(res, ztol)
     have_basis = False
     if nz <= n:  # the guess is not an exact fit: snap it to the vertex of its n best rows
-        if not _pick_by_fit(Phi, res, v, pref, basis, sf, si):
+        if not _pick_by_fit(Phi, res, rinv, v, pref, basis, sf, si):
             return FAILED, 0, 0
         have_basis = True
         if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
@@ -132,12 +134,12 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         return PREDICTED, 0, nz
     if use_alt:
         _res_t(PhiT, r, x_alt, v)
-        if not _pick_by_fit(Phi, v, v, pref, basis, sf, si):
+        if not _pick_by_fit(Phi, v, rinv, v, pref, basis, sf, si):
             return FAILED, 0, 0
     elif not have_basis:
         # (among the zero rows of a degenerate vertex, the smallest residuals — rounding — pick
         # a start nearer the optimum than zero rows in index order)
-        if not _pick_by_fit(Phi, res, v, pref, basis, sf, si):
+        if not _pick_by_fit(Phi, res, rinv, v, pref, basis, sf, si):
             return FAILED, 0, 0
     # first on the perturbed program; if its optimum does not certify (a gap of the
     # perturbation's size), clean up without perturbation from the final basis, as HiGHS does
@@ -195,7 +197,7 @@ def _propagate(A, x, out):
 
 @njit(cache=True)
 def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, lo, hi):
+                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, lo, hi):
     """window_kernel over windows lo..hi−1 in order.
 
     With ``use_shift`` (consecutive windows of one trajectory are likely) each window's guess is
@@ -237,7 +239,7 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
             _propagate(A_shift, xa, xs)
         c, p, z = window_kernel(Phi, PhiT, perturb, r, xg, use, xs, ua,
                                 pref[:npref] if ua else none, iopt, fopt, col_scale,
-                                X[k], W[k], E[k], Bases[k], figures[k], wf, wi)
+                                X[k], W[k], E[k], Bases[k], figures[k], wf, wi, rinv)
         codes[k] = c
         pivots[k] = p
         zeros[k] = z
@@ -256,19 +258,20 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
 
 @njit(cache=True)
 def batch_kernel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures):
+                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv):
     """window_kernel over the rows of R, one window after another (one core)."""
     _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, 0, R.shape[0])
+                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, 0, R.shape[0])
 
 
 @njit(cache=True, parallel=True)
 def batch_kernel_parallel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt,
-                          fopt, col_scale, X, W, E, Bases, codes, pivots, zeros, figures, chunks):
+                          fopt, col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv,
+                          chunks):
     """The same over ``chunks`` contiguous runs of windows, spread over numba's threads."""
     N = R.shape[0]
     for c in prange(chunks):
         lo = (N * c) // chunks
         hi = (N * (c + 1)) // chunks
         _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                     col_scale, X, W, E, Bases, codes, pivots, zeros, figures, lo, hi)
+                     col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, lo, hi)

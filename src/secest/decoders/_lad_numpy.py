@@ -21,6 +21,7 @@ __all__ = [
     "ZERO_RTOL", "BOUND_TOL", "DEFAULT_MAX_PIVOTS", "DEFAULT_IRLS_ITERS", "NEWTON_ITERS",
     "PERTURB_RTOL", "REFACTOR_EVERY", "FARKAS_RTOL", "IRLS_FLOOR_RTOL", "FastSolution", "irls",
     "pick_basis", "witness", "dual_simplex", "next_rows", "solve_window", "perturbation",
+    "inverse_row_norms", "fit_score",
 ]
 
 #: A residual ``|r_i − φ_iᵀx| ≤ ZERO_RTOL · ‖r‖∞`` counts as zero (the row is fitted exactly).
@@ -177,6 +178,23 @@ def pick_basis(Phi: np.ndarray, score: np.ndarray,
             if len(basis) == n:
                 return np.array(basis, dtype=np.int64)
     return None
+
+
+def inverse_row_norms(Phi: np.ndarray) -> np.ndarray:
+    """``1 / ‖φ_i‖`` of each row of Φ (0 for a zero row, which no basis takes)."""
+    norms = np.sqrt((Phi * Phi).sum(axis=1))
+    out = np.zeros_like(norms)
+    np.divide(1.0, norms, out=out, where=norms > 0.0)
+    return out
+
+
+def fit_score(res: np.ndarray, rinv: np.ndarray) -> np.ndarray:
+    """The start pick's score of each row for a point with residuals ``res``: its distance
+    ``|res_i| / ‖φ_i‖`` from the row's hyperplane ``φ_iᵀx = r_i`` (``rinv``:
+    :func:`inverse_row_norms`). The plain ``|res_i|`` ranked first the small rows (late steps
+    of a decaying Φ), most of them dependent on the rows already taken, each a wasted try
+    (``docs/performance.md``)."""
+    return np.abs(res) * rinv
 
 
 def next_rows(basis: np.ndarray, block: int, rows: int) -> np.ndarray:
@@ -367,13 +385,14 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=N
     m, n = Phi.shape
     scale = max(float(np.abs(r).max(initial=0.0)), _TINY)
     ztol = ZERO_RTOL * scale
+    rinv = inverse_row_norms(Phi)
     x = irls(Phi, r, irls_iters) if x_guess is None else np.array(x_guess, dtype=float)
     if x is None:
         return None
     res = r - Phi @ x
     basis = None
     if int((np.abs(res) <= ztol).sum()) <= n:  # not an exact fit: snap to a vertex
-        basis = pick_basis(Phi, np.abs(res), pref)
+        basis = pick_basis(Phi, fit_score(res, rinv), pref)
         if basis is None:
             return None
         x = _fit_basis(Phi, r, basis)
@@ -386,9 +405,9 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=N
         if ok:
             return FastSolution(x, attack, w, None, PREDICTED, 0, nz, figs)
     if x_alt is not None:
-        basis = pick_basis(Phi, np.abs(r - Phi @ x_alt), pref)
+        basis = pick_basis(Phi, fit_score(r - Phi @ x_alt, rinv), pref)
     elif basis is None:
-        basis = pick_basis(Phi, np.abs(res), pref)
+        basis = pick_basis(Phi, fit_score(res, rinv), pref)
     if basis is None:
         return None
     pivots = 0

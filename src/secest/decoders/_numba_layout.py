@@ -13,17 +13,19 @@ from __future__ import annotations
 INT_HEAD = 3
 
 
-def prep_layout(m: int, n: int) -> tuple[int, int, int, int, int]:
+def prep_layout(m: int, n: int) -> tuple[int, int, int, int, int, int]:
     """The method's prepared buffer for m rows, n columns: Φ (m × n) from 0, then Φᵀ (n × m),
-    the perturbation (m), ``fopt`` (3: zero_rtol, bound_tol, cert_rtol) and the column scale.
+    the perturbation (m), ``fopt`` (3: zero_rtol, bound_tol, cert_rtol), the column scale and
+    the rows' inverse norms (m).
 
-    Returns the offsets ``(PhiT, perturb, fopt, col_scale)`` and the length.
+    Returns the offsets ``(PhiT, perturb, fopt, col_scale, rinv)`` and the length.
     """
     o_phit = m * n
     o_pert = 2 * m * n
     o_fopt = o_pert + m
     o_cs = o_fopt + 3
-    return o_phit, o_pert, o_fopt, o_cs, o_cs + 1
+    o_rinv = o_cs + 1
+    return o_phit, o_pert, o_fopt, o_cs, o_rinv, o_rinv + m
 
 
 def float_state_layout(m: int, n: int) -> tuple[int, int, int, int, int, int]:

@@ -48,12 +48,13 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     m = T * p
     n = out.shape[0] - m
     # the method's prepared matrices (``prep``: :func:`._numba_layout.prep_layout`)
-    o_phit, o_pert, o_fopt, o_cs, _ = _prep_layout(m, n)
+    o_phit, o_pert, o_fopt, o_cs, o_rinv, o_end = _prep_layout(m, n)
     Phi = prep[:o_phit].reshape(m, n)
     PhiT = prep[o_phit:o_pert].reshape(n, m)
     perturb = prep[o_pert:o_fopt]
     fopt = prep[o_fopt:o_cs]
     col_scale = prep[o_cs]
+    rinv = prep[o_rinv:o_end]
     # the stream's state (:func:`._numba_layout.float_state_layout`, ``int_state_layout``)
     o_xs, o_a, o_tol, o_w, o_figs, nf = _float_state_layout(m, n)
     r = sf[:m]
@@ -110,11 +111,11 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     if use_t:
         code, piv, zeros = window_kernel(Phi, PhiT, perturb, r, xt, True, xp, use_p and generic,
                                          pref[:npref], iopt, fopt, col_scale, x, w, attack,
-                                         basis, figs, wf, wi)
+                                         basis, figs, wf, wi, rinv)
     else:
         code, piv, zeros = window_kernel(Phi, PhiT, perturb, r, xp, use_p, xp, False,
                                          pref[:npref], iopt, fopt, col_scale, x, w, attack,
-                                         basis, figs, wf, wi)
+                                         basis, figs, wf, wi, rinv)
     if code == FAILED or not (figs[1] <= fopt[2] and figs[2] <= fopt[2] and figs[3] <= fopt[2]):
         return FAILED, piv, zeros
     # the warm state (StreamingDecoder._remember)

@@ -45,6 +45,7 @@ from ._lad_numpy import (
     SIMPLEX,
     ZERO_RTOL,
     FastSolution,
+    inverse_row_norms,
     perturbation,
 )
 from ._numba_layout import INT_HEAD, float_state_layout, int_state_layout, prep_layout
@@ -170,9 +171,10 @@ class FastLAD(Method):
         self.engine = "numba" if kernels is not None else "numpy"
         self._fallback: LAD | None = None
         rows, n = window.Phi.shape
-        # Φ, Φᵀ, the perturbation, fopt and the column scale in one buffer (``prep``: one
-        # argument of the compiled streaming step), the arrays the kernels take as its views
-        o_phit, o_pert, o_fopt, o_cs, size = prep_layout(rows, n)
+        # Φ, Φᵀ, the perturbation, fopt, the column scale and the rows' inverse norms in one
+        # buffer (``prep``: one argument of the compiled streaming step), the arrays the
+        # kernels take as its views
+        o_phit, o_pert, o_fopt, o_cs, o_rinv, size = prep_layout(rows, n)
         prep = np.empty(size)
         self._prep = prep
         self._Phi = prep[:o_phit].reshape(rows, n)
@@ -185,6 +187,8 @@ class FastLAD(Method):
         self._fopt[:] = (ZERO_RTOL, BOUND_TOL, CERT_RTOL)
         self._col_scale = max(float(np.abs(window.Phi).sum(axis=0).max(initial=0.0)), _TINY)
         prep[o_cs] = self._col_scale
+        self._rinv = prep[o_rinv:]
+        self._rinv[:] = inverse_row_norms(window.Phi)
         self._iopt = np.array([self.max_pivots, self.irls_iters, NEWTON_ITERS,
                                window.n_sensors], np.int64)
         self._shift = _shift_matrix(window)
@@ -216,7 +220,7 @@ class FastLAD(Method):
             self._Phi, self._PhiT, self._pert, r, x_guess if use else x, use,
             x_alt if use_alt else x, use_alt, _NO_ROWS if pref is None else pref, self._iopt,
             self._fopt, self._col_scale,
-            x, w, attack, basis, figs, wf, wi,
+            x, w, attack, basis, figs, wf, wi, self._rinv,
         )
         # the kernel certified its answer; re-check its figures here (they are the certificate)
         if code == FAILED or not max(figs[1], figs[2], figs[3]) <= CERT_RTOL:
@@ -313,7 +317,8 @@ class FastLAD(Method):
         use_shift = self._shift is not None
         A_shift = self._shift if use_shift else np.eye(n)
         args = (self._Phi, self._PhiT, self._pert, R, X, False, A_shift, use_shift, self._iopt,
-                self._fopt, self._col_scale, X, W, E, bases, codes, pivots, zeros, fig)
+                self._fopt, self._col_scale, X, W, E, bases, codes, pivots, zeros, fig,
+                self._rinv)
         chunks = min(self.threads, _numba_threads(), N)
         if chunks > 1:
             k.batch_kernel_parallel(*args, chunks)

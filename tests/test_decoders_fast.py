@@ -220,6 +220,7 @@ def test_witness_farkas_exit_changes_no_verdict(monkeypatch):
     col_scale = np.abs(Phi).sum(0).max()
     win = Window(Phi, np.arange(T * 5), T, 5)
     verdicts = []
+    farkas = 0
     for i in range(16):
         x0, Y, _ = attacked_window(rng, sys, T, 2 if i % 4 else 1)
         r = Y.ravel()
@@ -239,11 +240,21 @@ def test_witness_farkas_exit_changes_no_verdict(monkeypatch):
         lp = linprog(np.zeros(Z.sum()), A_eq=Phi[Z].T, b_eq=h, bounds=(-1, 1), method="highs")
         assert lp.status in (0, 2)  # feasible or infeasible, never a solver failure
         assert (lp.status == 0) == found
+        if got[4] is not None:  # the exit's proof, checked here: hᵀλ > ‖Φ_Z λ‖₁ on its Z
+            lam, Zf = got[4]
+            assert not found and np.array_equal(Zf, Z)
+            assert h @ lam > np.abs(Phi[Z] @ lam).sum() * (1 + 1e-9)
+            score = _lad_numpy.farkas_score(Phi, got[4], _lad_numpy.inverse_row_norms(Phi))
+            want = np.abs(Phi[Z] @ lam) / np.linalg.norm(Phi[Z], axis=1)
+            np.testing.assert_allclose(score[Z], want, rtol=1e-9, atol=1e-12 * want.max())
+            assert np.isinf(score[~Z]).all()
+            farkas += 1
         if HAVE_NUMBA:
             fb = FastLAD(win, engine="numba").solve_fast(r, x0, None)
             assert fb is not None and (fb.code == _lad_numpy.PREDICTED) == found
         verdicts.append(found)
     assert any(verdicts) and not all(verdicts)
+    assert farkas > 0
 
 
 def test_next_rows_shifts_the_basis_one_step():

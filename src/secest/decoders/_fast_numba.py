@@ -38,6 +38,8 @@ from ._numba_simplex import (  # noqa: F401
     scratch_sizes,
 )
 from ._numba_witness import (  # noqa: F401
+    FARKAS,
+    FOUND,
     _clip_free,
     _count_zeros,
     _figures_ok,
@@ -130,11 +132,18 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         _res_t(PhiT, r, x, res)
     found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam,
                          g, FT, v, wz, vl, u, dl)
-    if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+    if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
         return PREDICTED, 0, nz
     if use_alt:
         _res_t(PhiT, r, x_alt, v)
         if not _pick_by_fit(Phi, v, rinv, v, pref, basis, sf, si):
+            return FAILED, 0, 0
+    elif found == FARKAS:
+        # the exact fit is not optimal, and λ (v = Φλ) is a direction that proves it: its zero
+        # rows whose residual λ moves least (per unit of distance) first (_lad_numpy.farkas_score)
+        for i in range(m):
+            v[i] = abs(v[i]) * rinv[i] if Z[i] != 0 else np.inf
+        if not _pick_ws(Phi, v, pref, basis, sf, si):
             return FAILED, 0, 0
     elif not have_basis:
         # (among the zero rows of a degenerate vertex, the smallest residuals — rounding — pick
@@ -160,7 +169,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
             found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L,
                                  h, lam, g, FT, v, wz, vl, u, dl)
-            if found and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+            if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
                 return SIMPLEX, piv, nz
     return FAILED, piv, nz
 

@@ -21,7 +21,7 @@ __all__ = [
     "ZERO_RTOL", "BOUND_TOL", "DEFAULT_MAX_PIVOTS", "DEFAULT_IRLS_ITERS", "NEWTON_ITERS",
     "PERTURB_RTOL", "REFACTOR_EVERY", "FARKAS_RTOL", "IRLS_FLOOR_RTOL", "FastSolution", "irls",
     "pick_basis", "witness", "dual_simplex", "next_rows", "solve_window", "perturbation",
-    "inverse_row_norms", "fit_score",
+    "inverse_row_norms", "fit_score", "farkas_score",
 ]
 
 #: A residual ``|r_i − φ_iᵀx| ≤ ZERO_RTOL · ‖r‖∞`` counts as zero (the row is fitted exactly).
@@ -197,6 +197,16 @@ def fit_score(res: np.ndarray, rinv: np.ndarray) -> np.ndarray:
     return np.abs(res) * rinv
 
 
+def farkas_score(Phi: np.ndarray, farkas, rinv: np.ndarray) -> np.ndarray:
+    """The start pick's score after a failed witness whose iterate ``λ`` proved the exact fit
+    on ``Z`` not optimal (``farkas = (λ, Z)``): a zero row scores ``|φ_iᵀλ| / ‖φ_i‖``, the rate
+    at which a step along λ (the direction of the proof) moves it off its hyperplane, every
+    other row ``inf``. The rows a step towards the optimum keeps fitted come first; among the
+    exact fit's zero rows the residuals are rounding, which say nothing."""
+    lam, Z = farkas
+    return np.where(Z, np.abs(Phi @ lam) * rinv, np.inf)
+
+
 def next_rows(basis: np.ndarray, block: int, rows: int) -> np.ndarray:
     """The start-basis candidates of the next window from this window's optimal ``basis``:
     its rows one step on (``b − block`` for ``b ≥ block``; the first step's rows leave) and
@@ -216,19 +226,20 @@ def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol
     Newton step is damped (:func:`_damped_step`): undamped, the iterates can cycle and miss a
     witness that exists (a simplex pass to the same exact fit then pays for it).
 
-    Returns ``(x, res, w, zero_rows)``; ``w`` is None when no witness was found.
+    Returns ``(x, res, w, zero_rows, farkas)``; ``w`` is None when no witness was found,
+    ``farkas`` the pair ``(λ, Z)`` when an iterate proved that none exists (else None).
     """
     m, n = Phi.shape
     Z = np.abs(res) <= ztol
     nz = int(Z.sum())
     if nz <= n:
-        return x, res, None, nz
+        return x, res, None, nz, None
     s = np.where(res > 0, 1.0, -1.0)
     PZ = Phi[Z]
     G = PZ.T @ PZ
     L = _cholesky(G)
     if L is None:
-        return x, res, None, nz
+        return x, res, None, nz, None
     h = -(Phi[~Z].T @ s[~Z])
     x = x + _chol_solve(L, PZ.T @ res[Z])  # refit on Z
     res = r - Phi @ x
@@ -239,14 +250,15 @@ def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol
         hl = float(h @ lam)
         l1 = float(np.abs(v).sum())
         if hl > l1 + FARKAS_RTOL * (l1 + float(np.abs(h * lam).sum())):
-            break  # for every |w_Z| ≤ 1: (Φ_Zᵀw_Z)ᵀλ ≤ ‖Φ_Z λ‖₁ < hᵀλ, so no witness
+            # for every |w_Z| ≤ 1: (Φ_Zᵀw_Z)ᵀλ ≤ ‖Φ_Z λ‖₁ < hᵀλ, so no witness
+            return x, res, None, nz, (lam, Z)
         wz = np.clip(v, -1.0, 1.0)
         free = np.abs(v) < 1.0
         g = PZ.T @ wz - h
         if np.abs(g).max() <= tol:
             w = s.copy()
             w[Z] = wz
-            return x, res, w, nz
+            return x, res, w, nz, None
         if it == newton_iters or free.sum() < n:
             break
         PF = PZ[free]
@@ -258,7 +270,7 @@ def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol
         if t == 0.0:
             break
         lam = lam - t * delta
-    return x, res, None, nz
+    return x, res, None, nz, None
 
 
 def _huber_sum(v: np.ndarray) -> float:
@@ -399,13 +411,15 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=N
         if x is None:
             return None
         res = r - Phi @ x
-    x, res, w, nz = witness(Phi, r, x, res, ztol, newton_iters, col_scale)
+    x, res, w, nz, farkas = witness(Phi, r, x, res, ztol, newton_iters, col_scale)
     if w is not None:
         attack, figs, ok = _certified(Phi, r, x, w, col_scale, rtol)
         if ok:
             return FastSolution(x, attack, w, None, PREDICTED, 0, nz, figs)
     if x_alt is not None:
         basis = pick_basis(Phi, fit_score(r - Phi @ x_alt, rinv), pref)
+    elif farkas is not None:
+        basis = pick_basis(Phi, farkas_score(Phi, farkas, rinv), pref)
     elif basis is None:
         basis = pick_basis(Phi, fit_score(res, rinv), pref)
     if basis is None:
@@ -425,7 +439,7 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=N
         if ok:
             return FastSolution(x, attack, w, basis, SIMPLEX, pivots, nz, figs)
         if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
-            x2, _, w2, nz = witness(Phi, r, x, res, ztol, newton_iters, col_scale)
+            x2, _, w2, nz, _ = witness(Phi, r, x, res, ztol, newton_iters, col_scale)
             if w2 is not None:
                 attack, figs, ok = _certified(Phi, r, x2, w2, col_scale, rtol)
                 if ok:

@@ -27,6 +27,9 @@ from ._numba_linalg import (
     _res_t,
 )
 
+#: _witness's verdicts: none found (the search gave up), a witness found, none exists (Farkas)
+NONE, FOUND, FARKAS = 0, 1, 2
+
 
 @njit(cache=True)
 def irls_fast(PhiT, r, iters, x, G, L, wts, res):
@@ -81,8 +84,10 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     Newton method on its dual: ``w = clip(Φ_Z λ)``, ``Φ_Zᵀ clip(Φ_Z λ) = h`` (the first step from
     λ = 0 is the minimum-norm dual; then Newton on the free rows, which releases as well as
     clamps, each step damped by Armijo's rule on the dual function). True when
-    ``‖Φ_Zᵀw_Z − h‖∞ ≤ WITNESS_RTOL · col_scale``. Returns (found, zero_rows); fills
-    x (refitted), res and w.
+    ``‖Φ_Zᵀw_Z − h‖∞ ≤ WITNESS_RTOL · col_scale``. Returns (status, zero_rows): status
+    ``FOUND`` (w holds the witness), ``FARKAS`` (an iterate proved that none exists; v then
+    holds Φλ of that iterate, the direction the start pick reads) or ``NONE``; fills x
+    (refitted), res and w.
     """
     m, n = Phi.shape
     nz = 0
@@ -99,10 +104,10 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
             w[i] = s
             wz[i] = -s
     if nz <= n:
-        return False, nz
+        return NONE, nz
     _gram_sel(PhiT, Z, G, FT)
     if not _cholesky(G, L):
-        return False, nz
+        return NONE, nz
     _atv(PhiT, v, g)  # Φ_Zᵀ res_Z
     _atv(PhiT, wz, h)  # h = −Φ_Nᵀ sign(res_N)
     _chol_solve(L, g)  # refit on Z: x += (Φ_ZᵀΦ_Z)⁻¹ Φ_Zᵀ res_Z
@@ -130,7 +135,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
             hl += h[a] * lam[a]
             hab += abs(h[a] * lam[a])
         if hl > l1 + FARKAS_RTOL * (l1 + hab):
-            return False, nz
+            return FARKAS, nz
         for i in range(m):
             vl[i] = v[i]  # Φ λ, for the damped step's ψ (v becomes the free rows' indicator)
         nfree = _clip_free(Z, v, w, wz)
@@ -140,9 +145,9 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
             g[a] -= h[a]
             worst = max(worst, abs(g[a]))
         if worst <= tol:
-            return True, nz
+            return FOUND, nz
         if it == newton_iters or nfree < n:
-            return False, nz
+            return NONE, nz
         # Newton on the free rows F (v is their indicator now): (Φ_FᵀΦ_F) δ = g, λ ← λ − δ
         for i in range(m):
             dv = v[i] - free[i]
@@ -153,7 +158,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
                         G[a, b] += pa * Phi[i, b]
                 free[i] = v[i]
         if not _cholesky(G, L):
-            return False, nz
+            return NONE, nz
         for a in range(n):
             dl[a] = g[a]
         _chol_solve(L, dl)  # δ
@@ -165,10 +170,10 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
             slope += g[a] * dl[a]
         t = _damped_step(Z, vl, u, hd, slope)
         if t == 0.0:
-            return False, nz
+            return NONE, nz
         for a in range(n):
             lam[a] -= t * dl[a]
-    return False, nz
+    return NONE, nz
 
 
 @njit(cache=True)

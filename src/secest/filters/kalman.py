@@ -7,19 +7,31 @@ step 0, then update with ``y(k)``) and the batch convenience ``filter(Ys, Us) ->
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
 from scipy.linalg.lapack import dposv as _dposv
 
 from .._validation import InputError, as_array, as_covariance, as_positive_float
 from ..systems import LTISystem, as_system
-from .records import Estimate, FilterTrace, SteadyState
+from .records import Estimate, FilterTrace, SteadyState, _readonly_estimate
 
 __all__ = ["DEFAULT_GATE", "GatedKalmanFilter", "KalmanFilter"]
 
 #: Default innovation gate in standard deviations (PX4 EKF2's default GPS position gate).
 DEFAULT_GATE = 5.0
-#: Estimate fields a secure filter's record sets beside attack_estimate and flagged
+_F64 = np.dtype(np.float64)  # a float64 array's dtype is this object (the row check's test)
+
+
+@functools.cache
+def _compiled():
+    """The compiled predict + update, or None when numba is not installed (numpy then runs)."""
+    try:
+        from ._numba_kalman import predict_update
+    except ImportError:
+        return None
+    return predict_update
 
 
 class KalmanFilter:
@@ -54,6 +66,9 @@ class KalmanFilter:
     update (their rows of ``C`` and rows/columns of ``R``). The covariance update is in Joseph
     form, which keeps ``P`` symmetric positive semi-definite for any gain.
 
+    A step's predict and update run in one compiled call when numba is installed (the optional
+    extra ``secest[fast]``); without it, the same algebra in numpy (tested equal).
+
     Examples
     --------
     >>> import numpy as np, secest
@@ -63,15 +78,11 @@ class KalmanFilter:
     [1.0, 1.333333]
     """
 
-    def __init__(
-        self,
-        system: LTISystem,
-        Q: object,
-        R: object,
-        *,
-        x0: object = None,
-        P0: object = None,
-    ) -> None:
+    #: innovation gate in standard deviations (:class:`GatedKalmanFilter`); None: no gate
+    gate: float | None = None
+
+    def __init__(self, system: LTISystem, Q: object, R: object, *, x0: object = None,
+                 P0: object = None) -> None:
         system = as_system(system)  # an LTISystem, or a python-control StateSpace converted
         n, p = system.n_states, system.n_sensors
         self.system = system
@@ -90,6 +101,11 @@ class KalmanFilter:
         self._zeros = _readonly(np.zeros(p))  # shared by the records of plain updates
         self._none = np.zeros(p, dtype=bool)
         self._none.setflags(write=False)
+        self._plain = (self._zeros, self._none, False, None, None)  # a plain step's decoder fields
+        # the compiled step's fixed arguments: B (n × 0 without inputs) and the empty input
+        self._kernel = _compiled()
+        self._B = _readonly(np.zeros((n, 0)) if system.B is None else system.B)
+        self._no_u = _readonly(np.zeros(0))
         self.reset()
 
     def __repr__(self) -> str:
@@ -103,8 +119,9 @@ class KalmanFilter:
     def reset(self) -> None:
         """Return to the prior ``(x0, P0)``; the next :meth:`step` is step 0."""
         self.k = 0
-        self._x = self.x0.copy()
-        self._P = self.P0.copy()
+        # read-only, as every later state (the records share it): one compiled signature
+        self._x = _readonly(self.x0)
+        self._P = _readonly(self.P0)
 
     def restart(self, x: object, P: object) -> None:
         """Continue from the estimate ``x`` with covariance ``P`` (e.g. another estimator's);
@@ -117,9 +134,10 @@ class KalmanFilter:
             semi-definite.
         """
         n = self.system.n_states
-        x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",)).copy()
+        x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",))
         P = np.array(as_covariance("P", P, n, definite=False), dtype=float)
-        self._x, self._P = x, 0.5 * (P + P.T)  # both checked first: a bad P changes nothing
+        # both checked first: a bad P changes nothing
+        self._x, self._P = _readonly(x), _readonly(0.5 * (P + P.T))
 
     @property
     def x(self) -> np.ndarray:
@@ -164,8 +182,10 @@ class KalmanFilter:
     # -- streaming ------------------------------------------------------------------------------
     def _check_y(self, y: object) -> np.ndarray:
         p = self.system.n_sensors
-        if type(y) is np.ndarray and y.dtype == np.float64 and y.shape == (p,):
-            if not np.isinf(y).any():  # the common case: a float64 row, checked in one pass
+        if type(y) is np.ndarray and y.dtype is _F64 and y.shape == (p,):
+            # the common case, a float64 row, checked in one pass (count_nonzero: a third of
+            # ndarray.any's cost)
+            if not np.count_nonzero(np.isinf(y)):
                 return y
         return as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
 
@@ -217,12 +237,6 @@ class KalmanFilter:
         P *= 0.5
         self._P = P
 
-    def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray | None
-                ) -> np.ndarray:
-        """Sensors to leave out of this update, among ``available`` (None: every sensor
-        reported); none for the plain KF (a read-only array the caller does not change)."""
-        return self._none
-
     def update(self, y: object, drop: object = None) -> Estimate:
         """Measurement update with ``y(k)``; the step counter ``k`` then advances.
 
@@ -236,6 +250,7 @@ class KalmanFilter:
         Returns
         -------
         Estimate
+            The update's record; its prior (``x_prior``, ``P_prior``) is the state before it.
 
         Raises
         ------
@@ -243,13 +258,64 @@ class KalmanFilter:
             If ``y`` has the wrong shape or infinite entries, or ``drop`` is not a boolean
             array of shape (n_sensors,).
         """
-        return self._update(self._check_y(y), self._check_drop(drop))
+        return self._advance(self._check_y(y), None, self._check_drop(drop), None, False)
 
     def _update(self, y: np.ndarray, drop: np.ndarray | None, record: tuple | None = None
                 ) -> Estimate:
-        """:meth:`update` on validated input; ``record`` is the Estimate's decoder fields
-        ``(attack_estimate, flagged, decoded, decode_status, x_secure)``
-        (:class:`SecureKalmanFilter` passes them, so one record is built per step).
+        """:meth:`update` on validated input, with the decoder fields ``record`` (see
+        :meth:`_advance`)."""
+        return self._advance(y, None, drop, record, False)
+
+    def _advance(self, y: np.ndarray, u: np.ndarray | None, drop: np.ndarray | None,
+                 record: tuple | None, predict: bool) -> Estimate:
+        """One step on validated input: :meth:`predict` with ``u`` if ``predict``, then
+        :meth:`update` with ``y`` and ``drop``; the step counter then advances.
+
+        ``record`` is the Estimate's decoder fields ``(attack_estimate, flagged, decoded,
+        decode_status, x_secure)``, read-only arrays (:class:`SecureKalmanFilter` passes them, so
+        one record is built per step); None for a plain step. With numba the step is one
+        compiled call (:func:`secest.filters._numba_kalman.predict_update`) whose two output
+        buffers, frozen once, are sliced into the record; otherwise, and if that call finds
+        ``S`` not positive definite, :meth:`_predict` and :meth:`_update_numpy`.
+        """
+        kernel = self._kernel
+        if kernel is not None:
+            gate = self.gate
+            f, b, n_missing = kernel(
+                self.system.A, self._B, self.Q, self.system.C, self.R, self._x, self._P, y,
+                self._no_u if u is None else u, self._none if drop is None else drop,
+                np.inf if gate is None else gate, predict,
+            )
+            if n_missing >= 0:
+                return self._record_compiled(f, b, n_missing, record)
+        if predict:
+            self._predict(u)
+        return self._update_numpy(y, drop, record)
+
+    def _record_compiled(self, f: np.ndarray, b: np.ndarray, n_missing: int,
+                         record: tuple | None) -> Estimate:
+        """The compiled step's state and record: views of its frozen buffers ``f`` (x⁻, P⁻, x,
+        P, ν, std, ỹ) and ``b`` (used, missing, rejected)."""
+        f.setflags(write=False)
+        b.setflags(write=False)
+        n, p = self._x.shape[0], self._none.shape[0]
+        nn = n * n
+        o = 2 * n + 2 * nn
+        x, P = f[n + nn : o - nn], f[o - nn : o].reshape(n, n)
+        self._x, self._P = x, P
+        if record is None:
+            record = self._plain
+        est = _readonly_estimate(
+            self.k, x, P, f[:n], f[n : n + nn].reshape(n, n), f[o : o + p], f[o + p : o + 2 * p],
+            b[:p], b[p : 2 * p] if n_missing else self._none, b[2 * p :], record[0], record[1],
+            f[o + 2 * p :], record[2], record[3], record[4],
+        )
+        self.k += 1
+        return est
+
+    def _update_numpy(self, y: np.ndarray, drop: np.ndarray | None, record: tuple | None
+                      ) -> Estimate:
+        """The update and its record in numpy (the reference of the compiled step).
 
         The per-step cost is numpy call overhead, not flops (n, p ≈ 10): the common case (every
         sensor reported) indexes nothing, subsets are taken with ``take`` (not ``np.ix_``), and
@@ -259,7 +325,7 @@ class KalmanFilter:
         x_prior, P_prior = self._x, self._P
         innovation, std, used, missing, rejected = self._correct(y, drop)
         if record is None:
-            record = (self._zeros, self._none, False, None, None)
+            record = self._plain
         # x, P, x_prior, P_prior are never changed in place (each step makes new arrays), so the
         # read-only record shares them
         est = Estimate(
@@ -288,17 +354,20 @@ class KalmanFilter:
         innovation = y - C @ x_prior  # ν = y − C x⁻
         std = np.sqrt(S_full.diagonal())
         missing = np.isnan(y)
+        gate = self.gate
         if np.count_nonzero(missing):  # (a third of ndarray.any's cost)
             available = ~missing
             innovation[missing] = 0.0  # reported as 0 where missing
             std[missing] = 0.0
-            rejected = self._reject(innovation, std, available)
+            # the gate, among the sensors that reported: |ν_i| > gate · sqrt(S_ii)
+            rejected = (self._none if gate is None
+                        else available & (np.abs(innovation) > gate * std))
             if drop is not None:
                 rejected = rejected | (drop & available)
             used = available & ~rejected
         else:  # the common case: every sensor reported
             missing = self._none  # the record shares the read-only "none"
-            rejected = self._reject(innovation, std, None)
+            rejected = self._none if gate is None else np.abs(innovation) > gate * std
             if drop is not None:
                 rejected = rejected | drop
             used = ~rejected
@@ -338,6 +407,7 @@ class KalmanFilter:
         Returns
         -------
         Estimate
+            The step's record: the prediction (``x_prior``, ``P_prior``) and the update.
 
         Raises
         ------
@@ -349,9 +419,7 @@ class KalmanFilter:
 
     def _step(self, y: np.ndarray, u: np.ndarray | None) -> Estimate:
         """:meth:`step` on validated input (a batch run validates once, not per row)."""
-        if self.k > 0:
-            self._predict(u)
-        return self._update(y, None)
+        return self._advance(y, u, None, None, self.k > 0)
 
     def filter(self, Ys: object, Us: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch of measurements.
@@ -405,24 +473,10 @@ class GatedKalmanFilter(KalmanFilter):
     this filter does not.
     """
 
-    def __init__(
-        self,
-        system: LTISystem,
-        Q: object,
-        R: object,
-        *,
-        x0: object = None,
-        P0: object = None,
-        gate: float = DEFAULT_GATE,
-    ) -> None:
+    def __init__(self, system: LTISystem, Q: object, R: object, *, x0: object = None,
+                 P0: object = None, gate: float = DEFAULT_GATE) -> None:
         self.gate = as_positive_float("gate", gate)
         super().__init__(system, Q, R, x0=x0, P0=P0)
-
-    def _reject(self, nu: np.ndarray, std: np.ndarray, available: np.ndarray | None
-                ) -> np.ndarray:
-        # |ν_i| > gate · sqrt(S_ii), only among the sensors that reported
-        out = np.abs(nu) > self.gate * std
-        return out if available is None else available & out
 
 
 def _gain(S: np.ndarray, PCt: np.ndarray) -> np.ndarray:

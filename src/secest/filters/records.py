@@ -106,6 +106,43 @@ class Estimate:
             self.x_secure.setflags(write=False)
 
 
+# The slots of Estimate, set directly by _readonly_estimate (a frozen dataclass's __init__ goes
+# through object.__setattr__ once per field)
+(_k, _x, _P, _x_prior, _P_prior, _innovation, _innovation_std, _used, _missing, _rejected,
+ _attack_estimate, _flagged, _corrected, _decoded, _decode_status, _x_secure) = (
+    Estimate.__dict__[name].__set__ for name in Estimate.__dataclass_fields__)
+
+
+def _readonly_estimate(k, x, P, x_prior, P_prior, innovation, innovation_std, used, missing,
+                       rejected, attack_estimate, flagged, corrected, decoded, decode_status,
+                       x_secure) -> Estimate:
+    """An :class:`Estimate` of arrays that are already read-only (the compiled filter step's
+    frozen buffers, the decoder's frozen result): the same record as ``Estimate(...)``, without
+    its per-field ``object.__setattr__`` and ``setflags`` calls (5 µs of a step otherwise).
+    The caller guarantees that every array is read-only."""
+    est = _new(Estimate)
+    _k(est, k)
+    _x(est, x)
+    _P(est, P)
+    _x_prior(est, x_prior)
+    _P_prior(est, P_prior)
+    _innovation(est, innovation)
+    _innovation_std(est, innovation_std)
+    _used(est, used)
+    _missing(est, missing)
+    _rejected(est, rejected)
+    _attack_estimate(est, attack_estimate)
+    _flagged(est, flagged)
+    _corrected(est, corrected)
+    _decoded(est, decoded)
+    _decode_status(est, decode_status)
+    _x_secure(est, x_secure)
+    return est
+
+
+_new = object.__new__
+
+
 @dataclass(frozen=True, slots=True)
 class FilterTrace:
     """A filter's estimates over ``N`` steps, stacked on axis 0 (see :class:`Estimate`).
@@ -127,20 +164,20 @@ class FilterTrace:
     P: np.ndarray
     innovation: np.ndarray
     innovation_std: np.ndarray
+    attack_estimate: np.ndarray
+    corrected: np.ndarray
     used: np.ndarray
     missing: np.ndarray
     rejected: np.ndarray
-    attack_estimate: np.ndarray
     flagged: np.ndarray
-    corrected: np.ndarray
     decoded: np.ndarray
     decode_status: tuple[str | None, ...]
     x_secure: np.ndarray
 
     def __post_init__(self) -> None:
         freeze_arrays(
-            self, "x", "P", "innovation", "innovation_std", "used", "missing", "rejected",
-            "attack_estimate", "flagged", "corrected", "decoded", "x_secure",
+            self, "x", "P", "innovation", "innovation_std", "attack_estimate", "corrected",
+            "used", "missing", "rejected", "flagged", "decoded", "x_secure",
         )
 
     def __len__(self) -> int:

@@ -1,0 +1,216 @@
+"""The Kalman filters' predict and update in one compiled call (used only when numba is installed).
+
+:func:`predict_update` is :meth:`KalmanFilter._predict` followed by :meth:`KalmanFilter._correct`
+— the same steps and products in the same order, the Joseph-form covariance — written as loops,
+because at ``n, p ≈ 10`` each of the numpy path's ~40 calls costs more in overhead than in
+flops. The numpy methods stay the reference (they run when numba is absent, and when this
+kernel finds ``S`` not positive definite); the two are tested equal.
+
+Everything the step's record holds is written into two fresh buffers (one float, one bool) that
+the caller freezes once and slices into the record's arrays: numba boxes each returned array
+separately, at a few hundred ns each. The kernel is self-contained (its own small Cholesky) so
+that numba's per-file cache stamp covers all the code it runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: :func:`predict_update`'s code when ``S`` is not positive definite: nothing was computed that
+#: the caller keeps; it runs the numpy path (whose solve then falls back to ``np.linalg.solve``)
+NOT_DEFINITE = -1
+
+
+def float_size(n: int, p: int) -> int:
+    """Length of the float buffer: x⁻ (n), P⁻ (n²), x (n), P (n²), ν, std, ỹ (p each)."""
+    return 2 * n + 2 * n * n + 3 * p
+
+
+@njit(cache=True)
+def _product(a, b, out, add):
+    """``out = a b`` (``out += a b`` if ``add``), each entry summed in a register (k ascending),
+    then stored."""
+    for i in range(a.shape[0]):
+        for j in range(b.shape[1]):
+            s = 0.0
+            for k in range(a.shape[1]):
+                s += a[i, k] * b[k, j]
+            if add:
+                out[i, j] += s
+            else:
+                out[i, j] = s
+
+
+@njit(cache=True)
+def _symmetric(M, out):
+    """``out = ½ (M + Mᵀ)`` (exactly symmetric: the two sums of a pair are the same sum)."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = (M[i, j] + M[j, i]) * 0.5
+
+
+@njit(cache=True)
+def _cholesky_solve(S, X, L):
+    """``X ← S⁻¹ X`` for the symmetric ``S`` (k×k) by its Cholesky factor ``L`` (k×k scratch,
+    lower triangle written), every column of ``X`` at once; False (``X`` then garbage) if ``S``
+    is not positive definite (or holds NaN)."""
+    k = S.shape[0]
+    for i in range(k):  # row by row (Cholesky–Banachiewicz)
+        for j in range(i + 1):
+            s = S[i, j]
+            for c in range(j):
+                s -= L[i, c] * L[j, c]
+            if j < i:
+                L[i, j] = s / L[j, j]
+            elif s > 0.0:
+                L[i, i] = math.sqrt(s)
+            else:
+                return False
+    m = X.shape[1]
+    for i in range(k):  # L Z = X, row by row
+        for c in range(i):
+            a = L[i, c]
+            for j in range(m):
+                X[i, j] -= a * X[c, j]
+        for j in range(m):
+            X[i, j] /= L[i, i]
+    for i in range(k - 1, -1, -1):  # Lᵀ X = Z
+        for c in range(i + 1, k):
+            a = L[c, i]
+            for j in range(m):
+                X[i, j] -= a * X[c, j]
+        for j in range(m):
+            X[i, j] /= L[i, i]
+    return True
+
+
+@njit(cache=True)
+def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
+    """One step of the filter on validated input; returns ``(f, b, code)``.
+
+    Parameters: the model ``A`` (n×n), ``B`` (n×m, m may be 0), ``Q``, ``C`` (p×n), ``R``; the
+    state ``x``, ``P``; the measurement ``y`` (p, NaN = missing); the input ``u`` (m; empty: no
+    input); ``drop`` (p bool: sensors left out as if missing); ``gate`` (sensor ``i`` rejected
+    when ``|ν_i| > gate · sqrt(S_ii)``; ``inf`` for no gate); ``predict`` (False: update only,
+    the prior is ``x, P``).
+
+    ``f`` holds ``x⁻, P⁻, x, P, ν, std, ỹ`` (:func:`float_size`), ``b`` holds ``used, missing,
+    rejected`` (3p), and ``code`` is the number of missing entries, or ``NOT_DEFINITE``.
+    """
+    n = x.shape[0]
+    p = y.shape[0]
+    nn = n * n
+    f = np.empty(2 * n + 2 * nn + 3 * p)
+    b = np.zeros(3 * p, np.bool_)
+    xp = f[:n]
+    Pp = f[n : n + nn].reshape((n, n))
+    xu = f[n + nn : 2 * n + nn]
+    Pu = f[2 * n + nn : 2 * n + 2 * nn].reshape((n, n))
+    o = 2 * n + 2 * nn
+    nu = f[o : o + p]
+    std = f[o + p : o + 2 * p]
+    yc = f[o + 2 * p :]
+    used = b[:p]
+    missing = b[p : 2 * p]
+    rejected = b[2 * p :]
+    # scratch, carved from one block: W, M (n×n), PCt (n×p), S (p×p), then the used sensors'
+    # rows (k ≤ p of them): C_u (k×n), R_u, S_u, L (k×k), Kᵀ (k×n), K R_u (n×k)
+    w = np.empty(2 * nn + 4 * n * p + 4 * p * p)
+    W = w[:nn].reshape((n, n))
+    M = w[nn : 2 * nn].reshape((n, n))
+    PCt = w[2 * nn : 2 * nn + n * p].reshape((n, p))
+    S = w[2 * nn + n * p : 2 * nn + n * p + p * p].reshape((p, p))
+    w = w[2 * nn + n * p + p * p :]
+
+    # -- predict: x⁻ = A x + B u, P⁻ = ½ (M + Mᵀ) with M = (A P) Aᵀ + Q
+    if predict:
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += A[i, j] * x[j]
+            if u.shape[0]:
+                t = 0.0
+                for j in range(u.shape[0]):
+                    t += B[i, j] * u[j]
+                s += t
+            xp[i] = s
+        _product(A, P, W, False)
+        _product(W, A.T, M, False)
+        M += Q
+        _symmetric(M, Pp)
+    else:
+        xp[:] = x
+        Pp[:, :] = P
+
+    # -- innovation ν = y − C x⁻, S = C P⁻ Cᵀ + R, std = sqrt(S_ii); the gate and the drops
+    _product(Pp, C.T, PCt, False)
+    _product(C, PCt, S, False)
+    S += R
+    n_missing = 0
+    idx = np.empty(p, np.int64)
+    k = 0
+    for r in range(p):
+        s = 0.0
+        for j in range(n):
+            s += C[r, j] * xp[j]
+        yr = y[r]
+        if yr != yr:  # NaN: missing, reported as 0
+            n_missing += 1
+            missing[r] = True
+            nu[r] = 0.0
+            std[r] = 0.0
+            yc[r] = 0.0
+            continue
+        nu[r] = yr - s
+        std[r] = math.sqrt(S[r, r])
+        yc[r] = yr
+        if abs(nu[r]) > gate * std[r] or drop[r]:
+            rejected[r] = True
+        else:
+            used[r] = True
+            idx[k] = r
+            k += 1
+    if k == 0:  # nothing to update with: the step keeps the prediction
+        xu[:] = xp
+        Pu[:, :] = Pp
+        return f, b, n_missing
+
+    # -- the used sensors' rows: Kᵀ = S_u⁻¹ (P⁻ C_uᵀ)ᵀ by Cholesky
+    kk, kn = k * k, k * n
+    Cu = w[:kn].reshape((k, n))
+    Kt = w[kn : 2 * kn].reshape((k, n))
+    KR = w[2 * kn : 3 * kn].reshape((n, k))
+    Ru = w[3 * kn : 3 * kn + kk].reshape((k, k))
+    Su = w[3 * kn + kk : 3 * kn + 2 * kk].reshape((k, k))
+    L = w[3 * kn + 2 * kk : 3 * kn + 3 * kk].reshape((k, k))
+    for a in range(k):
+        ra = idx[a]
+        Cu[a] = C[ra]
+        Kt[a] = PCt[:, ra]
+        for c in range(k):
+            Ru[a, c] = R[ra, idx[c]]
+            Su[a, c] = S[ra, idx[c]]
+    if not _cholesky_solve(Su, Kt, L):  # not positive definite: the numpy path decides
+        return f, b, NOT_DEFINITE
+    K = Kt.T
+
+    # -- x = x⁻ + K ν; P = ½ (M + Mᵀ), M = ((I − K C) P⁻) (I − K C)ᵀ + (K R) Kᵀ (Joseph form)
+    for i in range(n):
+        s = 0.0
+        for c in range(k):
+            s += K[i, c] * nu[idx[c]]
+        xu[i] = xp[i] + s
+    _product(K, Cu, W, False)  # W = I − K C_u
+    for i in range(n):
+        for j in range(n):
+            W[i, j] = (1.0 if i == j else 0.0) - W[i, j]
+    _product(W, Pp, Pu, False)  # Pu as scratch
+    _product(Pu, W.T, M, False)
+    _product(K, Ru, KR, False)
+    _product(KR, Kt, M, True)
+    _symmetric(M, Pu)
+    return f, b, n_missing

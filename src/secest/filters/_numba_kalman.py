@@ -29,19 +29,27 @@ def float_size(n: int, p: int) -> int:
     return 2 * n + 2 * n * n + 3 * p
 
 
-@njit(cache=True)
-def _product(a, b, out, add):
-    """``out = a b`` (``out += a b`` if ``add``), each entry summed in a register (k ascending),
-    then stored."""
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def _abt(a, bt, out, add):
+    """``out = a btᵀ`` (``out += a btᵀ`` if ``add``): every entry the dot product of two
+    contiguous rows, which reassociation lets LLVM vectorise (numpy's BLAS sums in its own order
+    too; the two paths agree to rounding)."""
     for i in range(a.shape[0]):
-        for j in range(b.shape[1]):
+        for j in range(bt.shape[0]):
             s = 0.0
             for k in range(a.shape[1]):
-                s += a[i, k] * b[k, j]
+                s += a[i, k] * bt[j, k]
             if add:
                 out[i, j] += s
             else:
                 out[i, j] = s
+
+
+@njit(cache=True)
+def _transpose(a, out):
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            out[j, i] = a[i, j]
 
 
 @njit(cache=True)
@@ -117,14 +125,15 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
     used = b[:p]
     missing = b[p : 2 * p]
     rejected = b[2 * p :]
-    # scratch, carved from one block: W, M (n×n), PCt (n×p), S (p×p), then the used sensors'
-    # rows (k ≤ p of them): C_u (k×n), R_u, S_u, L (k×k), Kᵀ (k×n), K R_u (n×k)
-    w = np.empty(2 * nn + 4 * n * p + 4 * p * p)
+    # scratch, carved from one block: W, M, Z (n×n), (P⁻ Cᵀ)ᵀ (p×n), S (p×p), then the used
+    # sensors' rows (k ≤ p of them): C_u, Kᵀ (k×n), K, K R_u (n×k), R_u, S_u, L (k×k)
+    w = np.empty(3 * nn + 5 * n * p + 4 * p * p)
     W = w[:nn].reshape((n, n))
     M = w[nn : 2 * nn].reshape((n, n))
-    PCt = w[2 * nn : 2 * nn + n * p].reshape((n, p))
-    S = w[2 * nn + n * p : 2 * nn + n * p + p * p].reshape((p, p))
-    w = w[2 * nn + n * p + p * p :]
+    Z = w[2 * nn : 3 * nn].reshape((n, n))
+    PCtT = w[3 * nn : 3 * nn + n * p].reshape((p, n))
+    S = w[3 * nn + n * p : 3 * nn + n * p + p * p].reshape((p, p))
+    w = w[3 * nn + n * p + p * p :]
 
     # -- predict: x⁻ = A x + B u, P⁻ = ½ (M + Mᵀ) with M = (A P) Aᵀ + Q
     if predict:
@@ -138,8 +147,9 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
                     t += B[i, j] * u[j]
                 s += t
             xp[i] = s
-        _product(A, P, W, False)
-        _product(W, A.T, M, False)
+        _transpose(P, Z)
+        _abt(A, Z, W, False)  # A P
+        _abt(W, A, M, False)  # (A P) Aᵀ
         M += Q
         _symmetric(M, Pp)
     else:
@@ -147,8 +157,8 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
         Pp[:, :] = P
 
     # -- innovation ν = y − C x⁻, S = C P⁻ Cᵀ + R, std = sqrt(S_ii); the gate and the drops
-    _product(Pp, C.T, PCt, False)
-    _product(C, PCt, S, False)
+    _abt(C, Pp, PCtT, False)  # (P⁻ Cᵀ)ᵀ = C P⁻ᵀ
+    _abt(C, PCtT, S, False)  # C (P⁻ Cᵀ)
     S += R
     n_missing = 0
     idx = np.empty(p, np.int64)
@@ -183,20 +193,21 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
     kk, kn = k * k, k * n
     Cu = w[:kn].reshape((k, n))
     Kt = w[kn : 2 * kn].reshape((k, n))
-    KR = w[2 * kn : 3 * kn].reshape((n, k))
-    Ru = w[3 * kn : 3 * kn + kk].reshape((k, k))
-    Su = w[3 * kn + kk : 3 * kn + 2 * kk].reshape((k, k))
-    L = w[3 * kn + 2 * kk : 3 * kn + 3 * kk].reshape((k, k))
+    K = w[2 * kn : 3 * kn].reshape((n, k))
+    KR = w[3 * kn : 4 * kn].reshape((n, k))
+    Ru = w[4 * kn : 4 * kn + kk].reshape((k, k))
+    Su = w[4 * kn + kk : 4 * kn + 2 * kk].reshape((k, k))
+    L = w[4 * kn + 2 * kk : 4 * kn + 3 * kk].reshape((k, k))
     for a in range(k):
         ra = idx[a]
         Cu[a] = C[ra]
-        Kt[a] = PCt[:, ra]
+        Kt[a] = PCtT[ra]
         for c in range(k):
             Ru[a, c] = R[ra, idx[c]]
             Su[a, c] = S[ra, idx[c]]
     if not _cholesky_solve(Su, Kt, L):  # not positive definite: the numpy path decides
         return f, b, NOT_DEFINITE
-    K = Kt.T
+    _transpose(Kt, K)
 
     # -- x = x⁻ + K ν; P = ½ (M + Mᵀ), M = ((I − K C) P⁻) (I − K C)ᵀ + (K R) Kᵀ (Joseph form)
     for i in range(n):
@@ -204,13 +215,21 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
         for c in range(k):
             s += K[i, c] * nu[idx[c]]
         xu[i] = xp[i] + s
-    _product(K, Cu, W, False)  # W = I − K C_u
-    for i in range(n):
+    for i in range(n):  # W = I − K C_u (k ≤ p terms an entry)
         for j in range(n):
-            W[i, j] = (1.0 if i == j else 0.0) - W[i, j]
-    _product(W, Pp, Pu, False)  # Pu as scratch
-    _product(Pu, W.T, M, False)
-    _product(K, Ru, KR, False)
-    _product(KR, Kt, M, True)
+            s = 0.0
+            for c in range(k):
+                s += K[i, c] * Cu[c, j]
+            W[i, j] = (1.0 if i == j else 0.0) - s
+    _transpose(Pp, Z)
+    _abt(W, Z, Pu, False)  # (I − K C) P⁻, Pu as scratch
+    _abt(Pu, W, M, False)  # ((I − K C) P⁻) (I − K C)ᵀ
+    for i in range(n):  # K R_u
+        for c in range(k):
+            s = 0.0
+            for d in range(k):
+                s += K[i, d] * Ru[d, c]
+            KR[i, c] = s
+    _abt(KR, K, M, True)  # + (K R_u) Kᵀ
     _symmetric(M, Pu)
     return f, b, n_missing

@@ -260,12 +260,6 @@ class KalmanFilter:
         """
         return self._advance(self._check_y(y), None, self._check_drop(drop), None, False)
 
-    def _update(self, y: np.ndarray, drop: np.ndarray | None, record: tuple | None = None
-                ) -> Estimate:
-        """:meth:`update` on validated input, with the decoder fields ``record`` (see
-        :meth:`_advance`)."""
-        return self._advance(y, None, drop, record, False)
-
     def _advance(self, y: np.ndarray, u: np.ndarray | None, drop: np.ndarray | None,
                  record: tuple | None, predict: bool) -> Estimate:
         """One step on validated input: :meth:`predict` with ``u`` if ``predict``, then

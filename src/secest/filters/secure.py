@@ -366,8 +366,7 @@ class SecureKalmanFilter:
             )
         if self._fusion is not None:
             self._fusion.advance(kf.k, y, u)
-        if kf.k > 0:
-            kf._predict(u)
+        predict = kf.k > 0  # with u(k−1), in the update's call
         e_hat, flagged = kf._zeros, kf._none  # read-only: no decode, no attack
         status, x_secure = None, None
         if res is not None:
@@ -378,15 +377,16 @@ class SecureKalmanFilter:
                     flagged = res.attacked[-1]
                 else:  # per-sensor tolerances: the decoder's flags are one number's
                     flagged = np.abs(e_hat) > self.attack_tol
+                    flagged.setflags(write=False)  # the record's arrays are read-only
                 x_secure = res.x_end
         record = (e_hat, flagged, res is not None, status, x_secure)  # the Estimate's fields
         if self.correction == "subtract-all":
-            est = kf._update(y - e_hat, None, record)  # ỹ = y − ê
+            est = kf._advance(y - e_hat, u, None, record, predict)  # ỹ = y − ê
         elif self.correction == "subtract-flagged":
             # ỹ_i = y_i − ê_i where flagged
-            est = kf._update(y - np.where(flagged, e_hat, 0.0), None, record)
+            est = kf._advance(y - np.where(flagged, e_hat, 0.0), u, None, record, predict)
         else:  # drop-flagged
-            est = kf._update(y, flagged, record)
+            est = kf._advance(y, u, flagged, record, predict)
         exact = res is not None and res.method in EXACT_METHODS
         if self._fusion is not None and exact and x_secure is not None:
             fused = self._fusion.fuse(res, kf.k - 1, test=self._started)

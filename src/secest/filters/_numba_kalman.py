@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 #: :func:`predict_update`'s code when ``S`` is not positive definite: nothing was computed that
 #: the caller keeps; it runs the numpy path (whose solve then falls back to ``np.linalg.solve``)
@@ -27,6 +27,22 @@ NOT_DEFINITE = -1
 def float_size(n: int, p: int) -> int:
     """Length of the float buffer: x⁻ (n), P⁻ (n²), x (n), P (n²), ν, std, ỹ (p each)."""
     return 2 * n + 2 * n * n + 3 * p
+
+
+def _array(dtype, ndim, layout):
+    return types.Array(dtype, ndim, layout, readonly=True)
+
+
+#: :func:`predict_update`'s one signature, compiled when this module is imported (or loaded from
+#: numba's cache): read-only arrays accept writable ones and any layout ("A") accepts every
+#: array, so no argument's flags or strides compile a second version in the middle of a run;
+#: ``A`` and ``C`` are C-contiguous (the caller's copies), for the products' vectorised loops
+SIGNATURE = (
+    _array(types.float64, 2, "C"), _array(types.float64, 2, "A"), _array(types.float64, 2, "A"),
+    _array(types.float64, 2, "C"), _array(types.float64, 2, "A"), _array(types.float64, 1, "A"),
+    _array(types.float64, 2, "A"), _array(types.float64, 1, "A"), _array(types.float64, 1, "A"),
+    _array(types.boolean, 1, "A"), types.float64, types.boolean,
+)
 
 
 @njit(cache=True, fastmath={"reassoc", "contract"})
@@ -43,6 +59,18 @@ def _abt(a, bt, out, add):
                 out[i, j] += s
             else:
                 out[i, j] = s
+
+
+@njit(cache=True)
+def _add_product(a, b, out, sign):
+    """``out += sign · a b`` for a short inner dimension (``a``'s columns: the used sensors), as
+    sums of scaled rows of ``b``: the inner loop runs over a row's independent entries (a dot
+    product of a few terms per entry would cost more in loop overhead than in flops)."""
+    for i in range(a.shape[0]):
+        for c in range(a.shape[1]):
+            s = sign * a[i, c]
+            for j in range(b.shape[1]):
+                out[i, j] += s * b[c, j]
 
 
 @njit(cache=True)
@@ -96,7 +124,7 @@ def _cholesky_solve(S, X, L):
     return True
 
 
-@njit(cache=True)
+@njit(SIGNATURE, cache=True)
 def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
     """One step of the filter on validated input; returns ``(f, b, code)``.
 
@@ -215,21 +243,15 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
         for c in range(k):
             s += K[i, c] * nu[idx[c]]
         xu[i] = xp[i] + s
-    for i in range(n):  # W = I − K C_u (k ≤ p terms an entry)
+    for i in range(n):  # W = I − K C_u
         for j in range(n):
-            s = 0.0
-            for c in range(k):
-                s += K[i, c] * Cu[c, j]
-            W[i, j] = (1.0 if i == j else 0.0) - s
+            W[i, j] = 1.0 if i == j else 0.0
+    _add_product(K, Cu, W, -1.0)
     _transpose(Pp, Z)
     _abt(W, Z, Pu, False)  # (I − K C) P⁻, Pu as scratch
     _abt(Pu, W, M, False)  # ((I − K C) P⁻) (I − K C)ᵀ
-    for i in range(n):  # K R_u
-        for c in range(k):
-            s = 0.0
-            for d in range(k):
-                s += K[i, d] * Ru[d, c]
-            KR[i, c] = s
-    _abt(KR, K, M, True)  # + (K R_u) Kᵀ
+    KR[:, :] = 0.0
+    _add_product(K, Ru, KR, 1.0)  # K R_u
+    _add_product(KR, Kt, M, 1.0)  # + (K R_u) Kᵀ
     _symmetric(M, Pu)
     return f, b, n_missing

@@ -102,8 +102,10 @@ class KalmanFilter:
         self._none = np.zeros(p, dtype=bool)
         self._none.setflags(write=False)
         self._plain = (self._zeros, self._none, False, None, None)  # a plain step's decoder fields
-        # the compiled step's fixed arguments: B (n × 0 without inputs) and the empty input
+        # the compiled step's fixed arguments: A and C C-contiguous, B (n × 0 without inputs),
+        # the empty input
         self._kernel = _compiled()
+        self._A, self._C = np.ascontiguousarray(system.A), np.ascontiguousarray(system.C)
         self._B = _readonly(np.zeros((n, 0)) if system.B is None else system.B)
         self._no_u = _readonly(np.zeros(0))
         self.reset()
@@ -276,7 +278,7 @@ class KalmanFilter:
         if kernel is not None:
             gate = self.gate
             f, b, n_missing = kernel(
-                self.system.A, self._B, self.Q, self.system.C, self.R, self._x, self._P, y,
+                self._A, self._B, self.Q, self._C, self.R, self._x, self._P, y,
                 self._no_u if u is None else u, self._none if drop is None else drop,
                 np.inf if gate is None else gate, predict,
             )

@@ -43,11 +43,32 @@ def test_too_many_random_extra_sensors_is_rejected_before_simulating():
         run.run_scenario(s)
 
 
-def test_every_row_is_scored_on_the_same_steps():
-    # on (v_x, v_y) l0 cannot answer the first window: no row is scored there, not only SE (l0)
-    # (recomputed here from the run's arrays; per-row scoring would score the KFs from T − 1)
+def test_every_row_is_scored_on_the_same_steps(monkeypatch):
+    # where l0 cannot answer the first window, no row is scored there, not only SE (l0)
+    # (recomputed here from the run's arrays; per-row scoring would score the KFs from T − 1).
+    # The unanswered window is made, not drawn: which draw l0 fails on moves with the last bits
+    # of the secure design (CPU, BLAS), so l0's first answer is replaced by a failed one.
+    import dataclasses as dc
+
+    from secest.decoders import DecodeStatus
+    from secest.experiments import mitm
     from secest.models import quadrotor
 
+    real = mitm.decode_stream
+
+    def first_l0_window_fails(system, T, method, tol, Ys, options=None):
+        out = real(system, T, method, tol, Ys, options)
+        if method != "l0":
+            return out
+        results = list(out.results)
+        first = results[T - 1]
+        nan = np.full_like(first.x0, np.nan)
+        results[T - 1] = dc.replace(first, x0=nan, x_end=nan, attack=np.zeros_like(first.attack),
+                                    attacked=np.zeros_like(first.attacked), success=False,
+                                    status=DecodeStatus.NO_EXPLANATION)
+        return dc.replace(out, results=tuple(results))
+
+    monkeypatch.setattr(mitm, "decode_stream", first_l0_window_fails)
     r = run.run_mitm(load_scenario("mitm").replace(duration=2.0), extra=("v_x", "v_y"),
                      lqr_loop=False)
     a, T = r.arrays, r.info["horizon"]

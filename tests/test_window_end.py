@@ -146,3 +146,26 @@ def test_the_filter_reads_x_end_and_carries_its_refit_by_the_same_map():
             x0, _ = fit.fit(res)
             np.testing.assert_allclose(est.x, _walk(system, x0, U[: T - 1], T - 1),
                                        rtol=1e-9, atol=1e-9)
+
+
+def test_x_end_rejects_bad_input_naming_the_argument():
+    from secest import InputError, LTISystem
+    from secest.decoders import SecureDecoder
+
+    rng = np.random.default_rng(3)
+    A, C, B = 0.5 * rng.normal(size=(2, 2)), rng.normal(size=(3, 2)), rng.normal(size=(2, 1))
+    dec = SecureDecoder(LTISystem(A, C, B=B), horizon=4)
+    U = rng.normal(size=(4, 1))
+    x = np.array([1.0, -2.0])
+    want = x.copy()
+    for j in range(3):  # x(T−1) by stepping: the last input u(T−1) acts after the window
+        want = A @ want + B @ U[j]
+    np.testing.assert_allclose(dec.x_end([1.0, -2.0], U.tolist()), want, rtol=1e-12)
+    for x0, u, msg in (([1.0, 2.0, 3.0], None, r"x0 has 3 entries; expected n_states=2"),
+                       (x, np.zeros((3, 1)), r"U has 3 rows; expected 4"),
+                       (x, np.zeros((4, 2)), r"U has 2 columns; expected 1"),
+                       (np.zeros((2, 2, 2)), None, r"x0 must have shape \(n_states,\)")):
+        with pytest.raises(InputError, match=msg):
+            dec.x_end(x0, u)
+    with pytest.raises(InputError, match=r"U was given, but the system has no inputs"):
+        SecureDecoder(LTISystem(A, C), horizon=4).x_end(x, U)

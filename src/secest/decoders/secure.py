@@ -279,10 +279,33 @@ class SecureDecoder:
             return self.attack_tol
         return ATTACK_RTOL * max(r_inf, _TINY)
 
-    def x_end(self, x0: np.ndarray, U: np.ndarray | None = None) -> np.ndarray:
+    def x_end(self, x0: object, U: object = None) -> np.ndarray:
         """``x0`` (shape (n,) or (N, n)) carried to the window's newest step with the window's
         inputs ``U`` ((T, m) or (N, T, m); None: none), by :attr:`window_end`; infinite, not a
-        warning, where it overflows."""
+        warning, where it overflows. NaN entries of ``x0`` give NaN.
+
+        Raises
+        ------
+        InputError
+            If ``x0`` or ``U`` has the wrong shape, or ``U`` is given for a system without ``B``.
+        """
+        n, T = self.system.n_states, self.horizon
+        nd = np.ndim(x0)
+        if nd not in (1, 2):
+            raise InputError(f"x0 must have shape (n_states,) or (N, n_states) with "
+                             f"n_states={n}; got shape {np.shape(x0)}")
+        x0 = as_array("x0", x0, nd, (n,) if nd == 1 else (None, n),
+                      allow_nan=True, labels=(f"n_states={n}",) if nd == 1 else None)
+        if U is not None:
+            m = self.system.n_inputs
+            if not m:
+                raise InputError("U was given, but the system has no inputs (B is None)")
+            shape = (T, m) if nd == 1 else (x0.shape[0], T, m)
+            U = as_array("U", U, len(shape), shape)
+        return self._carry_to_end(x0, U)
+
+    def _carry_to_end(self, x0: np.ndarray, U: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`x_end` on checked arrays (every result is built with it)."""
         to_end = self.window_end
         if U is None or to_end.inputs is None:
             # |x_end| <= max row sum |A^(T−1)| · max|x0|: only near the float range can it
@@ -321,7 +344,7 @@ class SecureDecoder:
             attacked = np.abs(attack) > tol
         return DecodeResult(
             x0=sol.x0,
-            x_end=self.x_end(sol.x0, U),
+            x_end=self._carry_to_end(sol.x0, U),
             attack=attack,
             attacked=attacked,
             objective=objective,
@@ -431,7 +454,7 @@ class SecureDecoder:
         attack = E.reshape(N, T, p)
         return BatchDecodeResult(
             x0=X,
-            x_end=self.x_end(X, Us),
+            x_end=self._carry_to_end(X, Us),
             attack=attack,
             attacked=np.abs(attack) > tol,
             objective=_l1_rows(E),

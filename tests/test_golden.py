@@ -24,6 +24,7 @@ from .golden import (
     compare,
     design_table_figures,
     load,
+    machine_note,
     pin,
     reproduce_figures,
     round_sig,
@@ -38,13 +39,13 @@ HINT = "\nIf meant, regenerate: make golden (python -m tests.golden --write); se
 def test_reproduce_results_match_the_golden_results(reproduce_full):
     _, results = reproduce_full
     diffs = compare(reproduce_figures(results), load("reproduce"))
-    assert not diffs, "\n".join(diffs) + HINT
+    assert not diffs, "\n".join(diffs) + HINT + machine_note()
 
 
 def test_design_table_matches_the_golden_results():
     """The 3/5/8-sensor rows of docs/uav.md's design table (three designs, a few seconds)."""
     diffs = compare(design_table_figures(), load("design_table"))
-    assert not diffs, "\n".join(diffs) + HINT
+    assert not diffs, "\n".join(diffs) + HINT + machine_note()
 
 
 def test_golden_results_hold_every_row_of_the_design_table():

@@ -194,7 +194,40 @@ def load(name: str) -> dict:
 
 
 def write(name: str, data: dict) -> Path:
-    """Pin ``data`` (already rounded) as ``name``."""
+    """Pin ``data`` (already rounded) as ``name``, and record the machine it was pinned on."""
     from secest.io import write_json_atomic
 
+    write_json_atomic(GOLDEN_DIR / "machine.json", machine())
     return write_json_atomic(GOLDEN_DIR / f"{name}.json", data)
+
+
+def machine() -> dict:
+    """What the pinned figures' last bits depend on: numpy and scipy, and the widest SIMD
+    numpy dispatches to here. The secure design is a local search over a sensitive
+    objective, so a machine with other vector units (AVX-512 or not) can land on another
+    local optimum and move every figure that depends on the design (docs/testing.md)."""
+    import platform
+
+    import numpy as np
+    import scipy
+
+    try:
+        features = np._core._multiarray_umath.__cpu_features__
+    except AttributeError:  # a numpy without the table
+        features = {}
+    simd = [f for f in ("AVX512F", "AVX2", "ASIMD") if features.get(f)]
+    return {"numpy": np.__version__, "scipy": scipy.__version__,
+            "cpu": platform.machine(), "simd": simd[0] if simd else "baseline"}
+
+
+def machine_note() -> str:
+    """A line for a failure message when this machine is not the one the pins were made on."""
+    try:
+        pinned = json.loads((GOLDEN_DIR / "machine.json").read_text())
+    except FileNotFoundError:
+        return ""
+    here = machine()
+    if pinned == here:
+        return ""
+    return (f"\nThe pins were made on {pinned}; this machine is {here}: figures that depend on "
+            "the secure design's local search can move with the machine alone (docs/testing.md)")

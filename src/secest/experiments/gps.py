@@ -79,8 +79,11 @@ def run_gps(
             est_system, filter_input = closed, "reference"
         else:
             est_system, filter_input = quad.open_loop(*sensors), "control"
-        # same attack and noise for both estimators: seeds from the scenario seed and the set
+        # same attack and noise for every estimator: seeds from the scenario seed and the set
+        # (the noise seed as a fixed state: a SeedSequence is spent by the simulation's spawn,
+        # and a second estimator given the same object would draw other noise)
         attack_seed, noise_seed = np.random.SeedSequence(s.seed, spawn_key=(int(label),)).spawn(2)
+        noise_state = noise_seed.generate_state(4)
         attack = make_attack(s, sensors, N, dt, np.random.default_rng(attack_seed))
         estimators = make_estimators(s, est_system, T, x0=reference[0], P0=np.full(n, 1.0))
         metrics[label] = {}
@@ -96,7 +99,7 @@ def run_gps(
                 process_cov=noise_cov(s.noise.process_std, n),
                 meas_cov=noise_cov(s.noise.measurement_std, p),
                 attack=attack, filter_input=filter_input, name=name,
-                rng=np.random.default_rng(noise_seed),
+                rng=np.random.default_rng(noise_state),
             )
             metrics[label][name] = path_metrics(traj.states[:, pos], reference[:, pos])
             tag = array_tag(name)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -536,14 +538,19 @@ def test_fed_decode_results_give_the_same_filter_as_its_own_decoder(correction):
     a, b = own.filter(Y), fed.filter(Y, decoded=results)
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.flagged, b.flagged)
-    # one tolerance: the filter's flags are the decoder's newest row of `attacked`
+    # one tolerance: the filter's flags are the decoder's newest row of `attacked`, for an
+    # answer within the attack model (at most q sensors flagged per step); none otherwise
+    within = np.zeros(len(results), dtype=bool)
     for k, res in enumerate(results):
         if res is not None:
-            assert b.flagged[k].tolist() == res.attacked[-1].tolist()
+            within[k] = res.attacked.sum(axis=1).max() <= own.q
+            flags = res.attacked[-1] if within[k] else np.zeros(5, dtype=bool)
+            assert b.flagged[k].tolist() == flags.tolist()
             np.testing.assert_allclose(
                 b.x_secure[k], np.linalg.matrix_power(sys.A, 7) @ res.x0, rtol=1e-10
             )
-    assert b.flagged[8:, 0].mean() > 0.9  # the ramp is flagged
+    assert 0 < within.sum() < within.size - 7  # answers on both sides of the bound
+    assert b.flagged[within, 0][1:].mean() > 0.9  # the ramp is flagged where acted on
     with pytest.raises(secest.InputError, match=r"this filter has no decoder \(method=None\); "
                                                 r"pass decoded="):
         fed.step(Y[0])
@@ -592,8 +599,8 @@ def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
     prior = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, start="prior",
                                fusion="none", **opts)
     assert np.abs(prior.filter(Y).x[k] - X[k]).max() > 10 * np.abs(tr.x[k] - X[k]).max()
-    with pytest.raises(secest.InputError, match=r"start must be one of \['window', 'prior'\]; "
-                                                r"got 'x'"):
+    with pytest.raises(secest.InputError,
+                       match=r"start must be one of \['window', 'consistent', 'prior'\]; got 'x'"):
         SecureKalmanFilter(sys, 0.1, 0.1, 8, start="x")
 
 
@@ -688,7 +695,9 @@ def test_lagged_filter_does_not_run_away_without_exact_windows(exact_first):
     T, N = 4, 1000
     Y = np.zeros((N, 5))
     dec = secest.StreamingDecoder(sys, horizon=T)
-    results = [dec.update(y) for y in Y]
+    # l1 answers outside the attack model (every sensor flagged): never acted on
+    results = [None if r is None else dataclasses.replace(r, attacked=np.ones_like(r.attacked))
+               for r in (dec.update(y) for y in Y)]
     if exact_first:
         l0 = secest.StreamingDecoder(sys, horizon=T, method="l0")
         results[:T] = [l0.update(y) for y in Y[:T]]

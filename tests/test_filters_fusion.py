@@ -46,7 +46,9 @@ def test_fused_estimate_is_the_gaussian_conditional_at_q_nonzero():
     sys, Q, R, P0, x0, Us, Ys = _record()
     ref = Trajectory(sys.A, sys.B, sys.C, Q, R, P0, x0, Us)
     dec = secest.StreamingDecoder(sys, horizon=T)
-    skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0)
+    # q=2: windows 4 and 5 flag two of the 4 sensors at row 4, more than the default bound
+    # (max_correctable(4) = 1), and an answer beyond the bound would not be fused
+    skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0, q=2)
     union = np.zeros((N, p), dtype=bool)  # what every exact window so far flagged, per row
     for k in range(N):
         u = Us[k - 1] if k else None
@@ -162,7 +164,10 @@ def _assert_fusion_matches_dense(T, persistence, flags, widened):
     sys, Q, R, P0, x0, Us, Ys = _record(seed=11)
     ref = Trajectory(sys.A, sys.B, sys.C, Q, R, P0, x0, Us)
     dec = secest.StreamingDecoder(sys, horizon=T)
-    skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0, persistence=persistence)
+    # q=p: the flags below put up to 3 of the 4 sensors out at a step, beyond the default
+    # bound max_correctable(4) = 1, past which an answer would not be fused
+    skf = SecureKalmanFilter(sys, Q, R, T, method=None, x0=x0, P0=P0, persistence=persistence,
+                             q=p)
     union = np.zeros((N, p), dtype=bool)
     fused = 0
     for k in range(N):

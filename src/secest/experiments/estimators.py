@@ -89,7 +89,8 @@ def kfse_rows(s: Scenario) -> list[tuple[str, str, dict]]:
     """(row name, method, filter options) of every KF+SE a scenario compares: the paper's
     Algorithm 1 as the reference row, then the default estimator with the scenario's decoder
     (and with each compared decoder)."""
-    ours = {"correction": s.estimator.correction, "gate": s.estimator.gate, "start": "window"}
+    ours = {"correction": s.estimator.correction, "gate": s.estimator.gate,
+            "start": s.estimator.start}
     method = decoder_method(s)
     rows = [("KF+SE (paper)", DEFAULT_METHOD, PAPER_KFSE), ("KF+SE", method, ours)]
     rows += [(f"KF+SE ({m})", m, ours) for m in s.estimator.compare_methods if m != method]

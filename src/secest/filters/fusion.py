@@ -22,7 +22,8 @@ from ..decoders import DecodeResult
 from ..systems import LTISystem
 from .kalman import KalmanFilter
 
-__all__ = ["FUSION_CONSISTENCY", "PERSISTENCE", "WindowFit", "WindowFusion", "persistent"]
+__all__ = ["FUSION_CONSISTENCY", "PERSISTENCE", "WindowFit", "WindowFusion", "persistent",
+           "within_attack_model"]
 
 #: ``fusion="window"``: a window whose clean rows disagree with the lagged filter beyond this
 #: χ² quantile (n degrees of freedom) is not fused once the filter has started (see the Notes).
@@ -73,13 +74,17 @@ class WindowFit:
             self._Sigma = 0.5 * (Sigma + Sigma.T)
 
     def info(self, res: DecodeResult, attacked: np.ndarray | None = None,
-             process_noise: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
+             process_noise: bool = False, full_rank: bool = True
+             ) -> tuple[np.ndarray, np.ndarray] | None:
         """The window's clean rows ``S`` (not ``attacked``, default the result's flags, nor
         missing) as ``(H, z)`` with ``z = H x0 + v``, ``v ~ N(0, I)``: ``W Φ_S = Q_S H`` (QR;
         ``W`` the whitening of ``R`` per step, or with ``process_noise`` of the rows' whole
         noise given ``x0``, ``R`` plus the process noise in the window) and
         ``z = H x̂0 + Q_Sᵀ W Ê_S`` (``r_S − Φ_S x̂0 = Ê_S``: the decoder's residual). None when
-        those rows have rank < n (a pivot within ``RANK_RTOL`` of the largest)."""
+        there are fewer than n such rows, or with ``full_rank`` when they have rank < n (a
+        pivot within ``RANK_RTOL`` of the largest); without it a rank-deficient ``H`` is
+        returned (it says nothing of ``x0`` along its null space, which the fusion's prior
+        covers)."""
         T, p, n = self.horizon, self.system.n_sensors, self.system.n_states
         clean = ~((res.attacked if attacked is None else attacked) | res.missing)
         if process_noise and self._Sigma is not None:
@@ -112,7 +117,7 @@ class WindowFit:
         qr, tau, _, info = _dgeqrf(WPhi_S)
         H = np.triu(qr[:n])
         d = np.abs(np.diag(H))
-        if info != 0 or d.min() <= RANK_RTOL * d.max():
+        if info != 0 or (full_rank and d.min() <= RANK_RTOL * d.max()):
             return None  # rank < n: these rows do not determine x0
         QtWe, _, info = _dormqr("L", "T", qr, tau, We[:, None], lwork=max(1, n))  # Qᵀ W Ê_S
         if info != 0:
@@ -207,8 +212,9 @@ class WindowFusion:
     def fuse(self, res: DecodeResult, k: int, test: bool) -> tuple[np.ndarray, np.ndarray] | None:
         """The exact window ``k−T+1 … k``: its flags (persistent sensors widened) join the
         union of its rows, and the estimate of ``x(k)`` is the lagged filter's prediction of
-        ``x(k−T+1)`` carried on over the window's rows without those entries; None if the other
-        rows do not determine ``x0`` or, with ``test``, fail the χ² consistency test."""
+        ``x(k−T+1)`` carried on over the window's rows without those entries; None if fewer than
+        n rows are left or, with ``test``, they fail the χ² consistency test (rows that do not
+        determine ``x0`` alone are fused: the prediction covers the rest)."""
         T1, s = self.horizon + 1, k - self.horizon + 1  # s: the window's first row
         attacked = self.flags(res)
         # an entry any exact answer flagged stays out of the lagged filter
@@ -220,7 +226,9 @@ class WindowFusion:
         if self._lag_from is None:  # (re)start the lagged filter at the window's first row
             lag.reset()
             self._lag_from = s
-        info = self.fit.info(res, attacked, process_noise=True)
+        # the window's rows need not determine x0 alone: the lagged filter's prior covers the
+        # directions they do not see (a sensor lost for good: p_x under GPS spoofing)
+        info = self.fit.info(res, attacked, process_noise=True, full_rank=False)
         if info is None:
             return None
         H, z = info
@@ -249,6 +257,15 @@ class WindowFusion:
                 run._predict(None if self._Ur is None else self._Ur[slot])
             run._correct(self._Yr[slot], attacked[t - s])  # NaN entries are missing
         return run._x, run._P
+
+
+def within_attack_model(attacked: np.ndarray, q: int) -> bool:
+    """Whether a window's answer explains it within the attack model: at most ``q`` sensors
+    flagged at every step of ``attacked`` (T, p). An answer that needs more (an l1 optimum
+    that spreads the attack, or a window the model does not fit: the GPS closed-loop model
+    under a wrong estimate) is no explanation the model allows, and the filter does not act on
+    it (:class:`~secest.filters.SecureKalmanFilter`)."""
+    return bool(np.count_nonzero(attacked, axis=1).max(initial=0) <= q)
 
 
 def persistent(attacked: np.ndarray, run_length: int | None, q: int | None = None) -> np.ndarray:

@@ -16,9 +16,10 @@ import numpy as np
 
 from .._validation import InputError, as_array, as_int, as_positive_float
 from .._validation import as_float_array as _as_float_array
+from ..analysis import max_correctable
 from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
-from .fusion import FUSION_CONSISTENCY, PERSISTENCE, WindowFit, WindowFusion
+from .fusion import FUSION_CONSISTENCY, PERSISTENCE, WindowFit, WindowFusion, within_attack_model
 from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
@@ -31,17 +32,14 @@ ATTACK_SIGMAS = 4.0
 #: What :class:`SecureKalmanFilter` does with the decoded attack ``ê(k)`` (see its Notes).
 CORRECTIONS = ("drop-flagged", "subtract-flagged", "subtract-all")
 #: Where :class:`SecureKalmanFilter` starts from once the first window is decoded (see its Notes).
-STARTS = ("window", "prior")
+STARTS = ("window", "consistent", "prior")
 #: What :class:`SecureKalmanFilter` does with a window an exact method answered (see its Notes).
 FUSIONS = ("window", "none")
 #: ``start="window"``: after this many steps in a row in which the gate threw out a sensor the
-#: decoder judged clean, the filter restarts from the next window an exact method answers (it
-#: had lost the clean data; PX4 EKF2 resets to GPS after a rejection timeout in the same spirit).
+#: decoder judged clean, the filter restarts from the next window whose answer is within the
+#: attack model (it had lost the clean data; PX4 EKF2 resets to GPS after a rejection timeout in
+#: the same spirit).
 RESTART_AFTER = 10
-#: Methods whose answer is a verified sparsest explanation of the window: the only ones the
-#: filter restarts from after its start (an l1 optimum can put the attack on clean sensors, and
-#: restarting from it throws a good filter away: measured on the MITM draws, docs/reproduction)
-EXACT_METHODS = ("l0",)
 
 _OWN = object()  # step(): decode with the filter's own decoder
 
@@ -82,20 +80,27 @@ class SecureKalmanFilter:
         The inner filter is a :class:`GatedKalmanFilter` with this gate (default
         ``DEFAULT_GATE``, 5 σ), applied to the corrected measurements: it catches what the
         decoder misses. None: a plain Kalman filter, as in the paper.
-    start : {"window", "prior"}, optional
+    start : {"window", "consistent", "prior"}, optional
         ``"window"`` (default): at the first decoded window the filter restarts from the
-        weighted least-squares fit of the window's rows judged clean (see Notes). ``"prior"``:
-        it carries on from ``x0, P0`` through the unprotected first window, as in the paper.
+        weighted least-squares fit of the window's rows judged clean (see Notes).
+        ``"consistent"``: the same at the first window whose answer is within the attack model
+        (``q``, below), for a model the windows may not fit. ``"prior"``: it carries on from
+        ``x0, P0`` through the unprotected first window, as in the paper.
     restart_after : int or None, optional
-        With ``start="window"``: after this many steps in a row in which the gate threw out a
-        sensor the decoder judged clean, restart from the next window an exact method (``l0``)
-        answers. Default ``RESTART_AFTER`` (10); None: never.
+        Unless ``start="prior"``: after this many steps in a row in which the gate threw out a
+        sensor the decoder judged clean, restart from the next window whose answer is within
+        the attack model. Default ``RESTART_AFTER`` (10); None: never.
     fusion : {"window", "none"}, optional
-        ``"window"`` (default): at every window an exact method (``l0``) answers, the estimate
-        is the fusion of that window's clean rows with a lagged filter over the rows that have
-        left the window (see Notes); between such windows the filter runs as ``correction``,
-        ``gate`` and ``start`` say. ``"none"``: never (the filter of ``correction``, ``gate``
-        and ``start`` alone). Has no effect with an l1 method, whose flags are not trusted.
+        ``"window"`` (default): at every window whose answer is within the attack model, the
+        estimate is the fusion of that window's clean rows with a lagged filter over the rows
+        that have left the window (see Notes); between such windows the filter runs as
+        ``correction``, ``gate`` and ``start`` say. ``"none"``: never (the filter of
+        ``correction``, ``gate`` and ``start`` alone).
+    q : int, optional
+        The attack model's bound on sensors attacked per step. A window's answer that flags
+        more than ``q`` sensors at any step is not acted on: its flags are not used (the
+        step is the gated filter's), and no start, restart or fusion comes from it. Default
+        ``max_correctable(n_sensors)``, the most any decoder can correct.
     decoder_options : mapping, optional
         Options of the decoding method, passed to :class:`secest.StreamingDecoder` (e.g.
         ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
@@ -137,14 +142,30 @@ class SecureKalmanFilter:
     both are carried to the window's end: the filter restarts as if it had dropped exactly the
     flagged entries from step 0. From then on the flagged sensors are dropped and the gate
     catches what the flags miss. If the gate keeps rejecting sensors the decoder calls clean, the
-    filter has lost the clean data, and it restarts from an exact answer (``restart_after``); a
-    start from an l1 window is replaced by the first exact answer. The paper's Algorithm 1 is
+    filter has lost the clean data, and it restarts from the next answer within the attack
+    model (``restart_after``); a start from an answer outside it is replaced by the first one
+    within it.
+
+    *Answers outside the attack model* (``q``). An answer that flags more than ``q`` sensors
+    at some step is no explanation the attack model allows: an l1 optimum that spreads the
+    attack (the MITM scenario's l1 windows flag 3–4 of 5 sensors at 89 % of their steps), or a
+    window the model does not fit (GPS spoofing with the paper's closed-loop model: the truth's
+    input is ``G (x̂ − x_r)``, so a window is off-model by ``B G (x̂ − x)``, 0.6 m on a clean
+    p_z at the 1.1 m error a gated filter can be left with, and its l1 answer flags 7 of 8
+    sensors). The filter does not act on such an answer: its flags are not used (dropping 7 of
+    8 sensors leaves the filter blind; the gate alone guards the step), and no restart or
+    fusion comes from it; ``start="window"`` still starts from the first window (the MITM
+    l1 rows gain from it), ``start="consistent"`` waits for one within the model.
+    Every answer within it, l1 or l0, is acted on. The paper's Algorithm 1 is
     ``correction="subtract-all", gate=None, start="prior", fusion="none"`` (with the default l1
     method).
     Measured comparisons: ``bench/bench_kfse_correction.py`` (random systems, and ``--mitm``
     for the MITM scenario) and ``docs/reproduction.md``.
 
-    *Fusing an exact window* (``fusion="window"``). An exact answer says which rows of the
+    *Fusing an exact window* (``fusion="window"``; "exact": any answer within the attack
+    model, the l0 answers and the l1 ones that flag at most ``q`` sensors per step; the rows
+    need not determine ``x0`` alone: the lagged filter's prediction covers what they do not
+    see, a sensor attacked for good). An exact answer says which rows of the
     whole window are clean, and a later window may revise what an earlier one said of a row.
     A second, *lagged* Kalman filter therefore runs ``T`` steps behind: a row enters it when it
     leaves the window, with the sensors left out that the newest exact window holding it
@@ -211,6 +232,7 @@ class SecureKalmanFilter:
         restart_after: int | None = RESTART_AFTER,
         fusion: str = "window",
         persistence: float | None = PERSISTENCE,
+        q: int | None = None,
         decoder_options: Mapping[str, object] | None = None,
     ) -> None:
         if gate is None:
@@ -256,11 +278,14 @@ class SecureKalmanFilter:
         to_end = (system.propagator(self.horizon - 1) if self.decoder is None
                   else self.decoder.decoder.window_end)
         self._end_power = to_end.power
-        # fusion only with results an exact method may give (an own l1 decoder never does)
-        self._fuse = fusion == "window" and (method is None or method in EXACT_METHODS)
+        #: the attack model's bound on sensors attacked per step: an answer flagging more at a
+        #: step is not acted on (:func:`~secest.filters.fusion.within_attack_model`)
+        p = system.n_sensors
+        self.q = max_correctable(p) if q is None else as_int("q", q, low=0, high=p)
+        self._fuse = fusion == "window"
         kf = self.kf
         self._fit = (WindowFit(system, kf.Q, kf.R, self.horizon)
-                     if start == "window" or self._fuse else None)
+                     if start != "prior" or self._fuse else None)
         self._fusion = (WindowFusion(self._fit, kf.Q, kf.R, kf.x0, kf.P0, persistence)
                         if self._fuse else None)
         self.reset()
@@ -369,12 +394,17 @@ class SecureKalmanFilter:
         if kf.k > 0:
             kf._predict(u)
         e_hat, flagged = kf._zeros, kf._none  # read-only: no decode, no attack
-        status, x_secure = None, None
+        status, x_secure, trusted = None, None, False
         if res is not None:
             status = str(res.status)
             if res.success:
                 e_hat = res.last_attack  # zero at missing entries
-                if self._shared_tol is not None:
+                # an answer outside the attack model is not acted on: no flags (the gate
+                # alone), no start, restart or fusion from it
+                trusted = within_attack_model(res.attacked, self.q)
+                if not trusted:
+                    pass
+                elif self._shared_tol is not None:
                     flagged = res.attacked[-1]
                 else:  # per-sensor tolerances: the decoder's flags are one number's
                     flagged = np.abs(e_hat) > self.attack_tol
@@ -387,8 +417,7 @@ class SecureKalmanFilter:
             est = kf._update(y - np.where(flagged, e_hat, 0.0), None, record)
         else:  # drop-flagged
             est = kf._update(y, flagged, record)
-        exact = res is not None and res.method in EXACT_METHODS
-        if self._fusion is not None and exact and x_secure is not None:
+        if self._fusion is not None and trusted:
             fused = self._fusion.fuse(res, kf.k - 1, test=self._started)
             if fused is not None:
                 kf._x, kf._P = fused  # the inner filter continues from the fusion
@@ -398,21 +427,21 @@ class SecureKalmanFilter:
         if est.missing is not kf._none and est.missing.all():  # nothing reported: the step
             # keeps the prediction (missing is the shared read-only "none" when all reported)
             return est
-        if (self.start == "window" and x_secure is not None
-                and (not self._started or (exact and not self._start_exact))):
-            # the first window, or the first exact answer after a start from an l1 window:
-            # the window holds y(k), so its fit replaces this step's update
+        if (x_secure is not None and (self.start == "window" or trusted and self.start != "prior")
+                and (not self._started or (trusted and not self._start_exact))):
+            # the first window (with "consistent", the first within the attack model), or the
+            # first such after a start from one outside it: the window holds y(k), so its fit
+            # replaces this step's update
             if self._start_from_window(res):
-                self._start_exact = exact
+                self._start_exact = trusted
                 est = dataclasses.replace(est, x=kf.x, P=kf.P)
         elif self._started and self.restart_after is not None:
             # the gate threw out a sensor the decoder judged clean: the filter may have lost
             # the clean data; after restart_after such steps in a row, restart it from the
-            # next window an exact method answers (an l1 optimum can call clean sensors
-            # attacked, and restarting from it would throw a good filter away)
+            # next window whose answer is within the attack model
             lost = np.count_nonzero(est.rejected > flagged)  # rejected & ~flagged
             self._lost = self._lost + 1 if lost else 0
-            if self._lost >= self.restart_after and x_secure is not None and exact:
+            if self._lost >= self.restart_after and trusted:
                 fit = self._window_fit(res)
                 if fit is not None:
                     kf.restart(*fit)
@@ -449,8 +478,7 @@ class SecureKalmanFilter:
         (the map is affine; the window's inputs are in ``x_end`` already). None when those
         rows do not determine ``x0``: the next window is tried."""
         # with the window fusion, the window's flags with its persistent sensors widened
-        flags = (self._fusion.flags(res) if self._fusion is not None
-                 and res.method in EXACT_METHODS else None)
+        flags = self._fusion.flags(res) if self._fusion is not None else None
         fit = self._fit.fit(res, flags)
         if fit is None:
             return None

@@ -75,6 +75,10 @@ class EstimatorSection:
     #: what KF+SE does with ê(k): "subtract-all" (the paper's Algorithm 1), "subtract-flagged",
     #: or "drop-flagged" (flagged sensors left out of the update); see SecureKalmanFilter
     correction: str = "subtract-all"
+    #: where the default KF+SE starts: "window" (the first decoded window's fit), or
+    #: "consistent" (the first window whose answer is within the attack model); see
+    #: SecureKalmanFilter
+    start: str = "window"
     #: attack threshold in measurement-noise standard deviations for flagging sensors
     attack_tol_sigmas: float = 6.0
     #: more decoding methods run beside ``method`` (rows "SE (m)" and "KF+SE (m)")
@@ -196,6 +200,7 @@ _CHOICES = (
     ("attack", "signal", ("ramp", "sinusoid")),
     ("estimator", "model", ("closed-loop", "open-loop")),
     ("estimator", "correction", ("subtract-all", "subtract-flagged", "drop-flagged")),
+    ("estimator", "start", ("window", "consistent")),
     ("reference", "path", ("hold", "circle")),
 )
 

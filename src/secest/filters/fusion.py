@@ -176,6 +176,9 @@ class WindowFusion:
         self._slots = np.arange(T1)
         #: the last window's result and its widened flags (:meth:`flags` computes them once)
         self._flags_of: tuple[DecodeResult, np.ndarray] | None = None
+        #: the last fused run: (k, the entries it left out per row, its (x, P) after each row),
+        #: to carry it one row on when the next window agrees (:meth:`fuse`)
+        self._last_run: tuple | None = None
 
     def flags(self, res: DecodeResult) -> np.ndarray:
         """The window's flags with its persistent sensors widened (:func:`persistent`, within
@@ -250,12 +253,30 @@ class WindowFusion:
             return None  # νᵀ S⁻¹ ν beyond the quantile: the window or the lag is wrong
         # the estimate: a copy of the lagged filter run over rows s … k with this window's
         # flags (the process noise inside the window enters as it does in any Kalman filter)
-        run._x, run._P = x, P
-        for t in range(s, k + 1):
-            slot = t % T1
-            if t > s:  # x(t−1) → x(t) with u(t−1), kept with row t
-                run._predict(None if self._Ur is None else self._Ur[slot])
-            run._correct(self._Yr[slot], attacked[t - s])  # NaN entries are missing
+        out = attacked | res.missing  # what the run leaves out, per row
+        last = self._last_run
+        if (last is not None and last[0] == k - 1 and s > self._lag_from
+                and np.array_equal(last[1][1:], out[:-1])
+                and np.array_equal(last[2][0][0], lag._x)
+                and np.array_equal(last[2][0][1], lag._P)):
+            # the lagged filter holds x(s−1) as the last window's run had it after that row,
+            # and rows s … k − 1 are taken as that run took them: this run is that one from
+            # its row s on (the same floats), carried one row on
+            slot = k % T1
+            run._x, run._P = last[2][-1]
+            run._predict(None if self._Ur is None else self._Ur[slot])
+            run._correct(self._Yr[slot], attacked[-1])
+            states = last[2][1:] + [(run._x, run._P)]
+        else:
+            run._x, run._P = x, P
+            states = []
+            for t in range(s, k + 1):
+                slot = t % T1
+                if t > s:  # x(t−1) → x(t) with u(t−1), kept with row t
+                    run._predict(None if self._Ur is None else self._Ur[slot])
+                run._correct(self._Yr[slot], attacked[t - s])  # NaN entries are missing
+                states.append((run._x, run._P))
+        self._last_run = (k, out, states)
         return run._x, run._P
 
 

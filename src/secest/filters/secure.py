@@ -432,7 +432,7 @@ class SecureKalmanFilter:
             # the first window (with "consistent", the first within the attack model), or the
             # first such after a start from one outside it: the window holds y(k), so its fit
             # replaces this step's update
-            if self._start_from_window(res):
+            if self._start_from_window(res, trusted):
                 self._start_exact = trusted
                 est = dataclasses.replace(est, x=kf.x, P=kf.P)
         elif self._started and self.restart_after is not None:
@@ -442,7 +442,7 @@ class SecureKalmanFilter:
             lost = np.count_nonzero(est.rejected > flagged)  # rejected & ~flagged
             self._lost = self._lost + 1 if lost else 0
             if self._lost >= self.restart_after and trusted:
-                fit = self._window_fit(res)
+                fit = self._window_fit(res, trusted)
                 if fit is not None:
                     kf.restart(*fit)
                     self._lost = 0
@@ -462,23 +462,25 @@ class SecureKalmanFilter:
             )
         return res
 
-    def _start_from_window(self, res: DecodeResult) -> bool:
-        fit = self._window_fit(res)
+    def _start_from_window(self, res: DecodeResult, trusted: bool) -> bool:
+        fit = self._window_fit(res, trusted)
         if fit is None:
             return False
         self.kf.restart(*fit)
         self._started = True
         return True
 
-    def _window_fit(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
+    def _window_fit(self, res: DecodeResult, trusted: bool
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
         """``start="window"``: restart from the least-squares fit of the window's rows judged
         clean (:meth:`WindowFit.fit`: an l0 answer is one point of the noise-level set, not the
         least-squares point), with its covariance, carried to the window's end (see the class
         Notes): the decoder's ``x_end`` plus ``A^(T−1)`` times the refit's change of ``x0``
         (the map is affine; the window's inputs are in ``x_end`` already). None when those
         rows do not determine ``x0``: the next window is tried."""
-        # with the window fusion, the window's flags with its persistent sensors widened
-        flags = self._fusion.flags(res) if self._fusion is not None else None
+        # with the window fusion, an answer within the attack model's flags with its persistent
+        # sensors widened (widening an answer outside it can leave the rows all but singular)
+        flags = self._fusion.flags(res) if self._fusion is not None and trusted else None
         fit = self._fit.fit(res, flags)
         if fit is None:
             return None

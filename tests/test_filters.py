@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -538,19 +536,14 @@ def test_fed_decode_results_give_the_same_filter_as_its_own_decoder(correction):
     a, b = own.filter(Y), fed.filter(Y, decoded=results)
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.flagged, b.flagged)
-    # one tolerance: the filter's flags are the decoder's newest row of `attacked`, for an
-    # answer within the attack model (at most q sensors flagged per step); none otherwise
-    within = np.zeros(len(results), dtype=bool)
+    # one tolerance: the filter's flags are the decoder's newest row of `attacked`
     for k, res in enumerate(results):
         if res is not None:
-            within[k] = res.attacked.sum(axis=1).max() <= own.q
-            flags = res.attacked[-1] if within[k] else np.zeros(5, dtype=bool)
-            assert b.flagged[k].tolist() == flags.tolist()
+            assert b.flagged[k].tolist() == res.attacked[-1].tolist()
             np.testing.assert_allclose(
                 b.x_secure[k], np.linalg.matrix_power(sys.A, 7) @ res.x0, rtol=1e-10
             )
-    assert 0 < within.sum() < within.size - 7  # answers on both sides of the bound
-    assert b.flagged[within, 0][1:].mean() > 0.9  # the ramp is flagged where acted on
+    assert b.flagged[8:, 0].mean() > 0.9  # the ramp is flagged
     with pytest.raises(secest.InputError, match=r"this filter has no decoder \(method=None\); "
                                                 r"pass decoded="):
         fed.step(Y[0])
@@ -695,9 +688,7 @@ def test_lagged_filter_does_not_run_away_without_exact_windows(exact_first):
     T, N = 4, 1000
     Y = np.zeros((N, 5))
     dec = secest.StreamingDecoder(sys, horizon=T)
-    # l1 answers outside the attack model (every sensor flagged): never acted on
-    results = [None if r is None else dataclasses.replace(r, attacked=np.ones_like(r.attacked))
-               for r in (dec.update(y) for y in Y)]
+    results = [dec.update(y) for y in Y]
     if exact_first:
         l0 = secest.StreamingDecoder(sys, horizon=T, method="l0")
         results[:T] = [l0.update(y) for y in Y[:T]]

@@ -175,3 +175,18 @@ def test_records_of_the_compiled_step_are_frozen_dataclasses():
     again = dataclasses.replace(est, x=np.zeros(3))
     assert again.k == est.k and not again.x.any()
     assert [f.name for f in dataclasses.fields(est)][:3] == ["k", "x", "P"]
+
+
+def test_the_filter_bench_times_both_engines_on_every_row():
+    """``python -m bench.bench_filter_step``'s timing loop on a short stream: one best time per
+    row for the decode and the four filter passes, the compiled engine on."""
+    from bench.__main__ import attacked_stream, random_system
+    from bench.bench_filter_step import LABELS, time_rows
+
+    rng = np.random.default_rng(4)
+    system = random_system(rng, n=4, p=5)
+    T = 8
+    Ys = attacked_stream(rng, system, T + 11, 1)
+    best, compiled = time_rows(system, T, Ys, 2)
+    assert compiled and best.shape == (len(LABELS), 12)
+    assert np.isfinite(best).all() and (best > 0).all()

@@ -40,6 +40,10 @@ FUSIONS = ("window", "none")
 #: attack model (it had lost the clean data; PX4 EKF2 resets to GPS after a rejection timeout in
 #: the same spirit).
 RESTART_AFTER = 10
+#: Without an attack-model bound (``q=None``), the methods whose answers the filter fuses and
+#: restarts from: a verified sparsest explanation (an l1 optimum can put the attack on clean
+#: sensors, and restarting from it throws a good filter away: measured on the MITM draws)
+EXACT_METHODS = ("l0",)
 
 _OWN = object()  # step(): decode with the filter's own decoder
 
@@ -97,10 +101,13 @@ class SecureKalmanFilter:
         ``correction``, ``gate`` and ``start`` say. ``"none"``: never (the filter of
         ``correction``, ``gate`` and ``start`` alone).
     q : int, optional
-        The attack model's bound on sensors attacked per step. A window's answer that flags
-        more than ``q`` sensors at any step is not acted on: its flags are not used (the
-        step is the gated filter's), and no start, restart or fusion comes from it. Default
-        ``max_correctable(n_sensors)``, the most any decoder can correct.
+        The attack model's bound on sensors attacked per step. With it, a window's answer that
+        flags more than ``q`` sensors at any step is not acted on: its flags are not used (the
+        step is the gated filter's), and no start, restart or fusion comes from it; every
+        answer within it (l1's too) is. Default None: no bound, every answer's flags are
+        used and only l0 answers (``EXACT_METHODS``) are fused and restarted from; with
+        ``start="consistent"`` the default is ``max_correctable(n_sensors)``, the most any
+        decoder can correct.
     decoder_options : mapping, optional
         Options of the decoding method, passed to :class:`secest.StreamingDecoder` (e.g.
         ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
@@ -152,7 +159,8 @@ class SecureKalmanFilter:
     window the model does not fit (GPS spoofing with the paper's closed-loop model: the truth's
     input is ``G (x̂ − x_r)``, so a window is off-model by ``B G (x̂ − x)``, 0.6 m on a clean
     p_z at the 1.1 m error a gated filter can be left with, and its l1 answer flags 7 of 8
-    sensors). The filter does not act on such an answer: its flags are not used (dropping 7 of
+    sensors). Given the bound (``q``; ``start="consistent"`` implies it), the filter does not
+    act on such an answer: its flags are not used (dropping 7 of
     8 sensors leaves the filter blind; the gate alone guards the step), and no restart or
     fusion comes from it; ``start="window"`` still starts from the first window (the MITM
     l1 rows gain from it), ``start="consistent"`` waits for one within the model.
@@ -281,8 +289,12 @@ class SecureKalmanFilter:
         #: the attack model's bound on sensors attacked per step: an answer flagging more at a
         #: step is not acted on (:func:`~secest.filters.fusion.within_attack_model`)
         p = system.n_sensors
-        self.q = max_correctable(p) if q is None else as_int("q", q, low=0, high=p)
-        self._fuse = fusion == "window"
+        if q is not None:
+            self.q: int | None = as_int("q", q, low=0, high=p)
+        else:  # "consistent" needs the bound; otherwise none (l0's answers are the trusted)
+            self.q = max_correctable(p) if start == "consistent" else None
+        self._fuse = fusion == "window" and (self.q is not None or method is None
+                                             or method in EXACT_METHODS)
         kf = self.kf
         self._fit = (WindowFit(system, kf.Q, kf.R, self.horizon)
                      if start != "prior" or self._fuse else None)
@@ -400,8 +412,11 @@ class SecureKalmanFilter:
                 e_hat = res.last_attack  # zero at missing entries
                 # an answer outside the attack model is not acted on: no flags (the gate
                 # alone), no start, restart or fusion from it
-                trusted = within_attack_model(res.attacked, self.q)
-                if not trusted:
+                if self.q is None:  # no bound: every answer's flags, l0's answers trusted
+                    trusted = res.method in EXACT_METHODS
+                else:
+                    trusted = within_attack_model(res.attacked, self.q)
+                if self.q is not None and not trusted:
                     pass
                 elif self._shared_tol is not None:
                     flagged = res.attacked[-1]

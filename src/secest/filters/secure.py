@@ -149,9 +149,9 @@ class SecureKalmanFilter:
     both are carried to the window's end: the filter restarts as if it had dropped exactly the
     flagged entries from step 0. From then on the flagged sensors are dropped and the gate
     catches what the flags miss. If the gate keeps rejecting sensors the decoder calls clean, the
-    filter has lost the clean data, and it restarts from the next answer within the attack
-    model (``restart_after``); a start from an answer outside it is replaced by the first one
-    within it.
+    filter has lost the clean data, and it restarts from an exact answer (``restart_after``); a
+    start from an l1 window is replaced by the first exact answer (with a bound ``q``: the
+    answers within it are the exact ones).
 
     *Answers outside the attack model* (``q``). An answer that flags more than ``q`` sensors
     at some step is no explanation the attack model allows: an l1 optimum that spreads the
@@ -162,16 +162,19 @@ class SecureKalmanFilter:
     sensors). Given the bound (``q``; ``start="consistent"`` implies it), the filter does not
     act on such an answer: its flags are not used (dropping 7 of
     8 sensors leaves the filter blind; the gate alone guards the step), and no restart or
-    fusion comes from it; ``start="window"`` still starts from the first window (the MITM
-    l1 rows gain from it), ``start="consistent"`` waits for one within the model.
-    Every answer within it, l1 or l0, is acted on. The paper's Algorithm 1 is
+    fusion comes from it; ``start="window"`` still starts from the first window,
+    ``start="consistent"`` waits for one within the model. Every answer within it, l1 or l0,
+    is acted on. Without the bound (the default but for ``"consistent"``) every answer's flags
+    are used and only l0 answers are fused or restarted from: on the MITM scenario's l1 row
+    and the PX4 replay (whose l1 answers exceed ``q``) the flags do better than the gate alone.
+    The paper's Algorithm 1 is
     ``correction="subtract-all", gate=None, start="prior", fusion="none"`` (with the default l1
     method).
     Measured comparisons: ``bench/bench_kfse_correction.py`` (random systems, and ``--mitm``
     for the MITM scenario) and ``docs/reproduction.md``.
 
-    *Fusing an exact window* (``fusion="window"``; "exact": any answer within the attack
-    model, the l0 answers and the l1 ones that flag at most ``q`` sensors per step; the rows
+    *Fusing an exact window* (``fusion="window"``; "exact": an l0 answer, or with a bound
+    ``q`` any answer within it, l1's that flag at most ``q`` sensors per step too; the rows
     need not determine ``x0`` alone: the lagged filter's prediction covers what they do not
     see, a sensor attacked for good). An exact answer says which rows of the
     whole window are clean, and a later window may revise what an earlier one said of a row.

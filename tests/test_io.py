@@ -116,3 +116,21 @@ def test_staged_folder_names_the_callers_argument(tmp_path):
         as_folder(target)
     assert as_folder(tmp_path / "new") == tmp_path / "new" and as_folder(tmp_path) == tmp_path
     assert [p.name for p in tmp_path.iterdir()] == ["file"]  # nothing made, nothing left
+
+
+def test_staged_folder_writes_into_a_folder_a_previous_run_left(tmp_path):
+    # a second `secest reproduce --out results` over the first: the run's subfolders merge into
+    # the old ones (os.replace cannot replace a non-empty folder), other files are kept
+    from secest.io import staged_folder
+
+    out = tmp_path / "results"
+    for run in ("first", "second"):
+        with staged_folder(out) as tmp:
+            (tmp / "config").mkdir()
+            (tmp / "config" / "mitm.toml").write_text(run)
+            (tmp / "config" / f"only_{run}.toml").write_text(run)
+            (tmp / "results.md").write_text(run)
+    assert (out / "config" / "mitm.toml").read_text() == "second"
+    assert (out / "results.md").read_text() == "second"
+    assert (out / "config" / "only_first.toml").read_text() == "first"  # kept
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]  # no staging folder left

@@ -171,13 +171,26 @@ def as_folder(out: str | os.PathLike, name: str = "out") -> Path:
     return out
 
 
+def _move_into(src: Path, dst: Path) -> None:
+    """Move ``src``'s files into the folder ``dst`` (each with ``os.replace``: atomic), folder
+    into folder (a run's subfolder merges into the one a previous run left), then remove the
+    emptied ``src``."""
+    for item in sorted(src.iterdir()):
+        target = dst / item.name
+        if item.is_dir() and target.is_dir() and not target.is_symlink():
+            _move_into(item, target)
+        else:
+            os.replace(item, target)
+    src.rmdir()
+
+
 @contextlib.contextmanager
 def staged_folder(out: str | os.PathLike, name: str = "out") -> Iterator[Path]:
     """Yield a temporary folder; on success its files become ``out``'s.
 
     ``out`` is created by renaming the temporary folder when it does not exist; when it exists
-    (a folder), each file is moved into it with ``os.replace`` (each one atomic), keeping files
-    it already holds that the run did not write. ``name`` is ``out``'s name in messages (the
+    (a folder), each file is moved into it with ``os.replace`` (each one atomic), subfolders
+    merged into the ones it holds, keeping files it already holds that the run did not write. ``name`` is ``out``'s name in messages (the
     caller's argument).
 
     Raises
@@ -195,9 +208,7 @@ def staged_folder(out: str | os.PathLike, name: str = "out") -> Iterator[Path]:
     try:
         yield tmp
         if out.exists():
-            for item in sorted(tmp.iterdir()):
-                os.replace(item, out / item.name)
-            tmp.rmdir()
+            _move_into(tmp, out)
         else:
             # mkdtemp makes the folder 0700; give it the mode mkdir would
             os.chmod(tmp, 0o777 & ~_umask())

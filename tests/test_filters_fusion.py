@@ -286,3 +286,38 @@ def test_fusion_does_not_widen_rotating_noise_beyond_q_sensors_per_step():
 
     by_hand = {5: flags(5), 6: flags(6) | np.eye(1, p, 1, dtype=bool), 7: flags(7)}
     assert _assert_fusion_matches_dense(T6, 1 / 3, flags, by_hand.__getitem__) == 3
+
+
+def test_the_fusion_reads_the_rows_its_own_decoder_holds():
+    """With its own l0 decoder the fusion reads the decoder's ring (``window_rows``,
+    ``window_inputs``); handed the results of the same decoder it holds the rows itself
+    (``WindowRows``, checked against the dense conditional above). Both must give the same
+    estimates, with inputs, missing entries and a running lagged filter."""
+    from .helpers import random_system
+
+    rng = np.random.default_rng(12)
+    sys = random_system(rng, n=4, p=7, m=2)
+    T7, steps, sigma = 8, 60, 1e-3
+    Us = 0.1 * rng.normal(size=(steps, 2))
+    x = rng.normal(size=4)
+    Ys = np.empty((steps, 7))
+    for k in range(steps):
+        Ys[k] = sys.C @ x + sigma * rng.normal(size=7)
+        Ys[k, (k // 5) % 7] += 3.0  # one sensor at a time, for five steps
+        x = sys.A @ x + sys.B @ Us[k] + sigma * rng.normal(size=4)
+    Ys[rng.random(Ys.shape) < 0.03] = np.nan
+    Q, R, tol = sigma**2 * np.eye(4), sigma**2 * np.eye(7), 6 * sigma
+    own = SecureKalmanFilter(sys, Q, R, T7, method="l0", attack_tol=tol,
+                             decoder_options={"tol": tol})
+    dec = secest.StreamingDecoder(sys, T7, method="l0", attack_tol=tol, tol=tol)
+    fed = SecureKalmanFilter(sys, Q, R, T7, method=None, attack_tol=tol)
+    assert own._fusion._rows is own.decoder and fed._rows is not None
+    lagged = 0
+    for k in range(steps):
+        u = Us[k - 1] if k else None
+        a = own.step(Ys[k], u)
+        b = fed.step(Ys[k], u, decoded=dec.update(Ys[k], u_prev=u))
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(a.P, b.P, rtol=1e-12, atol=1e-15)
+        lagged = max(lagged, own._fusion._lag.k)
+    assert lagged > T7  # rows left the window into the lagged filter

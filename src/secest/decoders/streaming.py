@@ -92,6 +92,16 @@ class StreamingDecoder:
         self._step = full.stepper(system.A, self.decoder) if system.B is None else None
         if self._step is not None:
             self._Y, self._ws, self._xs, self._bs = self._step.state
+        #: the window's rows ``y(k−T+1) … y(k)``, oldest first (NaN: missing or not yet
+        #: arrived), and the inputs applied after each (the newest's 0 until ``u_prev`` gives
+        #: it; None without ``B``): read-only views of the ring, which a filter's window
+        #: fusion reads rather than keep the rows a second time
+        self.window_rows = self._Y.view()
+        self.window_rows.setflags(write=False)
+        self.window_inputs = None
+        if system.B is not None:
+            self.window_inputs = self._U.view()
+            self.window_inputs.setflags(write=False)
         self._nan_rows: deque[bool] = deque([True] * T, maxlen=T)  # the buffer starts all NaN
         self._n_nan = T
 

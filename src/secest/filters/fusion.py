@@ -4,7 +4,9 @@
 once: Φ, its whitening, the process noise inside the window); the filter's ``start="window"``
 restarts from it. :class:`WindowFusion` is ``fusion="window"``: a lagged Kalman filter over the
 rows that have left the window, and at each exact window a copy of it run over the window's
-rows (the class Notes of ``SecureKalmanFilter`` say why).
+rows (the class Notes of ``SecureKalmanFilter`` say why). The rows themselves are held once: by
+the filter's :class:`secest.StreamingDecoder` (its ``window_rows`` and ``window_inputs``), or,
+for a filter handed its decode results, by a :class:`WindowRows` of the same layout.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from ..decoders import DecodeResult
 from ..systems import LTISystem
 from .kalman import KalmanFilter
 
-__all__ = ["FUSION_CONSISTENCY", "PERSISTENCE", "WindowFit", "WindowFusion", "persistent"]
+__all__ = ["FUSION_CONSISTENCY", "PERSISTENCE", "WindowFit", "WindowFusion", "WindowRows",
+           "persistent"]
 
 #: ``fusion="window"``: a window whose clean rows disagree with the lagged filter beyond this
 #: χ² quantile (n degrees of freedom) is not fused once the filter has started (see the Notes).
@@ -133,20 +136,63 @@ class WindowFit:
         return Hinv @ z, Hinv @ Hinv.T
 
 
+class WindowRows:
+    """The window's rows ``y(k−T+1) … y(k)``, oldest first, and the input applied after each
+    (the newest's 0 until the next step gives it), for a filter without a decoder to hold them.
+
+    The layout and shift of :class:`secest.StreamingDecoder`'s ring (``window_rows``,
+    ``window_inputs``: read-only views; ``window_inputs`` None without inputs), so that
+    :class:`WindowFusion` reads either.
+    """
+
+    def __init__(self, horizon: int, n_sensors: int, n_inputs: int) -> None:
+        self._Y = np.full((horizon, n_sensors), np.nan)
+        self._U = np.zeros((horizon, n_inputs)) if n_inputs else None
+        self.window_rows = self._Y.view()
+        self.window_rows.setflags(write=False)
+        self.window_inputs = None
+        if self._U is not None:
+            self.window_inputs = self._U.view()
+            self.window_inputs.setflags(write=False)
+
+    def reset(self) -> None:
+        self._Y[:] = np.nan
+        if self._U is not None:
+            self._U[:] = 0.0
+
+    def push(self, y: np.ndarray, u_prev: np.ndarray | None) -> None:
+        """``y(k)`` enters, the oldest row leaves; ``u_prev`` is ``u(k−1)`` (the input after
+        the previous newest row), as in ``StreamingDecoder.update(y, u_prev=…)``."""
+        U = self._U
+        if U is not None:
+            if u_prev is not None:
+                U[-1] = u_prev
+            U[:-1] = U[1:]
+            U[-1] = 0.0
+        self._Y[:-1] = self._Y[1:]
+        self._Y[-1] = y
+
+
 class WindowFusion:
     """``fusion="window"``: a lagged Kalman filter ``T`` steps behind, and at each exact window a
     copy of it run over the window's rows with that window's flags.
 
-    Rows ``k−T … k`` are kept by slot ``row % (T+1)``: ``y``, the input ``u(row−1)``, the
-    sensors an exact window holding the row flagged (the union) and whether one did. The lagged
-    filter starts at the first exact window (its prior is that window's first row's) and stops
+    The rows and inputs are read from ``rows`` (the filter's ``StreamingDecoder`` or its
+    :class:`WindowRows`: ``window_rows``, ``window_inputs``), never copied; only what the
+    fusion adds is kept here, by slot ``row % T``: the sensors an exact window holding the row
+    flagged (the union) and whether one did. The lagged filter takes row ``k−T`` at step
+    ``k`` (:meth:`advance`, called before ``y(k)`` enters ``rows``, when row ``k−T`` is still
+    their oldest) and predicts on at once with the input after it, so it holds ``x⁻(k−T+1)``:
+    the prior of the next window's first state, and no row older than the window is needed.
+    It starts at the first exact window (its prior is that window's first row's) and stops
     when a row no exact window held leaves (more than ``T`` steps without one).
     """
 
     def __init__(self, fit: WindowFit, Q: np.ndarray, R: np.ndarray, x0: np.ndarray,
-                 P0: np.ndarray, persistence: float | None) -> None:
+                 P0: np.ndarray, persistence: float | None, rows: object) -> None:
         system = fit.system
         self.fit, self.system, self.horizon = fit, system, fit.horizon
+        self._rows = rows
         self._lag = KalmanFilter(system, Q, R, x0=x0, P0=P0)
         self._run = KalmanFilter(system, Q, R, x0=x0, P0=P0)
         self._chi2 = (None if FUSION_CONSISTENCY is None
@@ -158,17 +204,15 @@ class WindowFusion:
         self.reset()
 
     def reset(self) -> None:
-        T1, p, m = self.horizon + 1, self.system.n_sensors, self.system.n_inputs
+        T, p = self.horizon, self.system.n_sensors
         self._lag.reset()
         #: first row of the lagged filter (its prior x0, P0 is that row's), None while it is
         #: stopped: it starts at an exact window and stops T steps after the last one
         self._lag_from: int | None = None
         self._last_exact = -1
-        self._Yr = np.zeros((T1, p))
-        self._Ur = np.zeros((T1, m)) if m else None
-        self._Fr = np.ones((T1, p), dtype=bool)
-        self._Kr = np.zeros(T1, dtype=bool)
-        self._slots = np.arange(T1)
+        self._Fr = np.ones((T, p), dtype=bool)
+        self._Kr = np.zeros(T, dtype=bool)
+        self._slots = np.arange(T)
         #: the last window's result and its widened flags (:meth:`flags` computes them once)
         self._flags_of: tuple[DecodeResult, np.ndarray] | None = None
 
@@ -181,27 +225,24 @@ class WindowFusion:
             self._flags_of = (res, persistent(res.attacked, self._run_length, q))
         return self._flags_of[1]
 
-    def advance(self, k: int, y: np.ndarray, u: np.ndarray | None) -> None:
-        """Step ``k`` arrives: row ``k − T`` leaves the window and enters the lagged filter
-        (with the sensors an exact window holding it flagged left out; the whole row if none
-        held it); row ``k`` takes its slot."""
-        T1, lag = self.horizon + 1, self._lag
-        j = k - self.horizon  # the row leaving the window
+    def advance(self, k: int) -> None:
+        """Step ``k`` arrives (call before ``y(k)`` enters the rows): row ``k − T``, the rows'
+        oldest, leaves the window and enters the lagged filter (with the sensors an exact
+        window holding it flagged left out; the whole row if none held it), which predicts on
+        to ``x⁻(k−T+1)`` with the input after it; row ``k`` takes its slot."""
+        T, lag = self.horizon, self._lag
+        j = k - T  # the row leaving the window
         if self._lag_from is not None and j > self._last_exact:
             # no exact window holds row j (none for more than T steps): the lag stops rather
             # than predict on without data (an unstable A overflows), until the next one
             self._lag_from = None
+        slot = k % T  # row j's, and row k's once it has left
         if self._lag_from is not None and j >= self._lag_from:
-            slot = j % T1
-            if j > self._lag_from:  # x(j−1) → x(j) with u(j−1), kept with row j
-                lag._predict(None if self._Ur is None else self._Ur[slot])
-            if self._Kr[slot]:
-                lag._correct(self._Yr[slot], self._Fr[slot])  # no record: x, P only
+            if self._Kr[slot]:  # no record: x, P only
+                lag._correct(self._rows.window_rows[0], self._Fr[slot])
+            U = self._rows.window_inputs
+            lag._predict(None if U is None else U[0])  # x(j) → x⁻(j+1) with u(j)
             lag.k += 1
-        slot = k % T1
-        self._Yr[slot] = y
-        if self._Ur is not None:
-            self._Ur[slot] = 0.0 if u is None or k == 0 else u
         self._Kr[slot] = False
 
     def fuse(self, res: DecodeResult, k: int, test: bool) -> tuple[np.ndarray, np.ndarray] | None:
@@ -209,10 +250,10 @@ class WindowFusion:
         union of its rows, and the estimate of ``x(k)`` is the lagged filter's prediction of
         ``x(k−T+1)`` carried on over the window's rows without those entries; None if the other
         rows do not determine ``x0`` or, with ``test``, fail the χ² consistency test."""
-        T1, s = self.horizon + 1, k - self.horizon + 1  # s: the window's first row
+        T, s = self.horizon, k - self.horizon + 1  # s: the window's first row
         attacked = self.flags(res)
         # an entry any exact answer flagged stays out of the lagged filter
-        slots = self._slots[np.arange(s, k + 1) % T1]
+        slots = self._slots[np.arange(s, k + 1) % T]
         self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | attacked | res.missing
         self._Kr[slots] = True
         self._last_exact = k
@@ -224,12 +265,8 @@ class WindowFusion:
         if info is None:
             return None
         H, z = info
-        if s == self._lag_from:
-            x, P = lag.x0, lag.P0  # the lagged filter starts here: the prior, as of x(s)
-        else:  # the lagged filter holds x(s−1): predict x(s) with u(s−1), kept with row s
-            run._x, run._P = lag._x, lag._P
-            run._predict(None if self._Ur is None else self._Ur[s % T1])
-            x, P = run._x, run._P
+        # the lagged filter holds x⁻(s): the prior where it starts here, else its prediction
+        x, P = lag._x, lag._P
         # the window as a measurement z = H x0 + v, v ~ N(0, I): one Kalman update
         n = self.system.n_states
         S = H @ P @ H.T + self._eye  # S = H P Hᵀ + I
@@ -243,11 +280,11 @@ class WindowFusion:
         # the estimate: a copy of the lagged filter run over rows s … k with this window's
         # flags (the process noise inside the window enters as it does in any Kalman filter)
         run._x, run._P = x, P
-        for t in range(s, k + 1):
-            slot = t % T1
-            if t > s:  # x(t−1) → x(t) with u(t−1), kept with row t
-                run._predict(None if self._Ur is None else self._Ur[slot])
-            run._correct(self._Yr[slot], attacked[t - s])  # NaN entries are missing
+        Y, U = self._rows.window_rows, self._rows.window_inputs
+        for i in range(T):  # rows s … k
+            if i:  # x(s+i−1) → x(s+i) with u(s+i−1)
+                run._predict(None if U is None else U[i - 1])
+            run._correct(Y[i], attacked[i])  # NaN entries are missing
         return run._x, run._P
 
 

@@ -18,7 +18,7 @@ from .._validation import InputError, as_array, as_int, as_positive_float
 from .._validation import as_float_array as _as_float_array
 from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
-from .fusion import FUSION_CONSISTENCY, PERSISTENCE, WindowFit, WindowFusion
+from .fusion import FUSION_CONSISTENCY, PERSISTENCE, WindowFit, WindowFusion, WindowRows
 from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
@@ -261,7 +261,11 @@ class SecureKalmanFilter:
         kf = self.kf
         self._fit = (WindowFit(system, kf.Q, kf.R, self.horizon)
                      if start == "window" or self._fuse else None)
-        self._fusion = (WindowFusion(self._fit, kf.Q, kf.R, kf.x0, kf.P0, persistence)
+        # the window's rows, held once: by the own decoder, or here when results are handed in
+        self._rows = (WindowRows(self.horizon, system.n_sensors, system.n_inputs)
+                      if self._fuse and self.decoder is None else None)
+        self._fusion = (WindowFusion(self._fit, kf.Q, kf.R, kf.x0, kf.P0, persistence,
+                                     self.decoder if self.decoder is not None else self._rows)
                         if self._fuse else None)
         self.reset()
 
@@ -309,6 +313,8 @@ class SecureKalmanFilter:
         self._start_exact = False  # the start came from an exact method's window
         if self._fusion is not None:
             self._fusion.reset()
+        if self._rows is not None:
+            self._rows.reset()
 
     def steady_state(self) -> SteadyState:
         """The inner Kalman filter's steady state (see :meth:`KalmanFilter.steady_state`)."""
@@ -354,18 +360,18 @@ class SecureKalmanFilter:
         if decoded is _OWN:
             if self.decoder is None:
                 raise InputError("this filter has no decoder (method=None); pass decoded=")
-            # u(k−1) belongs to the previous row of the window
-            res = self.decoder.update(y, u_prev=u if kf.k > 0 else None)
-        elif decoded is None:
-            res = None
-        elif isinstance(decoded, DecodeResult):
-            res = self._check_decoded(decoded)
-        else:
-            raise InputError(
-                f"decoded must be a DecodeResult or None; got {type(decoded).__name__}"
-            )
-        if self._fusion is not None:
-            self._fusion.advance(kf.k, y, u)
+        elif decoded is not None:
+            if not isinstance(decoded, DecodeResult):
+                raise InputError(
+                    f"decoded must be a DecodeResult or None; got {type(decoded).__name__}"
+                )
+            self._check_decoded(decoded)
+        u_prev = u if kf.k > 0 else None  # u(k−1) belongs to the previous row of the window
+        if self._fusion is not None:  # row k−T leaves: read before y(k) enters the rows
+            self._fusion.advance(kf.k)
+            if self._rows is not None:
+                self._rows.push(y, u_prev)
+        res = self.decoder.update(y, u_prev=u_prev) if decoded is _OWN else decoded
         if kf.k > 0:
             kf._predict(u)
         e_hat, flagged = kf._zeros, kf._none  # read-only: no decode, no attack
@@ -420,7 +426,7 @@ class SecureKalmanFilter:
                     est = dataclasses.replace(est, x=kf.x, P=kf.P)
         return est
 
-    def _check_decoded(self, res: DecodeResult) -> DecodeResult:
+    def _check_decoded(self, res: DecodeResult) -> None:
         """A handed-in result must cover this filter's window: ``(horizon, n_sensors)``."""
         T, p = self.horizon, self.system.n_sensors
         steps, sensors = res.attack.shape  # a DecodeResult's arrays are ndarrays
@@ -431,7 +437,6 @@ class SecureKalmanFilter:
                 f"decoded has {sensors} sensors and {np.size(res.x0)} states; expected "
                 f"n_sensors={p}, n_states={self.system.n_states}"
             )
-        return res
 
     def _start_from_window(self, res: DecodeResult) -> bool:
         fit = self._window_fit(res)

@@ -184,3 +184,33 @@ def test_sensor_losses_direction_is_a_null_vector_when_fewer_rows_than_states_ar
         keep = [i for i in range(2) if i not in lost]
         assert smin == 0.0 and np.linalg.norm(d) == pytest.approx(1.0)
         np.testing.assert_allclose(sys.C[keep] @ d, 0.0, atol=1e-12)
+
+
+def _reports_equal(a, b):
+    da, db = a.to_dict(), b.to_dict()
+    assert da == db
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_for_q_is_the_analysis_at_that_q(seed):
+    """report.for_q(q) gives what analyze(system, q=q) computes afresh, for every q in range:
+    full supports, a sensor that sees only some modes (q beyond the eigenvector bound), and
+    repeated or complex eigenvalues (the theorem does not apply)."""
+    rng = np.random.default_rng(seed)
+    systems = [random_system(rng, n=4, p=7)]
+    C = rng.normal(size=(6, 4))
+    C[:3, 0] = 0.0  # mode 0 seen by three sensors only: the bound is 1
+    A = np.diag([0.3, 0.5, 0.7, 0.9])
+    systems.append(LTISystem(A, C))
+    systems.append(LTISystem(np.diag([0.5, 0.5, 0.8, 0.9]), rng.normal(size=(6, 4))))
+    rot = np.array([[0.6, -0.5], [0.5, 0.6]])
+    systems.append(LTISystem(np.block([[rot, np.zeros((2, 2))], [np.zeros((2, 2)), A[:2, :2]]]),
+                             rng.normal(size=(5, 4))))
+    for system in systems:
+        p = system.n_sensors
+        for q0 in [None, *range(secest.max_correctable(p) + 1)]:
+            base = analyze(system, q=q0)
+            for q in range(secest.max_correctable(p) + 1):
+                _reports_equal(base.for_q(q), analyze(system, q=q))
+        with pytest.raises(InputError, match="q must be"):
+            base.for_q(secest.max_correctable(p) + 1)

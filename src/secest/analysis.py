@@ -8,6 +8,7 @@ used to validate the eigenvector test.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -89,6 +90,27 @@ class CorrectabilityReport:
 
     def __post_init__(self) -> None:
         freeze_arrays(self, "eigenvalues", "supports", "margins")
+
+    def for_q(self, q: int) -> CorrectabilityReport:
+        """The same analysis with Theorem 1's horizon for another ``q`` (what
+        ``analyze(system, q=q)`` gives, without decomposing ``A`` again: the horizon depends
+        on the supports, ``p`` and ``q`` alone).
+
+        Raises
+        ------
+        InputError
+            If ``q`` is not in ``[0, ⌈p/2 − 1⌉]``.
+        """
+        q = as_int("q", q, low=0, high=max_correctable(self.n_sensors))
+        if q == self.q:
+            return self
+        reasons = self.reasons
+        if self.theorem_applies and self.horizon is None:
+            reasons = reasons[:-1]  # the last reason is about self.q
+        horizon, why = _horizon_for(self.supports, self.n_sensors, self.upper_bound,
+                                    self.theorem_applies, q)
+        return dataclasses.replace(self, q=q, horizon=horizon,
+                                   reasons=reasons if why is None else (*reasons, why))
 
     def to_dict(self) -> dict:
         """Plain JSON-ready dictionary (complex eigenvalues as ``[re, im]`` pairs)."""
@@ -228,16 +250,11 @@ def analyze(system: LTISystem, q: int | None = None) -> CorrectabilityReport:
         max_q = None
 
     q_used = q if q is not None else (max_q if max_q is not None else max(upper_bound, 0))
-    horizon: int | None = None
     if not theorem_applies:
         reasons.append("Theorem 1 does not apply: no horizon is given")
-    elif q_used > upper_bound:
-        reasons.append(
-            f"q={q_used} is not correctable: some support is <= 2q={2 * q_used} "
-            f"(min support {supports.min()})"
-        )
-    else:
-        horizon = theorem1_horizon(supports, p, q_used)
+    horizon, why = _horizon_for(supports, p, upper_bound, theorem_applies, q_used)
+    if why is not None:
+        reasons.append(why)
 
     return CorrectabilityReport(
         eigenvalues=lam,
@@ -251,6 +268,18 @@ def analyze(system: LTISystem, q: int | None = None) -> CorrectabilityReport:
         reasons=tuple(reasons),
         n_sensors=p,
     )
+
+
+def _horizon_for(supports: np.ndarray, p: int, upper_bound: int, theorem_applies: bool,
+                 q: int) -> tuple[int | None, str | None]:
+    """Theorem 1's horizon for ``q`` and, when there is none for a reason about ``q``, that
+    reason (None, None when the theorem does not apply: :func:`analyze` says why)."""
+    if not theorem_applies:
+        return None, None
+    if q > upper_bound:
+        return None, (f"q={q} is not correctable: some support is <= 2q={2 * q} "
+                      f"(min support {supports.min()})")
+    return theorem1_horizon(supports, p, q), None
 
 
 def min_support_over_window(system: LTISystem, horizon: int, *, max_subsets: int = 200_000) -> int:

@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import attacks
 from .._validation import InputError
-from ..analysis import analyze, max_correctable
+from ..analysis import CorrectabilityReport, analyze, max_correctable
 from ..decoders.secure import DEFAULT_METHOD
 from ..design import design_secure_gain
 from ..models import quadrotor
@@ -77,10 +77,19 @@ def make_attack(s: Scenario, sensors: tuple[str, ...], N: int, dt: float, rng) -
     return signal + noise
 
 
-def q_and_horizon(s: Scenario, system: LTISystem, label: str) -> tuple[int, int, dict]:
+def q_and_horizon(s: Scenario, system: LTISystem, label: str,
+                  report: CorrectabilityReport | None = None) -> tuple[int, int, dict]:
+    """The scenario's ``q``, its window ``T`` and the flown loop's analysis for that ``q``.
+
+    ``report`` is the loop's analysis when the caller has it (the secure design's own of the
+    closed loop it returns, ``SecureDesign.report`` / ``lqr_report``): it is retargeted to the
+    scenario's ``q`` (:meth:`CorrectabilityReport.for_q`) rather than the loop analysed again;
+    the design's is for the most its supports correct, the scenario's ``q`` may be another.
+    """
     p = system.n_sensors
     q = max_correctable(p) if s.estimator.q == -1 else s.estimator.q
-    report = analyze(system, q=min(q, max_correctable(p)))
+    q_used = min(q, max_correctable(p))
+    report = analyze(system, q=q_used) if report is None else report.for_q(q_used)
     T = s.estimator.horizon or report.horizon
     if T is None:
         raise InputError(

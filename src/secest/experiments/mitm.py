@@ -83,15 +83,17 @@ def run_mitm(
 
     progress(f"MITM: designing the secure gain for {', '.join(sensors)}")
     design = secure_design(quad, sensors, s)
-    gains = {"secure": design.G, "lqr": design.lqr.G}  # the design's own LQR reference
+    # the closed loops the design built and analysed (A0 + BG, its LQR reference's too): the
+    # flown loop's analysis is the design's own, retargeted to the scenario's q
+    loops = {"secure": (design.A_closed, design.report),
+             "lqr": (design.lqr.A_closed, design.lqr_report)}
     fly = s.controller.design
     systems = {
-        name: LTISystem(quad.A0 + quad.B @ G, C, dt=dt, sensor_names=sensors,
-                        state_names=quad.state_names)
-        for name, G in gains.items()
+        name: LTISystem(A_cl, C, dt=dt, sensor_names=sensors, state_names=quad.state_names)
+        for name, (A_cl, _) in loops.items()
     }
     system = systems[fly]
-    q, T, report = q_and_horizon(s, system, f"the {fly} design")
+    q, T, report = q_and_horizon(s, system, f"the {fly} design", loops[fly][1])
     check_window_fits(s, N, T, dt, f"the {fly} design")
     method, tol = decoder_method(s), attack_tol(s)
 

@@ -321,3 +321,33 @@ def test_the_fusion_reads_the_rows_its_own_decoder_holds():
         np.testing.assert_allclose(a.P, b.P, rtol=1e-12, atol=1e-15)
         lagged = max(lagged, own._fusion._lag.k)
     assert lagged > T7  # rows left the window into the lagged filter
+
+
+def test_window_rows_hold_the_last_rows_as_the_decoder_ring_does():
+    """WindowRows (a doubled ring) against the list of the last T rows and inputs, and against
+    the StreamingDecoder's shifted ring the fusion reads otherwise (the newest input is not
+    known yet: not compared)."""
+    from secest.filters.fusion import WindowRows
+
+    from .helpers import random_system
+
+    rng = np.random.default_rng(4)
+    sys = random_system(rng, n=3, p=4, m=2)
+    T5 = 5
+    rows = WindowRows(T5, 4, 2)
+    dec = secest.StreamingDecoder(sys, T5)
+    ys, us = [np.full(4, np.nan)] * T5, [np.zeros(2)] * T5
+    for k in range(3 * T5 + 2):
+        y, u_prev = rng.normal(size=4), (rng.normal(size=2) if k else None)
+        rows.push(y, u_prev)
+        dec.update(y, u_prev=u_prev)
+        if u_prev is not None:
+            us[-1] = u_prev
+        ys, us = [*ys[1:], y], [*us[1:], np.zeros(2)]
+        np.testing.assert_array_equal(rows.window_rows, np.array(ys))
+        np.testing.assert_array_equal(rows.window_inputs[:-1], np.array(us)[:-1])
+        np.testing.assert_array_equal(rows.window_rows, dec.window_rows)
+        np.testing.assert_array_equal(rows.window_inputs[:-1], dec.window_inputs[:-1])
+        assert not rows.window_rows.flags.writeable and not dec.window_rows.flags.writeable
+    rows.reset()
+    assert np.isnan(rows.window_rows).all()

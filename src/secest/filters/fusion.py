@@ -138,39 +138,50 @@ class WindowFit:
 
 class WindowRows:
     """The window's rows ``y(k−T+1) … y(k)``, oldest first, and the input applied after each
-    (the newest's 0 until the next step gives it), for a filter without a decoder to hold them.
+    (the newest's is not known yet and not read), for a filter without a decoder to hold them.
 
-    The layout and shift of :class:`secest.StreamingDecoder`'s ring (``window_rows``,
-    ``window_inputs``: read-only views; ``window_inputs`` None without inputs), so that
-    :class:`WindowFusion` reads either.
+    ``window_rows`` and ``window_inputs`` (None without inputs) are read-only views in the
+    layout of :class:`secest.StreamingDecoder`'s, so that :class:`WindowFusion` reads either.
+    The ring is stored twice over (row ``t`` at slots ``t mod T`` and ``t mod T + T``), so
+    that a push is one write per array, not a shift, and the window one contiguous slice.
     """
 
     def __init__(self, horizon: int, n_sensors: int, n_inputs: int) -> None:
-        self._Y = np.full((horizon, n_sensors), np.nan)
-        self._U = np.zeros((horizon, n_inputs)) if n_inputs else None
-        self.window_rows = self._Y.view()
-        self.window_rows.setflags(write=False)
-        self.window_inputs = None
-        if self._U is not None:
-            self.window_inputs = self._U.view()
-            self.window_inputs.setflags(write=False)
+        self._T = horizon
+        self._Y2 = np.full((2 * horizon, n_sensors), np.nan)
+        self._U2 = np.zeros((2 * horizon, n_inputs)) if n_inputs else None
+        self._h = horizon - 1  # the newest row's slot
 
     def reset(self) -> None:
-        self._Y[:] = np.nan
-        if self._U is not None:
-            self._U[:] = 0.0
+        self._Y2[:] = np.nan
+        if self._U2 is not None:
+            self._U2[:] = 0.0
+        self._h = self._T - 1
 
     def push(self, y: np.ndarray, u_prev: np.ndarray | None) -> None:
         """``y(k)`` enters, the oldest row leaves; ``u_prev`` is ``u(k−1)`` (the input after
         the previous newest row), as in ``StreamingDecoder.update(y, u_prev=…)``."""
-        U = self._U
-        if U is not None:
-            if u_prev is not None:
-                U[-1] = u_prev
-            U[:-1] = U[1:]
-            U[-1] = 0.0
-        self._Y[:-1] = self._Y[1:]
-        self._Y[-1] = y
+        T = self._T
+        if u_prev is not None and self._U2 is not None:
+            self._U2[self._h :: T] = u_prev  # both copies at once
+        h = self._h = self._h + 1 if self._h + 1 < T else 0
+        self._Y2[h :: T] = y
+
+    @property
+    def window_rows(self) -> np.ndarray:
+        h = self._h
+        out = self._Y2[h + 1 : h + 1 + self._T]
+        out.flags.writeable = False
+        return out
+
+    @property
+    def window_inputs(self) -> np.ndarray | None:
+        if self._U2 is None:
+            return None
+        h = self._h
+        out = self._U2[h + 1 : h + 1 + self._T]
+        out.flags.writeable = False
+        return out
 
 
 class WindowFusion:

@@ -12,12 +12,9 @@ the change broke a result. See docs/testing.md.
   windows and must give the same rates.
 """
 
-import csv
 import tomllib
 
 import pytest
-
-from secest.cli import main
 
 from .golden import (
     SWEEP_QUICK,
@@ -27,7 +24,7 @@ from .golden import (
     pin,
     reproduce_figures,
     round_sig,
-    sweep_figures,
+    run_sweep,
 )
 
 #: decoders of the quick sweep re-run in the suite (the others cost seconds per cell)
@@ -69,10 +66,7 @@ def test_quick_sweep_rates_of_the_cheap_decoders_match_the_golden_results(tmp_pa
     cfg["grid"]["decoder"] = CHEAP_DECODERS
     path = tmp_path / "quick_cheap.toml"
     path.write_text(_toml(cfg))
-    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--workers", "0",
-                 "--no-plot"]) == 0
-    with open(tmp_path / "o" / "results.csv", newline="") as fh:
-        got = sweep_figures(list(csv.DictReader(fh)))
+    got = run_sweep(path, tmp_path / "o", workers=0)
     golden = load("sweep_quick")
     wanted = {c: v for c, v in golden.items() if any(c.endswith(f"-{d}") for d in CHEAP_DECODERS)}
     assert set(got) == set(wanted) and len(got) == 8 * len(CHEAP_DECODERS)

@@ -78,27 +78,20 @@ def test_model_path_that_is_a_directory_names_the_path(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("matrix", "why"),
-    [("[[true, 0.5]]", "a TOML boolean is no number (numpy would read it as 1.0)"),
-     ('[[1.0, "2"]]', "a string"), ("[[1.0, [2.0]]]", "a nested array")],
+    ("text", "message", "why"),
+    [(f"A = [[0.5, 0.0], [0.0, 0.9]]\nC = {matrix}\n", "C must hold numbers only", why)
+     for matrix, why in [
+         ("[[true, 0.5]]", "a TOML boolean is no number (numpy would read it as 1.0)"),
+         ('[[1.0, "2"]]', "a string"), ("[[1.0, [2.0]]]", "a nested array")]]
+    + [("A = [[1.0]]\nC = [[1.0]]\nsensors = 3\n",
+        "sensor_names must be a sequence of strings; got 3", "names as a number")],
 )
-def test_model_matrices_hold_numbers_only(tmp_path, matrix, why):
+def test_model_file_contents_are_checked_with_the_path_named(tmp_path, text, message, why):
     from secest.io import ModelFileError, load_model
 
     path = tmp_path / "m.toml"
-    path.write_text(f"A = [[0.5, 0.0], [0.0, 0.9]]\nC = {matrix}\n")
-    with pytest.raises(ModelFileError, match=f"^{re.escape(str(path))}: C must hold numbers "
-                       "only$"):
-        load_model(path)
-
-
-def test_model_file_names_must_be_a_list_of_strings(tmp_path):
-    from secest.io import ModelFileError, load_model
-
-    path = tmp_path / "m.toml"
-    path.write_text("A = [[1.0]]\nC = [[1.0]]\nsensors = 3\n")
-    with pytest.raises(ModelFileError, match=f"^{re.escape(str(path))}: sensor_names must be a "
-                       "sequence of strings; got 3$"):
+    path.write_text(text)
+    with pytest.raises(ModelFileError, match=f"^{re.escape(str(path))}: {re.escape(message)}$"):
         load_model(path)
 
 

@@ -65,12 +65,17 @@ def test_streaming_equals_decode_on_each_window(engine, q):
     assert paths <= {"fast-predict", "fast-simplex", "highs-fallback"}
 
 
-def test_streaming_with_known_inputs_recovers_the_state():
-    rng = np.random.default_rng(4)
-    sys = random_system(rng, n=6, p=5, m=2)
-    T, steps = 16, 50
+def _input_stream(seed, n, steps):
+    """A system with two known inputs, its inputs and an attacked stream (q = 1)."""
+    rng = np.random.default_rng(seed)
+    sys = random_system(rng, n=n, p=5, m=2)
     U = rng.normal(size=(steps, 2))
-    Y = _stream(rng, sys, steps, 1, U=U)
+    return sys, U, _stream(rng, sys, steps, 1, U=U)
+
+
+def test_streaming_with_known_inputs_recovers_the_state():
+    T, steps = 16, 50
+    sys, U, Y = _input_stream(4, 6, steps)
     stream = StreamingDecoder(sys, T)
     dec = SecureDecoder(sys, T, method="lad")
     for k in range(steps):
@@ -147,11 +152,8 @@ def test_bad_input_raises():
 
 
 def test_u_prev_gives_the_same_windows_as_u():
-    rng = np.random.default_rng(6)
-    sys = random_system(rng, n=5, p=5, m=2)
     T, steps = 10, 30
-    U = rng.normal(size=(steps, 2))
-    Y = _stream(rng, sys, steps, 1, U=U)
+    sys, U, Y = _input_stream(6, 5, steps)
     a, b = StreamingDecoder(sys, T), StreamingDecoder(sys, T)
     for k in range(steps):
         ra = a.update(Y[k], U[k])
@@ -159,7 +161,8 @@ def test_u_prev_gives_the_same_windows_as_u():
         if ra is not None:
             np.testing.assert_allclose(ra.x0, rb.x0, rtol=1e-9, atol=1e-9)
     with pytest.raises(InputError, match="u_prev was given but the system has no input matrix B"):
-        StreamingDecoder(random_system(rng, n=4, p=5), T).update(np.zeros(5), u_prev=np.zeros(2))
+        StreamingDecoder(random_system(np.random.default_rng(6), n=4, p=5), T).update(
+            np.zeros(5), u_prev=np.zeros(2))
 
 
 def test_missing_step_leaves_the_window_and_list_input_equals_array_input():

@@ -146,6 +146,21 @@ def sweep_figures(rows: list[dict]) -> dict:
     }
 
 
+def run_sweep(config: Path, out: Path, workers: int) -> dict:
+    """``secest sweep config --out out --no-plot`` and the :func:`sweep_figures` of its
+    ``results.csv`` (what ``make golden`` pins and the suite re-runs for its cheap decoders)."""
+    import csv
+
+    from secest.cli import main
+
+    code = main(["sweep", str(config), "--out", str(out), "--workers", str(workers),
+                 "--no-plot"])
+    if code != 0:
+        raise SystemExit(f"secest sweep exited {code}")
+    with open(out / "results.csv", newline="") as fh:
+        return sweep_figures(list(csv.DictReader(fh)))
+
+
 def pin(figures: dict) -> dict:
     """``figures`` as pinned: floats rounded to ``SIG`` significant figures."""
     return _rounded(figures)

@@ -11,7 +11,6 @@ temporary folder) and the design table's three designs; a few minutes on 2 cores
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import tempfile
 from pathlib import Path
@@ -23,7 +22,7 @@ from . import (
     load,
     pin,
     reproduce_figures,
-    sweep_figures,
+    run_sweep,
     write,
 )
 
@@ -33,21 +32,6 @@ def run_reproduce(out: Path) -> dict:
 
     return reproduce_figures(reproduce(out, draws=1,  # the seed's draw: all that is pinned
                                        progress=lambda m: print(f"  {m}", file=sys.stderr)))
-
-
-def read_sweep_rows(path: Path) -> list[dict]:
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
-def run_sweep_quick(out: Path, workers: int) -> dict:
-    from secest.cli import main
-
-    code = main(["sweep", str(SWEEP_QUICK), "--out", str(out), "--workers", str(workers),
-                 "--no-plot"])
-    if code != 0:
-        raise SystemExit(f"secest sweep exited {code}")
-    return sweep_figures(read_sweep_rows(out / "results.csv"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
             if name == "reproduce":
                 key, figures = "reproduce", run_reproduce(Path(tmp) / "reproduce")
             elif name == "sweep":
-                key, figures = "sweep_quick", run_sweep_quick(Path(tmp) / "sweep", args.workers)
+                key, figures = "sweep_quick", run_sweep(SWEEP_QUICK, Path(tmp) / "sweep",
+                                                        args.workers)
             else:
                 key, figures = "design_table", design_table_figures()
             if args.write:

@@ -285,11 +285,11 @@ class SecureDecoder:
         warning, where it overflows."""
         to_end = self.window_end
         if U is None or to_end.inputs is None:
-            # |x_end| <= max row sum |A^(T−1)| · max|x0|: only near the float range can it
-            # overflow (a NaN x0 takes the guarded path, or gives NaN without a warning)
-            big = max(map(abs, x0.ravel().tolist()), default=0.0)
-            if big * self._end_gain < _SAFE:
-                return x0 @ to_end.power.T
+            # one window (the streaming case): |x_end| <= max row sum |A^(T−1)| · max|x0|,
+            # so only near the float range can it overflow (a NaN x0 takes the guarded path,
+            # or gives NaN without a warning); the guard is cheaper than an errstate
+            if x0.ndim == 1 and max(map(abs, x0.tolist())) * self._end_gain < _SAFE:
+                return to_end.power @ x0
             U = None
         with np.errstate(over="ignore", invalid="ignore"):
             return to_end(x0, U)

@@ -592,8 +592,8 @@ def test_window_start_is_the_least_squares_fit_of_the_clean_rows():
     prior = SecureKalmanFilter(sys, 1e-8, R, T, method="l0", attack_tol=0.5, start="prior",
                                fusion="none", **opts)
     assert np.abs(prior.filter(Y).x[k] - X[k]).max() > 10 * np.abs(tr.x[k] - X[k]).max()
-    with pytest.raises(secest.InputError, match=r"start must be one of \['window', 'prior'\]; "
-                                                r"got 'x'"):
+    with pytest.raises(secest.InputError,
+                       match=r"start must be one of \['window', 'consistent', 'prior'\]; got 'x'"):
         SecureKalmanFilter(sys, 0.1, 0.1, 8, start="x")
 
 

@@ -16,9 +16,17 @@ import numpy as np
 
 from .._validation import InputError, as_array, as_int, as_positive_float
 from .._validation import as_float_array as _as_float_array
+from ..analysis import max_correctable
 from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
-from .fusion import FUSION_CONSISTENCY, PERSISTENCE, WindowFit, WindowFusion, WindowRows
+from .fusion import (
+    FUSION_CONSISTENCY,
+    PERSISTENCE,
+    WindowFit,
+    WindowFusion,
+    WindowRows,
+    within_attack_model,
+)
 from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
@@ -31,16 +39,17 @@ ATTACK_SIGMAS = 4.0
 #: What :class:`SecureKalmanFilter` does with the decoded attack ``ê(k)`` (see its Notes).
 CORRECTIONS = ("drop-flagged", "subtract-flagged", "subtract-all")
 #: Where :class:`SecureKalmanFilter` starts from once the first window is decoded (see its Notes).
-STARTS = ("window", "prior")
+STARTS = ("window", "consistent", "prior")
 #: What :class:`SecureKalmanFilter` does with a window an exact method answered (see its Notes).
 FUSIONS = ("window", "none")
 #: ``start="window"``: after this many steps in a row in which the gate threw out a sensor the
-#: decoder judged clean, the filter restarts from the next window an exact method answers (it
-#: had lost the clean data; PX4 EKF2 resets to GPS after a rejection timeout in the same spirit).
+#: decoder judged clean, the filter restarts from the next window whose answer is within the
+#: attack model (it had lost the clean data; PX4 EKF2 resets to GPS after a rejection timeout in
+#: the same spirit).
 RESTART_AFTER = 10
-#: Methods whose answer is a verified sparsest explanation of the window: the only ones the
-#: filter restarts from after its start (an l1 optimum can put the attack on clean sensors, and
-#: restarting from it throws a good filter away: measured on the MITM draws, docs/reproduction)
+#: Without an attack-model bound (``q=None``), the methods whose answers the filter fuses and
+#: restarts from: a verified sparsest explanation (an l1 optimum can put the attack on clean
+#: sensors, and restarting from it throws a good filter away: measured on the MITM draws)
 EXACT_METHODS = ("l0",)
 
 _OWN = object()  # step(): decode with the filter's own decoder
@@ -82,20 +91,30 @@ class SecureKalmanFilter:
         The inner filter is a :class:`GatedKalmanFilter` with this gate (default
         ``DEFAULT_GATE``, 5 σ), applied to the corrected measurements: it catches what the
         decoder misses. None: a plain Kalman filter, as in the paper.
-    start : {"window", "prior"}, optional
+    start : {"window", "consistent", "prior"}, optional
         ``"window"`` (default): at the first decoded window the filter restarts from the
-        weighted least-squares fit of the window's rows judged clean (see Notes). ``"prior"``:
-        it carries on from ``x0, P0`` through the unprotected first window, as in the paper.
+        weighted least-squares fit of the window's rows judged clean (see Notes).
+        ``"consistent"``: the same at the first window whose answer is within the attack model
+        (``q``, below), for a model the windows may not fit. ``"prior"``: it carries on from
+        ``x0, P0`` through the unprotected first window, as in the paper.
     restart_after : int or None, optional
-        With ``start="window"``: after this many steps in a row in which the gate threw out a
-        sensor the decoder judged clean, restart from the next window an exact method (``l0``)
-        answers. Default ``RESTART_AFTER`` (10); None: never.
+        Unless ``start="prior"``: after this many steps in a row in which the gate threw out a
+        sensor the decoder judged clean, restart from the next window whose answer is within
+        the attack model. Default ``RESTART_AFTER`` (10); None: never.
     fusion : {"window", "none"}, optional
-        ``"window"`` (default): at every window an exact method (``l0``) answers, the estimate
-        is the fusion of that window's clean rows with a lagged filter over the rows that have
-        left the window (see Notes); between such windows the filter runs as ``correction``,
-        ``gate`` and ``start`` say. ``"none"``: never (the filter of ``correction``, ``gate``
-        and ``start`` alone). Has no effect with an l1 method, whose flags are not trusted.
+        ``"window"`` (default): at every window whose answer is within the attack model, the
+        estimate is the fusion of that window's clean rows with a lagged filter over the rows
+        that have left the window (see Notes); between such windows the filter runs as
+        ``correction``, ``gate`` and ``start`` say. ``"none"``: never (the filter of
+        ``correction``, ``gate`` and ``start`` alone).
+    q : int, optional
+        The attack model's bound on sensors attacked per step. With it, a window's answer that
+        flags more than ``q`` sensors at any step is not acted on: its flags are not used (the
+        step is the gated filter's), and no start, restart or fusion comes from it; every
+        answer within it (l1's too) is. Default None: no bound, every answer's flags are
+        used and only l0 answers (``EXACT_METHODS``) are fused and restarted from; with
+        ``start="consistent"`` the default is ``max_correctable(n_sensors)``, the most any
+        decoder can correct.
     decoder_options : mapping, optional
         Options of the decoding method, passed to :class:`secest.StreamingDecoder` (e.g.
         ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
@@ -138,13 +157,33 @@ class SecureKalmanFilter:
     flagged entries from step 0. From then on the flagged sensors are dropped and the gate
     catches what the flags miss. If the gate keeps rejecting sensors the decoder calls clean, the
     filter has lost the clean data, and it restarts from an exact answer (``restart_after``); a
-    start from an l1 window is replaced by the first exact answer. The paper's Algorithm 1 is
+    start from an l1 window is replaced by the first exact answer (with a bound ``q``: the
+    answers within it are the exact ones).
+
+    *Answers outside the attack model* (``q``). An answer that flags more than ``q`` sensors
+    at some step is no explanation the attack model allows: an l1 optimum that spreads the
+    attack (the MITM scenario's l1 windows flag 3–4 of 5 sensors at 89 % of their steps), or a
+    window the model does not fit (GPS spoofing with the paper's closed-loop model: the truth's
+    input is ``G (x̂ − x_r)``, so a window is off-model by ``B G (x̂ − x)``, 0.6 m on a clean
+    p_z at the 1.1 m error a gated filter can be left with, and its l1 answer flags 7 of 8
+    sensors). Given the bound (``q``; ``start="consistent"`` implies it), the filter does not
+    act on such an answer: its flags are not used (dropping 7 of
+    8 sensors leaves the filter blind; the gate alone guards the step), and no restart or
+    fusion comes from it; ``start="window"`` still starts from the first window,
+    ``start="consistent"`` waits for one within the model. Every answer within it, l1 or l0,
+    is acted on. Without the bound (the default but for ``"consistent"``) every answer's flags
+    are used and only l0 answers are fused or restarted from: on the MITM scenario's l1 row
+    and the PX4 replay (whose l1 answers exceed ``q``) the flags do better than the gate alone.
+    The paper's Algorithm 1 is
     ``correction="subtract-all", gate=None, start="prior", fusion="none"`` (with the default l1
     method).
     Measured comparisons: ``bench/bench_kfse_correction.py`` (random systems, and ``--mitm``
     for the MITM scenario) and ``docs/reproduction.md``.
 
-    *Fusing an exact window* (``fusion="window"``). An exact answer says which rows of the
+    *Fusing an exact window* (``fusion="window"``; "exact": an l0 answer, or with a bound
+    ``q`` any answer within it, l1's that flag at most ``q`` sensors per step too; the rows
+    need not determine ``x0`` alone: the lagged filter's prediction covers what they do not
+    see, a sensor attacked for good). An exact answer says which rows of the
     whole window are clean, and a later window may revise what an earlier one said of a row.
     A second, *lagged* Kalman filter therefore runs ``T`` steps behind: a row enters it when it
     leaves the window, with the sensors left out that the newest exact window holding it
@@ -211,6 +250,7 @@ class SecureKalmanFilter:
         restart_after: int | None = RESTART_AFTER,
         fusion: str = "window",
         persistence: float | None = PERSISTENCE,
+        q: int | None = None,
         decoder_options: Mapping[str, object] | None = None,
     ) -> None:
         if gate is None:
@@ -256,11 +296,18 @@ class SecureKalmanFilter:
         to_end = (system.propagator(self.horizon - 1) if self.decoder is None
                   else self.decoder.decoder.window_end)
         self._end_power = to_end.power
-        # fusion only with results an exact method may give (an own l1 decoder never does)
-        self._fuse = fusion == "window" and (method is None or method in EXACT_METHODS)
+        #: the attack model's bound on sensors attacked per step: an answer flagging more at a
+        #: step is not acted on (:func:`~secest.filters.fusion.within_attack_model`)
+        p = system.n_sensors
+        if q is not None:
+            self.q: int | None = as_int("q", q, low=0, high=p)
+        else:  # "consistent" needs the bound; otherwise none (l0's answers are the trusted)
+            self.q = max_correctable(p) if start == "consistent" else None
+        self._fuse = fusion == "window" and (self.q is not None or method is None
+                                             or method in EXACT_METHODS)
         kf = self.kf
         self._fit = (WindowFit(system, kf.Q, kf.R, self.horizon)
-                     if start == "window" or self._fuse else None)
+                     if start != "prior" or self._fuse else None)
         # the window's rows, held once: by the own decoder, or here when results are handed in
         self._rows = (WindowRows(self.horizon, system.n_sensors, system.n_inputs)
                       if self._fuse and self.decoder is None else None)
@@ -374,12 +421,20 @@ class SecureKalmanFilter:
         res = self.decoder.update(y, u_prev=u_prev) if decoded is _OWN else decoded
         predict = kf.k > 0  # with u(k−1), in the update's call
         e_hat, flagged = kf._zeros, kf._none  # read-only: no decode, no attack
-        status, x_secure = None, None
+        status, x_secure, trusted = None, None, False
         if res is not None:
             status = str(res.status)
             if res.success:
                 e_hat = res.last_attack  # zero at missing entries
-                if self._shared_tol is not None:
+                # an answer outside the attack model is not acted on: no flags (the gate
+                # alone), no start, restart or fusion from it
+                if self.q is None:  # no bound: every answer's flags, l0's answers trusted
+                    trusted = res.method in EXACT_METHODS
+                else:
+                    trusted = within_attack_model(res.attacked, self.q)
+                if self.q is not None and not trusted:
+                    pass
+                elif self._shared_tol is not None:
                     flagged = res.attacked[-1]
                 else:  # per-sensor tolerances: the decoder's flags are one number's
                     flagged = np.abs(e_hat) > self.attack_tol
@@ -393,8 +448,7 @@ class SecureKalmanFilter:
             est = kf._advance(y - np.where(flagged, e_hat, 0.0), u, None, record, predict)
         else:  # drop-flagged
             est = kf._advance(y, u, flagged, record, predict)
-        exact = res is not None and res.method in EXACT_METHODS
-        if self._fusion is not None and exact and x_secure is not None:
+        if self._fusion is not None and trusted:
             fused = self._fusion.fuse(res, kf.k - 1, test=self._started)
             if fused is not None:
                 kf._x, kf._P = fused  # the inner filter continues from the fusion
@@ -404,22 +458,22 @@ class SecureKalmanFilter:
         if est.missing is not kf._none and est.missing.all():  # nothing reported: the step
             # keeps the prediction (missing is the shared read-only "none" when all reported)
             return est
-        if (self.start == "window" and x_secure is not None
-                and (not self._started or (exact and not self._start_exact))):
-            # the first window, or the first exact answer after a start from an l1 window:
-            # the window holds y(k), so its fit replaces this step's update
-            if self._start_from_window(res):
-                self._start_exact = exact
+        if (x_secure is not None and (self.start == "window" or trusted and self.start != "prior")
+                and (not self._started or (trusted and not self._start_exact))):
+            # the first window (with "consistent", the first within the attack model), or the
+            # first such after a start from one outside it: the window holds y(k), so its fit
+            # replaces this step's update
+            if self._start_from_window(res, trusted):
+                self._start_exact = trusted
                 est = dataclasses.replace(est, x=kf.x, P=kf.P)
         elif self._started and self.restart_after is not None:
             # the gate threw out a sensor the decoder judged clean: the filter may have lost
             # the clean data; after restart_after such steps in a row, restart it from the
-            # next window an exact method answers (an l1 optimum can call clean sensors
-            # attacked, and restarting from it would throw a good filter away)
+            # next window whose answer is within the attack model
             lost = np.count_nonzero(est.rejected > flagged)  # rejected & ~flagged
             self._lost = self._lost + 1 if lost else 0
-            if self._lost >= self.restart_after and x_secure is not None and exact:
-                fit = self._window_fit(res)
+            if self._lost >= self.restart_after and trusted:
+                fit = self._window_fit(res, trusted)
                 if fit is not None:
                     kf.restart(*fit)
                     self._lost = 0
@@ -438,24 +492,25 @@ class SecureKalmanFilter:
                 f"n_sensors={p}, n_states={self.system.n_states}"
             )
 
-    def _start_from_window(self, res: DecodeResult) -> bool:
-        fit = self._window_fit(res)
+    def _start_from_window(self, res: DecodeResult, trusted: bool) -> bool:
+        fit = self._window_fit(res, trusted)
         if fit is None:
             return False
         self.kf.restart(*fit)
         self._started = True
         return True
 
-    def _window_fit(self, res: DecodeResult) -> tuple[np.ndarray, np.ndarray] | None:
+    def _window_fit(self, res: DecodeResult, trusted: bool
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
         """``start="window"``: restart from the least-squares fit of the window's rows judged
         clean (:meth:`WindowFit.fit`: an l0 answer is one point of the noise-level set, not the
         least-squares point), with its covariance, carried to the window's end (see the class
         Notes): the decoder's ``x_end`` plus ``A^(T−1)`` times the refit's change of ``x0``
         (the map is affine; the window's inputs are in ``x_end`` already). None when those
         rows do not determine ``x0``: the next window is tried."""
-        # with the window fusion, the window's flags with its persistent sensors widened
-        flags = (self._fusion.flags(res) if self._fusion is not None
-                 and res.method in EXACT_METHODS else None)
+        # with the window fusion, an answer within the attack model's flags with its persistent
+        # sensors widened (widening an answer outside it can leave the rows all but singular)
+        flags = self._fusion.flags(res) if self._fusion is not None and trusted else None
         fit = self._fit.fit(res, flags)
         if fit is None:
             return None

@@ -291,3 +291,68 @@ def test_fusion_does_not_widen_rotating_noise_beyond_q_sensors_per_step():
 
     by_hand = {5: flags(5), 6: flags(6) | np.eye(1, p, 1, dtype=bool), 7: flags(7)}
     assert _assert_fusion_matches_dense(T6, 1 / 3, flags, by_hand.__getitem__) == 3
+
+
+def test_the_fusion_reads_the_rows_its_own_decoder_holds():
+    """With its own l0 decoder the fusion reads the decoder's ring (``window_rows``,
+    ``window_inputs``); handed the results of the same decoder it holds the rows itself
+    (``WindowRows``, checked against the dense conditional above). Both must give the same
+    estimates, with inputs, missing entries and a running lagged filter."""
+    from .helpers import random_system
+
+    rng = np.random.default_rng(12)
+    sys = random_system(rng, n=4, p=7, m=2)
+    T7, steps, sigma = 8, 60, 1e-3
+    Us = 0.1 * rng.normal(size=(steps, 2))
+    x = rng.normal(size=4)
+    Ys = np.empty((steps, 7))
+    for k in range(steps):
+        Ys[k] = sys.C @ x + sigma * rng.normal(size=7)
+        Ys[k, (k // 5) % 7] += 3.0  # one sensor at a time, for five steps
+        x = sys.A @ x + sys.B @ Us[k] + sigma * rng.normal(size=4)
+    Ys[rng.random(Ys.shape) < 0.03] = np.nan
+    Q, R, tol = sigma**2 * np.eye(4), sigma**2 * np.eye(7), 6 * sigma
+    own = SecureKalmanFilter(sys, Q, R, T7, method="l0", attack_tol=tol,
+                             decoder_options={"tol": tol})
+    dec = secest.StreamingDecoder(sys, T7, method="l0", attack_tol=tol, tol=tol)
+    fed = SecureKalmanFilter(sys, Q, R, T7, method=None, attack_tol=tol)
+    assert own._fusion._rows is own.decoder and fed._rows is not None
+    lagged = 0
+    for k in range(steps):
+        u = Us[k - 1] if k else None
+        a = own.step(Ys[k], u)
+        b = fed.step(Ys[k], u, decoded=dec.update(Ys[k], u_prev=u))
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(a.P, b.P, rtol=1e-12, atol=1e-15)
+        lagged = max(lagged, own._fusion._lag.k)
+    assert lagged > T7  # rows left the window into the lagged filter
+
+
+def test_window_rows_hold_the_last_rows_as_the_decoder_ring_does():
+    """WindowRows (a doubled ring) against the list of the last T rows and inputs, and against
+    the StreamingDecoder's shifted ring the fusion reads otherwise (the newest input is not
+    known yet: not compared)."""
+    from secest.filters.fusion import WindowRows
+
+    from .helpers import random_system
+
+    rng = np.random.default_rng(4)
+    sys = random_system(rng, n=3, p=4, m=2)
+    T5 = 5
+    rows = WindowRows(T5, 4, 2)
+    dec = secest.StreamingDecoder(sys, T5)
+    ys, us = [np.full(4, np.nan)] * T5, [np.zeros(2)] * T5
+    for k in range(3 * T5 + 2):
+        y, u_prev = rng.normal(size=4), (rng.normal(size=2) if k else None)
+        rows.push(y, u_prev)
+        dec.update(y, u_prev=u_prev)
+        if u_prev is not None:
+            us[-1] = u_prev
+        ys, us = [*ys[1:], y], [*us[1:], np.zeros(2)]
+        np.testing.assert_array_equal(rows.window_rows, np.array(ys))
+        np.testing.assert_array_equal(rows.window_inputs[:-1], np.array(us)[:-1])
+        np.testing.assert_array_equal(rows.window_rows, dec.window_rows)
+        np.testing.assert_array_equal(rows.window_inputs[:-1], dec.window_inputs[:-1])
+        assert not rows.window_rows.flags.writeable and not dec.window_rows.flags.writeable
+    rows.reset()
+    assert np.isnan(rows.window_rows).all()

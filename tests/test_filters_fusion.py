@@ -356,3 +356,32 @@ def test_window_rows_hold_the_last_rows_as_the_decoder_ring_does():
         assert not rows.window_rows.flags.writeable and not dec.window_rows.flags.writeable
     rows.reset()
     assert np.isnan(rows.window_rows).all()
+
+
+def test_lagged_filter_at_horizon_one_predicts_with_the_input_after_its_row():
+    # T = 1: the input after the row leaving the window, u(k−1), reaches the rows only with
+    # y(k), after the lagged filter has taken that row. With every window answered and none
+    # flagged, the lagged filter is a plain Kalman filter over rows 0 … N−2, then predicted
+    # with u(N−2) — stepped here by hand with the public predict / update.
+    from secest import KalmanFilter
+
+    rng = np.random.default_rng(0)
+    n, p, m, N = 3, 7, 2, 30
+    A, C, B = np.diag([0.9, 0.7, 0.5]), rng.normal(size=(p, n)), rng.normal(size=(n, m))
+    system = LTISystem(A, C, B=B)
+    X, U = np.zeros((N, n)), 5 * rng.normal(size=(N, m))
+    for k in range(N - 1):
+        X[k + 1] = A @ X[k] + B @ U[k]
+    Y = X @ C.T + 0.01 * rng.normal(size=(N, p))
+    Q, R = 1e-4 * np.eye(n), 1e-4 * np.eye(p)
+    f = SecureKalmanFilter(system, Q, R, 1, method="l0", gate=None,
+                           decoder_options={"tol": 0.04})
+    f.filter(Y, U)
+    kf = KalmanFilter(system, Q, R)
+    for k in range(N - 1):
+        if k:
+            kf.predict(U[k - 1])
+        kf.update(Y[k])
+    kf.predict(U[N - 2])
+    assert f._fusion._lag_from == 0  # every window fused: the lag ran from row 0
+    np.testing.assert_allclose(f._fusion._lag.x, kf.x, rtol=1e-9, atol=1e-12)

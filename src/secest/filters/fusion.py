@@ -245,11 +245,12 @@ class WindowFusion:
             self._flags_of = (res, persistent(res.attacked, self._run_length, q))
         return self._flags_of[1]
 
-    def advance(self, k: int) -> None:
+    def advance(self, k: int, u_prev: np.ndarray | None = None) -> None:
         """Step ``k`` arrives (call before ``y(k)`` enters the rows): row ``k − T``, the rows'
         oldest, leaves the window and enters the lagged filter (with the sensors an exact
         window holding it flagged left out; the whole row if none held it), which predicts on
-        to ``x⁻(k−T+1)`` with the input after it; row ``k`` takes its slot."""
+        to ``x⁻(k−T+1)`` with the input after it; row ``k`` takes its slot. ``u_prev`` is
+        ``u(k−1)``: with ``T = 1`` the input after the leaving row is not in the rows yet."""
         T, lag = self.horizon, self._lag
         j = k - T  # the row leaving the window
         if self._lag_from is not None and j > self._last_exact:
@@ -261,8 +262,12 @@ class WindowFusion:
             if self._Kr[slot]:  # no record: x, P only
                 lag._correct(self._rows.window_rows[0], self._Fr[slot])
             self._lag_post = (lag._x, lag._P)  # x(j), for fuse's carry of the last run
-            U = self._rows.window_inputs
-            lag._predict(None if U is None else U[0])  # x(j) → x⁻(j+1) with u(j)
+            if T == 1:  # u(j) = u(k−1): the rows take it with y(k), after this call
+                u_j = u_prev
+            else:
+                U = self._rows.window_inputs
+                u_j = None if U is None else U[0]
+            lag._predict(u_j)  # x(j) → x⁻(j+1) with u(j)
             lag.k += 1
         self._Kr[slot] = False
 

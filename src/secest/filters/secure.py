@@ -415,7 +415,7 @@ class SecureKalmanFilter:
             self._check_decoded(decoded)
         u_prev = u if kf.k > 0 else None  # u(k−1) belongs to the previous row of the window
         if self._fusion is not None:  # row k−T leaves: read before y(k) enters the rows
-            self._fusion.advance(kf.k)
+            self._fusion.advance(kf.k, u_prev)
             if self._rows is not None:
                 self._rows.push(y, u_prev)
         res = self.decoder.update(y, u_prev=u_prev) if decoded is _OWN else decoded

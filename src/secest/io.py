@@ -190,8 +190,8 @@ def staged_folder(out: str | os.PathLike, name: str = "out") -> Iterator[Path]:
 
     ``out`` is created by renaming the temporary folder when it does not exist; when it exists
     (a folder), each file is moved into it with ``os.replace`` (each one atomic), subfolders
-    merged into the ones it holds, keeping files it already holds that the run did not write. ``name`` is ``out``'s name in messages (the
-    caller's argument).
+    merged into the ones it holds, keeping files it already holds that the run did not write.
+    ``name`` is ``out``'s name in messages (the caller's argument).
 
     Raises
     ------

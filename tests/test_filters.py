@@ -713,3 +713,26 @@ def test_handed_in_result_of_another_horizon_is_refused():
         with pytest.raises(secest.InputError, match=r"^decoded covers 10 steps; "
                                                     r"expected horizon=8$"):
             skf.step(Y[0], decoded=r)
+
+
+def test_attack_model_bound_judges_the_flags_the_filter_acts_on_with_per_sensor_tolerances():
+    # with per-sensor attack_tol the decoder's own flags use its default relative tolerance
+    # (noise-level residuals flagged everywhere); the bound q must judge the filter's flags,
+    # else no answer is ever within it and a 5 m attack on sensor 2 is never flagged
+    from secest import LTISystem, SecureKalmanFilter
+
+    rng = np.random.default_rng(1)
+    n, p, T, N = 3, 6, 8, 60
+    A, C = np.diag([0.95, 0.8, 0.6]), rng.normal(size=(p, n))
+    X = np.zeros((N, n))
+    X[0] = [1.0, -1.0, 0.5]
+    for k in range(N - 1):
+        X[k + 1] = A @ X[k]
+    Y = X @ C.T + 0.01 * rng.normal(size=(N, p))
+    Y[:, 2] += 5.0  # 80× every tolerance below
+    Q, R = 1e-6 * np.eye(n), 1e-4 * np.eye(p)
+    tol = [0.06, 0.061, 0.062, 0.063, 0.064, 0.065]
+    tr = SecureKalmanFilter(LTISystem(A, C), Q, R, T, method="fast", attack_tol=tol,
+                            q=1).filter(Y)
+    assert tr.flagged[T:, 2].all()
+    assert not np.delete(tr.flagged[T:], 2, axis=1).any()

@@ -430,8 +430,10 @@ class SecureKalmanFilter:
                 # alone), no start, restart or fusion from it
                 if self.q is None:  # no bound: every answer's flags, l0's answers trusted
                     trusted = res.method in EXACT_METHODS
-                else:
-                    trusted = within_attack_model(res.attacked, self.q)
+                else:  # judged on the flags the filter acts on (per-sensor: its own)
+                    trusted = within_attack_model(
+                        res.attacked if self._shared_tol is not None
+                        else np.abs(res.attack) > self.attack_tol, self.q)
                 if self.q is not None and not trusted:
                     pass
                 elif self._shared_tol is not None:

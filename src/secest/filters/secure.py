@@ -430,10 +430,12 @@ class SecureKalmanFilter:
                 # alone), no start, restart or fusion from it
                 if self.q is None:  # no bound: every answer's flags, l0's answers trusted
                     trusted = res.method in EXACT_METHODS
-                else:  # judged on the flags the filter acts on (per-sensor: its own)
-                    trusted = within_attack_model(
-                        res.attacked if self._shared_tol is not None
-                        else np.abs(res.attack) > self.attack_tol, self.q)
+                elif self._shared_tol is None and self.decoder is not None:
+                    # per-sensor tolerances: the own decoder's flags are at its default
+                    # relative tolerance; the bound judges the flags the filter acts on
+                    trusted = within_attack_model(np.abs(res.attack) > self.attack_tol, self.q)
+                else:  # one tolerance, or a caller's result: its flags
+                    trusted = within_attack_model(res.attacked, self.q)
                 if self.q is not None and not trusted:
                     pass
                 elif self._shared_tol is not None:

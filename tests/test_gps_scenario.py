@@ -26,7 +26,7 @@ def runs():
 def test_kfse_is_not_behind_the_gated_kf_in_the_closed_loop_model(runs):
     # the paper's model: every window is off-model by B G (x_hat - x) and its l1 answer flags
     # more than q = 3 sensors at a step; the filter does not act on it and flies as the gated
-    # KF (before: 1.88 / 3.44 m against 1.00 / 1.14 m, the windows' flags dropped 7 sensors)
+    # KF (before the bound, the windows' flags dropped 7 of 8 sensors and it fell behind)
     m = runs["closed-loop"]
     for key in ("path_error", "max_deviation"):
         assert m["KF+SE"][key] <= m["KF (gated)"][key] * (1 + 1e-9)
@@ -35,8 +35,8 @@ def test_kfse_is_not_behind_the_gated_kf_in_the_closed_loop_model(runs):
 def test_kfse_beats_the_gated_kf_in_the_open_loop_model(runs):
     # the exact model: the first window's fusion from the prior drops the p_z entry the gate let
     # in at step 0 (the gated KF keeps its 1.1 m z error for good: the gate then rejects every
-    # clean p_z) and leaves p_x, attacked at every step, out (measured 0.41 vs 0.98 m; before:
-    # 1.33 m, the start from the window took p_x from its attacked rows)
+    # clean p_z) and leaves p_x, attacked at every step, out (before, the start from the window
+    # took p_x from its attacked rows and fell behind)
     m = runs["open-loop"]
     assert m["KF+SE"]["path_error"] < 0.6 * m["KF (gated)"]["path_error"]
     assert m["KF+SE"]["max_deviation"] < m["KF (gated)"]["max_deviation"]

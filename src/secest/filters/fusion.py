@@ -227,7 +227,6 @@ class WindowFusion:
         self._last_exact = -1
         self._Fr = np.ones((T, p), dtype=bool)
         self._Kr = np.zeros(T, dtype=bool)
-        self._slots = np.arange(T)
         #: the last window's result and its widened flags (:meth:`flags` computes them once)
         self._flags_of: tuple[DecodeResult, np.ndarray] | None = None
         #: the last fused run: (k, the entries it left out per row, its (x, P) after each row),
@@ -280,7 +279,7 @@ class WindowFusion:
         T, s = self.horizon, k - self.horizon + 1  # s: the window's first row
         attacked = self.flags(res)
         # an entry any exact answer flagged stays out of the lagged filter
-        slots = self._slots[np.arange(s, k + 1) % T]
+        slots = np.arange(s, k + 1) % T
         self._Fr[slots] = (self._Fr[slots] & self._Kr[slots, None]) | attacked | res.missing
         self._Kr[slots] = True
         self._last_exact = k

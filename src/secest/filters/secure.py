@@ -162,13 +162,12 @@ class SecureKalmanFilter:
 
     *Answers outside the attack model* (``q``). An answer that flags more than ``q`` sensors
     at some step is no explanation the attack model allows: an l1 optimum that spreads the
-    attack (the MITM scenario's l1 windows flag 3–4 of 5 sensors at 89 % of their steps), or a
-    window the model does not fit (GPS spoofing with the paper's closed-loop model: the truth's
-    input is ``G (x̂ − x_r)``, so a window is off-model by ``B G (x̂ − x)``, 0.6 m on a clean
-    p_z at the 1.1 m error a gated filter can be left with, and its l1 answer flags 7 of 8
-    sensors). Given the bound (``q``; ``start="consistent"`` implies it), the filter does not
-    act on such an answer: its flags are not used (dropping 7 of
-    8 sensors leaves the filter blind; the gate alone guards the step), and no restart or
+    attack over more sensors than were attacked, or a window the model does not fit (GPS
+    spoofing with the paper's closed-loop model: the truth's input is ``G (x̂ − x_r)``, so a
+    window is off-model by ``B G (x̂ − x)``, and its l1 answer flags most sensors; measured in
+    docs/reproduction.md). Given the bound (``q``; ``start="consistent"`` implies it), the
+    filter does not act on such an answer: its flags are not used (dropping most sensors
+    leaves the filter blind; the gate alone guards the step), and no restart or
     fusion comes from it; ``start="window"`` still starts from the first window,
     ``start="consistent"`` waits for one within the model. Every answer within it, l1 or l0,
     is acted on. Without the bound (the default but for ``"consistent"``) every answer's flags
@@ -426,23 +425,7 @@ class SecureKalmanFilter:
             status = str(res.status)
             if res.success:
                 e_hat = res.last_attack  # zero at missing entries
-                # an answer outside the attack model is not acted on: no flags (the gate
-                # alone), no start, restart or fusion from it
-                if self.q is None:  # no bound: every answer's flags, l0's answers trusted
-                    trusted = res.method in EXACT_METHODS
-                elif self._shared_tol is None and self.decoder is not None:
-                    # per-sensor tolerances: the own decoder's flags are at its default
-                    # relative tolerance; the bound judges the flags the filter acts on
-                    trusted = within_attack_model(np.abs(res.attack) > self.attack_tol, self.q)
-                else:  # one tolerance, or a caller's result: its flags
-                    trusted = within_attack_model(res.attacked, self.q)
-                if self.q is not None and not trusted:
-                    pass
-                elif self._shared_tol is not None:
-                    flagged = res.attacked[-1]
-                else:  # per-sensor tolerances: the decoder's flags are one number's
-                    flagged = np.abs(e_hat) > self.attack_tol
-                    flagged.setflags(write=False)  # the record's arrays are read-only
+                flagged, trusted = self._flags(res, flagged)
                 x_secure = res.x_end
         record = (e_hat, flagged, res is not None, status, x_secure)  # the Estimate's fields
         if self.correction == "subtract-all":
@@ -483,6 +466,25 @@ class SecureKalmanFilter:
                     self._lost = 0
                     est = dataclasses.replace(est, x=kf.x, P=kf.P)
         return est
+
+    def _flags(self, res: DecodeResult, none: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The sensors flagged at the window's newest step (``none`` when the answer is not
+        acted on) and whether the answer is trusted: with the bound ``q``, whether it is within
+        the attack model (judged on the flags the filter acts on: its own at per-sensor
+        tolerances when its own decoder answered, a caller's result's as given); without it,
+        whether an exact method gave it."""
+        if self._shared_tol is not None:
+            window = res.attacked
+        else:  # per-sensor tolerances: the decoder's flags are one number's
+            window = np.abs(res.attack) > self.attack_tol
+            window.setflags(write=False)  # the record's arrays are read-only
+        if self.q is None:  # no bound: every answer's flags, l0's answers trusted
+            return window[-1], res.method in EXACT_METHODS
+        trusted = within_attack_model(window if self.decoder is not None else res.attacked,
+                                      self.q)
+        # an answer outside the attack model is not acted on: no flags (the gate alone), no
+        # start, restart or fusion from it
+        return (window[-1] if trusted else none), trusted
 
     def _check_decoded(self, res: DecodeResult) -> None:
         """A handed-in result must cover this filter's window: ``(horizon, n_sensors)``."""

@@ -192,7 +192,7 @@ def _check_finite(X: np.ndarray, Yc: np.ndarray, x0: np.ndarray, first: int = 0)
 
 def _measure(C, x, v, attack: Attack | None, k: int):
     clean = C @ x + v  # y = C x + v
-    y = clean if attack is None else attack.apply(clean, k)
+    y = clean if attack is None else attack._apply(clean, k)  # clean: made here
     return clean, y
 
 
@@ -283,7 +283,7 @@ def simulate_receiver(
             if U is not None:
                 x = x + system.B @ U[k]
     _check_finite(X, Yc, X[0])
-    Y = Yc.copy() if attack is None else attack.apply(Yc)
+    Y = Yc.copy() if attack is None else attack._apply(Yc)  # Yc: checked just above
     steps: dict[str, list[Estimate]] = {name: [] for name in estimators}
     for k in range(N):
         u_prev = None if U is None or k == 0 else U[k - 1]

@@ -92,11 +92,16 @@ class Attack:
         N, p = self.values.shape
         if k is None:
             labels = (f"n_steps={N}", f"n_sensors={p}")
-            Y = as_array("Y", Y, 2, (N, p), allow_nan=True, labels=labels)
-            return np.where(self.replaced, self.values, Y + self.values)
+            return self._apply(as_array("Y", Y, 2, (N, p), allow_nan=True, labels=labels))
         k = as_int("k", k, low=0, high=N - 1)
         y = as_array("y", Y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
-        return np.where(self.replaced[k], self.values[k], y + self.values[k])
+        return self._apply(y, k)
+
+    def _apply(self, Y: np.ndarray, k: int | None = None) -> np.ndarray:
+        """:meth:`apply` on checked measurements (a simulation's, checked where it made them)."""
+        if k is None:
+            return np.where(self.replaced, self.values, Y + self.values)
+        return np.where(self.replaced[k], self.values[k], Y + self.values[k])
 
     def additive(self, Y: object) -> np.ndarray:
         """The additive attack ``e = apply(Y) − Y`` on clean measurements ``Y`` (N, n_sensors)."""

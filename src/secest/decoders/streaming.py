@@ -148,23 +148,15 @@ class StreamingDecoder:
             If ``y`` or ``u`` has the wrong length or infinite entries, or ``u`` is given for a
             system without ``B``.
         """
-        sys = self.system
-        p = sys.n_sensors
+        p = self.system.n_sensors
         step = self._step
         if (step is not None and u is None and u_prev is None and type(y) is np.ndarray
                 and y.dtype == np.float64 and y.shape == (p,) and self._count >= self.horizon - 1):
-            # one compiled call: ring buffer, finiteness, guess, decode, warm state, flags
+            # one compiled call, which checks the row's entries as it copies them (None: an
+            # infinite entry, nothing changed; the check below then reports it)
             out = step(y)
             if out is not None:
-                nan_row = out.code == step.GENERAL and bool(np.isnan(y).any())
-                self._n_nan += int(nan_row) - int(self._nan_rows[0])
-                self._nan_rows.append(nan_row)
-                self._count += 1
-                if out.code == step.GENERAL:  # a missing entry, a zero or far-off scale
-                    return self._decode(None)
-                if out.fallback:  # HiGHS answered: the warm state learns from it here
-                    self._remember(self.decoder.full, out.solution)
-                return self.decoder.result(out.solution, self._Y.reshape(-1), None)
+                return self._stepped(out, y)
         if type(y) is np.ndarray and y.dtype == np.float64 and y.shape == (p,) and math.isfinite(
             y.sum()
         ):
@@ -172,6 +164,7 @@ class StreamingDecoder:
         else:
             y = as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
             nan_row = bool(np.isnan(y).any())
+        sys = self.system
         for name, val in (("u", u), ("u_prev", u_prev)):
             if val is not None and sys.B is None:
                 raise InputError(
@@ -181,21 +174,53 @@ class StreamingDecoder:
         if u is not None:
             u = as_array("u", u, 1, (m,), labels=(f"n_inputs={m}",))
         if u_prev is not None:
-            self._U[-1] = as_array("u_prev", u_prev, 1, (m,), labels=(f"n_inputs={m}",))
+            u_prev = as_array("u_prev", u_prev, 1, (m,), labels=(f"n_inputs={m}",))
+        return self._update(y, u, u_prev, nan_row)
+
+    def _update(self, y: np.ndarray, u: np.ndarray | None = None,
+                u_prev: np.ndarray | None = None, nan_row: bool | None = None
+                ) -> DecodeResult | None:
+        """:meth:`update` on a checked row and inputs: ``y`` float64 of shape (n_sensors,) with
+        no infinite entry, ``u`` and ``u_prev`` of shape (n_inputs,) or None (and None without
+        ``B``); ``nan_row``, when known, whether ``y`` has a missing entry. The entry of callers
+        that checked them already (a filter's step, a batch run over a checked record), so that
+        no row is checked twice."""
+        step = self._step
+        if step is not None and u is None and u_prev is None and self._count >= self.horizon - 1:
+            return self._stepped(step(y), y)
+        if nan_row is None:
+            nan_row = bool(np.isnan(y).any())
+        B = self.system.B
+        if u_prev is not None:
+            self._U[-1] = u_prev
         T = self.horizon
-        u_first = self._U[0].copy() if sys.B is not None else None
+        u_first = self._U[0].copy() if B is not None else None
         # ring shift: a window is small (T·p floats); a roll is one copy
         self._Y[:-1] = self._Y[1:]
         self._Y[-1] = y
         self._n_nan += int(nan_row) - int(self._nan_rows[0])  # steps with a missing entry
         self._nan_rows.append(nan_row)
-        if sys.B is not None:
+        if B is not None:
             self._U[:-1] = self._U[1:]
             self._U[-1] = 0.0 if u is None else u
         self._count += 1
         if self._count < T:
             return None
         return self._decode(u_first)
+
+    def _stepped(self, out, y: np.ndarray) -> DecodeResult:
+        """The result of one compiled step (``out``, its :class:`StepOutcome`) on the row ``y``
+        it shifted into the ring."""
+        step = self._step
+        nan_row = out.code == step.GENERAL and bool(np.isnan(y).any())
+        self._n_nan += int(nan_row) - int(self._nan_rows[0])
+        self._nan_rows.append(nan_row)
+        self._count += 1
+        if out.code == step.GENERAL:  # a missing entry, a zero or far-off scale
+            return self._decode(None)
+        if out.fallback:  # HiGHS answered: the warm state learns from it here
+            self._remember(self.decoder.full, out.solution)
+        return self.decoder.result(out.solution, self._Y.reshape(-1), None)
 
     def _decode(self, u_first: np.ndarray | None) -> DecodeResult:
         """Decode the window in the ring buffer through the decoder's front end."""

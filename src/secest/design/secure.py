@@ -17,12 +17,13 @@ import scipy.optimize as sopt
 from .._validation import InputError, as_int, as_positive_float, as_rng, freeze_arrays
 from ..analysis import (
     CorrectabilityReport,
+    SensorLossReport,
     analyze,
     max_correctable,
     sensor_loss_conditioning,
     theorem1_horizon,
 )
-from ..systems import LTISystem
+from ..systems import LTISystem, as_system, is_system
 from ._conditioning import ConditioningProblem, maximise_conditioning
 from ._margin import MarginConstraints
 from ._plant import plant
@@ -82,13 +83,15 @@ class SecureDesign:
         :func:`secest.analyze` of ``(lqr.A_closed, C)``.
     objective : str
         ``"conditioning"`` or ``"margin"``: what the optimiser maximised.
-    sigma_min : float
-        Worst persistent-loss ``σ_min`` (:func:`secest.analysis.sensor_loss_conditioning`) of
-        ``(A_closed, C)`` at ``sigma_horizon`` with ``sigma_q`` sensors lost all window.
-    sigma_horizon, sigma_q : int
-        The design horizon (Theorem 1's for full supports) and ``q = ⌈p/2 − 1⌉``.
-    lqr_sigma_min : float
+    sensor_loss : SensorLossReport
+        :func:`secest.analysis.sensor_loss_conditioning` of ``(A_closed, C)`` at the design
+        horizon (Theorem 1's for full supports) with ``q = ⌈p/2 − 1⌉`` sensors lost all window
+        (the worst sensors named as the plant names them).
+    lqr_sensor_loss : SensorLossReport
         The same for the LQR design.
+    sigma_min, sigma_horizon, sigma_q, lqr_sigma_min
+        Properties: ``sensor_loss.sigma_min`` (the worst persistent-loss ``σ_min``),
+        ``.horizon``, ``.q`` and ``lqr_sensor_loss.sigma_min``.
     success : bool
         Whether the design meets every requirement: Theorem 1 applies, every support is full
         (``= p``), both budgets hold, and (``"conditioning"``) the margin is at least the
@@ -112,15 +115,33 @@ class SecureDesign:
     lqr: LQRResult
     lqr_report: CorrectabilityReport
     objective: str
-    sigma_min: float
-    sigma_horizon: int
-    sigma_q: int
-    lqr_sigma_min: float
+    sensor_loss: SensorLossReport
+    lqr_sensor_loss: SensorLossReport
     success: bool
     message: str
 
     def __post_init__(self) -> None:
         freeze_arrays(self, "G", "A_closed", "poles", "reference_poles")
+
+    @property
+    def sigma_min(self) -> float:
+        """Worst persistent-loss ``σ_min`` of ``(A_closed, C)`` (``sensor_loss.sigma_min``)."""
+        return self.sensor_loss.sigma_min
+
+    @property
+    def sigma_horizon(self) -> int:
+        """The window of ``sigma_min``: the design horizon."""
+        return self.sensor_loss.horizon
+
+    @property
+    def sigma_q(self) -> int:
+        """Sensors lost all window in ``sigma_min``: ``⌈p/2 − 1⌉``."""
+        return self.sensor_loss.q
+
+    @property
+    def lqr_sigma_min(self) -> float:
+        """``sigma_min`` of the LQR design."""
+        return self.lqr_sensor_loss.sigma_min
 
     def to_dict(self) -> dict:
         """Plain JSON-ready summary of the design and its LQR reference."""
@@ -288,6 +309,8 @@ def design_secure_gain(
     >>> d.max_correctable, d.horizon, d.sigma_min > 1e-2, d.cost_ratio <= 2.0
     (2, 46, True, True)
     """
+    # the worst sensors of the sensor-loss figures named as the plant names them
+    names = as_system(A0).sensor_names if is_system(A0) else None
     A0, B, C = plant(A0, B, C, need_C=True)
     n, m = B.shape
     cost_budget = as_positive_float("cost_budget", cost_budget)
@@ -344,10 +367,10 @@ def design_secure_gain(
     # the LQR reference's report and conditioning do not depend on G: computed once here
     # rather than for every candidate _assess judges
     lqr_report = analyze(LTISystem(ref_lqr.A_closed, C))
-    lqr_sigma = sensor_loss_conditioning(LTISystem(ref_lqr.A_closed, C), T, q).sigma_min
+    lqr_loss = sensor_loss_conditioning(LTISystem(ref_lqr.A_closed, C, sensor_names=names), T, q)
     judge = {"objective": objective, "margin_floor": margin_floor, "horizon": T, "q": q,
              "cost_budget": cost_budget, "gain_budget": gain_budget,
-             "lqr_report": lqr_report, "lqr_sigma": lqr_sigma}
+             "lqr_report": lqr_report, "lqr_loss": lqr_loss, "names": names}
     if objective == "conditioning":
         cond = ConditioningProblem(es, SensorLoss(C, T, q), ref_lqr, cost_budget=cost_budget,
                                    gain_budget=gain_budget, min_separation=min_separation,
@@ -414,13 +437,16 @@ def design_secure_gain(
 
 
 def _assess(G, A0, B, C, Q, R, ref, ref_lqr, *, objective, margin_floor, horizon, q,
-            cost_budget, gain_budget, lqr_report, lqr_sigma, message=None) -> SecureDesign:
+            cost_budget, gain_budget, lqr_report, lqr_loss, names, message=None
+            ) -> SecureDesign:
     """Recompute every reported number of ``G`` independently and judge the requirements
-    (``lqr_report``, ``lqr_sigma``: the LQR reference's, computed once by the caller)."""
+    (``lqr_report``, ``lqr_loss``: the LQR reference's, computed once by the caller; ``names``:
+    the plant's sensor names or None)."""
     A_cl = A0 + B @ G
     p = C.shape[0]
     report = analyze(LTISystem(A_cl, C))
-    sigma = sensor_loss_conditioning(LTISystem(A_cl, C), horizon, q).sigma_min
+    loss = sensor_loss_conditioning(LTISystem(A_cl, C, sensor_names=names), horizon, q)
+    sigma = loss.sigma_min
     poles = np.sort(np.linalg.eigvals(A_cl).real)
     cost = closed_loop_cost(A_cl, G, Q, R)
     cost_ratio = cost / ref_lqr.cost
@@ -463,10 +489,8 @@ def _assess(G, A0, B, C, Q, R, ref, ref_lqr, *, objective, margin_floor, horizon
         lqr=ref_lqr,
         lqr_report=lqr_report,
         objective=objective,
-        sigma_min=sigma,
-        sigma_horizon=horizon,
-        sigma_q=q,
-        lqr_sigma_min=lqr_sigma,
+        sensor_loss=loss,
+        lqr_sensor_loss=lqr_loss,
         success=success,
         message=message,
     )

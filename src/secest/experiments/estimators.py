@@ -26,12 +26,17 @@ class DecodedStream:
 
 
 def decode_stream(system, T, method, tol, Ys, options=None) -> DecodedStream:
-    """Decode the window ending at each step, once; the SE and every KF+SE on it share this."""
+    """Decode the window ending at each step, once; the SE and every KF+SE on it share this.
+
+    ``Ys`` is a checked record (a simulation's ``measurements``: float64, (N, n_sensors), no
+    infinite entry): its rows go to the decoder unchecked (``StreamingDecoder._update``).
+    """
     stream = StreamingDecoder(system, horizon=T, method=method, attack_tol=tol, **(options or {}))
     results, seconds = [], []
+    update = stream._update  # the rows were checked where they were made
     for k in range(Ys.shape[0]):
         t0 = time.perf_counter()
-        res = stream.update(Ys[k])
+        res = update(Ys[k])
         dt = time.perf_counter() - t0
         results.append(res)
         if res is not None:
@@ -119,7 +124,8 @@ def make_estimators(s: Scenario, system: LTISystem, T: int, *, own_decoders: boo
     for name, m, options in kfse_rows(s):
         out[name] = SecureKalmanFilter(
             system, Qf, Rf, T, method=m if own_decoders else None, attack_tol=tol,
-            decoder_options=method_options(s, m) if own_decoders else None, **options, **prior,
+            decoder_options=method_options(s, m) if own_decoders else None,
+            decoded_by=None if own_decoders else m, **options, **prior,
         )
     return out
 

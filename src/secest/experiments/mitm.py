@@ -10,6 +10,7 @@ import numpy as np
 from .._validation import InputError
 from ..analysis import sensor_loss_conditioning
 from ..decoders.secure import DEFAULT_METHOD
+from ..filters.kalman import run_checked
 from ..metrics import attack_estimate_rmse, position_error, rmse
 from ..models import quadrotor
 from ..scenarios import Scenario
@@ -104,12 +105,15 @@ def run_mitm(
                           P0=np.full(n, PRIOR_STD**2))
     progress(f"MITM: simulating {N} steps (T={T}, q={q}) with {', '.join(filters)}")
     traj = simulate_receiver(
-        system, x0, N, estimators={k: filters[k] for k in ("KF", "KF (gated)")},
+        system, x0, N,
         process_cov=noise_cov(s.noise.process_std, n),
         meas_cov=noise_cov(s.noise.measurement_std, p),
         attack=attack, rng=noise_rng,
     )
+    # the record is checked once, where it is made (simulate_receiver); every estimator and
+    # decoder below takes its rows through an unchecked internal entry
     Ys = traj.measurements
+    estimates = {k: run_checked(filters[k], Ys) for k in ("KF", "KF (gated)")}
     # each window decoded once per method; the SE row and the KF+SE rows share the results
     se_name = se_rows(s)
     decoded, se = {}, {}
@@ -121,9 +125,9 @@ def run_mitm(
         # the default KF+SE: where its decoder (l0) cannot answer a window, l1's answer of the
         # same window stands in (its time added: l1 runs only then)
         decoded["KF+SE"] = with_fallback(decoded[method], decoded[DEFAULT_METHOD])
-    estimates = dict(traj.estimates)
     for name, m, _ in kfse_rows(s):
-        estimates[name] = filters[name].filter(Ys, decoded=decoded.get(name, decoded[m]).results)
+        estimates[name] = run_checked(filters[name], Ys,
+                                      decoded=decoded.get(name, decoded[m]).results)
     e_se = se["SE"][1]
 
     # The decoder on the LQR loop, for the paper's heatmap comparison: the UAV flies the LQR loop
@@ -186,6 +190,13 @@ def run_mitm(
                 unanswered_windows=int((~answered).sum()),
             )
         metrics[name] = row
+    # the design computed the loops' figure at its horizon and q: read, not recomputed
+    design_loss = {"secure": design.sensor_loss, "lqr": design.lqr_sensor_loss}
+
+    def sensor_loss(name, k):
+        r = design_loss[name]
+        return r if (r.horizon, r.q) == (T, k) else sensor_loss_conditioning(systems[name], T, k)
+
     info = {
         "sensors": list(sensors),
         "q": q,
@@ -202,9 +213,9 @@ def run_mitm(
             name: {
                 str(k): {"sigma_min": r.sigma_min, "worst_sensors": list(r.worst_sensors)}
                 for k in dict.fromkeys((1, q))  # once when q = 1
-                for r in [sensor_loss_conditioning(sys_, T, k)]
+                for r in [sensor_loss(name, k)]
             }
-            for name, sys_ in systems.items()
+            for name in systems
         },
     }
     arrays = {

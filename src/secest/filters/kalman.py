@@ -512,6 +512,15 @@ def _run_batch(filt, Ys: object, Us: object, decoded=None) -> FilterTrace:
     """Reset ``filt`` and run its ``_step`` over the batch, validated once here; ``decoded``
     (a secure filter's window results, one per row) is handed to the steps in turn."""
     Ys, Us = _check_batch(filt.system, Ys, Us)
+    return run_checked(filt, Ys, Us, decoded)
+
+
+def run_checked(filt, Ys: np.ndarray, Us: np.ndarray | None = None,
+                decoded=None) -> FilterTrace:
+    """``filt.filter(Ys, Us, decoded=…)`` on a record checked already (``Ys`` float64 of shape
+    (N, n_sensors) without infinite entries, ``Us`` of shape (N or N−1, n_inputs) or None,
+    ``decoded`` one entry per row): the internal entry of a caller that made or checked the
+    record once for several filters (a scenario run), so that no row is checked twice."""
     filt.reset()
     kw = {}
     out = []

@@ -17,7 +17,7 @@ import numpy as np
 from .._validation import InputError, as_array, as_int, as_positive_float
 from .._validation import as_float_array as _as_float_array
 from ..analysis import max_correctable
-from ..decoders import DEFAULT_METHOD, DecodeResult, StreamingDecoder
+from ..decoders import DEFAULT_METHOD, METHODS, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
 from .fusion import (
     FUSION_CONSISTENCY,
@@ -118,6 +118,11 @@ class SecureKalmanFilter:
     decoder_options : mapping, optional
         Options of the decoding method, passed to :class:`secest.StreamingDecoder` (e.g.
         ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
+    decoded_by : str, optional
+        With ``method=None``: the method whose results the caller will hand in, when it knows
+        it (with another method standing in where it has no answer, the first). Without a
+        bound ``q`` only an exact method's windows are fused (``EXACT_METHODS``), so a filter
+        fed another method's results holds no window rows. Default None: any method.
 
     Raises
     ------
@@ -251,6 +256,7 @@ class SecureKalmanFilter:
         persistence: float | None = PERSISTENCE,
         q: int | None = None,
         decoder_options: Mapping[str, object] | None = None,
+        decoded_by: str | None = None,
     ) -> None:
         if gate is None:
             self.kf: KalmanFilter = KalmanFilter(system, Q, R, x0=x0, P0=P0)
@@ -281,9 +287,18 @@ class SecureKalmanFilter:
         if method is None:
             if decoder_options:
                 raise InputError("decoder_options were given with method=None (no decoder)")
+            if decoded_by is not None and decoded_by not in METHODS:
+                raise InputError(
+                    f"decoded_by must be one of {sorted(METHODS)} or None; got {decoded_by!r}"
+                )
             self.decoder: StreamingDecoder | None = None
             self.horizon = as_int("horizon", horizon, low=1)
         else:
+            if decoded_by is not None:
+                raise InputError(
+                    f"decoded_by={decoded_by!r} was given with method={method!r}: the own "
+                    "decoder's results are that method's; pass decoded_by only with method=None"
+                )
             self.decoder = StreamingDecoder(
                 system, horizon=horizon, method=method, attack_tol=self._shared_tol,
                 **dict(decoder_options or {}),
@@ -302,8 +317,11 @@ class SecureKalmanFilter:
             self.q: int | None = as_int("q", q, low=0, high=p)
         else:  # "consistent" needs the bound; otherwise none (l0's answers are the trusted)
             self.q = max_correctable(p) if start == "consistent" else None
-        self._fuse = fusion == "window" and (self.q is not None or method is None
-                                             or method in EXACT_METHODS)
+        # the method of the results the filter acts on (None: any): without the bound, only an
+        # exact method's windows are fused, and a filter that will meet none keeps no rows
+        fed = method if method is not None else decoded_by
+        self._fuse = fusion == "window" and (self.q is not None or fed is None
+                                             or fed in EXACT_METHODS)
         kf = self.kf
         self._fit = (WindowFit(system, kf.Q, kf.R, self.horizon)
                      if start != "prior" or self._fuse else None)
@@ -417,7 +435,8 @@ class SecureKalmanFilter:
             self._fusion.advance(kf.k, u_prev)
             if self._rows is not None:
                 self._rows.push(y, u_prev)
-        res = self.decoder.update(y, u_prev=u_prev) if decoded is _OWN else decoded
+        # y and u were checked once, above: the decoder takes them unchecked
+        res = self.decoder._update(y, None, u_prev) if decoded is _OWN else decoded
         predict = kf.k > 0  # with u(k−1), in the update's call
         e_hat, flagged = kf._zeros, kf._none  # read-only: no decode, no attack
         status, x_secure, trusted = None, None, False

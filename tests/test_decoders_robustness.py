@@ -194,3 +194,25 @@ def test_a_tiny_window_is_certified_like_its_unit_scale_copy():
         np.testing.assert_allclose(tiny.x0, unit.x0 * 1e-300, rtol=1e-6)
         assert tiny.objective == pytest.approx(unit.objective * 1e-300, rel=1e-6)
     assert isinstance(SYSTEM, LTISystem)
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_complex_input_is_an_input_error_for_every_entry(method):
+    """Complex Y (even with a zero imaginary part) was cast to real with a ComplexWarning; now
+    every public entry refuses it, naming the argument: decode, decode_many and a stream's
+    update, before and after its first full window (the compiled step's path)."""
+    dec = DECODERS[method]
+    Y = np.ones((T, N_SENSORS), dtype=complex)
+    msg = r"^{} must be real; got a complex array \(dtype complex128\)"
+    with pytest.raises(InputError, match=msg.format("Y")):
+        dec.decode(Y)
+    with pytest.raises(InputError, match=msg.format("Ys")):
+        dec.decode_many(Y[None])
+    stream = StreamingDecoder(SYSTEM, T, method=method)
+    with pytest.raises(InputError, match=msg.format("y")):
+        stream.update(Y[0])
+    for _ in range(T):
+        stream.update(np.ones(N_SENSORS))
+    with pytest.raises(InputError, match=msg.format("y")):
+        stream.update(Y[0])
+    assert stream.measurements == T  # the refused rows did not enter the window

@@ -242,9 +242,9 @@ def test_decoded_by_keeps_rows_only_for_a_method_that_is_fused(monkeypatch):
 
 def test_decoded_by_is_checked():
     system, _ = _input_system()
-    with pytest.raises(secest.InputError,
-                       match=r"^decoded_by must be one of \[.*'fast'.*\] or None; got 'l2'$"):
+    msg = (r"^decoded_by must be one of \[.*'fast'.*'l0'.*\] with method=None, or None; "
+           r"got decoded_by={} with method={}$")
+    with pytest.raises(secest.InputError, match=msg.format("'l2'", "None")):
         SecureKalmanFilter(system, 1e-4, 1e-2, 8, method=None, decoded_by="l2")
-    with pytest.raises(secest.InputError, match=r"^decoded_by='l0' was given with "
-                                                r"method='fast'"):
+    with pytest.raises(secest.InputError, match=msg.format("'l0'", "'fast'")):
         SecureKalmanFilter(system, 1e-4, 1e-2, 8, method="fast", decoded_by="l0")

@@ -73,12 +73,14 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
                   col_scale, x, w, attack, basis, figs, wf, wi, rinv):
     """One window, certified inside: (code, pivots, zero_rows); fills x, w, attack, basis, figs.
 
-    ``x_guess`` predicts an exact fit (many zero rows); ``x_alt``, when the prediction does not
-    certify, picks the dual simplex's starting basis (its n best-fitted rows) instead of the
-    prediction; every start basis takes the candidate rows ``pref`` first (empty: none; the
-    previous optimal basis one step on). ``iopt = (max_pivots, irls_iters, newton_iters,
-    block)``, ``fopt = (zero_rtol, bound_tol, cert_rtol)``. ``basis`` is filled on the simplex
-    path (−1 otherwise). The certificate's figures (``figs``: reconstruction, dual
+    ``x_guess`` predicts an exact fit (many zero rows); when the prediction does not certify,
+    the dual simplex starts from the ``n`` rows nearest ``x_alt`` when given, else from the
+    exact fit's zero rows a step along the failed witness's ``λ`` moves least, else from the
+    rows nearest the guess (as ``_lad_numpy.solve_window``); every start basis takes the
+    candidate rows ``pref`` first (empty: none; the previous optimal basis one step on).
+    ``iopt = (max_pivots, irls_iters, newton_iters, block)``,
+    ``fopt = (zero_rtol, bound_tol, cert_rtol)``. ``basis`` is filled on the simplex path (−1
+    otherwise). The certificate's figures (``figs``: reconstruction, dual
     infeasibility, bound violation, gap, then ``‖Ê‖₁`` and ``‖r‖∞`` when it has 6 entries) use
     ``certify_l1``'s formulas; the caller re-checks them. ``wf``, ``wi``: the workspaces
     (:func:`work_sizes`), nothing else is allocated. ``rinv``: 1/‖φ_i‖ of each row (0 for a

@@ -385,14 +385,18 @@ def _certified(Phi, r, x, w, col_scale, rtol):
 def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=None,
                  max_pivots=DEFAULT_MAX_PIVOTS, irls_iters=DEFAULT_IRLS_ITERS,
                  newton_iters=NEWTON_ITERS, rtol=CERT_RTOL) -> FastSolution | None:
-    """One window, certified: the prediction's witness, else the dual simplex (from ``x_alt``'s
-    best-fitted rows when given), else a clean-up without perturbation. Every start basis takes
-    the candidate rows ``pref`` first (the previous optimal basis one step on,
-    :func:`next_rows`). None if nothing
-    certified (the caller falls back to HiGHS).
+    """One window, certified: the prediction's witness, else the dual simplex, then a clean-up
+    without perturbation. None if nothing certified (the caller falls back to HiGHS).
 
     ``x_guess`` predicts an exact fit (default: IRLS); a guess fitting at most ``n`` rows is
-    snapped to the vertex of its ``n`` best-fitted rows.
+    snapped to the vertex of the ``n`` independent rows nearest it (:func:`fit_score`: the
+    distance ``|res_i| / ‖φ_i‖`` from each row's hyperplane). Where the witness fails, the
+    simplex starts from the basis :func:`pick_basis` takes by, in this order: the distance
+    from ``x_alt`` when given; else, when the failed witness's iterate ``λ`` proved the exact
+    fit not optimal, the rate at which a step along ``λ`` moves each of the fit's zero rows
+    (:func:`farkas_score`); else the snapped vertex, or the distance from the guess. Every
+    start basis takes the candidate rows ``pref`` first (the previous optimal basis one step
+    on, :func:`next_rows`).
     """
     m, n = Phi.shape
     scale = max(float(np.abs(r).max(initial=0.0)), _TINY)

@@ -1,7 +1,7 @@
 """Where each array sits in the flat buffers the compiled streaming step takes (pure Python).
 
 :func:`secest.decoders._numba_stream.stream_step` takes a few flat buffers, not one argument an
-array, because numba's dispatch costs ~0.2 µs an argument. Their layouts are written here
+array, because numba's dispatch costs time for every argument. Their layouts are written here
 once: :class:`~secest.decoders.fast.FastLAD` (the prepared buffer), ``CompiledStep`` (the
 stream's state) and the compiled step (the same functions compiled) all read them from here.
 Plain Python, so that the numpy engine needs no numba.

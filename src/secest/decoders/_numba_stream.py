@@ -3,7 +3,7 @@
 :func:`stream_step` is the front end's update for a finite row — ring buffer, the guess from the
 warm state (``StreamingDecoder._guess``), the window kernel with its certificate, the warm
 state's update (``StreamingDecoder._remember``) and the ``attacked`` flags — with its arguments
-packed into a few flat buffers, because numba's dispatch costs ~0.2 µs an argument: the method's
+packed into a few flat buffers, because numba's dispatch costs time for every argument: the method's
 prepared matrices (``prep``, ``iopt``), the stream's state (``sf``, ``si``), the shared workspace
 of the window kernel, the row and the two outputs (layouts: :mod:`._numba_layout`).
 """

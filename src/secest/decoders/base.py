@@ -79,8 +79,8 @@ class Guess:
     x0 : ndarray, shape (n_states,), optional
         A predicted ``x0`` expected to fit many rows exactly (the last exact fit, propagated).
     x_alt : ndarray, shape (n_states,), optional
-        The previous window's ``x0`` when that was a generic vertex, propagated: its best-fitted
-        rows are a start basis for a simplex.
+        The previous window's ``x0`` when that was a generic vertex, propagated: the rows
+        nearest it (distance from each row's hyperplane) are a start basis for a simplex.
     basis : ndarray of int, optional
         Rows of this window (indices into ``Window.rows``) a start basis takes first: the
         previous window's optimal basis one step on, and the rows of the step that entered.

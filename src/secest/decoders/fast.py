@@ -17,7 +17,11 @@ Three paths produce an answer, reported in ``path``:
     attack the optimum is highly degenerate (far more than ``n`` rows fit exactly), and this one
     small solve proves it optimal where a basis-only dual cannot.
 ``"fast-simplex"``
-    The prediction did not certify; the dual simplex pivoted from a start basis.
+    The prediction did not certify; the dual simplex pivoted from a start basis: the ``n``
+    independent rows nearest the previous window's generic vertex (propagated) when there is
+    one, else the exact fit's zero rows that a step along the failed witness's ``λ`` (its proof
+    that the fit is not optimal) moves least, else the rows nearest the guess, with the
+    previous optimal basis's rows one step on taken first.
 ``"highs-fallback"``
     Neither certified (iteration limit, numerical trouble): HiGHS on the LAD dual (method ``lad``).
 

@@ -7,7 +7,7 @@ rows that look attacked cost less and rows that look clean cost more.
 Schedule (fixed, documented)
 ----------------------------
 - iteration 0: ``w_j = 1`` — plain l1, the ``lad`` answer (starting from row-normalised l1
-  instead was measured worse on some systems: 14 failures in 25 windows where plain l1 had 2);
+  instead did worse on some systems: it failed windows plain l1 answers);
 - ``ε_0 = mean_j |ê_j|`` of the iteration-0 answer, then ``ε_{t+1} = ε_t / 10``, floored at
   ``EPS_FLOOR · ‖r‖∞``;
 - weights are rescaled to a largest value of 1 and floored at ``W_FLOOR`` (= 1e-6) before each LP;

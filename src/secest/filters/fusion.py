@@ -4,7 +4,7 @@
 once: Φ, its whitening, the process noise inside the window); the filter's ``start="window"``
 restarts from it. :class:`WindowFusion` is ``fusion="window"``: a lagged Kalman filter over the
 rows that have left the window, and at each exact window a copy of it run over the window's
-rows (the class Notes of ``SecureKalmanFilter`` say why). The rows themselves are held once: by
+rows (its Notes say why). The rows themselves are held once: by
 the filter's :class:`secest.StreamingDecoder` (its ``window_rows`` and ``window_inputs``), or,
 for a filter handed its decode results, by a :class:`WindowRows` of the same layout.
 """
@@ -28,11 +28,12 @@ __all__ = ["FUSION_CONSISTENCY", "PERSISTENCE", "WindowFit", "WindowFusion", "Wi
            "persistent", "within_attack_model"]
 
 #: ``fusion="window"``: a window whose clean rows disagree with the lagged filter beyond this
-#: χ² quantile (n degrees of freedom) is not fused once the filter has started (see the Notes).
+#: χ² quantile (n degrees of freedom) is not fused once the filter has started
+#: (:class:`WindowFusion`'s Notes).
 FUSION_CONSISTENCY = 0.999
 #: ``fusion="window"``: a sensor an exact window flags in this fraction of the horizon's steps in
 #: a row (at least 2) is left out of the fusion over the whole window, if that stays within the
-#: answer's own count of attacked sensors per step (:func:`persistent`; see the Notes).
+#: answer's own count of attacked sensors per step (:func:`persistent`; its Notes).
 PERSISTENCE = 0.25
 #: a window's clean rows determine x0 when the QR's smallest pivot is above this fraction of the
 #: largest (relative: scale-free)
@@ -46,11 +47,15 @@ class WindowFit:
     process noise the window's deterministic model leaves out at its end,
     ``Q_window = Σ_{i<T−1} Aⁱ Q Aⁱᵀ``, and, when ``Q ≠ 0``, the covariance of the window's rows
     given its first state (``R`` per step plus the process noise inside the window).
+    ``end_power`` is ``A^(T−1)``, which carries a fit to the window's end (:meth:`at_end`):
+    a decoder's ``window_end.power`` (default: ``LTISystem.propagator`` builds it).
     """
 
-    def __init__(self, system: LTISystem, Q: np.ndarray, R: np.ndarray, horizon: int) -> None:
+    def __init__(self, system: LTISystem, Q: np.ndarray, R: np.ndarray, horizon: int,
+                 end_power: np.ndarray | None = None) -> None:
         T, A = horizon, system.A
         self.system, self.horizon, self.R = system, T, R
+        self._end = system.propagator(T - 1).power if end_power is None else end_power
         self.Phi = system.observability(T)
         r = np.diag(R)
         diagonal = bool(np.all(R == np.diag(r)))
@@ -139,6 +144,20 @@ class WindowFit:
         Hinv = _solve_triangular(H, np.eye(H.shape[0]))
         return Hinv @ z, Hinv @ Hinv.T
 
+    def at_end(self, res: DecodeResult, attacked: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+        """:meth:`fit` carried to the window's newest step, with its covariance: the decoder's
+        ``x_end`` plus ``A^(T−1)`` times the refit's change of ``x0`` (the map is affine; the
+        window's inputs are in ``x_end`` already), ``P = A^(T−1) cov A^(T−1)ᵀ + Q_window``.
+        None when the rows do not determine ``x0``."""
+        fit = self.fit(res, attacked)
+        if fit is None:
+            return None
+        x0, cov0 = fit
+        M = self._end
+        P = M @ cov0 @ M.T + self.Q_window
+        return res.x_end + M @ (x0 - res.x0), 0.5 * (P + P.T)
+
 
 class WindowRows:
     """The window's rows ``y(k−T+1) … y(k)``, oldest first, and the input applied after each
@@ -201,6 +220,56 @@ class WindowFusion:
     the prior of the next window's first state, and no row older than the window is needed.
     It starts at the first exact window (its prior is that window's first row's) and stops
     when a row no exact window held leaves (more than ``T`` steps without one).
+
+    Notes
+    -----
+    *Fusing an exact window* (``fusion="window"``; "exact": an l0 answer, or with a bound
+    ``q`` any answer within it, l1's that flag at most ``q`` sensors per step too; the rows
+    need not determine ``x0`` alone: the lagged filter's prediction covers what they do not
+    see, a sensor attacked for good). An exact answer says which rows of the
+    whole window are clean, and a later window may revise what an earlier one said of a row.
+    A second, *lagged* Kalman filter therefore runs ``T`` steps behind: a row enters it when it
+    leaves the window, with the sensors left out that the newest exact window holding it
+    flagged — every one that did: an entry any of them called attacked stays out. The lagged
+    filter starts at the first exact window (its prior ``x0, P0`` is that window's first row's)
+    and stops when a row no exact window held leaves (more than ``T`` steps without one: it
+    would predict without data, and diverge with an unstable ``A``); the next exact window
+    starts it again from the prior. At a window ``s … k`` an exact method answers, the
+    estimate is a copy of the lagged filter carried on over the window's rows ``s … k`` with
+    that window's flags (``T`` Kalman steps, inputs and process noise as in any Kalman
+    filter): the conditional mean and covariance of ``x(k)`` given the prior and every entry
+    the exact windows left in (``tests/test_filters_fusion.py`` checks it against the dense
+    Gaussian conditional of the whole record, ``Q ≠ 0``); the inner filter restarts from it.
+    Once the filter has started, a window is not fused when its clean rows disagree with the
+    lagged filter's prediction ``(x⁻, P⁻)`` of ``x(s)``: ``νᵀ S⁻¹ ν`` beyond the
+    ``FUSION_CONSISTENCY`` χ² quantile (n degrees of freedom), with ``ν`` the generalized
+    least-squares fit of ``x(s)`` on those rows (noise ``R`` per step plus the process noise
+    inside the window) minus ``x⁻``, and ``S`` the sum of the two covariances.
+    Every row enters once (no window is counted twice, as fusing overlapping windows'
+    estimates would), and the result is at least as informed as the window fit alone (SE) and
+    as the inner filter's clean rows. Measured on the MITM draws: ``docs/reproduction.md``.
+
+    *Persistent sensors* (``persistence``). Where a direction of ``x0`` is weakly seen by the
+    other sensors, an exact answer can call a stretch of a persistently attacked sensor clean:
+    the attacked signal crosses the window fit's prediction of it there (within the noise
+    tolerance), and a sparsest explanation takes those entries as clean. Kept in, they pull
+    the weak direction by their attack divided by its singular value. So a sensor the exact
+    window flags in ``persistence · T`` steps in a row is left out of the fusion over the whole
+    window (and, through the union, of the lagged filter and of a start or restart from the
+    window). This is an assumption about the attacker — that it stays on its sensors — and an
+    attacker within ``q`` can turn it against the filter: noise that rotates over the other
+    sensors every ``persistence · T`` steps would widen them all (more than ``q`` per step, no
+    row left to see ``x0``), and an attack that hops between sensors, run together with noise
+    on another, would throw away rows the window called clean. So a sensor is widened only
+    within the answer's own bound, ``q`` = the most sensors it flags at one step: at most ``q``
+    sensors, longest runs first, and each only if the steps it adds where ``q`` sensors are
+    already out (where an attacker within ``q`` cannot be on it) are fewer than the steps it
+    was flagged (:func:`secest.filters.fusion.persistent`). Measured against both attacks:
+    ``python -m bench.bench_kfse_correction --adaptive``. The default ``PERSISTENCE`` was tuned
+    on the MITM scenario's draws; how the figures move with it, on a held-out seed and under an
+    attacker who bursts a clean sensor for ``persistence · T`` steps to get it left out:
+    ``python -m bench.bench_kfse_correction --persistence``; both in
+    ``docs/reproduction.md``.
     """
 
     def __init__(self, fit: WindowFit, Q: np.ndarray, R: np.ndarray, x0: np.ndarray,

@@ -118,7 +118,7 @@ def _readonly_estimate(k, x, P, x_prior, P_prior, innovation, innovation_std, us
                        x_secure) -> Estimate:
     """An :class:`Estimate` of arrays that are already read-only (the compiled filter step's
     frozen buffers, the decoder's frozen result): the same record as ``Estimate(...)``, without
-    its per-field ``object.__setattr__`` and ``setflags`` calls (5 µs of a step otherwise).
+    its per-field ``object.__setattr__`` and ``setflags`` calls (a large part of a step's cost).
     The caller guarantees that every array is read-only."""
     est = _new(Estimate)
     _k(est, k)

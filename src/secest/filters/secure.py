@@ -40,7 +40,8 @@ ATTACK_SIGMAS = 4.0
 CORRECTIONS = ("drop-flagged", "subtract-flagged", "subtract-all")
 #: Where :class:`SecureKalmanFilter` starts from once the first window is decoded (see its Notes).
 STARTS = ("window", "consistent", "prior")
-#: What :class:`SecureKalmanFilter` does with a window an exact method answered (see its Notes).
+#: What :class:`SecureKalmanFilter` does with a window an exact method answered (see
+#: :class:`secest.filters.fusion.WindowFusion`).
 FUSIONS = ("window", "none")
 #: ``start="window"``: after this many steps in a row in which the gate threw out a sensor the
 #: decoder judged clean, the filter restarts from the next window whose answer is within the
@@ -104,9 +105,9 @@ class SecureKalmanFilter:
     fusion : {"window", "none"}, optional
         ``"window"`` (default): at every window whose answer is within the attack model, the
         estimate is the fusion of that window's clean rows with a lagged filter over the rows
-        that have left the window (see Notes); between such windows the filter runs as
-        ``correction``, ``gate`` and ``start`` say. ``"none"``: never (the filter of
-        ``correction``, ``gate`` and ``start`` alone).
+        that have left the window (:class:`~secest.filters.fusion.WindowFusion`); between such
+        windows the filter runs as ``correction``, ``gate`` and ``start`` say. ``"none"``:
+        never (the filter of ``correction``, ``gate`` and ``start`` alone).
     q : int, optional
         The attack model's bound on sensors attacked per step. With it, a window's answer that
         flags more than ``q`` sensors at any step is not acted on: its flags are not used (the
@@ -120,7 +121,7 @@ class SecureKalmanFilter:
         ``{"tol": 4 * sigma}`` for ``method="l0"`` under noise).
     decoded_by : str, optional
         With ``method=None``: the method whose results the caller will hand in, when it knows
-        it (with another method standing in where it has no answer, the first). Without a
+        it (the primary method, when another stands in where it has no answer). Without a
         bound ``q`` only an exact method's windows are fused (``EXACT_METHODS``), so a filter
         fed another method's results holds no window rows. Default None: any method.
 
@@ -184,53 +185,9 @@ class SecureKalmanFilter:
     Measured comparisons: ``bench/bench_kfse_correction.py`` (random systems, and ``--mitm``
     for the MITM scenario) and ``docs/reproduction.md``.
 
-    *Fusing an exact window* (``fusion="window"``; "exact": an l0 answer, or with a bound
-    ``q`` any answer within it, l1's that flag at most ``q`` sensors per step too; the rows
-    need not determine ``x0`` alone: the lagged filter's prediction covers what they do not
-    see, a sensor attacked for good). An exact answer says which rows of the
-    whole window are clean, and a later window may revise what an earlier one said of a row.
-    A second, *lagged* Kalman filter therefore runs ``T`` steps behind: a row enters it when it
-    leaves the window, with the sensors left out that the newest exact window holding it
-    flagged — every one that did: an entry any of them called attacked stays out. The lagged
-    filter starts at the first exact window (its prior ``x0, P0`` is that window's first row's)
-    and stops when a row no exact window held leaves (more than ``T`` steps without one: it
-    would predict without data, and diverge with an unstable ``A``); the next exact window
-    starts it again from the prior. At a window ``s … k`` an exact method answers, the
-    estimate is a copy of the lagged filter carried on over the window's rows ``s … k`` with
-    that window's flags (``T`` Kalman steps, inputs and process noise as in any Kalman
-    filter): the conditional mean and covariance of ``x(k)`` given the prior and every entry
-    the exact windows left in (``tests/test_filters_fusion.py`` checks it against the dense
-    Gaussian conditional of the whole record, ``Q ≠ 0``); the inner filter restarts from it.
-    Once the filter has started, a window is not fused when its clean rows disagree with the
-    lagged filter's prediction ``(x⁻, P⁻)`` of ``x(s)``: ``νᵀ S⁻¹ ν`` beyond the
-    ``FUSION_CONSISTENCY`` χ² quantile (n degrees of freedom), with ``ν`` the generalized
-    least-squares fit of ``x(s)`` on those rows (noise ``R`` per step plus the process noise
-    inside the window) minus ``x⁻``, and ``S`` the sum of the two covariances.
-    Every row enters once (no window is counted twice, as fusing overlapping windows'
-    estimates would), and the result is at least as informed as the window fit alone (SE) and
-    as the inner filter's clean rows. Measured on the MITM draws: ``docs/reproduction.md``.
-
-    *Persistent sensors* (``persistence``). Where a direction of ``x0`` is weakly seen by the
-    other sensors, an exact answer can call a stretch of a persistently attacked sensor clean:
-    the attacked signal crosses the window fit's prediction of it there (within the noise
-    tolerance), and a sparsest explanation takes those entries as clean. Kept in, they pull
-    the weak direction by their attack divided by its singular value. So a sensor the exact
-    window flags in ``persistence · T`` steps in a row is left out of the fusion over the whole
-    window (and, through the union, of the lagged filter and of a start or restart from the
-    window). This is an assumption about the attacker — that it stays on its sensors — and an
-    attacker within ``q`` can turn it against the filter: noise that rotates over the other
-    sensors every ``persistence · T`` steps would widen them all (more than ``q`` per step, no
-    row left to see ``x0``), and an attack that hops between sensors, run together with noise
-    on another, would throw away rows the window called clean. So a sensor is widened only
-    within the answer's own bound, ``q`` = the most sensors it flags at one step: at most ``q``
-    sensors, longest runs first, and each only if the steps it adds where ``q`` sensors are
-    already out (where an attacker within ``q`` cannot be on it) are fewer than the steps it
-    was flagged (:func:`secest.filters.fusion.persistent`). Measured against both attacks:
-    ``python -m bench.bench_kfse_correction --adaptive``. The default ``PERSISTENCE`` was tuned
-    on the MITM scenario's draws; how the figures move with it, on a held-out seed and under an
-    attacker who bursts a clean sensor for ``persistence · T`` steps to get it left out:
-    ``python -m bench.bench_kfse_correction --persistence``; both in
-    ``docs/reproduction.md``.
+    *Fusing an exact window* (``fusion="window"``) and *persistent sensors*
+    (``persistence``): what the fusion does, why, and what it assumes of the attacker are the
+    Notes of :class:`secest.filters.fusion.WindowFusion`.
 
     A window whose decode fails (unobservable after dropping missing entries, solver failure)
     gives ``ê(k) = 0``; the step's ``decode_status`` says why. NaN entries are missing in both
@@ -284,32 +241,20 @@ class SecureKalmanFilter:
         #: the one tolerance, when it is one number: the decoder flags, the filter reads them
         self._shared_tol = float(self.attack_tol[0]) if uniform else None
         self.method = method
+        if decoded_by is not None and (method is not None or decoded_by not in METHODS):
+            raise InputError(f"decoded_by must be one of {sorted(METHODS)} with method=None, or "
+                             f"None; got decoded_by={decoded_by!r} with method={method!r}")
         if method is None:
             if decoder_options:
                 raise InputError("decoder_options were given with method=None (no decoder)")
-            if decoded_by is not None and decoded_by not in METHODS:
-                raise InputError(
-                    f"decoded_by must be one of {sorted(METHODS)} or None; got {decoded_by!r}"
-                )
             self.decoder: StreamingDecoder | None = None
             self.horizon = as_int("horizon", horizon, low=1)
         else:
-            if decoded_by is not None:
-                raise InputError(
-                    f"decoded_by={decoded_by!r} was given with method={method!r}: the own "
-                    "decoder's results are that method's; pass decoded_by only with method=None"
-                )
             self.decoder = StreamingDecoder(
                 system, horizon=horizon, method=method, attack_tol=self._shared_tol,
                 **dict(decoder_options or {}),
             )
             self.horizon = self.decoder.horizon
-        # x̂_SE(k) is the result's x_end (the decoder carries x0 to the window's newest step);
-        # a window fit carries its correction of x0 with the same map's A^(T−1): the own
-        # decoder's, or (method=None, no decoder here) the one LTISystem.propagator builds
-        to_end = (system.propagator(self.horizon - 1) if self.decoder is None
-                  else self.decoder.decoder.window_end)
-        self._end_power = to_end.power
         #: the attack model's bound on sensors attacked per step: an answer flagging more at a
         #: step is not acted on (:func:`~secest.filters.fusion.within_attack_model`)
         p = system.n_sensors
@@ -323,7 +268,11 @@ class SecureKalmanFilter:
         self._fuse = fusion == "window" and (self.q is not None or fed is None
                                              or fed in EXACT_METHODS)
         kf = self.kf
-        self._fit = (WindowFit(system, kf.Q, kf.R, self.horizon)
+        # x̂_SE(k) is the result's x_end (the decoder carries x0 to the window's newest step);
+        # a window fit carries its correction of x0 with the same map's A^(T−1): the own
+        # decoder's, or (method=None, no decoder here) the one LTISystem.propagator builds
+        end = None if self.decoder is None else self.decoder.decoder.window_end.power
+        self._fit = (WindowFit(system, kf.Q, kf.R, self.horizon, end)
                      if start != "prior" or self._fuse else None)
         # the window's rows, held once: by the own decoder, or here when results are handed in
         self._rows = (WindowRows(self.horizon, system.n_sensors, system.n_inputs)
@@ -528,21 +477,13 @@ class SecureKalmanFilter:
     def _window_fit(self, res: DecodeResult, trusted: bool
                     ) -> tuple[np.ndarray, np.ndarray] | None:
         """``start="window"``: restart from the least-squares fit of the window's rows judged
-        clean (:meth:`WindowFit.fit`: an l0 answer is one point of the noise-level set, not the
-        least-squares point), with its covariance, carried to the window's end (see the class
-        Notes): the decoder's ``x_end`` plus ``A^(T−1)`` times the refit's change of ``x0``
-        (the map is affine; the window's inputs are in ``x_end`` already). None when those
-        rows do not determine ``x0``: the next window is tried."""
+        clean (an l0 answer is one point of the noise-level set, not the least-squares point),
+        with its covariance, carried to the window's end (:meth:`WindowFit.at_end`). None when
+        those rows do not determine ``x0``: the next window is tried."""
         # with the window fusion, an answer within the attack model's flags with its persistent
         # sensors widened (widening an answer outside it can leave the rows all but singular)
         flags = self._fusion.flags(res) if self._fusion is not None and trusted else None
-        fit = self._fit.fit(res, flags)
-        if fit is None:
-            return None
-        x0, cov0 = fit
-        M = self._end_power
-        P = M @ cov0 @ M.T + self._fit.Q_window
-        return res.x_end + M @ (x0 - res.x0), 0.5 * (P + P.T)
+        return self._fit.at_end(res, flags)
 
     def filter(self, Ys: object, Us: object = None, *, decoded: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch (as :meth:`KalmanFilter.filter`).

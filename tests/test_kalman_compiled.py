@@ -157,8 +157,9 @@ def test_a_step_the_kernel_cannot_solve_is_the_numpy_step(monkeypatch):
     kernel = fast._kernel
 
     def refusing(*args):
-        f, b, _ = kernel(*args)
-        return f + np.nan, b, _numba_kalman.NOT_DEFINITE  # garbage the caller must not keep
+        kernel(*args)
+        args[-1][:] = np.nan  # garbage in the buffer, which the caller must not keep
+        return _numba_kalman.NOT_DEFINITE, 0
 
     fast._kernel = refusing
     for k in range(5):
@@ -174,7 +175,26 @@ def test_records_of_the_compiled_step_are_frozen_dataclasses():
         est.x = np.zeros(3)  # type: ignore[misc]
     again = dataclasses.replace(est, x=np.zeros(3))
     assert again.k == est.k and not again.x.any()
+    np.testing.assert_array_equal(again.P, est.P)
     assert [f.name for f in dataclasses.fields(est)][:3] == ["k", "x", "P"]
+    assert isinstance(est, secest.filters.Estimate) and est.x is est.x  # made once, when first read
+    assert repr(est).startswith("Estimate(k=0, x=array(")
+
+
+def test_a_pickled_compiled_record_is_the_same_estimate():
+    """A compiled step's record (fields made when read) pickles as a plain Estimate of the same
+    values, every array read-only, as the numpy path's record."""
+    import pickle
+
+    rng = np.random.default_rng(8)
+    fast, ref = _pair(GatedKalmanFilter, _system(rng, 3, 4, 0), rng, gate=2.0)
+    for k in range(6):
+        y = _row(rng, 4, k)
+        a, b = fast.step(y), ref.step(y)
+        back = pickle.loads(pickle.dumps(a))
+        assert type(back) is secest.filters.Estimate
+        _same(back, b)
+        _same(a, b)
 
 
 def test_the_filter_bench_times_both_engines_on_every_row():

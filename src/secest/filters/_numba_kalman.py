@@ -6,10 +6,11 @@ because at ``n, p ≈ 10`` each of the numpy path's ~40 calls costs more in over
 flops. The numpy methods stay the reference (they run when numba is absent, and when this
 kernel finds ``S`` not positive definite); the two are tested equal.
 
-Everything the step's record holds is written into two fresh buffers (one float, one bool) that
-the caller freezes once and slices into the record's arrays: numba boxes each returned array
-separately, at a few hundred ns each. The kernel is self-contained (its own small Cholesky) so
-that numba's per-file cache stamp covers all the code it runs.
+Everything the step's record holds is written into one float buffer the caller allocates
+(``out``, laid out as :class:`secest.filters.records.StepLayout` says: the masks as 0 / 1), which
+it then freezes and keeps as the filter's state and the record's source: numba boxes each
+returned array at ~0.5 µs, an argument costs ~0.05 µs. The kernel is self-contained (its own
+small Cholesky) so that numba's per-file cache stamp covers all the code it runs.
 """
 
 from __future__ import annotations
@@ -24,11 +25,6 @@ from numba import njit, types
 NOT_DEFINITE = -1
 
 
-def float_size(n: int, p: int) -> int:
-    """Length of the float buffer: x⁻ (n), P⁻ (n²), x (n), P (n²), ν, std, ỹ (p each)."""
-    return 2 * n + 2 * n * n + 3 * p
-
-
 def _array(dtype, ndim, layout):
     return types.Array(dtype, ndim, layout, readonly=True)
 
@@ -36,12 +32,13 @@ def _array(dtype, ndim, layout):
 #: :func:`predict_update`'s one signature, compiled when this module is imported (or loaded from
 #: numba's cache): read-only arrays accept writable ones and any layout ("A") accepts every
 #: array, so no argument's flags or strides compile a second version in the middle of a run;
-#: ``A`` and ``C`` are C-contiguous (the caller's copies), for the products' vectorised loops
-SIGNATURE = (
+#: ``A`` and ``C`` are C-contiguous (the caller's copies), for the products' vectorised loops;
+#: the state and ``out`` are step buffers (C-contiguous; ``out`` fresh and writable)
+SIGNATURE = types.UniTuple(types.int64, 2)(
     _array(types.float64, 2, "C"), _array(types.float64, 2, "A"), _array(types.float64, 2, "A"),
-    _array(types.float64, 2, "C"), _array(types.float64, 2, "A"), _array(types.float64, 1, "A"),
-    _array(types.float64, 2, "A"), _array(types.float64, 1, "A"), _array(types.float64, 1, "A"),
-    _array(types.boolean, 1, "A"), types.float64, types.boolean,
+    _array(types.float64, 2, "C"), _array(types.float64, 2, "A"), _array(types.float64, 1, "C"),
+    _array(types.float64, 1, "A"), _array(types.float64, 1, "A"), _array(types.boolean, 1, "A"),
+    types.boolean, types.float64, types.boolean, types.Array(types.float64, 1, "C"),
 )
 
 
@@ -125,23 +122,27 @@ def _cholesky_solve(S, X, L):
 
 
 @njit(SIGNATURE, cache=True)
-def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
-    """One step of the filter on validated input; returns ``(f, b, code)``.
+def predict_update(A, B, Q, C, R, state, y, u, flags, drop, gate, predict, out):
+    """One step of the filter on validated input, written into ``out``; returns ``(code, lost)``.
 
     Parameters: the model ``A`` (n×n), ``B`` (n×m, m may be 0), ``Q``, ``C`` (p×n), ``R``; the
-    state ``x``, ``P``; the measurement ``y`` (p, NaN = missing); the input ``u`` (m; empty: no
-    input); ``drop`` (p bool: sensors left out as if missing); ``gate`` (sensor ``i`` rejected
-    when ``|ν_i| > gate · sqrt(S_ii)``; ``inf`` for no gate); ``predict`` (False: update only,
-    the prior is ``x, P``).
+    state: ``x``, ``P`` where a step's buffer holds them (``state`` is the last step's ``out``,
+    or a buffer laid out alike); the measurement ``y`` (p, NaN = missing); the input ``u`` (m;
+    empty: no input); ``flags`` (p bool: the sensors the decoder flagged), left out of the
+    update as if missing when ``drop``; ``gate`` (sensor ``i`` rejected when ``|ν_i| > gate ·
+    sqrt(S_ii)``; ``inf`` for no gate); ``predict`` (False: update only, the prior is ``x, P``).
 
-    ``f`` holds ``x⁻, P⁻, x, P, ν, std, ỹ`` (:func:`float_size`), ``b`` holds ``used, missing,
-    rejected`` (3p), and ``code`` is the number of missing entries, or ``NOT_DEFINITE``.
+    ``out`` receives ``x⁻, P⁻, x, P, ν, std, ỹ, used, missing, rejected`` (the layout of
+    :class:`secest.filters.records.StepLayout`, the masks as 0 / 1); ``code`` is the number of
+    missing entries, or ``NOT_DEFINITE``; ``lost`` the number of sensors not flagged that the
+    gate rejected.
     """
-    n = x.shape[0]
+    n = A.shape[0]
     p = y.shape[0]
     nn = n * n
-    f = np.empty(2 * n + 2 * nn + 3 * p)
-    b = np.zeros(3 * p, np.bool_)
+    f = out
+    x = state[n + nn : 2 * n + nn]
+    P = state[2 * n + nn : 2 * n + 2 * nn].reshape((n, n))
     xp = f[:n]
     Pp = f[n : n + nn].reshape((n, n))
     xu = f[n + nn : 2 * n + nn]
@@ -149,10 +150,13 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
     o = 2 * n + 2 * nn
     nu = f[o : o + p]
     std = f[o + p : o + 2 * p]
-    yc = f[o + 2 * p :]
-    used = b[:p]
-    missing = b[p : 2 * p]
-    rejected = b[2 * p :]
+    yc = f[o + 2 * p : o + 3 * p]
+    used = f[o + 3 * p : o + 4 * p]
+    missing = f[o + 4 * p : o + 5 * p]
+    rejected = f[o + 5 * p :]
+    used[:] = 0.0
+    missing[:] = 0.0
+    rejected[:] = 0.0
     # scratch, carved from one block: W, M, Z (n×n), (P⁻ Cᵀ)ᵀ (p×n), S (p×p), then the used
     # sensors' rows (k ≤ p of them): C_u, Kᵀ (k×n), K, K R_u (n×k), R_u, S_u, L (k×k)
     w = np.empty(3 * nn + 5 * n * p + 4 * p * p)
@@ -189,6 +193,7 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
     _abt(C, PCtT, S, False)  # C (P⁻ Cᵀ)
     S += R
     n_missing = 0
+    lost = 0
     idx = np.empty(p, np.int64)
     k = 0
     for r in range(p):
@@ -198,7 +203,7 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
         yr = y[r]
         if yr != yr:  # NaN: missing, reported as 0
             n_missing += 1
-            missing[r] = True
+            missing[r] = 1.0
             nu[r] = 0.0
             std[r] = 0.0
             yc[r] = 0.0
@@ -206,16 +211,20 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
         nu[r] = yr - s
         std[r] = math.sqrt(S[r, r])
         yc[r] = yr
-        if abs(nu[r]) > gate * std[r] or drop[r]:
-            rejected[r] = True
+        if abs(nu[r]) > gate * std[r]:
+            rejected[r] = 1.0
+            if not flags[r]:
+                lost += 1
+        elif drop and flags[r]:
+            rejected[r] = 1.0
         else:
-            used[r] = True
+            used[r] = 1.0
             idx[k] = r
             k += 1
     if k == 0:  # nothing to update with: the step keeps the prediction
         xu[:] = xp
         Pu[:, :] = Pp
-        return f, b, n_missing
+        return n_missing, lost
 
     # -- the used sensors' rows: Kᵀ = S_u⁻¹ (P⁻ C_uᵀ)ᵀ by Cholesky
     kk, kn = k * k, k * n
@@ -234,7 +243,7 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
             Ru[a, c] = R[ra, idx[c]]
             Su[a, c] = S[ra, idx[c]]
     if not _cholesky_solve(Su, Kt, L):  # not positive definite: the numpy path decides
-        return f, b, NOT_DEFINITE
+        return NOT_DEFINITE, 0
     _transpose(Kt, K)
 
     # -- x = x⁻ + K ν; P = ½ (M + Mᵀ), M = ((I − K C) P⁻) (I − K C)ᵀ + (K R) Kᵀ (Joseph form)
@@ -254,4 +263,4 @@ def predict_update(A, B, Q, C, R, x, P, y, u, drop, gate, predict):
     _add_product(K, Ru, KR, 1.0)  # K R_u
     _add_product(KR, Kt, M, 1.0)  # + (K R_u) Kᵀ
     _symmetric(M, Pu)
-    return f, b, n_missing
+    return n_missing, lost

@@ -15,13 +15,14 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from .._validation import InputError, as_array, as_covariance, as_positive_float
 from ..systems import LTISystem, as_system
-from .records import Estimate, FilterTrace, SteadyState, _readonly_estimate
+from .records import Estimate, FilterTrace, SteadyState, StepLayout, packed_estimate
 
 __all__ = ["DEFAULT_GATE", "GatedKalmanFilter", "KalmanFilter"]
 
 #: Default innovation gate in standard deviations (PX4 EKF2's default GPS position gate).
 DEFAULT_GATE = 5.0
 _F64 = np.dtype(np.float64)  # a float64 array's dtype is this object (the row check's test)
+_INF = float("inf")  # the compiled step's gate when there is none
 
 
 @functools.cache
@@ -108,6 +109,8 @@ class KalmanFilter:
         self._A, self._C = np.ascontiguousarray(system.A), np.ascontiguousarray(system.C)
         self._B = _readonly(np.zeros((n, 0)) if system.B is None else system.B)
         self._no_u = _readonly(np.zeros(0))
+        #: where a step's buffer holds its arrays; the state (x, P) is the last step's buffer
+        self._layout = StepLayout(n, p, self._none)
         self.reset()
 
     def __repr__(self) -> str:
@@ -121,9 +124,7 @@ class KalmanFilter:
     def reset(self) -> None:
         """Return to the prior ``(x0, P0)``; the next :meth:`step` is step 0."""
         self.k = 0
-        # read-only, as every later state (the records share it): one compiled signature
-        self._x = _readonly(self.x0)
-        self._P = _readonly(self.P0)
+        self._set_state(self.x0, self.P0)
 
     def restart(self, x: object, P: object) -> None:
         """Continue from the estimate ``x`` with covariance ``P`` (e.g. another estimator's);
@@ -139,7 +140,36 @@ class KalmanFilter:
         x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",))
         P = np.array(as_covariance("P", P, n, definite=False), dtype=float)
         # both checked first: a bad P changes nothing
-        self._x, self._P = _readonly(x), _readonly(0.5 * (P + P.T))
+        self._set_state(x, 0.5 * (P + P.T))
+
+    def _set_state(self, x: np.ndarray, P: np.ndarray) -> None:
+        """Continue from ``x``, ``P`` (checked): the state is a step buffer holding them (read-only,
+        as every step's, which the records share; one compiled signature)."""
+        lay = self._layout
+        state = np.zeros(lay.size)
+        state[lay.x] = x
+        state[lay.P] = P.ravel()
+        state.setflags(write=False)
+        self._state = state
+
+    @property
+    def _x(self) -> np.ndarray:
+        """The estimate, a read-only view of the state buffer."""
+        return self._state[self._layout.x]
+
+    @_x.setter
+    def _x(self, x: np.ndarray) -> None:
+        self._set_state(x, self._P)
+
+    @property
+    def _P(self) -> np.ndarray:
+        """The covariance, a read-only view of the state buffer."""
+        lay = self._layout
+        return self._state[lay.P].reshape(lay.n, lay.n)
+
+    @_P.setter
+    def _P(self, P: np.ndarray) -> None:
+        self._set_state(self._x, P)
 
     @property
     def x(self) -> np.ndarray:
@@ -232,12 +262,11 @@ class KalmanFilter:
         x = A @ self._x  # x⁻ = A x (+ B u)
         if u is not None:
             x = x + self.system.B @ u
-        self._x = x
         P = A @ self._P @ self._At
         P += self.Q  # P⁻ = A P Aᵀ + Q
         P += P.T  # in place, as on a copy (numpy's overlap rule): ½ (P + Pᵀ)
         P *= 0.5
-        self._P = P
+        self._set_state(x, P)
 
     def update(self, y: object, drop: object = None) -> Estimate:
         """Measurement update with ``y(k)``; the step counter ``k`` then advances.
@@ -260,54 +289,46 @@ class KalmanFilter:
             If ``y`` has the wrong shape or infinite entries, or ``drop`` is not a boolean
             array of shape (n_sensors,).
         """
-        return self._advance(self._check_y(y), None, self._check_drop(drop), None, False)
+        drop = self._check_drop(drop)
+        return self._advance(self._check_y(y), None, self._none if drop is None else drop, True,
+                             None, False)[0]
 
-    def _advance(self, y: np.ndarray, u: np.ndarray | None, drop: np.ndarray | None,
-                 record: tuple | None, predict: bool) -> Estimate:
+    def _advance(self, y: np.ndarray, u: np.ndarray | None, flags: np.ndarray, drop: bool,
+                 record: tuple | None, predict: bool) -> tuple[Estimate, int, int]:
         """One step on validated input: :meth:`predict` with ``u`` if ``predict``, then
-        :meth:`update` with ``y`` and ``drop``; the step counter then advances.
+        :meth:`update` with ``y``, leaving out the sensors ``flags`` marks if ``drop``; the step
+        counter then advances. Returns the record, the number of missing entries and the number
+        of sensors the gate rejected that ``flags`` does not mark.
 
         ``record`` is the Estimate's decoder fields ``(attack_estimate, flagged, decoded,
         decode_status, x_secure)``, read-only arrays (:class:`SecureKalmanFilter` passes them, so
         one record is built per step); None for a plain step. With numba the step is one
-        compiled call (:func:`secest.filters._numba_kalman.predict_update`) whose two output
-        buffers, frozen once, are sliced into the record; otherwise, and if that call finds
-        ``S`` not positive definite, :meth:`_predict` and :meth:`_update_numpy`.
+        compiled call (:func:`secest.filters._numba_kalman.predict_update`) writing one buffer
+        which, frozen, is the new state and the source of a :class:`PackedEstimate` (its arrays
+        are made when read); otherwise, and if that call finds ``S`` not positive definite,
+        :meth:`_predict` and :meth:`_update_numpy`.
         """
         kernel = self._kernel
         if kernel is not None:
             gate = self.gate
-            f, b, n_missing = kernel(
-                self._A, self._B, self.Q, self._C, self.R, self._x, self._P, y,
-                self._no_u if u is None else u, self._none if drop is None else drop,
-                np.inf if gate is None else gate, predict,
+            out = np.empty(self._layout.size)
+            n_missing, lost = kernel(
+                self._A, self._B, self.Q, self._C, self.R, self._state, y,
+                self._no_u if u is None else u, flags, drop, _INF if gate is None else gate,
+                predict, out,
             )
             if n_missing >= 0:
-                return self._record_compiled(f, b, n_missing, record)
+                out.setflags(write=False)
+                self._state = out
+                est = packed_estimate(out, self._layout, self.k,
+                                      self._plain if record is None else record, n_missing)
+                self.k += 1
+                return est, n_missing, lost
         if predict:
             self._predict(u)
-        return self._update_numpy(y, drop, record)
-
-    def _record_compiled(self, f: np.ndarray, b: np.ndarray, n_missing: int,
-                         record: tuple | None) -> Estimate:
-        """The compiled step's state and record: views of its frozen buffers ``f`` (x⁻, P⁻, x,
-        P, ν, std, ỹ) and ``b`` (used, missing, rejected)."""
-        f.setflags(write=False)
-        b.setflags(write=False)
-        n, p = self._x.shape[0], self._none.shape[0]
-        nn = n * n
-        o = 2 * n + 2 * nn
-        x, P = f[n + nn : o - nn], f[o - nn : o].reshape(n, n)
-        self._x, self._P = x, P
-        if record is None:
-            record = self._plain
-        est = _readonly_estimate(
-            self.k, x, P, f[:n], f[n : n + nn].reshape(n, n), f[o : o + p], f[o + p : o + 2 * p],
-            b[:p], b[p : 2 * p] if n_missing else self._none, b[2 * p :], record[0], record[1],
-            f[o + 2 * p :], record[2], record[3], record[4],
-        )
-        self.k += 1
-        return est
+        est = self._update_numpy(y, flags if drop else None, record)
+        return (est, int(np.count_nonzero(est.missing)),
+                int(np.count_nonzero(est.rejected > flags)))
 
     def _update_numpy(self, y: np.ndarray, drop: np.ndarray | None, record: tuple | None
                       ) -> Estimate:
@@ -383,9 +404,7 @@ class KalmanFilter:
             P += K @ R_u @ K.T
             P += P.T
             P *= 0.5  # ½ (P + Pᵀ)
-        else:
-            x, P = x_prior, P_prior
-        self._x, self._P = x, P
+            self._set_state(x, P)
         return innovation, std, used, missing, rejected
 
     def step(self, y: object, u: object = None) -> Estimate:
@@ -415,7 +434,7 @@ class KalmanFilter:
 
     def _step(self, y: np.ndarray, u: np.ndarray | None) -> Estimate:
         """:meth:`step` on validated input (a batch run validates once, not per row)."""
-        return self._advance(y, u, None, None, self.k > 0)
+        return self._advance(y, u, self._none, False, None, self.k > 0)[0]
 
     def filter(self, Ys: object, Us: object = None) -> FilterTrace:
         """Reset, then run :meth:`step` over a batch of measurements.

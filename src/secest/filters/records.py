@@ -106,41 +106,114 @@ class Estimate:
             self.x_secure.setflags(write=False)
 
 
-# The slots of Estimate, set directly by _readonly_estimate (a frozen dataclass's __init__ goes
-# through object.__setattr__ once per field)
-(_k, _x, _P, _x_prior, _P_prior, _innovation, _innovation_std, _used, _missing, _rejected,
- _attack_estimate, _flagged, _corrected, _decoded, _decode_status, _x_secure) = (
-    Estimate.__dict__[name].__set__ for name in Estimate.__dataclass_fields__)
+class StepLayout:
+    """Where one filter step's float buffer holds the step's arrays (the compiled step writes it,
+    :func:`secest.filters._numba_kalman.predict_update`; its last one is the filter's state):
+    ``x⁻`` (n), ``P⁻`` (n²), ``x`` (n), ``P`` (n²), ``ν``, ``sqrt(S_ii)``, ``ỹ``, then the masks
+    ``used``, ``missing``, ``rejected`` as 0 / 1 (p each)."""
+
+    __slots__ = ("n", "p", "size", "x_prior", "P_prior", "x", "P", "innovation",
+                 "innovation_std", "corrected", "used", "missing", "rejected", "none")
+
+    def __init__(self, n: int, p: int, none: np.ndarray) -> None:
+        self.n, self.p = n, p
+        bounds = np.cumsum([0, n, n * n, n, n * n, p, p, p, p, p, p])
+        (self.x_prior, self.P_prior, self.x, self.P, self.innovation, self.innovation_std,
+         self.corrected, self.used, self.missing, self.rejected) = (
+            slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True))
+        self.size = int(bounds[-1])
+        self.none = none  # the read-only all-False mask (a step with no missing entry shares it)
 
 
-def _readonly_estimate(k, x, P, x_prior, P_prior, innovation, innovation_std, used, missing,
-                       rejected, attack_estimate, flagged, corrected, decoded, decode_status,
-                       x_secure) -> Estimate:
-    """An :class:`Estimate` of arrays that are already read-only (the compiled filter step's
-    frozen buffers, the decoder's frozen result): the same record as ``Estimate(...)``, without
-    its per-field ``object.__setattr__`` and ``setflags`` calls (5 µs of a step otherwise).
-    The caller guarantees that every array is read-only."""
-    est = _new(Estimate)
-    _k(est, k)
-    _x(est, x)
-    _P(est, P)
-    _x_prior(est, x_prior)
-    _P_prior(est, P_prior)
-    _innovation(est, innovation)
-    _innovation_std(est, innovation_std)
-    _used(est, used)
-    _missing(est, missing)
-    _rejected(est, rejected)
-    _attack_estimate(est, attack_estimate)
-    _flagged(est, flagged)
-    _corrected(est, corrected)
-    _decoded(est, decoded)
-    _decode_status(est, decode_status)
-    _x_secure(est, x_secure)
-    return est
+def _mask(f: np.ndarray, where: slice) -> np.ndarray:
+    arr = f[where] != 0.0
+    arr.setflags(write=False)
+    return arr
 
 
+def _square(f: np.ndarray, where: slice, n: int) -> np.ndarray:
+    return f[where].reshape(n, n)
+
+
+# how a PackedEstimate makes each field from its source (f, layout, k, record, n_missing); the
+# record is the decoder's fields (attack_estimate, flagged, decoded, decode_status, x_secure)
+_MAKE = {
+    "k": lambda s: s[2],
+    "x": lambda s: s[0][s[1].x],
+    "P": lambda s: _square(s[0], s[1].P, s[1].n),
+    "x_prior": lambda s: s[0][s[1].x_prior],
+    "P_prior": lambda s: _square(s[0], s[1].P_prior, s[1].n),
+    "innovation": lambda s: s[0][s[1].innovation],
+    "innovation_std": lambda s: s[0][s[1].innovation_std],
+    "used": lambda s: _mask(s[0], s[1].used),
+    "missing": lambda s: _mask(s[0], s[1].missing) if s[4] else s[1].none,
+    "rejected": lambda s: _mask(s[0], s[1].rejected),
+    "attack_estimate": lambda s: s[3][0],
+    "flagged": lambda s: s[3][1],
+    "corrected": lambda s: s[0][s[1].corrected],
+    "decoded": lambda s: s[3][2],
+    "decode_status": lambda s: s[3][3],
+    "x_secure": lambda s: s[3][4],
+}
+
+
+class _Packed:
+    """A field of a :class:`PackedEstimate`: its slot once set, else made from the step's
+    buffer on first reading and kept in the slot (so a field read twice is one array)."""
+
+    __slots__ = ("slot", "make")
+
+    def __init__(self, slot, make) -> None:
+        self.slot, self.make = slot, make
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        try:
+            return self.slot.__get__(obj, cls)
+        except AttributeError:
+            value = self.make(_source(obj))
+            self.slot.__set__(obj, value)
+            return value
+
+    def __set__(self, obj, value) -> None:  # the dataclass __init__ (dataclasses.replace)
+        self.slot.__set__(obj, value)
+
+    def __delete__(self, obj) -> None:
+        self.slot.__delete__(obj)
+
+
+class PackedEstimate(Estimate):
+    """An :class:`Estimate` whose fields are made when first read, from the compiled filter
+    step's frozen float buffer (read-only views; the masks read-only bool arrays): the same
+    values as the eager record, at the cost of one slot write per step instead of ten views
+    and sixteen (the step's record is mostly not read). Frozen like any Estimate;
+    ``dataclasses.replace`` and pickling give records of the same values (pickling a plain
+    :class:`Estimate`)."""
+
+    __slots__ = ("_source",)
+
+    def __repr__(self) -> str:
+        return "Estimate" + Estimate.__repr__(self)[len(type(self).__qualname__):]
+
+    def __reduce__(self):
+        return Estimate, tuple(getattr(self, name) for name in Estimate.__dataclass_fields__)
+
+
+for _name in Estimate.__dataclass_fields__:
+    setattr(PackedEstimate, _name, _Packed(Estimate.__dict__[_name], _MAKE[_name]))
+_source = PackedEstimate.__dict__["_source"].__get__
+_set_source = PackedEstimate.__dict__["_source"].__set__
 _new = object.__new__
+
+
+def packed_estimate(f: np.ndarray, layout: StepLayout, k: int, record: tuple,
+                    n_missing: int) -> PackedEstimate:
+    """The :class:`PackedEstimate` of step ``k`` from its frozen buffer ``f`` (``layout``), the
+    decoder's fields ``record`` (read-only arrays) and the step's count of missing entries."""
+    est = _new(PackedEstimate)
+    _set_source(est, (f, layout, k, record, n_missing))
+    return est
 
 
 @dataclass(frozen=True, slots=True)

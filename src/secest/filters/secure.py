@@ -419,32 +419,31 @@ class SecureKalmanFilter:
                 self._rows.push(y, u_prev)
         res = self.decoder.update(y, u_prev=u_prev) if decoded is _OWN else decoded
         predict = kf.k > 0  # with u(k−1), in the update's call
-        e_hat, flagged = kf._zeros, kf._none  # read-only: no decode, no attack
-        status, x_secure, trusted = None, None, False
-        if res is not None:
-            status = str(res.status)
-            if res.success:
-                e_hat = res.last_attack  # zero at missing entries
-                flagged, trusted = self._flags(res, flagged)
-                x_secure = res.x_end
-        record = (e_hat, flagged, res is not None, status, x_secure)  # the Estimate's fields
-        if self.correction == "subtract-all":
-            est = kf._advance(y - e_hat, u, None, record, predict)  # ỹ = y − ê
-        elif self.correction == "subtract-flagged":
-            # ỹ_i = y_i − ê_i where flagged
-            est = kf._advance(y - np.where(flagged, e_hat, 0.0), u, None, record, predict)
-        else:  # drop-flagged
-            est = kf._advance(y, u, flagged, record, predict)
+        flagged, trusted = kf._none, False  # read-only: no decode, no attack
+        if res is None:
+            record = kf._plain  # the Estimate's decoder fields: ê = 0, none flagged, no decode
+        elif res.success:
+            flagged, trusted = self._flags(res, flagged)
+            record = (res.last_attack, flagged, True, str(res.status), res.x_end)
+        else:
+            record = (kf._zeros, flagged, True, str(res.status), None)
+        correction = self.correction
+        if correction == "drop-flagged":
+            est, n_missing, lost = kf._advance(y, u, flagged, True, record, predict)
+        else:  # ỹ = y − ê; "subtract-flagged": ỹ_i = y_i − ê_i where flagged
+            e_hat = record[0]
+            y = y - (e_hat if correction == "subtract-all" else np.where(flagged, e_hat, 0.0))
+            est, n_missing, lost = kf._advance(y, u, flagged, False, record, predict)
         if self._fusion is not None and trusted:
             fused = self._fusion.fuse(res, kf.k - 1, test=self._started)
             if fused is not None:
-                kf._x, kf._P = fused  # the inner filter continues from the fusion
+                kf._set_state(*fused)  # the inner filter continues from the fusion
                 self._started = self._start_exact = True
                 self._lost = 0
                 return dataclasses.replace(est, x=fused[0], P=fused[1])
-        if est.missing is not kf._none and est.missing.all():  # nothing reported: the step
-            # keeps the prediction (missing is the shared read-only "none" when all reported)
+        if n_missing == kf._layout.p:  # nothing reported: the step keeps the prediction
             return est
+        x_secure = record[4]
         if (x_secure is not None and (self.start == "window" or trusted and self.start != "prior")
                 and (not self._started or (trusted and not self._start_exact))):
             # the first window (with "consistent", the first within the attack model), or the
@@ -457,8 +456,7 @@ class SecureKalmanFilter:
             # the gate threw out a sensor the decoder judged clean: the filter may have lost
             # the clean data; after restart_after such steps in a row, restart it from the
             # next window whose answer is within the attack model
-            lost = np.count_nonzero(est.rejected > flagged)  # rejected & ~flagged
-            self._lost = self._lost + 1 if lost else 0
+            self._lost = self._lost + 1 if lost else 0  # lost: rejected & ~flagged
             if self._lost >= self.restart_after and trusted:
                 fit = self._window_fit(res, trusted)
                 if fit is not None:

@@ -207,7 +207,9 @@ def _propagate(A, x, out):
 @njit(cache=True)
 def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, lo, hi):
-    """window_kernel over windows lo..hi−1 in order.
+    """window_kernel over windows lo..hi−1 in order, each answer's certificate re-checked here
+    (its code FAILED unless ``figures[k, 1:4]`` are within ``fopt[2]``; ``figures`` (N, 6) also
+    hold ``‖Ê‖₁`` and ``‖r‖∞``), inside the (parallel) loop rather than after it.
 
     With ``use_shift`` (consecutive windows of one trajectory are likely) each window's guess is
     the last exact fit propagated by ``A_shift`` (``Φ[p:] = Φ[:−p] A``) when that fits more than
@@ -249,6 +251,9 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
         c, p, z = window_kernel(Phi, PhiT, perturb, r, xg, use, xs, ua,
                                 pref[:npref] if ua else none, iopt, fopt, col_scale,
                                 X[k], W[k], E[k], Bases[k], figures[k], wf, wi, rinv)
+        f = figures[k]
+        if not (f[1] <= fopt[2] and f[2] <= fopt[2] and f[3] <= fopt[2]):
+            c = FAILED
         codes[k] = c
         pivots[k] = p
         zeros[k] = z

@@ -28,19 +28,21 @@ def prep_layout(m: int, n: int) -> tuple[int, int, int, int, int, int]:
     return o_phit, o_pert, o_fopt, o_cs, o_rinv, o_rinv + m
 
 
-def float_state_layout(m: int, n: int) -> tuple[int, int, int, int, int, int]:
+def float_state_layout(m: int, n: int) -> tuple[int, int, int, int, int, int, int]:
     """A stream's float state: the ring buffer (m = T·p) from 0, then ``xs`` (2 × n: the
-    exact-fit track's x0, the previous x0), A (n × n), ``tol_abs``, ``tol_rel``, the witness w
-    (m) and the certificate's figures (6).
+    exact-fit track's x0, the previous x0), A (n × n), ``A^(T−1)`` (n × n: the decoder's
+    ``window_end.power``, for ``x_end``), ``tol_abs``, ``tol_rel``, the witness w (m) and the
+    certificate's figures (6).
 
-    Returns the offsets ``(xs, A, tol, w, figs)`` and the length.
+    Returns the offsets ``(xs, A, power, tol, w, figs)`` and the length.
     """
     o_xs = m
     o_a = o_xs + 2 * n
-    o_tol = o_a + n * n
+    o_pw = o_a + n * n
+    o_tol = o_pw + n * n
     o_w = o_tol + 2
     o_figs = o_w + m
-    return o_xs, o_a, o_tol, o_w, o_figs, o_figs + 6
+    return o_xs, o_a, o_pw, o_tol, o_w, o_figs, o_figs + 6
 
 
 def int_state_layout(n: int, p: int) -> tuple[int, int, int, int, int]:

@@ -2,10 +2,10 @@
 
 :func:`stream_step` is the front end's update for a finite row — ring buffer, the guess from the
 warm state (``StreamingDecoder._guess``), the window kernel with its certificate, the warm
-state's update (``StreamingDecoder._remember``) and the ``attacked`` flags — with its arguments
-packed into a few flat buffers, because numba's dispatch costs ~0.2 µs an argument: the method's
-prepared matrices (``prep``, ``iopt``), the stream's state (``sf``, ``si``), the shared workspace
-of the window kernel, the row and the two outputs (layouts: :mod:`._numba_layout`).
+state's update (``StreamingDecoder._remember``), the ``attacked`` flags and ``x_end`` — with its
+arguments packed into a few flat buffers, because numba's dispatch costs ~0.2 µs an argument: the
+method's prepared matrices (``prep``, ``iopt``), the stream's state (``sf``, ``si``), the shared
+workspace of the window kernel, the row and the two outputs (layouts: :mod:`._numba_layout`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,9 @@ _int_state_layout = njit(cache=True)(int_state_layout)
 
 @njit(cache=True)
 def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
-    """One update: returns (code, pivots, zero_rows); ``out`` = (x0 (n), attack (T·p)).
+    """One update: returns (code, pivots, zero_rows); ``out`` = (x0 (n), x_end (n), attack
+    (T·p)), ``x_end = A^(T−1) x0`` (the decoder's ``window_end`` without inputs; infinite
+    where it overflows) filled with an answer the kernel certified.
 
     ``y`` (p,) enters the ring buffer unless it holds an infinite entry (``NOT_FINITE``,
     nothing changed). If the window then has a missing entry, is all zero or lies beyond
@@ -46,7 +48,7 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     """
     T, p, rescale_exp = si[0], si[1], si[2]
     m = T * p
-    n = out.shape[0] - m
+    n = (out.shape[0] - m) // 2
     # the method's prepared matrices (``prep``: :func:`._numba_layout.prep_layout`)
     o_phit, o_pert, o_fopt, o_cs, o_rinv, o_end = _prep_layout(m, n)
     Phi = prep[:o_phit].reshape(m, n)
@@ -56,12 +58,13 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     col_scale = prep[o_cs]
     rinv = prep[o_rinv:o_end]
     # the stream's state (:func:`._numba_layout.float_state_layout`, ``int_state_layout``)
-    o_xs, o_a, o_tol, o_w, o_figs, nf = _float_state_layout(m, n)
+    o_xs, o_a, o_pw, o_tol, o_w, o_figs, nf = _float_state_layout(m, n)
     r = sf[:m]
     Yb = r.reshape(T, p)
     xt = sf[o_xs : o_xs + n]
     xp = sf[o_xs + n : o_a]
-    A = sf[o_a:o_tol].reshape(n, n)
+    A = sf[o_a:o_pw].reshape(n, n)
+    power = sf[o_pw:o_tol].reshape(n, n)
     tol_abs, tol_rel = sf[o_tol], sf[o_tol + 1]
     w = sf[o_w:o_figs]
     figs = sf[o_figs:nf]
@@ -71,7 +74,8 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     basis = si[o_basis:o_pref]
     pref = si[o_pref:ni]
     x = out[:n]
-    attack = out[n:]
+    x_end = out[n : 2 * n]
+    attack = out[2 * n :]
     for j in range(p):
         if np.isinf(y[j]):
             return NOT_FINITE, 0, 0
@@ -134,4 +138,5 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     tol = tol_abs if tol_abs >= 0.0 else tol_rel * max(figs[5], _TINY)
     for i in range(m):
         attacked[i] = abs(attack[i]) > tol
+    _propagate(power, x, x_end)  # (an overflow is the answer's: infinite, as in the front end)
     return code, piv, zeros

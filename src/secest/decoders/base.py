@@ -112,6 +112,9 @@ class Solution:
     objective: float = float("nan")
     #: ``|attack| > threshold`` when a compiled step computed it with the front end's threshold
     attacked: np.ndarray | None = None
+    #: ``x0`` carried to the window's newest step, when a compiled step computed it with the
+    #: decoder's ``window_end`` (no known inputs)
+    x_end: np.ndarray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,6 +127,8 @@ class BatchSolution:
     path: tuple[str, ...]
     message: tuple[str, ...]
     gap: np.ndarray
+    #: ``‖attack_i‖₁`` per window when the method computed it (None: the front end does)
+    objective: np.ndarray | None = None
 
     @classmethod
     def stack(cls, Phi: np.ndarray, R: np.ndarray, sols: list[Solution]) -> BatchSolution:

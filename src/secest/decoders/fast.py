@@ -284,8 +284,9 @@ class FastLAD(Method):
         gap = np.full(N, np.nan)
         ok = np.zeros(N, dtype=bool)
         codes = np.zeros(N, np.int64)
+        objective = None
         if self._k is not None:
-            self._numba_batch(R, X, E, codes, gap)
+            objective = self._numba_batch(R, X, E, codes, gap)
             ok = codes != FAILED
         else:
             sols = _lad_numpy.solve_consecutive(
@@ -296,16 +297,20 @@ class FastLAD(Method):
                 if fs is not None:
                     X[i], E[i], gap[i], codes[i], ok[i] = fs.x0, fs.attack, fs.gap, fs.code, True
         status = [DecodeStatus.OPTIMAL] * N
-        path = [_PATH.get(int(c), "") for c in codes]
+        path = list(map(_PATH.get, codes.tolist(), [""] * N))
         message = [CERT_MESSAGE] * N
         for i in np.flatnonzero(~ok):
             sol = self._highs(R[i])
             X[i] = sol.x0
             E[i] = sol.attack if sol.attack is not None else R[i] - self._Phi @ sol.x0
             status[i], path[i], message[i], gap[i] = sol.status, sol.path, sol.message, sol.gap
-        return BatchSolution(X, E, tuple(status), tuple(path), tuple(message), gap)
+            if objective is not None:
+                objective[i] = np.abs(E[i]).sum()
+        return BatchSolution(X, E, tuple(status), tuple(path), tuple(message), gap, objective)
 
-    def _numba_batch(self, R, X, E, codes, gap) -> None:
+    def _numba_batch(self, R, X, E, codes, gap) -> np.ndarray:
+        """The compiled batch into X, E, codes (FAILED: not certified) and gap; returns each
+        window's ``‖Ê‖₁`` (the kernel's, as ``solve``'s objective)."""
         k = self._k
         N, rows = R.shape
         n = self._Phi.shape[1]
@@ -313,7 +318,7 @@ class FastLAD(Method):
         bases = np.empty((N, n), np.int64)
         pivots = np.empty(N, np.int64)
         zeros = np.empty(N, np.int64)
-        fig = np.full((N, 4), np.inf)
+        fig = np.full((N, 6), np.inf)
         use_shift = self._shift is not None
         A_shift = self._shift if use_shift else np.eye(n)
         args = (self._Phi, self._PhiT, self._pert, R, X, False, A_shift, use_shift, self._iopt,
@@ -324,8 +329,8 @@ class FastLAD(Method):
             k.batch_kernel_parallel(*args, chunks)
         else:
             k.batch_kernel(*args)
-        codes[~(fig[:, 1:] <= CERT_RTOL).all(axis=1)] = FAILED  # re-check the certificate
-        gap[:] = fig[:, 3]
+        gap[:] = fig[:, 3]  # (the batch loop re-checked each certificate: FAILED if not met)
+        return fig[:, 4]
 
 
 class CompiledStep:
@@ -356,11 +361,12 @@ class CompiledStep:
         win = method.window
         T, p = win.horizon, win.n_sensors
         rows, n = method._Phi.shape
-        o_xs, o_a, o_tol, _, o_figs, nf = float_state_layout(rows, n)
+        o_xs, o_a, o_pw, o_tol, _, o_figs, nf = float_state_layout(rows, n)
         o_ws, o_bs, o_basis, _, ni = int_state_layout(n, p)
         sf, si = np.zeros(nf), np.zeros(ni, np.int64)
         sf[:rows] = np.nan  # the ring buffer starts all NaN
-        sf[o_a:o_tol] = np.asarray(A, dtype=float).ravel()
+        sf[o_a:o_pw] = np.asarray(A, dtype=float).ravel()
+        sf[o_pw:o_tol] = decoder.window_end.power.ravel()
         sf[o_tol] = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
         sf[o_tol + 1] = ATTACK_RTOL
         self._figs = sf[o_figs:nf]
@@ -379,7 +385,7 @@ class CompiledStep:
     def __call__(self, y: np.ndarray) -> StepOutcome | None:
         m = self._m
         n = self._n
-        out = np.empty(n + self._rows)  # x0 and the attack: the result's own arrays
+        out = np.empty(2 * n + self._rows)  # x0, x_end and the attack: the result's arrays
         attacked = np.empty(self._rows, dtype=np.bool_)
         code, pivots, zeros = self._run(m._prep, m._iopt, self._sf, self._si, self._wf,
                                         self._wi, y, out, attacked)
@@ -391,9 +397,9 @@ class CompiledStep:
             return StepOutcome(int(code), m._highs(self.state[0].reshape(-1)), True)
         figs = self._figs
         return StepOutcome(int(code), Solution(
-            out[:n], DecodeStatus.OPTIMAL, CERT_MESSAGE, _PATH[int(code)], out[n:],
+            out[:n], DecodeStatus.OPTIMAL, CERT_MESSAGE, _PATH[int(code)], out[2 * n :],
             float(figs[3]), self._basis.copy() if code == SIMPLEX else None, int(zeros),
-            float(figs[4]), attacked,
+            float(figs[4]), attacked, out[n : 2 * n],
         ), False)
 
 

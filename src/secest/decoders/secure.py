@@ -344,7 +344,8 @@ class SecureDecoder:
             attacked = np.abs(attack) > tol
         return DecodeResult(
             x0=sol.x0,
-            x_end=self._carry_to_end(sol.x0, U),
+            x_end=sol.x_end if sol.x_end is not None and U is None else self._carry_to_end(
+                sol.x0, U),
             attack=attack,
             attacked=attacked,
             objective=objective,
@@ -392,6 +393,10 @@ class SecureDecoder:
         flat = Ys.reshape(N, T * p)
         missing = np.isnan(flat)
         complete = ~missing.any(axis=1)
+        if N and complete.all():  # the common batch: the method's arrays as they are
+            sol = self._solve_batch(flat)
+            return self._batch_result(sol.x0, sol.attack, flat, sol.status, sol.path, Us,
+                                      sol.objective)
         X = np.empty((N, self.system.n_states))
         E = np.zeros((N, T * p))
         status: list = [None] * N
@@ -441,9 +446,10 @@ class SecureDecoder:
                 status[i], path[i], message[i] = sol.status[j], sol.path[j], sol.message[j]
         return BatchSolution(X, E, tuple(status), tuple(path), tuple(message), gap)
 
-    def _batch_result(self, X, E, R, status, path, Us=None) -> BatchDecodeResult:
+    def _batch_result(self, X, E, R, status, path, Us=None, objective=None) -> BatchDecodeResult:
         """The one place a :class:`BatchDecodeResult` is built (attacks on every row, zero at
-        missing entries; ``R`` the residuals with zeros there; ``Us`` the windows' inputs)."""
+        missing entries; ``R`` the residuals with zeros there; ``Us`` the windows' inputs;
+        ``objective``: ``‖E_i‖₁`` when the method computed it)."""
         N = X.shape[0]
         T, p = self.horizon, self.system.n_sensors
         if self.attack_tol is None:
@@ -457,7 +463,7 @@ class SecureDecoder:
             x_end=self._carry_to_end(X, Us),
             attack=attack,
             attacked=np.abs(attack) > tol,
-            objective=_l1_rows(E),
+            objective=_l1_rows(E) if objective is None else objective,
             success=np.array([st in SUCCESS_STATUSES for st in status], dtype=bool),
             status=status,
             path=path,

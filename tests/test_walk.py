@@ -64,20 +64,21 @@ def walk(monkeypatch):
     # window to the front end, counted there)
     c["solve"] = _count(monkeypatch, SecureDecoder, "solve",
                         lambda a, kw, out: (a[0].method, id(a[0].full)))
-    general = []
-
-    def compiled_key(a, kw, out):
-        if out is None or out.code == general[0]:
-            return None
-        return ("fast", id(a[0]._m))
-
     from secest.decoders import _numba_stream  # the compiled step's codes (numba installed)
 
-    general.append(_numba_stream.GENERAL)
-    c["compiled"] = _count(monkeypatch, fast_module.CompiledStep, "__call__", compiled_key)
-    # an answer carried to its window's end, by decoder
+    # an answer carried to its window's end, by decoder: by the front end (_carry_to_end), or
+    # inside the compiled step (its Solution's x_end, which the front end then takes)
     c["end"] = _count(monkeypatch, SecureDecoder, "_carry_to_end",
                       lambda a, kw, out: (a[0].method, id(a[0].full)))
+
+    def compiled_key(a, kw, out):
+        if out is None or out.code == _numba_stream.GENERAL:
+            return None
+        if out.solution.x_end is not None:
+            c["end"][("fast", id(a[0]._m))] += 1
+        return ("fast", id(a[0]._m))
+
+    c["compiled"] = _count(monkeypatch, fast_module.CompiledStep, "__call__", compiled_key)
     # the decoders a run builds (by method) and the rows a filter keeps for its fusion
     c["decoders"] = _count(monkeypatch, SecureDecoder, "__init__",
                            lambda a, kw, out: (a[0].method, id(a[0].full)))

@@ -9,6 +9,14 @@ side: on a loaded machine the wall-time tail holds the waits for a core, the CPU
 decoder's own work. The paths say which windows Theorem 1's shortcut answered (``l0-guess``)
 and which searched a level's tree (``l0-level{q}``). The machine's load average is printed.
 
+With numba installed each case runs two streams on the same measurements, interleaved window
+by window (which one goes first alternates): ``engine="numba"`` (the default, the compiled
+verification) and ``engine="numpy"`` (the reference, the code before it was compiled). The
+numpy row's ``× numba`` is the ratio of the two medians, and ``paired`` the median of the
+per-window ratios: both measured side by side in one run, so a loaded machine slows both
+alike. ``same answers`` counts the windows where both give the same status, path and flags
+and ``x0`` within 1e-8 (relative).
+
     .venv/bin/python -m bench.bench_l0 [--windows 1000] [--systems 5]
 """
 
@@ -33,16 +41,58 @@ from .__main__ import (
 NOISE = 0.01  # 1 cm (and 0.01 rad)
 
 
-def stream_l0(system, T, Ys, **options):
-    """µs per ``StreamingDecoder(method="l0").update`` (wall, CPU) and the results."""
-    s = secest.StreamingDecoder(system, T, method="l0", **options)
-    for y in Ys[: T + 2]:
-        s.update(y)
-    s.reset()
-    for y in Ys[: T - 1]:
-        s.update(y)
-    res, wall = _timed(s.update, Ys[T - 1 :])
-    return wall, _CPU[0], res
+def _engines() -> tuple[str, ...]:
+    """The engines to time: numba (the default) and numpy side by side, or numpy alone."""
+    from secest.decoders.l0 import _load_kernels
+
+    return ("numba", "numpy") if _load_kernels() is not None else ("numpy",)
+
+
+def stream_l0(system, T, Ys, engines=("numpy",), **options):
+    """Per engine: µs per ``StreamingDecoder(method="l0").update`` (wall, CPU) and the results,
+    the engines' streams fed the same rows, interleaved window by window."""
+    streams = [secest.StreamingDecoder(system, T, method="l0", engine=e, **options)
+               for e in engines]
+    for s in streams:
+        for y in Ys[: T + 2]:
+            s.update(y)
+        s.reset()
+        for y in Ys[: T - 1]:
+            s.update(y)
+    rows = Ys[T - 1 :]
+    out = {e: ([], [], []) for e in engines}  # wall, cpu, results
+    for i, y in enumerate(rows):
+        order = range(len(streams)) if i % 2 == 0 else range(len(streams) - 1, -1, -1)
+        for j in order:
+            res, wall = _timed(streams[j].update, [y])
+            w, c, r = out[engines[j]]
+            w.append(wall[0])
+            c.append(_CPU[0][0])
+            r.append(res[0])
+    return {e: (np.array(w), np.array(c), r) for e, (w, c, r) in out.items()}
+
+
+def _same(a, b) -> bool:
+    """Both answers alike: status, path, flags, and x0 within 1e-8 (relative)."""
+    scale = max(float(np.abs(b.x0).max(initial=0.0)), 1.0) if np.isfinite(b.x0).all() else 1.0
+    return (a.status == b.status and a.path == b.path
+            and bool(np.array_equal(a.attacked, b.attacked))
+            and bool(np.allclose(a.x0, b.x0, rtol=0, atol=1e-8 * scale, equal_nan=True)))
+
+
+def _rows(name, timed, x_err=None) -> list[dict]:
+    """One row per engine; the numpy row carries the ratios to numba's, and the agreement."""
+    rows = []
+    for engine, (wall, cpu, res) in timed.items():
+        row = _summary(f"{name}, {engine}", wall, cpu, res, x_err(res) if x_err else None)
+        row["engine"] = engine
+        if engine == "numpy" and "numba" in timed:
+            wall_nb, _, res_nb = timed["numba"]
+            row["ratio_to_numba"] = float(np.median(wall) / np.median(wall_nb))
+            row["paired_ratio"] = float(np.median(wall / wall_nb))
+            row["same_answers"] = int(sum(_same(a, b) for a, b in zip(res_nb, res, strict=True)))
+        rows.append(row)
+    return rows
 
 
 def _summary(name, wall, cpu, res, x_err):
@@ -59,14 +109,20 @@ def format_row(row) -> str:
     w, c = row["wall_ms"], row["cpu_ms"]
     paths = ", ".join(f"{k} {v}" for k, v in sorted(row["paths"].items()))
     err = "" if row["max_x0_error"] is None else f", max |x̂0 − x0| {row['max_x0_error']:.2g}"
-    return (f"{row['case']:36s} p50 {w['p50']:6.3f} ms  p95 {w['p95']:6.3f}  p99 {w['p99']:6.3f}"
+    vs = ""
+    if "ratio_to_numba" in row:
+        vs = (f"  | × numba {row['ratio_to_numba']:.2f} (paired {row['paired_ratio']:.2f}), "
+              f"same answers {row['same_answers']}/{row['windows']}")
+    return (f"{row['case']:44s} p50 {w['p50']:6.3f} ms  p95 {w['p95']:6.3f}  p99 {w['p99']:6.3f}"
             f"  max {w['max']:7.3f}  | CPU p50 {c['p50']:6.3f} p99 {c['p99']:6.3f} max "
-            f"{c['max']:7.3f}  | success {100 * row['success']:.1f}%{err}  | {paths}")
+            f"{c['max']:7.3f}  | success {100 * row['success']:.1f}%{err}  | {paths}{vs}")
 
 
 def measure(rng, windows=1000, systems=5) -> list[dict]:
-    """The two cases' rows (times in ms): the quadrotor with 1 cm noise, the random systems."""
+    """The two cases' rows (times in ms), one per engine: the quadrotor with 1 cm noise, the
+    random systems."""
     rows = []
+    engines = _engines()
     quad = quadrotor_case()
     if quad is not None:
         name, system, T, _ = quad
@@ -83,20 +139,22 @@ def measure(rng, windows=1000, systems=5) -> list[dict]:
             idx = rng.choice(system.n_sensors, size=q, replace=False)
             E[k, idx] = rng.normal(size=q) * 1e2 * (1 + np.abs(Y[k]).max())
         Yn = Y + E + rng.normal(0.0, NOISE, size=Y.shape)
-        wall, cpu, res = stream_l0(system, T, Yn, q=q, tol=4 * NOISE)
-        err = max(float(np.abs(r.x0 - X[i]).max()) for i, r in enumerate(res))  # window i: x(i)
-        rows.append(_summary(f"l0 stream, {name.split(',')[0]}, q={q}, 1 cm", wall, cpu, res,
-                             err))
-    walls, cpus, results = [], [], []
+        timed = stream_l0(system, T, Yn, engines, q=q, tol=4 * NOISE)
+
+        def err(res):  # window i starts at x(i)
+            return max(float(np.abs(r.x0 - X[i]).max()) for i, r in enumerate(res))
+
+        rows += _rows(f"l0 stream, {name.split(',')[0]}, q={q}, 1 cm", timed, err)
+    pooled = {e: ([], [], []) for e in engines}
     for _ in range(systems):
         sysr = random_system(rng)
         Ys = attacked_stream(rng, sysr, windows // systems + 46 - 1, 2)
-        w, c, r = stream_l0(sysr, 46, Ys, q=2)
-        walls.append(w)
-        cpus.append(c)
-        results += r
-    rows.append(_summary("l0 stream, random n=10 p=5 q=2 T=46", np.concatenate(walls),
-                         np.concatenate(cpus), results, None))
+        for e, (w, c, r) in stream_l0(sysr, 46, Ys, engines, q=2).items():
+            pooled[e][0].append(w)
+            pooled[e][1].append(c)
+            pooled[e][2].extend(r)
+    rows += _rows("l0 stream, random n=10 p=5 q=2 T=46",
+                  {e: (np.concatenate(w), np.concatenate(c), r) for e, (w, c, r) in pooled.items()})
     return rows
 
 

@@ -151,9 +151,13 @@ def test_options_are_validated():
         SecureDecoder(sysm, horizon=4, method="l0", max_leaves=0)
     with pytest.raises(
         InputError,
-        match=r"method 'l0' takes options \['q', 'tol', 'max_leaves', 'exhaustive', 'budget'\]",
+        match=r"method 'l0' takes options \['q', 'tol', 'max_leaves', 'exhaustive', 'budget', "
+              r"'engine'\]",
     ):
         SecureDecoder(sysm, horizon=4, method="l0", gate=3)
+    with pytest.raises(InputError, match=r"^engine must be one of \['auto', 'numpy', 'numba'\]; "
+                                         r"got 'c'$"):
+        SecureDecoder(sysm, horizon=4, method="l0", engine="c")
     for method in ("irl1", "group"):
         with pytest.raises(InputError, match=r"max_iter must be in \[1, inf\]; got 0"):
             SecureDecoder(sysm, horizon=4, method=method, max_iter=0)

@@ -70,6 +70,14 @@ answer is the least-squares fit on the rows *all* of them call clean (none of th
 ``x0`` by fitting an attacked row that happens to fall within ``tol``), provided that fit has at
 most ``q'`` rows per step beyond ``2·tol``; the message gives the spread ``2·tol·√rows/σ_min``.
 
+Engines
+-------
+The verification (refits, the polish, the loop over a level's survivors) is written in numpy
+here, the reference, and compiled by numba in :mod:`secest.decoders._numba_l0` (``engine=``:
+``"auto"`` uses numba when it is installed). The kernels take the numpy path's decisions; a
+row stack whose full rank they cannot certify (numpy decides rank by singular values, the
+kernels' QR does not give them) is handed back to the numpy methods, which decide it.
+
 Window budget
 -------------
 With ``budget=K`` instead of ``q``: see :mod:`secest.decoders.l0_budget`.
@@ -119,6 +127,20 @@ L0_RTOL = 1e-6
 REFIT_ITERS = 8
 #: Rounds of the deleted-residual polish of an answer found under Theorem 1.
 POLISH_ROUNDS = 3
+#: The compiled kernels hand a stack back to numpy unless ``1/(‖R‖_F‖R⁻¹‖_F)`` (a lower bound
+#: of its ``σ_min/σ_max``) exceeds this: above ``RANK_RTOL`` and ``lstsq``'s ``rcond``.
+CERT_RATIO = 10 * RANK_RTOL
+#: ``engine=`` values: ``"auto"`` uses numba when it is installed, else numpy.
+ENGINES = ("auto", "numpy", "numba")
+
+
+def _load_kernels():
+    """The compiled kernels, or None when numba is not installed (the numpy path then runs)."""
+    try:
+        from . import _numba_l0
+    except ImportError:
+        return None
+    return _numba_l0
 
 
 @register_method
@@ -144,6 +166,11 @@ class L0(Method):
         ``OPTIMAL`` within Theorem 1's budget form, ``NOT_UNIQUE``/``UNCERTIFIED`` beyond it,
         ``NO_EXPLANATION`` (exhaustive search only) or ``SOLVER_FAILED`` (nothing found).
 
+    engine : {"auto", "numpy", "numba"}, optional
+        ``"numba"`` runs the verification compiled (the optional extra ``secest[fast]``),
+        ``"numpy"`` the reference; ``"auto"`` (default) numba when installed. Same answers
+        (module notes, "Engines").
+
     Statuses: ``OPTIMAL`` (the sparsest explanation is unique, up to the tolerance-level
     ambiguity described in the module notes), ``NOT_UNIQUE`` (two explanations that no set of
     common clean rows reconciles tie, or a branch leaves ``x0`` undetermined),
@@ -157,14 +184,21 @@ class L0(Method):
     """
 
     name = "l0"
-    options = ("q", "tol", "max_leaves", "exhaustive", "budget")
+    options = ("q", "tol", "max_leaves", "exhaustive", "budget", "engine")
     warm_start = True
     scale_free = property(lambda self: self.tol is None)  # a user tol is absolute
 
     def __init__(self, window: Window, q: object = None, tol: object = None,
                  max_leaves: object = MAX_LEAVES, exhaustive: object = False,
-                 budget: object = None) -> None:
+                 budget: object = None, engine: object = "auto") -> None:
         super().__init__(window)
+        if engine not in ENGINES:
+            raise InputError(f"engine must be one of {list(ENGINES)}; got {engine!r}")
+        self._k = _load_kernels() if engine != "numpy" else None
+        if engine == "numba" and self._k is None:
+            raise InputError("engine='numba' needs numba: pip install 'secest[fast]'")
+        #: ``"numba"`` or ``"numpy"``: what runs the verification
+        self.engine = "numba" if self._k is not None else "numpy"
         p = window.n_sensors
         if budget is not None and q is not None:
             raise InputError(
@@ -188,6 +222,9 @@ class L0(Method):
         # reduceat boundaries: rows are sorted by index, hence by step
         present = [k for k in range(window.horizon) if self._groups[k].size]
         self._starts = np.array([self._groups[k][0] for k in present], dtype=np.intp)
+        self._PhiT = np.ascontiguousarray(window.Phi.T)  # the kernels read Φ column-wise
+        self._starts64 = self._starts.astype(np.int64)
+        self._schedules: dict[tuple[float, ...], np.ndarray] = {}
         self._order = step_order(window.Phi, self._groups, window.n_states)
         self._levels: dict[int, Level | int] = {}
         #: why the first explanation found is the only one (None: search every leaf)
@@ -266,6 +303,12 @@ class L0(Method):
             f"(residual tolerance {tol:.3g}; with noise or rounded data pass tol ≈ 4σ)",
         )
 
+    def _schedule(self, schedule: tuple[float, ...]) -> np.ndarray:
+        arr = self._schedules.get(schedule)
+        if arr is None:
+            arr = self._schedules[schedule] = np.array(schedule, dtype=float)
+        return arr
+
     def _refit(self, x: np.ndarray, r: np.ndarray, tol: float,
                schedule: tuple[float, ...] = REFIT_SCHEDULE) -> Explanation | None:
         """Refit ``x`` by least squares on the rows within ``REFIT_SCHEDULE · tol``.
@@ -273,7 +316,25 @@ class L0(Method):
         The threshold shrinks to ``tol`` and the refit stops when the set of rows settles: a
         leaf's ``x`` carries its few rows' noise, amplified along directions the leaf hardly
         sees, and a first cut at ``tol`` would throw away the clean rows that correct it.
+        Compiled where the engine is numba (:func:`secest.decoders._numba_l0.refit`), else (or
+        where the kernel cannot certify a stack's rank) :meth:`_refit_numpy`.
         """
+        k = self._k
+        if k is not None:
+            N, n = self.window.Phi.shape
+            xo, pred, clean = np.empty(n), np.empty(N), np.empty(N, dtype=bool)
+            counts = np.empty(2, np.int64)
+            code = k.refit(self._PhiT, r, x, tol, self._schedule(schedule), REFIT_ITERS,
+                           CERT_RATIO, self._starts64, xo, pred, clean, counts)
+            if code == k.OK:
+                return Explanation(xo, pred, clean, int(counts[0]), int(counts[1]))
+            if code == k.NONE:
+                return None
+        return self._refit_numpy(x, r, tol, schedule)
+
+    def _refit_numpy(self, x: np.ndarray, r: np.ndarray, tol: float,
+                     schedule: tuple[float, ...]) -> Explanation | None:
+        """:meth:`_refit` in numpy (the reference)."""
         Phi = self.window.Phi
         n = Phi.shape[1]
         good = None
@@ -307,7 +368,20 @@ class L0(Method):
         Such a row is called clean only because it pins ``x0`` itself (its leverage is high): the
         explanation that leaves it out is as valid and calls it attacked, so it is not a row
         every explanation calls clean. The deleted residual is ``res_j / (1 − h_jj)``.
+        Compiled where the engine is numba, as :meth:`_refit`.
         """
+        k = self._k
+        if k is not None:
+            x, pred, clean = e.x.copy(), e.pred.copy(), e.clean.copy()
+            counts = np.array([e.worst, e.total], np.int64)
+            code = k.polish(self._PhiT, r, tol, POLISH_ROUNDS, CERT_RATIO, self._starts64, x,
+                            pred, clean, counts)
+            if code == k.OK:
+                return Explanation(x, pred, clean, int(counts[0]), int(counts[1]))
+        return self._polish_numpy(e, r, tol)
+
+    def _polish_numpy(self, e: Explanation, r: np.ndarray, tol: float) -> Explanation:
+        """:meth:`_polish` in numpy (the reference)."""
         Phi = self.window.Phi
         n = Phi.shape[1]
         keep = e.clean
@@ -349,7 +423,6 @@ class L0(Method):
     def _explanations(self, level: Level, r: np.ndarray, tol: float,
                       seed: Explanation | None) -> Solution | str | None:
         """The unique sparsest explanation at this level, a NOT_UNIQUE message, or None."""
-        Phi = self.window.Phi
         leaf_tol = LEAF_FACTOR * tol
         cands = survivors(level.rows, level.nulls, r, leaf_tol)
         for rows, L, in zip(level.deficient_rows, level.deficient_nulls, strict=True):
@@ -379,15 +452,7 @@ class L0(Method):
             found.append(seed)
             cover(seed)
         for c, a in zip(cands, alive, strict=True):
-            for i in range(c.shape[0]):
-                if not a[i]:
-                    continue
-                a[i] = False
-                rows = c[i]
-                x = np.linalg.lstsq(Phi[rows], r[rows], rcond=None)[0]
-                e = self._refit(x, r, tol, schedule)
-                if e is None or e.worst > level.q:
-                    continue
+            while (e := self._verify(c, a, r, tol, schedule, level.q)) is not None:
                 if self.theorem is not None:
                     return self._single(e, r, tol, f"l0-level{level.q}", f"level {level.q}")
                 found.append(e)
@@ -395,6 +460,43 @@ class L0(Method):
         if not found:
             return None
         return self._decide(found, r, tol, level.q)
+
+    def _verify(self, c: np.ndarray, alive: np.ndarray, r: np.ndarray, tol: float,
+                schedule: tuple[float, ...], q: int) -> Explanation | None:
+        """The first survivor (rows ``c[i]``, in order, where ``alive[i]``) whose least-squares
+        ``x`` refits to an explanation with at most ``q`` inconsistent rows per step, or None;
+        ``alive`` is cleared up to it. Compiled where the engine is numba
+        (:func:`secest.decoders._numba_l0.verify`); a survivor the kernel cannot certify is
+        verified here, and the kernel goes on after it."""
+        k = self._k
+        while k is not None:
+            N, n = self.window.Phi.shape
+            x, pred, clean = np.empty(n), np.empty(N), np.empty(N, dtype=bool)
+            counts = np.empty(2, np.int64)
+            code = k.verify(self._PhiT, r, tol, self._schedule(schedule), REFIT_ITERS,
+                            CERT_RATIO, self._starts64, q, c, alive, x, pred, clean, counts)
+            if code == k.OK:
+                return Explanation(x, pred, clean, int(counts[0]), int(counts[1]))
+            if code == k.NONE:
+                return None
+            i = int(np.flatnonzero(alive)[0])  # the survivor the kernel handed back
+            alive[i] = False
+            e = self._leaf(c[i], r, tol, schedule)
+            if e is not None and e.worst <= q:
+                return e
+        for i in np.flatnonzero(alive):
+            alive[i] = False
+            e = self._leaf(c[i], r, tol, schedule)
+            if e is not None and e.worst <= q:
+                return e
+        return None
+
+    def _leaf(self, rows: np.ndarray, r: np.ndarray, tol: float,
+              schedule: tuple[float, ...]) -> Explanation | None:
+        """The leaf's least-squares ``x`` refitted on the window (:meth:`_refit`)."""
+        Phi = self.window.Phi
+        x = np.linalg.lstsq(Phi[rows], r[rows], rcond=None)[0]
+        return self._refit(x, r, tol, schedule)
 
     def _decide(self, found: list[Explanation], r: np.ndarray, tol: float,
                 q: int) -> Solution | str:

@@ -1,0 +1,311 @@
+"""The l0 decoder's verification compiled (numba): refit, polish and the candidates' loop.
+
+:meth:`secest.decoders.l0.L0` verifies a candidate ``x0`` by least-squares refits on the rows
+it explains (``_refit``), polishes an answer found under Theorem 1 by deleted residuals
+(``_polish``) and, in a level's search, verifies the leaf-test survivors one after another. In
+numpy each least-squares solve, QR and SVD is a LAPACK call whose overhead dominates at the
+window's size (a few hundred rows, ``n ≈ 10``); here the same steps run as one compiled call
+per window: Householder QR of the selected rows (stored transposed, so the loops run along
+contiguous memory), the triangular solve, the leverages ``h_j = ‖R⁻ᵀ φ_j‖²`` (the row norms
+of any orthonormal basis of the rows' span, hence numpy's ``Q``'s), the residuals and the
+per-step counts.
+
+The numpy methods are the reference; these kernels take the same decisions with one exception
+kept out of them: numpy decides rank by singular values (``lstsq``'s ``rcond``, ``full_rank``'s
+``RANK_RTOL``), which the QR does not give. Each kernel certifies instead that the selected rows
+have full rank, by ``σ_min/σ_max ≥ 1/(‖R‖_F ‖R⁻¹‖_F) > cert`` with ``cert`` above both numpy
+thresholds; a stack it cannot certify makes the kernel return ``AMBIGUOUS`` and the caller
+re-runs the numpy method, which then decides. Every threshold is an argument (none is a
+compile-time constant of another module: an edit of :mod:`secest.decoders.l0` needs no
+recompilation).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["OK", "NONE", "AMBIGUOUS", "refit", "polish", "verify"]
+
+#: the kernel's answer is in its output arrays
+OK = 1
+#: no explanation (``_refit`` returned None; ``verify``: no candidate explains the window)
+NONE = 0
+#: a selected stack could not be certified of full rank: run the numpy method
+AMBIGUOUS = -1
+
+
+@njit(cache=True)
+def _predict(PhiT, x, pred):
+    """``pred = Φ x`` (``PhiT`` = Φᵀ, rows contiguous)."""
+    n, N = PhiT.shape
+    for i in range(N):
+        pred[i] = 0.0
+    for j in range(n):
+        xj = x[j]
+        for i in range(N):
+            pred[i] += PhiT[j, i] * xj
+
+
+@njit(cache=True)
+def _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, x):
+    """Least squares on ``Φ[rows[:m]]``, ``r[rows[:m]]`` by Householder QR into ``x``.
+
+    Returns the certified lower bound ``1/(‖R‖_F ‖R⁻¹‖_F)`` of ``σ_min/σ_max`` (0.0 at a
+    breakdown: a zero column or pivot). ``R``/``Rinv`` hold the triangular factor and its
+    inverse on return (used for the leverages). Needs ``m ≥ n``.
+    """
+    n = PhiT.shape[0]
+    for j in range(n):
+        for i in range(m):
+            AT[j, i] = PhiT[j, rows[i]]
+    for i in range(m):
+        bt[i] = r[rows[i]]
+    for j in range(n):
+        s = 0.0
+        for i in range(j, m):
+            s += AT[j, i] * AT[j, i]
+        norm = math.sqrt(s)
+        if norm == 0.0:
+            return 0.0
+        a = AT[j, j]
+        alpha = -norm if a >= 0.0 else norm
+        v0 = a - alpha
+        AT[j, j] = v0
+        vn2 = s - a * a + v0 * v0
+        beta = 2.0 / vn2
+        for k in range(j + 1, n):
+            d = 0.0
+            for i in range(j, m):
+                d += AT[j, i] * AT[k, i]
+            d *= beta
+            for i in range(j, m):
+                AT[k, i] -= d * AT[j, i]
+            R[j, k] = AT[k, j]
+        d = 0.0
+        for i in range(j, m):
+            d += AT[j, i] * bt[i]
+        d *= beta
+        for i in range(j, m):
+            bt[i] -= d * AT[j, i]
+        R[j, j] = alpha
+        for k in range(j):
+            R[j, k] = 0.0
+    # R⁻¹ (upper triangular) by back substitution, column by column
+    fr = 0.0
+    fi = 0.0
+    for c in range(n):
+        for j in range(n):
+            Rinv[j, c] = 0.0
+        Rinv[c, c] = 1.0 / R[c, c]
+        for j in range(c - 1, -1, -1):
+            s = 0.0
+            for k in range(j + 1, c + 1):
+                s += R[j, k] * Rinv[k, c]
+            Rinv[j, c] = -s / R[j, j]
+        for j in range(c + 1):
+            fr += R[j, c] * R[j, c]
+            fi += Rinv[j, c] * Rinv[j, c]
+    for j in range(n):
+        s = 0.0
+        for k in range(j, n):
+            s += Rinv[j, k] * bt[k]
+        x[j] = s
+    if not (fi < np.inf) or fr == 0.0:
+        return 0.0
+    return 1.0 / math.sqrt(fr * fi)
+
+
+@njit(cache=True)
+def _classify(r, pred, cut, mask):
+    """``mask = |r − pred| ≤ cut``; returns how many rows it holds."""
+    m = 0
+    for i in range(r.shape[0]):
+        c = abs(r[i] - pred[i]) <= cut
+        mask[i] = c
+        m += c
+    return m
+
+
+@njit(cache=True)
+def _count(clean, starts, counts):
+    """``counts = (most inconsistent rows at one step, inconsistent rows in all)``."""
+    N = clean.shape[0]
+    S = starts.shape[0]
+    worst = 0
+    total = 0
+    for s in range(S):
+        stop = starts[s + 1] if s + 1 < S else N
+        bad = 0
+        for i in range(starts[s], stop):
+            bad += not clean[i]
+        total += bad
+        if bad > worst:
+            worst = bad
+    counts[0] = worst
+    counts[1] = total
+
+
+@njit(cache=True)
+def _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean, counts,
+           good, rows, AT, bt, R, Rinv, xn):
+    n, N = PhiT.shape
+    for j in range(n):
+        x[j] = x_in[j]
+    last = schedule.shape[0] - 1
+    have = False
+    for it in range(max_iters):
+        cut = schedule[min(it, last)] * tol
+        _predict(PhiT, x, pred)
+        same = have
+        m = 0
+        for i in range(N):
+            c = abs(r[i] - pred[i]) <= cut
+            if c != good[i]:
+                same = False
+            clean[i] = c
+            m += c
+        if it >= last and same:
+            break
+        have = True
+        m = 0
+        for i in range(N):
+            good[i] = clean[i]
+            if clean[i]:
+                rows[m] = i
+                m += 1
+        if m < n:
+            break
+        if not _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, xn) > cert:
+            return AMBIGUOUS
+        for j in range(n):
+            x[j] = xn[j]
+    _predict(PhiT, x, pred)
+    if _classify(r, pred, tol, clean) < n:
+        return NONE
+    _count(clean, starts, counts)
+    return OK
+
+
+@njit(cache=True)
+def refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean, counts):
+    """``L0._refit`` from ``x_in``: ``OK`` (the explanation in ``x, pred, clean, counts``),
+    ``NONE`` (fewer than ``n`` rows within ``tol`` at the end) or ``AMBIGUOUS``."""
+    n, N = PhiT.shape
+    good = np.zeros(N, np.bool_)
+    rows = np.empty(N, np.int64)
+    AT = np.empty((n, N))
+    bt = np.empty(N)
+    R = np.empty((n, n))
+    Rinv = np.empty((n, n))
+    xn = np.empty(n)
+    return _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean,
+                  counts, good, rows, AT, bt, R, Rinv, xn)
+
+
+@njit(cache=True)
+def polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts):
+    """``L0._polish`` of the explanation ``(x, pred, clean, counts)``, in place.
+
+    Returns ``OK`` or ``AMBIGUOUS`` (the arrays then hold a partial polish: the caller keeps
+    the explanation's own copy and polishes it in numpy).
+    """
+    n, N = PhiT.shape
+    keep = clean.copy()
+    trial = np.empty(N, np.bool_)
+    cl = np.empty(N, np.bool_)
+    rows = np.empty(N, np.int64)
+    AT = np.empty((n, N))
+    bt = np.empty(N)
+    R = np.empty((n, n))
+    Rinv = np.empty((n, n))
+    xn = np.empty(n)
+    pn = np.empty(N)
+    cn = np.empty(2, np.int64)
+    for _ in range(rounds):
+        m = 0
+        for i in range(N):
+            if keep[i]:
+                rows[m] = i
+                m += 1
+        if m < n or not _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, xn) > cert:
+            return AMBIGUOUS
+        # deleted residuals res_j / (1 − h_jj), h_jj = ‖R⁻ᵀ φ_j‖²
+        dropped = 0
+        for i in range(N):
+            trial[i] = keep[i]
+        for t in range(m):
+            i = rows[t]
+            h = 0.0
+            for k in range(n):
+                s = 0.0
+                for j in range(k + 1):
+                    s += Rinv[j, k] * PhiT[j, i]
+                h += s * s
+            h = min(h, 1.0 - 1e-12)
+            if abs((r[i] - pred[i]) / (1.0 - h)) > tol:
+                trial[i] = False
+                dropped += 1
+        if dropped == 0:
+            break
+        m = 0
+        for i in range(N):
+            if trial[i]:
+                rows[m] = i
+                m += 1
+        if m < n:
+            break  # full_rank: fewer rows than states
+        if not _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, xn) > cert:
+            return AMBIGUOUS
+        _predict(PhiT, xn, pn)
+        _classify(r, pn, tol, cl)
+        _count(cl, starts, cn)
+        if cn[0] > counts[0]:
+            break
+        for i in range(N):
+            keep[i] = trial[i] and cl[i]
+            pred[i] = pn[i]
+            clean[i] = cl[i]
+        for j in range(n):
+            x[j] = xn[j]
+        counts[0] = cn[0]
+        counts[1] = cn[1]
+    return OK
+
+
+@njit(cache=True)
+def verify(PhiT, r, tol, schedule, max_iters, cert, starts, level_q, cands, alive, x, pred,
+           clean, counts):
+    """The first leaf-test survivor (rows ``cands[i]``, in order, where ``alive[i]``) whose
+    least-squares ``x`` refits to an explanation with at most ``level_q`` inconsistent rows per
+    step: ``OK`` with it in ``x, pred, clean, counts`` (``alive`` cleared up to it), ``NONE``
+    when none does, ``AMBIGUOUS`` where a stack is not certified (``alive`` then says which
+    survivors remain to be verified, that one included)."""
+    n, N = PhiT.shape
+    good = np.zeros(N, np.bool_)
+    rows = np.empty(N, np.int64)
+    AT = np.empty((n, N))
+    bt = np.empty(N)
+    R = np.empty((n, n))
+    Rinv = np.empty((n, n))
+    xn = np.empty(n)
+    x0 = np.empty(n)
+    s = cands.shape[1]
+    for c in range(cands.shape[0]):
+        if not alive[c]:
+            continue
+        if not _lstsq(PhiT, cands[c], s, r, AT, bt, R, Rinv, x0) > cert:
+            return AMBIGUOUS
+        alive[c] = False
+        for i in range(N):
+            good[i] = False
+        code = _refit(PhiT, r, x0, tol, schedule, max_iters, cert, starts, x, pred, clean,
+                      counts, good, rows, AT, bt, R, Rinv, xn)
+        if code == AMBIGUOUS:
+            alive[c] = True
+            return AMBIGUOUS
+        if code == OK and counts[0] <= level_q:
+            return OK
+    return NONE

@@ -132,6 +132,70 @@ def test_the_compiled_polish_is_the_numpy_polish():
     assert polished >= 10
 
 
+def test_the_fused_guess_is_the_numpy_refit_then_polish():
+    """``guess``: the refit of a guess and, within ``polish_within`` per step, its polish (the
+    first round on the refit's own factorization) — numpy's ``_refit`` then ``_polish``."""
+    rng, sysm, dec = _noisy_setting(4)
+    m, T, N = dec.full, 8, 40
+    sched = np.array([1.0])
+    ran = polished = 0
+    for _ in range(200):
+        x0, r = _near_tol_window(rng, sysm, T)
+        start = x0 + rng.normal(size=x0.size) * rng.choice([0.0, 0.02, 0.5])
+        within = int(rng.integers(0, 3))
+        out = [a for _ in range(2)
+               for a in (np.empty(4), np.empty(N), np.empty(N, bool), np.empty(2, np.int64))]
+        code, pcode = k.guess(m._PhiT, r, start, 0.04, sched, REFIT_ITERS, CERT_RATIO,
+                              m._starts64, within, 3, *out)
+        want = m._refit_numpy(start, r, 0.04, (1.0,))
+        if want is None:
+            assert (code, pcode) == (k.NONE, k.NONE)
+            continue
+        assert code == k.OK
+        np.testing.assert_array_equal(out[2], want.clean)
+        np.testing.assert_allclose(out[0], want.x, rtol=1e-9, atol=1e-12)
+        if want.worst > within:
+            assert pcode == k.NONE
+            continue
+        assert pcode == k.OK
+        ran += 1
+        pol = m._polish_numpy(want, r, 0.04)
+        np.testing.assert_array_equal(out[6], pol.clean)
+        np.testing.assert_allclose(out[4], pol.x, rtol=1e-9, atol=1e-12)
+        assert (out[7][0], out[7][1]) == (pol.worst, pol.total) == _steps_count(out[6], T)
+        polished += not np.array_equal(pol.clean, want.clean)
+    assert ran >= 30 and polished >= 5
+
+
+def test_the_fused_guess_factors_again_where_the_refit_did_not_settle(monkeypatch):
+    """One refit iteration: the final clean rows are not those of the refit's last stack, so
+    the polish must factor them itself (numpy, with the same single iteration, is the
+    reference)."""
+    import secest.decoders.l0 as l0mod
+
+    monkeypatch.setattr(l0mod, "REFIT_ITERS", 1)
+    rng, sysm, dec = _noisy_setting(4)
+    m, N = dec.full, 40
+    unsettled = 0
+    for _ in range(150):
+        x0, r = _near_tol_window(rng, sysm, 8)
+        start = x0 + rng.normal(size=x0.size) * 0.05
+        out = [a for _ in range(2)
+               for a in (np.empty(4), np.empty(N), np.empty(N, bool), np.empty(2, np.int64))]
+        code, pcode = k.guess(m._PhiT, r, start, 0.04, np.array([1.0]), 1, CERT_RATIO,
+                              m._starts64, 2, 3, *out)
+        want = m._refit_numpy(start, r, 0.04, (1.0,))
+        if want is None or want.worst > 2:
+            continue
+        pol = m._polish_numpy(want, r, 0.04)
+        assert (code, pcode) == (k.OK, k.OK)
+        np.testing.assert_array_equal(out[6], pol.clean)
+        np.testing.assert_allclose(out[4], pol.x, rtol=1e-9, atol=1e-12)
+        first = np.abs(r - m.window.Phi @ start) <= 0.04  # the rows of the one refit
+        unsettled += not np.array_equal(first, want.clean)
+    assert unsettled >= 10
+
+
 def _nearly_parallel(eps, rows):
     """Rows (1, 0) and (1, c·ε) for the given c, then (0, 1): the first ones barely see x₂."""
     C = np.array([[1.0, c * eps] for c in rows] + [[0.0, 1.0]])

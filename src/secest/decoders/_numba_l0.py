@@ -50,6 +50,27 @@ def _predict(PhiT, x, pred):
 
 
 @njit(cache=True)
+def _dot(a, b, lo, hi):
+    """``Σ_{lo ≤ i < hi} a_i b_i`` in four interleaved partial sums (no chain of dependent
+    additions: four run at once)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    i = lo
+    while i + 4 <= hi:
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+        i += 4
+    while i < hi:
+        s0 += a[i] * b[i]
+        i += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True)
 def _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, x):
     """Least squares on ``Φ[rows[:m]]``, ``r[rows[:m]]`` by Householder QR into ``x``.
 
@@ -64,9 +85,8 @@ def _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, x):
     for i in range(m):
         bt[i] = r[rows[i]]
     for j in range(n):
-        s = 0.0
-        for i in range(j, m):
-            s += AT[j, i] * AT[j, i]
+        v = AT[j]
+        s = _dot(v, v, j, m)
         norm = math.sqrt(s)
         if norm == 0.0:
             return 0.0
@@ -77,19 +97,14 @@ def _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, x):
         vn2 = s - a * a + v0 * v0
         beta = 2.0 / vn2
         for k in range(j + 1, n):
-            d = 0.0
+            w = AT[k]
+            d = beta * _dot(v, w, j, m)
             for i in range(j, m):
-                d += AT[j, i] * AT[k, i]
-            d *= beta
-            for i in range(j, m):
-                AT[k, i] -= d * AT[j, i]
-            R[j, k] = AT[k, j]
-        d = 0.0
+                w[i] -= d * v[i]
+            R[j, k] = w[j]
+        d = beta * _dot(v, bt, j, m)
         for i in range(j, m):
-            d += AT[j, i] * bt[i]
-        d *= beta
-        for i in range(j, m):
-            bt[i] -= d * AT[j, i]
+            bt[i] -= d * v[i]
         R[j, j] = alpha
         for k in range(j):
             R[j, k] = 0.0
@@ -151,25 +166,27 @@ def _count(clean, starts, counts):
 @njit(cache=True)
 def _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean, counts,
            good, rows, AT, bt, R, Rinv, xn):
+    """:func:`refit` on the caller's workspace. Returns ``(code, factored)``: ``factored`` when
+    ``R``/``Rinv`` are the QR of exactly the final clean rows (the polish's first stack)."""
     n, N = PhiT.shape
     for j in range(n):
         x[j] = x_in[j]
     last = schedule.shape[0] - 1
     have = False
+    fresh = False  # R, Rinv factor the rows in good
     for it in range(max_iters):
         cut = schedule[min(it, last)] * tol
         _predict(PhiT, x, pred)
         same = have
-        m = 0
         for i in range(N):
             c = abs(r[i] - pred[i]) <= cut
             if c != good[i]:
                 same = False
             clean[i] = c
-            m += c
         if it >= last and same:
             break
         have = True
+        fresh = False
         m = 0
         for i in range(N):
             good[i] = clean[i]
@@ -179,14 +196,20 @@ def _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean
         if m < n:
             break
         if not _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, xn) > cert:
-            return AMBIGUOUS
+            return AMBIGUOUS, False
+        fresh = True
         for j in range(n):
             x[j] = xn[j]
     _predict(PhiT, x, pred)
     if _classify(r, pred, tol, clean) < n:
-        return NONE
+        return NONE, False
     _count(clean, starts, counts)
-    return OK
+    if fresh:
+        for i in range(N):
+            if clean[i] != good[i]:
+                fresh = False
+                break
+    return OK, fresh
 
 
 @njit(cache=True)
@@ -202,26 +225,18 @@ def refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean,
     Rinv = np.empty((n, n))
     xn = np.empty(n)
     return _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean,
-                  counts, good, rows, AT, bt, R, Rinv, xn)
+                  counts, good, rows, AT, bt, R, Rinv, xn)[0]
 
 
 @njit(cache=True)
-def polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts):
-    """``L0._polish`` of the explanation ``(x, pred, clean, counts)``, in place.
-
-    Returns ``OK`` or ``AMBIGUOUS`` (the arrays then hold a partial polish: the caller keeps
-    the explanation's own copy and polishes it in numpy).
-    """
+def _polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts, factored, rows, AT, bt,
+            R, Rinv, xn):
+    """:func:`polish` on the caller's workspace; ``factored``: ``R``/``Rinv`` already factor
+    the clean rows (the refit's last stack), so the first round needs no QR."""
     n, N = PhiT.shape
     keep = clean.copy()
     trial = np.empty(N, np.bool_)
     cl = np.empty(N, np.bool_)
-    rows = np.empty(N, np.int64)
-    AT = np.empty((n, N))
-    bt = np.empty(N)
-    R = np.empty((n, n))
-    Rinv = np.empty((n, n))
-    xn = np.empty(n)
     pn = np.empty(N)
     cn = np.empty(2, np.int64)
     for _ in range(rounds):
@@ -230,8 +245,9 @@ def polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts):
             if keep[i]:
                 rows[m] = i
                 m += 1
-        if m < n or not _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, xn) > cert:
+        if not factored and (m < n or not _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, xn) > cert):
             return AMBIGUOUS
+        factored = False  # the next round's rows are another stack
         # deleted residuals res_j / (1 − h_jj), h_jj = ‖R⁻ᵀ φ_j‖²
         dropped = 0
         for i in range(N):
@@ -276,6 +292,46 @@ def polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts):
 
 
 @njit(cache=True)
+def polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts):
+    """``L0._polish`` of the explanation ``(x, pred, clean, counts)``, in place.
+
+    Returns ``OK`` or ``AMBIGUOUS`` (the arrays then hold a partial polish: the caller keeps
+    the explanation's own copy and polishes it in numpy).
+    """
+    n, N = PhiT.shape
+    return _polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts, False,
+                   np.empty(N, np.int64), np.empty((n, N)), np.empty(N), np.empty((n, n)),
+                   np.empty((n, n)), np.empty(n))
+
+
+@njit(cache=True)
+def guess(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, polish_within, rounds, x, pred,
+          clean, counts, xp, pp, cp, cnp):
+    """:func:`refit` from ``x_in`` into ``x, pred, clean, counts`` and, when that is an
+    explanation with at most ``polish_within`` inconsistent rows per step, :func:`polish` of
+    it into ``xp, pp, cp, cnp`` (its first round on the refit's own factorization). Returns
+    ``(refit code, polish code)``, the polish's ``NONE`` when it did not run."""
+    n, N = PhiT.shape
+    good = np.zeros(N, np.bool_)
+    rows = np.empty(N, np.int64)
+    AT = np.empty((n, N))
+    bt = np.empty(N)
+    R = np.empty((n, n))
+    Rinv = np.empty((n, n))
+    xn = np.empty(n)
+    code, factored = _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred,
+                            clean, counts, good, rows, AT, bt, R, Rinv, xn)
+    if code != OK or counts[0] > polish_within:
+        return code, NONE
+    xp[:] = x
+    pp[:] = pred
+    cp[:] = clean
+    cnp[:] = counts
+    return code, _polish(PhiT, r, tol, rounds, cert, starts, xp, pp, cp, cnp, factored, rows, AT,
+                         bt, R, Rinv, xn)
+
+
+@njit(cache=True)
 def verify(PhiT, r, tol, schedule, max_iters, cert, starts, level_q, cands, alive, x, pred,
            clean, counts):
     """The first leaf-test survivor (rows ``cands[i]``, in order, where ``alive[i]``) whose
@@ -302,7 +358,7 @@ def verify(PhiT, r, tol, schedule, max_iters, cert, starts, level_q, cands, aliv
         for i in range(N):
             good[i] = False
         code = _refit(PhiT, r, x0, tol, schedule, max_iters, cert, starts, x, pred, clean,
-                      counts, good, rows, AT, bt, R, Rinv, xn)
+                      counts, good, rows, AT, bt, R, Rinv, xn)[0]
         if code == AMBIGUOUS:
             alive[c] = True
             return AMBIGUOUS

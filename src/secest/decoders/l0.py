@@ -271,11 +271,12 @@ class L0(Method):
         if x_guess is not None and np.all(np.isfinite(x_guess)):
             # a guess starts near its explanation: no loose first cut (it could bend x0 along a
             # weakly seen direction to fit attacked rows)
-            seed = self._refit(np.asarray(x_guess, dtype=float), r, tol, (1.0,))
+            seed, polished = self._refit_guess(np.asarray(x_guess, dtype=float), r, tol)
             if seed is not None and seed.worst > self.q:
                 seed = None
             if seed is not None and self.theorem is not None:
-                return self._single(seed, r, tol, "l0-guess", "the guessed x0 (refitted)")
+                return self._single(seed, r, tol, "l0-guess", "the guessed x0 (refitted)",
+                                    polished)
         skipped = []
         for q in range(self.q + 1):
             level = self._level(q)
@@ -331,6 +332,31 @@ class L0(Method):
             if code == k.NONE:
                 return None
         return self._refit_numpy(x, r, tol, schedule)
+
+    def _refit_guess(self, x: np.ndarray, r: np.ndarray,
+                     tol: float) -> tuple[Explanation | None, Explanation | None]:
+        """:meth:`_refit` of a guess (no loose first cuts) and, where its answer would be
+        polished (under Theorem 1 with a user ``tol``, at most ``q`` per step), the polished
+        explanation too (None otherwise): one compiled call on numba, whose polish starts on
+        the refit's own factorization; on numpy the polish is left to :meth:`_single`."""
+        k = self._k
+        if k is None:
+            return self._refit(x, r, tol, (1.0,)), None
+        N, n = self.window.Phi.shape
+        x1, p1, c1, n1 = np.empty(n), np.empty(N), np.empty(N, dtype=bool), np.empty(2, np.int64)
+        x2, p2, c2, n2 = np.empty(n), np.empty(N), np.empty(N, dtype=bool), np.empty(2, np.int64)
+        within = self.q if self.theorem is not None and self.tol is not None else -1
+        code, polish = k.guess(self._PhiT, r, x, tol, self._schedule((1.0,)), REFIT_ITERS,
+                               CERT_RATIO, self._starts64, within, POLISH_ROUNDS, x1, p1, c1, n1,
+                               x2, p2, c2, n2)
+        if code == k.AMBIGUOUS:
+            return self._refit_numpy(x, r, tol, (1.0,)), None
+        if code == k.NONE:
+            return None, None
+        seed = Explanation(x1, p1, c1, int(n1[0]), int(n1[1]))
+        if polish != k.OK:  # not run, or handed back: _single polishes
+            return seed, None
+        return seed, Explanation(x2, p2, c2, int(n2[0]), int(n2[1]))
 
     def _refit_numpy(self, x: np.ndarray, r: np.ndarray, tol: float,
                      schedule: tuple[float, ...]) -> Explanation | None:
@@ -408,10 +434,11 @@ class L0(Method):
         return e
 
     def _single(self, e: Explanation, r: np.ndarray, tol: float, path: str,
-                what: str) -> Solution:
-        """The answer under Theorem 1: the first explanation found is the only one."""
+                what: str, polished: Explanation | None = None) -> Solution:
+        """The answer under Theorem 1: the first explanation found is the only one
+        (``polished``: ``e`` polished already, by :meth:`_refit_guess`)."""
         if self.tol is not None:  # noise-free, an explanation's clean rows are all clean
-            e = self._polish(e, r, tol)
+            e = polished if polished is not None else self._polish(e, r, tol)
         msg = (
             f"sparsest explanation: {e.total} attacked entries, at most {e.worst} per step, from "
             f"{what}; unique by Theorem 1 ({self.theorem}) up to the residual tolerance "

@@ -198,7 +198,7 @@ def test_compiled_step_answers_as_the_front_end():
         idx = rng.choice(5, size=2, replace=False)
         y[idx] += rng.normal(size=2) * 100 * (1 + np.abs(y).max())
         Ys[k], x = y, sysm.A @ x
-    Ys[40, 2] = np.nan
+    Ys[40, 2] = Ys[47, 0] = np.nan
     Ys[70:95] = 0.0
     Ys[110:] *= 1e-200
     paths = set()
@@ -219,6 +219,9 @@ def test_compiled_step_answers_as_the_front_end():
             assert ra.objective == pytest.approx(rb.objective, rel=1e-9, abs=1e-300)
             # the same warm state (a different one would only cost time, so check it)
             np.testing.assert_array_equal(a._ws, b._ws)
+            # and the count of rows with a missing entry that decides whether to look for them
+            for st in (a, b):
+                assert (st._n_nan > 0) == bool(np.isnan(st.window_rows).any())
             for j in (0, 1):
                 if b._ws[j]:
                     np.testing.assert_allclose(a._xs[j], b._xs[j], rtol=1e-9,

@@ -251,7 +251,7 @@ def freeze_arrays(obj: object, *names: str) -> None:
     arrays the object owns)."""
     for attr in names:
         value = getattr(obj, attr)
-        if isinstance(value, np.ndarray):
+        if isinstance(value, np.ndarray) and value.flags.writeable:
             value.setflags(write=False)
 
 

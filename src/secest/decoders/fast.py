@@ -351,8 +351,8 @@ class CompiledStep:
     end's: tested equal.
     """
 
-    __slots__ = ("GENERAL", "state", "_m", "_run", "_NOT_FINITE", "_sf", "_si", "_wf", "_wi",
-                 "_figs", "_basis", "_n", "_rows")
+    __slots__ = ("GENERAL", "state", "_m", "_run", "_args", "_NOT_FINITE", "_sf", "_si", "_wf",
+                 "_wi", "_figs", "_n", "_rows")
 
     def __init__(self, method: FastLAD, A: np.ndarray, decoder) -> None:
         from . import _numba_stream as ks
@@ -371,7 +371,6 @@ class CompiledStep:
         sf[o_tol + 1] = ATTACK_RTOL
         self._figs = sf[o_figs:nf]
         si[:INT_HEAD] = (T, p, RESCALE_EXP)
-        self._basis = si[o_basis : o_basis + n]
         #: the stream's ring buffer and warm state (views into the packed buffers)
         self.state = (sf[:rows].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),
                       si[o_bs:o_basis])
@@ -379,27 +378,27 @@ class CompiledStep:
         self._wf, self._wi = _workspace(method._k, rows, n)
         self._m = method
         self._run = ks.stream_step
+        self._args = (method._prep, method._iopt, sf, si, self._wf, self._wi)
         self._n, self._rows = n, rows
         self.GENERAL, self._NOT_FINITE = ks.GENERAL, ks.NOT_FINITE
 
     def __call__(self, y: np.ndarray) -> StepOutcome | None:
-        m = self._m
         n = self._n
         out = np.empty(2 * n + self._rows)  # x0, x_end and the attack: the result's arrays
         attacked = np.empty(self._rows, dtype=np.bool_)
-        code, pivots, zeros = self._run(m._prep, m._iopt, self._sf, self._si, self._wf,
-                                        self._wi, y, out, attacked)
-        if code == self._NOT_FINITE:
-            return None
+        code, pivots, zeros = self._run(*self._args, y, out, attacked)
         if code < 0:
-            return StepOutcome(int(code), None, False)
+            return None if code == self._NOT_FINITE else StepOutcome(code, None, False)
         if code == FAILED:  # as solve() with this guess: HiGHS answers
-            return StepOutcome(int(code), m._highs(self.state[0].reshape(-1)), True)
-        figs = self._figs
-        return StepOutcome(int(code), Solution(
-            out[:n], DecodeStatus.OPTIMAL, CERT_MESSAGE, _PATH[int(code)], out[2 * n :],
-            float(figs[3]), self._basis.copy() if code == SIMPLEX else None, int(zeros),
-            float(figs[4]), attacked, out[n : 2 * n],
+            return StepOutcome(code, self._m._highs(self.state[0].reshape(-1)), True)
+        # read-only before the views are taken: the result's arrays are born frozen
+        out.setflags(write=False)
+        attacked.setflags(write=False)
+        figs = self._figs.tolist()
+        # (no basis: the step keeps the warm state itself)
+        return StepOutcome(code, Solution(
+            out[:n], DecodeStatus.OPTIMAL, CERT_MESSAGE, _PATH[code], out[2 * n :], figs[3],
+            None, zeros, figs[4], attacked, out[n : 2 * n],
         ), False)
 
 

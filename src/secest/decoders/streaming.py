@@ -27,6 +27,8 @@ from .secure import DEFAULT_METHOD, SecureDecoder
 
 __all__ = ["StreamingDecoder"]
 
+_F64 = np.dtype(np.float64)
+
 
 class StreamingDecoder:
     """Sliding-window secure decoder for one measurement stream.
@@ -92,6 +94,9 @@ class StreamingDecoder:
         self._step = full.stepper(system.A, self.decoder) if system.B is None else None
         if self._step is not None:
             self._Y, self._ws, self._xs, self._bs = self._step.state
+        self._flat = self._Y.reshape(-1)  # the ring as the window's residual (a view)
+        self._row = (p,)
+        self._ready = T - 1  # measurements after which an update decodes
         #: the window's rows ``y(k−T+1) … y(k)``, oldest first (NaN: missing or not yet
         #: arrived), and the inputs applied after each (the newest's 0 until ``u_prev`` gives
         #: it; None without ``B``): read-only views of the ring, which a filter's window
@@ -148,23 +153,26 @@ class StreamingDecoder:
             If ``y`` or ``u`` has the wrong length or infinite entries, or ``u`` is given for a
             system without ``B``.
         """
-        sys = self.system
-        p = sys.n_sensors
         step = self._step
         if (step is not None and u is None and u_prev is None and type(y) is np.ndarray
-                and y.dtype == np.float64 and y.shape == (p,) and self._count >= self.horizon - 1):
+                and y.dtype is _F64 and y.shape == self._row and self._count >= self._ready):
             # one compiled call: ring buffer, finiteness, guess, decode, warm state, flags
             out = step(y)
             if out is not None:
-                nan_row = out.code == step.GENERAL and bool(np.isnan(y).any())
-                self._n_nan += int(nan_row) - int(self._nan_rows[0])
-                self._nan_rows.append(nan_row)
                 self._count += 1
                 if out.code == step.GENERAL:  # a missing entry, a zero or far-off scale
+                    nan_row = bool(np.isnan(y).any())
+                    self._n_nan += int(nan_row) - int(self._nan_rows[0])
+                    self._nan_rows.append(nan_row)
                     return self._decode(None)
+                if self._n_nan:  # (none missing: the kernel saw every entry finite)
+                    self._n_nan -= int(self._nan_rows[0])
+                    self._nan_rows.append(False)
                 if out.fallback:  # HiGHS answered: the warm state learns from it here
                     self._remember(self.decoder.full, out.solution)
-                return self.decoder.result(out.solution, self._Y.reshape(-1), None)
+                return self.decoder.result(out.solution, self._flat, None)
+        sys = self.system
+        p = sys.n_sensors
         if type(y) is np.ndarray and y.dtype == np.float64 and y.shape == (p,) and math.isfinite(
             y.sum()
         ):

@@ -17,13 +17,18 @@ per-window ratios: both measured side by side in one run, so a loaded machine sl
 alike. ``same answers`` counts the windows where both give the same status, path and flags
 and ``x0`` within 1e-8 (relative).
 
-    .venv/bin/python -m bench.bench_l0 [--windows 1000] [--systems 5]
+``--profile`` prints instead where one quadrotor window's update goes, per engine: thread CPU
+time medians of its parts called in turn on the same window (interleaved, the clock's own cost
+in the "empty" row), and the level trees' sizes.
+
+    .venv/bin/python -m bench.bench_l0 [--windows 1000] [--systems 5] [--profile]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import time
 
 import numpy as np
 
@@ -123,22 +128,9 @@ def measure(rng, windows=1000, systems=5) -> list[dict]:
     random systems."""
     rows = []
     engines = _engines()
-    quad = quadrotor_case()
-    if quad is not None:
-        name, system, T, _ = quad
-        q = secest.analyze(system).max_correctable or 1
-        steps = windows + T - 1
-        X = np.empty((steps, system.n_states))
-        Y = np.empty((steps, system.n_sensors))
-        x = rng.normal(size=system.n_states)
-        for k in range(steps):
-            X[k], Y[k] = x, system.C @ x
-            x = system.A @ x
-        E = np.zeros_like(Y)  # q sensors attacked per step, drawn anew, ~100× the signal
-        for k in range(steps):
-            idx = rng.choice(system.n_sensors, size=q, replace=False)
-            E[k, idx] = rng.normal(size=q) * 1e2 * (1 + np.abs(Y[k]).max())
-        Yn = Y + E + rng.normal(0.0, NOISE, size=Y.shape)
+    case = _quad_stream(rng, windows)
+    if case is not None:
+        name, system, T, q, X, Yn = case
         timed = stream_l0(system, T, Yn, engines, q=q, tol=4 * NOISE)
 
         def err(res):  # window i starts at x(i)
@@ -158,18 +150,106 @@ def measure(rng, windows=1000, systems=5) -> list[dict]:
     return rows
 
 
+def _quad_stream(rng, windows):
+    """The quadrotor case's system, horizon, q and attacked noisy rows (as :func:`measure`)."""
+    quad = quadrotor_case()
+    if quad is None:
+        return None
+    name, system, T, _ = quad
+    q = secest.analyze(system).max_correctable or 1
+    steps = windows + T - 1
+    X = np.empty((steps, system.n_states))
+    Y = np.empty((steps, system.n_sensors))
+    x = rng.normal(size=system.n_states)
+    for k in range(steps):
+        X[k], Y[k] = x, system.C @ x
+        x = system.A @ x
+    E = np.zeros_like(Y)  # q sensors attacked per step, drawn anew, ~100× the signal
+    for k in range(steps):
+        idx = rng.choice(system.n_sensors, size=q, replace=False)
+        E[k, idx] = rng.normal(size=q) * 1e2 * (1 + np.abs(Y[k]).max())
+    return name, system, T, q, X, Y + E + rng.normal(0.0, NOISE, size=Y.shape)
+
+
+def _profile_engine(engine, name, system, T, q, Yn, repeats):
+    """Print one engine's parts of a quadrotor window's update; returns its method."""
+    tt = time.thread_time_ns
+    s = secest.StreamingDecoder(system, T, method="l0", engine=engine, q=q, tol=4 * NOISE)
+    for y in Yn[: T + 50]:
+        s.update(y)
+    dec, m = s.decoder, s.decoder.full
+    r = s.window_rows.reshape(-1).copy()
+    g = s._guess(None, True)
+    tol = m._tol(r)
+    seed = m._refit(g.x0, r, tol, (1.0,))
+    sol = m.solve_guess(r, g.x0)
+    parts = {"empty (the clock)": lambda: None}
+    if engine == "numba":
+        parts["L0._refit_guess (one compiled call: refit, polish)"] = (
+            lambda: m._refit_guess(g.x0, r, tol))
+    else:
+        parts["L0._refit (numpy: lstsq)"] = lambda: m._refit(g.x0, r, tol, (1.0,))
+        parts["L0._polish (numpy: QR, leverages)"] = lambda: m._polish(seed, r, tol)
+    parts.update({
+        "L0.solve_guess (the method)": lambda: m.solve_guess(r, g.x0),
+        "SecureDecoder.solve (front end + method)": lambda: dec.solve(m, r, g),
+        "SecureDecoder.result (the DecodeResult)": lambda: dec.result(sol, r, None),
+        "StreamingDecoder._guess (propagation)": lambda: s._guess(None, True),
+    })
+    times = {k: [] for k in parts}
+    names = list(parts)
+    for i in range(repeats):
+        for k in names if i % 2 else names[::-1]:
+            f = parts[k]
+            t0 = tt()
+            f()
+            times[k].append(tt() - t0)
+    upd = []
+    for y in Yn[T + 50 :]:
+        t0 = tt()
+        s.update(y)
+        upd.append(tt() - t0)
+    print(f"{name}, engine={engine}: CPU µs, medians of {repeats} calls on one window "
+          f"({int(seed.clean.sum())} of {r.size} rows clean)")
+    for k in names:
+        print(f"  {k:52s} {np.median(times[k]) / 1e3:7.1f}")
+    print(f"  {'StreamingDecoder.update (' + str(len(upd)) + ' next windows)':52s} "
+          f"{np.median(upd) / 1e3:7.1f}")
+    return m
+
+
+def profile(rng, repeats=2000) -> None:
+    """Print where a quadrotor window's update goes, per engine (module notes)."""
+    case = _quad_stream(rng, 250)
+    if case is None:
+        print("profile: secest.models.quadrotor not available")
+        return
+    name, system, T, q, _, Yn = case
+    for engine in _engines():
+        m = _profile_engine(engine, name.split(",")[0], system, T, q, Yn, repeats)
+    levels = [m._level(k) for k in range(q + 1)]
+    print("level trees (leaves of n + 2 rows, leaf-tested in one batched product): "
+          + ", ".join(f"q'={k}: {lv if isinstance(lv, int) else lv.n_leaves}"
+                      for k, lv in enumerate(levels)))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.bench_l0",
                                  description=__doc__.split("\n")[0])
     ap.add_argument("--windows", type=int, default=1000)
     ap.add_argument("--systems", type=int, default=5)
     ap.add_argument("--seed", type=int, default=2016)
+    ap.add_argument("--profile", action="store_true",
+                    help="where a quadrotor window's update goes, per engine")
     args = ap.parse_args(argv)
     load = os.getloadavg()
     print(f"bench_l0 — load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; BLAS threads "
           f"{os.environ.get('OPENBLAS_NUM_THREADS')}")
-    for row in measure(np.random.default_rng(args.seed), args.windows, args.systems):
-        print(format_row(row))
+    if args.profile:
+        profile(np.random.default_rng(args.seed))
+    else:
+        for row in measure(np.random.default_rng(args.seed), args.windows, args.systems):
+            print(format_row(row))
     load = os.getloadavg()
     print(f"load average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     return 0

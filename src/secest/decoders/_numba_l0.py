@@ -164,6 +164,14 @@ def _count(clean, starts, counts):
 
 
 @njit(cache=True)
+def _workspace(n, N):
+    """Scratch of the refit (``good``, ``rows``) and of :func:`_lstsq` (``AT, bt, R, Rinv``,
+    the solution ``xn``) for ``N`` rows of ``n`` states."""
+    return (np.zeros(N, np.bool_), np.empty(N, np.int64), np.empty((n, N)), np.empty(N),
+            np.empty((n, n)), np.empty((n, n)), np.empty(n))
+
+
+@njit(cache=True)
 def _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean, counts,
            good, rows, AT, bt, R, Rinv, xn):
     """:func:`refit` on the caller's workspace. Returns ``(code, factored)``: ``factored`` when
@@ -217,13 +225,7 @@ def refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean,
     """``L0._refit`` from ``x_in``: ``OK`` (the explanation in ``x, pred, clean, counts``),
     ``NONE`` (fewer than ``n`` rows within ``tol`` at the end) or ``AMBIGUOUS``."""
     n, N = PhiT.shape
-    good = np.zeros(N, np.bool_)
-    rows = np.empty(N, np.int64)
-    AT = np.empty((n, N))
-    bt = np.empty(N)
-    R = np.empty((n, n))
-    Rinv = np.empty((n, n))
-    xn = np.empty(n)
+    good, rows, AT, bt, R, Rinv, xn = _workspace(n, N)
     return _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean,
                   counts, good, rows, AT, bt, R, Rinv, xn)[0]
 
@@ -299,9 +301,9 @@ def polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts):
     the explanation's own copy and polishes it in numpy).
     """
     n, N = PhiT.shape
-    return _polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts, False,
-                   np.empty(N, np.int64), np.empty((n, N)), np.empty(N), np.empty((n, n)),
-                   np.empty((n, n)), np.empty(n))
+    _, rows, AT, bt, R, Rinv, xn = _workspace(n, N)
+    return _polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts, False, rows, AT,
+                   bt, R, Rinv, xn)
 
 
 @njit(cache=True)
@@ -312,13 +314,7 @@ def guess(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, polish_within, 
     it into ``xp, pp, cp, cnp`` (its first round on the refit's own factorization). Returns
     ``(refit code, polish code)``, the polish's ``NONE`` when it did not run."""
     n, N = PhiT.shape
-    good = np.zeros(N, np.bool_)
-    rows = np.empty(N, np.int64)
-    AT = np.empty((n, N))
-    bt = np.empty(N)
-    R = np.empty((n, n))
-    Rinv = np.empty((n, n))
-    xn = np.empty(n)
+    good, rows, AT, bt, R, Rinv, xn = _workspace(n, N)
     code, factored = _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred,
                             clean, counts, good, rows, AT, bt, R, Rinv, xn)
     if code != OK or counts[0] > polish_within:
@@ -340,13 +336,7 @@ def verify(PhiT, r, tol, schedule, max_iters, cert, starts, level_q, cands, aliv
     when none does, ``AMBIGUOUS`` where a stack is not certified (``alive`` then says which
     survivors remain to be verified, that one included)."""
     n, N = PhiT.shape
-    good = np.zeros(N, np.bool_)
-    rows = np.empty(N, np.int64)
-    AT = np.empty((n, N))
-    bt = np.empty(N)
-    R = np.empty((n, n))
-    Rinv = np.empty((n, n))
-    xn = np.empty(n)
+    good, rows, AT, bt, R, Rinv, xn = _workspace(n, N)
     x0 = np.empty(n)
     s = cands.shape[1]
     for c in range(cands.shape[0]):

@@ -210,3 +210,33 @@ def test_the_filter_bench_times_both_engines_on_every_row():
     best, compiled = time_rows(system, T, Ys, 2)
     assert compiled and best.shape == (len(LABELS), 12)
     assert np.isfinite(best).all() and (best > 0).all()
+
+
+@pytest.mark.parametrize("method", ["fast", "l0"])
+def test_an_infinite_entry_raises_before_the_secure_filter_changes(method):
+    """The row's check is made once per step (by the own decoder when it comes first, else by
+    the filter): an infinite entry raises InputError naming ``y`` at every step, before and
+    after the window is full, and the filter then goes on as one that never saw the row."""
+    rng = np.random.default_rng(9)
+    system = _system(rng, 3, 5, 0)
+    T = 4
+    x = rng.normal(size=3)
+    Ys = np.empty((16, 5))
+    for k in range(16):  # the model's outputs with sensor 0 attacked: exact windows to fuse
+        Ys[k] = system.C @ x + 1e-3 * rng.normal(size=5)
+        Ys[k, 0] += 3.0
+        x = system.A @ x
+    options = {"tol": 0.01} if method == "l0" else None
+    seen, clean = (SecureKalmanFilter(system, 1e-3, 1e-2, T, method=method,
+                                      decoder_options=options) for _ in range(2))
+    fused = 0
+    for k, y in enumerate(Ys):
+        if k in (1, T - 1, 8, 12):
+            bad = y.copy()
+            bad[k % 4 + 1] = np.inf
+            with pytest.raises(secest.InputError, match="y contains infinite entries"):
+                seen.step(bad)
+        a, b = seen.step(y), clean.step(y)
+        _same(a, b)
+        fused += method == "l0" and b.decoded and not b.flagged[1:].any() and b.flagged[0]
+    assert method == "fast" or fused >= 5  # the l0 filter found sensor 0 (and fused)

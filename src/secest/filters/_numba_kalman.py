@@ -29,33 +29,43 @@ def _array(dtype, ndim, layout):
     return types.Array(dtype, ndim, layout, readonly=True)
 
 
+@njit(cache=True)
+def scratch_size(n: int, p: int) -> int:
+    """Length of the scratch that opens :func:`work_buffer`'s buffer."""
+    return 3 * n * n + 5 * n * p + 4 * p * p
+
+
+def work_buffer(A, Q, C, R, B) -> np.ndarray:
+    """The one buffer :func:`predict_update` reads the model from and computes in: its scratch
+    (:func:`scratch_size`), then ``A``, ``Q`` (n×n), ``C`` (p×n), ``R`` (p×p), ``B`` (n×m),
+    each row by row."""
+    n, p = A.shape[0], C.shape[0]
+    parts = [np.zeros(scratch_size(n, p))] + [np.ravel(M) for M in (A, Q, C, R, B)]
+    return np.concatenate(parts).astype(np.float64)
+
+
 #: :func:`predict_update`'s one signature, compiled when this module is imported (or loaded from
 #: numba's cache): read-only arrays accept writable ones and any layout ("A") accepts every
 #: array, so no argument's flags or strides compile a second version in the middle of a run;
-#: ``A`` and ``C`` are C-contiguous (the caller's copies), for the products' vectorised loops;
-#: the state and ``out`` are step buffers (C-contiguous; ``out`` fresh and writable)
+#: the work buffer, the state and ``out`` are C-contiguous (``out`` fresh and writable)
 SIGNATURE = types.UniTuple(types.int64, 2)(
-    _array(types.float64, 2, "C"), _array(types.float64, 2, "A"), _array(types.float64, 2, "A"),
-    _array(types.float64, 2, "C"), _array(types.float64, 2, "A"), _array(types.float64, 1, "C"),
+    types.Array(types.float64, 1, "C"), types.int64, _array(types.float64, 1, "C"),
     _array(types.float64, 1, "A"), _array(types.float64, 1, "A"), _array(types.boolean, 1, "A"),
     types.boolean, types.float64, types.boolean, types.Array(types.float64, 1, "C"),
 )
 
 
 @njit(cache=True, fastmath={"reassoc", "contract"})
-def _abt(a, bt, out, add):
-    """``out = a btᵀ`` (``out += a btᵀ`` if ``add``): every entry the dot product of two
-    contiguous rows, which reassociation lets LLVM vectorise (numpy's BLAS sums in its own order
-    too; the two paths agree to rounding)."""
+def _abt(a, bt, out):
+    """``out = a btᵀ``: every entry the dot product of two contiguous rows, which reassociation
+    lets LLVM vectorise (numpy's BLAS sums in its own order too; the two paths agree to
+    rounding)."""
     for i in range(a.shape[0]):
         for j in range(bt.shape[0]):
             s = 0.0
             for k in range(a.shape[1]):
                 s += a[i, k] * bt[j, k]
-            if add:
-                out[i, j] += s
-            else:
-                out[i, j] = s
+            out[i, j] = s
 
 
 @njit(cache=True)
@@ -122,10 +132,11 @@ def _cholesky_solve(S, X, L):
 
 
 @njit(SIGNATURE, cache=True)
-def predict_update(A, B, Q, C, R, state, y, u, flags, drop, gate, predict, out):
+def predict_update(work, n, state, y, u, flags, drop, gate, predict, out):
     """One step of the filter on validated input, written into ``out``; returns ``(code, lost)``.
 
-    Parameters: the model ``A`` (n×n), ``B`` (n×m, m may be 0), ``Q``, ``C`` (p×n), ``R``; the
+    Parameters: ``work``, the model ``A`` (n×n), ``Q``, ``C`` (p×n), ``R``, ``B`` (n×m) after a
+    scratch (:func:`work_buffer`); the number of states ``n``; the
     state: ``x``, ``P`` where a step's buffer holds them (``state`` is the last step's ``out``,
     or a buffer laid out alike); the measurement ``y`` (p, NaN = missing); the input ``u`` (m;
     empty: no input); ``flags`` (p bool: the sensors the decoder flagged), left out of the
@@ -137,9 +148,16 @@ def predict_update(A, B, Q, C, R, state, y, u, flags, drop, gate, predict, out):
     missing entries, or ``NOT_DEFINITE``; ``lost`` the number of sensors not flagged that the
     gate rejected.
     """
-    n = A.shape[0]
     p = y.shape[0]
     nn = n * n
+    m = u.shape[0]
+    o = scratch_size(n, p)
+    A = work[o : o + nn].reshape((n, n))
+    Q = work[o + nn : o + 2 * nn].reshape((n, n))
+    C = work[o + 2 * nn : o + 2 * nn + p * n].reshape((p, n))
+    o += 2 * nn + p * n
+    R = work[o : o + p * p].reshape((p, p))
+    B = work[o + p * p : o + p * p + n * m].reshape((n, m))  # (n × 0 without an input)
     f = out
     x = state[n + nn : 2 * n + nn]
     P = state[2 * n + nn : 2 * n + 2 * nn].reshape((n, n))
@@ -157,9 +175,9 @@ def predict_update(A, B, Q, C, R, state, y, u, flags, drop, gate, predict, out):
     used[:] = 0.0
     missing[:] = 0.0
     rejected[:] = 0.0
-    # scratch, carved from one block: W, M, Z (n×n), (P⁻ Cᵀ)ᵀ (p×n), S (p×p), then the used
-    # sensors' rows (k ≤ p of them): C_u, Kᵀ (k×n), K, K R_u (n×k), R_u, S_u, L (k×k)
-    w = np.empty(3 * nn + 5 * n * p + 4 * p * p)
+    # the scratch, carved up: W, M, Z (n×n), (P⁻ Cᵀ)ᵀ (p×n), S (p×p), then the used sensors'
+    # rows (k ≤ p of them): C_u, Kᵀ (k×n), K, K R_u (n×k), R_u, S_u, L (k×k)
+    w = work
     W = w[:nn].reshape((n, n))
     M = w[nn : 2 * nn].reshape((n, n))
     Z = w[2 * nn : 3 * nn].reshape((n, n))
@@ -173,15 +191,15 @@ def predict_update(A, B, Q, C, R, state, y, u, flags, drop, gate, predict, out):
             s = 0.0
             for j in range(n):
                 s += A[i, j] * x[j]
-            if u.shape[0]:
+            if m:
                 t = 0.0
-                for j in range(u.shape[0]):
+                for j in range(m):
                     t += B[i, j] * u[j]
                 s += t
             xp[i] = s
         _transpose(P, Z)
-        _abt(A, Z, W, False)  # A P
-        _abt(W, A, M, False)  # (A P) Aᵀ
+        _abt(A, Z, W)  # A P
+        _abt(W, A, M)  # (A P) Aᵀ
         M += Q
         _symmetric(M, Pp)
     else:
@@ -189,8 +207,8 @@ def predict_update(A, B, Q, C, R, state, y, u, flags, drop, gate, predict, out):
         Pp[:, :] = P
 
     # -- innovation ν = y − C x⁻, S = C P⁻ Cᵀ + R, std = sqrt(S_ii); the gate and the drops
-    _abt(C, Pp, PCtT, False)  # (P⁻ Cᵀ)ᵀ = C P⁻ᵀ
-    _abt(C, PCtT, S, False)  # C (P⁻ Cᵀ)
+    _abt(C, Pp, PCtT)  # (P⁻ Cᵀ)ᵀ = C P⁻ᵀ
+    _abt(C, PCtT, S)  # C (P⁻ Cᵀ)
     S += R
     n_missing = 0
     lost = 0
@@ -257,8 +275,8 @@ def predict_update(A, B, Q, C, R, state, y, u, flags, drop, gate, predict, out):
             W[i, j] = 1.0 if i == j else 0.0
     _add_product(K, Cu, W, -1.0)
     _transpose(Pp, Z)
-    _abt(W, Z, Pu, False)  # (I − K C) P⁻, Pu as scratch
-    _abt(Pu, W, M, False)  # ((I − K C) P⁻) (I − K C)ᵀ
+    _abt(W, Z, Pu)  # (I − K C) P⁻, Pu as scratch
+    _abt(Pu, W, M)  # ((I − K C) P⁻) (I − K C)ᵀ
     KR[:, :] = 0.0
     _add_product(K, Ru, KR, 1.0)  # K R_u
     _add_product(KR, Kt, M, 1.0)  # + (K R_u) Kᵀ

@@ -27,12 +27,13 @@ _INF = float("inf")  # the compiled step's gate when there is none
 
 @functools.cache
 def _compiled():
-    """The compiled predict + update, or None when numba is not installed (numpy then runs)."""
+    """The compiled predict + update's module, or None when numba is not installed (numpy then
+    runs)."""
     try:
-        from ._numba_kalman import predict_update
+        from . import _numba_kalman
     except ImportError:
         return None
-    return predict_update
+    return _numba_kalman
 
 
 class KalmanFilter:
@@ -103,11 +104,14 @@ class KalmanFilter:
         self._none = np.zeros(p, dtype=bool)
         self._none.setflags(write=False)
         self._plain = (self._zeros, self._none, False, None, None)  # a plain step's decoder fields
-        # the compiled step's fixed arguments: A and C C-contiguous, B (n × 0 without inputs),
-        # the empty input
-        self._kernel = _compiled()
-        self._A, self._C = np.ascontiguousarray(system.A), np.ascontiguousarray(system.C)
-        self._B = _readonly(np.zeros((n, 0)) if system.B is None else system.B)
+        # the compiled step, its one buffer of the model and scratch, and the empty input
+        compiled = _compiled()
+        self._kernel = None if compiled is None else compiled.predict_update
+        self._n = n
+        self._work = None if compiled is None else compiled.work_buffer(
+            system.A, self.Q, system.C, self.R,
+            np.zeros((n, 0)) if system.B is None else system.B,
+        )
         self._no_u = _readonly(np.zeros(0))
         #: where a step's buffer holds its arrays; the state (x, P) is the last step's buffer
         self._layout = StepLayout(n, p, self._none)
@@ -313,9 +317,8 @@ class KalmanFilter:
             gate = self.gate
             out = np.empty(self._layout.size)
             n_missing, lost = kernel(
-                self._A, self._B, self.Q, self._C, self.R, self._state, y,
-                self._no_u if u is None else u, flags, drop, _INF if gate is None else gate,
-                predict, out,
+                self._work, self._n, self._state, y, self._no_u if u is None else u, flags,
+                drop, _INF if gate is None else gate, predict, out,
             )
             if n_missing >= 0:
                 out.setflags(write=False)

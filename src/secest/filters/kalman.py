@@ -113,7 +113,8 @@ class KalmanFilter:
             np.zeros((n, 0)) if system.B is None else system.B,
         )
         self._no_u = _readonly(np.zeros(0))
-        #: where a step's buffer holds its arrays; the state (x, P) is the last step's buffer
+        #: where a step's buffer holds its arrays; the state is the last compiled step's buffer,
+        #: or the pair (x, P) after a numpy step, a restart or a fusion
         self._layout = StepLayout(n, p, self._none)
         self.reset()
 
@@ -128,7 +129,7 @@ class KalmanFilter:
     def reset(self) -> None:
         """Return to the prior ``(x0, P0)``; the next :meth:`step` is step 0."""
         self.k = 0
-        self._set_state(self.x0, self.P0)
+        self._set_state(self.x0, self.P0)  # read-only
 
     def restart(self, x: object, P: object) -> None:
         """Continue from the estimate ``x`` with covariance ``P`` (e.g. another estimator's);
@@ -144,36 +145,46 @@ class KalmanFilter:
         x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",))
         P = np.array(as_covariance("P", P, n, definite=False), dtype=float)
         # both checked first: a bad P changes nothing
-        self._set_state(x, 0.5 * (P + P.T))
+        self._set_state(_readonly(x), _readonly(0.5 * (P + P.T)))
 
     def _set_state(self, x: np.ndarray, P: np.ndarray) -> None:
-        """Continue from ``x``, ``P`` (checked): the state is a step buffer holding them (read-only,
-        as every step's, which the records share; one compiled signature)."""
+        """Continue from ``x``, ``P`` (checked, and not changed after: the records share them)."""
+        self._state = (x, P)
+
+    def _state_buffer(self) -> np.ndarray:
+        """The state ``(x, P)`` as the compiled step reads it, a step buffer (the last compiled
+        step's is one already; this packs the pair a numpy step, a restart or a fusion set)."""
+        x, P = self._state
         lay = self._layout
-        state = np.zeros(lay.size)
-        state[lay.x] = x
-        state[lay.P] = P.ravel()
-        state.setflags(write=False)
-        self._state = state
+        buf = np.zeros(lay.size)
+        buf[lay.x] = x
+        buf[lay.P] = P.ravel()
+        buf.setflags(write=False)
+        self._state = buf
+        return buf
 
     @property
     def _x(self) -> np.ndarray:
-        """The estimate, a read-only view of the state buffer."""
-        return self._state[self._layout.x]
+        """The estimate (read-only once a record holds it)."""
+        state = self._state
+        return state[0] if type(state) is tuple else state[self._layout.x]
 
     @_x.setter
     def _x(self, x: np.ndarray) -> None:
-        self._set_state(x, self._P)
+        self._state = (x, self._P)
 
     @property
     def _P(self) -> np.ndarray:
-        """The covariance, a read-only view of the state buffer."""
+        """The covariance (read-only once a record holds it)."""
+        state = self._state
+        if type(state) is tuple:
+            return state[1]
         lay = self._layout
-        return self._state[lay.P].reshape(lay.n, lay.n)
+        return state[lay.P].reshape(lay.n, lay.n)
 
     @_P.setter
     def _P(self, P: np.ndarray) -> None:
-        self._set_state(self._x, P)
+        self._state = (self._x, P)
 
     @property
     def x(self) -> np.ndarray:
@@ -315,10 +326,13 @@ class KalmanFilter:
         kernel = self._kernel
         if kernel is not None:
             gate = self.gate
+            state = self._state
+            if type(state) is tuple:
+                state = self._state_buffer()
             out = np.empty(self._layout.size)
             n_missing, lost = kernel(
-                self._work, self._n, self._state, y, self._no_u if u is None else u, flags,
-                drop, _INF if gate is None else gate, predict, out,
+                self._work, self._n, state, y, self._no_u if u is None else u, flags, drop,
+                _INF if gate is None else gate, predict, out,
             )
             if n_missing >= 0:
                 out.setflags(write=False)

@@ -27,7 +27,7 @@ from .fusion import (
     WindowRows,
     within_attack_model,
 )
-from .kalman import _F64, DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
+from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
 from .records import Estimate, FilterTrace, SteadyState
 
 __all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "FUSIONS", "FUSION_CONSISTENCY", "PERSISTENCE",
@@ -280,9 +280,6 @@ class SecureKalmanFilter:
         self._fusion = (WindowFusion(self._fit, kf.Q, kf.R, kf.x0, kf.P0, persistence,
                                      self.decoder if self.decoder is not None else self._rows)
                         if self._fuse else None)
-        #: the own decoder's update is the step's first change and checks a float64 row's
-        #: entries itself (an infinite one raises the same InputError before anything changed)
-        self._decoder_checks_y = self.decoder is not None and self._fusion is None
         self.reset()
 
     def _tolerance(self, attack_tol: object) -> np.ndarray:
@@ -368,11 +365,7 @@ class SecureKalmanFilter:
             If ``y`` or ``u`` has the wrong shape or infinite entries, ``u`` is given for a
             system without ``B``, or ``decoded`` is missing or not a DecodeResult.
         """
-        kf = self.kf
-        if not (decoded is _OWN and self._decoder_checks_y and type(y) is np.ndarray
-                and y.dtype is _F64 and y.shape == kf._none.shape):
-            y = kf._check_y(y)
-        return self._step(y, None if u is None else kf._check_u(u), decoded)
+        return self._step(self.kf._check_y(y), self.kf._check_u(u), decoded)
 
     def _step(self, y: np.ndarray, u: np.ndarray | None, decoded: object = _OWN) -> Estimate:
         """:meth:`step` on validated ``y`` and ``u`` (a batch run validates once)."""

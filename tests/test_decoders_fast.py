@@ -327,6 +327,52 @@ def test_numba_kernel_is_the_numpy_algorithm_compiled():
     assert same >= 22  # rounding may tip a tie in pricing once in a while, not the algorithm
 
 
+def _ratio_test_by_sorting(alpha, u, res, slack):
+    """The long step as the numpy engine states it: the candidates' breakpoints stably sorted,
+    weights summed in that order; (entering row, its breakpoint, the rows passed)."""
+    cand = np.flatnonzero(u * alpha > 0.0)
+    t = np.maximum(res[cand] / alpha[cand], 0.0)
+    order = np.argsort(t, kind="stable")
+    cum = np.cumsum(2.0 * np.abs(alpha[cand[order]]))
+    k = int(np.searchsorted(cum, slack, side="left"))
+    if k >= cand.size:
+        return -1, 0.0, set()
+    return int(cand[order[k]]), float(t[order[k]]), set(cand[order[:k]].tolist())
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@given(seed=st.integers(0, 2**32 - 1), m=st.sampled_from([3, 12, 60, 230]),
+       ties=st.sampled_from([0, 2, 8]), zeros=st.floats(0.0, 0.6),
+       share=st.sampled_from([1e-3, 0.05, 0.3, 0.9, 1.5]))
+def test_compiled_long_step_enters_the_row_a_sort_would(seed, m, ties, zeros, share):
+    """The compiled ratio test (a bisection over vectorised passes, no sort) against a stable
+    sort and running sum: the same entering row and breakpoint, the same rows passed — with
+    ties (breakpoints rounded to ``ties`` digits), zero breakpoints (a degenerate vertex), basis
+    rows (u = 0), breakpoints spread over many decades, and a slack that no weight reaches."""
+    from secest.decoders._numba_simplex import _long_step
+
+    rng = np.random.default_rng(seed)
+    alpha = rng.normal(size=m) * 10.0 ** rng.uniform(-3, 3, size=m)
+    u = rng.choice([-1.0, 1.0, 0.0], size=m, p=[0.45, 0.45, 0.1])
+    t = 10.0 ** rng.uniform(-6, 6, size=m)
+    if ties:
+        t = np.round(rng.uniform(0, 1, size=m), ties // 4 + 1)  # few distinct values
+    t[rng.uniform(size=m) < zeros] = 0.0
+    res = t * alpha * np.sign(u * alpha)  # dual feasible: res·u ≥ 0, breakpoint t on a candidate
+    res[u == 0.0] = 0.0
+    cand = u * alpha > 0.0
+    slack = share * 2.0 * np.abs(alpha[cand]).sum()
+    want = _ratio_test_by_sorting(alpha, u, res, slack)
+    flips = np.empty(m, np.int64)
+    q, tq, F = _long_step(alpha, u, res, slack, np.empty(m), np.empty(m), np.empty(m, np.int64),
+                          flips)
+    if want[0] < 0:
+        assert q < 0
+        return
+    assert (q, tq) == want[:2]
+    assert set(flips[:F].tolist()) == want[2] and F == len(want[2])
+
+
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 def test_batch_threads_order_and_shift_guess_agree():
     """Consecutive windows (the shift guess), shuffled ones (cold starts) and 2 threads agree."""

@@ -181,77 +181,127 @@ def _fit_basis(Phi, r, basis, x, PB, work, Binv):
         x[a] = s
     return True
 
+#: the long step sorts the breakpoints outright once at most this many are left in its bracket
+STEP_SORT = 8
+
+
+@njit(cache=True, fastmath=_FM, error_model="numpy")
+def _breakpoints(alpha, u, res, ct, cw):
+    """Every row's breakpoint ``ct_i = max(res_i/α_i, 0)`` and weight ``cw_i = 2|α_i|`` if it
+    is a candidate (its residual moves towards zero: ``u_i α_i > 0``), else +inf and 0; returns
+    the candidates' total weight. Selects, not branches: one vectorised pass (error_model numpy:
+    a division by α_i = 0, a basis row's, is not raised; its value is unused)."""
+    total = 0.0
+    for i in range(alpha.shape[0]):
+        a = alpha[i]
+        c = u[i] * a > 0.0  # u = 0 on the basis rows
+        q = res[i] / a
+        t = q if q > 0.0 else 0.0
+        ct[i] = t if c else np.inf
+        wgt = 2.0 * abs(a)
+        wgt = wgt if c else 0.0
+        cw[i] = wgt
+        total += wgt
+    return total
+
+
 @njit(cache=True, fastmath=_FM)
-def _weight_upto(ct, cw, nc, v):
-    """Σ cw_j over the candidates with ct_j ≤ v (a branch-free pass the compiler vectorises)."""
+def _span(ct, cw):
+    """The smallest and the largest candidate breakpoint (one vectorised pass)."""
+    lo = np.inf
+    hi = 0.0
+    for j in range(ct.shape[0]):
+        t = ct[j]
+        lo = t if t < lo else lo
+        tm = t if cw[j] > 0.0 else 0.0
+        hi = tm if tm > hi else hi
+    return lo, hi
+
+
+@njit(cache=True, fastmath=_FM)
+def _weight_upto(ct, cw, v):
+    """Σ cw_j and the count of candidates over the rows with ct_j ≤ v (one vectorised pass;
+    a non-candidate's +inf is never ≤ a finite v)."""
     s = 0.0
-    for j in range(nc):
-        s += cw[j] if ct[j] <= v else 0.0
-    return s
+    c = 0.0
+    for j in range(ct.shape[0]):
+        le = ct[j] <= v
+        s += cw[j] if le else 0.0
+        c += 1.0 if le else 0.0
+    return s, c
 
 
 @njit(cache=True)
-def _long_step(alpha, u, res, slack, ct, cw, ci, flips):
-    """The bound-flipping ratio test by weighted selection, without sorting.
+def _long_step(alpha, u, res, slack, ct, cw, P, flips):
+    """The bound-flipping ratio test by weighted bisection, without sorting.
 
     Breakpoints ``t_j = max(res_j/α_j, 0)`` of the rows whose residual moves towards zero are
-    passed in increasing ``t`` while their weights ``2|α_j|`` sum below ``slack``; the first that
-    reaches it enters. The threshold ``t*`` is found by bisection over the candidates' own values
-    (expected O(log candidates) branch-free weight passes: data-dependent branches, not flops,
-    are what a pivot costs at this size). Returns ``(q, tq, F)``: ``flips[:F]`` are the rows
-    passed, ``q`` enters at step ``tq``; ``q = −1`` when the weights never reach ``slack``.
+    passed in increasing ``(t, j)`` while their weights ``2|α_j|`` sum below ``slack``; the first
+    that reaches it enters (the numpy engine's stable sort and running sum). Every row keeps its
+    place in ``ct``/``cw`` (:func:`_breakpoints`: a non-candidate at +inf with weight 0), so
+    that each pass over them is branch-free and vectorises: data-dependent branches, mispredicted
+    on every new pivot, not flops, are what a pivot costs at this size (compacting the
+    candidates into short arrays and picking each bisection's pivot by a scan were ~2.4 µs of
+    a ~4 µs pivot in a stream). The threshold is bracketed ``(lo, hi]`` — weight up to ``lo``
+    below the slack, up to ``hi`` reaching it — by bisection on the breakpoints' values
+    (geometric while the bracket spans more than a factor 4, zero first when a breakpoint is
+    zero), each step one weight-and-count pass, until at most ``STEP_SORT`` candidates are
+    left inside; those are sorted by ``(t, j)`` and walked from the weight up to ``lo``.
+    ``P``: int scratch of m. Returns ``(q, tq, F)``: ``flips[:F]`` are the rows passed, ``q``
+    enters at step ``tq``; ``q = −1`` when the weights never reach ``slack``.
     """
     m = alpha.shape[0]
-    nc = 0
-    total = 0.0
-    for i in range(m):  # branch-free compaction of the candidates
-        a = alpha[i]
-        c = u[i] * a > 0.0  # u = 0 on the basis rows
-        den = a if c else 1.0
-        ct[nc] = max(res[i] / den, 0.0)
-        wgt = 2.0 * abs(a)
-        cw[nc] = wgt
-        ci[nc] = i
-        total += wgt if c else 0.0
-        nc += 1 if c else 0
-    if nc == 0 or total < slack:
+    total = _breakpoints(alpha, u, res, ct, cw)
+    if not total >= slack or total == 0.0:
         return -1, 0.0, 0
-    lo = -1.0  # weight up to lo is below slack
-    hi = np.inf  # weight up to hi reaches it
-    start = 0
-    for _ in range(4 * nc + 8):
-        # a pivot strictly inside (lo, hi): the next candidate found from a rotating start
-        v = -1.0
-        for k in range(nc):
-            j = start + k
-            if j >= nc:
-                j -= nc
-            t = ct[j]
-            if t > lo and t < hi:
-                v = t
-                start = j + 1 if j + 1 < nc else 0
-                break
-        if v < 0.0:
-            break  # no candidate strictly inside: t* = hi
-        if _weight_upto(ct, cw, nc, v) >= slack:
-            hi = v
+    tmin, tmax = _span(ct, cw)
+    lo, wlo, clo = -1.0, 0.0, 0.0  # the weight and count up to lo
+    hi = tmax
+    chi = _weight_upto(ct, cw, hi)[1]
+    for _ in range(200):
+        if chi - clo <= STEP_SORT:
+            break
+        a = lo if lo > tmin else tmin
+        if a <= 0.0:  # zero breakpoints (ties of a degenerate vertex) apart first
+            v = 0.0 if lo < 0.0 else hi * 2.0**-40
+        elif hi > 4.0 * a:
+            v = np.sqrt(a) * np.sqrt(hi)
         else:
-            lo = v
-    # pass every candidate below t*; among those at t* (ties), in order until slack is reached
+            v = 0.5 * (a + hi)
+        if not (v > lo and v < hi):
+            break  # ties: what is left is sorted
+        wv, cv = _weight_upto(ct, cw, v)
+        if wv >= slack:
+            hi, chi = v, cv
+        else:
+            lo, wlo, clo = v, wv, cv
+    e = 0
+    for j in range(m):  # the candidates up to hi, branch-free
+        P[e] = j
+        e += int((ct[j] <= hi) & (cw[j] > 0.0))
     F = 0
-    acc = 0.0
-    for j in range(nc):
-        if ct[j] < hi:
-            flips[F] = ci[j]
+    k = 0
+    for c in range(e):  # up to lo: passed; in (lo, hi]: sorted by (t, j) into P[:k]
+        j = P[c]
+        t = ct[j]
+        if t <= lo:
+            flips[F] = j
             F += 1
-            acc += cw[j]
-    for j in range(nc):
-        if ct[j] == hi:
-            acc += cw[j]
-            if acc >= slack:
-                return ci[j], hi, F
-            flips[F] = ci[j]
-            F += 1
+        else:
+            b = k
+            while b > 0 and ct[P[b - 1]] > t:
+                P[b] = P[b - 1]
+                b -= 1
+            P[b] = j
+            k += 1
+    acc = wlo
+    for c in range(k):
+        j = P[c]
+        acc += cw[j]
+        if acc >= slack:
+            return j, ct[j], F
+        flips[F] = j
+        F += 1
     return -1, 0.0, 0
 
 

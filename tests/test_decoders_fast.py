@@ -291,6 +291,38 @@ def test_pick_basis_takes_the_candidates_first_by_score(engine):
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@given(seed=st.integers(0, 2**32 - 1), m=st.sampled_from([12, 60, 230]),
+       rank=st.sampled_from([3, 10]), ties=st.booleans(), infs=st.floats(0.0, 0.9),
+       nans=st.sampled_from([0, 1, 5]), spread=st.sampled_from([0.0, 6.0]))
+def test_compiled_pick_takes_the_rows_a_stable_sort_would(seed, m, rank, ties, infs, nans,
+                                                          spread):
+    """The compiled pick (its sorted order made a value range at a time) against the numpy
+    pick (a stable argsort): the same rows, with ties, infinite scores (the Farkas score's rows
+    off the exact fit), NaN scores (past the candidates), scores over many decades, dependent
+    rows (Φ of rank ``rank`` < n when 3) and candidates first."""
+    from secest.decoders import _fast_numba
+
+    rng = np.random.default_rng(seed)
+    n = 10
+    Phi = rng.normal(size=(m, rank)) @ rng.normal(size=(rank, n))
+    Phi += 1e-3 * rng.normal(size=(m, n)) * (rng.uniform(size=(m, 1)) < 0.5)
+    score = rng.uniform(size=m) * 10.0 ** rng.uniform(-spread, spread, size=m)
+    if ties:
+        score = np.round(score, 1)
+    score[rng.uniform(size=m) < infs] = np.inf
+    score[rng.choice(m, size=min(nans, m), replace=False)] = np.nan
+    # candidates with a score (a NaN among them is ordered differently by the two engines'
+    # candidate sorts; the kernels' scores are never NaN)
+    pref = rng.choice(np.flatnonzero(~np.isnan(score)), size=int(rng.integers(0, 15)))
+    want = _lad_numpy.pick_basis(Phi, score, pref)
+    got = np.empty(n, np.int64)
+    ok = _fast_numba._pick_basis(Phi, score, pref.astype(np.int64), got)
+    assert ok == (want is not None)
+    if ok:
+        assert list(got) == list(want)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 def test_numba_kernel_is_the_numpy_algorithm_compiled():
     """Window by window the two engines take the same path, pivot as often, end on the same
     basis and answer the same x0 (cold IRLS starts, propagated guesses and simplex starts)."""

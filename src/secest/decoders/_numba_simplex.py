@@ -94,8 +94,9 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
     """Greedy: the candidate rows ``pref`` first, then every row, each by increasing score (ties
     by index), kept if independent enough — the numpy engine's order and choices.
 
-    The sorted order is produced in chunks of the ``3n`` next best-scored rows (one pass over
-    the rows into a short sorted buffer each), so that a pick that needs few rows sorts few.
+    The sorted order is produced in chunks of about the ``3n`` next best-scored rows (a value
+    range of the scores found by bisection, collected and sorted), so that a pick that needs
+    few rows sorts few, with no data-dependent branch over the whole window.
     ``sf``, ``si``: float and int scratch (:func:`scratch_sizes`; ``pref`` has at most m rows).
     """
     m, n = Phi.shape
@@ -105,7 +106,7 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
     # the candidates, valid and sorted by (score, index): insertion into a short list
     np_ = 0
     kc = min(m, 3 * n)
-    if pref.size + kc <= si.size:
+    if pref.size + m <= si.size:
         cand = si[: pref.size]
     else:  # more candidates than rows (duplicates): not from the scratch
         cand = np.empty(pref.size, dtype=np.int64)
@@ -125,38 +126,62 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
         k = _offer(Phi, cand[c], Q, v, basis, k)
         if k == n:
             return True
-    order = si[si.size - kc :]
-    keys = sf[n * n + n : n * n + n + kc]
-    last_s = -np.inf
-    last_i = -1
+    # then every row in sorted order, a chunk at a time: the rows whose score lies in the next
+    # value range (last, hi], kc/2 to kc of them (hi by bisection on the scores' values, one
+    # branch-free count pass a step), collected branch-free, then sorted by (score, index).
+    # Consecutive ranges are adjacent, so the chunks in turn are the stable sorted order.
+    order = si[si.size - m :]
+    smin, smax, fmax = _score_span(score)
+    last = -np.inf
+    c_last = 0.0  # rows with a score ≤ last
     done = 0
-    while done < m:
+    while done < m and last < smax:
+        hi = smax
+        c_hi = _count_upto(score, hi)
+        lo = last
+        if c_hi - c_last > kc and hi == np.inf and fmax > last:
+            c_f = _count_upto(score, fmax)  # the finite scores apart from the infinite ones
+            if c_f - c_last >= kc // 2:
+                hi, c_hi = fmax, c_f
+            else:
+                lo = fmax
+        for _ in range(200):
+            if c_hi - c_last <= kc or hi == np.inf:
+                break
+            a = lo if lo > smin else smin
+            if a <= 0.0:
+                t = 0.0 if lo < 0.0 else hi * 2.0**-40
+            elif hi > 4.0 * a:
+                t = np.sqrt(a) * np.sqrt(hi)
+            else:
+                t = 0.5 * (a + hi)
+            if not (t > lo and t < hi):
+                break  # ties: the chunk is what is left below hi
+            ct = _count_upto(score, t)
+            if ct - c_last >= kc // 2:
+                hi, c_hi = t, ct
+            else:
+                lo = t
         filled = 0
-        for i in range(m):
+        for i in range(m):  # the rows in (last, hi], branch-free
             sc = score[i]
-            if not (sc > last_s or (sc == last_s and i > last_i)):
-                continue  # already in an earlier chunk
-            if filled == kc and sc >= keys[kc - 1]:
-                continue
-            pos = filled if filled < kc else kc - 1
-            while pos > 0 and keys[pos - 1] > sc:
-                if pos < kc:
-                    keys[pos] = keys[pos - 1]
-                    order[pos] = order[pos - 1]
-                pos -= 1
-            keys[pos] = sc
-            order[pos] = i
-            if filled < kc:
-                filled += 1
-        if filled == 0:
-            break
+            order[filled] = i
+            filled += 1 if (sc > last) & (sc <= hi) else 0
+        for c in range(1, filled):  # by (score, index): the collection is in index order
+            i = order[c]
+            sc = score[i]
+            b = c
+            while b > 0 and score[order[b - 1]] > sc:
+                order[b] = order[b - 1]
+                b -= 1
+            order[b] = i
         for c in range(filled):
             k = _offer(Phi, order[c], Q, v, basis, k)
             if k == n:
                 return True
         done += filled
-        last_s = keys[filled - 1]
-        last_i = order[filled - 1]
+        last = hi
+        c_last = c_hi
     if done < m:  # rows no comparison reaches (a NaN score): the rest of the stable order
         full = np.argsort(score, kind="mergesort")
         for c in range(done, m):
@@ -164,6 +189,31 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
             if k == n:
                 return True
     return False
+
+
+@njit(cache=True, fastmath={"reassoc", "nsz"})
+def _count_upto(score, v):
+    """How many scores are ≤ v (NaN never is): one branch-free pass."""
+    c = 0.0
+    for i in range(score.shape[0]):
+        c += 1.0 if score[i] <= v else 0.0
+    return c
+
+
+@njit(cache=True)
+def _score_span(score):
+    """The smallest and the largest score, and the largest finite one (NaN skipped; -inf when
+    there is none)."""
+    lo = np.inf
+    hi = -np.inf
+    fhi = -np.inf
+    for i in range(score.shape[0]):
+        sc = score[i]
+        lo = sc if sc < lo else lo
+        hi = sc if sc > hi else hi
+        f = sc if sc < np.inf else -np.inf
+        fhi = f if f > fhi else fhi
+    return lo, hi, fhi
 
 
 @njit(cache=True)

@@ -20,7 +20,7 @@ from secest.attacks import Attack
 from secest.decoders import SecureDecoder, StreamingDecoder
 from secest.decoders import fast as fast_module
 from secest.experiments import mitm
-from secest.filters import KalmanFilter, SecureKalmanFilter, fusion, kalman
+from secest.filters import KalmanFilter, SecureKalmanFilter, batch, fusion
 from secest.scenarios import load_scenario
 
 
@@ -54,7 +54,7 @@ def walk(monkeypatch):
         return key
 
     _count(monkeypatch, simulate, "_check_finite", rows_of("simulate._check_finite", 1))
-    _count(monkeypatch, kalman, "_check_batch", rows_of("kalman._check_batch", 1))
+    _count(monkeypatch, batch, "_check_batch", rows_of("batch._check_batch", 1))
     _count(monkeypatch, KalmanFilter, "_check_y", rows_of("KalmanFilter._check_y", 1))
     _count(monkeypatch, StreamingDecoder, "update", rows_of("StreamingDecoder.update", 1))
     _count(monkeypatch, Attack, "apply", rows_of("Attack.apply", 1))
@@ -164,11 +164,11 @@ def test_secure_filter_batch_checks_the_record_once(monkeypatch):
     skf = SecureKalmanFilter(system, 1e-4, 1e-2, 8, method="fast")
     N = 15
     Ys, Us = rng.normal(size=(N, 5)), rng.normal(size=(N, 2))
-    batch = _count(monkeypatch, kalman, "_check_batch", lambda a, kw, out: "batch")
+    checks = _count(monkeypatch, batch, "_check_batch", lambda a, kw, out: "batch")
     row = _count(monkeypatch, KalmanFilter, "_check_y", lambda a, kw, out: "y")
     public = _count(monkeypatch, StreamingDecoder, "update", lambda a, kw, out: "update")
     trace = skf.filter(Ys, Us)
-    assert batch == Counter({"batch": 1}) and row == Counter() and public == Counter()
+    assert checks == Counter({"batch": 1}) and row == Counter() and public == Counter()
     # and it is the filter stepped by hand (whose steps check each row)
     monkeypatch.undo()
     by_hand = SecureKalmanFilter(system, 1e-4, 1e-2, 8, method="fast")

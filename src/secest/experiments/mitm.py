@@ -10,7 +10,7 @@ import numpy as np
 from .._validation import InputError
 from ..analysis import sensor_loss_conditioning
 from ..decoders.secure import DEFAULT_METHOD
-from ..filters.kalman import run_checked
+from ..filters.batch import run_checked
 from ..metrics import attack_estimate_rmse, position_error, rmse
 from ..models import quadrotor
 from ..scenarios import Scenario

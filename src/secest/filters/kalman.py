@@ -1,7 +1,8 @@
-"""Kalman filters: the time-varying filter with filterpy's ``predict`` / ``update`` split, and an
-innovation-gated one (PX4 EKF2's per-measurement test).
+"""The time-varying Kalman filter with filterpy's ``predict`` / ``update`` split (its
+innovation-gated variant is :mod:`secest.filters.gated`, its steady state
+:mod:`secest.filters.steady`, its runs over a record :mod:`secest.filters.batch`).
 
-Both have the streaming interface ``step(y, u) -> Estimate`` (predict with ``u(k−1)`` except at
+It has the streaming interface ``step(y, u) -> Estimate`` (predict with ``u(k−1)`` except at
 step 0, then update with ``y(k)``) and the batch convenience ``filter(Ys, Us) -> FilterTrace``.
 """
 
@@ -10,17 +11,16 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, solve_discrete_are
 from scipy.linalg.lapack import dposv as _dposv
 
-from .._validation import InputError, as_array, as_covariance, as_positive_float
+from .._validation import InputError, as_array, as_covariance, readonly
 from ..systems import LTISystem, as_system
+from .batch import run_batch
 from .records import Estimate, FilterTrace, SteadyState, StepLayout, packed_estimate
+from .steady import steady_state
 
-__all__ = ["DEFAULT_GATE", "GatedKalmanFilter", "KalmanFilter"]
+__all__ = ["KalmanFilter"]
 
-#: Default innovation gate in standard deviations (PX4 EKF2's default GPS position gate).
-DEFAULT_GATE = 5.0
 _F64 = np.dtype(np.float64)  # a float64 array's dtype is this object (the row check's test)
 _INF = float("inf")  # the compiled step's gate when there is none
 
@@ -88,19 +88,19 @@ class KalmanFilter:
         system = as_system(system)  # an LTISystem, or a python-control StateSpace converted
         n, p = system.n_states, system.n_sensors
         self.system = system
-        self.Q = _readonly(as_covariance("Q", Q, n, definite=False))
-        self.R = _readonly(as_covariance("R", R, p, definite=True))
+        self.Q = _frozen_copy(as_covariance("Q", Q, n, definite=False))
+        self.R = _frozen_copy(as_covariance("R", R, p, definite=True))
         if x0 is None:
             x0 = np.zeros(n)
-        self.x0 = _readonly(as_array("x0", x0, 1, (n,), labels=(f"n_states={n}",)))
-        self.P0 = _readonly(
+        self.x0 = _frozen_copy(as_array("x0", x0, 1, (n,), labels=(f"n_states={n}",)))
+        self.P0 = _frozen_copy(
             np.eye(n) if P0 is None else as_covariance("P0", P0, n, definite=False)
         )
         # fixed per filter, so made once here rather than at every reset
         self._eye = np.eye(n)
         # views: the same products as C.T, A.T each step, one attribute lookup
         self._Ct, self._At = system.C.T, system.A.T
-        self._zeros = _readonly(np.zeros(p))  # shared by the records of plain updates
+        self._zeros = _frozen_copy(np.zeros(p))  # shared by the records of plain updates
         self._none = np.zeros(p, dtype=bool)
         self._none.setflags(write=False)
         self._plain = (self._zeros, self._none, False, None, None)  # a plain step's decoder fields
@@ -112,7 +112,7 @@ class KalmanFilter:
             system.A, self.Q, system.C, self.R,
             np.zeros((n, 0)) if system.B is None else system.B,
         )
-        self._no_u = _readonly(np.zeros(0))
+        self._no_u = _frozen_copy(np.zeros(0))
         #: where a step's buffer holds its arrays; the state is the last compiled step's buffer,
         #: or the pair (x, P) after a numpy step, a restart or a fusion
         self._layout = StepLayout(n, p, self._none)
@@ -145,7 +145,7 @@ class KalmanFilter:
         x = as_array("x", x, 1, (n,), labels=(f"n_states={n}",))
         P = np.array(as_covariance("P", P, n, definite=False), dtype=float)
         # both checked first: a bad P changes nothing
-        self._set_state(_readonly(x), _readonly(0.5 * (P + P.T)))
+        self._set_state(_frozen_copy(x), _frozen_copy(0.5 * (P + P.T)))
 
     def _set_state(self, x: np.ndarray, P: np.ndarray) -> None:
         """Continue from ``x``, ``P`` (checked, and not changed after: the records share them)."""
@@ -206,21 +206,7 @@ class KalmanFilter:
             If the DARE has no stabilising solution (``(A, C)`` not detectable, or
             ``(A, Q^½)`` with an unreachable mode on the unit circle).
         """
-        A, C, Q, R = self.system.A, self.system.C, self.Q, self.R
-        try:
-            # P⁻ = A P⁻ Aᵀ − A P⁻ Cᵀ (C P⁻ Cᵀ + R)⁻¹ C P⁻ Aᵀ + Q   (the filter DARE = dual of LQR)
-            P_prior = solve_discrete_are(A.T, C.T, Q, R)
-        except (np.linalg.LinAlgError, ValueError) as err:
-            raise InputError(
-                f"the filter's Riccati equation has no stabilising solution ({err}); expected "
-                "(A, C) detectable and no unreachable mode of (A, Q) on the unit circle"
-            ) from err
-        P_prior = 0.5 * (P_prior + P_prior.T)
-        S = C @ P_prior @ C.T + R  # S = C P⁻ Cᵀ + R
-        K = cho_solve(cho_factor(S), C @ P_prior).T  # K = P⁻ Cᵀ S⁻¹
-        I_KC = np.eye(self.system.n_states) - K @ C
-        P = I_KC @ P_prior @ I_KC.T + K @ R @ K.T  # Joseph form
-        return SteadyState(gain=K, P_prior=P_prior, P=0.5 * (P + P.T))
+        return steady_state(self.system, self.Q, self.R)
 
     def steady_state_gain(self) -> np.ndarray:
         """The steady-state Kalman gain ``K`` (n_states × n_sensors); see :meth:`steady_state`."""
@@ -473,42 +459,7 @@ class KalmanFilter:
         InputError
             If ``Ys`` or ``Us`` has the wrong shape, or ``Us`` is given without ``B``.
         """
-        return _run_batch(self, Ys, Us)
-
-
-class GatedKalmanFilter(KalmanFilter):
-    """Kalman filter that drops measurements whose normalised innovation exceeds a gate.
-
-    Sensor ``i`` is rejected at step ``k`` when ``|ν_i| / sqrt(S_ii) > gate``, with ``S`` the
-    innovation covariance of the sensors that reported; the update then uses the others.
-    This is the per-measurement innovation test of PX4's EKF2 (test ratio
-    ``ν² / (gate² S) > 1``; its GPS position gate defaults to 5 σ).
-
-    Parameters
-    ----------
-    system, Q, R, x0, P0
-        As for :class:`KalmanFilter`.
-    gate : float, optional
-        Gate in standard deviations; default ``DEFAULT_GATE`` (5).
-
-    Raises
-    ------
-    InputError
-        As for :class:`KalmanFilter`, and if ``gate`` is not a positive number.
-
-    Notes
-    -----
-    The gate rejects outliers (a spike, a jump), not slow drifts: a ramp that grows by less
-    than a gate's width per step pulls the estimate along with it, each innovation staying
-    inside the gate. That is the known weakness of innovation gating that PX4 users meet with
-    slowly drifting GPS spoofing. PX4 also resets to the measurement after a rejection timeout;
-    this filter does not.
-    """
-
-    def __init__(self, system: LTISystem, Q: object, R: object, *, x0: object = None,
-                 P0: object = None, gate: float = DEFAULT_GATE) -> None:
-        self.gate = as_positive_float("gate", gate)
-        super().__init__(system, Q, R, x0=x0, P0=P0)
+        return run_batch(self, Ys, Us)
 
 
 def _gain(S: np.ndarray, PCt: np.ndarray) -> np.ndarray:
@@ -521,47 +472,6 @@ def _gain(S: np.ndarray, PCt: np.ndarray) -> np.ndarray:
     return Kt.T
 
 
-def _readonly(arr: np.ndarray) -> np.ndarray:
-    arr = np.array(arr, dtype=float)
-    arr.setflags(write=False)
-    return arr
-
-
-def _check_batch(system: LTISystem, Ys: object, Us: object):
-    """Validated ``Ys`` (N, p) and ``Us`` (N or N−1, m) of a batch run."""
-    p, m = system.n_sensors, system.n_inputs
-    Ys = as_array("Ys", Ys, 2, (None, p), allow_nan=True, labels=(None, f"n_sensors={p}"))
-    N = Ys.shape[0]
-    if Us is not None:
-        if m == 0:
-            raise InputError("Us was given but the system has no input matrix B; pass Us=None")
-        Us = as_array("Us", Us, 2, (None, m), labels=(None, f"n_inputs={m}"))
-        if Us.shape[0] not in (N, max(N - 1, 0)):
-            raise InputError(
-                f"Us has {Us.shape[0]} rows; expected N={N} or N-1={max(N - 1, 0)} "
-                "(row k is u(k), applied between steps k and k+1)"
-            )
-    return Ys, Us
-
-
-def _run_batch(filt, Ys: object, Us: object, decoded=None) -> FilterTrace:
-    """Reset ``filt`` and run its ``_step`` over the batch, validated once here; ``decoded``
-    (a secure filter's window results, one per row) is handed to the steps in turn."""
-    Ys, Us = _check_batch(filt.system, Ys, Us)
-    return run_checked(filt, Ys, Us, decoded)
-
-
-def run_checked(filt, Ys: np.ndarray, Us: np.ndarray | None = None,
-                decoded=None) -> FilterTrace:
-    """``filt.filter(Ys, Us, decoded=…)`` on a record checked already (``Ys`` float64 of shape
-    (N, n_sensors) without infinite entries, ``Us`` of shape (N or N−1, n_inputs) or None,
-    ``decoded`` one entry per row): the internal entry of a caller that made or checked the
-    record once for several filters (a scenario run), so that no row is checked twice."""
-    filt.reset()
-    kw = {}
-    out = []
-    for k in range(len(Ys)):
-        if decoded is not None:
-            kw["decoded"] = decoded[k]
-        out.append(filt._step(Ys[k], None if Us is None or k == 0 else Us[k - 1], **kw))
-    return FilterTrace.from_estimates(out, filt.system.n_states, filt.system.n_sensors)
+def _frozen_copy(arr: object) -> np.ndarray:
+    """A read-only float64 copy (the filter's own: a caller's array is never frozen)."""
+    return readonly(np.array(arr, dtype=float))

@@ -14,11 +14,12 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .._validation import InputError, as_array, as_int, as_positive_float
+from .._validation import InputError, as_array, as_int, as_positive_float, readonly
 from .._validation import as_float_array as _as_float_array
 from ..analysis import max_correctable
 from ..decoders import DEFAULT_METHOD, METHODS, DecodeResult, StreamingDecoder
 from ..systems import LTISystem
+from .batch import run_batch
 from .fusion import (
     FUSION_CONSISTENCY,
     PERSISTENCE,
@@ -27,7 +28,8 @@ from .fusion import (
     WindowRows,
     within_attack_model,
 )
-from .kalman import DEFAULT_GATE, GatedKalmanFilter, KalmanFilter, _readonly, _run_batch
+from .gated import DEFAULT_GATE, GatedKalmanFilter
+from .kalman import KalmanFilter
 from .records import Estimate, FilterTrace, SteadyState
 
 __all__ = ["ATTACK_SIGMAS", "CORRECTIONS", "FUSIONS", "FUSION_CONSISTENCY", "PERSISTENCE",
@@ -236,7 +238,7 @@ class SecureKalmanFilter:
         self.persistence = persistence
         self.restart_after = (None if restart_after is None or start == "prior"
                               else as_int("restart_after", restart_after, low=1))
-        self.attack_tol = _readonly(self._tolerance(attack_tol))
+        self.attack_tol = readonly(np.array(self._tolerance(attack_tol), dtype=float))
         uniform = bool(np.all(self.attack_tol == self.attack_tol[0]))
         #: the one tolerance, when it is one number: the decoder flags, the filter reads them
         self._shared_tol = float(self.attack_tol[0]) if uniform else None
@@ -496,12 +498,12 @@ class SecureKalmanFilter:
             As :meth:`step`, and if ``decoded`` does not have one entry per row of ``Ys``.
         """
         if decoded is None:
-            return _run_batch(self, Ys, Us)
+            return run_batch(self, Ys, Us)
         decoded = list(decoded)  # type: ignore[call-overload]
         n_rows = np.shape(Ys)[0] if np.ndim(Ys) else 0
         if len(decoded) != n_rows:
             raise InputError(
                 f"decoded has {len(decoded)} entries; expected one per row of Ys ({n_rows})"
             )
-        return _run_batch(self, Ys, Us, decoded)
+        return run_batch(self, Ys, Us, decoded)
 

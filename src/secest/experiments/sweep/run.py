@@ -210,7 +210,7 @@ def _run_filter(system, Y, X0, oracle, values, options):
     window on which the filter breaks down numerically (the innovation covariance loses
     definiteness with so small an ``R``) counts as ``failed``.
     """
-    from ...filters import GatedKalmanFilter  # baseline owned by filters.py
+    from ...filters import GatedKalmanFilter  # the gated baseline (filters/gated.py)
 
     N, T, _ = Y.shape
     sigma = max(values["noise"], KF_SIGMA_FLOOR)

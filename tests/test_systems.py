@@ -21,6 +21,16 @@ def test_arrays_are_validated_copied_and_readonly():
     assert sys.sensor_names == ("y0", "y1") and sys.input_names == ("u0",)
 
 
+def test_B_and_dt_are_keyword_only_as_in_python_control():
+    A, C, B = np.diag([0.5, 0.9]), np.eye(2), np.ones((2, 1))
+    with pytest.raises(TypeError, match="positional"):
+        LTISystem(A, C, B)
+    with pytest.raises(TypeError, match="positional"):
+        LTISystem(A, C, None, 0.1)
+    sys = LTISystem(A, C, B=B, dt=0.1)
+    assert sys.n_inputs == 1 and sys.dt == 0.1
+
+
 def test_observability_stacks_C_A_powers():
     rng = np.random.default_rng(0)
     A, C = rng.normal(size=(3, 3)), rng.normal(size=(2, 3))

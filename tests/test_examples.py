@@ -44,3 +44,22 @@ def test_replay_examples_write_their_results(tmp_path, script):
     done = _run(script, str(out))
     assert "wrote" in done.stdout
     assert (out / "metrics.json").is_file()
+
+
+def test_the_readme_quick_start_runs_and_shows_what_its_comments_say():
+    """The README's library block, as a user pastes it: l1 (fast) is optimal yet far off under
+    a whole-window attack on theta_y; l0 is exact and flags theta_y alone."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = text.split("## Quick start (library)\n\n```python\n", 1)[1].split("```\n", 1)[0]
+    env = dict(os.environ, MPLBACKEND="Agg", OPENBLAS_NUM_THREADS="1")
+    done = subprocess.run([sys.executable, "-c", block], capture_output=True, text=True, env=env,
+                          cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = done.stdout.splitlines()
+    assert lines[0] == "2 46"
+    fast = next(line for line in lines if line.startswith("fast "))
+    l0 = next(line for line in lines if line.startswith("l0 "))
+    assert fast.split()[1] == "optimal" and float(fast.split()[2]) > 1.0
+    assert fast.endswith("[ True  True  True  True  True]")
+    assert l0.split()[1] == "optimal" and float(l0.split()[2]) < 1e-9
+    assert l0.endswith("[False False False  True False]")

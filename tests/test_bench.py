@@ -74,3 +74,19 @@ def test_bench_streaming_reports_the_tail_and_its_make_up():
     # every window the stream decoded is in one of the path lines (no window lost)
     counts = [int(line.split()[1]) for line in out.splitlines() if " windows (" in line]
     assert sum(counts) == 1000
+
+
+def test_bench_mitm_decodes_counts_one_decode_per_window_and_method_when_shared():
+    pytest.importorskip("numba")  # the compiled streaming step is among the counted decodes
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench.bench_mitm_decodes", "--repeats", "1", "--duration", "2"],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout)
+    # fast on the flown loop and on the LQR loop beside it; l0 on the flown loop
+    assert out["decodes_per_window"]["shared"] == {"fast": 2.0, "l0": 1.0}
+    # before the sharing: SE, KF+SE (paper) and KF+SE (fast) each decoded with fast, SE (l0)
+    # and KF+SE with l0
+    assert out["decodes_per_window"]["own"] == {"fast": 4.0, "l0": 2.0}
+    assert out["kfse_position_rmse"]["shared"] == out["kfse_position_rmse"]["own"]

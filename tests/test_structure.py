@@ -85,3 +85,16 @@ def test_streaming_imports_only_the_decoders_interface():
     local = sorted({n.module for n in ast.walk(tree)
                     if isinstance(n, ast.ImportFrom) and n.level == 1})
     assert local == ["base", "result", "secure"], local
+
+
+def test_each_method_declares_what_it_overrides():
+    """The Method interface's capabilities are what a method really does: ``batch`` exactly when
+    it vectorises ``solve_batch``; only a ``warm_start`` method has a guess to use and a
+    compiled ``stepper`` (which carries the warm state)."""
+    from secest.decoders import METHODS
+    from secest.decoders.base import Method
+
+    for name, cls in METHODS.items():
+        assert cls.batch == (cls.solve_batch is not Method.solve_batch), name
+        if cls.stepper is not Method.stepper:
+            assert cls.warm_start, name

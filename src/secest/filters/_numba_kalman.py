@@ -9,7 +9,8 @@ kernel finds ``S`` not positive definite); the two are tested equal.
 Everything the step's record holds is written into one float buffer the caller allocates
 (``out``, laid out as :class:`secest.filters.records.StepLayout` says: the masks as 0 / 1), which
 it then freezes and keeps as the filter's state and the record's source: numba boxes each
-returned array at ~0.5 µs, an argument costs ~0.05 µs. The kernel is self-contained (its own
+returned array at the cost of many arguments (docs/performance.md, the filter's section). The
+kernel is self-contained (its own
 small Cholesky) so that numba's per-file cache stamp covers all the code it runs.
 """
 

@@ -10,8 +10,8 @@ Everything the step's record holds is written into one float buffer the caller a
 (``out``, laid out as :class:`secest.filters.records.StepLayout` says: the masks as 0 / 1), which
 it then freezes and keeps as the filter's state and the record's source: numba boxes each
 returned array at the cost of many arguments (docs/performance.md, the filter's section). The
-kernel is self-contained (its own
-small Cholesky) so that numba's per-file cache stamp covers all the code it runs.
+kernel is self-contained (its own small Cholesky) so that numba's per-file cache stamp covers
+all the code it runs.
 """
 
 from __future__ import annotations

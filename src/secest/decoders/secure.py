@@ -273,11 +273,12 @@ class SecureDecoder:
         r = flat if missing is None else flat[~missing]
         return self.result(self.solve(self.method_for(missing), r), r, missing, U)
 
-    def attack_threshold(self, r_inf: float) -> float:
-        """The ``attacked`` threshold for a window whose largest ``|Y − ΓU|`` is ``r_inf``."""
+    def attack_threshold(self, r_inf: float | np.ndarray) -> float | np.ndarray:
+        """The ``attacked`` threshold for a window whose largest ``|Y − ΓU|`` is ``r_inf`` (or
+        for each of many windows: an array in, an array out)."""
         if self.attack_tol is not None:
             return self.attack_tol
-        return ATTACK_RTOL * max(r_inf, _TINY)
+        return ATTACK_RTOL * np.maximum(r_inf, _TINY)
 
     def x_end(self, x0: object, U: object = None) -> np.ndarray:
         """``x0`` (shape (n,) or (N, n)) carried to the window's newest step with the window's
@@ -452,11 +453,9 @@ class SecureDecoder:
         ``objective``: ``‖E_i‖₁`` when the method computed it)."""
         N = X.shape[0]
         T, p = self.horizon, self.system.n_sensors
+        tol = self.attack_threshold(np.abs(R).max(axis=1, initial=0.0))
         if self.attack_tol is None:
-            tol = ATTACK_RTOL * np.maximum(np.abs(R).max(axis=1, initial=0.0), _TINY)
-            tol = tol[:, None, None]
-        else:
-            tol = self.attack_tol
+            tol = tol[:, None, None]  # one threshold per window
         attack = E.reshape(N, T, p)
         return BatchDecodeResult(
             x0=X,

@@ -736,3 +736,40 @@ def test_attack_model_bound_judges_the_flags_the_filter_acts_on_with_per_sensor_
                             q=1).filter(Y)
     assert tr.flagged[T:, 2].all()
     assert not np.delete(tr.flagged[T:], 2, axis=1).any()
+
+
+@pytest.mark.parametrize("correction", ["drop-flagged", "subtract-all"])
+def test_the_secure_filter_is_the_public_predict_and_update_of_a_kalman_filter(correction):
+    """Built from public parts: with no gate, start or fusion of its own, each step of
+    SecureKalmanFilter is KalmanFilter.predict(u) then .update(y, drop=flagged) (or the update
+    of y − ê(k)), with the flags and ê(k) of its decoder's window, a StreamingDecoder's."""
+    sys = random_system(17, m=1)
+    rng = np.random.default_rng(5)
+    N, T = 30, 8
+    U = rng.normal(size=(N, 1))
+    X, Yc = outputs(sys, rng.normal(size=3), N, U=U)
+    Y = Yc + 0.01 * rng.normal(size=Yc.shape)
+    Y[:, 0] += np.linspace(0, 5, N)  # a ramp on sensor 0
+    skf = SecureKalmanFilter(sys, 1e-4, 1e-4, T, correction=correction, attack_tol=0.05,
+                             gate=None, start="prior", fusion="none")
+    kf = KalmanFilter(sys, 1e-4, 1e-4)
+    stream = secest.StreamingDecoder(sys, T, attack_tol=0.05)
+    flagged = 0
+    for k in range(N):
+        u = None if k == 0 else U[k - 1]
+        est = skf.step(Y[k], u)
+        res = stream.update(Y[k], u_prev=u)
+        if k:
+            kf.predict(u)
+        if res is None or not res.success:
+            want = kf.update(Y[k])
+        elif correction == "drop-flagged":
+            want = kf.update(Y[k], drop=res.attacked[-1])
+        else:
+            want = kf.update(Y[k] - res.last_attack)
+        np.testing.assert_allclose(est.x, want.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(est.P, want.P, rtol=1e-12, atol=1e-14)
+        if res is not None and res.success:  # one tolerance: the filter's flags, the decoder's
+            np.testing.assert_array_equal(est.flagged, res.attacked[-1])
+        flagged += int(est.flagged[0])
+    assert flagged >= N - T - 2  # the ramp is flagged: the decoder's answers were acted on

@@ -11,8 +11,10 @@ SCANNED = ("README.md", "docs", "src", "tests", "bench", "examples", "Makefile",
 SUFFIXES = {".md", ".py", ".toml", ".txt", ".cfg", ".ini", ""}
 # spelled in pieces so that this file does not match itself
 OUTSIDE = [re.compile(p) for p in (
-    r"\.\./" + "shared", r"/work/" + r"(shared|wt|main|team)", "ARCHITECTURE" + r"\.md",
+    r"\.\./" + "shared", r"/wo" + r"rk/(shared|wt|main|team)", "ARCHITECTURE" + r"\.md",
     "STYLE" + r"\.md",
+    # an absolute path on the author's machine (a temporary folder, a home, a checkout)
+    r"(^|[\s`'\"(=])/" + r"(tmp|home|work|root|Users|mnt)/",
 )]
 LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)\s]*)?\)")
 
@@ -36,22 +38,24 @@ def test_no_text_points_outside_the_repository():
 
 
 @pytest.mark.parametrize(
-    "page", sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md")]), ids=lambda p: p.name
+    "page", sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md"),
+                    *(ROOT / "tests").rglob("*.md")]), ids=lambda p: p.name
 )
 def test_relative_links_name_existing_files(page):
     missing = []
     for target in LINK.findall(page.read_text(encoding="utf-8")):
         if re.match(r"^[a-z]+:", target):  # http:, https:, mailto:
             continue
-        if not (page.parent / target).exists():
+        path = (page.parent / target).resolve()
+        if not path.exists() or not path.is_relative_to(ROOT):  # in the repository, and there
             missing.append(target)
     assert not missing, f"{page.name} links to missing {missing}"
 
 
 def test_the_outside_patterns_match_what_they_must():
     # the scan is only as good as its patterns: each one catches its kind of reference
-    samples = ["see ../" "shared/design", "/work/" "shared/paper", "ARCHITECTURE" ".md",
-               "the STYLE" ".md rules"]
+    samples = ["see ../" "shared/design", "/wo" "rk/shared/paper", "ARCHITECTURE" ".md",
+               "the STYLE" ".md rules", "--out /" "tmp/m"]
     for sample, pattern in zip(samples, OUTSIDE, strict=True):
         assert pattern.search(sample), (sample, pattern)
     assert not any(p.search("docs/architecture.md") for p in OUTSIDE)

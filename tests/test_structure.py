@@ -7,8 +7,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 import secest
 
 SRC = Path(secest.__file__).parent
@@ -76,8 +74,6 @@ def test_streaming_reads_no_private_attribute_of_the_decoder_or_its_methods():
     assert private == [], private
 
 
-@pytest.mark.xfail(strict=True, reason="streaming.py takes next_rows (the Guess basis one step on) "
-                   "from fast's numpy engine _lad_numpy.py; it belongs with Guess in base.py")
 def test_streaming_imports_only_the_decoders_interface():
     """Its imports within ``secest.decoders``: the interface (``base``, ``result``) and the front
     end (``secure``), not a method's own modules."""

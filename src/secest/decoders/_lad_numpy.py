@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import LinAlgWarning, lu_factor, lu_solve
 
+from .base import next_rows
 from .certificate import CERT_RTOL, certificate_figures
 
 __all__ = [
@@ -205,14 +206,6 @@ def farkas_score(Phi: np.ndarray, farkas, rinv: np.ndarray) -> np.ndarray:
     exact fit's zero rows the residuals are rounding, which say nothing."""
     lam, Z = farkas
     return np.where(Z, np.abs(Phi @ lam) * rinv, np.inf)
-
-
-def next_rows(basis: np.ndarray, block: int, rows: int) -> np.ndarray:
-    """The start-basis candidates of the next window from this window's optimal ``basis``:
-    its rows one step on (``b − block`` for ``b ≥ block``; the first step's rows leave) and
-    every row of the step that enters (the last ``block`` rows)."""
-    kept = basis[basis >= block] - block
-    return np.concatenate([kept, np.arange(rows - block, rows)]).astype(np.int64)
 
 
 def witness(Phi: np.ndarray, r: np.ndarray, x: np.ndarray, res: np.ndarray, ztol: float,

@@ -32,7 +32,7 @@ from .result import DecodeStatus
 
 __all__ = [
     "Window", "Guess", "Solution", "BatchSolution", "Method", "METHODS", "register_method",
-    "solver_failed",
+    "solver_failed", "next_rows",
 ]
 
 
@@ -89,6 +89,14 @@ class Guess:
     x0: np.ndarray | None = None
     x_alt: np.ndarray | None = None
     basis: np.ndarray | None = None
+
+
+def next_rows(basis: np.ndarray, block: int, rows: int) -> np.ndarray:
+    """The start-basis candidates of the next window from this window's optimal ``basis``:
+    its rows one step on (``b − block`` for ``b ≥ block``; the first step's rows leave) and
+    every row of the step that enters (the last ``block`` rows)."""
+    kept = basis[basis >= block] - block
+    return np.concatenate([kept, np.arange(rows - block, rows)]).astype(np.int64)
 
 
 @dataclass(frozen=True, slots=True)

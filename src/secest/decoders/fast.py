@@ -235,7 +235,7 @@ class FastLAD(Method):
     def solve_fast(self, r: np.ndarray, x_guess=None, x_alt=None,
                    pref=None) -> FastSolution | None:
         """The fast path alone on the chosen engine: a certified answer or None. ``pref``: rows
-        a start basis takes first (:func:`secest.decoders._lad_numpy.next_rows`)."""
+        a start basis takes first (:func:`secest.decoders.base.next_rows`)."""
         if pref is not None:
             pref = np.ascontiguousarray(pref, dtype=np.int64)
         if self._k is not None:

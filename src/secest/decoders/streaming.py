@@ -20,8 +20,7 @@ import numpy as np
 
 from .._validation import InputError, as_array
 from ..systems import LTISystem
-from ._lad_numpy import next_rows
-from .base import Guess, Method, Solution
+from .base import Guess, Method, Solution, next_rows
 from .result import DecodeResult, DecodeStatus
 from .secure import DEFAULT_METHOD, SecureDecoder
 

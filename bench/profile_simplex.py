@@ -4,13 +4,15 @@ solves by dual simplex (the l1 "spontaneous errors"), n = 10, p = 5, q = 2, T = 
 Captures the kernel calls of three streams, then times on each simplex window (best of 20, warm
 caches): the whole kernel, the dual simplex alone from the same start basis, and the start-basis
 selection. What is left (residuals, refits, the failed witness search, the certificate) is the
-difference. Then, on the simplex windows that follow one: how many rows of the previous optimal
-basis stay in the window and how many of those are in the new optimum, whether the start basis
-picked by score alone already holds them, and the pivots from the start picked with and without
-them as candidates. With ``--starts`` (``main(starts=True)``), the pivots on every simplex
-window from each start the kernel could take: the basis picked by the residuals of the
-propagated generic vertex (the kernel's start where there is one), of the exact-fit track's
-prediction, and of IRLS (the cold start). Needs numba.
+difference. The ``cold_`` figures are the same split with each window timed once per round,
+the windows in sequence (best of 3 rounds), as a stream meets them: a window repeated 20 times
+trains the branch predictor on its data. Then, on the simplex windows that follow one: how
+many rows of the previous optimal basis stay in the window and how many of those are in the
+new optimum, whether the start basis picked by score alone already holds them, and the pivots
+from the start picked with and without them as candidates. With ``--starts``
+(``main(starts=True)``), the pivots on every simplex window from each start the kernel could
+take: the basis picked by the residuals of the propagated generic vertex (the kernel's start
+where there is one), of the exact-fit track's prediction, and of IRLS (the cold start). Needs numba.
 """
 
 from __future__ import annotations
@@ -91,9 +93,57 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7,
     }
     out["rest_median_us"] = out["kernel_median_us"] - out["dual_simplex_median_us"] - out[
         "start_basis_median_us"]
+    out.update(_cold(k, orig, calls, simplex))
     out.update(_warm_basis(k, calls, p=5))
     if starts:
         out.update(_start_pivots(k, simplex))
+    return out
+
+
+def _cold(k, kernel, calls, simplex, rounds=3):
+    """The same split with each window timed once per round, the windows in sequence (best of
+    ``rounds``): as in a stream, where the branch predictor has not seen the window's data (a
+    window repeated 20 times trains it; data-dependent branches are most of a pivot's cost
+    then). Also the kernel on the windows certified by prediction."""
+    def once(f, *a):
+        t0 = time.perf_counter_ns()
+        f(*a)
+        return (time.perf_counter_ns() - t0) / 1e3
+
+    starts = []
+    for args, _, _ in simplex:
+        Phi, PhiT, _, r, x_guess, _, x_alt, use_alt, pref = args[:9]
+        score = np.empty(Phi.shape[0])
+        k._res_t(PhiT, r, x_alt if use_alt else x_guess, score)
+        starts.append(fit_score(score, inverse_row_norms(Phi)))
+    predicted = [c[0] for c in calls if c is not None and c[1][0] == k.PREDICTED]
+    t = np.full((4, len(simplex)), np.inf)
+    t_pred = np.full(len(predicted), np.inf)
+    pivots = np.zeros(len(simplex))
+    for _ in range(rounds):
+        for j, ((args, _, _), score) in enumerate(zip(simplex, starts, strict=True)):
+            Phi, PhiT, pert, r = args[:4]
+            pref, iopt, fopt = args[8], args[9], args[10]
+            m, n = Phi.shape
+            t[0, j] = min(t[0, j], once(kernel, *args))
+            basis = np.empty(n, np.int64)
+            t[1, j] = min(t[1, j], once(k._pick_basis, Phi, score, pref, basis))
+            w = np.empty(m)
+            t0 = time.perf_counter_ns()
+            pivots[j] = k._dual_simplex2(Phi, PhiT, r, pert, basis, iopt[0], fopt[1], w)[1]
+            t[2, j] = min(t[2, j], (time.perf_counter_ns() - t0) / 1e3)
+        for j, args in enumerate(predicted):
+            t_pred[j] = min(t_pred[j], once(kernel, *args))
+    if not simplex:
+        return {}
+    out = {"cold_kernel_median_us": float(np.median(t[0])),
+           "cold_dual_simplex_median_us": float(np.median(t[2])),
+           "cold_per_pivot_us": float(np.median(t[2] / np.maximum(pivots, 1))),
+           "cold_start_basis_median_us": float(np.median(t[1]))}
+    out["cold_rest_median_us"] = (out["cold_kernel_median_us"] - out["cold_dual_simplex_median_us"]
+                                  - out["cold_start_basis_median_us"])
+    if predicted:
+        out["cold_kernel_predicted_median_us"] = float(np.median(t_pred))
     return out
 
 

@@ -53,6 +53,9 @@ def test_profile_simplex_splits_the_kernel_time():
     assert 0 < out["simplex_windows"] <= out["windows"] == 60
     assert out["kernel_median_us"] > 0 and out["dual_simplex_median_us"] > 0  # no timing order
     assert out["pivots_median"] >= 1
+    # each window once, in sequence: the same split (no timing order asserted)
+    assert out["cold_kernel_median_us"] > 0 and out["cold_dual_simplex_median_us"] > 0
+    assert out["cold_start_basis_median_us"] > 0 and out["cold_per_pivot_us"] > 0
     # --starts: every simplex window is retried from IRLS, the others where the kernel had them
     assert 0 < out["start_irls_windows"] <= out["simplex_windows"]
     # the fixed seed has simplex windows after a simplex window (the propagated vertex) and after

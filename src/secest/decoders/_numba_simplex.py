@@ -291,9 +291,9 @@ def _long_step(alpha, u, res, slack, ct, cw, P, flips):
     place in ``ct``/``cw`` (:func:`_breakpoints`: a non-candidate at +inf with weight 0), so
     that each pass over them is branch-free and vectorises: data-dependent branches, mispredicted
     on every new pivot, not flops, are what a pivot costs at this size (compacting the
-    candidates into short arrays and picking each bisection's pivot by a scan were ~2.4 µs of
-    a ~4 µs pivot in a stream). The threshold is bracketed ``(lo, hi]`` — weight up to ``lo``
-    below the slack, up to ``hi`` reaching it — by bisection on the breakpoints' values
+    candidates into short arrays and picking each bisection's pivot by a scan were most of a
+    pivot in a stream: docs/performance.md). The threshold is bracketed ``(lo, hi]`` — weight
+    up to ``lo`` below the slack, up to ``hi`` reaching it — by bisection on the breakpoints' values
     (geometric while the bracket spans more than a factor 4, zero first when a breakpoint is
     zero), each step one weight-and-count pass, until at most ``STEP_SORT`` candidates are
     left inside; those are sorted by ``(t, j)`` and walked from the weight up to ``lo``.

@@ -17,7 +17,7 @@ import pytest
 import secest
 from secest import simulate
 from secest.attacks import Attack
-from secest.decoders import SecureDecoder, StreamingDecoder
+from secest.decoders import SecureDecoder, StreamingDecoder, l0_step
 from secest.decoders import fast as fast_module
 from secest.experiments import mitm
 from secest.filters import KalmanFilter, SecureKalmanFilter, fusion, kalman
@@ -79,6 +79,15 @@ def walk(monkeypatch):
         return ("fast", id(a[0]._m))
 
     c["compiled"] = _count(monkeypatch, fast_module.CompiledStep, "__call__", compiled_key)
+
+    def compiled_l0_key(a, kw, out):  # l0's compiled step (the warm start's answers)
+        if out is None or out.code == l0_step.L0Step.GENERAL:
+            return None
+        if out.solution.x_end is not None:
+            c["end"][("l0", id(a[0]._m))] += 1
+        return ("l0", id(a[0]._m))
+
+    c["compiled_l0"] = _count(monkeypatch, l0_step.L0Step, "__call__", compiled_l0_key)
     # the decoders a run builds (by method) and the rows a filter keeps for its fusion
     c["decoders"] = _count(monkeypatch, SecureDecoder, "__init__",
                            lambda a, kw, out: (a[0].method, id(a[0].full)))
@@ -91,7 +100,7 @@ def walk(monkeypatch):
 
 def _decodes(c) -> Counter:
     """Windows decoded per (method, decoder)."""
-    return c["solve"] + c["compiled"]
+    return c["solve"] + c["compiled"] + c["compiled_l0"]
 
 
 def test_mitm_run_does_each_step_of_the_walk_once(walk):

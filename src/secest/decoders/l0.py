@@ -102,6 +102,7 @@ from .base import Guess, Method, Solution, Window, register_method
 from .l0_budget import BudgetSearch
 from .l0_explanation import REFIT_SCHEDULE, Explanation, failed_solution
 from .l0_guarantee import budget_form, theorem1
+from .l0_step import L0Step, single_message
 from .l0_tree import (
     LEAF_FACTOR,
     MAX_LEAVES,
@@ -247,6 +248,14 @@ class L0(Method):
             except BudgetExceeded as over:
                 self._levels[q] = int(over.args[0])
         return self._levels[q]
+
+    def stepper(self, A: np.ndarray, decoder) -> L0Step | None:
+        """The compiled streaming update (:class:`~secest.decoders.l0_step.L0Step`): numba
+        engine, a per-step bound under Theorem 1 (where the warm start is the answer)."""
+        if self._k is None or self.theorem is None or self.budget is not None:
+            return None
+        return L0Step(self, A, decoder, refit_iters=REFIT_ITERS, polish_rounds=POLISH_ROUNDS,
+                      cert=CERT_RATIO, l0_rtol=L0_RTOL)
 
     # -- per window ---------------------------------------------------------------------------
     def _tol(self, r: np.ndarray) -> float:
@@ -439,11 +448,7 @@ class L0(Method):
         (``polished``: ``e`` polished already, by :meth:`_refit_guess`)."""
         if self.tol is not None:  # noise-free, an explanation's clean rows are all clean
             e = polished if polished is not None else self._polish(e, r, tol)
-        msg = (
-            f"sparsest explanation: {e.total} attacked entries, at most {e.worst} per step, from "
-            f"{what}; unique by Theorem 1 ({self.theorem}) up to the residual tolerance "
-            f"{tol:.3g}"
-        )
+        msg = single_message(e.total, e.worst, what, self.theorem, tol)
         return Solution(x0=e.x, status=DecodeStatus.OPTIMAL, message=msg, path=path,
                         attack=r - e.pred)
 

@@ -46,18 +46,31 @@ from .__main__ import (
 NOISE = 0.01  # 1 cm (and 0.01 rad)
 
 
+#: the streams timed side by side: numba with its compiled step (the default), numba through
+#: the front end (the step off: every window through ``SecureDecoder.solve``), numpy
+FRONT = "numba, front end"
+
+
 def _engines() -> tuple[str, ...]:
-    """The engines to time: numba (the default) and numpy side by side, or numpy alone."""
+    """The streams to time: numba (the default), numba through the front end and numpy side
+    by side, or numpy alone."""
     from secest.decoders.l0 import _load_kernels
 
-    return ("numba", "numpy") if _load_kernels() is not None else ("numpy",)
+    return ("numba", FRONT, "numpy") if _load_kernels() is not None else ("numpy",)
+
+
+def _decoder(system, T, engine, **options):
+    s = secest.StreamingDecoder(system, T, method="l0",
+                                engine="numba" if engine == FRONT else engine, **options)
+    if engine == FRONT:
+        s._step = None  # every window through the front end
+    return s
 
 
 def stream_l0(system, T, Ys, engines=("numpy",), **options):
     """Per engine: µs per ``StreamingDecoder(method="l0").update`` (wall, CPU) and the results,
     the engines' streams fed the same rows, interleaved window by window."""
-    streams = [secest.StreamingDecoder(system, T, method="l0", engine=e, **options)
-               for e in engines]
+    streams = [_decoder(system, T, e, **options) for e in engines]
     for s in streams:
         for y in Ys[: T + 2]:
             s.update(y)
@@ -86,12 +99,12 @@ def _same(a, b) -> bool:
 
 
 def _rows(name, timed, x_err=None) -> list[dict]:
-    """One row per engine; the numpy row carries the ratios to numba's, and the agreement."""
+    """One row per engine; the others carry the ratios to numba's, and the agreement."""
     rows = []
     for engine, (wall, cpu, res) in timed.items():
         row = _summary(f"{name}, {engine}", wall, cpu, res, x_err(res) if x_err else None)
         row["engine"] = engine
-        if engine == "numpy" and "numba" in timed:
+        if engine != "numba" and "numba" in timed:
             wall_nb, _, res_nb = timed["numba"]
             row["ratio_to_numba"] = float(np.median(wall) / np.median(wall_nb))
             row["paired_ratio"] = float(np.median(wall / wall_nb))
@@ -118,7 +131,7 @@ def format_row(row) -> str:
     if "ratio_to_numba" in row:
         vs = (f"  | × numba {row['ratio_to_numba']:.2f} (paired {row['paired_ratio']:.2f}), "
               f"same answers {row['same_answers']}/{row['windows']}")
-    return (f"{row['case']:44s} p50 {w['p50']:6.3f} ms  p95 {w['p95']:6.3f}  p99 {w['p99']:6.3f}"
+    return (f"{row['case']:56s} p50 {w['p50']:6.3f} ms  p95 {w['p95']:6.3f}  p99 {w['p99']:6.3f}"
             f"  max {w['max']:7.3f}  | CPU p50 {c['p50']:6.3f} p99 {c['p99']:6.3f} max "
             f"{c['max']:7.3f}  | success {100 * row['success']:.1f}%{err}  | {paths}{vs}")
 
@@ -171,10 +184,80 @@ def _quad_stream(rng, windows):
     return name, system, T, q, X, Y + E + rng.normal(0.0, NOISE, size=Y.shape)
 
 
+def _timed_parts(parts, repeats, before=None) -> dict:
+    """Thread CPU ns of each part, called in turn ``repeats`` times (the order alternating),
+    ``before`` (untimed) ahead of each call."""
+    tt = time.thread_time_ns
+    times = {k: [] for k in parts}
+    names = list(parts)
+    for i in range(repeats):
+        for k in names if i % 2 else names[::-1]:
+            if before is not None:
+                before()
+            f = parts[k]
+            t0 = tt()
+            f()
+            times[k].append(tt() - t0)
+    return times
+
+
+def _next_updates(s, rows) -> list:
+    tt = time.thread_time_ns
+    upd = []
+    for y in rows:
+        t0 = tt()
+        s.update(y)
+        upd.append(tt() - t0)
+    return upd
+
+
+def _print_parts(title, times, upd) -> None:
+    print(title)
+    for k, t in times.items():
+        print(f"  {k:52s} {np.median(t) / 1e3:7.1f}")
+    print(f"  {'StreamingDecoder.update (' + str(len(upd)) + ' next windows)':52s} "
+          f"{np.median(upd) / 1e3:7.1f}")
+
+
+def _profile_step(s, name, rows, repeats) -> None:
+    """The compiled step's parts of one window's update (the stream's state restored, untimed,
+    before each call, so that every call decodes the same window)."""
+    step = s._step
+    sf, si = step._sf.copy(), step._si.copy()
+
+    def restore():
+        step._sf[:] = sf
+        step._si[:] = si
+
+    y = rows[0]
+    m = s.window_rows.size
+    out, att = np.empty(2 * s.system.n_states + m), np.empty(m, dtype=np.bool_)
+    o = step(y)
+    restore()
+    parts = {
+        "empty (the clock)": lambda: None,
+        "_numba_l0.stream_guess (the compiled call)": lambda: step._run(*step._args, y, out,
+                                                                         att),
+        "L0Step (the call, its message and Solution)": lambda: step(y),
+        "SecureDecoder.result (the DecodeResult)": lambda: s.decoder.result(o.solution, s._flat,
+                                                                            None),
+        "StreamingDecoder.update (step + result)": lambda: s.update(y),
+    }
+    times = _timed_parts(parts, repeats, restore)
+    restore()
+    upd = _next_updates(s, rows)
+    _print_parts(f"{name}, engine=numba (its compiled step): CPU µs, medians of {repeats} calls "
+                 f"on one window (path {o.solution.path})", times, upd)
+
+
 def _profile_engine(engine, name, system, T, q, Yn, repeats):
     """Print one engine's parts of a quadrotor window's update; returns its method."""
-    tt = time.thread_time_ns
-    s = secest.StreamingDecoder(system, T, method="l0", engine=engine, q=q, tol=4 * NOISE)
+    s = _decoder(system, T, engine, q=q, tol=4 * NOISE)
+    if s._step is not None:
+        for y in Yn[: T + 49]:
+            s.update(y)
+        _profile_step(s, name, Yn[T + 49 :], repeats)
+        return s.decoder.full
     for y in Yn[: T + 50]:
         s.update(y)
     dec, m = s.decoder, s.decoder.full
@@ -184,7 +267,7 @@ def _profile_engine(engine, name, system, T, q, Yn, repeats):
     seed = m._refit(g.x0, r, tol, (1.0,))
     sol = m.solve_guess(r, g.x0)
     parts = {"empty (the clock)": lambda: None}
-    if engine == "numba":
+    if engine == FRONT:
         parts["L0._refit_guess (one compiled call: refit, polish)"] = (
             lambda: m._refit_guess(g.x0, r, tol))
     else:
@@ -196,25 +279,10 @@ def _profile_engine(engine, name, system, T, q, Yn, repeats):
         "SecureDecoder.result (the DecodeResult)": lambda: dec.result(sol, r, None),
         "StreamingDecoder._guess (propagation)": lambda: s._guess(None, True),
     })
-    times = {k: [] for k in parts}
-    names = list(parts)
-    for i in range(repeats):
-        for k in names if i % 2 else names[::-1]:
-            f = parts[k]
-            t0 = tt()
-            f()
-            times[k].append(tt() - t0)
-    upd = []
-    for y in Yn[T + 50 :]:
-        t0 = tt()
-        s.update(y)
-        upd.append(tt() - t0)
-    print(f"{name}, engine={engine}: CPU µs, medians of {repeats} calls on one window "
-          f"({int(seed.clean.sum())} of {r.size} rows clean)")
-    for k in names:
-        print(f"  {k:52s} {np.median(times[k]) / 1e3:7.1f}")
-    print(f"  {'StreamingDecoder.update (' + str(len(upd)) + ' next windows)':52s} "
-          f"{np.median(upd) / 1e3:7.1f}")
+    times = _timed_parts(parts, repeats)
+    upd = _next_updates(s, Yn[T + 50 :])
+    _print_parts(f"{name}, engine={engine}: CPU µs, medians of {repeats} calls on one window "
+                 f"({int(seed.clean.sum())} of {r.size} rows clean)", times, upd)
     return m
 
 

@@ -55,7 +55,9 @@ Warm start
 :meth:`L0.solve_guess` refits a guessed ``x0`` (the previous window's ``x0`` propagated one step,
 as ``StreamingDecoder`` passes it) on the rows it explains. If that is an explanation it is the
 answer under the shortcut (path ``l0-guess``), and otherwise it seeds the search so that every
-leaf it explains is skipped; a wrong guess only costs one refit.
+leaf it explains is skipped; a wrong guess only costs one refit. On numba a stream's update is
+one compiled call where the warm start answers (:meth:`L0.stepper`,
+:mod:`secest.decoders.l0_step`); the search is :mod:`secest.decoders.l0_search`.
 
 Ties and noise (the exhaustive search)
 --------------------------------------
@@ -102,6 +104,7 @@ from .base import Guess, Method, Solution, Window, register_method
 from .l0_budget import BudgetSearch
 from .l0_explanation import REFIT_SCHEDULE, Explanation, failed_solution
 from .l0_guarantee import budget_form, theorem1
+from .l0_search import explanations
 from .l0_step import L0Step, single_message
 from .l0_tree import (
     LEAF_FACTOR,
@@ -113,7 +116,6 @@ from .l0_tree import (
     Level,
     full_rank,
     step_order,
-    survivors,
 )
 from .result import DecodeStatus
 
@@ -292,8 +294,8 @@ class L0(Method):
             if isinstance(level, int):
                 skipped.append((q, level))
                 continue
-            found = self._explanations(
-                level, r, tol, seed if seed is not None and seed.worst <= q else None
+            found = explanations(
+                self, level, r, tol, seed if seed is not None and seed.worst <= q else None
             )
             if found is None:
                 continue
@@ -452,47 +454,6 @@ class L0(Method):
         return Solution(x0=e.x, status=DecodeStatus.OPTIMAL, message=msg, path=path,
                         attack=r - e.pred)
 
-    def _explanations(self, level: Level, r: np.ndarray, tol: float,
-                      seed: Explanation | None) -> Solution | str | None:
-        """The unique sparsest explanation at this level, a NOT_UNIQUE message, or None."""
-        leaf_tol = LEAF_FACTOR * tol
-        cands = survivors(level.rows, level.nulls, r, leaf_tol)
-        for rows, L, in zip(level.deficient_rows, level.deficient_nulls, strict=True):
-            if L.shape[1]:
-                z = np.matmul(L, r[rows][:, :, None])[:, :, 0]
-                ok = np.abs(z).max(axis=1) <= leaf_tol
-            else:
-                ok = np.ones(rows.shape[0], dtype=bool)
-            if ok.any():
-                return (
-                    f"{int(ok.sum())} candidate clean set(s) with at most {level.q} attacked "
-                    "sensors per step leave x0 undetermined (rank < n_states over the window)"
-                )
-        # noise-free (default tol) a clean leaf's x is exact: no loose first cuts needed
-        schedule = REFIT_SCHEDULE if self.tol is not None else (1.0,)
-        found: list[Explanation] = []
-        alive = [np.ones(c.shape[0], dtype=bool) for c in cands]
-
-        def cover(e: Explanation) -> None:
-            # a leaf whose rows e fits gives e again (up to the tolerance): skip it
-            for c, a in zip(cands, alive, strict=True):
-                a &= ~(np.abs(r[c] - e.pred[c]).max(axis=1) <= tol)
-
-        if seed is not None:
-            if self.theorem is not None:
-                return self._single(seed, r, tol, f"l0-level{level.q}", "the guessed x0")
-            found.append(seed)
-            cover(seed)
-        for c, a in zip(cands, alive, strict=True):
-            while (e := self._verify(c, a, r, tol, schedule, level.q)) is not None:
-                if self.theorem is not None:
-                    return self._single(e, r, tol, f"l0-level{level.q}", f"level {level.q}")
-                found.append(e)
-                cover(e)
-        if not found:
-            return None
-        return self._decide(found, r, tol, level.q)
-
     def _verify(self, c: np.ndarray, alive: np.ndarray, r: np.ndarray, tol: float,
                 schedule: tuple[float, ...], q: int) -> Explanation | None:
         """The first survivor (rows ``c[i]``, in order, where ``alive[i]``) whose least-squares
@@ -529,56 +490,3 @@ class L0(Method):
         Phi = self.window.Phi
         x = np.linalg.lstsq(Phi[rows], r[rows], rcond=None)[0]
         return self._refit(x, r, tol, schedule)
-
-    def _decide(self, found: list[Explanation], r: np.ndarray, tol: float,
-                q: int) -> Solution | str:
-        """Group the explanations (same = their common clean rows determine x0) and choose."""
-        Phi = self.window.Phi
-        n = Phi.shape[1]
-        found = sorted(found, key=lambda e: e.total)
-        groups: list[tuple[np.ndarray, list[Explanation]]] = []  # (common clean rows, members)
-        for e in found:
-            for g, (common, members) in enumerate(groups):
-                both = common & e.clean
-                if full_rank(Phi[both], n):
-                    groups[g] = (both, members + [e])
-                    break
-            else:
-                groups.append((e.clean.copy(), [e]))
-        best = found[0]
-        ties = [g for g in groups if g[1][0].total == best.total]
-        if len(ties) > 1:
-            return (
-                f"{len(ties)} distinct explanations with {best.total} attacked entries (at most "
-                f"{q} per step) fit the window: x0 is not identifiable"
-            )
-        common, members = groups[0]
-        others = len(groups) - 1
-        x, pred = best.x, best.pred
-        note = ""
-        if len(members) > 1:
-            # members differ only along directions their common clean rows hardly see: the
-            # least-squares fit on those rows is the estimate none of them biases
-            x_c = np.linalg.lstsq(Phi[common], r[common], rcond=None)[0]
-            pred_c = Phi @ x_c
-            bad = ~(np.abs(r - pred_c) <= 2 * tol)
-            if np.add.reduceat(bad.astype(np.intp), self._starts).max(initial=0) <= q:
-                x, pred = x_c, pred_c
-                sv = np.linalg.svd(Phi[common], compute_uv=False)
-                spread = 2 * tol * math.sqrt(int(common.sum())) / max(float(sv[-1]), TINY)
-                note = (
-                    f"; {len(members)} explanations agree up to the tolerance: x0 is the least-"
-                    f"squares fit on the {int(common.sum())} rows all of them call clean, "
-                    f"determined to ±{spread:.3g} (2·tol·√rows/σ_min)"
-                )
-        msg = (
-            f"unique sparsest explanation: {best.total} attacked entries, at most {q} per "
-            f"step (residual tolerance {tol:.3g}"
-            + note
-            + (f"; {others} less sparse explanation(s) also fit" if others else "")
-            + ")"
-        )
-        return Solution(
-            x0=x, status=DecodeStatus.OPTIMAL, message=msg, path=f"l0-level{q}",
-            attack=r - pred,
-        )

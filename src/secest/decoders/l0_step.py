@@ -10,7 +10,10 @@ Python (the guess, its scale check, the method's checks, the result's flags and 
 bound). A window the warm start does not answer (no guess, a guess that is no explanation, a
 missing entry, a zero window or one far off scale, a stack the kernel cannot certify) is
 handed back as ``GENERAL`` with the warm state untouched, and the front end decodes it as it
-would have (the search): the answers are the front end's (tested equal).
+would have (the search): the answers are the front end's (tested equal, window by window; the
+guess is propagated by the kernel's loop rather than numpy's product, the same to rounding,
+and the refit's least squares does not depend on where it starts but through the rows it
+selects).
 """
 
 from __future__ import annotations

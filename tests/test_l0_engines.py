@@ -398,3 +398,56 @@ def test_streams_are_answered_alike_on_both_engines():
         np.testing.assert_array_equal(a.attacked, b.attacked)
         paths.add(a.path)
     assert "l0-guess" in paths
+
+
+def test_the_compiled_leaf_test_keeps_numpy_s_survivors_in_numpy_s_order(bound_pair):
+    """``leaf_test`` on numba (a compiled pass drops the leaves no order of the sums could
+    pass, numpy tests the rest) gives ``survivors``' arrays, in the same order: on attacked,
+    noisy and clean windows, at levels 1 and 2, with thresholds set to leaves' own scores
+    (numpy's ``‖L_S r_S‖∞``: a leaf exactly at the threshold passes, one an ulp above does
+    not, whatever the compiled pass computes)."""
+    from secest.decoders.l0_search import leaf_test
+    from secest.decoders.l0_tree import survivors
+
+    sysm, decs = bound_pair
+    m = decs["numba"].full
+    rng = np.random.default_rng(11)
+    at_threshold = 0
+    for trial in range(8):
+        x0, Y, E = attacked_window(rng, sysm, 46, (0, 1, 2)[trial % 3])
+        r = (Y + rng.normal(size=Y.shape) * (0.01 if trial % 2 else 0.0)).ravel()
+        for q in (1, 2):
+            level = m._level(q)
+            scores = np.concatenate([
+                np.abs(np.matmul(L, r[rows][:, :, None])[:, :, 0]).max(axis=1)
+                for rows, L in zip(level.rows, level.nulls, strict=True)])
+            picks = np.sort(scores)[[0, 1, 5, 50, scores.size // 3, -1]]
+            for tol in [*picks, *np.nextafter(picks, 0.0), 1e-6 * np.abs(r).max()]:
+                want = survivors(level.rows, level.nulls, r, tol)
+                got = leaf_test(m, level.rows, level.nulls, r, tol)
+                assert len(got) == len(want)
+                for g, w in zip(got, want, strict=True):
+                    np.testing.assert_array_equal(g, w)
+                at_threshold += sum(w.shape[0] for w in want)
+    assert at_threshold > 1000
+
+
+def test_the_compiled_leaf_bound_drops_only_leaves_beyond_the_threshold():
+    """``leaf_bound`` against each leaf's score by hand (its rows' sums in float128 where the
+    platform has it, else float64): it keeps every leaf within ``leaf_tol`` and drops those
+    whose every ordering is beyond it; the dropped ones are beyond it by more than the slack."""
+    rng = np.random.default_rng(12)
+    N, kk, s = 400, 2, 12
+    L = np.linalg.qr(rng.normal(size=(N, s, s)))[0][:, :kk, :].copy()
+    rows = np.array([rng.choice(60, size=s, replace=False) for _ in range(N)])
+    r = rng.normal(size=60)
+    z = np.abs(np.einsum("iaj,ij->ia", L.astype(np.longdouble), r[rows].astype(np.longdouble)))
+    score = z.max(axis=1).astype(float)
+    slack = 2.0 * (s + 2) * np.finfo(float).eps
+    for leaf_tol in np.quantile(score, [0.1, 0.5, 0.9]):
+        out = np.empty(N, dtype=np.intp)
+        kept = out[: k.leaf_bound(L, rows, r, leaf_tol, slack, out)]
+        assert set(np.flatnonzero(score <= leaf_tol)) <= set(kept.tolist())
+        assert list(kept) == sorted(kept)
+        dropped = np.setdiff1d(np.arange(N), kept)
+        assert (score[dropped] > leaf_tol).all() and dropped.size > 0

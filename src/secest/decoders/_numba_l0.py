@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["OK", "NONE", "AMBIGUOUS", "GENERAL", "NOT_FINITE", "refit", "polish", "verify", "guess",
-           "stream_guess", "step_layout"]
+           "leaf_bound", "stream_guess", "step_layout"]
 
 #: the kernel's answer is in its output arrays
 OK = 1
@@ -353,6 +353,33 @@ def guess(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, polish_within, 
     cnp[:] = counts
     return code, _polish(PhiT, r, tol, rounds, cert, starts, xp, pp, cp, cnp, factored, rows, AT,
                          bt, R, Rinv, xn)
+
+
+@njit(cache=True)
+def leaf_bound(L, rows, r, leaf_tol, slack, maybe):
+    """The leaves that may pass the leaf test ``‖L_i r[rows_i]‖∞ ≤ leaf_tol`` however its sums
+    are ordered, in order, into ``maybe`` (returns how many): all but those with a row of
+    ``L_i`` whose ``|z| − slack · Σ_j |L_aj r_j| > leaf_tol`` (``slack`` above twice the
+    rounding bound of an ``s``-term sum, so that no order of the sums can bring that row's
+    ``|z|`` within ``leaf_tol``)."""
+    N, k, s = L.shape
+    count = 0
+    for i in range(N):
+        ok = True
+        for a in range(k):
+            z = 0.0
+            b = 0.0
+            for j in range(s):
+                t = L[i, a, j] * r[rows[i, j]]
+                z += t
+                b += abs(t)
+            if abs(z) - slack * b > leaf_tol:  # (NaN, from an overflow: not excluded)
+                ok = False
+                break
+        if ok:
+            maybe[count] = i
+            count += 1
+    return count
 
 
 # -- the streaming step (``secest.decoders.l0_step.L0Step``) ------------------------------------

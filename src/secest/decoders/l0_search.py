@@ -23,14 +23,40 @@ from .result import DecodeStatus
 if TYPE_CHECKING:
     from .l0 import L0
 
-__all__ = ["explanations", "decide"]
+__all__ = ["explanations", "decide", "leaf_test"]
+
+_EPS = float(np.finfo(float).eps)
+
+
+#: a size group of at most this many leaves is leaf-tested in numpy alone
+_SMALL = 64
+
+
+def leaf_test(m: L0, rows_list: list[np.ndarray], nulls: list[np.ndarray], r: np.ndarray,
+              leaf_tol: float) -> list[np.ndarray]:
+    """:func:`~secest.decoders.l0_tree.survivors` (the leaves passing the leaf test, best
+    first), the same arrays on either engine. On numba a compiled pass first drops the leaves
+    no order of the test's sums could pass (:func:`secest.decoders._numba_l0.leaf_bound`);
+    numpy's test then runs on the few left, as on all of them in numpy."""
+    k = m._k
+    if k is None:
+        return survivors(rows_list, nulls, r, leaf_tol)
+    out: list[np.ndarray] = []
+    for rows, L in zip(rows_list, nulls, strict=True):
+        if L.shape[1] and rows.shape[0] > _SMALL:
+            maybe = np.empty(rows.shape[0], dtype=np.intp)
+            maybe = maybe[: k.leaf_bound(L, rows, r, leaf_tol, 2.0 * (rows.shape[1] + 2) * _EPS,
+                                         maybe)]
+            rows, L = rows[maybe], L[maybe]
+        out += survivors([rows], [L], r, leaf_tol)
+    return out
 
 
 def explanations(m: L0, level: Level, r: np.ndarray, tol: float,
                  seed: Explanation | None) -> Solution | str | None:
     """The unique sparsest explanation at this level, a NOT_UNIQUE message, or None."""
     leaf_tol = LEAF_FACTOR * tol
-    cands = survivors(level.rows, level.nulls, r, leaf_tol)
+    cands = leaf_test(m, level.rows, level.nulls, r, leaf_tol)
     for rows, L, in zip(level.deficient_rows, level.deficient_nulls, strict=True):
         if L.shape[1]:
             z = np.matmul(L, r[rows][:, :, None])[:, :, 0]

@@ -9,17 +9,20 @@ side: on a loaded machine the wall-time tail holds the waits for a core, the CPU
 decoder's own work. The paths say which windows Theorem 1's shortcut answered (``l0-guess``)
 and which searched a level's tree (``l0-level{q}``). The machine's load average is printed.
 
-With numba installed each case runs two streams on the same measurements, interleaved window
-by window (which one goes first alternates): ``engine="numba"`` (the default, the compiled
-verification) and ``engine="numpy"`` (the reference, the code before it was compiled). The
-numpy row's ``× numba`` is the ratio of the two medians, and ``paired`` the median of the
-per-window ratios: both measured side by side in one run, so a loaded machine slows both
-alike. ``same answers`` counts the windows where both give the same status, path and flags
-and ``x0`` within 1e-8 (relative).
+With numba installed each case runs three streams on the same measurements, interleaved window
+by window (the order alternating): ``engine="numba"`` (the default: a stream's update is one
+compiled call where the warm start answers, the search's verification compiled too),
+``engine="numba"`` through the front end (that step off: every window through
+``SecureDecoder.solve``) and ``engine="numpy"`` (the reference, the code before any of it was
+compiled). The other rows' ``× numba`` is the ratio of their median to numba's, and ``paired``
+the median of the per-window ratios: measured side by side in one run, so a loaded machine
+slows all alike. ``same answers`` counts the windows where both give the same status, path and
+flags and ``x0`` within 1e-8 (relative).
 
-``--profile`` prints instead where one quadrotor window's update goes, per engine: thread CPU
+``--profile`` prints instead where one quadrotor window's update goes, per stream: thread CPU
 time medians of its parts called in turn on the same window (interleaved, the clock's own cost
-in the "empty" row), and the level trees' sizes.
+in the "empty" row; the compiled step's state restored, untimed, before each call), and the
+level trees' sizes.
 
     .venv/bin/python -m bench.bench_l0 [--windows 1000] [--systems 5] [--profile]
 """
@@ -296,7 +299,8 @@ def profile(rng, repeats=2000) -> None:
     for engine in _engines():
         m = _profile_engine(engine, name.split(",")[0], system, T, q, Yn, repeats)
     levels = [m._level(k) for k in range(q + 1)]
-    print("level trees (leaves of n + 2 rows, leaf-tested in one batched product): "
+    print("level trees (leaves of n + 2 rows; leaf test: numpy's batched product, on numba "
+          "after a compiled pass): "
           + ", ".join(f"q'={k}: {lv if isinstance(lv, int) else lv.n_leaves}"
                       for k, lv in enumerate(levels)))
 

@@ -296,13 +296,39 @@ def profile(rng, repeats=2000) -> None:
         print("profile: secest.models.quadrotor not available")
         return
     name, system, T, q, _, Yn = case
+    methods = {}
     for engine in _engines():
-        m = _profile_engine(engine, name.split(",")[0], system, T, q, Yn, repeats)
+        methods[engine] = _profile_engine(engine, name.split(",")[0], system, T, q, Yn, repeats)
+    m = methods[engine]  # (numpy's, or numba's alone: the same trees)
     levels = [m._level(k) for k in range(q + 1)]
     print("level trees (leaves of n + 2 rows; leaf test: numpy's batched product, on numba "
           "after a compiled pass): "
           + ", ".join(f"q'={k}: {lv if isinstance(lv, int) else lv.n_leaves}"
                       for k, lv in enumerate(levels)))
+    _profile_search(methods, Yn[:T].ravel().copy(), levels[-1], repeats // 10)
+
+
+def _profile_search(methods, r, level, repeats) -> None:
+    """A searched window (a stream's first: no guess): ``L0.solve_guess`` per engine and the
+    leaf test of the last level's tree, numpy's and numba's (the compiled pass, then numpy's
+    test on the leaves left), interleaved."""
+    from secest.decoders.l0_search import leaf_test
+    from secest.decoders.l0_tree import LEAF_FACTOR, survivors
+
+    leaf_tol = LEAF_FACTOR * 4 * NOISE
+    parts = {f"L0.solve_guess, engine={e}": (lambda m=m: m.solve_guess(r, None))
+             for e, m in methods.items() if e != FRONT}
+    parts[f"leaf test of q'={level.q} (numpy: batched product)"] = (
+        lambda: survivors(level.rows, level.nulls, r, leaf_tol))
+    if "numba" in methods:
+        parts[f"leaf test of q'={level.q} (numba: compiled pass, numpy on the rest)"] = (
+            lambda: leaf_test(methods["numba"], level.rows, level.nulls, r, leaf_tol))
+    times = _timed_parts(parts, repeats)
+    paths = {e: m.solve_guess(r, None).path for e, m in methods.items()}
+    print(f"a searched window (the stream's first; paths {paths}): CPU µs, medians of "
+          f"{repeats} calls")
+    for k, t in times.items():
+        print(f"  {k:66s} {np.median(t) / 1e3:7.1f}")
 
 
 def main(argv=None) -> int:

@@ -239,7 +239,7 @@ def _profile_step(s, name, rows, repeats) -> None:
     restore()
     parts = {
         "empty (the clock)": lambda: None,
-        "_numba_l0.stream_guess (the compiled call)": lambda: step._run(*step._args, y, out,
+        "_numba_l0_step.stream_guess (the compiled call)": lambda: step._run(*step._args, y, out,
                                                                          att),
         "L0Step (the call, its message and Solution)": lambda: step(y),
         "SecureDecoder.result (the DecodeResult)": lambda: s.decoder.result(o.solution, s._flat,

@@ -11,9 +11,9 @@ in turn, ``--repeats`` times each after a warm-up (numba's cache, the cached sec
   rows' decoders.
 
 Each run counts the windows decoded per method (``SecureDecoder.solve`` and the compiled
-streaming step, as ``tests/test_walk.py`` counts them) and its CPU time (``time.process_time``:
-a wait for a core is not counted). Printed: decodes per window and method in each way, the
-medians, and the median of the paired ratios own / shared.
+streaming steps, fast's and l0's, as ``tests/test_walk.py`` counts them) and its CPU time
+(``time.process_time``: a wait for a core is not counted). Printed: decodes per window and
+method in each way, the medians, and the median of the paired ratios own / shared.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python -m bench.bench_mitm_decodes [--repeats 5]
 """
@@ -30,6 +30,7 @@ import numpy as np
 
 from secest.decoders import SecureDecoder
 from secest.decoders import fast as fast_module
+from secest.decoders.l0_step import L0Step
 from secest.experiments import mitm
 from secest.scenarios import load_scenario
 
@@ -38,6 +39,7 @@ from secest.scenarios import load_scenario
 def _counting(counts: Counter):
     """Count each decoded window by method while the block runs."""
     solve, step = SecureDecoder.solve, fast_module.CompiledStep.__call__
+    l0_step = L0Step.__call__
     from secest.decoders import _numba_stream
 
     def counted_solve(self, method, *args, **kwargs):
@@ -50,11 +52,19 @@ def _counting(counts: Counter):
             counts["fast"] += 1
         return out
 
+    def counted_l0_step(self, *args, **kwargs):  # l0's compiled step, likewise
+        out = l0_step(self, *args, **kwargs)
+        if out is not None and out.code != L0Step.GENERAL:
+            counts["l0"] += 1
+        return out
+
     SecureDecoder.solve, fast_module.CompiledStep.__call__ = counted_solve, counted_step
+    L0Step.__call__ = counted_l0_step
     try:
         yield
     finally:
         SecureDecoder.solve, fast_module.CompiledStep.__call__ = solve, step
+        L0Step.__call__ = l0_step
 
 
 @contextmanager

@@ -17,7 +17,7 @@ from secest import DecodeStatus, InputError, LTISystem, StreamingDecoder
 
 from .helpers import random_system
 
-k = pytest.importorskip("secest.decoders._numba_l0")
+k = pytest.importorskip("secest.decoders._numba_l0_step")
 
 from secest.decoders.l0_step import L0Step  # noqa: E402  (after the skip: numba installed)
 

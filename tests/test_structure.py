@@ -13,10 +13,7 @@ SRC = Path(secest.__file__).parent
 #: "no module over ~500 lines" (docs/architecture.md's module map); a little slack for a docstring
 MAX_LINES = 510
 #: modules still over it, each with what would split it (empty when every module fits)
-OVER = {
-    "decoders/l0.py": "the tree search's levels and its answers (l0_tree.py / l0_explanation.py "
-                      "hold the rest already)",
-}
+OVER: dict[str, str] = {}
 
 
 def _modules():

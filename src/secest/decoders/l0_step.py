@@ -5,7 +5,7 @@ the previous ``x0`` propagated and refitted on the rows it explains, polished wi
 ``tol``), and the compiled refit is then a fraction of the update: the rest was the front end's
 Python (the guess, its scale check, the method's checks, the result's flags and ``x_end``).
 :class:`L0Step` does all of it in one call of
-:func:`secest.decoders._numba_l0.stream_guess`, the update :meth:`L0.stepper
+:func:`secest.decoders._numba_l0_step.stream_guess`, the update :meth:`L0.stepper
 <secest.decoders.l0.L0.stepper>` hands ``StreamingDecoder`` (numba engine, Theorem 1, per-step
 bound). A window the warm start does not answer (no guess, a guess that is no explanation, a
 missing entry, a zero window or one far off scale, a stack the kernel cannot certify) is
@@ -47,7 +47,7 @@ class L0Step:
     decode the shifted window through the front end (see the module notes).
     """
 
-    #: the kernel's code for a window the front end decodes (``_numba_l0.GENERAL``: this module
+    #: the kernel's code for a window the front end decodes (``_numba_l0_step.GENERAL``: this module
     #: imports no numba; a test checks they agree)
     GENERAL = -1
 
@@ -58,7 +58,7 @@ class L0Step:
         """``method``: the :class:`~secest.decoders.l0.L0` of the complete window (its ``q``,
         ``tol``, ``theorem``, Φᵀ and step starts); ``decoder``: the ``SecureDecoder`` (its
         ``attack_tol`` and ``window_end``); the limits and thresholds are the method's."""
-        from . import _numba_l0 as k
+        from . import _numba_l0_step as k
         from .secure import ATTACK_RTOL  # (the front end's threshold, as fast's step reads it)
 
         win = method.window

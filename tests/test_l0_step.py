@@ -181,6 +181,12 @@ def test_an_infinite_entry_changes_nothing():
     np.testing.assert_array_equal(a._xs, xs)
     _run(a, b, Y[T + 5 :])
     assert a.measurements == b.measurements
+    # a reset forgets the window and the warm start in the step's state too
+    a.reset()
+    b.reset()
+    assert np.isnan(a.window_rows).all() and not a._ws.any()
+    paths = _run(a, b, Y)
+    assert paths[0] == "l0-level2" and paths[1:] == ["l0-guess"] * (len(paths) - 1)
 
 
 def test_the_step_is_offered_only_where_the_warm_start_is_the_answer():

@@ -27,7 +27,9 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["OK", "NONE", "AMBIGUOUS", "refit", "polish", "verify"]
+from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
+
+__all__ = ["OK", "NONE", "AMBIGUOUS", "refit", "polish", "verify", "guess", "leaf_bound"]
 
 #: the kernel's answer is in its output arrays
 OK = 1
@@ -50,21 +52,21 @@ def _predict(PhiT, x, pred):
 
 
 @njit(cache=True)
-def _dot(a, b, lo, hi):
-    """``Σ_{lo ≤ i < hi} a_i b_i`` in four interleaved partial sums (no chain of dependent
+def _dot(a, b, m):
+    """``Σ_{i < m} a_i b_i`` in four interleaved partial sums (no chain of dependent
     additions: four run at once)."""
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
     s3 = 0.0
-    i = lo
-    while i + 4 <= hi:
+    i = 0
+    while i + 4 <= m:
         s0 += a[i] * b[i]
         s1 += a[i + 1] * b[i + 1]
         s2 += a[i + 2] * b[i + 2]
         s3 += a[i + 3] * b[i + 3]
         i += 4
-    while i < hi:
+    while i < m:
         s0 += a[i] * b[i]
         i += 1
     return (s0 + s1) + (s2 + s3)
@@ -76,7 +78,9 @@ def _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, x):
 
     Returns the certified lower bound ``1/(‖R‖_F ‖R⁻¹‖_F)`` of ``σ_min/σ_max`` (0.0 at a
     breakdown: a zero column or pivot). ``R``/``Rinv`` hold the triangular factor and its
-    inverse on return (used for the leverages). Needs ``m ≥ n``.
+    inverse on return (used for the leverages). Needs ``m ≥ n``. (The reflections run on
+    views that start at their first entry: loops from 0, which numba compiles without the
+    negative-index check a loop from ``j`` keeps, twice as fast; the same operations.)
     """
     n = PhiT.shape[0]
     for j in range(n):
@@ -85,26 +89,28 @@ def _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, x):
     for i in range(m):
         bt[i] = r[rows[i]]
     for j in range(n):
-        v = AT[j]
-        s = _dot(v, v, j, m)
+        L = m - j
+        v = AT[j, j:m]
+        s = _dot(v, v, L)
         norm = math.sqrt(s)
         if norm == 0.0:
             return 0.0
-        a = AT[j, j]
+        a = v[0]
         alpha = -norm if a >= 0.0 else norm
         v0 = a - alpha
-        AT[j, j] = v0
+        v[0] = v0
         vn2 = s - a * a + v0 * v0
         beta = 2.0 / vn2
         for k in range(j + 1, n):
-            w = AT[k]
-            d = beta * _dot(v, w, j, m)
-            for i in range(j, m):
+            w = AT[k, j:m]
+            d = beta * _dot(v, w, L)
+            for i in range(L):
                 w[i] -= d * v[i]
-            R[j, k] = w[j]
-        d = beta * _dot(v, bt, j, m)
-        for i in range(j, m):
-            bt[i] -= d * v[i]
+            R[j, k] = w[0]
+        b = bt[j:m]
+        d = beta * _dot(v, b, L)
+        for i in range(L):
+            b[i] -= d * v[i]
         R[j, j] = alpha
         for k in range(j):
             R[j, k] = 0.0
@@ -182,15 +188,21 @@ def _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean
     last = schedule.shape[0] - 1
     have = False
     fresh = False  # R, Rinv factor the rows in good
+    current = False  # pred = Φx for this x, and clean its rows within cut (held: m_cut)
+    cut = tol
+    m_cut = 0
     for it in range(max_iters):
         cut = schedule[min(it, last)] * tol
         _predict(PhiT, x, pred)
         same = have
+        m_cut = 0
         for i in range(N):
             c = abs(r[i] - pred[i]) <= cut
             if c != good[i]:
                 same = False
             clean[i] = c
+            m_cut += c
+        current = True
         if it >= last and same:
             break
         have = True
@@ -206,10 +218,15 @@ def _refit(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, x, pred, clean
         if not _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, xn) > cert:
             return AMBIGUOUS, False
         fresh = True
+        current = False
         for j in range(n):
             x[j] = xn[j]
-    _predict(PhiT, x, pred)
-    if _classify(r, pred, tol, clean) < n:
+    # the final prediction and rows within tol (those of the last pass when it was at tol)
+    if not current:
+        _predict(PhiT, x, pred)
+    if not current or cut != tol:
+        m_cut = _classify(r, pred, tol, clean)
+    if m_cut < n:
         return NONE, False
     _count(clean, starts, counts)
     if fresh:
@@ -241,6 +258,8 @@ def _polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts, factored
     cl = np.empty(N, np.bool_)
     pn = np.empty(N)
     cn = np.empty(2, np.int64)
+    h = np.empty(N)
+    z = np.empty(N)
     for _ in range(rounds):
         m = 0
         for i in range(N):
@@ -250,20 +269,30 @@ def _polish(PhiT, r, tol, rounds, cert, starts, x, pred, clean, counts, factored
         if not factored and (m < n or not _lstsq(PhiT, rows, m, r, AT, bt, R, Rinv, xn) > cert):
             return AMBIGUOUS
         factored = False  # the next round's rows are another stack
-        # deleted residuals res_j / (1 − h_jj), h_jj = ‖R⁻ᵀ φ_j‖²
+        # deleted residuals res_j / (1 − h_jj), h_jj = ‖R⁻ᵀ φ_j‖² = Σ_k (Σ_{j≤k} R⁻¹_jk φ_j)²,
+        # for all the rows at once (loops along them, on the rows gathered into AT, which the
+        # QR no longer needs): each h_jj's sums in the order of a row-by-row loop
         dropped = 0
         for i in range(N):
             trial[i] = keep[i]
+        for j in range(n):
+            for t in range(m):
+                AT[j, t] = PhiT[j, rows[t]]
+        for t in range(m):
+            h[t] = 0.0
+        for k in range(n):
+            for t in range(m):
+                z[t] = 0.0
+            for j in range(k + 1):
+                c = Rinv[j, k]
+                g = AT[j]
+                for t in range(m):
+                    z[t] += c * g[t]
+            for t in range(m):
+                h[t] += z[t] * z[t]
         for t in range(m):
             i = rows[t]
-            h = 0.0
-            for k in range(n):
-                s = 0.0
-                for j in range(k + 1):
-                    s += Rinv[j, k] * PhiT[j, i]
-                h += s * s
-            h = min(h, 1.0 - 1e-12)
-            if abs((r[i] - pred[i]) / (1.0 - h)) > tol:
+            if abs((r[i] - pred[i]) / (1.0 - min(h[t], 1.0 - 1e-12))) > tol:
                 trial[i] = False
                 dropped += 1
         if dropped == 0:
@@ -325,6 +354,33 @@ def guess(PhiT, r, x_in, tol, schedule, max_iters, cert, starts, polish_within, 
     cnp[:] = counts
     return code, _polish(PhiT, r, tol, rounds, cert, starts, xp, pp, cp, cnp, factored, rows, AT,
                          bt, R, Rinv, xn)
+
+
+@njit(cache=True)
+def leaf_bound(L, rows, r, leaf_tol, slack, maybe):
+    """The leaves that may pass the leaf test ``‖L_i r[rows_i]‖∞ ≤ leaf_tol`` however its sums
+    are ordered, in order, into ``maybe`` (returns how many): all but those with a row of
+    ``L_i`` whose ``|z| − slack · Σ_j |L_aj r_j| > leaf_tol`` (``slack`` above twice the
+    rounding bound of an ``s``-term sum, so that no order of the sums can bring that row's
+    ``|z|`` within ``leaf_tol``)."""
+    N, k, s = L.shape
+    count = 0
+    for i in range(N):
+        ok = True
+        for a in range(k):
+            z = 0.0
+            b = 0.0
+            for j in range(s):
+                t = L[i, a, j] * r[rows[i, j]]
+                z += t
+                b += abs(t)
+            if abs(z) - slack * b > leaf_tol:  # (NaN, from an overflow: not excluded)
+                ok = False
+                break
+        if ok:
+            maybe[count] = i
+            count += 1
+    return count
 
 
 @njit(cache=True)

@@ -359,6 +359,46 @@ def test_numba_kernel_is_the_numpy_algorithm_compiled():
     assert same >= 22  # rounding may tip a tie in pricing once in a while, not the algorithm
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_guess_that_fits_no_vertex_is_snapped_to_the_simplex_start_near_x_alt(engine):
+    """With ``x_alt`` given and a guess that is not an exact fit, the one pick that snaps the
+    guess is the rows nearest ``x_alt``, and a simplex that follows starts from them: its
+    pivots are those of the dual simplex from ``pick_basis`` by ``x_alt``'s distances (run
+    here on its own), not those from the guess's rows (which differ on some of these windows:
+    a kernel that snapped by the guess and kept that start would fail); the answer is HiGHS's
+    optimum."""
+    rng = np.random.default_rng(8)
+    sys = random_system(rng, n=10, p=5)
+    T = 30
+    Phi = sys.observability(T)
+    win = Window(Phi, np.arange(T * 5), T, 5)
+    fast = FastLAD(win, engine=engine)
+    pert = _lad_numpy.PERTURB_RTOL * _lad_numpy.perturbation(T * 5)
+    rinv = _lad_numpy.inverse_row_norms(Phi)
+    simplex = differ = 0
+    for _ in range(12):
+        x0, Y, _ = attacked_window(rng, sys, T, 2)
+        r = Y.ravel()
+        guess = x0 + 1e-3 * rng.normal(size=10)  # near the truth, fits none of its rows
+        alt = x0 + rng.normal(size=10)  # a vertex of another window, propagated
+        pref = rng.choice(T * 5, size=8)
+        fs = fast.solve_fast(r, guess, alt, pref)
+        assert fs is not None
+        assert fs.x0 is not None and np.abs(fs.attack).sum() == pytest.approx(
+            SecureDecoder(sys, T, method="lad").decode(Y).objective, rel=1e-8)
+        if fs.code != _lad_numpy.SIMPLEX:
+            continue
+        simplex += 1
+        runs = []
+        for point in (alt, guess):
+            start = _lad_numpy.pick_basis(Phi, _lad_numpy.fit_score(r - Phi @ point, rinv), pref)
+            runs.append(_lad_numpy.dual_simplex(Phi, r, pert, start,
+                                                _lad_numpy.DEFAULT_MAX_PIVOTS)[1])
+        assert fs.pivots == runs[0]
+        differ += runs[0] != runs[1]
+    assert simplex >= 6 and differ >= 1
+
+
 def _ratio_test_by_sorting(alpha, u, res, slack):
     """The long step as the numpy engine states it: the candidates' breakpoints stably sorted,
     weights summed in that order; (entering row, its breakpoint, the rows passed)."""

@@ -73,7 +73,9 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
                   col_scale, x, w, attack, basis, figs, wf, wi, rinv):
     """One window, certified inside: (code, pivots, zero_rows); fills x, w, attack, basis, figs.
 
-    ``x_guess`` predicts an exact fit (many zero rows); when the prediction does not certify,
+    ``x_guess`` predicts an exact fit (many zero rows; one that is not is snapped to a vertex:
+    of the rows nearest ``x_alt`` when given, which is then also the simplex's start, picked
+    once); when the prediction does not certify,
     the dual simplex starts from the ``n`` rows nearest ``x_alt`` when given, else from the
     exact fit's zero rows a step along the failed witness's ``λ`` moves least, else from the
     rows nearest the guess (as ``_lad_numpy.solve_window``); every start basis takes the
@@ -125,8 +127,11 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         basis[a] = -1
     nz = _count_zeros(res, ztol)
     have_basis = False
-    if nz <= n:  # the guess is not an exact fit: snap it to the vertex of its n best rows
-        if not _pick_by_fit(Phi, res, rinv, v, pref, basis, sf, si):
+    if nz <= n:  # the guess is not an exact fit: snap it to the vertex of its n best rows, or
+        # of x_alt's when given (the simplex's start then: one pick serves both)
+        if use_alt:
+            _res_t(PhiT, r, x_alt, v)
+        if not _pick_by_fit(Phi, v if use_alt else res, rinv, v, pref, basis, sf, si):
             return FAILED, 0, 0
         have_basis = True
         if not _fit_basis(Phi, r, basis, x, PB, work, Binv):
@@ -137,9 +142,10 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
         return PREDICTED, 0, nz
     if use_alt:
-        _res_t(PhiT, r, x_alt, v)
-        if not _pick_by_fit(Phi, v, rinv, v, pref, basis, sf, si):
-            return FAILED, 0, 0
+        if not have_basis:  # (else the snap above took the rows nearest x_alt already)
+            _res_t(PhiT, r, x_alt, v)
+            if not _pick_by_fit(Phi, v, rinv, v, pref, basis, sf, si):
+                return FAILED, 0, 0
     elif found == FARKAS:
         # the exact fit is not optimal, and λ (v = Φλ) is a direction that proves it: its zero
         # rows whose residual λ moves least (per unit of distance) first (_lad_numpy.farkas_score)

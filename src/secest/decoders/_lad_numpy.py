@@ -383,7 +383,8 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=N
 
     ``x_guess`` predicts an exact fit (default: IRLS); a guess fitting at most ``n`` rows is
     snapped to the vertex of the ``n`` independent rows nearest it (:func:`fit_score`: the
-    distance ``|res_i| / ‖φ_i‖`` from each row's hyperplane). Where the witness fails, the
+    distance ``|res_i| / ‖φ_i‖`` from each row's hyperplane), or nearest ``x_alt`` when that is
+    given (the start the simplex takes then: one pick serves both). Where the witness fails, the
     simplex starts from the basis :func:`pick_basis` takes by, in this order: the distance
     from ``x_alt`` when given; else, when the failed witness's iterate ``λ`` proved the exact
     fit not optimal, the rate at which a step along ``λ`` moves each of the fit's zero rows
@@ -400,8 +401,10 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=N
         return None
     res = r - Phi @ x
     basis = None
+    # the simplex's start when x_alt is given: picked once, here when the guess must be snapped
+    alt_score = None if x_alt is None else fit_score(r - Phi @ x_alt, rinv)
     if int((np.abs(res) <= ztol).sum()) <= n:  # not an exact fit: snap to a vertex
-        basis = pick_basis(Phi, fit_score(res, rinv), pref)
+        basis = pick_basis(Phi, fit_score(res, rinv) if alt_score is None else alt_score, pref)
         if basis is None:
             return None
         x = _fit_basis(Phi, r, basis)
@@ -413,8 +416,9 @@ def solve_window(Phi, r, perturb, col_scale, *, x_guess=None, x_alt=None, pref=N
         attack, figs, ok = _certified(Phi, r, x, w, col_scale, rtol)
         if ok:
             return FastSolution(x, attack, w, None, PREDICTED, 0, nz, figs)
-    if x_alt is not None:
-        basis = pick_basis(Phi, fit_score(r - Phi @ x_alt, rinv), pref)
+    if alt_score is not None:
+        if basis is None:  # (else the snap took the rows nearest x_alt: the same pick)
+            basis = pick_basis(Phi, alt_score, pref)
     elif farkas is not None:
         basis = pick_basis(Phi, farkas_score(Phi, farkas, rinv), pref)
     elif basis is None:

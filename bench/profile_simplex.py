@@ -12,7 +12,9 @@ new optimum, whether the start basis picked by score alone already holds them, a
 from the start picked with and without them as candidates. With ``--starts``
 (``main(starts=True)``), the pivots on every simplex window from each start the kernel could
 take: the basis picked by the residuals of the propagated generic vertex (the kernel's start
-where there is one), of the exact-fit track's prediction, and of IRLS (the cold start). Needs numba.
+where there is one), of the exact-fit track's prediction, and of IRLS (the cold start); and
+the witness search's trade-offs (the Newton step at which it finds a witness or a Farkas proof,
+how windows after a simplex window end, the Farkas start against ``x_alt``'s). Needs numba.
 """
 
 from __future__ import annotations
@@ -97,6 +99,69 @@ def main(T: int = 46, systems: int = 3, steps: int = 200, seed: int = 7,
     out.update(_warm_basis(k, calls, p=5))
     if starts:
         out.update(_start_pivots(k, simplex))
+        out.update(_witness_exits(k, calls))
+    return out
+
+
+def _witness_exits(k, calls):
+    """What a witness search that gave up sooner would trade: on the windows whose guess is an
+    exact fit, the Newton step at which the search ends (``_lad_numpy.witness`` capped at 0, 1,
+    … steps: the first cap that gives its verdict) — a witness found (the window is certified
+    by prediction; fewer steps would send it to the simplex) or a Farkas proof (the simplex
+    follows; fewer steps save nothing else) — and how the windows after a simplex window end
+    (the predictor "the previous window needed the simplex"). Then, on the simplex windows
+    with both a Farkas proof and ``x_alt``, the mean pivots from the start picked by the proof's
+    ``λ`` (``farkas_score``) and by ``x_alt`` (the kernel's start there)."""
+    from secest.decoders import _lad_numpy as L
+
+    found, farkas, none, after = [], [], 0, {"simplex": 0, "predicted": 0}
+    piv_farkas, piv_alt = [], []
+    prev = None
+    for c in calls:
+        if c is None:
+            prev = None
+            continue
+        args, out, _ = c
+        Phi, PhiT, pert, r, x_guess, use_guess, x_alt, use_alt, pref, iopt, fopt, cs = args[:12]
+        m, n = Phi.shape
+        code = out[0]
+        if prev == k.SIMPLEX and code in (k.SIMPLEX, k.PREDICTED):
+            after["simplex" if code == k.SIMPLEX else "predicted"] += 1
+        prev = code
+        ztol = L.ZERO_RTOL * max(float(np.abs(r).max()), 1e-300)
+        res = r - Phi @ x_guess
+        if not use_guess or int((np.abs(res) <= ztol).sum()) <= n:
+            continue
+        for cap in range(iopt[2] + 1):
+            _, _, w, _, proof = L.witness(Phi, r, x_guess.copy(), res.copy(), ztol, cap, cs)
+            if w is not None or proof is not None:
+                break
+        if w is not None:
+            found.append(cap)
+        elif proof is not None:
+            farkas.append(cap)
+            if use_alt and code == k.SIMPLEX:
+                rinv = inverse_row_norms(Phi)
+                for score, into in ((L.farkas_score(Phi, proof, rinv), piv_farkas),
+                                    (fit_score(r - Phi @ x_alt, rinv), piv_alt)):
+                    b = np.empty(n, np.int64)
+                    if k._pick_basis(Phi, score, pref, b):
+                        ok, p = k._dual_simplex2(Phi, PhiT, r, pert, b, iopt[0], fopt[1],
+                                                 np.empty(m))
+                        into.append(p if ok else np.nan)
+        else:
+            none += 1
+    out = {"exact_fit_windows": len(found) + len(farkas) + none,
+           "witness_found": len(found), "witness_farkas": len(farkas), "witness_neither": none,
+           "after_simplex_simplex": after["simplex"],
+           "after_simplex_predicted": after["predicted"]}
+    for cap in (0, 1, 2, 4, 8):
+        out[f"found_after_step_{cap}_or_more"] = int(sum(f >= cap for f in found))
+        out[f"farkas_after_step_{cap}_or_more"] = int(sum(f >= cap for f in farkas))
+    if piv_alt:
+        out["alt_farkas_windows"] = len(piv_alt)
+        out["pivots_mean_farkas_start"] = float(np.nanmean(piv_farkas))
+        out["pivots_mean_alt_start"] = float(np.nanmean(piv_alt))
     return out
 
 

@@ -63,6 +63,15 @@ def test_profile_simplex_splits_the_kernel_time():
     assert 0 < out["start_vertex_windows"] <= out["simplex_windows"]
     assert 0 < out["start_prediction_windows"] <= out["simplex_windows"]
     assert out["start_irls_pivots_mean"] >= 1
+    # the witness's trade-offs: every exact-fit window ends one of three ways, counted once;
+    # the step counts shrink with the step; both verdicts occur on the fixed seed
+    assert out["exact_fit_windows"] == (out["witness_found"] + out["witness_farkas"]
+                                        + out["witness_neither"]) > 0
+    assert out["witness_found"] > 0 and out["witness_farkas"] > 0
+    assert out["found_after_step_0_or_more"] == out["witness_found"]
+    assert out["farkas_after_step_0_or_more"] == out["witness_farkas"]
+    assert out["found_after_step_1_or_more"] >= out["found_after_step_8_or_more"]
+    assert out["after_simplex_simplex"] + out["after_simplex_predicted"] <= out["windows"]
 
 
 def test_bench_streaming_reports_the_tail_and_its_make_up():

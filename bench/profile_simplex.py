@@ -14,7 +14,9 @@ from the start picked with and without them as candidates. With ``--starts``
 take: the basis picked by the residuals of the propagated generic vertex (the kernel's start
 where there is one), of the exact-fit track's prediction, and of IRLS (the cold start); and
 the witness search's trade-offs (the Newton step at which it finds a witness or a Farkas proof,
-how windows after a simplex window end, the Farkas start against ``x_alt``'s). Needs numba.
+how windows after a simplex window end, the Farkas start against ``x_alt``'s). With
+``--against <other checkout>/src``: an in-process A/B of the two checkouts' kernels on the
+streams of ``bench.bench_streaming`` (:func:`against`). Needs numba.
 """
 
 from __future__ import annotations
@@ -291,8 +293,81 @@ def _warm_basis(k, calls, p):
             "pivots_mean_with_candidates": float(np.mean(piv_with))}
 
 
+def against(other_src: str, rounds: int = 7) -> dict:
+    """In-process A/B of this checkout's window kernel and another's (``other_src``: its
+    ``src`` directory, copied and imported under another name): the kernel calls of
+    ``bench.bench_streaming``'s T = 46 streams (1 000 windows, captured through the front end)
+    timed cold, each window once per round in sequence, the two kernels' rounds alternating,
+    best of ``rounds``. Medians by the kernel's path and for the windows with ``x_alt`` whose
+    guess is no exact fit (snapped), and how many windows end with the same (code, pivots,
+    zeros) in both."""
+    import atexit
+    import importlib
+    import shutil
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from .bench_streaming import T_RANDOM, bench_streams
+
+    tmp = tempfile.mkdtemp()
+    atexit.register(shutil.rmtree, tmp, True)  # the copy (and its numba cache) at exit
+    shutil.copytree(Path(other_src) / "secest", Path(tmp) / "secest_other")
+    sys.path.insert(0, tmp)
+    other = importlib.import_module("secest_other.decoders.fast")._load_numba()
+    k = fastmod._load_numba()
+    if k is None or other is None:
+        raise SystemExit("numba is not installed: pip install 'secest[fast]'")
+    calls = []
+    orig = k.window_kernel
+
+    def capture(*a):
+        calls.append([x.copy() if isinstance(x, np.ndarray) else x for x in a])
+        return orig(*a)
+
+    k.window_kernel = capture
+    try:
+        for system, Ys in bench_streams():
+            stream = secest.StreamingDecoder(system, T_RANDOM)
+            stream._step = None  # the front end: one Python-level kernel call a window
+            for y in Ys:
+                stream.update(y)
+    finally:
+        k.window_kernel = orig
+    kernels = (other.window_kernel, orig)
+    for a in calls[:3]:  # compiled before timing
+        for kern in kernels:
+            kern(*a)
+    t = np.full((2, len(calls)), np.inf)
+    outs = [[None] * len(calls), [None] * len(calls)]
+    for rnd in range(rounds):
+        for j in (0, 1) if rnd % 2 == 0 else (1, 0):
+            for i, a in enumerate(calls):
+                t0 = time.perf_counter_ns()
+                outs[j][i] = kernels[j](*a)
+                t[j, i] = min(t[j, i], (time.perf_counter_ns() - t0) / 1e3)
+    code = np.array([o[0] for o in outs[1]])
+    snapped = np.array([bool(a[7]) and int((np.abs(a[3] - a[0] @ a[4])
+                                            <= 1e-9 * np.abs(a[3]).max()).sum()) <= a[0].shape[1]
+                        for a in calls])
+    out = {"windows": len(calls),
+           "same_code_pivots_zeros": int(sum(a == b for a, b in zip(*outs, strict=True)))}
+    for name, sel in (("all", code >= 0), ("simplex", code == k.SIMPLEX),
+                      ("predicted", code == k.PREDICTED), ("alt_snapped", snapped)):
+        out[f"{name}_windows"] = int(sel.sum())
+        if sel.any():
+            out[f"{name}_other_median_us"] = float(np.median(t[0][sel]))
+            out[f"{name}_this_median_us"] = float(np.median(t[1][sel]))
+    return out
+
+
 if __name__ == "__main__":
     import sys
 
-    for key, val in main(starts="--starts" in sys.argv[1:]).items():
+    argv = sys.argv[1:]
+    if "--against" in argv:
+        result = against(argv[argv.index("--against") + 1])
+    else:
+        result = main(starts="--starts" in argv)
+    for key, val in result.items():
         print(f"{key:34s} {val:10.1f}" if isinstance(val, float) else f"{key:34s} {val:10d}")

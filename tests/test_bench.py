@@ -74,6 +74,23 @@ def test_profile_simplex_splits_the_kernel_time():
     assert out["after_simplex_simplex"] + out["after_simplex_predicted"] <= out["windows"]
 
 
+def test_profile_simplex_against_a_checkout_compares_the_kernels_window_by_window():
+    """``--against``: this checkout's kernel against a copy of itself takes the same path,
+    pivots and zeros on every window, and the stream has windows of each kind it reports."""
+    pytest.importorskip("numba")
+    code = ("import json; from bench.profile_simplex import against; "
+            f"print(json.dumps(against({str(ROOT / 'src')!r}, rounds=1)))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["same_code_pivots_zeros"] == out["windows"] == out["all_windows"] == 1000
+    assert out["simplex_windows"] + out["predicted_windows"] <= out["windows"]
+    assert out["simplex_windows"] > 0 and out["predicted_windows"] > 0
+    assert 0 < out["alt_snapped_windows"] < out["windows"]
+    assert out["alt_snapped_this_median_us"] > 0 and out["alt_snapped_other_median_us"] > 0
+
+
 def test_bench_streaming_reports_the_tail_and_its_make_up():
     pytest.importorskip("numba")
     proc = subprocess.run(

@@ -241,16 +241,18 @@ def _profile_step(s, name, rows, repeats) -> None:
         "empty (the clock)": lambda: None,
         "_numba_l0_step.stream_guess (the compiled call)": lambda: step._run(*step._args, y, out,
                                                                          att),
-        "L0Step (the call, its message and Solution)": lambda: step(y),
-        "SecureDecoder.result (the DecodeResult)": lambda: s.decoder.result(o.solution, s._flat,
-                                                                            None),
+        "L0Step (the call, its message and StepAnswer)": lambda: step(y),
+        "SecureDecoder.result (the packed DecodeResult)": lambda: s.decoder.result(o, s._flat,
+                                                                                   None),
+        "its first field read (fills the result)": lambda: s.decoder.result(o, s._flat,
+                                                                            None).x0,
         "StreamingDecoder.update (step + result)": lambda: s.update(y),
     }
     times = _timed_parts(parts, repeats, restore)
     restore()
     upd = _next_updates(s, rows)
     _print_parts(f"{name}, engine=numba (its compiled step): CPU µs, medians of {repeats} calls "
-                 f"on one window (path {o.solution.path})", times, upd)
+                 f"on one window (path {o.path})", times, upd)
 
 
 def _profile_engine(engine, name, system, T, q, Yn, repeats):

@@ -47,6 +47,12 @@ def test_every_decode_result_is_built_in_one_place():
                 and any(isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
                         and n.func.id == "DecodeResult" for n in ast.walk(f))]
     assert builders == ["result"], builders
+    # a compiled step's result (a PackedDecodeResult, filled when first read) is made there too
+    makers = [(str(path.relative_to(SRC)), f.name) for path in _modules()
+              if path.name != "result.py" for f in ast.walk(_tree(path))
+              if isinstance(f, ast.FunctionDef) and any(
+                  isinstance(n, ast.Name) and n.id == "PackedDecodeResult" for n in ast.walk(f))]
+    assert makers == [("decoders/secure.py", "result")], makers
 
 
 def test_no_configuration_text_is_evaluated():

@@ -19,6 +19,7 @@ from secest import simulate
 from secest.attacks import Attack
 from secest.decoders import SecureDecoder, StreamingDecoder, l0_step
 from secest.decoders import fast as fast_module
+from secest.decoders.base import StepAnswer
 from secest.experiments import mitm
 from secest.filters import KalmanFilter, SecureKalmanFilter, batch, fusion
 from secest.scenarios import load_scenario
@@ -67,14 +68,14 @@ def walk(monkeypatch):
     from secest.decoders import _numba_stream  # the compiled step's codes (numba installed)
 
     # an answer carried to its window's end, by decoder: by the front end (_carry_to_end), or
-    # inside the compiled step (its Solution's x_end, which the front end then takes)
+    # inside the compiled step (its StepAnswer's x_end, which the front end then takes)
     c["end"] = _count(monkeypatch, SecureDecoder, "_carry_to_end",
                       lambda a, kw, out: (a[0].method, id(a[0].full)))
 
     def compiled_key(a, kw, out):
         if out is None or out.code == _numba_stream.GENERAL:
             return None
-        if out.solution.x_end is not None:
+        if isinstance(out, StepAnswer):  # (HiGHS's fallback: carried by the front end)
             c["end"][("fast", id(a[0]._m))] += 1
         return ("fast", id(a[0]._m))
 
@@ -83,7 +84,7 @@ def walk(monkeypatch):
     def compiled_l0_key(a, kw, out):  # l0's compiled step (the warm start's answers)
         if out is None or out.code == l0_step.L0Step.GENERAL:
             return None
-        if out.solution.x_end is not None:
+        if isinstance(out, StepAnswer):  # (HiGHS's fallback: carried by the front end)
             c["end"][("l0", id(a[0]._m))] += 1
         return ("l0", id(a[0]._m))
 

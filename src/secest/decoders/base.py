@@ -31,8 +31,8 @@ import numpy as np
 from .result import DecodeStatus
 
 __all__ = [
-    "Window", "Guess", "Solution", "BatchSolution", "Method", "METHODS", "register_method",
-    "solver_failed", "next_rows",
+    "Window", "Guess", "Solution", "StepAnswer", "BatchSolution", "Method", "METHODS",
+    "register_method", "solver_failed", "next_rows",
 ]
 
 
@@ -123,6 +123,30 @@ class Solution:
     #: ``x0`` carried to the window's newest step, when a compiled step computed it with the
     #: decoder's ``window_end`` (no known inputs)
     x_end: np.ndarray | None = None
+
+
+class StepAnswer(tuple):
+    """A compiled streaming step's certified answer as its call wrote it (internal, the
+    stepped path's ``Solution``): ``(code, out, attacked, path, gap, objective, message)``.
+
+    ``out`` is the call's read-only output buffer, ``x0`` (n), ``x_end`` (n: ``x0`` carried by
+    the decoder's ``window_end``) then the attack (``T·p``, a complete window's), ``attacked``
+    its read-only flags with the front end's threshold; the status is ``OPTIMAL``.
+    :meth:`SecureDecoder.result <secest.decoders.secure.SecureDecoder.result>` takes views of
+    the buffer as the result's arrays, with nothing re-validated and no ``Solution`` between.
+    A tuple (made by ``tuple.__new__``): the cheapest record Python builds.
+    """
+
+    __slots__ = ()
+
+    @property
+    def code(self) -> int:
+        """The kernel's code (what produced the answer)."""
+        return self[0]
+
+    @property
+    def path(self) -> str:
+        return self[3]
 
 
 @dataclass(frozen=True, slots=True)

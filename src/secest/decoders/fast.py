@@ -53,7 +53,7 @@ from ._lad_numpy import (
     perturbation,
 )
 from ._numba_layout import INT_HEAD, float_state_layout, int_state_layout, prep_layout
-from .base import BatchSolution, Guess, Method, Solution, Window, register_method
+from .base import BatchSolution, Guess, Method, Solution, StepAnswer, Window, register_method
 from .certificate import CERT_RTOL
 from .lad import LAD
 from .result import DecodeStatus
@@ -69,6 +69,7 @@ CERT_MESSAGE = (
 )
 _PATH = {1: "fast-predict", 2: "fast-simplex"}
 _NO_ROWS = np.empty(0, np.int64)
+_tuple = tuple.__new__  # a StepAnswer is made as the tuple it is
 
 
 def _shift_matrix(window: Window) -> np.ndarray | None:
@@ -349,10 +350,13 @@ class CompiledStep:
     (as ``StreamingDecoder._guess``), the window kernel with its certificate, the warm state's
     update (as ``StreamingDecoder._remember``) and the ``attacked`` flags with the decoder's
     threshold. Returns None when ``y`` has an infinite entry (nothing changed: the caller's
-    validation reports it), else a :class:`StepOutcome` whose ``code`` is ``GENERAL`` when the
-    caller must decode the shifted window through the front end; where the kernel did not
-    certify, the answer is HiGHS's (as in :meth:`FastLAD.solve`). The answers are the front
-    end's: tested equal.
+    validation reports it), the kernel's certified answer as a
+    :class:`~secest.decoders.base.StepAnswer` (its buffer's views become the result's arrays
+    in :meth:`SecureDecoder.result <secest.decoders.secure.SecureDecoder.result>`: no
+    ``Solution`` between), else a :class:`StepOutcome`: ``code`` ``GENERAL`` when the caller
+    must decode the shifted window through the front end, or HiGHS's answer where the kernel
+    did not certify (as in :meth:`FastLAD.solve`). The answers are the front end's: tested
+    equal.
     """
 
     __slots__ = ("GENERAL", "state", "_m", "_run", "_args", "_NOT_FINITE", "_sf", "_si", "_wf",
@@ -400,15 +404,14 @@ class CompiledStep:
         attacked.setflags(write=False)
         figs = self._figs.tolist()
         # (no basis: the step keeps the warm state itself)
-        return StepOutcome(code, Solution(
-            out[:n], DecodeStatus.OPTIMAL, CERT_MESSAGE, _PATH[code], out[2 * n :], figs[3],
-            None, zeros, figs[4], attacked, out[n : 2 * n],
-        ), False)
+        return _tuple(StepAnswer, (code, out, attacked, _PATH[code], figs[3], figs[4],
+                                   CERT_MESSAGE))
 
 
 class StepOutcome:
-    """What :class:`CompiledStep` returns: the kernel's code, the answer (None for ``GENERAL``),
-    and whether it is HiGHS's fallback (the warm state is then still to be updated)."""
+    """What a compiled step returns where it did not answer itself: the kernel's code, the
+    answer (None for ``GENERAL``), and whether it is HiGHS's fallback (the warm state is then
+    still to be updated)."""
 
     __slots__ = ("code", "solution", "fallback")
 

@@ -20,12 +20,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import RESCALE_EXP, Solution
+from .base import RESCALE_EXP, StepAnswer
 from .fast import StepOutcome
 from .l0_tree import TINY
-from .result import DecodeStatus
 
 __all__ = ["L0Step", "single_message"]
+
+_tuple = tuple.__new__  # a StepAnswer is made as the tuple it is
+_NO_GAP = float("nan")  # (l0 has no duality gap)
+#: a stream's messages repeat (its counts and, with a user ``tol``, its tolerance): each step
+#: keeps those it wrote, up to this many, rather than format the same text every window
+_MESSAGES = 256
 
 
 def single_message(total: int, worst: int, what: str, theorem: str | None, tol: float) -> str:
@@ -42,8 +47,9 @@ class L0Step:
     Owns the stream's state (``state``: views ``(Y, ws, xs, bs)``, the ring buffer and warm
     state ``StreamingDecoder`` uses) packed, with ``A``, the decoder's ``A^(T−1)``, the step
     starts and the thresholds, into two flat buffers. ``step(y)`` returns None when ``y`` has
-    an infinite entry (nothing changed), else a
-    :class:`~secest.decoders.fast.StepOutcome` whose code is ``GENERAL`` when the caller must
+    an infinite entry (nothing changed), the warm start's answer as a
+    :class:`~secest.decoders.base.StepAnswer` (path ``l0-guess``), else a
+    :class:`~secest.decoders.fast.StepOutcome` whose code is ``GENERAL``: the caller must
     decode the shifted window through the front end (see the module notes).
     """
 
@@ -51,7 +57,8 @@ class L0Step:
     #: imports no numba; a test checks they agree)
     GENERAL = -1
 
-    __slots__ = ("state", "_run", "_args", "_n", "_rows", "_m", "_theorem", "_sf", "_si")
+    __slots__ = ("state", "_run", "_args", "_n", "_rows", "_m", "_theorem", "_sf", "_si",
+                 "_messages")
 
     def __init__(self, method, A: np.ndarray, decoder, *, refit_iters: int, polish_rounds: int,
                  cert: float, l0_rtol: float) -> None:
@@ -87,6 +94,7 @@ class L0Step:
         self._n, self._rows = n, m
         self._m = method
         self._theorem = method.theorem
+        self._messages: dict[tuple, str] = {}  # (total, worst, tol) -> its message
 
     def __call__(self, y: np.ndarray):
         n = self._n
@@ -98,8 +106,12 @@ class L0Step:
         # read-only before the views are taken: the result's arrays are born frozen
         out.setflags(write=False)
         attacked.setflags(write=False)
-        msg = single_message(total, worst, "the guessed x0 (refitted)", self._theorem, tol)
-        return StepOutcome(code, Solution(
-            out[:n], DecodeStatus.OPTIMAL, msg, "l0-guess", out[2 * n :], objective=objective,
-            attacked=attacked, x_end=out[n : 2 * n],
-        ), False)
+        key = (total, worst, tol)
+        msg = self._messages.get(key)
+        if msg is None:
+            if len(self._messages) >= _MESSAGES:
+                self._messages.clear()
+            msg = self._messages[key] = single_message(
+                total, worst, "the guessed x0 (refitted)", self._theorem, tol)
+        return _tuple(StepAnswer, (code, out, attacked, "l0-guess", _NO_GAP, objective,
+                                   msg))

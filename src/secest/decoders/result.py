@@ -9,7 +9,8 @@ import numpy as np
 
 from .._validation import freeze_arrays
 
-__all__ = ["DecodeStatus", "DecodeResult", "BatchDecodeResult", "SUCCESS_STATUSES"]
+__all__ = ["DecodeStatus", "DecodeResult", "BatchDecodeResult", "SUCCESS_STATUSES",
+           "PackedDecodeResult"]
 
 
 class DecodeStatus(enum.StrEnum):
@@ -95,6 +96,80 @@ class DecodeResult:
     def last_attack(self) -> np.ndarray:
         """``ê(T−1)``: the attack estimate at the newest step (what Algorithm 1 subtracts)."""
         return self.attack[-1]
+
+
+_FIELDS = tuple(DecodeResult.__dataclass_fields__)
+_SLOT = {name: DecodeResult.__dict__[name] for name in _FIELDS}  # DecodeResult's own slots
+_SET = {name: slot.__set__ for name, slot in _SLOT.items()}
+_source = _SLOT["x0"].__get__  # a packed result keeps its source in x0's slot until filled
+
+
+class _Field:
+    """A field of a :class:`PackedDecodeResult`: reading any fills them all (see there)."""
+
+    __slots__ = ("get",)
+
+    def __init__(self, name: str) -> None:
+        self.get = _SLOT[name].__get__
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        _fill(obj)
+        return self.get(obj)
+
+
+class PackedDecodeResult(DecodeResult):
+    """A :class:`DecodeResult` of a compiled streaming step, made with one slot write: its
+    source (the step's :class:`~secest.decoders.base.StepAnswer` and the decoder's fixed
+    fields) waits in a slot until a field is first read (or the result is printed, compared,
+    pickled or copied), which sets every field — the arrays as views of the step's read-only
+    output buffer — and turns the object into a plain ``DecodeResult`` (the same layout: no
+    slot of its own), so that later reads cost nothing more. Made only by
+    :meth:`SecureDecoder.result <secest.decoders.secure.SecureDecoder.result>` (a stream's
+    result is often not read: a filter reads some fields, a monitor the status)."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        _fill(self)
+        return repr(self)
+
+    def __eq__(self, other: object) -> bool:
+        _fill(self)
+        return self == other
+
+    def __hash__(self) -> int:
+        _fill(self)
+        return hash(self)
+
+    def __reduce_ex__(self, protocol):
+        _fill(self)
+        return self.__reduce_ex__(protocol)
+
+
+for _name in _FIELDS:
+    setattr(PackedDecodeResult, _name, _Field(_name))
+
+
+def _fill(obj: DecodeResult) -> None:
+    """Every field of a :class:`PackedDecodeResult` from its source; it is then a plain
+    :class:`DecodeResult` (a no-op on one already filled, whose class is that)."""
+    if obj.__class__ is not PackedDecodeResult:
+        return
+    (_, out, attacked, path, gap, objective, message), (method, missing, n, n2, shape) = (
+        _source(obj))
+    attack = out[n2:].reshape(shape)
+    if objective != objective:  # NaN: not computed by the step (‖Ê‖₁, infinite on overflow)
+        with np.errstate(over="ignore"):
+            objective = float(np.abs(attack).sum())
+    values = {"x0": out[:n], "x_end": out[n:n2], "attack": attack,
+              "attacked": attacked.reshape(shape), "objective": objective, "success": True,
+              "status": DecodeStatus.OPTIMAL, "message": message, "method": method,
+              "path": path, "missing": missing, "gap": gap}
+    for name, set_ in _SET.items():  # (a field missing here: KeyError, in every test)
+        set_(obj, values[name])
+    object.__setattr__(obj, "__class__", DecodeResult)  # (past the frozen __setattr__)
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,8 +16,23 @@ import numpy as np
 
 from .._validation import InputError, as_array, as_float, as_int
 from ..systems import LTISystem, as_system
-from .base import METHODS, RESCALE_EXP, BatchSolution, Guess, Method, Solution, Window
-from .result import SUCCESS_STATUSES, BatchDecodeResult, DecodeResult, DecodeStatus
+from .base import (
+    METHODS,
+    RESCALE_EXP,
+    BatchSolution,
+    Guess,
+    Method,
+    Solution,
+    StepAnswer,
+    Window,
+)
+from .result import (
+    SUCCESS_STATUSES,
+    BatchDecodeResult,
+    DecodeResult,
+    DecodeStatus,
+    PackedDecodeResult,
+)
 
 __all__ = ["SecureDecoder", "DEFAULT_METHOD", "ATTACK_RTOL"]
 
@@ -30,6 +45,9 @@ _TINY = np.finfo(float).tiny
 #: ``x_end`` is computed without an overflow guard while ``max|x0| · max row sum |A^(T−1)|``
 #: stays below this (no partial sum can then overflow; the guard costs more than the product)
 _SAFE = 2.0**1000
+#: a stepped answer's result: a PackedDecodeResult, its source in one slot
+_NEW = object.__new__
+_PACK = DecodeResult.__dict__["x0"].__set__
 
 
 def _unobservable(n: int, rows: int) -> Solution:
@@ -172,6 +190,8 @@ class SecureDecoder:
         self._by_mask: dict[bytes, Method | None] = {}
         self._no_missing = np.zeros((T, p), dtype=bool)  # shared by results (read-only)
         self._no_missing.setflags(write=False)
+        #: a StepAnswer's result's fixed fields, and where its buffer holds the arrays
+        self._step_fields = (method, self._no_missing, n, 2 * n, (T, p))
 
     def __repr__(self) -> str:
         return (
@@ -322,7 +342,14 @@ class SecureDecoder:
                U: np.ndarray | None = None) -> DecodeResult:
         """The :class:`DecodeResult` of ``sol`` for the observed residual ``r`` (``missing``:
         flat bool mask of the left-out entries, None when nothing is missing; ``U``: the
-        window's known inputs, (T, m), None when there are none)."""
+        window's known inputs, (T, m), None when there are none). ``sol`` may be a compiled
+        step's :class:`~secest.decoders.base.StepAnswer` (a complete window, no inputs): the
+        result is then a :class:`~secest.decoders.result.PackedDecodeResult`, its arrays views
+        of the call's read-only buffer made when a field is first read."""
+        if sol.__class__ is StepAnswer:  # made with one slot write, filled when first read
+            res = _NEW(PackedDecodeResult)
+            _PACK(res, (sol, self._step_fields))
+            return res
         T, p = self.horizon, self.system.n_sensors
         attack_obs = sol.attack
         if attack_obs is None:

@@ -20,7 +20,7 @@ import numpy as np
 
 from .._validation import InputError, as_array
 from ..systems import LTISystem
-from .base import Guess, Method, Solution, next_rows
+from .base import Guess, Method, Solution, StepAnswer, next_rows
 from .result import DecodeResult, DecodeStatus
 from .secure import DEFAULT_METHOD, SecureDecoder
 
@@ -213,10 +213,11 @@ class StreamingDecoder:
         return self._decode(u_first)
 
     def _stepped(self, out, y: np.ndarray) -> DecodeResult:
-        """The result of one compiled step (``out``, its :class:`StepOutcome`) on the row ``y``
-        it shifted into the ring."""
+        """The result of one compiled step (``out``: its ``StepAnswer``, or its outcome where
+        it did not answer itself) on the row ``y`` it shifted into the ring."""
         self._count += 1
-        if out.code == self._step.GENERAL:  # a missing entry, a zero or far-off scale
+        answered = out.__class__ is StepAnswer  # the step's own answer (the common case)
+        if not answered and out.code == self._step.GENERAL:  # a missing entry, a zero scale
             nan_row = bool(np.isnan(y).any())
             self._n_nan += int(nan_row) - int(self._nan_rows[0])
             self._nan_rows.append(nan_row)
@@ -224,8 +225,10 @@ class StreamingDecoder:
         if self._n_nan:  # (none missing: the kernel saw every entry finite)
             self._n_nan -= int(self._nan_rows[0])
             self._nan_rows.append(False)
-        if out.fallback:  # HiGHS answered: the warm state learns from it here
-            self._remember(self.decoder.full, out.solution)
+        if answered:
+            return self.decoder.result(out, self._flat, None)
+        # HiGHS answered (the kernel did not certify): the warm state learns from it here
+        self._remember(self.decoder.full, out.solution)
         return self.decoder.result(out.solution, self._flat, None)
 
     def _decode(self, u_first: np.ndarray | None) -> DecodeResult:

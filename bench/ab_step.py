@@ -7,12 +7,14 @@ Two worker processes, one importing ``secest`` from this checkout's ``src`` and 
 quadrotor with the secure gain (1 cm noise, ``tol`` = 4 cm, as ``bench.bench_l0``) and on a
 random system (q = 2). On each window where the compiled step answered (path ``fast-*`` or
 ``l0-guess``) a worker times, in thread CPU time, the compiled call alone
-(``step._run(*step._args, y, out, attacked)``) and the whole ``StreamingDecoder.update(y)``,
-the step's packed state restored (untimed) before each, the order alternating; the Python
-part is their difference, per window. The driver asks the workers for a round in turn (the
-order alternating), so a loaded machine slows both alike; it prints per case and checkout
-the medians of the call, the update and the Python part over every window and round, and the
-ratio of the Python parts' medians (this checkout / the other).
+(``step._run(*step._args, y, out, attacked)``), the whole ``StreamingDecoder.update(y)``, and
+the update with a read of its result's ``x_end`` (what a caller reads first: a packed result
+is filled then), the step's packed state restored (untimed) before each, the order
+alternating; the Python part is the difference to the call, per window. The driver asks the
+workers for a round in turn (the order alternating), so a loaded machine slows both alike; it
+prints per case and checkout the medians of the call, the update and the Python parts over
+every window and round, and the ratios of the Python parts' medians (this checkout / the
+other).
 
     git worktree add --detach ../base <commit>
     .venv/bin/python -m bench.ab_step --old ../base/src [--rounds 6] [--windows 150]
@@ -79,25 +81,30 @@ def _round(s, rows, snaps, flip: bool) -> tuple[list, list]:
     step = s._step
     n, m = s.system.n_states, s.window_rows.size
     out, att = np.empty(2 * n + m), np.empty(m, dtype=np.bool_)
-    calls, updates = [], []
+    calls, updates, reads = [], [], []
+    order = ("call", "update", "read")
     for i, (y, (sf, si)) in enumerate(zip(rows, snaps, strict=True)):
         t = {}
-        for part in (("call", "update") if (i % 2) ^ flip else ("update", "call")):
+        for part in (order if (i % 2) ^ flip else order[::-1]):
             step._sf[:] = sf
             step._si[:] = si
             if part == "call":
                 t0 = tt()
                 step._run(*step._args, y, out, att)
                 t[part] = tt() - t0
-            else:
+            elif part == "update":
                 t0 = tt()
                 res = s.update(y)
                 t[part] = tt() - t0
-                path = res.path
-        if path in ANSWERED:
+            else:  # the update and a read of its x_end (a packed result is filled by it)
+                t0 = tt()
+                _ = s.update(y).x_end
+                t[part] = tt() - t0
+        if res.path in ANSWERED:
             calls.append(t["call"])
             updates.append(t["update"])
-    return calls, updates
+            reads.append(t["read"])
+    return calls, updates, reads
 
 
 def worker(windows: int) -> None:
@@ -139,15 +146,15 @@ def main(argv=None) -> int:
                                                                  args.windows)}
     names = {k: json.loads(p.stdout.readline()) for k, p in procs.items()}
     assert names["this"] == names["old"], names
-    data = {k: {c: ([], []) for c in names[k]} for k in procs}
+    data = {k: {c: ([], [], []) for c in names[k]} for k in procs}
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     for r in range(args.rounds):
         for k in (("this", "old") if r % 2 == 0 else ("old", "this")):
             procs[k].stdin.write("run\n")
             procs[k].stdin.flush()
-            for c, (calls, ups) in json.loads(procs[k].stdout.readline()).items():
-                data[k][c][0].extend(calls)
-                data[k][c][1].extend(ups)
+            for c, got in json.loads(procs[k].stdout.readline()).items():
+                for into, new in zip(data[k][c], got, strict=True):
+                    into.extend(new)
     for p in procs.values():
         p.stdin.close()
         p.wait()
@@ -156,12 +163,13 @@ def main(argv=None) -> int:
     for c in names["this"]:
         py = {}
         for k in ("old", "this"):
-            calls, ups = (np.array(a, dtype=float) / 1e3 for a in data[k][c])
-            py[k] = float(np.median(ups - calls))
+            calls, ups, reads = (np.array(a, dtype=float) / 1e3 for a in data[k][c])
+            py[k] = float(np.median(ups - calls)), float(np.median(reads - calls))
             print(f"  {c:36s} {k:4s}: call {np.median(calls):6.1f}  update "
-                  f"{np.median(ups):6.1f}  Python (update − call) {py[k]:5.1f}  "
-                  f"({len(calls)} timings)")
-        print(f"  {'':36s} Python part this / old: {py['this'] / py['old']:.2f}")
+                  f"{np.median(ups):6.1f}  Python (update − call) {py[k][0]:5.1f}, with a "
+                  f"read of x_end {py[k][1]:5.1f}  ({len(calls)} windows × rounds)")
+        print(f"  {'':36s} Python part this / old: {py['this'][0] / py['old'][0]:.2f}, with "
+              f"the read {py['this'][1] / py['old'][1]:.2f}")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 

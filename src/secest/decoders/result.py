@@ -98,10 +98,14 @@ class DecodeResult:
         return self.attack[-1]
 
 
-_FIELDS = tuple(DecodeResult.__dataclass_fields__)
-_SLOT = {name: DecodeResult.__dict__[name] for name in _FIELDS}  # DecodeResult's own slots
-_SET = {name: slot.__set__ for name, slot in _SLOT.items()}
+_SLOT = {name: DecodeResult.__dict__[name] for name in DecodeResult.__dataclass_fields__}
 _source = _SLOT["x0"].__get__  # a packed result keeps its source in x0's slot until filled
+(_set_x0, _set_x_end, _set_attack, _set_attacked, _set_objective, _set_success, _set_status,
+ _set_message, _set_method, _set_path, _set_missing, _set_gap) = (
+    _SLOT[name].__set__ for name in (
+        "x0", "x_end", "attack", "attacked", "objective", "success", "status", "message",
+        "method", "path", "missing", "gap"))
+_set_class = object.__setattr__  # (past the frozen __setattr__)
 
 
 class _Field:
@@ -148,8 +152,9 @@ class PackedDecodeResult(DecodeResult):
         return self.__reduce_ex__(protocol)
 
 
-for _name in _FIELDS:
+for _name in _SLOT:
     setattr(PackedDecodeResult, _name, _Field(_name))
+_OPTIMAL = DecodeStatus.OPTIMAL
 
 
 def _fill(obj: DecodeResult) -> None:
@@ -157,19 +162,25 @@ def _fill(obj: DecodeResult) -> None:
     :class:`DecodeResult` (a no-op on one already filled, whose class is that)."""
     if obj.__class__ is not PackedDecodeResult:
         return
-    (_, out, attacked, path, gap, objective, message), (method, missing, n, n2, shape) = (
-        _source(obj))
+    answer, (method, missing, n, n2, shape) = _source(obj)
+    _, out, attacked, path, gap, objective, message = answer
     attack = out[n2:].reshape(shape)
     if objective != objective:  # NaN: not computed by the step (‖Ê‖₁, infinite on overflow)
         with np.errstate(over="ignore"):
             objective = float(np.abs(attack).sum())
-    values = {"x0": out[:n], "x_end": out[n:n2], "attack": attack,
-              "attacked": attacked.reshape(shape), "objective": objective, "success": True,
-              "status": DecodeStatus.OPTIMAL, "message": message, "method": method,
-              "path": path, "missing": missing, "gap": gap}
-    for name, set_ in _SET.items():  # (a field missing here: KeyError, in every test)
-        set_(obj, values[name])
-    object.__setattr__(obj, "__class__", DecodeResult)  # (past the frozen __setattr__)
+    _set_x0(obj, out[:n])
+    _set_x_end(obj, out[n:n2])
+    _set_attack(obj, attack)
+    _set_attacked(obj, attacked.reshape(shape))
+    _set_objective(obj, objective)
+    _set_success(obj, True)
+    _set_status(obj, _OPTIMAL)
+    _set_message(obj, message)
+    _set_method(obj, method)
+    _set_path(obj, path)
+    _set_missing(obj, missing)
+    _set_gap(obj, gap)
+    _set_class(obj, "__class__", DecodeResult)
 
 
 @dataclass(frozen=True, slots=True)

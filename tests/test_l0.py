@@ -645,3 +645,46 @@ def test_analyze_states_the_budget_form_of_the_guarantee(capsys):
     assert main(["analyze", str(toy)]) == 0
     assert ("window budget:  any K = q*T = 32 attacked entries in T=16 steps"
             in capsys.readouterr().out)
+
+
+def test_with_a_noise_tolerance_none_found_is_not_called_none_exists():
+    """With a user ``tol`` the level search fits candidate clean sets by least squares and can
+    miss an explanation: on these noisy quadrotor windows the stream's warm start finds an
+    ``x0`` that keeps all but q rows a step within tol (checked here row by row), and the cold
+    decode of the same window must not answer ``no_explanation`` (it says ``solver_failed``)
+    nor a success with an ``x0`` that is no explanation."""
+    from secest.design import design_secure_gain
+    from secest.models import quadrotor
+
+    quad = quadrotor()
+    sensors = ("p_x", "p_y", "p_z", "theta_x", "theta_y")
+    design = design_secure_gain(quad.open_loop(*sensors), Q=quad.Q, R=quad.R, n_starts=1)
+    system = LTISystem(design.A_closed, quad.measure(*sensors))
+    T, q, tol = 46, 2, 0.04
+    rng = np.random.default_rng(5)
+    x, rows = rng.normal(size=system.n_states), []
+    for k in range(80):
+        y = system.C @ x + 0.01 * rng.normal(size=system.n_sensors)
+        y[[(k // 20) % 5, (k // 20 + 2) % 5]] += 5.0 * rng.normal(size=2)
+        rows.append(y)
+        x = system.A @ x
+    Y = np.array(rows)
+    stream = StreamingDecoder(system, T, method="l0", q=q, tol=tol)
+    cold = SecureDecoder(system, T, method="l0", q=q, tol=tol)
+    Phi = cold.full.window.Phi
+
+    def explains(x0, W):
+        return (np.abs(W.ravel() - Phi @ x0) > tol).reshape(T, -1).sum(axis=1).max() <= q
+
+    missed = 0
+    for k, y in enumerate(Y):
+        s = stream.update(y)
+        if s is None:
+            continue
+        W = Y[k - T + 1: k + 1]
+        c = cold.decode(W)
+        if s.success and explains(s.x0, W):  # an explanation exists
+            assert c.status != DecodeStatus.NO_EXPLANATION, (k, c.message)
+            assert not c.success or explains(c.x0, W), k
+            missed += not c.success
+    assert missed >= 1  # the case the status is about occurs on these windows

@@ -212,7 +212,7 @@ def test_a_guess_that_is_no_explanation_leaves_the_warm_state_to_the_front_end()
     paths = _run(a, b, Y[: T + 8])
     xs = a._xs.copy()
     ra, rb = a.update(Y[T + 8]), b.update(Y[T + 8])
-    assert rb.status == DecodeStatus.NO_EXPLANATION and paths[-1] == "l0-guess"
+    assert rb.status == DecodeStatus.SOLVER_FAILED and paths[-1] == "l0-guess"
     _same(ra, rb, a, b)
     # no answer: the track keeps the last x0, propagated once (by the front end's guess)
     np.testing.assert_allclose(a._xs[0], sysm.A @ xs[0], rtol=1e-12)

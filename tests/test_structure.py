@@ -35,17 +35,17 @@ def test_no_module_is_over_about_500_lines():
 def test_every_decode_result_is_built_in_one_place():
     """``DecodeResult(...)`` is called in ``SecureDecoder.result`` only (the batch has its own
     record, built once in ``decode_many``): every front end, streaming included, goes there."""
-    calls = []
-    for path in _modules():
-        for node in ast.walk(_tree(path)):
-            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-                    and node.func.id == "DecodeResult"):
-                calls.append(str(path.relative_to(SRC)))
+    def builds(node):  # DecodeResult(...) or module.DecodeResult(...)
+        return isinstance(node, ast.Call) and (
+            (isinstance(node.func, ast.Name) and node.func.id == "DecodeResult")
+            or (isinstance(node.func, ast.Attribute) and node.func.attr == "DecodeResult"))
+
+    calls = [str(path.relative_to(SRC)) for path in _modules()
+             for node in ast.walk(_tree(path)) if builds(node)]
     assert calls == ["decoders/secure.py"], calls
     tree = _tree(SRC / "decoders" / "secure.py")
     builders = [f.name for f in ast.walk(tree) if isinstance(f, ast.FunctionDef)
-                and any(isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
-                        and n.func.id == "DecodeResult" for n in ast.walk(f))]
+                and any(builds(n) for n in ast.walk(f))]
     assert builders == ["result"], builders
 
 
@@ -75,9 +75,17 @@ def test_streaming_imports_only_the_decoders_interface():
     """Its imports within ``secest.decoders``: the interface (``base``, ``result``) and the front
     end (``secure``), not a method's own modules."""
     tree = _tree(SRC / "decoders" / "streaming.py")
-    local = sorted({n.module for n in ast.walk(tree)
-                    if isinstance(n, ast.ImportFrom) and n.level == 1})
-    assert local == ["base", "result", "secure"], local
+    local = set()
+    for n in ast.walk(tree):  # relative (from .base) and absolute (secest.decoders.base) imports
+        if isinstance(n, ast.ImportFrom) and n.level == 1:
+            local.add(n.module)
+        elif isinstance(n, ast.ImportFrom) and n.level == 0 and (n.module or "").startswith(
+                "secest.decoders."):
+            local.add(n.module.removeprefix("secest.decoders."))
+        elif isinstance(n, ast.Import):
+            local.update(a.name.removeprefix("secest.decoders.") for a in n.names
+                         if a.name.startswith("secest.decoders."))
+    assert sorted(local) == ["base", "result", "secure"], sorted(local)
 
 
 def test_each_method_declares_what_it_overrides():

@@ -177,9 +177,11 @@ class L0(Method):
     Statuses: ``OPTIMAL`` (the sparsest explanation is unique, up to the tolerance-level
     ambiguity described in the module notes), ``NOT_UNIQUE`` (two explanations that no set of
     common clean rows reconciles tie, or a branch leaves ``x0`` undetermined),
-    ``NO_EXPLANATION`` (no ``x0`` explains the window within ``tol`` with at most ``q``
-    attacked sensors per step: more attacks than assumed, or noise above ``tol``),
-    ``SOLVER_FAILED`` (the search budget was exceeded before an explanation was found).
+    ``NO_EXPLANATION`` (no ``x0`` explains the window with at most ``q`` attacked sensors per
+    step at the default, noise-free tolerance: more attacks than assumed, or noise or rounding
+    in the data), ``SOLVER_FAILED`` (the search budget was exceeded before an explanation was
+    found, or, with a user ``tol``, the search found none: fitting each candidate clean set by
+    least squares, it can miss an ``x0`` that keeps all but ``q`` rows a step within ``tol``).
 
     :meth:`solve_guess` tries a guessed ``x0`` first (``StreamingDecoder`` passes the previous
     window's ``x0`` propagated one step); the answer is the one :meth:`solve` would give, up to
@@ -308,6 +310,16 @@ class L0(Method):
                 n, r, DecodeStatus.SOLVER_FAILED,
                 f"no explanation with at most {q - 1} attacked sensors per step, and level q={q} "
                 f"needs {need} candidates > max_leaves={self.max_leaves}",
+            )
+        if self.tol is not None:
+            # a noise tolerance: each candidate clean set is fitted by least squares and refitted
+            # on the rows within tol, which can miss an x0 that explains the window (one the
+            # warm start of a stream finds): none found is not none exists
+            return failed_solution(
+                n, r, DecodeStatus.SOLVER_FAILED,
+                f"no explanation with at most q={self.q} attacked sensors per step found within "
+                f"the residual tolerance {tol:.3g} (with a tolerance the level search fits each "
+                "candidate clean set by least squares and can miss one)",
             )
         return failed_solution(
             n, r, DecodeStatus.NO_EXPLANATION,

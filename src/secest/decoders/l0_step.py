@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import RESCALE_EXP, Solution
+from .base import Solution
 from .fast import StepOutcome
 from .l0_tree import TINY
 from .result import DecodeStatus
@@ -76,7 +76,7 @@ class L0Step:
             cert, TINY, 1.0,
         )
         within = method.q if method.tol is not None else -1  # polished with a user tol
-        si[:o_ws] = (T, p, RESCALE_EXP, method.q, within, refit_iters, polish_rounds)
+        si[:o_ws] = (T, p, method.rescale_beyond, method.q, within, refit_iters, polish_rounds)
         si[o_st:] = method._starts64
         #: the stream's ring buffer and warm state (views into the packed buffers)
         self.state = (sf[:m].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),

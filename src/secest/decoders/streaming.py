@@ -154,9 +154,12 @@ class StreamingDecoder:
         """
         step = self._step
         if (step is not None and u is None and u_prev is None and type(y) is np.ndarray
-                and y.dtype is _F64 and y.shape == self._row and self._count >= self._ready):
+                and y.dtype is _F64 and y.shape == self._row and self._count >= self._ready
+                and y.flags.c_contiguous and y.flags.writeable):
             # one compiled call, which checks the row's entries as it copies them (None: an
-            # infinite entry, nothing changed; the check below then reports it)
+            # infinite entry, nothing changed; the check below then reports it). A read-only or
+            # strided row takes the general path: numba would compile the step anew for its
+            # layout in the middle of a stream (seconds)
             out = step(y)
             if out is not None:
                 return self._stepped(out, y)

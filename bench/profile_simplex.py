@@ -300,7 +300,8 @@ def against(other_src: str, rounds: int = 7) -> dict:
     timed cold, each window once per round in sequence, the two kernels' rounds alternating,
     best of ``rounds``. Medians by the kernel's path and for the windows with ``x_alt`` whose
     guess is no exact fit (snapped), and how many windows end with the same (code, pivots,
-    zeros) in both."""
+    zeros) in both. (``bench.ab_step`` compares the Python around the compiled streaming step
+    in two processes; this, the window kernel itself by path, in one.)"""
     import atexit
     import importlib
     import shutil

@@ -110,6 +110,17 @@ def _timed(fn, items):
     return out, np.array(times) / 1e3
 
 
+def _used(stream):
+    """``stream.update`` as a caller uses it: the answer's ``x0`` read (a stepped answer's
+    fields are made at their first read; timing the update alone would leave that cost out)."""
+    def update(y):
+        res = stream.update(y)
+        if res is not None:
+            res.x0  # noqa: B018 -- the read is what is timed
+        return res
+    return update
+
+
 def _row(name, times_us, exact, paths=None, note="", per_window=True):
     """One table row. ``per_window``: ``times_us`` holds one time per window (percentiles);
     else one per-window mean per repeat of a batch (percentiles of a handful of repeats say
@@ -254,7 +265,7 @@ def bench_case(name, systems, T, q, windows, rng, quick):
         stream.reset()
         for y in Ys[: T - 1]:
             stream.update(y)
-        s_res, t_s = _timed(stream.update, Ys[T - 1 :])
+        s_res, t_s = _timed(_used(stream), Ys[T - 1 :])
         add("streaming update", t_s, exact(s_res, ref), [r.path for r in s_res])
         t_kf = filter_steps(system, T, Ys)
         if t_kf is not None:
@@ -384,7 +395,7 @@ def profile_streaming(T, streams):
         s = secest.StreamingDecoder(system, T)
         for y in Ys[: T - 1]:  # the window fills: no kernel call yet
             s.update(y)
-        _, t_upd = _timed(s.update, Ys[T - 1 :])
+        _, t_upd = _timed(_used(s), Ys[T - 1 :])
         updates.append(t_upd)
         front = secest.StreamingDecoder(system, T)
         front._step = None  # the same stream through the front end, kernel timed per call

@@ -41,6 +41,7 @@ from .__main__ import (
     _CPU,
     _paths,
     _timed,
+    _used,
     attacked_stream,
     quadrotor_case,
     random_system,
@@ -85,7 +86,7 @@ def stream_l0(system, T, Ys, engines=("numpy",), **options):
     for i, y in enumerate(rows):
         order = range(len(streams)) if i % 2 == 0 else range(len(streams) - 1, -1, -1)
         for j in order:
-            res, wall = _timed(streams[j].update, [y])
+            res, wall = _timed(_used(streams[j]), [y])
             w, c, r = out[engines[j]]
             w.append(wall[0])
             c.append(_CPU[0][0])

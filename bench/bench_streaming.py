@@ -64,6 +64,7 @@ def time_stream(system, T, Ys, repeats):
         for i, y in enumerate(Ys[T - 1 :]):
             t0 = time.perf_counter_ns()
             r = s.update(y)
+            r.x0  # noqa: B018 -- read, as a caller does (a stepped answer's fields are made then)
             best[i] = min(best[i], time.perf_counter_ns() - t0)
             if rep == 0:
                 paths.append(r.path)

@@ -9,19 +9,17 @@ buffers (:func:`step_layout`) because numba's dispatch costs time for every argu
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._numba_l0 import OK, _polish, _predict, _refit, _workspace
+from ._numba_stream import GENERAL, NOT_FINITE, push_row
 
 __all__ = ["GENERAL", "NOT_FINITE", "STEP_HEAD", "STEP_OPTS", "step_layout", "stream_guess"]
 
 #: ``stream_guess``'s codes beyond ``OK``: ``y`` has an infinite entry (nothing changed), or
 #: the front end decodes the (shifted) window itself
-NOT_FINITE, GENERAL = -2, -1
 #: the int state's header: T, p, rescale_exp, q, polish_within, max_iters, rounds
 STEP_HEAD = 7
 #: the float options: tol (< 0: relative), L0_RTOL, attack_tol (< 0: relative), ATTACK_RTOL,
@@ -73,7 +71,6 @@ def stream_guess(PhiT, sf, si, y, out, attacked):
     within, max_iters, rounds = si[4], si[5], si[6]
     o_xs, o_a, o_pw, o_opt, nf, o_ws, o_bs, o_st = _step_layout(m, n)
     r = sf[:m]
-    Yb = r.reshape(T, p)
     xs = sf[o_xs:o_a].reshape(2, n)
     At = sf[o_a:o_pw].reshape(n, n)
     PwT = sf[o_pw:o_opt].reshape(n, n)
@@ -83,25 +80,9 @@ def stream_guess(PhiT, sf, si, y, out, attacked):
     schedule = opts[6:7]
     ws = si[o_ws:o_bs]
     starts = si[o_st : o_st + T]
-    for j in range(p):
-        if np.isinf(y[j]):
-            return NOT_FINITE, 0, 0, 0.0, 0.0
-    for k in range(T - 1):
-        for j in range(p):
-            Yb[k, j] = Yb[k + 1, j]
-    for j in range(p):
-        Yb[T - 1, j] = y[j]
-    s = 0.0
-    for i in range(m):
-        v = r[i]
-        if v != v:
-            return GENERAL, 0, 0, 0.0, 0.0
-        s = max(s, abs(v))
-    if s == 0.0:
-        return GENERAL, 0, 0, 0.0, 0.0
-    e = math.frexp(s)[1]
-    if e > rescale_exp or e < -rescale_exp:
-        return GENERAL, 0, 0, 0.0, 0.0
+    code, s = push_row(y, r, T, p, rescale_exp)
+    if code != 0:
+        return code, 0, 0, 0.0, 0.0
     # the guess, in scratch: the warm state changes only with an answer. The track alone: l0
     # keeps the previous x0 only beside an equal track (both set by an answer, the previous
     # dropped by a failure), so where the track overflows, so does the previous x0

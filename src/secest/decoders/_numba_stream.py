@@ -31,6 +31,36 @@ _int_state_layout = njit(cache=True)(int_state_layout)
 
 
 @njit(cache=True)
+def push_row(y, r, T, p, rescale_exp):
+    """The front of a compiled streaming step (``fast``'s and ``l0``'s): ``y`` (p,) into the
+    ring ``r`` (the window's T·p entries, oldest step first) unless it holds an infinite
+    entry (``NOT_FINITE``, nothing changed); then ``GENERAL`` where the window has a missing
+    entry, is all zero or has its scale ``s = ‖r‖∞`` beyond ``2**±rescale_exp`` (the front end
+    decodes it), else 0. Returns ``(code, s)``."""
+    for j in range(p):
+        if np.isinf(y[j]):
+            return NOT_FINITE, 0.0
+    Yb = r.reshape(T, p)
+    for k in range(T - 1):
+        for j in range(p):
+            Yb[k, j] = Yb[k + 1, j]
+    for j in range(p):
+        Yb[T - 1, j] = y[j]
+    s = 0.0
+    for i in range(T * p):
+        v = r[i]
+        if v != v:
+            return GENERAL, s
+        s = max(s, abs(v))
+    if s == 0.0:
+        return GENERAL, s
+    e = math.frexp(s)[1]
+    if e > rescale_exp or e < -rescale_exp:
+        return GENERAL, s
+    return 0, s
+
+
+@njit(cache=True)
 def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     """One update: returns (code, pivots, zero_rows); ``out`` = (x0 (n), x_end (n), attack
     (T·p)), ``x_end = A^(T−1) x0`` (the decoder's ``window_end`` without inputs; infinite
@@ -61,7 +91,6 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     # the stream's state (:func:`._numba_layout.float_state_layout`, ``int_state_layout``)
     o_xs, o_a, o_pw, o_tol, o_w, o_figs, nf = _float_state_layout(m, n)
     r = sf[:m]
-    Yb = r.reshape(T, p)
     xt = sf[o_xs : o_xs + n]
     xp = sf[o_xs + n : o_a]
     A = sf[o_a:o_pw].reshape(n, n)
@@ -77,25 +106,9 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     x = out[:n]
     x_end = out[n : 2 * n]
     attack = out[2 * n :]
-    for j in range(p):
-        if np.isinf(y[j]):
-            return NOT_FINITE, 0, 0
-    for k in range(T - 1):
-        for j in range(p):
-            Yb[k, j] = Yb[k + 1, j]
-    for j in range(p):
-        Yb[T - 1, j] = y[j]
-    s = 0.0
-    for i in range(m):
-        v = r[i]
-        if v != v:
-            return GENERAL, 0, 0
-        s = max(s, abs(v))
-    if s == 0.0:
-        return GENERAL, 0, 0
-    e = math.frexp(s)[1]
-    if e > rescale_exp or e < -rescale_exp:
-        return GENERAL, 0, 0
+    code, s = push_row(y, r, T, p, rescale_exp)
+    if code != 0:
+        return code, 0, 0
     # the guess (StreamingDecoder._guess): the exact-fit track, and the generic vertex; x is
     # the scratch of the propagation (the kernel overwrites it)
     have_t = ws[0] == 1

@@ -148,13 +148,7 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
         for _ in range(200):
             if c_hi - c_last <= kc or hi == np.inf:
                 break
-            a = lo if lo > smin else smin
-            if a <= 0.0:
-                t = 0.0 if lo < 0.0 else hi * 2.0**-40
-            elif hi > 4.0 * a:
-                t = np.sqrt(a) * np.sqrt(hi)
-            else:
-                t = 0.5 * (a + hi)
+            t = _split(lo, hi, smin)
             if not (t > lo and t < hi):
                 break  # ties: the chunk is what is left below hi
             ct = _count_upto(score, t)
@@ -189,6 +183,20 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
             if k == n:
                 return True
     return False
+
+
+@njit(cache=True)
+def _split(lo, hi, vmin):
+    """The next bisection point of a bracket ``(lo, hi]`` over values of which ``vmin`` is the
+    smallest: zero first when values are zero (``lo < 0``: ties of a degenerate vertex apart),
+    geometric while the bracket spans more than a factor 4, else the midpoint. The caller
+    stops when the point is not strictly inside (ties)."""
+    a = lo if lo > vmin else vmin
+    if a <= 0.0:
+        return 0.0 if lo < 0.0 else hi * 2.0**-40
+    if hi > 4.0 * a:
+        return np.sqrt(a) * np.sqrt(hi)
+    return 0.5 * (a + hi)
 
 
 @njit(cache=True, fastmath={"reassoc", "nsz"})
@@ -311,13 +319,7 @@ def _long_step(alpha, u, res, slack, ct, cw, P, flips):
     for _ in range(200):
         if chi - clo <= STEP_SORT:
             break
-        a = lo if lo > tmin else tmin
-        if a <= 0.0:  # zero breakpoints (ties of a degenerate vertex) apart first
-            v = 0.0 if lo < 0.0 else hi * 2.0**-40
-        elif hi > 4.0 * a:
-            v = np.sqrt(a) * np.sqrt(hi)
-        else:
-            v = 0.5 * (a + hi)
+        v = _split(lo, hi, tmin)
         if not (v > lo and v < hi):
             break  # ties: what is left is sorted
         wv, cv = _weight_upto(ct, cw, v)

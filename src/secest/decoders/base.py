@@ -231,8 +231,11 @@ class Method(ABC):
         without known inputs, or None (the default: ``StreamingDecoder`` then goes through
         ``decoder``'s front end). The step holds the stream's ring buffer and warm state
         (``step.state = (Y, ws, xs, bs)``); ``step(y)`` does in one call what
-        ``StreamingDecoder.update`` does for a finite row; see
-        :class:`secest.decoders.fast.CompiledStep`."""
+        ``StreamingDecoder.update`` does for a finite row and returns a :class:`StepAnswer`
+        (its certified answer), a ``StepOutcome`` where it did not answer itself (``GENERAL``:
+        the front end decodes the shifted window; HiGHS's fallback), or None for a row with an
+        infinite entry (nothing changed); see :class:`secest.decoders.fast.CompiledStep` and
+        :class:`secest.decoders.l0_step.L0Step`."""
         return None
 
 

@@ -359,8 +359,8 @@ class CompiledStep:
     equal.
     """
 
-    __slots__ = ("GENERAL", "state", "_m", "_run", "_args", "_NOT_FINITE", "_sf", "_si", "_wf",
-                 "_wi", "_figs", "_n", "_rows")
+    __slots__ = ("GENERAL", "state", "_m", "_run", "_args", "_NOT_FINITE", "_figs", "_n",
+                 "_rows")
 
     def __init__(self, method: FastLAD, A: np.ndarray, decoder) -> None:
         from . import _numba_stream as ks
@@ -382,11 +382,10 @@ class CompiledStep:
         #: the stream's ring buffer and warm state (views into the packed buffers)
         self.state = (sf[:rows].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),
                       si[o_bs:o_basis])
-        self._sf, self._si = sf, si
-        self._wf, self._wi = _workspace(method._k, rows, n)
+        wf, wi = _workspace(method._k, rows, n)
         self._m = method
         self._run = ks.stream_step
-        self._args = (method._prep, method._iopt, sf, si, self._wf, self._wi)
+        self._args = (method._prep, method._iopt, sf, si, wf, wi)
         self._n, self._rows = n, rows
         self.GENERAL, self._NOT_FINITE = ks.GENERAL, ks.NOT_FINITE
 

@@ -57,8 +57,7 @@ class L0Step:
     #: imports no numba; a test checks they agree)
     GENERAL = -1
 
-    __slots__ = ("state", "_run", "_args", "_n", "_rows", "_m", "_theorem", "_sf", "_si",
-                 "_messages")
+    __slots__ = ("state", "_run", "_args", "_n", "_rows", "_theorem", "_messages")
 
     def __init__(self, method, A: np.ndarray, decoder, *, refit_iters: int, polish_rounds: int,
                  cert: float, l0_rtol: float) -> None:
@@ -88,11 +87,9 @@ class L0Step:
         #: the stream's ring buffer and warm state (views into the packed buffers)
         self.state = (sf[:m].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),
                       si[o_bs:o_st])
-        self._sf, self._si = sf, si
         self._run = k.stream_guess
         self._args = (method._PhiT, sf, si)
         self._n, self._rows = n, m
-        self._m = method
         self._theorem = method.theorem
         self._messages: dict[tuple, str] = {}  # (total, worst, tol) -> its message
 

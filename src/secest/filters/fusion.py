@@ -386,12 +386,12 @@ class WindowFusion:
             # the lagged filter took row s − 1 as the last window's run had it after that row,
             # and rows s … k − 1 are taken as that run took them: this run is that one from
             # its row s on (the same floats), carried one row on
-            run._x, run._P = last[2][-1]
+            run._set_state(*last[2][-1])
             run._predict(None if U is None else U[T - 2])  # x(k−1) → x(k) with u(k−1)
             run._correct(Y[T - 1], attacked[-1])
             states = last[2][1:] + [(run._x, run._P)]
         else:
-            run._x, run._P = x, P
+            run._set_state(x, P)
             states = []
             for i in range(T):  # rows s … k
                 if i:  # x(s+i−1) → x(s+i) with u(s+i−1)

@@ -169,10 +169,6 @@ class KalmanFilter:
         state = self._state
         return state[0] if type(state) is tuple else state[self._layout.x]
 
-    @_x.setter
-    def _x(self, x: np.ndarray) -> None:
-        self._state = (x, self._P)
-
     @property
     def _P(self) -> np.ndarray:
         """The covariance (read-only once a record holds it)."""
@@ -181,10 +177,6 @@ class KalmanFilter:
             return state[1]
         lay = self._layout
         return state[lay.P].reshape(lay.n, lay.n)
-
-    @_P.setter
-    def _P(self, P: np.ndarray) -> None:
-        self._state = (self._x, P)
 
     @property
     def x(self) -> np.ndarray:

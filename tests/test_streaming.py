@@ -273,3 +273,38 @@ def test_compiled_step_allocates_nothing_per_window():
         if not was:
             nrt.memsys_disable_stats()
     assert {"fast-predict", "fast-simplex"} <= paths
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("method, kernel", [("fast", "_numba_stream.stream_step"),
+                                            ("l0", "_numba_l0_step.stream_guess")])
+def test_a_read_only_or_strided_row_compiles_no_new_step(method, kernel):
+    """The compiled step is compiled for the C-contiguous, writeable float64 row the stream
+    makes; a read-only row or a strided view of a record (a column of a Fortran-order array)
+    goes through the general path: the same answers, and no new specialisation of the step
+    compiled in the middle of the stream (seconds each)."""
+    import importlib
+
+    mod, name = kernel.split(".")
+    dispatcher = getattr(importlib.import_module(f"secest.decoders.{mod}"), name)
+    rng = np.random.default_rng(3)
+    sysm = random_system(np.random.default_rng(8), n=6, p=5)
+    T = 26  # Theorem 1's horizon at q = 2 (l0's step needs it)
+    Y = _stream(rng, sysm, T + 30, 2)
+    plain, odd = StreamingDecoder(sysm, T, method=method), StreamingDecoder(sysm, T, method=method)
+    assert plain._step is not None
+    F = np.asfortranarray(Y)  # its rows are strided views
+    for y in Y[: T + 2]:  # the step compiled for the plain row
+        plain.update(y)
+        odd.update(y.copy())
+    before = len(dispatcher.signatures)
+    for k in range(T + 2, len(Y)):
+        ro = Y[k].copy()
+        ro.setflags(write=False)
+        row = ro if k % 2 else F[k]
+        assert not row.flags.carray
+        a, b = plain.update(Y[k].copy()), odd.update(row)
+        np.testing.assert_array_equal(a.x0, b.x0)
+        np.testing.assert_array_equal(a.attacked, b.attacked)
+        assert a.status == b.status
+    assert len(dispatcher.signatures) == before

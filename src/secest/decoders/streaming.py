@@ -155,11 +155,11 @@ class StreamingDecoder:
         step = self._step
         if (step is not None and u is None and u_prev is None and type(y) is np.ndarray
                 and y.dtype is _F64 and y.shape == self._row and self._count >= self._ready
-                and y.flags.c_contiguous and y.flags.writeable):
+                and y.flags.carray):
             # one compiled call, which checks the row's entries as it copies them (None: an
-            # infinite entry, nothing changed; the check below then reports it). A read-only or
-            # strided row takes the general path: numba would compile the step anew for its
-            # layout in the middle of a stream (seconds)
+            # infinite entry, nothing changed; the check below then reports it). Any other row
+            # (read-only, strided: not ``carray``) is checked below and copied in _update:
+            # numba would compile the step anew for its layout mid-stream (seconds)
             out = step(y)
             if out is not None:
                 return self._stepped(out, y)
@@ -194,6 +194,8 @@ class StreamingDecoder:
         no row is checked twice."""
         step = self._step
         if step is not None and u is None and u_prev is None and self._count >= self._ready:
+            if not y.flags.carray:  # the step is compiled for a contiguous, writeable row
+                y = y.copy()
             return self._stepped(step(y), y)
         if nan_row is None:
             nan_row = bool(np.isnan(y).any())

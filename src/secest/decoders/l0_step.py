@@ -57,7 +57,7 @@ class L0Step:
     #: imports no numba; a test checks they agree)
     GENERAL = -1
 
-    __slots__ = ("state", "_run", "_args", "_n", "_rows", "_theorem", "_messages")
+    __slots__ = ("state", "_run", "_args", "_n", "_rows", "_m", "_theorem", "_messages")
 
     def __init__(self, method, A: np.ndarray, decoder, *, refit_iters: int, polish_rounds: int,
                  cert: float, l0_rtol: float) -> None:
@@ -90,6 +90,7 @@ class L0Step:
         self._run = k.stream_guess
         self._args = (method._PhiT, sf, si)
         self._n, self._rows = n, m
+        self._m = method  # whose decodes these are (as CompiledStep's)
         self._theorem = method.theorem
         self._messages: dict[tuple, str] = {}  # (total, worst, tol) -> its message
 

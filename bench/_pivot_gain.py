@@ -15,6 +15,51 @@ from secest.decoders._numba_simplex import _dual_simplex2, _fit_basis, _long_ste
 MAX_PIVOTS = 500
 
 
+def pivot_parts(Phi, record, rounds):
+    """µs per pivot of the decoder's ratio test (``_long_step``) and of ``Φd`` (``_mul_t``),
+    each called in a compiled loop over the recorded pivots (best of ``rounds``)."""
+    import time
+
+    D = np.array([r[0] for r in record])
+    AL = np.array([r[1] for r in record])
+    U = np.array([r[2] for r in record])
+    RS = np.array([r[3] for r in record])
+    SL = np.array([r[4] for r in record])
+    PhiT = np.ascontiguousarray(Phi.T)
+    best = [np.inf, np.inf]
+    for _ in range(rounds + 1):  # (the first round compiles)
+        t0 = time.perf_counter_ns()
+        _ratio_loop(AL, U, RS, SL)
+        t1 = time.perf_counter_ns()
+        _product_loop(PhiT, D)
+        t2 = time.perf_counter_ns()
+        best = [min(best[0], t1 - t0), min(best[1], t2 - t1)]
+    return best[0] / 1e3 / len(record), best[1] / 1e3 / len(record)
+
+
+@njit(cache=True)
+def _ratio_loop(AL, U, RS, SL):
+    m = AL.shape[1]
+    ct = np.empty(m)
+    cw = np.empty(m)
+    P = np.empty(m, np.int64)
+    flips = np.empty(m, np.int64)
+    s = 0
+    for k in range(AL.shape[0]):
+        s += _long_step(AL[k], U[k], RS[k], SL[k], ct, cw, P, flips)[0]
+    return s
+
+
+@njit(cache=True)
+def _product_loop(PhiT, D):
+    out = np.empty(PhiT.shape[1])
+    s = 0.0
+    for k in range(D.shape[0]):
+        _mul_t(PhiT, D[k], out)
+        s += out[0]
+    return s
+
+
 def run_kernel(Phi, PhiT, r0, perturb, basis, top):
     """The decoder's compiled simplex from ``basis``: its pivots."""
     return _dual_simplex2(Phi, PhiT, r0, perturb, basis.copy(), MAX_PIVOTS, BOUND_TOL,

@@ -75,10 +75,11 @@ def _long_step(alpha, u, res, slack):
     return int(cand[order[k]]), tq, passed, gain
 
 
-def dual_simplex(Phi, r0, perturb, basis, rule="dse", top=1, max_pivots=500):
+def dual_simplex(Phi, r0, perturb, basis, rule="dse", top=1, max_pivots=500, record=None):
     """The bounded dual simplex of ``_lad_numpy.dual_simplex`` (refactored every pivot: this
     counts pivots, it is not timed) with the leaving row chosen by ``rule``. Returns
-    ``(pivots, final basis as a set, entered rows that left again)`` or None."""
+    ``(pivots, final basis as a set, entered rows that left again)`` or None. ``record``: a
+    list that gets each pivot's ``(d, α, u, res, slack)`` of the chosen row."""
     scale = max(float(np.abs(r0).max()), L._TINY)
     r = r0 + scale * perturb
     B = np.array(basis, dtype=np.int64)
@@ -112,6 +113,11 @@ def dual_simplex(Phi, r0, perturb, basis, rule="dse", top=1, max_pivots=500):
         if best is None:
             return None
         (q, _, passed, _), lv, sigma = best
+        if record is not None:
+            d = -sigma * Binv[:, lv]
+            alpha = Phi @ d
+            alpha[B] = 0.0
+            record.append((d, alpha, u.copy(), res.copy(), viol[lv]))
         u[passed] = -u[passed]
         entered.append(q)
         left.append(int(B[lv]))
@@ -173,9 +179,11 @@ def main(argv=None) -> int:
     print(f"load average {os.getloadavg()[0]:.2f}; {len(windows)} simplex windows "
           f"(T = {T_RANDOM}, {args.streams} streams of {args.steps} windows)")
     ref = [L.dual_simplex(Phi, r, pert, b, 500) for Phi, r, pert, b in windows]
+    record = []
     finals = [set(np.asarray(o[2]).tolist()) for o in ref]
     for rule, top in (("dse", 1), ("dantzig", 1), ("gain", 2), ("gain", 3), ("gain", 10)):
-        outs = [dual_simplex(Phi, r, pert, b, rule, top) for Phi, r, pert, b in windows]
+        outs = [dual_simplex(Phi, r, pert, b, rule, top, record=record if rule == "dse" else None)
+                for Phi, r, pert, b in windows]
         ok = [o for o in outs if o is not None]
         same = sum(o is not None and o[1] == f for o, f in zip(outs, finals, strict=True))
         name = rule if rule != "gain" else f"gain-{'all' if top == 10 else top}"
@@ -199,6 +207,11 @@ def main(argv=None) -> int:
     if times is None:
         print("compiled timing: numba is not installed")
         return 0
+    from ._pivot_gain import pivot_parts
+
+    ratio, product = pivot_parts(windows[0][0], record, args.rounds)
+    print(f"  of a pivot ({len(record)} recorded, each part in a compiled loop): the ratio test "
+          f"{ratio:.2f} µs, Φd {product:.2f} µs")
     base = times[0][1]
     for name, med, piv in times:
         print(f"  compiled {name:27s} median {med:6.1f} µs  ({med / base:.2f}×), "

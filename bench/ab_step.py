@@ -67,18 +67,23 @@ def _cases(windows: int) -> list[tuple]:
 
 def _snapshots(s, rows) -> list:
     """The step's packed state before each row (walking the stream through them once)."""
-    step = s._step
+    from .bench_l0 import state_buffers
+
+    sf, si = state_buffers(s._step)
     snaps = []
     for y in rows:
-        snaps.append((step._sf.copy(), step._si.copy()))
+        snaps.append((sf.copy(), si.copy()))
         s.update(y)
     return snaps
 
 
 def _round(s, rows, snaps, flip: bool) -> tuple[list, list]:
-    """Per answered window: (call ns, update ns)."""
+    """Per answered window: (call ns, update ns, update and read ns)."""
+    from .bench_l0 import state_buffers
+
     tt = time.thread_time_ns
     step = s._step
+    bf, bi = state_buffers(step)
     n, m = s.system.n_states, s.window_rows.size
     out, att = np.empty(2 * n + m), np.empty(m, dtype=np.bool_)
     calls, updates, reads = [], [], []
@@ -86,8 +91,8 @@ def _round(s, rows, snaps, flip: bool) -> tuple[list, list]:
     for i, (y, (sf, si)) in enumerate(zip(rows, snaps, strict=True)):
         t = {}
         for part in (order if (i % 2) ^ flip else order[::-1]):
-            step._sf[:] = sf
-            step._si[:] = si
+            bf[:] = sf
+            bi[:] = si
             if part == "call":
                 t0 = tt()
                 step._run(*step._args, y, out, att)

@@ -223,15 +223,22 @@ def _print_parts(title, times, upd) -> None:
           f"{np.median(upd) / 1e3:7.1f}")
 
 
+def state_buffers(step) -> tuple:
+    """A compiled step's two packed state buffers (float, int): the bases of its ``state``
+    views (the ring buffer and the warm state), whatever else the step keeps."""
+    return step.state[0].base, step.state[1].base
+
+
 def _profile_step(s, name, rows, repeats) -> None:
     """The compiled step's parts of one window's update (the stream's state restored, untimed,
     before each call, so that every call decodes the same window)."""
     step = s._step
-    sf, si = step._sf.copy(), step._si.copy()
+    bf, bi = state_buffers(step)
+    sf, si = bf.copy(), bi.copy()
 
     def restore():
-        step._sf[:] = sf
-        step._si[:] = si
+        bf[:] = sf
+        bi[:] = si
 
     y = rows[0]
     m = s.window_rows.size

@@ -7,7 +7,13 @@ import pytest
 
 import secest
 from secest import InputError
-from secest._validation import as_array, as_covariance, as_float_array, as_positive_float
+from secest._validation import (
+    as_array,
+    as_covariance,
+    as_float_array,
+    as_positive_float,
+    as_row,
+)
 
 
 def _exact(text: str) -> str:
@@ -133,3 +139,37 @@ def test_decoder_attack_tol_of_a_complex_scalar_is_an_input_error():
     with pytest.raises(InputError, match=_exact(
             "attack_tol must be a finite number >= 0; got np.complex128(1+0j)")):
         secest.SecureDecoder(system, horizon=3, attack_tol=np.complex128(1.0))
+
+
+@pytest.mark.parametrize(
+    "row",
+    [
+        [1.0, -2.0, 3.0],
+        [np.nan, 2.0, 3.0],  # missing: the sum is NaN, no entry infinite
+        [1e308, 1e308, -5.0],  # the sum overflows; every entry finite
+        [-1e308, -1e308, np.nan],
+    ],
+)
+def test_a_row_without_infinities_passes_as_it_is(row):
+    y = np.array(row)
+    assert as_row("y", y, 3) is y  # the fast path returns the caller's float64 row
+    strided = np.repeat(y, 2)[::2]  # any layout: the entries are what is checked
+    assert as_row("y", strided, 3) is strided
+
+
+@pytest.mark.parametrize(
+    "row", [[np.inf, 1.0, 2.0], [1.0, 2.0, -np.inf], [np.nan, np.inf, 1.0], [1e308, np.inf, -np.inf]]
+)
+def test_a_row_with_an_infinite_entry_is_refused(row):
+    with pytest.raises(InputError, match=_exact(
+            "y contains infinite entries; expected finite values or NaN")):
+        as_row("y", np.array(row), 3)
+
+
+def test_a_row_of_another_kind_is_checked_and_converted():
+    got = as_row("y", [1, 2, 3], 3)
+    assert got.dtype == np.float64 and got.tolist() == [1.0, 2.0, 3.0]
+    with pytest.raises(InputError, match="y has 2 entries; expected n_sensors=3"):
+        as_row("y", np.zeros(2), 3)
+    with pytest.raises(InputError, match="y must be a 1-D array"):
+        as_row("y", np.zeros((3, 1)), 3)

@@ -102,6 +102,26 @@ def as_array(
     return np.ascontiguousarray(arr)
 
 
+_F64 = np.dtype(np.float64)  # a float64 array's dtype is this object (as_row's fast test)
+
+
+def as_row(name: str, value: object, size: int) -> np.ndarray:
+    """``value`` as one measurement row: :func:`as_array` of one dimension with ``size``
+    entries (``n_sensors`` in the message), NaN allowed (a missing entry), no infinity.
+
+    The one row check of the streaming entries (a filter's step, a decoder's update), with a
+    fast path for what they are mostly given, a float64 row of the right length, which is
+    returned as it is: its entries' sum in Python floats is finite (no NaN, no infinity: ~0.3
+    µs against ~1 µs for a numpy scan of five entries), or, when it is not (a NaN, or an
+    overflow of the sum), no entry is infinite.
+    """
+    if type(value) is np.ndarray and value.dtype is _F64 and value.shape == (size,):
+        total = sum(value.tolist())
+        if total - total == 0.0 or not np.count_nonzero(np.isinf(value)):
+            return value
+    return as_array(name, value, 1, (size,), allow_nan=True, labels=(f"n_sensors={size}",))
+
+
 #: Relative tolerance of the symmetry check of covariances and weights (against ``max |entry|``).
 SYMMETRY_RTOL = 1e-9
 #: A covariance counts as positive semi-definite when its smallest eigenvalue is at least

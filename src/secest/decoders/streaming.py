@@ -13,12 +13,11 @@ decoder is used through its public interface only (``method_for``, ``solve``, ``
 
 from __future__ import annotations
 
-import math
 from collections import deque
 
 import numpy as np
 
-from .._validation import InputError, as_array
+from .._validation import InputError, as_array, as_row
 from ..systems import LTISystem
 from .base import Guess, Method, Solution, StepAnswer, next_rows
 from .result import DecodeResult, DecodeStatus
@@ -163,14 +162,7 @@ class StreamingDecoder:
             out = step(y)
             if out is not None:
                 return self._stepped(out, y)
-        p = self.system.n_sensors
-        if type(y) is np.ndarray and y.dtype == np.float64 and y.shape == (p,) and math.isfinite(
-            y.sum()
-        ):
-            nan_row = False  # a finite sum: no NaN and no infinite entry (the common case, fast)
-        else:
-            y = as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
-            nan_row = bool(np.isnan(y).any())
+        y = as_row("y", y, self.system.n_sensors)
         sys = self.system
         for name, val in (("u", u), ("u_prev", u_prev)):
             if val is not None and sys.B is None:
@@ -182,7 +174,7 @@ class StreamingDecoder:
             u = as_array("u", u, 1, (m,), labels=(f"n_inputs={m}",))
         if u_prev is not None:
             u_prev = as_array("u_prev", u_prev, 1, (m,), labels=(f"n_inputs={m}",))
-        return self._update(y, u, u_prev, nan_row)
+        return self._update(y, u, u_prev)
 
     def _update(self, y: np.ndarray, u: np.ndarray | None = None,
                 u_prev: np.ndarray | None = None, nan_row: bool | None = None
@@ -197,8 +189,9 @@ class StreamingDecoder:
             if not y.flags.carray:  # the step is compiled for a contiguous, writeable row
                 y = y.copy()
             return self._stepped(step(y), y)
-        if nan_row is None:
-            nan_row = bool(np.isnan(y).any())
+        if nan_row is None:  # (a checked row: NaN entries make the sum NaN, nothing else does)
+            total = sum(y.tolist())
+            nan_row = total != total
         B = self.system.B
         if u_prev is not None:
             self._U[-1] = u_prev

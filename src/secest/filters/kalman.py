@@ -13,7 +13,7 @@ import functools
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
-from .._validation import InputError, as_array, as_covariance, readonly
+from .._validation import InputError, as_array, as_covariance, as_row, readonly
 from ..systems import LTISystem, as_system
 from .batch import run_batch
 from .records import Estimate, FilterTrace, SteadyState, StepLayout, packed_estimate
@@ -21,7 +21,6 @@ from .steady import steady_state
 
 __all__ = ["KalmanFilter"]
 
-_F64 = np.dtype(np.float64)  # a float64 array's dtype is this object (the row check's test)
 _INF = float("inf")  # the compiled step's gate when there is none
 
 
@@ -206,13 +205,7 @@ class KalmanFilter:
 
     # -- streaming ------------------------------------------------------------------------------
     def _check_y(self, y: object) -> np.ndarray:
-        p = self.system.n_sensors
-        if type(y) is np.ndarray and y.dtype is _F64 and y.shape == (p,):
-            # the common case, a float64 row, checked in one pass (count_nonzero: a third of
-            # ndarray.any's cost)
-            if not np.count_nonzero(np.isinf(y)):
-                return y
-        return as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
+        return as_row("y", y, self._layout.p)
 
     def _check_u(self, u: object) -> np.ndarray | None:
         m = self.system.n_inputs

@@ -11,6 +11,7 @@ l0, a burst beyond ``q`` (``no_explanation``): those are the front end's own res
 result must be frozen, with read-only arrays, print as a ``DecodeResult`` and pickle to one.
 """
 
+import copy
 import dataclasses
 import pickle
 
@@ -125,18 +126,74 @@ def test_l0_step_results_equal_the_front_ends_field_by_field():
     assert DecodeStatus.NO_EXPLANATION in statuses
 
 
-def test_a_packed_result_is_filled_once_by_any_first_use():
+def _uses():
+    """What makes a packed result whole and plain (None: only field reads)."""
+    return {
+        "none": None,
+        "repr": repr,
+        "pickle": lambda r: pickle.loads(pickle.dumps(r)),
+        "copy": copy.copy,
+        "deepcopy": copy.deepcopy,
+        "replace": dataclasses.replace,
+        "eq": lambda r: r == r,
+    }
+
+
+def test_a_packed_result_makes_each_field_once_whatever_is_read_first():
+    """Fields read in a random order (a random part of them) are the front end's values, each
+    made once (read again, the same object; still the same once the result is made whole);
+    any use that makes it whole (repr, pickle, copy, ==) leaves a plain DecodeResult with
+    every field, equal to the front end's, and nothing else; replace's copy is plain."""
     rng = np.random.default_rng(5)
     sysm = random_system(rng, n=6, p=5)
+    T = 20
+    Y = _stream(rng, sysm, T + 90, 2)
+    a, b = StreamingDecoder(sysm, T), StreamingDecoder(sysm, T)
+    b._step = None  # the front end's eager results
+    pick = np.random.default_rng(6)
+    uses = _uses()
+    seen = dict.fromkeys(uses, 0)
+    for k, y in enumerate(Y):
+        ra, rb = a.update(y), b.update(y)
+        if k < T - 1 or type(ra) is not PackedDecodeResult:
+            continue
+        names = [FIELDS[i] for i in pick.permutation(len(FIELDS))[: pick.integers(0, 13)]]
+        if pick.random() < 0.3:
+            names.insert(int(pick.integers(0, len(names) + 1)), "last_attack")
+        made = {}
+        for name in names:
+            made[name] = getattr(ra, name)
+            assert name == "last_attack" or getattr(ra, name) is made[name], name  # made once
+            _equal(ra, rb, [name])
+        use = list(uses)[k % len(uses)]
+        seen[use] += 1
+        if uses[use] is not None:
+            out = uses[use](ra)
+            if use != "replace":  # (which reads every field, and leaves the record packed)
+                assert type(ra) is DecodeResult and sorted(vars(ra)) == sorted(FIELDS), use
+            if use in ("pickle", "copy", "deepcopy", "replace"):
+                assert type(out) is DecodeResult and out is not ra
+                _equal(out, rb, FIELDS)
+        for name, value in made.items():
+            if name != "last_attack":  # (a property: a new view each read)
+                assert getattr(ra, name) is value, name
+        _equal(ra, rb, FIELDS)
+        assert ra.attack.base is ra.x0.base is ra.x_end.base  # views of the step's one buffer
+        if uses[use] is None:
+            assert isinstance(ra, DecodeResult) and repr(ra).startswith("DecodeResult(x0=")
+    assert min(seen.values()) >= 5, seen
+
+
+def test_replace_of_a_packed_result_is_a_plain_result_with_the_change():
+    rng = np.random.default_rng(7)
+    sysm = random_system(rng, n=6, p=5)
     s = StreamingDecoder(sysm, 20)
-    Y = _stream(rng, sysm, 40, 2)
-    for y in Y[:-4]:
-        s.update(y)
-    uses = (lambda r: r.x0, lambda r: r.status, repr, lambda r: pickle.dumps(r),
-            lambda r: dataclasses.replace(r))
-    for use, y in zip(uses, Y[-4:], strict=False):
+    for y in _stream(rng, sysm, 30, 2):
         res = s.update(y)
-        assert type(res) is PackedDecodeResult
-        use(res)
-        assert type(res) is DecodeResult
-        assert res.x0 is res.x0 and res.attack.base is res.x0.base  # views of one buffer
+    assert type(res) is PackedDecodeResult
+    x0 = res.x0  # one field made before
+    new = dataclasses.replace(res, path="elsewhere")
+    assert type(new) is DecodeResult and new.path == "elsewhere" and new.x0 is x0
+    assert not new.attack.flags.writeable and new.message == res.message
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.path = "x"

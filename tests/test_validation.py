@@ -158,7 +158,8 @@ def test_a_row_without_infinities_passes_as_it_is(row):
 
 
 @pytest.mark.parametrize(
-    "row", [[np.inf, 1.0, 2.0], [1.0, 2.0, -np.inf], [np.nan, np.inf, 1.0], [1e308, np.inf, -np.inf]]
+    "row",
+    [[np.inf, 1.0, 2.0], [1.0, 2.0, -np.inf], [np.nan, np.inf, 1.0], [1e308, np.inf, -np.inf]],
 )
 def test_a_row_with_an_infinite_entry_is_refused(row):
     with pytest.raises(InputError, match=_exact(

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._packed import packed_class
 from .._validation import freeze_arrays
 
 __all__ = ["DecodeStatus", "DecodeResult", "BatchDecodeResult", "SUCCESS_STATUSES",
@@ -38,7 +39,7 @@ class DecodeStatus(enum.StrEnum):
 SUCCESS_STATUSES = frozenset({DecodeStatus.OPTIMAL, DecodeStatus.CONVERGED})
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class DecodeResult:
     """The decoded window.
 
@@ -98,89 +99,45 @@ class DecodeResult:
         return self.attack[-1]
 
 
-_SLOT = {name: DecodeResult.__dict__[name] for name in DecodeResult.__dataclass_fields__}
-_source = _SLOT["x0"].__get__  # a packed result keeps its source in x0's slot until filled
-(_set_x0, _set_x_end, _set_attack, _set_attacked, _set_objective, _set_success, _set_status,
- _set_message, _set_method, _set_path, _set_missing, _set_gap) = (
-    _SLOT[name].__set__ for name in (
-        "x0", "x_end", "attack", "attacked", "objective", "success", "status", "message",
-        "method", "path", "missing", "gap"))
-_set_class = object.__setattr__  # (past the frozen __setattr__)
+def _attack(source) -> np.ndarray:
+    answer, fixed = source
+    return answer[1][fixed[3]:].reshape(fixed[4])
 
 
-class _Field:
-    """A field of a :class:`PackedDecodeResult`: reading any fills them all (see there)."""
-
-    __slots__ = ("get",)
-
-    def __init__(self, name: str) -> None:
-        self.get = _SLOT[name].__get__
-
-    def __get__(self, obj, cls=None):
-        if obj is None:
-            return self
-        _fill(obj)
-        return self.get(obj)
-
-
-class PackedDecodeResult(DecodeResult):
-    """A :class:`DecodeResult` of a compiled streaming step, made with one slot write: its
-    source (the step's :class:`~secest.decoders.base.StepAnswer` and the decoder's fixed
-    fields) waits in a slot until a field is first read (or the result is printed, compared,
-    pickled or copied), which sets every field — the arrays as views of the step's read-only
-    output buffer — and turns the object into a plain ``DecodeResult`` (the same layout: no
-    slot of its own), so that later reads cost nothing more. Made only by
-    :meth:`SecureDecoder.result <secest.decoders.secure.SecureDecoder.result>` (a stream's
-    result is often not read: a filter reads some fields, a monitor the status)."""
-
-    __slots__ = ()
-
-    def __repr__(self) -> str:
-        _fill(self)
-        return repr(self)
-
-    def __eq__(self, other: object) -> bool:
-        _fill(self)
-        return self == other
-
-    def __hash__(self) -> int:
-        _fill(self)
-        return hash(self)
-
-    def __reduce_ex__(self, protocol):
-        _fill(self)
-        return self.__reduce_ex__(protocol)
-
-
-for _name in _SLOT:
-    setattr(PackedDecodeResult, _name, _Field(_name))
-_OPTIMAL = DecodeStatus.OPTIMAL
-
-
-def _fill(obj: DecodeResult) -> None:
-    """Every field of a :class:`PackedDecodeResult` from its source; it is then a plain
-    :class:`DecodeResult` (a no-op on one already filled, whose class is that)."""
-    if obj.__class__ is not PackedDecodeResult:
-        return
-    answer, (method, missing, n, n2, shape) = _source(obj)
-    _, out, attacked, path, gap, objective, message = answer
-    attack = out[n2:].reshape(shape)
+def _objective(source) -> float:
+    objective = source[0][5]
     if objective != objective:  # NaN: not computed by the step (‖Ê‖₁, infinite on overflow)
         with np.errstate(over="ignore"):
-            objective = float(np.abs(attack).sum())
-    _set_x0(obj, out[:n])
-    _set_x_end(obj, out[n:n2])
-    _set_attack(obj, attack)
-    _set_attacked(obj, attacked.reshape(shape))
-    _set_objective(obj, objective)
-    _set_success(obj, True)
-    _set_status(obj, _OPTIMAL)
-    _set_message(obj, message)
-    _set_method(obj, method)
-    _set_path(obj, path)
-    _set_missing(obj, missing)
-    _set_gap(obj, gap)
-    _set_class(obj, "__class__", DecodeResult)
+            objective = float(np.abs(_attack(source)).sum())
+    return objective
+
+
+# how a PackedDecodeResult makes each field from its source: (the step's StepAnswer ``(code,
+# out, attacked, path, gap, objective, message)``, the decoder's fixed fields ``(method,
+# missing, n, 2n, (T, p))``); ``out`` is x0, x_end, the attack
+_MAKE = {
+    "x0": lambda s: s[0][1][:s[1][2]],
+    "x_end": lambda s: s[0][1][s[1][2]:s[1][3]],
+    "attack": _attack,
+    "attacked": lambda s: s[0][2].reshape(s[1][4]),
+    "objective": _objective,
+    "message": lambda s: s[0][6],
+    "method": lambda s: s[1][0],
+    "path": lambda s: s[0][3],
+    "missing": lambda s: s[1][1],
+    "gap": lambda s: s[0][4],
+}
+
+PackedDecodeResult = packed_class(DecodeResult, _MAKE, constants={
+    "success": True, "status": DecodeStatus.OPTIMAL}, name="PackedDecodeResult", doc="""
+    A :class:`DecodeResult` of a compiled streaming step (a certified optimum), made with one
+    write: its source (the step's :class:`~secest.decoders.base.StepAnswer` and the decoder's
+    fixed fields) waits until a field is read, which makes that field alone (the arrays are
+    views of the step's read-only output buffer, read-only before any view was taken);
+    printing, comparing, pickling or copying it makes the rest and turns it into a plain
+    ``DecodeResult`` (:mod:`secest._packed`). Made only by :meth:`SecureDecoder.result
+    <secest.decoders.secure.SecureDecoder.result>` (a stream's result is often not read, or in
+    part: a filter reads a few fields, a monitor the status).""")
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 
+from .._packed import pack
 from .._validation import InputError, as_array, as_float, as_int
 from ..systems import LTISystem, as_system
 from .base import (
@@ -45,9 +46,6 @@ _TINY = np.finfo(float).tiny
 #: ``x_end`` is computed without an overflow guard while ``max|x0| · max row sum |A^(T−1)|``
 #: stays below this (no partial sum can then overflow; the guard costs more than the product)
 _SAFE = 2.0**1000
-#: a stepped answer's result: a PackedDecodeResult, its source in one slot
-_NEW = object.__new__
-_PACK = DecodeResult.__dict__["x0"].__set__
 
 
 def _unobservable(n: int, rows: int) -> Solution:
@@ -346,10 +344,8 @@ class SecureDecoder:
         step's :class:`~secest.decoders.base.StepAnswer` (a complete window, no inputs): the
         result is then a :class:`~secest.decoders.result.PackedDecodeResult`, its arrays views
         of the call's read-only buffer made when a field is first read."""
-        if sol.__class__ is StepAnswer:  # made with one slot write, filled when first read
-            res = _NEW(PackedDecodeResult)
-            _PACK(res, (sol, self._step_fields))
-            return res
+        if sol.__class__ is StepAnswer:  # made with one write, each field when first read
+            return pack(PackedDecodeResult, (sol, self._step_fields))
         T, p = self.horizon, self.system.n_sensors
         attack_obs = sol.attack
         if attack_obs is None:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._packed import pack, packed_class
 from .._validation import freeze_arrays
 
 __all__ = ["Estimate", "FilterTrace", "SteadyState"]
@@ -35,7 +36,7 @@ class SteadyState:
         freeze_arrays(self, "gain", "P_prior", "P")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class Estimate:
     """One step of a filter: the updated estimate and what went into it.
 
@@ -157,63 +158,18 @@ _MAKE = {
 }
 
 
-class _Packed:
-    """A field of a :class:`PackedEstimate`: its slot once set, else made from the step's
-    buffer on first reading and kept in the slot (so a field read twice is one array)."""
-
-    __slots__ = ("slot", "make")
-
-    def __init__(self, slot, make) -> None:
-        self.slot, self.make = slot, make
-
-    def __get__(self, obj, cls=None):
-        if obj is None:
-            return self
-        try:
-            return self.slot.__get__(obj, cls)
-        except AttributeError:
-            value = self.make(_source(obj))
-            self.slot.__set__(obj, value)
-            return value
-
-    def __set__(self, obj, value) -> None:  # the dataclass __init__ (dataclasses.replace)
-        self.slot.__set__(obj, value)
-
-    def __delete__(self, obj) -> None:
-        self.slot.__delete__(obj)
-
-
-class PackedEstimate(Estimate):
-    """An :class:`Estimate` whose fields are made when first read, from the compiled filter
+PackedEstimate = packed_class(Estimate, _MAKE, name="PackedEstimate", doc="""
+    An :class:`Estimate` whose fields are made when first read, from the compiled filter
     step's frozen float buffer (read-only views; the masks read-only bool arrays): the same
-    values as the eager record, at the cost of one slot write per step instead of ten views
-    and sixteen (the step's record is mostly not read). Frozen like any Estimate;
-    ``dataclasses.replace`` and pickling give records of the same values (pickling a plain
-    :class:`Estimate`)."""
-
-    __slots__ = ("_source",)
-
-    def __repr__(self) -> str:
-        return "Estimate" + Estimate.__repr__(self)[len(type(self).__qualname__):]
-
-    def __reduce__(self):
-        return Estimate, tuple(getattr(self, name) for name in Estimate.__dataclass_fields__)
-
-
-for _name in Estimate.__dataclass_fields__:
-    setattr(PackedEstimate, _name, _Packed(Estimate.__dict__[_name], _MAKE[_name]))
-_source = PackedEstimate.__dict__["_source"].__get__
-_set_source = PackedEstimate.__dict__["_source"].__set__
-_new = object.__new__
+    values as the eager record, at the cost of one write per step instead of ten views and
+    sixteen fields (the step's record is mostly not read; :mod:`secest._packed`).""")
 
 
 def packed_estimate(f: np.ndarray, layout: StepLayout, k: int, record: tuple,
-                    n_missing: int) -> PackedEstimate:
+                    n_missing: int) -> Estimate:
     """The :class:`PackedEstimate` of step ``k`` from its frozen buffer ``f`` (``layout``), the
     decoder's fields ``record`` (read-only arrays) and the step's count of missing entries."""
-    est = _new(PackedEstimate)
-    _set_source(est, (f, layout, k, record, n_missing))
-    return est
+    return pack(PackedEstimate, (f, layout, k, record, n_missing))
 
 
 @dataclass(frozen=True, slots=True)

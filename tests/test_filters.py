@@ -773,3 +773,51 @@ def test_the_secure_filter_is_the_public_predict_and_update_of_a_kalman_filter(c
             np.testing.assert_array_equal(est.flagged, res.attacked[-1])
         flagged += int(est.flagged[0])
     assert flagged >= N - T - 2  # the ramp is flagged: the decoder's answers were acted on
+
+
+@pytest.mark.parametrize("correction", ["drop-flagged", "subtract-all"])
+def test_a_steps_decoder_fields_are_the_windows_result_read_in_any_order(correction):
+    """Each step's ``attack_estimate``, ``flagged``, ``decoded``, ``decode_status`` and
+    ``x_secure`` (made from the window's result when read) against an independent stream's
+    result of the same window, the fields read in a random order: zeros / none / False / None
+    before the window fills, ``ê(k)``, the newest flags and ``x_end`` after, and a window with
+    no answer (every entry missing: unobservable) reported as such."""
+    sys = random_system(16)
+    T = secest.analyze(sys, q=1).horizon
+    rng = np.random.default_rng(3)
+    x, Y = rng.normal(size=sys.n_states), []
+    for k in range(T + 30):
+        y = sys.C @ x + 1e-3 * rng.normal(size=5)
+        y[k % 5] += 5.0
+        Y.append(y)
+        x = sys.A @ x
+    Y[T + 5 :] = [np.full(5, np.nan)] * T + Y[T + 5 + T :]  # a whole window missing
+    tol = 0.05
+    skf = SecureKalmanFilter(sys, Q=1e-6, R=1e-6, horizon=T, attack_tol=tol,
+                             correction=correction)
+    ref = secest.StreamingDecoder(sys, T, attack_tol=tol)
+    order = np.random.default_rng(4)
+    names = ["attack_estimate", "flagged", "decoded", "decode_status", "x_secure"]
+    failed = 0
+    for y in Y:
+        est, res = skf.step(y), ref.update(y)
+        got = {name: getattr(est, name) for name in order.permutation(names)}
+        if res is None:
+            assert not got["decoded"] and got["decode_status"] is None
+            assert got["x_secure"] is None and not got["flagged"].any()
+            assert not got["attack_estimate"].any()
+            continue
+        assert got["decoded"] and got["decode_status"] == str(res.status)
+        assert type(got["decode_status"]) is str
+        if res.success:
+            np.testing.assert_allclose(got["attack_estimate"], res.attack[-1], atol=1e-8)
+            np.testing.assert_allclose(got["x_secure"], res.x_end, rtol=1e-8, atol=1e-8)
+            np.testing.assert_array_equal(got["flagged"], np.abs(res.attack[-1]) > tol)
+        else:
+            failed += 1
+            assert got["x_secure"] is None and not got["flagged"].any()
+            assert not got["attack_estimate"].any()
+        for value in got.values():
+            if isinstance(value, np.ndarray):
+                assert not value.flags.writeable
+    assert failed >= 1

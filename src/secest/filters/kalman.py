@@ -16,7 +16,14 @@ from scipy.linalg.lapack import dposv as _dposv
 from .._validation import InputError, as_array, as_covariance, as_row, readonly
 from ..systems import LTISystem, as_system
 from .batch import run_batch
-from .records import Estimate, FilterTrace, SteadyState, StepLayout, packed_estimate
+from .records import (
+    Estimate,
+    FilterTrace,
+    SteadyState,
+    StepLayout,
+    decoder_fields,
+    packed_estimate,
+)
 from .steady import steady_state
 
 __all__ = ["KalmanFilter"]
@@ -102,7 +109,7 @@ class KalmanFilter:
         self._zeros = _frozen_copy(np.zeros(p))  # shared by the records of plain updates
         self._none = np.zeros(p, dtype=bool)
         self._none.setflags(write=False)
-        self._plain = (self._zeros, self._none, False, None, None)  # a plain step's decoder fields
+        self._plain = (None, self._none, self._zeros)  # a plain step's record: no decode
         # the compiled step, its one buffer of the model and scratch, and the empty input
         compiled = _compiled()
         self._kernel = None if compiled is None else compiled.predict_update
@@ -286,9 +293,10 @@ class KalmanFilter:
         counter then advances. Returns the record, the number of missing entries and the number
         of sensors the gate rejected that ``flags`` does not mark.
 
-        ``record`` is the Estimate's decoder fields ``(attack_estimate, flagged, decoded,
-        decode_status, x_secure)``, read-only arrays (:class:`SecureKalmanFilter` passes them, so
-        one record is built per step); None for a plain step. With numba the step is one
+        ``record`` is what the Estimate's decoder fields are made of, ``(res, flagged, zeros)``
+        (:func:`secest.filters.records.decoder_fields`: :class:`SecureKalmanFilter` passes the
+        window's result, read for the record only when the record's fields are); None for a
+        plain step. With numba the step is one
         compiled call (:func:`secest.filters._numba_kalman.predict_update`) writing one buffer
         which, frozen, is the new state and the source of a :class:`PackedEstimate` (its arrays
         are made when read); otherwise, and if that call finds ``S`` not positive definite,
@@ -329,16 +337,15 @@ class KalmanFilter:
         """
         x_prior, P_prior = self._x, self._P
         innovation, std, used, missing, rejected = self._correct(y, drop)
-        if record is None:
-            record = self._plain
+        fields = decoder_fields(self._plain if record is None else record)
         # x, P, x_prior, P_prior are never changed in place (each step makes new arrays), so the
         # read-only record shares them
         est = Estimate(
             self.k, self._x, self._P, x_prior, P_prior, innovation, std, used, missing,
-            rejected, record[0], record[1],
+            rejected, fields[0], fields[1],
             # corrected: a copy (y may be the caller's array), 0 where missing
             y.copy() if missing is self._none else np.where(missing, 0.0, y),
-            *record[2:],
+            *fields[2:],
         )
         self.k += 1
         return est

@@ -136,8 +136,23 @@ def _square(f: np.ndarray, where: slice, n: int) -> np.ndarray:
     return f[where].reshape(n, n)
 
 
+def decoder_fields(record: tuple) -> tuple:
+    """An Estimate's decoder fields ``(attack_estimate, flagged, decoded, decode_status,
+    x_secure)`` from a step's ``record``: ``(res, flagged, zeros)``, the window's
+    ``DecodeResult`` (None: no decode), the read-only flags the step acted on and the read-only
+    zeros of a step without an attack estimate. Read only when a record's field is (a
+    :class:`PackedEstimate`'s are made when read), so that a step reads from the result only
+    what it acts on."""
+    res, flagged, zeros = record
+    if res is None:
+        return zeros, flagged, False, None, None
+    if res.success:
+        return res.last_attack, flagged, True, str(res.status), res.x_end
+    return zeros, flagged, True, str(res.status), None
+
+
 # how a PackedEstimate makes each field from its source (f, layout, k, record, n_missing); the
-# record is the decoder's fields (attack_estimate, flagged, decoded, decode_status, x_secure)
+# record is the step's (res, flagged, zeros) (:func:`decoder_fields`)
 _MAKE = {
     "k": lambda s: s[2],
     "x": lambda s: s[0][s[1].x],
@@ -149,12 +164,12 @@ _MAKE = {
     "used": lambda s: _mask(s[0], s[1].used),
     "missing": lambda s: _mask(s[0], s[1].missing) if s[4] else s[1].none,
     "rejected": lambda s: _mask(s[0], s[1].rejected),
-    "attack_estimate": lambda s: s[3][0],
+    "attack_estimate": lambda s: decoder_fields(s[3])[0],
     "flagged": lambda s: s[3][1],
     "corrected": lambda s: s[0][s[1].corrected],
-    "decoded": lambda s: s[3][2],
-    "decode_status": lambda s: s[3][3],
-    "x_secure": lambda s: s[3][4],
+    "decoded": lambda s: s[3][0] is not None,
+    "decode_status": lambda s: decoder_fields(s[3])[3],
+    "x_secure": lambda s: decoder_fields(s[3])[4],
 }
 
 
@@ -168,7 +183,7 @@ PackedEstimate = packed_class(Estimate, _MAKE, name="PackedEstimate", doc="""
 def packed_estimate(f: np.ndarray, layout: StepLayout, k: int, record: tuple,
                     n_missing: int) -> Estimate:
     """The :class:`PackedEstimate` of step ``k`` from its frozen buffer ``f`` (``layout``), the
-    decoder's fields ``record`` (read-only arrays) and the step's count of missing entries."""
+    step's ``record`` (:func:`decoder_fields`) and its count of missing entries."""
     return pack(PackedEstimate, (f, layout, k, record, n_missing))
 
 

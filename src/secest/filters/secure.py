@@ -390,18 +390,16 @@ class SecureKalmanFilter:
         res = self.decoder._update(y, None, u_prev) if decoded is _OWN else decoded
         predict = kf.k > 0  # with u(k−1), in the update's call
         flagged, trusted = kf._none, False  # read-only: no decode, no attack
-        if res is None:
-            record = kf._plain  # the Estimate's decoder fields: ê = 0, none flagged, no decode
-        elif res.success:
+        ok = res is not None and res.success  # an answer with x̂_SE(k) = res.x_end and ê(k)
+        if ok:
             flagged, trusted = self._flags(res, flagged)
-            record = (res.last_attack, flagged, True, str(res.status), res.x_end)
-        else:
-            record = (kf._zeros, flagged, True, str(res.status), None)
+        # the Estimate's decoder fields, read from res when the record's are (decoder_fields)
+        record = (res, flagged, kf._zeros)
         correction = self.correction
         if correction == "drop-flagged":
             est, n_missing, lost = kf._advance(y, u, flagged, True, record, predict)
         else:  # ỹ = y − ê; "subtract-flagged": ỹ_i = y_i − ê_i where flagged
-            e_hat = record[0]
+            e_hat = res.last_attack if ok else kf._zeros
             y = y - (e_hat if correction == "subtract-all" else np.where(flagged, e_hat, 0.0))
             est, n_missing, lost = kf._advance(y, u, flagged, False, record, predict)
         if self._fusion is not None and trusted:
@@ -413,9 +411,8 @@ class SecureKalmanFilter:
                 return dataclasses.replace(est, x=fused[0], P=fused[1])
         if n_missing == kf._layout.p:  # nothing reported: the step keeps the prediction
             return est
-        x_secure = record[4]
-        if (x_secure is not None and (self.start == "window" or trusted and self.start != "prior")
-                and (not self._started or (trusted and not self._start_exact))):
+        if ((not self._started or (trusted and not self._start_exact)) and ok
+                and (self.start == "window" or trusted and self.start != "prior")):
             # the first window (with "consistent", the first within the attack model), or the
             # first such after a start from one outside it: the window holds y(k), so its fit
             # replaces this step's update

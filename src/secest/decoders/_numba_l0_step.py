@@ -14,7 +14,8 @@ from numba import njit
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._numba_l0 import OK, _polish, _predict, _refit, _workspace
-from ._numba_stream import GENERAL, NOT_FINITE, push_row
+from ._numba_layout import FIG_GAP, FIG_OBJECTIVE
+from ._numba_stream import GENERAL, NOT_FINITE, _answer_layout, push_row
 
 __all__ = ["GENERAL", "NOT_FINITE", "STEP_HEAD", "STEP_OPTS", "step_layout", "stream_guess"]
 
@@ -47,10 +48,11 @@ _step_layout = njit(cache=True)(step_layout)
 
 
 @njit(cache=True)
-def stream_guess(PhiT, sf, si, y, out, attacked):
+def stream_guess(PhiT, sf, si, y, out):
     """One streaming update of a complete window answered by the warm start under Theorem 1:
-    returns ``(code, worst, total, tol, objective)``; with ``OK``, ``out`` = (x0 (n), x_end
-    (n), attack (m)) and ``attacked`` hold the answer.
+    returns ``(code, worst, total, tol)``; with ``OK``, ``out`` holds the answer
+    (:func:`._numba_layout.answer_layout`: x0, x_end, the attack, the figures — ``‖Ê‖₁``, no
+    gap: NaN — and the ``attacked`` flags as bytes).
 
     ``y`` (p,) enters the ring buffer unless it holds an infinite entry (``NOT_FINITE``,
     nothing changed). Then, as the front end would: the guess is the exact-fit track
@@ -82,31 +84,33 @@ def stream_guess(PhiT, sf, si, y, out, attacked):
     starts = si[o_st : o_st + T]
     code, s = push_row(y, r, T, p, rescale_exp)
     if code != 0:
-        return code, 0, 0, 0.0, 0.0
+        return code, 0, 0, 0.0
     # the guess, in scratch: the warm state changes only with an answer. The track alone: l0
     # keeps the previous x0 only beside an equal track (both set by an answer, the previous
     # dropped by a failure), so where the track overflows, so does the previous x0
     g = np.empty(n)
     if ws[0] != 1 or not _propagate(At, xs[0], g):
-        return GENERAL, 0, 0, 0.0, 0.0
+        return GENERAL, 0, 0, 0.0
     limit = s * 2.0**rescale_exp  # (``_on_scale``: a guess beyond it would only overflow)
     for j in range(n):
         if not abs(g[j]) <= limit:
-            return GENERAL, 0, 0, 0.0, 0.0
+            return GENERAL, 0, 0, 0.0
     tol = tol_user if tol_user >= 0.0 else l0_rtol * max(s, tiny)
-    x = out[:n]
-    x_end = out[n : 2 * n]
-    attack = out[2 * n :]  # Φx0 first, then r − Φx0
+    o_xe, o_at, o_figs, o_flags, _ = _answer_layout(m, n)
+    x = out[:o_xe]
+    x_end = out[o_xe:o_at]
+    attack = out[o_at:o_figs]  # Φx0 first, then r − Φx0
+    attacked = out[o_flags:].view(np.bool_)  # (m flags, then the bytes of the last float)
     clean = np.empty(m, np.bool_)
     counts = np.empty(2, np.int64)
     good, rows, AT, bt, R, Rinv, xn = _workspace(n, m)
     code, factored = _refit(PhiT, r, g, tol, schedule, max_iters, cert, starts, x, attack,
                             clean, counts, good, rows, AT, bt, R, Rinv, xn)
     if code != OK or counts[0] > q:
-        return GENERAL, 0, 0, 0.0, 0.0
+        return GENERAL, 0, 0, 0.0
     if within >= 0 and _polish(PhiT, r, tol, rounds, cert, starts, x, attack, clean, counts,
                                factored, rows, AT, bt, R, Rinv, xn) != OK:
-        return GENERAL, 0, 0, 0.0, 0.0
+        return GENERAL, 0, 0, 0.0
     atol = attack_tol if attack_tol >= 0.0 else attack_rtol * max(s, tiny)
     objective = 0.0
     for i in range(m):
@@ -114,6 +118,8 @@ def stream_guess(PhiT, sf, si, y, out, attacked):
         attack[i] = a
         attacked[i] = abs(a) > atol
         objective += abs(a)
+    out[o_figs + FIG_GAP] = np.nan  # (l0 has no duality gap)
+    out[o_figs + FIG_OBJECTIVE] = objective
     _predict(PwT, x, x_end)  # (an overflow is the answer's: infinite, as in the front end)
     ws[0] = 1
     ws[1] = 1
@@ -122,7 +128,7 @@ def stream_guess(PhiT, sf, si, y, out, attacked):
     for j in range(n):
         xs[0, j] = x[j]
         xs[1, j] = x[j]
-    return OK, counts[0], counts[1], tol, objective
+    return OK, counts[0], counts[1], tol
 
 
 @njit(cache=True)

@@ -28,21 +28,39 @@ def prep_layout(m: int, n: int) -> tuple[int, int, int, int, int, int]:
     return o_phit, o_pert, o_fopt, o_cs, o_rinv, o_rinv + m
 
 
-def float_state_layout(m: int, n: int) -> tuple[int, int, int, int, int, int, int]:
+def float_state_layout(m: int, n: int) -> tuple[int, int, int, int, int, int]:
     """A stream's float state: the ring buffer (m = T·p) from 0, then ``xs`` (2 × n: the
     exact-fit track's x0, the previous x0), A (n × n), ``A^(T−1)`` (n × n: the decoder's
-    ``window_end.power``, for ``x_end``), ``tol_abs``, ``tol_rel``, the witness w (m) and the
-    certificate's figures (6).
+    ``window_end.power``, for ``x_end``), ``tol_abs``, ``tol_rel`` and the witness w (m).
 
-    Returns the offsets ``(xs, A, power, tol, w, figs)`` and the length.
+    Returns the offsets ``(xs, A, power, tol, w)`` and the length.
     """
     o_xs = m
     o_a = o_xs + 2 * n
     o_pw = o_a + n * n
     o_tol = o_pw + n * n
     o_w = o_tol + 2
-    o_figs = o_w + m
-    return o_xs, o_a, o_pw, o_tol, o_w, o_figs, o_figs + 6
+    return o_xs, o_a, o_pw, o_tol, o_w, o_w + m
+
+
+#: where an answer's figures (:func:`answer_layout`) hold its duality gap and ``‖Ê‖₁``
+FIG_GAP, FIG_OBJECTIVE = 3, 4
+
+
+def answer_layout(m: int, n: int) -> tuple[int, int, int, int, int]:
+    """A compiled streaming step's answer (``fast``'s and ``l0``'s: its one output buffer,
+    whose views are the result's arrays): ``x0`` (n) from 0, ``x_end`` (n), the attack (m =
+    T·p), the certificate's figures (6: the window kernel's, the gap at ``FIG_GAP`` and
+    ``‖Ê‖₁`` at ``FIG_OBJECTIVE``), then the ``attacked`` flags, one byte each (m bytes, in
+    ⌈m/8⌉ floats).
+
+    Returns the offsets ``(x_end, attack, figs, flags)`` and the length (in floats).
+    """
+    o_xe = n
+    o_at = 2 * n
+    o_figs = o_at + m
+    o_flags = o_figs + 6
+    return o_xe, o_at, o_figs, o_flags, o_flags + (m + 7) // 8
 
 
 def int_state_layout(n: int, p: int) -> tuple[int, int, int, int, int]:

@@ -18,7 +18,7 @@ from numba import njit
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._fast_numba import FAILED, SIMPLEX, _next_rows, _propagate, window_kernel
-from ._numba_layout import float_state_layout, int_state_layout, prep_layout
+from ._numba_layout import answer_layout, float_state_layout, int_state_layout, prep_layout
 from ._numba_linalg import _TINY, _within
 
 #: stream_step's codes beyond window_kernel's: the caller decodes the (shifted) window itself
@@ -28,6 +28,7 @@ NOT_FINITE, GENERAL = -2, -1
 _prep_layout = njit(cache=True)(prep_layout)
 _float_state_layout = njit(cache=True)(float_state_layout)
 _int_state_layout = njit(cache=True)(int_state_layout)
+_answer_layout = njit(cache=True)(answer_layout)
 
 
 @njit(cache=True)
@@ -61,10 +62,11 @@ def push_row(y, r, T, p, rescale_exp):
 
 
 @njit(cache=True)
-def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
-    """One update: returns (code, pivots, zero_rows); ``out`` = (x0 (n), x_end (n), attack
-    (T·p)), ``x_end = A^(T−1) x0`` (the decoder's ``window_end`` without inputs; infinite
-    where it overflows) filled with an answer the kernel certified.
+def stream_step(prep, iopt, sf, si, wf, wi, y, out):
+    """One update: returns the code; ``out`` (:func:`._numba_layout.answer_layout`: x0, x_end,
+    the attack, the certificate's figures, the ``attacked`` flags as bytes), ``x_end =
+    A^(T−1) x0`` (the decoder's ``window_end`` without inputs; infinite where it overflows),
+    filled with an answer the kernel certified.
 
     ``y`` (p,) enters the ring buffer unless it holds an infinite entry (``NOT_FINITE``,
     nothing changed). If the window then has a missing entry, is all zero or lies beyond
@@ -79,7 +81,7 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     """
     T, p, rescale_exp = si[0], si[1], si[2]
     m = T * p
-    n = (out.shape[0] - m) // 2
+    n = (out.shape[0] - m - 6 - (m + 7) // 8) // 2  # (answer_layout's length, solved for n)
     # the method's prepared matrices (``prep``: :func:`._numba_layout.prep_layout`)
     o_phit, o_pert, o_fopt, o_cs, o_rinv, o_end = _prep_layout(m, n)
     Phi = prep[:o_phit].reshape(m, n)
@@ -89,26 +91,28 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     col_scale = prep[o_cs]
     rinv = prep[o_rinv:o_end]
     # the stream's state (:func:`._numba_layout.float_state_layout`, ``int_state_layout``)
-    o_xs, o_a, o_pw, o_tol, o_w, o_figs, nf = _float_state_layout(m, n)
+    o_xs, o_a, o_pw, o_tol, o_w, nf = _float_state_layout(m, n)
     r = sf[:m]
     xt = sf[o_xs : o_xs + n]
     xp = sf[o_xs + n : o_a]
     A = sf[o_a:o_pw].reshape(n, n)
     power = sf[o_pw:o_tol].reshape(n, n)
     tol_abs, tol_rel = sf[o_tol], sf[o_tol + 1]
-    w = sf[o_w:o_figs]
-    figs = sf[o_figs:nf]
+    w = sf[o_w:nf]
     o_ws, o_bs, o_basis, o_pref, ni = _int_state_layout(n, p)
     ws = si[o_ws:o_bs]
     bs = si[o_bs:o_basis]
     basis = si[o_basis:o_pref]
     pref = si[o_pref:ni]
-    x = out[:n]
-    x_end = out[n : 2 * n]
-    attack = out[2 * n :]
+    o_xe, o_at, o_figs, o_flags, _ = _answer_layout(m, n)
+    x = out[:o_xe]
+    x_end = out[o_xe:o_at]
+    attack = out[o_at:o_figs]
+    figs = out[o_figs:o_flags]
+    attacked = out[o_flags:].view(np.bool_)  # (m flags, then the bytes of the last float)
     code, s = push_row(y, r, T, p, rescale_exp)
     if code != 0:
-        return code, 0, 0
+        return code
     # the guess (StreamingDecoder._guess): the exact-fit track, and the generic vertex; x is
     # the scratch of the propagation (the kernel overwrites it)
     have_t = ws[0] == 1
@@ -135,7 +139,7 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
                                          pref[:npref], iopt, fopt, col_scale, x, w, attack,
                                          basis, figs, wf, wi, rinv)
     if code == FAILED or not (figs[1] <= fopt[2] and figs[2] <= fopt[2] and figs[3] <= fopt[2]):
-        return FAILED, piv, zeros
+        return FAILED
     # the warm state (StreamingDecoder._remember)
     ws[1] = 1
     ws[2] = 0
@@ -153,4 +157,4 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out, attacked):
     for i in range(m):
         attacked[i] = abs(attack[i]) > tol
     _propagate(power, x, x_end)  # (an overflow is the answer's: infinite, as in the front end)
-    return code, piv, zeros
+    return code

@@ -127,14 +127,16 @@ class Solution:
 
 class StepAnswer(tuple):
     """A compiled streaming step's certified answer as its call wrote it (internal, the
-    stepped path's ``Solution``): ``(code, out, attacked, path, gap, objective, message)``.
+    stepped path's ``Solution``): ``(code, out, path, message)``.
 
-    ``out`` is the call's read-only output buffer, ``x0`` (n), ``x_end`` (n: ``x0`` carried by
-    the decoder's ``window_end``) then the attack (``T·p``, a complete window's), ``attacked``
-    its read-only flags with the front end's threshold; the status is ``OPTIMAL``.
-    :meth:`SecureDecoder.result <secest.decoders.secure.SecureDecoder.result>` takes views of
-    the buffer as the result's arrays, with nothing re-validated and no ``Solution`` between.
-    A tuple (made by ``tuple.__new__``): the cheapest record Python builds.
+    ``out`` is the call's read-only output buffer
+    (:func:`secest.decoders._numba_layout.answer_layout`): ``x0`` (n), ``x_end`` (n: ``x0``
+    carried by the decoder's ``window_end``), the attack (``T·p``, a complete window's), the
+    figures (the gap, ``‖Ê‖₁``) and the ``attacked`` flags with the front end's threshold, one
+    byte each; the status is ``OPTIMAL``. :meth:`SecureDecoder.result
+    <secest.decoders.secure.SecureDecoder.result>` makes the result's fields of it when they
+    are read (views of the buffer), with nothing re-validated and no ``Solution`` between. A
+    tuple (made by ``tuple.__new__``): the cheapest record Python builds.
     """
 
     __slots__ = ()
@@ -146,7 +148,7 @@ class StepAnswer(tuple):
 
     @property
     def path(self) -> str:
-        return self[3]
+        return self[2]
 
 
 @dataclass(frozen=True, slots=True)

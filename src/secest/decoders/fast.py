@@ -52,7 +52,13 @@ from ._lad_numpy import (
     inverse_row_norms,
     perturbation,
 )
-from ._numba_layout import INT_HEAD, float_state_layout, int_state_layout, prep_layout
+from ._numba_layout import (
+    INT_HEAD,
+    answer_layout,
+    float_state_layout,
+    int_state_layout,
+    prep_layout,
+)
 from .base import BatchSolution, Guess, Method, Solution, StepAnswer, Window, register_method
 from .certificate import CERT_RTOL
 from .lad import LAD
@@ -359,8 +365,7 @@ class CompiledStep:
     equal.
     """
 
-    __slots__ = ("GENERAL", "state", "_m", "_run", "_args", "_NOT_FINITE", "_figs", "_n",
-                 "_rows")
+    __slots__ = ("GENERAL", "state", "_m", "_run", "_args", "_NOT_FINITE", "_size")
 
     def __init__(self, method: FastLAD, A: np.ndarray, decoder) -> None:
         from . import _numba_stream as ks
@@ -369,7 +374,7 @@ class CompiledStep:
         win = method.window
         T, p = win.horizon, win.n_sensors
         rows, n = method._Phi.shape
-        o_xs, o_a, o_pw, o_tol, _, o_figs, nf = float_state_layout(rows, n)
+        o_xs, o_a, o_pw, o_tol, _, nf = float_state_layout(rows, n)
         o_ws, o_bs, o_basis, _, ni = int_state_layout(n, p)
         sf, si = np.zeros(nf), np.zeros(ni, np.int64)
         sf[:rows] = np.nan  # the ring buffer starts all NaN
@@ -377,7 +382,6 @@ class CompiledStep:
         sf[o_pw:o_tol] = decoder.window_end.power.ravel()
         sf[o_tol] = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
         sf[o_tol + 1] = ATTACK_RTOL
-        self._figs = sf[o_figs:nf]
         si[:INT_HEAD] = (T, p, RESCALE_EXP)
         #: the stream's ring buffer and warm state (views into the packed buffers)
         self.state = (sf[:rows].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),
@@ -386,25 +390,21 @@ class CompiledStep:
         self._m = method
         self._run = ks.stream_step
         self._args = (method._prep, method._iopt, sf, si, wf, wi)
-        self._n, self._rows = n, rows
+        #: the answer's buffer (x0, x_end, the attack, the figures, the flags): the result's
+        self._size = answer_layout(rows, n)[-1]
         self.GENERAL, self._NOT_FINITE = ks.GENERAL, ks.NOT_FINITE
 
     def __call__(self, y: np.ndarray) -> StepOutcome | None:
-        n = self._n
-        out = np.empty(2 * n + self._rows)  # x0, x_end and the attack: the result's arrays
-        attacked = np.empty(self._rows, dtype=np.bool_)
-        code, pivots, zeros = self._run(*self._args, y, out, attacked)
+        out = np.empty(self._size)
+        code = self._run(*self._args, y, out)
         if code < 0:
             return None if code == self._NOT_FINITE else StepOutcome(code, None, False)
         if code == FAILED:  # as solve() with this guess: HiGHS answers
             return StepOutcome(code, self._m._highs(self.state[0].reshape(-1)), True)
-        # read-only before the views are taken: the result's arrays are born frozen
+        # read-only before the views are taken: the result's arrays are born frozen (no
+        # basis: the step keeps the warm state itself)
         out.setflags(write=False)
-        attacked.setflags(write=False)
-        figs = self._figs.tolist()
-        # (no basis: the step keeps the warm state itself)
-        return _tuple(StepAnswer, (code, out, attacked, _PATH[code], figs[3], figs[4],
-                                   CERT_MESSAGE))
+        return _tuple(StepAnswer, (code, out, _PATH[code], CERT_MESSAGE))
 
 
 class StepOutcome:

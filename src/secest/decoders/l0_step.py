@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._numba_layout import answer_layout
 from .base import StepAnswer
 from .fast import StepOutcome
 from .l0_tree import TINY
@@ -27,7 +28,6 @@ from .l0_tree import TINY
 __all__ = ["L0Step", "single_message"]
 
 _tuple = tuple.__new__  # a StepAnswer is made as the tuple it is
-_NO_GAP = float("nan")  # (l0 has no duality gap)
 #: a stream's messages repeat (its counts and, with a user ``tol``, its tolerance): each step
 #: keeps those it wrote, up to this many, rather than format the same text every window
 _MESSAGES = 256
@@ -57,7 +57,7 @@ class L0Step:
     #: imports no numba; a test checks they agree)
     GENERAL = -1
 
-    __slots__ = ("state", "_run", "_args", "_n", "_rows", "_m", "_theorem", "_messages")
+    __slots__ = ("state", "_run", "_args", "_size", "_m", "_theorem", "_messages")
 
     def __init__(self, method, A: np.ndarray, decoder, *, refit_iters: int, polish_rounds: int,
                  cert: float, l0_rtol: float) -> None:
@@ -89,21 +89,18 @@ class L0Step:
                       si[o_bs:o_st])
         self._run = k.stream_guess
         self._args = (method._PhiT, sf, si)
-        self._n, self._rows = n, m
+        self._size = answer_layout(m, n)[-1]  # the answer's buffer: the result's arrays
         self._m = method  # whose decodes these are (as CompiledStep's)
         self._theorem = method.theorem
         self._messages: dict[tuple, str] = {}  # (total, worst, tol) -> its message
 
     def __call__(self, y: np.ndarray):
-        n = self._n
-        out = np.empty(2 * n + self._rows)  # x0, x_end and the attack: the result's arrays
-        attacked = np.empty(self._rows, dtype=np.bool_)
-        code, worst, total, tol, objective = self._run(*self._args, y, out, attacked)
+        out = np.empty(self._size)
+        code, worst, total, tol = self._run(*self._args, y, out)
         if code < 0:
             return None if code != self.GENERAL else StepOutcome(code, None, False)
         # read-only before the views are taken: the result's arrays are born frozen
         out.setflags(write=False)
-        attacked.setflags(write=False)
         key = (total, worst, tol)
         msg = self._messages.get(key)
         if msg is None:
@@ -111,5 +108,4 @@ class L0Step:
                 self._messages.clear()
             msg = self._messages[key] = single_message(
                 total, worst, "the guessed x0 (refitted)", self._theorem, tol)
-        return _tuple(StepAnswer, (code, out, attacked, "l0-guess", _NO_GAP, objective,
-                                   msg))
+        return _tuple(StepAnswer, (code, out, "l0-guess", msg))

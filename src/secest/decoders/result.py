@@ -101,11 +101,11 @@ class DecodeResult:
 
 def _attack(source) -> np.ndarray:
     answer, fixed = source
-    return answer[1][fixed[3]:].reshape(fixed[4])
+    return answer[1][fixed[4]].reshape(fixed[5])
 
 
 def _objective(source) -> float:
-    objective = source[0][5]
+    objective = source[0][1].item(source[1][7])
     if objective != objective:  # NaN: not computed by the step (‖Ê‖₁, infinite on overflow)
         with np.errstate(over="ignore"):
             objective = float(np.abs(_attack(source)).sum())
@@ -113,19 +113,19 @@ def _objective(source) -> float:
 
 
 # how a PackedDecodeResult makes each field from its source: (the step's StepAnswer ``(code,
-# out, attacked, path, gap, objective, message)``, the decoder's fixed fields ``(method,
-# missing, n, 2n, (T, p))``); ``out`` is x0, x_end, the attack
+# out, path, message)``, the decoder's fixed fields ``(method, missing, then where out holds
+# x0, x_end, the attack, its shape (T, p), the gap, ‖Ê‖₁, the flags, and T·p)``)
 _MAKE = {
-    "x0": lambda s: s[0][1][:s[1][2]],
-    "x_end": lambda s: s[0][1][s[1][2]:s[1][3]],
+    "x0": lambda s: s[0][1][s[1][2]],
+    "x_end": lambda s: s[0][1][s[1][3]],
     "attack": _attack,
-    "attacked": lambda s: s[0][2].reshape(s[1][4]),
+    "attacked": lambda s: s[0][1][s[1][8]].view(np.bool_)[: s[1][9]].reshape(s[1][5]),
     "objective": _objective,
-    "message": lambda s: s[0][6],
+    "message": lambda s: s[0][3],
     "method": lambda s: s[1][0],
-    "path": lambda s: s[0][3],
+    "path": lambda s: s[0][2],
     "missing": lambda s: s[1][1],
-    "gap": lambda s: s[0][4],
+    "gap": lambda s: s[0][1].item(s[1][6]),
 }
 
 PackedDecodeResult = packed_class(DecodeResult, _MAKE, constants={

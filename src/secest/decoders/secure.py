@@ -17,6 +17,7 @@ import numpy as np
 from .._packed import pack
 from .._validation import InputError, as_array, as_float, as_int
 from ..systems import LTISystem, as_system
+from ._numba_layout import FIG_GAP, FIG_OBJECTIVE, answer_layout
 from .base import (
     METHODS,
     RESCALE_EXP,
@@ -189,7 +190,10 @@ class SecureDecoder:
         self._no_missing = np.zeros((T, p), dtype=bool)  # shared by results (read-only)
         self._no_missing.setflags(write=False)
         #: a StepAnswer's result's fixed fields, and where its buffer holds the arrays
-        self._step_fields = (method, self._no_missing, n, 2 * n, (T, p))
+        o_xe, o_at, o_figs, o_flags, _ = answer_layout(T * p, n)
+        self._step_fields = (method, self._no_missing, slice(0, o_xe), slice(o_xe, o_at),
+                             slice(o_at, o_figs), (T, p), o_figs + FIG_GAP,
+                             o_figs + FIG_OBJECTIVE, slice(o_flags, None), T * p)
 
     def __repr__(self) -> str:
         return (

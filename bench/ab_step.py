@@ -7,7 +7,7 @@ Two worker processes, one importing ``secest`` from this checkout's ``src`` and 
 quadrotor with the secure gain (1 cm noise, ``tol`` = 4 cm, as ``bench.bench_l0``) and on a
 random system (q = 2). On each window where the compiled step answered (path ``fast-*`` or
 ``l0-guess``) a worker times, in thread CPU time, the compiled call alone
-(``step._run(*step._args, y, out, attacked)``), the whole ``StreamingDecoder.update(y)``, and
+(``step._run(*step._args, y, *buffers)``), the whole ``StreamingDecoder.update(y)``, and
 the update with a read of its result's ``x_end`` (what a caller reads first: a packed result
 is filled then), the step's packed state restored (untimed) before each, the order
 alternating; the Python part is the difference to the call, per window. The driver asks the
@@ -79,13 +79,13 @@ def _snapshots(s, rows) -> list:
 
 def _round(s, rows, snaps, flip: bool) -> tuple[list, list]:
     """Per answered window: (call ns, update ns, update and read ns)."""
-    from .bench_l0 import state_buffers
+    from .bench_l0 import call_buffers, state_buffers
 
     tt = time.thread_time_ns
     step = s._step
     bf, bi = state_buffers(step)
     n, m = s.system.n_states, s.window_rows.size
-    out, att = np.empty(2 * n + m), np.empty(m, dtype=np.bool_)
+    bufs = call_buffers(step, n, m)
     calls, updates, reads = [], [], []
     order = ("call", "update", "read")
     for i, (y, (sf, si)) in enumerate(zip(rows, snaps, strict=True)):
@@ -95,7 +95,7 @@ def _round(s, rows, snaps, flip: bool) -> tuple[list, list]:
             bi[:] = si
             if part == "call":
                 t0 = tt()
-                step._run(*step._args, y, out, att)
+                step._run(*step._args, y, *bufs)
                 t[part] = tt() - t0
             elif part == "update":
                 t0 = tt()

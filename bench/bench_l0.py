@@ -229,6 +229,17 @@ def state_buffers(step) -> tuple:
     return step.state[0].base, step.state[1].base
 
 
+def call_buffers(step, n: int, m: int) -> tuple:
+    """The output arguments of a compiled step's call (``step._run(*step._args, y, *these)``):
+    its one answer buffer where the step has one (``_size``: answer_layout's length), else the
+    older interface's ``out`` (x0, x_end, the attack) and ``attacked`` (so that ``ab_step``
+    times either checkout)."""
+    size = getattr(step, "_size", None)
+    if size is not None:
+        return (np.empty(size),)
+    return np.empty(2 * n + m), np.empty(m, dtype=np.bool_)
+
+
 def _profile_step(s, name, rows, repeats) -> None:
     """The compiled step's parts of one window's update (the stream's state restored, untimed,
     before each call, so that every call decodes the same window)."""
@@ -242,13 +253,12 @@ def _profile_step(s, name, rows, repeats) -> None:
 
     y = rows[0]
     m = s.window_rows.size
-    out, att = np.empty(2 * s.system.n_states + m), np.empty(m, dtype=np.bool_)
+    bufs = call_buffers(step, s.system.n_states, m)
     o = step(y)
     restore()
     parts = {
         "empty (the clock)": lambda: None,
-        "_numba_l0_step.stream_guess (the compiled call)": lambda: step._run(*step._args, y, out,
-                                                                         att),
+        "_numba_l0_step.stream_guess (the compiled call)": lambda: step._run(*step._args, y, *bufs),
         "L0Step (the call, its message and StepAnswer)": lambda: step(y),
         "SecureDecoder.result (the packed DecodeResult)": lambda: s.decoder.result(o, s._flat,
                                                                                    None),

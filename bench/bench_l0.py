@@ -270,7 +270,7 @@ def _profile_step(s, name, rows, repeats) -> None:
     restore()
     upd = _next_updates(s, rows)
     _print_parts(f"{name}, engine=numba (its compiled step): CPU µs, medians of {repeats} calls "
-                 f"on one window (path {o.path})", times, upd)
+                 f"on one window (path {s.decoder.result(o, s._flat, None).path})", times, upd)
 
 
 def _profile_engine(engine, name, system, T, q, Yn, repeats):

@@ -48,13 +48,14 @@ def _counting(counts: Counter):
 
     def counted_step(self, *args, **kwargs):
         out = step(self, *args, **kwargs)
-        if out is not None and out.code != _numba_stream.GENERAL:  # GENERAL: solve counts it
+        # (its answer: a DecodeResult, no code; GENERAL: solve counts it)
+        if out is not None and getattr(out, "code", None) != _numba_stream.GENERAL:
             counts["fast"] += 1
         return out
 
     def counted_l0_step(self, *args, **kwargs):  # l0's compiled step, likewise
         out = l0_step(self, *args, **kwargs)
-        if out is not None and out.code != L0Step.GENERAL:
+        if out is not None and getattr(out, "code", None) != L0Step.GENERAL:
             counts["l0"] += 1
         return out
 

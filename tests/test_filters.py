@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -713,6 +715,31 @@ def test_handed_in_result_of_another_horizon_is_refused():
         with pytest.raises(secest.InputError, match=r"^decoded covers 10 steps; "
                                                     r"expected horizon=8$"):
             skf.step(Y[0], decoded=r)
+
+
+def test_handed_in_result_with_flags_not_boolean_rows_is_refused():
+    """The step acts on ``attacked[-1]`` (the compiled filter step takes it unchecked): a
+    handed-in result whose flags are not a boolean (horizon, n_sensors) array is refused, the
+    filter unchanged; the same result with boolean flags is taken."""
+    import dataclasses
+
+    sys = random_system(4)
+    Y = outputs(sys, [1.0, 0.0, -1.0], 8)[1]
+    dec = secest.StreamingDecoder(sys, horizon=8)
+    for y in Y:
+        r = dec.update(y)
+    skf = SecureKalmanFilter(sys, 0.01, 0.01, 8, method=None)
+    p = sys.n_sensors
+    for bad, shown in ((r.attacked.astype(np.int64), f"int64 of shape (8, {p})"),
+                       (r.attacked[:, :1].copy(), "bool of shape (8, 1)"),
+                       (r.attacked.ravel().copy(), f"bool of shape ({8 * p},)")):
+        odd = dataclasses.replace(r, attacked=bad)
+        with pytest.raises(secest.InputError, match=re.escape(
+                f"decoded.attacked must be a boolean array of shape (8, {p}); got {shown}")):
+            skf.step(Y[-1], decoded=odd)
+        assert skf.k == 0
+    est = skf.step(Y[-1], decoded=r)
+    assert est.decoded and est.k == 0
 
 
 def test_attack_model_bound_judges_the_flags_the_filter_acts_on_with_per_sensor_tolerances():

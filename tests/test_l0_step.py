@@ -19,6 +19,7 @@ from .helpers import random_system
 
 k = pytest.importorskip("secest.decoders._numba_l0_step")
 
+from secest.decoders.base import StepAnswer  # noqa: E402
 from secest.decoders.l0_step import L0Step  # noqa: E402  (after the skip: numba installed)
 
 T = 26  # Theorem 1's horizon for the system below at q = 2
@@ -32,7 +33,7 @@ class _Counting:
 
     def __call__(self, y):
         out = self.step(y)
-        if out is not None and out.code != self.GENERAL:
+        if isinstance(out, StepAnswer):  # (else None, or the outcome GENERAL)
             self.answered += 1
         return out
 

@@ -1,5 +1,5 @@
 """The result of a compiled streaming step (``PackedDecodeResult``, made from the step's
-``StepAnswer`` with one slot write) against the results built the other ways, field by field.
+answer buffer with one slot write) against the results built the other ways, field by field.
 
 For ``method="fast"`` and ``method="l0"`` the same stream runs through a decoder with its
 compiled step, one without it (``_step = None``: every window through ``SecureDecoder.solve``

@@ -262,7 +262,7 @@ def test_compiled_step_allocates_nothing_per_window():
         paths = set()
         for y in Y[T + 2 :]:
             n_decode, out = allocs(y)
-            paths.add(out.path)  # (a StepAnswer: the kernel's own answer)
+            paths.add(out[1][0])  # (a StepAnswer (out, (path, message)): the kernel's own)
             n_noop, general = allocs(np.full(5, np.nan))  # a missing entry: returns at once
             assert general.code == step.GENERAL
             stream.reset()  # (the NaN row entered the buffer: refill it for the next window)

@@ -73,18 +73,20 @@ def walk(monkeypatch):
                       lambda a, kw, out: (a[0].method, id(a[0].full)))
 
     def compiled_key(a, kw, out):
-        if out is None or out.code == _numba_stream.GENERAL:
+        answered = isinstance(out, StepAnswer)
+        if out is None or not answered and out.code == _numba_stream.GENERAL:
             return None
-        if isinstance(out, StepAnswer):  # (HiGHS's fallback: carried by the front end)
+        if answered:  # (HiGHS's fallback: carried by the front end)
             c["end"][("fast", id(a[0]._m))] += 1
         return ("fast", id(a[0]._m))
 
     c["compiled"] = _count(monkeypatch, fast_module.CompiledStep, "__call__", compiled_key)
 
     def compiled_l0_key(a, kw, out):  # l0's compiled step (the warm start's answers)
-        if out is None or out.code == l0_step.L0Step.GENERAL:
+        answered = isinstance(out, StepAnswer)
+        if out is None or not answered and out.code == l0_step.L0Step.GENERAL:
             return None
-        if isinstance(out, StepAnswer):  # (HiGHS's fallback: carried by the front end)
+        if answered:  # (HiGHS's fallback: carried by the front end)
             c["end"][("l0", id(a[0]._m))] += 1
         return ("l0", id(a[0]._m))
 

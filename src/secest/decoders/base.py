@@ -125,30 +125,17 @@ class Solution:
     x_end: np.ndarray | None = None
 
 
-class StepAnswer(tuple):
-    """A compiled streaming step's certified answer as its call wrote it (internal, the
-    stepped path's ``Solution``): ``(code, out, path, message)``.
-
-    ``out`` is the call's read-only output buffer
-    (:func:`secest.decoders._numba_layout.answer_layout`): ``x0`` (n), ``x_end`` (n: ``x0``
-    carried by the decoder's ``window_end``), the attack (``T·p``, a complete window's), the
-    figures (the gap, ``‖Ê‖₁``) and the ``attacked`` flags with the front end's threshold, one
-    byte each; the status is ``OPTIMAL``. :meth:`SecureDecoder.result
-    <secest.decoders.secure.SecureDecoder.result>` makes the result's fields of it when they
-    are read (views of the buffer), with nothing re-validated and no ``Solution`` between. A
-    tuple (made by ``tuple.__new__``): the cheapest record Python builds.
-    """
-
-    __slots__ = ()
-
-    @property
-    def code(self) -> int:
-        """The kernel's code (what produced the answer)."""
-        return self[0]
-
-    @property
-    def path(self) -> str:
-        return self[2]
+#: A compiled streaming step's certified answer as its call wrote it (internal, the stepped
+#: path's ``Solution``): the plain tuple ``(out, (path, message))``, the cheapest record Python
+#: builds (its class tells it from a ``StepOutcome`` or None). ``out`` is the call's read-only
+#: output buffer (:func:`secest.decoders._numba_layout.answer_layout`): ``x0`` (n), ``x_end``
+#: (n: ``x0`` carried by the decoder's ``window_end``), the attack (``T·p``, a complete
+#: window's), the figures (the gap, ``‖Ê‖₁``) and the ``attacked`` flags with the front end's
+#: threshold, one byte each; the status is ``OPTIMAL``. :meth:`SecureDecoder.result
+#: <secest.decoders.secure.SecureDecoder.result>` makes of it a ``PackedDecodeResult`` whose
+#: fields are made when read (views of the buffer), with nothing re-validated and no
+#: ``Solution`` between.
+StepAnswer = tuple
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,11 +220,12 @@ class Method(ABC):
         without known inputs, or None (the default: ``StreamingDecoder`` then goes through
         ``decoder``'s front end). The step holds the stream's ring buffer and warm state
         (``step.state = (Y, ws, xs, bs)``); ``step(y)`` does in one call what
-        ``StreamingDecoder.update`` does for a finite row and returns a :class:`StepAnswer`
-        (its certified answer), a ``StepOutcome`` where it did not answer itself (``GENERAL``:
-        the front end decodes the shifted window; HiGHS's fallback), or None for a row with an
-        infinite entry (nothing changed); see :class:`secest.decoders.fast.CompiledStep` and
-        :class:`secest.decoders.l0_step.L0Step`."""
+        ``StreamingDecoder.update`` does for a finite row and returns its certified answer (a
+        :data:`StepAnswer`), a ``StepOutcome``
+        where it did not answer itself (``GENERAL``: the front end decodes the shifted window;
+        HiGHS's fallback), or None for a row with an infinite entry (nothing changed); see
+        :class:`secest.decoders.fast.CompiledStep` and :class:`secest.decoders.l0_step.L0Step`.
+        """
         return None
 
 

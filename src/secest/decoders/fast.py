@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._compiled import entry_point
 from .._validation import InputError, as_int
 from . import _lad_numpy
 from ._lad_numpy import (
@@ -74,8 +75,10 @@ CERT_MESSAGE = (
     f"{CERT_RTOL:.0e}"
 )
 _PATH = {1: "fast-predict", 2: "fast-simplex"}
+#: a compiled step's answer by its code: (path, message), the fields its result takes as they are
+_STEP_ANSWERS = {code: (path, CERT_MESSAGE) for code, path in _PATH.items()}
 _NO_ROWS = np.empty(0, np.int64)
-_tuple = tuple.__new__  # a StepAnswer is made as the tuple it is
+_empty = np.empty
 
 
 def _shift_matrix(window: Window) -> np.ndarray | None:
@@ -357,15 +360,15 @@ class CompiledStep:
     update (as ``StreamingDecoder._remember``) and the ``attacked`` flags with the decoder's
     threshold. Returns None when ``y`` has an infinite entry (nothing changed: the caller's
     validation reports it), the kernel's certified answer as a
-    :class:`~secest.decoders.base.StepAnswer` (its buffer's views become the result's arrays
-    in :meth:`SecureDecoder.result <secest.decoders.secure.SecureDecoder.result>`: no
+    :data:`~secest.decoders.base.StepAnswer` (its buffer's views become the result's arrays in
+    :meth:`SecureDecoder.result <secest.decoders.secure.SecureDecoder.result>`: no
     ``Solution`` between), else a :class:`StepOutcome`: ``code`` ``GENERAL`` when the caller
     must decode the shifted window through the front end, or HiGHS's answer where the kernel
     did not certify (as in :meth:`FastLAD.solve`). The answers are the front end's: tested
     equal.
     """
 
-    __slots__ = ("GENERAL", "state", "_m", "_run", "_args", "_NOT_FINITE", "_size")
+    __slots__ = ("GENERAL", "state", "_m", "_run", "_kernel", "_args", "_NOT_FINITE", "_size")
 
     def __init__(self, method: FastLAD, A: np.ndarray, decoder) -> None:
         from . import _numba_stream as ks
@@ -388,23 +391,34 @@ class CompiledStep:
                       si[o_bs:o_basis])
         wf, wi = _workspace(method._k, rows, n)
         self._m = method
-        self._run = ks.stream_step
+        #: the compiled call: numba's dispatcher the first time, its entry point after
+        self._kernel = ks.stream_step
+        self._run = self._first_call
         self._args = (method._prep, method._iopt, sf, si, wf, wi)
         #: the answer's buffer (x0, x_end, the attack, the figures, the flags): the result's
         self._size = answer_layout(rows, n)[-1]
         self.GENERAL, self._NOT_FINITE = ks.GENERAL, ks.NOT_FINITE
 
-    def __call__(self, y: np.ndarray) -> StepOutcome | None:
-        out = np.empty(self._size)
+    def _first_call(self, *args):
+        """The first call, through the dispatcher (which compiles or loads the kernel); the
+        later calls go to its entry point (:func:`secest._compiled.entry_point`): every call's
+        arguments have these types (the step's buffers; a C-contiguous writeable float64 row
+        of the stream's length: ``StreamingDecoder`` passes no other)."""
+        code = self._kernel(*args)
+        self._run = entry_point(self._kernel, args=args)
+        return code
+
+    def __call__(self, y: np.ndarray) -> StepAnswer | StepOutcome | None:
+        out = _empty(self._size)
         code = self._run(*self._args, y, out)
+        if code > 0:  # certified: read-only before any view of the buffer is taken, so the
+            # result's arrays are born frozen (no basis: the step keeps the warm state itself)
+            out.setflags(False)  # (write=False: positional, half the keyword's cost)
+            return out, _STEP_ANSWERS[code]
         if code < 0:
             return None if code == self._NOT_FINITE else StepOutcome(code, None, False)
-        if code == FAILED:  # as solve() with this guess: HiGHS answers
-            return StepOutcome(code, self._m._highs(self.state[0].reshape(-1)), True)
-        # read-only before the views are taken: the result's arrays are born frozen (no
-        # basis: the step keeps the warm state itself)
-        out.setflags(write=False)
-        return _tuple(StepAnswer, (code, out, _PATH[code], CERT_MESSAGE))
+        # FAILED: as solve() with this guess, HiGHS answers
+        return StepOutcome(code, self._m._highs(self.state[0].reshape(-1)), True)
 
 
 class StepOutcome:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._compiled import entry_point
 from ._numba_layout import answer_layout
 from .base import StepAnswer
 from .fast import StepOutcome
@@ -27,7 +28,7 @@ from .l0_tree import TINY
 
 __all__ = ["L0Step", "single_message"]
 
-_tuple = tuple.__new__  # a StepAnswer is made as the tuple it is
+_PATH = "l0-guess"
 #: a stream's messages repeat (its counts and, with a user ``tol``, its tolerance): each step
 #: keeps those it wrote, up to this many, rather than format the same text every window
 _MESSAGES = 256
@@ -48,7 +49,7 @@ class L0Step:
     state ``StreamingDecoder`` uses) packed, with ``A``, the decoder's ``A^(T−1)``, the step
     starts and the thresholds, into two flat buffers. ``step(y)`` returns None when ``y`` has
     an infinite entry (nothing changed), the warm start's answer as a
-    :class:`~secest.decoders.base.StepAnswer` (path ``l0-guess``), else a
+    :data:`~secest.decoders.base.StepAnswer` (path ``l0-guess``), else a
     :class:`~secest.decoders.fast.StepOutcome` whose code is ``GENERAL``: the caller must
     decode the shifted window through the front end (see the module notes).
     """
@@ -57,7 +58,7 @@ class L0Step:
     #: imports no numba; a test checks they agree)
     GENERAL = -1
 
-    __slots__ = ("state", "_run", "_args", "_size", "_m", "_theorem", "_messages")
+    __slots__ = ("state", "_run", "_kernel", "_args", "_size", "_m", "_theorem", "_messages")
 
     def __init__(self, method, A: np.ndarray, decoder, *, refit_iters: int, polish_rounds: int,
                  cert: float, l0_rtol: float) -> None:
@@ -87,25 +88,36 @@ class L0Step:
         #: the stream's ring buffer and warm state (views into the packed buffers)
         self.state = (sf[:m].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),
                       si[o_bs:o_st])
-        self._run = k.stream_guess
+        #: the compiled call: numba's dispatcher the first time, its entry point after (as
+        #: CompiledStep's)
+        self._kernel = k.stream_guess
+        self._run = self._first_call
         self._args = (method._PhiT, sf, si)
         self._size = answer_layout(m, n)[-1]  # the answer's buffer: the result's arrays
         self._m = method  # whose decodes these are (as CompiledStep's)
         self._theorem = method.theorem
-        self._messages: dict[tuple, str] = {}  # (total, worst, tol) -> its message
+        #: (total, worst, tol) -> the answer's (path, message)
+        self._messages: dict[tuple, tuple[str, str]] = {}
 
-    def __call__(self, y: np.ndarray):
+    def _first_call(self, *args):
+        """The first call, through the dispatcher; the later ones go to its entry point (see
+        :meth:`CompiledStep._first_call <secest.decoders.fast.CompiledStep._first_call>`)."""
+        answer = self._kernel(*args)
+        self._run = entry_point(self._kernel, args=args)
+        return answer
+
+    def __call__(self, y: np.ndarray) -> StepAnswer | StepOutcome | None:
         out = np.empty(self._size)
         code, worst, total, tol = self._run(*self._args, y, out)
         if code < 0:
             return None if code != self.GENERAL else StepOutcome(code, None, False)
         # read-only before the views are taken: the result's arrays are born frozen
-        out.setflags(write=False)
+        out.setflags(False)
         key = (total, worst, tol)
-        msg = self._messages.get(key)
-        if msg is None:
+        answer = self._messages.get(key)
+        if answer is None:
             if len(self._messages) >= _MESSAGES:
                 self._messages.clear()
-            msg = self._messages[key] = single_message(
-                total, worst, "the guessed x0 (refitted)", self._theorem, tol)
-        return _tuple(StepAnswer, (code, out, "l0-guess", msg))
+            answer = self._messages[key] = (_PATH, single_message(
+                total, worst, "the guessed x0 (refitted)", self._theorem, tol))
+        return out, answer

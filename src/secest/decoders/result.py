@@ -99,39 +99,45 @@ class DecodeResult:
         return self.attack[-1]
 
 
+_BOOL = np.dtype(np.bool_)
+
+
 def _attack(source) -> np.ndarray:
-    answer, fixed = source
-    return answer[1][fixed[4]].reshape(fixed[5])
+    (out, _), fixed = source
+    return out[fixed[4]].reshape(fixed[5])
 
 
 def _objective(source) -> float:
-    objective = source[0][1].item(source[1][7])
+    objective = source[0][0].item(source[1][7])
     if objective != objective:  # NaN: not computed by the step (‖Ê‖₁, infinite on overflow)
         with np.errstate(over="ignore"):
             objective = float(np.abs(_attack(source)).sum())
     return objective
 
 
-# how a PackedDecodeResult makes each field from its source: (the step's StepAnswer ``(code,
-# out, path, message)``, the decoder's fixed fields ``(method, missing, then where out holds
-# x0, x_end, the attack, its shape (T, p), the gap, ‖Ê‖₁, the flags, and T·p)``)
+# how a PackedDecodeResult makes each field from its source ``(answer, fixed)``: the step's
+# StepAnswer ``(out, (path, message))``, ``out`` its read-only answer buffer
+# (:func:`secest.decoders._numba_layout.answer_layout`), and the decoder's fixed fields
+# (``SecureDecoder._step_fields``: the method, the shared ``missing``, then where ``out`` holds
+# x0, x_end, the attack, its shape (T, p), the gap, ‖Ê‖₁, and the flags: which bytes of it, one
+# a flag)
 _MAKE = {
-    "x0": lambda s: s[0][1][s[1][2]],
-    "x_end": lambda s: s[0][1][s[1][3]],
+    "x0": lambda s: s[0][0][s[1][2]],
+    "x_end": lambda s: s[0][0][s[1][3]],
     "attack": _attack,
-    "attacked": lambda s: s[0][1][s[1][8]].view(np.bool_)[: s[1][9]].reshape(s[1][5]),
+    "attacked": lambda s: s[0][0].view(_BOOL)[s[1][8]].reshape(s[1][5]),
     "objective": _objective,
-    "message": lambda s: s[0][3],
+    "message": lambda s: s[0][1][1],
     "method": lambda s: s[1][0],
-    "path": lambda s: s[0][2],
+    "path": lambda s: s[0][1][0],
     "missing": lambda s: s[1][1],
-    "gap": lambda s: s[0][1].item(s[1][6]),
+    "gap": lambda s: s[0][0].item(s[1][6]),
 }
 
 PackedDecodeResult = packed_class(DecodeResult, _MAKE, constants={
     "success": True, "status": DecodeStatus.OPTIMAL}, name="PackedDecodeResult", doc="""
     A :class:`DecodeResult` of a compiled streaming step (a certified optimum), made with one
-    write: its source (the step's :class:`~secest.decoders.base.StepAnswer` and the decoder's
+    write: its source (the step's :data:`~secest.decoders.base.StepAnswer` and the decoder's
     fixed fields) waits until a field is read, which makes that field alone (the arrays are
     views of the step's read-only output buffer, read-only before any view was taken);
     printing, comparing, pickling or copying it makes the rest and turns it into a plain

@@ -189,11 +189,12 @@ class SecureDecoder:
         self._by_mask: dict[bytes, Method | None] = {}
         self._no_missing = np.zeros((T, p), dtype=bool)  # shared by results (read-only)
         self._no_missing.setflags(write=False)
-        #: a StepAnswer's result's fixed fields, and where its buffer holds the arrays
+        #: the fixed fields of a compiled step's results (``PackedDecodeResult``), and where
+        #: the step's answer buffer holds the arrays
         o_xe, o_at, o_figs, o_flags, _ = answer_layout(T * p, n)
         self._step_fields = (method, self._no_missing, slice(0, o_xe), slice(o_xe, o_at),
                              slice(o_at, o_figs), (T, p), o_figs + FIG_GAP,
-                             o_figs + FIG_OBJECTIVE, slice(o_flags, None), T * p)
+                             o_figs + FIG_OBJECTIVE, slice(8 * o_flags, 8 * o_flags + T * p))
 
     def __repr__(self) -> str:
         return (
@@ -345,7 +346,7 @@ class SecureDecoder:
         """The :class:`DecodeResult` of ``sol`` for the observed residual ``r`` (``missing``:
         flat bool mask of the left-out entries, None when nothing is missing; ``U``: the
         window's known inputs, (T, m), None when there are none). ``sol`` may be a compiled
-        step's :class:`~secest.decoders.base.StepAnswer` (a complete window, no inputs): the
+        step's :data:`~secest.decoders.base.StepAnswer` (a complete window, no inputs): the
         result is then a :class:`~secest.decoders.result.PackedDecodeResult`, its arrays views
         of the call's read-only buffer made when a field is first read."""
         if sol.__class__ is StepAnswer:  # made with one write, each field when first read

@@ -93,6 +93,7 @@ class StreamingDecoder:
         if self._step is not None:
             self._Y, self._ws, self._xs, self._bs = self._step.state
         self._flat = self._Y.reshape(-1)  # the ring as the window's residual (a view)
+        self._result = self.decoder.result  # (bound once: the stepped update's one call)
         self._row = (p,)
         self._ready = T - 1  # measurements after which an update decodes
         #: the window's rows ``y(k−T+1) … y(k)``, oldest first (NaN: missing or not yet
@@ -160,6 +161,9 @@ class StreamingDecoder:
             # (read-only, strided: not ``carray``) is checked below and copied in _update:
             # numba would compile the step anew for its layout mid-stream (seconds)
             out = step(y)
+            if out.__class__ is StepAnswer and not self._n_nan:  # the common case
+                self._count += 1
+                return self._result(out, self._flat, None)
             if out is not None:
                 return self._stepped(out, y)
         y = as_row("y", y, self.system.n_sensors)
@@ -188,7 +192,11 @@ class StreamingDecoder:
         if step is not None and u is None and u_prev is None and self._count >= self._ready:
             if not y.flags.carray:  # the step is compiled for a contiguous, writeable row
                 y = y.copy()
-            return self._stepped(step(y), y)
+            out = step(y)
+            if out.__class__ is StepAnswer and not self._n_nan:  # (as in update)
+                self._count += 1
+                return self._result(out, self._flat, None)
+            return self._stepped(out, y)
         if nan_row is None:  # (a checked row: NaN entries make the sum NaN, nothing else does)
             total = sum(y.tolist())
             nan_row = total != total
@@ -214,7 +222,7 @@ class StreamingDecoder:
         """The result of one compiled step (``out``: its ``StepAnswer``, or its outcome where
         it did not answer itself) on the row ``y`` it shifted into the ring."""
         self._count += 1
-        answered = out.__class__ is StepAnswer  # the step's own answer (the common case)
+        answered = out.__class__ is StepAnswer  # the step's own answer
         if not answered and out.code == self._step.GENERAL:  # a missing entry, a zero scale
             nan_row = bool(np.isnan(y).any())
             self._n_nan += int(nan_row) - int(self._nan_rows[0])
@@ -224,7 +232,7 @@ class StreamingDecoder:
             self._n_nan -= int(self._nan_rows[0])
             self._nan_rows.append(False)
         if answered:
-            return self.decoder.result(out, self._flat, None)
+            return self._result(out, self._flat, None)
         # HiGHS answered (the kernel did not certify): the warm state learns from it here
         self._remember(self.decoder.full, out.solution)
         return self.decoder.result(out.solution, self._flat, None)

@@ -13,16 +13,18 @@ import functools
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
+from .._compiled import entry_point
+from .._packed import pack
 from .._validation import InputError, as_array, as_covariance, as_row, readonly
 from ..systems import LTISystem, as_system
 from .batch import run_batch
 from .records import (
     Estimate,
     FilterTrace,
+    PackedEstimate,
     SteadyState,
     StepLayout,
     decoder_fields,
-    packed_estimate,
 )
 from .steady import steady_state
 
@@ -112,7 +114,11 @@ class KalmanFilter:
         self._plain = (None, self._none, self._zeros)  # a plain step's record: no decode
         # the compiled step, its one buffer of the model and scratch, and the empty input
         compiled = _compiled()
-        self._kernel = None if compiled is None else compiled.predict_update
+        #: its compiled entry point (:func:`secest._compiled.entry_point`: no dispatch): every
+        #: call passes SIGNATURE's types (the filter's buffers; ``y`` and ``u`` checked float64
+        #: vectors, ``flags`` a boolean one: see ``_advance``)
+        self._kernel = None if compiled is None else entry_point(compiled.predict_update,
+                                                                 compiled.SIGNATURE.args)
         self._n = n
         self._work = None if compiled is None else compiled.work_buffer(
             system.A, self.Q, system.C, self.R,
@@ -288,7 +294,9 @@ class KalmanFilter:
 
     def _advance(self, y: np.ndarray, u: np.ndarray | None, flags: np.ndarray, drop: bool,
                  record: tuple | None, predict: bool) -> tuple[Estimate, int, int]:
-        """One step on validated input: :meth:`predict` with ``u`` if ``predict``, then
+        """One step on validated input (``y`` a float64 vector of ``n_sensors`` entries, ``u``
+        one of ``n_inputs`` or None, ``flags`` a boolean one of ``n_sensors``: the compiled
+        entry point takes them unchecked): :meth:`predict` with ``u`` if ``predict``, then
         :meth:`update` with ``y``, leaving out the sensors ``flags`` marks if ``drop``; the step
         counter then advances. Returns the record, the number of missing entries and the number
         of sensors the gate rejected that ``flags`` does not mark.
@@ -314,10 +322,11 @@ class KalmanFilter:
                 _INF if gate is None else gate, predict, out,
             )
             if n_missing >= 0:
-                out.setflags(write=False)
+                out.setflags(False)  # (write=False: positional, half the cost of the keyword)
                 self._state = out
-                est = packed_estimate(out, self._layout, self.k,
-                                      self._plain if record is None else record, n_missing)
+                est = pack(PackedEstimate, (out, self._layout, self.k,
+                                            self._plain if record is None else record,
+                                            n_missing))
                 self.k += 1
                 return est, n_missing, lost
         if predict:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._packed import pack, packed_class
+from .._packed import packed_class
 from .._validation import freeze_arrays
 
 __all__ = ["Estimate", "FilterTrace", "SteadyState"]
@@ -102,9 +102,9 @@ class Estimate:
         for arr in (self.x, self.P, self.x_prior, self.P_prior, self.innovation,
                     self.innovation_std, self.used, self.missing, self.rejected,
                     self.attack_estimate, self.flagged, self.corrected):
-            arr.setflags(write=False)
+            arr.setflags(False)  # (write: positional, half the keyword's cost)
         if self.x_secure is not None:
-            self.x_secure.setflags(write=False)
+            self.x_secure.setflags(False)
 
 
 class StepLayout:
@@ -128,7 +128,7 @@ class StepLayout:
 
 def _mask(f: np.ndarray, where: slice) -> np.ndarray:
     arr = f[where] != 0.0
-    arr.setflags(write=False)
+    arr.setflags(False)  # (write=False)
     return arr
 
 
@@ -177,14 +177,11 @@ PackedEstimate = packed_class(Estimate, _MAKE, name="PackedEstimate", doc="""
     An :class:`Estimate` whose fields are made when first read, from the compiled filter
     step's frozen float buffer (read-only views; the masks read-only bool arrays): the same
     values as the eager record, at the cost of one write per step instead of ten views and
-    sixteen fields (the step's record is mostly not read; :mod:`secest._packed`).""")
-
-
-def packed_estimate(f: np.ndarray, layout: StepLayout, k: int, record: tuple,
-                    n_missing: int) -> Estimate:
-    """The :class:`PackedEstimate` of step ``k`` from its frozen buffer ``f`` (``layout``), the
-    step's ``record`` (:func:`decoder_fields`) and its count of missing entries."""
-    return pack(PackedEstimate, (f, layout, k, record, n_missing))
+    sixteen fields (the step's record is mostly not read; :mod:`secest._packed`). Made by
+    :meth:`KalmanFilter._advance <secest.filters.kalman.KalmanFilter._advance>`: ``pack`` of
+    the source ``(f, layout, k, record, n_missing)``, step ``k``'s frozen buffer, its
+    :class:`StepLayout`, its record (:func:`decoder_fields`) and its count of missing
+    entries.""")
 
 
 @dataclass(frozen=True, slots=True)

@@ -392,7 +392,7 @@ class SecureKalmanFilter:
         flagged, trusted = kf._none, False  # read-only: no decode, no attack
         ok = res is not None and res.success  # an answer with x̂_SE(k) = res.x_end and ê(k)
         if ok:
-            flagged, trusted = self._flags(res, flagged)
+            flagged, trusted = self._flags(res, flagged, decoded is _OWN)
         # the Estimate's decoder fields, read from res when the record's are (decoder_fields)
         record = (res, flagged, kf._zeros)
         correction = self.correction
@@ -432,19 +432,19 @@ class SecureKalmanFilter:
                     est = dataclasses.replace(est, x=kf.x, P=kf.P)
         return est
 
-    def _flags(self, res: DecodeResult, none: np.ndarray) -> tuple[np.ndarray, bool]:
+    def _flags(self, res: DecodeResult, none: np.ndarray, own: bool) -> tuple[np.ndarray, bool]:
         """The sensors flagged at the window's newest step (``none`` when the answer is not
         acted on) and whether the answer is trusted: with the bound ``q``, whether it is within
         the attack model (judged on the flags the filter acts on: its own at per-sensor
         tolerances when its own decoder answered, a caller's result's as given); without it,
-        whether an exact method gave it."""
+        whether an exact method gave it (``own``: the own decoder's, of the filter's method)."""
         if self._shared_tol is not None:
             window = res.attacked
         else:  # per-sensor tolerances: the decoder's flags are one number's
             window = np.abs(res.attack) > self.attack_tol
-            window.setflags(write=False)  # the record's arrays are read-only
+            window.setflags(False)  # the record's arrays are read-only
         if self.q is None:  # no bound: every answer's flags, l0's answers trusted
-            return window[-1], res.method in EXACT_METHODS
+            return window[-1], (self.method if own else res.method) in EXACT_METHODS
         trusted = within_attack_model(window if self.decoder is not None else res.attacked,
                                       self.q)
         # an answer outside the attack model is not acted on: no flags (the gate alone), no
@@ -462,6 +462,9 @@ class SecureKalmanFilter:
                 f"decoded has {sensors} sensors and {np.size(res.x0)} states; expected "
                 f"n_sensors={p}, n_states={self.system.n_states}"
             )
+        if (attacked := res.attacked).dtype != np.bool_ or attacked.shape != (T, p):  # (flags)
+            raise InputError(f"decoded.attacked must be a boolean array of shape ({T}, {p}); "
+                             f"got {attacked.dtype} of shape {attacked.shape}")
 
     def _start_from_window(self, res: DecodeResult, trusted: bool) -> bool:
         fit = self._window_fit(res, trusted)

@@ -1,0 +1,28 @@
+"""The compiled entry point of a numba dispatcher, for the hot call sites (internal).
+
+A numba dispatcher types each argument of every call and picks the overload compiled for those
+types (~25 ns an argument, and more for the call itself: ~0.2 µs of a compiled streaming step's
+eight arrays, ~0.25 µs of the filter step's ten arguments). Its compiled entry point skips that
+and checks an array argument no further than its item size: a wrong dimension or layout is
+read as the compiled one (out of bounds). So only a call site whose every call passes the
+types it was looked up for calls it: a step's own buffers, and rows, inputs and flags checked
+beforehand (see each caller).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+
+def entry_point(dispatcher, argtypes: tuple | None = None, args: tuple = ()) -> Callable:
+    """``dispatcher``'s compiled entry point for ``argtypes`` (numba types), or for the types
+    of ``args`` (a call's arguments, which the dispatcher has compiled or loads from its cache),
+    or ``dispatcher`` itself where this numba offers no such entry point."""
+    try:
+        if argtypes is None:
+            from numba import typeof
+
+            argtypes = tuple(typeof(a) for a in args)
+        return dispatcher.compile(argtypes)
+    except Exception:  # (a numba whose dispatcher differs: the dispatcher, which types anew)
+        return dispatcher

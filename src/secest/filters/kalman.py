@@ -221,9 +221,9 @@ class KalmanFilter:
         return as_row("y", y, self._layout.p)
 
     def _check_u(self, u: object) -> np.ndarray | None:
-        m = self.system.n_inputs
-        if u is None:
+        if u is None:  # (first: the common case reads nothing else)
             return None
+        m = self.system.n_inputs
         if m == 0:
             raise InputError("u was given but the system has no input matrix B; pass u=None")
         return as_array("u", u, 1, (m,), labels=(f"n_inputs={m}",))

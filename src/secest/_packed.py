@@ -36,8 +36,11 @@ class _Field:
     def __get__(self, obj, cls=None):
         if obj is None:
             return self
-        d = obj.__dict__
-        value = d[self.name] = self.make(d[_SOURCE])
+        # (no ``obj.__dict__``: reading it makes a dict of the instance's inline values, which
+        # costs more than the rest of the read; the field is set past the frozen __setattr__,
+        # into the instance, where the next read finds it before this non-data descriptor)
+        value = self.make(obj._source)
+        _SET(obj, self.name, value)
         return value
 
 

@@ -27,6 +27,7 @@ pytest.importorskip("numba")
 
 FIELDS = [f.name for f in dataclasses.fields(DecodeResult)]
 EXACT = ("status", "success", "method", "path", "message", "gap")
+PROPERTIES = ("last_attack", "last_attacked")
 
 
 def _stream(rng, sysm, steps, q, missing_at=(), burst_at=()):
@@ -95,6 +96,7 @@ def _run(method, sysm, T, Y, **options):
         packed += type(ra) is PackedDecodeResult
         rc = cold.decode(Y[k - T + 1 : k + 1])
         _equal(ra, rb, FIELDS)  # every field as the front end builds it
+        np.testing.assert_array_equal(ra.last_attacked, rb.attacked[-1])
         # an independent solve: every field but how it was found (and the gap: its witness's)
         _equal(ra, rc, [f for f in FIELDS if f not in ("path", "message", "gap")], atol=1e-7)
         _check_record(ra)
@@ -158,12 +160,13 @@ def test_a_packed_result_makes_each_field_once_whatever_is_read_first():
         if k < T - 1 or type(ra) is not PackedDecodeResult:
             continue
         names = [FIELDS[i] for i in pick.permutation(len(FIELDS))[: pick.integers(0, 13)]]
-        if pick.random() < 0.3:
-            names.insert(int(pick.integers(0, len(names) + 1)), "last_attack")
+        for prop in ("last_attack", "last_attacked"):  # (properties: a new view each read)
+            if pick.random() < 0.3:
+                names.insert(int(pick.integers(0, len(names) + 1)), prop)
         made = {}
         for name in names:
             made[name] = getattr(ra, name)
-            assert name == "last_attack" or getattr(ra, name) is made[name], name  # made once
+            assert name in PROPERTIES or getattr(ra, name) is made[name], name  # made once
             _equal(ra, rb, [name])
         use = list(uses)[k % len(uses)]
         seen[use] += 1
@@ -175,7 +178,7 @@ def test_a_packed_result_makes_each_field_once_whatever_is_read_first():
                 assert type(out) is DecodeResult and out is not ra
                 _equal(out, rb, FIELDS)
         for name, value in made.items():
-            if name != "last_attack":  # (a property: a new view each read)
+            if name not in PROPERTIES:
                 assert getattr(ra, name) is value, name
         _equal(ra, rb, FIELDS)
         assert ra.attack.base is ra.x0.base is ra.x_end.base  # views of the step's one buffer

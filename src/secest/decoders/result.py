@@ -98,6 +98,12 @@ class DecodeResult:
         """``ê(T−1)``: the attack estimate at the newest step (what Algorithm 1 subtracts)."""
         return self.attack[-1]
 
+    @property
+    def last_attacked(self) -> np.ndarray:
+        """``attacked[-1]``: the entries judged attacked at the newest step (what a filter
+        drops)."""
+        return self.attacked[-1]
+
 
 _BOOL = np.dtype(np.bool_)
 
@@ -120,7 +126,7 @@ def _objective(source) -> float:
 # (:func:`secest.decoders._numba_layout.answer_layout`), and the decoder's fixed fields
 # (``SecureDecoder._step_fields``: the method, the shared ``missing``, then where ``out`` holds
 # x0, x_end, the attack, its shape (T, p), the gap, ‖Ê‖₁, and the flags: which bytes of it, one
-# a flag)
+# a flag, and which hold the newest step's)
 _MAKE = {
     "x0": lambda s: s[0][0][s[1][2]],
     "x_end": lambda s: s[0][0][s[1][3]],
@@ -144,6 +150,14 @@ PackedDecodeResult = packed_class(DecodeResult, _MAKE, constants={
     ``DecodeResult`` (:mod:`secest._packed`). Made only by :meth:`SecureDecoder.result
     <secest.decoders.secure.SecureDecoder.result>` (a stream's result is often not read, or in
     part: a filter reads a few fields, a monitor the status).""")
+
+
+def _last_attacked(self) -> np.ndarray:
+    (out, _), fixed = self._source
+    return out.view(_BOOL)[fixed[9]]  # (attacked[-1] without the whole (T, p) view first)
+
+
+PackedDecodeResult.last_attacked = property(_last_attacked, doc=DecodeResult.last_attacked.__doc__)
 
 
 @dataclass(frozen=True, slots=True)

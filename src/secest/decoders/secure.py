@@ -194,7 +194,8 @@ class SecureDecoder:
         o_xe, o_at, o_figs, o_flags, _ = answer_layout(T * p, n)
         self._step_fields = (method, self._no_missing, slice(0, o_xe), slice(o_xe, o_at),
                              slice(o_at, o_figs), (T, p), o_figs + FIG_GAP,
-                             o_figs + FIG_OBJECTIVE, slice(8 * o_flags, 8 * o_flags + T * p))
+                             o_figs + FIG_OBJECTIVE, slice(8 * o_flags, 8 * o_flags + T * p),
+                             slice(8 * o_flags + (T - 1) * p, 8 * o_flags + T * p))
 
     def __repr__(self) -> str:
         return (

@@ -433,11 +433,12 @@ class SecureKalmanFilter:
         return est
 
     def _flags(self, res: DecodeResult, none: np.ndarray, own: bool) -> tuple[np.ndarray, bool]:
-        """The sensors flagged at the window's newest step (``none`` when the answer is not
-        acted on) and whether the answer is trusted: with the bound ``q``, whether it is within
-        the attack model (judged on the flags the filter acts on: its own at per-sensor
-        tolerances when its own decoder answered, a caller's result's as given); without it,
-        whether an exact method gave it (``own``: the own decoder's, of the filter's method)."""
+        """The sensors flagged at the window's newest step (``none`` when the answer is not acted
+        on) and whether it is trusted: with the bound ``q``, whether it is within the attack
+        model (judged on the flags the filter acts on: its own at per-sensor tolerances, a
+        caller's as given); else whether an exact method gave it (``own``: the filter's)."""
+        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone)
+            return res.last_attacked, (self.method if own else res.method) in EXACT_METHODS
         if self._shared_tol is not None:
             window = res.attacked
         else:  # per-sensor tolerances: the decoder's flags are one number's

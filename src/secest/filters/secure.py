@@ -14,7 +14,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .._validation import InputError, as_array, as_int, as_positive_float, as_row, readonly
+from .._validation import InputError, as_array, as_int, as_positive_float, readonly
 from .._validation import as_float_array as _as_float_array
 from ..analysis import max_correctable
 from ..decoders import DEFAULT_METHOD, METHODS, DecodeResult, StreamingDecoder
@@ -367,7 +367,7 @@ class SecureKalmanFilter:
             If ``y`` or ``u`` has the wrong shape or infinite entries, ``u`` is given for a
             system without ``B``, or ``decoded`` is missing or not a DecodeResult.
         """
-        return self._step(as_row("y", y, self.kf._layout.p), self.kf._check_u(u), decoded)
+        return self._step(self.kf._check_y(y), self.kf._check_u(u), decoded)
 
     def _step(self, y: np.ndarray, u: np.ndarray | None, decoded: object = _OWN) -> Estimate:
         """:meth:`step` on validated ``y`` and ``u`` (a batch run validates once)."""

@@ -377,9 +377,8 @@ class SecureKalmanFilter:
                 raise InputError("this filter has no decoder (method=None); pass decoded=")
         elif decoded is not None:
             if not isinstance(decoded, DecodeResult):
-                raise InputError(
-                    f"decoded must be a DecodeResult or None; got {type(decoded).__name__}"
-                )
+                raise InputError("decoded must be a DecodeResult or None; got "
+                                 f"{type(decoded).__name__}")
             self._check_decoded(decoded)
         u_prev = u if kf.k > 0 else None  # u(k−1) belongs to the previous row of the window
         if self._fusion is not None:  # row k−T leaves: read before y(k) enters the rows
@@ -437,8 +436,10 @@ class SecureKalmanFilter:
         on) and whether it is trusted: with the bound ``q``, whether it is within the attack
         model (judged on the flags the filter acts on: its own at per-sensor tolerances, a
         caller's as given); else whether an exact method gave it (``own``: the filter's)."""
-        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone)
-            return res.last_attacked, (self.method if own else res.method) in EXACT_METHODS
+        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone;
+            # a handed-in result's attacked is made already, by _check_decoded)
+            exact = (self.method if own else res.method) in EXACT_METHODS
+            return (res.last_attacked if own else res.attacked[-1]), exact
         if self._shared_tol is not None:
             window = res.attacked
         else:  # per-sensor tolerances: the decoder's flags are one number's
@@ -459,10 +460,8 @@ class SecureKalmanFilter:
         if steps != T:
             raise InputError(f"decoded covers {steps} steps; expected horizon={T}")
         if sensors != p or res.x0.shape != (self.system.n_states,):
-            raise InputError(
-                f"decoded has {sensors} sensors and {np.size(res.x0)} states; expected "
-                f"n_sensors={p}, n_states={self.system.n_states}"
-            )
+            raise InputError(f"decoded has {sensors} sensors and {np.size(res.x0)} states; "
+                             f"expected n_sensors={p}, n_states={self.system.n_states}")
         if (attacked := res.attacked).dtype != np.bool_ or attacked.shape != (T, p):  # (flags)
             raise InputError(f"decoded.attacked must be a boolean array of shape ({T}, {p}); "
                              f"got {attacked.dtype} of shape {attacked.shape}")

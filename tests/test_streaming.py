@@ -308,3 +308,27 @@ def test_a_read_only_or_strided_row_compiles_no_new_step(method, kernel):
         np.testing.assert_array_equal(a.attacked, b.attacked)
         assert a.status == b.status
     assert len(dispatcher.signatures) == before
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("method", ["fast", "l0"])
+def test_the_compiled_step_calls_its_kernels_entry_point_after_the_first_call(method):
+    """The first compiled call goes through numba's dispatcher (compile or cache load), the
+    later ones to the compiled entry point for those argument types (no dispatch): the same
+    answers as the dispatcher's on the same state, a strided row included (copied first)."""
+    rng = np.random.default_rng(11)
+    sysm = random_system(np.random.default_rng(8), n=6, p=5)
+    T = 26
+    Y = _stream(rng, sysm, T + 12, 2)
+    a, b = StreamingDecoder(sysm, T, method=method), StreamingDecoder(sysm, T, method=method)
+    for y in Y[: T + 1]:
+        a.update(y), b.update(y)
+    step = a._step
+    assert step._run is not step._kernel and step._run != step._first_call
+    b._step._run = b._step._kernel  # every call through the dispatcher
+    F = np.asfortranarray(Y)
+    for k in range(T + 1, len(Y)):
+        ra, rb = a.update(F[k] if k % 2 else Y[k]), b.update(Y[k])
+        assert (ra.path, ra.status) == (rb.path, rb.status)
+        np.testing.assert_array_equal(ra.x0, rb.x0)
+        np.testing.assert_array_equal(ra.attacked, rb.attacked)

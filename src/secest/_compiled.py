@@ -1,8 +1,9 @@
 """The compiled entry point of a numba dispatcher, for the hot call sites (internal).
 
 A numba dispatcher types each argument of every call and picks the overload compiled for those
-types (~25 ns an argument, and more for the call itself: ~0.2 µs of a compiled streaming step's
-eight arrays, ~0.25 µs of the filter step's ten arguments). Its compiled entry point skips that
+types (by ``timeit``, a trivial kernel of eight arrays: 0.72 µs a call through the dispatcher,
+0.50 through the entry point; a compiled streaming step has eight, the filter step ten
+arguments). Its compiled entry point skips that
 and checks an array argument no further than its item size: a wrong dimension or layout is
 read as the compiled one (out of bounds). So only a call site whose every call passes the
 types it was looked up for calls it: a step's own buffers, and rows, inputs and flags checked

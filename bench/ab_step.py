@@ -7,7 +7,7 @@ Two worker processes, one importing ``secest`` from this checkout's ``src`` and 
 quadrotor with the secure gain (1 cm noise, ``tol`` = 4 cm, as ``bench.bench_l0``) and on a
 random system (q = 2). On each window where the compiled step answered (path ``fast-*`` or
 ``l0-guess``) a worker times, in thread CPU time, the compiled call alone
-(``step._run(*step._args, y, out, attacked)``), the whole ``StreamingDecoder.update(y)``, and
+(``step._run(*step._args, y, *buffers)``), the whole ``StreamingDecoder.update(y)``, and
 the update with a read of its result's ``x_end`` (what a caller reads first: a packed result
 is filled then), the step's packed state restored (untimed) before each, the order
 alternating; the Python part is the difference to the call, per window. The driver asks the
@@ -67,30 +67,35 @@ def _cases(windows: int) -> list[tuple]:
 
 def _snapshots(s, rows) -> list:
     """The step's packed state before each row (walking the stream through them once)."""
-    step = s._step
+    from .bench_l0 import state_buffers
+
+    sf, si = state_buffers(s._step)
     snaps = []
     for y in rows:
-        snaps.append((step._sf.copy(), step._si.copy()))
+        snaps.append((sf.copy(), si.copy()))
         s.update(y)
     return snaps
 
 
 def _round(s, rows, snaps, flip: bool) -> tuple[list, list]:
-    """Per answered window: (call ns, update ns)."""
+    """Per answered window: (call ns, update ns, update and read ns)."""
+    from .bench_l0 import call_buffers, state_buffers
+
     tt = time.thread_time_ns
     step = s._step
+    bf, bi = state_buffers(step)
     n, m = s.system.n_states, s.window_rows.size
-    out, att = np.empty(2 * n + m), np.empty(m, dtype=np.bool_)
+    bufs = call_buffers(step, n, m)
     calls, updates, reads = [], [], []
     order = ("call", "update", "read")
     for i, (y, (sf, si)) in enumerate(zip(rows, snaps, strict=True)):
         t = {}
         for part in (order if (i % 2) ^ flip else order[::-1]):
-            step._sf[:] = sf
-            step._si[:] = si
+            bf[:] = sf
+            bi[:] = si
             if part == "call":
                 t0 = tt()
-                step._run(*step._args, y, out, att)
+                step._run(*step._args, y, *bufs)
                 t[part] = tt() - t0
             elif part == "update":
                 t0 = tt()

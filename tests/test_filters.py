@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -715,6 +717,31 @@ def test_handed_in_result_of_another_horizon_is_refused():
             skf.step(Y[0], decoded=r)
 
 
+def test_handed_in_result_with_flags_not_boolean_rows_is_refused():
+    """The step acts on ``attacked[-1]`` (the compiled filter step takes it unchecked): a
+    handed-in result whose flags are not a boolean (horizon, n_sensors) array is refused, the
+    filter unchanged; the same result with boolean flags is taken."""
+    import dataclasses
+
+    sys = random_system(4)
+    Y = outputs(sys, [1.0, 0.0, -1.0], 8)[1]
+    dec = secest.StreamingDecoder(sys, horizon=8)
+    for y in Y:
+        r = dec.update(y)
+    skf = SecureKalmanFilter(sys, 0.01, 0.01, 8, method=None)
+    p = sys.n_sensors
+    for bad, shown in ((r.attacked.astype(np.int64), f"int64 of shape (8, {p})"),
+                       (r.attacked[:, :1].copy(), "bool of shape (8, 1)"),
+                       (r.attacked.ravel().copy(), f"bool of shape ({8 * p},)")):
+        odd = dataclasses.replace(r, attacked=bad)
+        with pytest.raises(secest.InputError, match=re.escape(
+                f"decoded.attacked must be a boolean array of shape (8, {p}); got {shown}")):
+            skf.step(Y[-1], decoded=odd)
+        assert skf.k == 0
+    est = skf.step(Y[-1], decoded=r)
+    assert est.decoded and est.k == 0
+
+
 def test_attack_model_bound_judges_the_flags_the_filter_acts_on_with_per_sensor_tolerances():
     # with per-sensor attack_tol the decoder's own flags use its default relative tolerance
     # (noise-level residuals flagged everywhere); the bound q must judge the filter's flags,
@@ -773,3 +800,51 @@ def test_the_secure_filter_is_the_public_predict_and_update_of_a_kalman_filter(c
             np.testing.assert_array_equal(est.flagged, res.attacked[-1])
         flagged += int(est.flagged[0])
     assert flagged >= N - T - 2  # the ramp is flagged: the decoder's answers were acted on
+
+
+@pytest.mark.parametrize("correction", ["drop-flagged", "subtract-all"])
+def test_a_steps_decoder_fields_are_the_windows_result_read_in_any_order(correction):
+    """Each step's ``attack_estimate``, ``flagged``, ``decoded``, ``decode_status`` and
+    ``x_secure`` (made from the window's result when read) against an independent stream's
+    result of the same window, the fields read in a random order: zeros / none / False / None
+    before the window fills, ``ê(k)``, the newest flags and ``x_end`` after, and a window with
+    no answer (every entry missing: unobservable) reported as such."""
+    sys = random_system(16)
+    T = secest.analyze(sys, q=1).horizon
+    rng = np.random.default_rng(3)
+    x, Y = rng.normal(size=sys.n_states), []
+    for k in range(T + 30):
+        y = sys.C @ x + 1e-3 * rng.normal(size=5)
+        y[k % 5] += 5.0
+        Y.append(y)
+        x = sys.A @ x
+    Y[T + 5 :] = [np.full(5, np.nan)] * T + Y[T + 5 + T :]  # a whole window missing
+    tol = 0.05
+    skf = SecureKalmanFilter(sys, Q=1e-6, R=1e-6, horizon=T, attack_tol=tol,
+                             correction=correction)
+    ref = secest.StreamingDecoder(sys, T, attack_tol=tol)
+    order = np.random.default_rng(4)
+    names = ["attack_estimate", "flagged", "decoded", "decode_status", "x_secure"]
+    failed = 0
+    for y in Y:
+        est, res = skf.step(y), ref.update(y)
+        got = {name: getattr(est, name) for name in order.permutation(names)}
+        if res is None:
+            assert not got["decoded"] and got["decode_status"] is None
+            assert got["x_secure"] is None and not got["flagged"].any()
+            assert not got["attack_estimate"].any()
+            continue
+        assert got["decoded"] and got["decode_status"] == str(res.status)
+        assert type(got["decode_status"]) is str
+        if res.success:
+            np.testing.assert_allclose(got["attack_estimate"], res.attack[-1], atol=1e-8)
+            np.testing.assert_allclose(got["x_secure"], res.x_end, rtol=1e-8, atol=1e-8)
+            np.testing.assert_array_equal(got["flagged"], np.abs(res.attack[-1]) > tol)
+        else:
+            failed += 1
+            assert got["x_secure"] is None and not got["flagged"].any()
+            assert not got["attack_estimate"].any()
+        for value in got.values():
+            if isinstance(value, np.ndarray):
+                assert not value.flags.writeable
+    assert failed >= 1

@@ -14,8 +14,10 @@ import dataclasses
 
 import numpy as np
 
+from .._packed import pack
 from .._validation import InputError, as_array, as_float, as_int
 from ..systems import LTISystem, as_system
+from ._numba_layout import FIG_GAP, FIG_OBJECTIVE, answer_layout
 from .base import (
     METHODS,
     RESCALE_EXP,
@@ -45,9 +47,6 @@ _TINY = np.finfo(float).tiny
 #: ``x_end`` is computed without an overflow guard while ``max|x0| · max row sum |A^(T−1)|``
 #: stays below this (no partial sum can then overflow; the guard costs more than the product)
 _SAFE = 2.0**1000
-#: a stepped answer's result: a PackedDecodeResult, its source in one slot
-_NEW = object.__new__
-_PACK = DecodeResult.__dict__["x0"].__set__
 
 
 def _unobservable(n: int, rows: int) -> Solution:
@@ -190,8 +189,13 @@ class SecureDecoder:
         self._by_mask: dict[bytes, Method | None] = {}
         self._no_missing = np.zeros((T, p), dtype=bool)  # shared by results (read-only)
         self._no_missing.setflags(write=False)
-        #: a StepAnswer's result's fixed fields, and where its buffer holds the arrays
-        self._step_fields = (method, self._no_missing, n, 2 * n, (T, p))
+        #: the fixed fields of a compiled step's results (``PackedDecodeResult``), and where
+        #: the step's answer buffer holds the arrays
+        o_xe, o_at, o_figs, o_flags, _ = answer_layout(T * p, n)
+        self._step_fields = (method, self._no_missing, slice(0, o_xe), slice(o_xe, o_at),
+                             slice(o_at, o_figs), (T, p), o_figs + FIG_GAP,
+                             o_figs + FIG_OBJECTIVE, slice(8 * o_flags, 8 * o_flags + T * p),
+                             slice(8 * o_flags + (T - 1) * p, 8 * o_flags + T * p))
 
     def __repr__(self) -> str:
         return (
@@ -343,13 +347,11 @@ class SecureDecoder:
         """The :class:`DecodeResult` of ``sol`` for the observed residual ``r`` (``missing``:
         flat bool mask of the left-out entries, None when nothing is missing; ``U``: the
         window's known inputs, (T, m), None when there are none). ``sol`` may be a compiled
-        step's :class:`~secest.decoders.base.StepAnswer` (a complete window, no inputs): the
+        step's :data:`~secest.decoders.base.StepAnswer` (a complete window, no inputs): the
         result is then a :class:`~secest.decoders.result.PackedDecodeResult`, its arrays views
         of the call's read-only buffer made when a field is first read."""
-        if sol.__class__ is StepAnswer:  # made with one slot write, filled when first read
-            res = _NEW(PackedDecodeResult)
-            _PACK(res, (sol, self._step_fields))
-            return res
+        if sol.__class__ is StepAnswer:  # made with one write, each field when first read
+            return pack(PackedDecodeResult, (sol, self._step_fields))
         T, p = self.horizon, self.system.n_sensors
         attack_obs = sol.attack
         if attack_obs is None:

@@ -13,12 +13,11 @@ decoder is used through its public interface only (``method_for``, ``solve``, ``
 
 from __future__ import annotations
 
-import math
 from collections import deque
 
 import numpy as np
 
-from .._validation import InputError, as_array
+from .._validation import InputError, as_array, as_row
 from ..systems import LTISystem
 from .base import Guess, Method, Solution, StepAnswer, next_rows
 from .result import DecodeResult, DecodeStatus
@@ -94,6 +93,7 @@ class StreamingDecoder:
         if self._step is not None:
             self._Y, self._ws, self._xs, self._bs = self._step.state
         self._flat = self._Y.reshape(-1)  # the ring as the window's residual (a view)
+        self._result = self.decoder.result  # (bound once: the stepped update's one call)
         self._row = (p,)
         self._ready = T - 1  # measurements after which an update decodes
         #: the window's rows ``y(k−T+1) … y(k)``, oldest first (NaN: missing or not yet
@@ -161,16 +161,12 @@ class StreamingDecoder:
             # (read-only, strided: not ``carray``) is checked below and copied in _update:
             # numba would compile the step anew for its layout mid-stream (seconds)
             out = step(y)
+            if out.__class__ is StepAnswer and not self._n_nan:  # the common case
+                self._count += 1
+                return self._result(out, self._flat, None)
             if out is not None:
                 return self._stepped(out, y)
-        p = self.system.n_sensors
-        if type(y) is np.ndarray and y.dtype == np.float64 and y.shape == (p,) and math.isfinite(
-            y.sum()
-        ):
-            nan_row = False  # a finite sum: no NaN and no infinite entry (the common case, fast)
-        else:
-            y = as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
-            nan_row = bool(np.isnan(y).any())
+        y = as_row("y", y, self.system.n_sensors)
         sys = self.system
         for name, val in (("u", u), ("u_prev", u_prev)):
             if val is not None and sys.B is None:
@@ -182,7 +178,7 @@ class StreamingDecoder:
             u = as_array("u", u, 1, (m,), labels=(f"n_inputs={m}",))
         if u_prev is not None:
             u_prev = as_array("u_prev", u_prev, 1, (m,), labels=(f"n_inputs={m}",))
-        return self._update(y, u, u_prev, nan_row)
+        return self._update(y, u, u_prev)
 
     def _update(self, y: np.ndarray, u: np.ndarray | None = None,
                 u_prev: np.ndarray | None = None, nan_row: bool | None = None
@@ -196,9 +192,14 @@ class StreamingDecoder:
         if step is not None and u is None and u_prev is None and self._count >= self._ready:
             if not y.flags.carray:  # the step is compiled for a contiguous, writeable row
                 y = y.copy()
-            return self._stepped(step(y), y)
-        if nan_row is None:
-            nan_row = bool(np.isnan(y).any())
+            out = step(y)
+            if out.__class__ is StepAnswer and not self._n_nan:  # (as in update)
+                self._count += 1
+                return self._result(out, self._flat, None)
+            return self._stepped(out, y)
+        if nan_row is None:  # (a checked row: NaN entries make the sum NaN, nothing else does)
+            total = sum(y.tolist())
+            nan_row = total != total
         B = self.system.B
         if u_prev is not None:
             self._U[-1] = u_prev
@@ -221,7 +222,7 @@ class StreamingDecoder:
         """The result of one compiled step (``out``: its ``StepAnswer``, or its outcome where
         it did not answer itself) on the row ``y`` it shifted into the ring."""
         self._count += 1
-        answered = out.__class__ is StepAnswer  # the step's own answer (the common case)
+        answered = out.__class__ is StepAnswer  # the step's own answer
         if not answered and out.code == self._step.GENERAL:  # a missing entry, a zero scale
             nan_row = bool(np.isnan(y).any())
             self._n_nan += int(nan_row) - int(self._nan_rows[0])
@@ -231,7 +232,7 @@ class StreamingDecoder:
             self._n_nan -= int(self._nan_rows[0])
             self._nan_rows.append(False)
         if answered:
-            return self.decoder.result(out, self._flat, None)
+            return self._result(out, self._flat, None)
         # HiGHS answered (the kernel did not certify): the warm state learns from it here
         self._remember(self.decoder.full, out.solution)
         return self.decoder.result(out.solution, self._flat, None)

@@ -13,15 +13,23 @@ import functools
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
-from .._validation import InputError, as_array, as_covariance, readonly
+from .._compiled import entry_point
+from .._packed import pack
+from .._validation import InputError, as_array, as_covariance, as_row, readonly
 from ..systems import LTISystem, as_system
 from .batch import run_batch
-from .records import Estimate, FilterTrace, SteadyState, StepLayout, packed_estimate
+from .records import (
+    Estimate,
+    FilterTrace,
+    PackedEstimate,
+    SteadyState,
+    StepLayout,
+    decoder_fields,
+)
 from .steady import steady_state
 
 __all__ = ["KalmanFilter"]
 
-_F64 = np.dtype(np.float64)  # a float64 array's dtype is this object (the row check's test)
 _INF = float("inf")  # the compiled step's gate when there is none
 
 
@@ -103,10 +111,14 @@ class KalmanFilter:
         self._zeros = _frozen_copy(np.zeros(p))  # shared by the records of plain updates
         self._none = np.zeros(p, dtype=bool)
         self._none.setflags(write=False)
-        self._plain = (self._zeros, self._none, False, None, None)  # a plain step's decoder fields
+        self._plain = (None, self._none, self._zeros)  # a plain step's record: no decode
         # the compiled step, its one buffer of the model and scratch, and the empty input
         compiled = _compiled()
-        self._kernel = None if compiled is None else compiled.predict_update
+        #: its compiled entry point (:func:`secest._compiled.entry_point`: no dispatch): every
+        #: call passes SIGNATURE's types (the filter's buffers; ``y`` and ``u`` checked float64
+        #: vectors, ``flags`` a boolean one: see ``_advance``)
+        self._kernel = None if compiled is None else entry_point(compiled.predict_update,
+                                                                 compiled.SIGNATURE.args)
         self._n = n
         self._work = None if compiled is None else compiled.work_buffer(
             system.A, self.Q, system.C, self.R,
@@ -206,18 +218,12 @@ class KalmanFilter:
 
     # -- streaming ------------------------------------------------------------------------------
     def _check_y(self, y: object) -> np.ndarray:
-        p = self.system.n_sensors
-        if type(y) is np.ndarray and y.dtype is _F64 and y.shape == (p,):
-            # the common case, a float64 row, checked in one pass (count_nonzero: a third of
-            # ndarray.any's cost)
-            if not np.count_nonzero(np.isinf(y)):
-                return y
-        return as_array("y", y, 1, (p,), allow_nan=True, labels=(f"n_sensors={p}",))
+        return as_row("y", y, self._layout.p)
 
     def _check_u(self, u: object) -> np.ndarray | None:
-        m = self.system.n_inputs
-        if u is None:
+        if u is None:  # (first: the common case reads nothing else)
             return None
+        m = self.system.n_inputs
         if m == 0:
             raise InputError("u was given but the system has no input matrix B; pass u=None")
         return as_array("u", u, 1, (m,), labels=(f"n_inputs={m}",))
@@ -288,14 +294,17 @@ class KalmanFilter:
 
     def _advance(self, y: np.ndarray, u: np.ndarray | None, flags: np.ndarray, drop: bool,
                  record: tuple | None, predict: bool) -> tuple[Estimate, int, int]:
-        """One step on validated input: :meth:`predict` with ``u`` if ``predict``, then
+        """One step on validated input (``y`` a float64 vector of ``n_sensors`` entries, ``u``
+        one of ``n_inputs`` or None, ``flags`` a boolean one of ``n_sensors``: the compiled
+        entry point takes them unchecked): :meth:`predict` with ``u`` if ``predict``, then
         :meth:`update` with ``y``, leaving out the sensors ``flags`` marks if ``drop``; the step
         counter then advances. Returns the record, the number of missing entries and the number
         of sensors the gate rejected that ``flags`` does not mark.
 
-        ``record`` is the Estimate's decoder fields ``(attack_estimate, flagged, decoded,
-        decode_status, x_secure)``, read-only arrays (:class:`SecureKalmanFilter` passes them, so
-        one record is built per step); None for a plain step. With numba the step is one
+        ``record`` is what the Estimate's decoder fields are made of, ``(res, flagged, zeros)``
+        (:func:`secest.filters.records.decoder_fields`: :class:`SecureKalmanFilter` passes the
+        window's result, read for the record only when the record's fields are); None for a
+        plain step. With numba the step is one
         compiled call (:func:`secest.filters._numba_kalman.predict_update`) writing one buffer
         which, frozen, is the new state and the source of a :class:`PackedEstimate` (its arrays
         are made when read); otherwise, and if that call finds ``S`` not positive definite,
@@ -313,10 +322,11 @@ class KalmanFilter:
                 _INF if gate is None else gate, predict, out,
             )
             if n_missing >= 0:
-                out.setflags(write=False)
+                out.setflags(False)  # (write=False: positional, half the cost of the keyword)
                 self._state = out
-                est = packed_estimate(out, self._layout, self.k,
-                                      self._plain if record is None else record, n_missing)
+                est = pack(PackedEstimate, (out, self._layout, self.k,
+                                            self._plain if record is None else record,
+                                            n_missing))
                 self.k += 1
                 return est, n_missing, lost
         if predict:
@@ -336,16 +346,15 @@ class KalmanFilter:
         """
         x_prior, P_prior = self._x, self._P
         innovation, std, used, missing, rejected = self._correct(y, drop)
-        if record is None:
-            record = self._plain
+        fields = decoder_fields(self._plain if record is None else record)
         # x, P, x_prior, P_prior are never changed in place (each step makes new arrays), so the
         # read-only record shares them
         est = Estimate(
             self.k, self._x, self._P, x_prior, P_prior, innovation, std, used, missing,
-            rejected, record[0], record[1],
+            rejected, fields[0], fields[1],
             # corrected: a copy (y may be the caller's array), 0 where missing
             y.copy() if missing is self._none else np.where(missing, 0.0, y),
-            *record[2:],
+            *fields[2:],
         )
         self.k += 1
         return est

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._packed import packed_class
 from .._validation import freeze_arrays
 
 __all__ = ["Estimate", "FilterTrace", "SteadyState"]
@@ -35,7 +36,7 @@ class SteadyState:
         freeze_arrays(self, "gain", "P_prior", "P")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class Estimate:
     """One step of a filter: the updated estimate and what went into it.
 
@@ -101,9 +102,9 @@ class Estimate:
         for arr in (self.x, self.P, self.x_prior, self.P_prior, self.innovation,
                     self.innovation_std, self.used, self.missing, self.rejected,
                     self.attack_estimate, self.flagged, self.corrected):
-            arr.setflags(write=False)
+            arr.setflags(False)  # (write: positional, half the keyword's cost)
         if self.x_secure is not None:
-            self.x_secure.setflags(write=False)
+            self.x_secure.setflags(False)
 
 
 class StepLayout:
@@ -127,7 +128,7 @@ class StepLayout:
 
 def _mask(f: np.ndarray, where: slice) -> np.ndarray:
     arr = f[where] != 0.0
-    arr.setflags(write=False)
+    arr.setflags(False)  # (write=False)
     return arr
 
 
@@ -135,8 +136,23 @@ def _square(f: np.ndarray, where: slice, n: int) -> np.ndarray:
     return f[where].reshape(n, n)
 
 
+def decoder_fields(record: tuple) -> tuple:
+    """An Estimate's decoder fields ``(attack_estimate, flagged, decoded, decode_status,
+    x_secure)`` from a step's ``record``: ``(res, flagged, zeros)``, the window's
+    ``DecodeResult`` (None: no decode), the read-only flags the step acted on and the read-only
+    zeros of a step without an attack estimate. Read only when a record's field is (a
+    :class:`PackedEstimate`'s are made when read), so that a step reads from the result only
+    what it acts on."""
+    res, flagged, zeros = record
+    if res is None:
+        return zeros, flagged, False, None, None
+    if res.success:
+        return res.last_attack, flagged, True, str(res.status), res.x_end
+    return zeros, flagged, True, str(res.status), None
+
+
 # how a PackedEstimate makes each field from its source (f, layout, k, record, n_missing); the
-# record is the decoder's fields (attack_estimate, flagged, decoded, decode_status, x_secure)
+# record is the step's (res, flagged, zeros) (:func:`decoder_fields`)
 _MAKE = {
     "k": lambda s: s[2],
     "x": lambda s: s[0][s[1].x],
@@ -148,72 +164,24 @@ _MAKE = {
     "used": lambda s: _mask(s[0], s[1].used),
     "missing": lambda s: _mask(s[0], s[1].missing) if s[4] else s[1].none,
     "rejected": lambda s: _mask(s[0], s[1].rejected),
-    "attack_estimate": lambda s: s[3][0],
+    "attack_estimate": lambda s: decoder_fields(s[3])[0],
     "flagged": lambda s: s[3][1],
     "corrected": lambda s: s[0][s[1].corrected],
-    "decoded": lambda s: s[3][2],
-    "decode_status": lambda s: s[3][3],
-    "x_secure": lambda s: s[3][4],
+    "decoded": lambda s: s[3][0] is not None,
+    "decode_status": lambda s: decoder_fields(s[3])[3],
+    "x_secure": lambda s: decoder_fields(s[3])[4],
 }
 
 
-class _Packed:
-    """A field of a :class:`PackedEstimate`: its slot once set, else made from the step's
-    buffer on first reading and kept in the slot (so a field read twice is one array)."""
-
-    __slots__ = ("slot", "make")
-
-    def __init__(self, slot, make) -> None:
-        self.slot, self.make = slot, make
-
-    def __get__(self, obj, cls=None):
-        if obj is None:
-            return self
-        try:
-            return self.slot.__get__(obj, cls)
-        except AttributeError:
-            value = self.make(_source(obj))
-            self.slot.__set__(obj, value)
-            return value
-
-    def __set__(self, obj, value) -> None:  # the dataclass __init__ (dataclasses.replace)
-        self.slot.__set__(obj, value)
-
-    def __delete__(self, obj) -> None:
-        self.slot.__delete__(obj)
-
-
-class PackedEstimate(Estimate):
-    """An :class:`Estimate` whose fields are made when first read, from the compiled filter
+PackedEstimate = packed_class(Estimate, _MAKE, name="PackedEstimate", doc="""
+    An :class:`Estimate` whose fields are made when first read, from the compiled filter
     step's frozen float buffer (read-only views; the masks read-only bool arrays): the same
-    values as the eager record, at the cost of one slot write per step instead of ten views
-    and sixteen (the step's record is mostly not read). Frozen like any Estimate;
-    ``dataclasses.replace`` and pickling give records of the same values (pickling a plain
-    :class:`Estimate`)."""
-
-    __slots__ = ("_source",)
-
-    def __repr__(self) -> str:
-        return "Estimate" + Estimate.__repr__(self)[len(type(self).__qualname__):]
-
-    def __reduce__(self):
-        return Estimate, tuple(getattr(self, name) for name in Estimate.__dataclass_fields__)
-
-
-for _name in Estimate.__dataclass_fields__:
-    setattr(PackedEstimate, _name, _Packed(Estimate.__dict__[_name], _MAKE[_name]))
-_source = PackedEstimate.__dict__["_source"].__get__
-_set_source = PackedEstimate.__dict__["_source"].__set__
-_new = object.__new__
-
-
-def packed_estimate(f: np.ndarray, layout: StepLayout, k: int, record: tuple,
-                    n_missing: int) -> PackedEstimate:
-    """The :class:`PackedEstimate` of step ``k`` from its frozen buffer ``f`` (``layout``), the
-    decoder's fields ``record`` (read-only arrays) and the step's count of missing entries."""
-    est = _new(PackedEstimate)
-    _set_source(est, (f, layout, k, record, n_missing))
-    return est
+    values as the eager record, at the cost of one write per step instead of ten views and
+    sixteen fields (the step's record is mostly not read; :mod:`secest._packed`). Made by
+    :meth:`KalmanFilter._advance <secest.filters.kalman.KalmanFilter._advance>`: ``pack`` of
+    the source ``(f, layout, k, record, n_missing)``, step ``k``'s frozen buffer, its
+    :class:`StepLayout`, its record (:func:`decoder_fields`) and its count of missing
+    entries.""")
 
 
 @dataclass(frozen=True, slots=True)

@@ -377,9 +377,8 @@ class SecureKalmanFilter:
                 raise InputError("this filter has no decoder (method=None); pass decoded=")
         elif decoded is not None:
             if not isinstance(decoded, DecodeResult):
-                raise InputError(
-                    f"decoded must be a DecodeResult or None; got {type(decoded).__name__}"
-                )
+                raise InputError("decoded must be a DecodeResult or None; got "
+                                 f"{type(decoded).__name__}")
             self._check_decoded(decoded)
         u_prev = u if kf.k > 0 else None  # u(k−1) belongs to the previous row of the window
         if self._fusion is not None:  # row k−T leaves: read before y(k) enters the rows
@@ -390,18 +389,16 @@ class SecureKalmanFilter:
         res = self.decoder._update(y, None, u_prev) if decoded is _OWN else decoded
         predict = kf.k > 0  # with u(k−1), in the update's call
         flagged, trusted = kf._none, False  # read-only: no decode, no attack
-        if res is None:
-            record = kf._plain  # the Estimate's decoder fields: ê = 0, none flagged, no decode
-        elif res.success:
-            flagged, trusted = self._flags(res, flagged)
-            record = (res.last_attack, flagged, True, str(res.status), res.x_end)
-        else:
-            record = (kf._zeros, flagged, True, str(res.status), None)
+        ok = res is not None and res.success  # an answer with x̂_SE(k) = res.x_end and ê(k)
+        if ok:
+            flagged, trusted = self._flags(res, flagged, decoded is _OWN)
+        # the Estimate's decoder fields, read from res when the record's are (decoder_fields)
+        record = (res, flagged, kf._zeros)
         correction = self.correction
         if correction == "drop-flagged":
             est, n_missing, lost = kf._advance(y, u, flagged, True, record, predict)
         else:  # ỹ = y − ê; "subtract-flagged": ỹ_i = y_i − ê_i where flagged
-            e_hat = record[0]
+            e_hat = res.last_attack if ok else kf._zeros
             y = y - (e_hat if correction == "subtract-all" else np.where(flagged, e_hat, 0.0))
             est, n_missing, lost = kf._advance(y, u, flagged, False, record, predict)
         if self._fusion is not None and trusted:
@@ -413,9 +410,8 @@ class SecureKalmanFilter:
                 return dataclasses.replace(est, x=fused[0], P=fused[1])
         if n_missing == kf._layout.p:  # nothing reported: the step keeps the prediction
             return est
-        x_secure = record[4]
-        if (x_secure is not None and (self.start == "window" or trusted and self.start != "prior")
-                and (not self._started or (trusted and not self._start_exact))):
+        if ((not self._started or (trusted and not self._start_exact)) and ok
+                and (self.start == "window" or trusted and self.start != "prior")):
             # the first window (with "consistent", the first within the attack model), or the
             # first such after a start from one outside it: the window holds y(k), so its fit
             # replaces this step's update
@@ -435,19 +431,22 @@ class SecureKalmanFilter:
                     est = dataclasses.replace(est, x=kf.x, P=kf.P)
         return est
 
-    def _flags(self, res: DecodeResult, none: np.ndarray) -> tuple[np.ndarray, bool]:
-        """The sensors flagged at the window's newest step (``none`` when the answer is not
-        acted on) and whether the answer is trusted: with the bound ``q``, whether it is within
-        the attack model (judged on the flags the filter acts on: its own at per-sensor
-        tolerances when its own decoder answered, a caller's result's as given); without it,
-        whether an exact method gave it."""
+    def _flags(self, res: DecodeResult, none: np.ndarray, own: bool) -> tuple[np.ndarray, bool]:
+        """The sensors flagged at the window's newest step (``none`` when the answer is not acted
+        on) and whether it is trusted: with the bound ``q``, whether it is within the attack
+        model (judged on the flags the filter acts on: its own at per-sensor tolerances, a
+        caller's as given); else whether an exact method gave it (``own``: the filter's)."""
+        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone;
+            # a handed-in result's attacked is made already, by _check_decoded)
+            exact = (self.method if own else res.method) in EXACT_METHODS
+            return (res.last_attacked if own else res.attacked[-1]), exact
         if self._shared_tol is not None:
             window = res.attacked
         else:  # per-sensor tolerances: the decoder's flags are one number's
             window = np.abs(res.attack) > self.attack_tol
-            window.setflags(write=False)  # the record's arrays are read-only
+            window.setflags(False)  # the record's arrays are read-only
         if self.q is None:  # no bound: every answer's flags, l0's answers trusted
-            return window[-1], res.method in EXACT_METHODS
+            return window[-1], (self.method if own else res.method) in EXACT_METHODS
         trusted = within_attack_model(window if self.decoder is not None else res.attacked,
                                       self.q)
         # an answer outside the attack model is not acted on: no flags (the gate alone), no
@@ -461,10 +460,11 @@ class SecureKalmanFilter:
         if steps != T:
             raise InputError(f"decoded covers {steps} steps; expected horizon={T}")
         if sensors != p or res.x0.shape != (self.system.n_states,):
-            raise InputError(
-                f"decoded has {sensors} sensors and {np.size(res.x0)} states; expected "
-                f"n_sensors={p}, n_states={self.system.n_states}"
-            )
+            raise InputError(f"decoded has {sensors} sensors and {np.size(res.x0)} states; "
+                             f"expected n_sensors={p}, n_states={self.system.n_states}")
+        if (attacked := res.attacked).dtype != np.bool_ or attacked.shape != (T, p):  # (flags)
+            raise InputError(f"decoded.attacked must be a boolean array of shape ({T}, {p}); "
+                             f"got {attacked.dtype} of shape {attacked.shape}")
 
     def _start_from_window(self, res: DecodeResult, trusted: bool) -> bool:
         fit = self._window_fit(res, trusted)

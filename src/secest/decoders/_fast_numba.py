@@ -99,7 +99,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     wz = wf[2 * m : 3 * m]
     pert = wf[3 * m : 4 * m]
     o = 4 * m
-    FT = wf[o : o + n * m].reshape(n, m)
+    FT = wf[o : o + n * m]  # the witness's Φ_Zᵀ (flat: it is (n, k) for k zero rows)
     o += n * m
     PB = wf[o : o + nn].reshape(n, n)
     work = wf[o + nn : o + 2 * nn].reshape(n, n)
@@ -138,7 +138,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
             return FAILED, 0, 0
         _res_t(PhiT, r, x, res)
     found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam,
-                         g, FT, v, wz, vl, u, dl)
+                         g, FT, v, wz, vl, u, dl, si, pert)
     if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
         return PREDICTED, 0, nz
     if use_alt:
@@ -176,7 +176,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
             return SIMPLEX, piv, nz
         if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
             found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L,
-                                 h, lam, g, FT, v, wz, vl, u, dl)
+                                 h, lam, g, FT, v, wz, vl, u, dl, si, pert)
             if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
                 return SIMPLEX, piv, nz
     return FAILED, piv, nz

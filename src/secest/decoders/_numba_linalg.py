@@ -94,15 +94,9 @@ def _atv(PhiT, v, out):
 
 
 @njit(cache=True, fastmath=_FM)
-def _gram_sel(PhiT, mask, G, FT):
-    """G = Φ_Sᵀ Φ_S over the rows S where mask holds (full symmetric); FT is workspace (n, m)."""
-    n, m = PhiT.shape
-    k = 0
-    for i in range(m):
-        if mask[i]:
-            for a in range(n):
-                FT[a, k] = PhiT[a, i]
-            k += 1
+def _gram(FT, G):
+    """G = F Fᵀ for F (n, k) (``FT``: the selected rows of Φ, transposed), full symmetric."""
+    n, k = FT.shape
     for a in range(n):
         for b in range(a, n):
             s = 0.0

@@ -21,7 +21,7 @@ from ._numba_linalg import (
     _atv,
     _chol_solve,
     _cholesky,
-    _gram_sel,
+    _gram,
     _gram_weighted,
     _mul_t,
     _res_t,
@@ -55,29 +55,42 @@ def irls_fast(PhiT, r, iters, x, G, L, wts, res):
 
 
 @njit(cache=True)
-def _clip_free(Z, v, w, wz):
-    """On Z: w = wz = clip(v, −1, 1), v ← 1 where strictly inside (free) else 0; off Z: wz = v = 0.
+def _zero_rows(res, ztol, Z, zi, v, wz, w):
+    """The exact fit's zero rows ``|res_i| ≤ ztol``, in one branch-free pass (which rows fit is
+    data, not a pattern the branch predictor learns): ``Z`` their mask, ``zi[:k]`` their
+    indices in order; on Z ``v = res``, ``wz = 0``, off Z ``v = 0``, ``wz = −sign(res)``;
+    ``w = sign(res)`` everywhere (the witness's values off Z). Returns k."""
+    k = 0
+    for i in range(res.shape[0]):
+        ri = res[i]
+        z = abs(ri) <= ztol
+        s = 1.0 if ri > 0 else -1.0
+        Z[i] = z
+        zi[k] = i  # kept only when the row is a zero row: k moves on then
+        k += 1 if z else 0
+        v[i] = ri if z else 0.0
+        wz[i] = 0.0 if z else -s
+        w[i] = s
+    return k
 
-    Branch-free (selects): which rows are in Z and which clip is data, not a predictable pattern.
-    Returns the number of free rows.
-    """
-    m = v.shape[0]
+
+@njit(cache=True)
+def _clip_free(v, wz, free):
+    """``wz = clip(v, −1, 1)``, ``free = 1`` where ``v`` is strictly inside the box, else 0, over
+    the zero rows' compacted values; returns the number of free rows. Branch-free (selects)."""
     nfree = 0
-    for i in range(m):
-        s = v[i]
-        z = Z[i] != 0
-        c = min(max(s, -1.0), 1.0)
-        f = z and abs(s) < 1.0
-        w[i] = c if z else w[i]
-        wz[i] = c if z else 0.0
-        v[i] = 1.0 if f else 0.0
+    for c in range(v.shape[0]):
+        s = v[c]
+        f = abs(s) < 1.0
+        wz[c] = min(max(s, -1.0), 1.0)
+        free[c] = 1.0 if f else 0.0
         nfree += 1 if f else 0
     return nfree
 
 
 @njit(cache=True)
 def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam, g, FT, v,
-             wz, vl, u, dl):
+             wz, vl, u, dl, zi, held):
     """Refit x on its zero rows Z and look for w_Z in the box with Φ_Zᵀw_Z = −Φ_Nᵀ sign(res_N).
 
     The witness is the projection of 0 onto {Φ_Zᵀw = h} ∩ [−1, 1]^Z, found by a semismooth
@@ -86,26 +99,24 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     clamps, each step damped by Armijo's rule on the dual function). True when
     ``‖Φ_Zᵀw_Z − h‖∞ ≤ WITNESS_RTOL · col_scale``. Returns (status, zero_rows): status
     ``FOUND`` (w holds the witness), ``FARKAS`` (an iterate proved that none exists; v then
-    holds Φλ of that iterate, the direction the start pick reads) or ``NONE``; fills x
+    holds Φλ of that iterate on Z, the direction the start pick reads) or ``NONE``; fills x
     (refitted), res and w.
+
+    The zero rows are found in one pass (:func:`_zero_rows`) and Φ_Zᵀ is gathered once into
+    ``FT`` (flat, n·m; used as (n, k)): the Gram matrix and every pass of the Newton steps run
+    over the k zero rows, contiguous, without a mask. ``zi`` (int, m) holds their indices,
+    ``held`` (m) which of them G holds (the free rows of the last factorisation).
     """
     m, n = Phi.shape
-    nz = 0
-    for i in range(m):
-        z = abs(res[i]) <= ztol
-        Z[i] = z
-        if z:
-            nz += 1
-            v[i] = res[i]
-            wz[i] = 0.0
-        else:
-            v[i] = 0.0
-            s = 1.0 if res[i] > 0 else -1.0
-            w[i] = s
-            wz[i] = -s
+    nz = _zero_rows(res, ztol, Z, zi, v, wz, w)
     if nz <= n:
         return NONE, nz
-    _gram_sel(PhiT, Z, G, FT)
+    k = nz
+    PZt = FT[: n * k].reshape(n, k)  # Φ_Zᵀ, contiguous
+    for a in range(n):
+        for c in range(k):
+            PZt[a, c] = PhiT[a, zi[c]]
+    _gram(PZt, G)
     if not _cholesky(G, L):
         return NONE, nz
     _atv(PhiT, v, g)  # Φ_Zᵀ res_Z
@@ -117,58 +128,65 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     _res_t(PhiT, r, x, res)
     _chol_solve(L, lam)  # λ = (Φ_ZᵀΦ_Z)⁻¹ h: the minimum-norm dual is Φ_Z λ
     tol = WITNESS_RTOL * col_scale
-    # FT[0] marks the rows free in G (all of Z so far): G is updated by the rows that enter or
-    # leave the free set, not rebuilt (the witness found is checked exactly, not through G)
-    free = FT[0]
-    for i in range(m):
-        free[i] = 1.0 if Z[i] != 0 else 0.0
+    # on the zero rows, compacted: vz = Φ_Z λ, wzz = clip(vz), free (indicator), uz = Φ_Z δ; G is
+    # updated by the rows that enter or leave the free set (held: all of Z so far), not rebuilt
+    # (the witness found is checked exactly, not through G)
+    vz = vl[:k]
+    wzz = wz[:k]
+    free = v[:k]
+    uz = u[:k]
+    for c in range(k):
+        held[c] = 1.0
     for it in range(newton_iters + 1):
         # w_Z = clip(Φ_Z λ); g = Φ_Zᵀ w_Z − h; the free rows are those strictly inside the box
-        _mul_t(PhiT, lam, v)
+        _mul_t(PZt, lam, vz)
         # a Farkas certificate that no witness exists: hᵀλ > ‖Φ_Z λ‖₁ (beyond FARKAS_RTOL)
         l1 = 0.0
-        for i in range(m):
-            l1 += abs(v[i]) if Z[i] != 0 else 0.0
+        for c in range(k):
+            l1 += abs(vz[c])
         hl = 0.0
         hab = 0.0
         for a in range(n):
             hl += h[a] * lam[a]
             hab += abs(h[a] * lam[a])
         if hl > l1 + FARKAS_RTOL * (l1 + hab):
+            for c in range(k):
+                v[zi[c]] = vz[c]
             return FARKAS, nz
-        for i in range(m):
-            vl[i] = v[i]  # Φ λ, for the damped step's ψ (v becomes the free rows' indicator)
-        nfree = _clip_free(Z, v, w, wz)
-        _atv(PhiT, wz, g)
+        nfree = _clip_free(vz, wzz, free)
+        _atv(PZt, wzz, g)
         worst = 0.0
         for a in range(n):
             g[a] -= h[a]
             worst = max(worst, abs(g[a]))
         if worst <= tol:
+            for c in range(k):
+                w[zi[c]] = wzz[c]
             return FOUND, nz
         if it == newton_iters or nfree < n:
             return NONE, nz
-        # Newton on the free rows F (v is their indicator now): (Φ_FᵀΦ_F) δ = g, λ ← λ − δ
-        for i in range(m):
-            dv = v[i] - free[i]
+        # Newton on the free rows F: (Φ_FᵀΦ_F) δ = g, λ ← λ − δ
+        for c in range(k):
+            dv = free[c] - held[c]
             if dv != 0.0:
+                i = zi[c]
                 for a in range(n):
                     pa = dv * Phi[i, a]
                     for b in range(n):
                         G[a, b] += pa * Phi[i, b]
-                free[i] = v[i]
+                held[c] = free[c]
         if not _cholesky(G, L):
             return NONE, nz
         for a in range(n):
             dl[a] = g[a]
         _chol_solve(L, dl)  # δ
-        _mul_t(PhiT, dl, u)  # Φ δ
+        _mul_t(PZt, dl, uz)  # Φ_Z δ
         hd = 0.0
         slope = 0.0
         for a in range(n):
             hd += h[a] * dl[a]
             slope += g[a] * dl[a]
-        t = _damped_step(Z, vl, u, hd, slope)
+        t = _damped_step(vz, uz, hd, slope)
         if t == 0.0:
             return NONE, nz
         for a in range(n):
@@ -177,26 +195,34 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
 
 
 @njit(cache=True)
-def _huber_sum(Z, v, u, t):
-    """``Σ_Z ρ(v_i − t u_i)``, ``ρ(s) = s²/2`` for ``|s| ≤ 1``, ``|s| − 1/2`` beyond."""
+def _huber_sum(v, u, t):
+    """``Σ ρ(v_i − t u_i)``, ``ρ(s) = s²/2`` for ``|s| ≤ 1``, ``|s| − 1/2`` beyond."""
     s = 0.0
     for i in range(v.shape[0]):
-        if Z[i] != 0:
-            a = abs(v[i] - t * u[i])
-            s += 0.5 * a * a if a <= 1.0 else a - 0.5
+        a = abs(v[i] - t * u[i])
+        s += 0.5 * a * a if a <= 1.0 else a - 0.5
     return s
 
 
 @njit(cache=True)
-def _damped_step(Z, v, u, hd, slope):
+def _damped_step(v, u, hd, slope):
     """``_lad_numpy._damped_step``: the first of 1, ½, …, ``2**−DAMPING_HALVINGS`` with
-    Armijo's decrease (``ARMIJO``) of ψ along −δ; 0 when none."""
-    psi0 = _huber_sum(Z, v, u, 0.0)
+    Armijo's decrease (``ARMIJO``) of ψ along −δ; 0 when none. ψ at 0 and at the full step
+    are summed in one pass (each in its own order: the same sums)."""
+    psi0 = 0.0
+    psi1 = 0.0
+    for i in range(v.shape[0]):
+        a = abs(v[i])
+        psi0 += 0.5 * a * a if a <= 1.0 else a - 0.5
+        a = abs(v[i] - u[i])
+        psi1 += 0.5 * a * a if a <= 1.0 else a - 0.5
+    if psi1 + hd <= psi0 - ARMIJO * slope:
+        return 1.0
     t = 1.0
-    for _ in range(DAMPING_HALVINGS + 1):
-        if _huber_sum(Z, v, u, t) + t * hd <= psi0 - ARMIJO * t * slope:
-            return t
+    for _ in range(DAMPING_HALVINGS):
         t *= 0.5
+        if _huber_sum(v, u, t) + t * hd <= psi0 - ARMIJO * t * slope:
+            return t
     return 0.0
 
 

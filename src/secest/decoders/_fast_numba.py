@@ -42,6 +42,7 @@ from ._numba_witness import (  # noqa: F401
     FOUND,
     _clip_free,
     _count_zeros,
+    _figures,
     _figures_ok,
     _witness,
     irls_fast,
@@ -55,7 +56,7 @@ FAILED, PREDICTED, SIMPLEX = 0, 1, 2
 def work_sizes(m, n):
     """Lengths of the float and int workspaces of :func:`window_kernel` for m rows, n columns."""
     sf, si = scratch_sizes(m, n)
-    return 6 * m + n * m + 5 * n * n + 4 * n + sf, m + si
+    return 5 * m + n * m + 5 * n * n + 4 * n + sf, m + si
 
 
 @njit(cache=True)
@@ -94,11 +95,11 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     scale = max(_absmax(r), _TINY)
     ztol = zero_rtol * scale
     nn = n * n
-    res = wf[:m]
-    v = wf[m : 2 * m]
-    wz = wf[2 * m : 3 * m]
-    pert = wf[3 * m : 4 * m]
-    o = 4 * m
+    res = attack  # r − Φx of the current x: the answer's Ê when it certifies
+    v = wf[:m]
+    wz = wf[m : 2 * m]
+    pert = wf[2 * m : 3 * m]
+    o = 3 * m
     FT = wf[o : o + n * m]  # the witness's Φ_Zᵀ (flat: it is (n, k) for k zero rows)
     o += n * m
     PB = wf[o : o + nn].reshape(n, n)
@@ -139,7 +140,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         _res_t(PhiT, r, x, res)
     found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam,
                          g, FT, v, wz, vl, u, dl, si, pert)
-    if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+    if found == FOUND and _figures(PhiT, r, w, col_scale, res, figs, rtol, h):
         return PREDICTED, 0, nz
     if use_alt:
         if not have_basis:  # (else the snap above took the rows nearest x_alt already)
@@ -172,12 +173,12 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
             return FAILED, piv, 0
         _res_t(PhiT, r, x, res)
         nz = _count_zeros(res, ztol)
-        if _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+        if _figures(PhiT, r, w, col_scale, res, figs, rtol, h):
             return SIMPLEX, piv, nz
         if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
             found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L,
                                  h, lam, g, FT, v, wz, vl, u, dl, si, pert)
-            if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+            if found == FOUND and _figures(PhiT, r, w, col_scale, res, figs, rtol, h):
                 return SIMPLEX, piv, nz
     return FAILED, piv, nz
 

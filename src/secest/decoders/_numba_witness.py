@@ -226,11 +226,18 @@ def _damped_step(v, u, hd, slope):
     return 0.0
 
 
-@njit(cache=True, fastmath=_FM)
+@njit(cache=True)
 def _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, dual):
     """attack = r − Φx and certify_l1's four figures into figs; True if all within rtol."""
-    n, m = PhiT.shape
     _res_t(PhiT, r, x, attack)
+    return _figures(PhiT, r, w, col_scale, attack, figs, rtol, dual)
+
+
+@njit(cache=True, fastmath=_FM)
+def _figures(PhiT, r, w, col_scale, attack, figs, rtol, dual):
+    """:func:`_figures_ok` for an ``attack`` that holds r − Φx already (the window kernel's
+    residual: it is computed once)."""
+    n, m = PhiT.shape
     _atv(PhiT, w, dual)
     r_inf = _TINY
     r_one = 0.0

@@ -24,32 +24,37 @@ def _independent(Phi, i, Q, v, k):
     """Row ``i`` against the orthonormal rows ``Q[:k]``: True, and ``Q[k]`` set, when its part
     orthogonal to them is more than ``INDEPENDENCE_RTOL`` of its norm.
 
-    Two rounds of Gram–Schmidt decide, as in the numpy engine; a one-shot ``‖v‖² − ‖Q v‖²``
-    rejects first, cheaply, when it is below a quarter of the threshold (its rounding is ~1e-16
-    of ‖v‖², far inside that margin): on an ill-conditioned Φ most rows tried are dependent.
+    Two rounds of classical Gram–Schmidt decide, as in the numpy engine (``v −= Qᵀ(Q v)``,
+    twice): the k coefficients of a round are independent sums (no chain through v from one to
+    the next, as modified Gram–Schmidt has). The first round's coefficients also reject at once,
+    when ``‖v‖² − ‖Q v‖²`` is below a quarter of the threshold (its rounding is ~1e-16 of ‖v‖²,
+    far inside that margin): on an ill-conditioned Φ most rows tried are dependent.
+    ``v``: scratch of 2n (the row, then the coefficients).
     """
     n = Phi.shape[1]
+    s = v[n : 2 * n]
     norm2 = 0.0
     for j in range(n):
         v[j] = Phi[i, j]
         norm2 += v[j] * v[j]
     if norm2 == 0.0:
         return False
-    c2 = 0.0
-    for a in range(k):
-        s = 0.0
-        for j in range(n):
-            s += Q[a, j] * v[j]
-        c2 += s * s
-    if norm2 - c2 < _REJECT2 * norm2:
-        return False
-    for _ in range(2):
+    for rnd in range(2):
         for a in range(k):
-            s = 0.0
+            t = 0.0
             for j in range(n):
-                s += Q[a, j] * v[j]
+                t += Q[a, j] * v[j]
+            s[a] = t
+        if rnd == 0:
+            c2 = 0.0
+            for a in range(k):
+                c2 += s[a] * s[a]
+            if norm2 - c2 < _REJECT2 * norm2:
+                return False
+        for a in range(k):
+            sa = s[a]
             for j in range(n):
-                v[j] -= s * Q[a, j]
+                v[j] -= sa * Q[a, j]
     nv = 0.0
     for j in range(n):
         nv += v[j] * v[j]
@@ -101,7 +106,7 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
     """
     m, n = Phi.shape
     Q = sf[: n * n].reshape(n, n)
-    v = sf[n * n : n * n + n]
+    v = sf[n * n : n * n + 2 * n]
     k = 0
     # the candidates, valid and sorted by (score, index): insertion into a short list
     np_ = 0

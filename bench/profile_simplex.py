@@ -300,7 +300,8 @@ def against(other_src: str, rounds: int = 7) -> dict:
     timed cold, each window once per round in sequence, the two kernels' rounds alternating,
     best of ``rounds``. Medians by the kernel's path and for the windows with ``x_alt`` whose
     guess is no exact fit (snapped), and how many windows end with the same (code, pivots,
-    zeros) in both. (``bench.ab_step`` compares the Python around the compiled streaming step
+    zeros) in both (each window's workspaces as long as the longer checkout's need); the
+    ``_paired_ratio``: the median over the windows of this kernel's time over the other's. (``bench.ab_step`` compares the Python around the compiled streaming step
     in two processes; this, the window kernel itself by path, in one.)"""
     import atexit
     import importlib
@@ -335,6 +336,12 @@ def against(other_src: str, rounds: int = 7) -> dict:
                 stream.update(y)
     finally:
         k.window_kernel = orig
+    for a in calls:  # the workspaces (wf, wi) long enough for either checkout's kernel
+        m, n = a[0].shape
+        for j, need in zip((17, 18), np.maximum(k.work_sizes(m, n), other.work_sizes(m, n)),
+                           strict=True):
+            if a[j].shape[0] < need:
+                a[j] = np.concatenate([a[j], np.zeros(need - a[j].shape[0], a[j].dtype)])
     kernels = (other.window_kernel, orig)
     for a in calls[:3]:  # compiled before timing
         for kern in kernels:
@@ -359,6 +366,7 @@ def against(other_src: str, rounds: int = 7) -> dict:
         if sel.any():
             out[f"{name}_other_median_us"] = float(np.median(t[0][sel]))
             out[f"{name}_this_median_us"] = float(np.median(t[1][sel]))
+            out[f"{name}_paired_ratio"] = float(np.median(t[1][sel] / t[0][sel]))
     return out
 
 
@@ -367,8 +375,10 @@ if __name__ == "__main__":
 
     argv = sys.argv[1:]
     if "--against" in argv:
-        result = against(argv[argv.index("--against") + 1])
+        rounds = int(argv[argv.index("--rounds") + 1]) if "--rounds" in argv else 7
+        result = against(argv[argv.index("--against") + 1], rounds)
     else:
         result = main(starts="--starts" in argv)
     for key, val in result.items():
-        print(f"{key:34s} {val:10.1f}" if isinstance(val, float) else f"{key:34s} {val:10d}")
+        print(f"{key:34s} {val:10.3f}" if key.endswith("ratio") else f"{key:34s} {val:10.1f}"
+              if isinstance(val, float) else f"{key:34s} {val:10d}")

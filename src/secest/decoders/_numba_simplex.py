@@ -295,55 +295,6 @@ def _weight_upto(ct, cw, v):
 
 
 @njit(cache=True)
-def _collect_upto(ct, cw, v, P):
-    """``P[:e]`` = the rows j with ``ct_j ≤ v`` and weight ``cw_j > 0``, in index order; returns
-    e. Branch-free, as four independent runs over the quarters of the rows (a store at the
-    running count makes each run a chain: one chain a row was most of the pass), then joined."""
-    m = ct.shape[0]
-    q = (m + 3) // 4
-    b1 = min(q, m)
-    b2 = min(2 * q, m)
-    b3 = min(3 * q, m)
-    e0, e1, e2, e3 = 0, b1, b2, b3
-    for t in range(m - b3):  # the last quarter is the shortest
-        j = t
-        P[e0] = j
-        e0 += int((ct[j] <= v) & (cw[j] > 0.0))
-        j = b1 + t
-        P[e1] = j
-        e1 += int((ct[j] <= v) & (cw[j] > 0.0))
-        j = b2 + t
-        P[e2] = j
-        e2 += int((ct[j] <= v) & (cw[j] > 0.0))
-        j = b3 + t
-        P[e3] = j
-        e3 += int((ct[j] <= v) & (cw[j] > 0.0))
-    for t in range(m - b3, q):  # the first three quarters' last rows
-        j = t
-        P[e0] = j
-        e0 += int((ct[j] <= v) & (cw[j] > 0.0))
-        j = b1 + t
-        if j < b2:
-            P[e1] = j
-            e1 += int((ct[j] <= v) & (cw[j] > 0.0))
-        j = b2 + t
-        if j < b3:
-            P[e2] = j
-            e2 += int((ct[j] <= v) & (cw[j] > 0.0))
-    e = e0
-    for c in range(b1, e1):  # (each run moves down over rows already read)
-        P[e] = P[c]
-        e += 1
-    for c in range(b2, e2):
-        P[e] = P[c]
-        e += 1
-    for c in range(b3, e3):
-        P[e] = P[c]
-        e += 1
-    return e
-
-
-@njit(cache=True)
 def _long_step(alpha, u, res, slack, ct, cw, P, flips):
     """The bound-flipping ratio test by weighted bisection, without sorting.
 
@@ -381,7 +332,10 @@ def _long_step(alpha, u, res, slack, ct, cw, P, flips):
             hi, chi = v, cv
         else:
             lo, wlo, clo = v, wv, cv
-    e = _collect_upto(ct, cw, hi, P)  # the candidates up to hi, in index order
+    e = 0
+    for j in range(m):  # the candidates up to hi, branch-free
+        P[e] = j
+        e += int((ct[j] <= hi) & (cw[j] > 0.0))
     F = 0
     k = 0
     for c in range(e):  # up to lo: passed; in (lo, hi]: sorted by (t, j) into P[:k]

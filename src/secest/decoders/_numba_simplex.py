@@ -15,65 +15,58 @@ from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint s
 from ._lad_numpy import INDEPENDENCE_RTOL, LU_RTOL, REFACTOR_EVERY
 from ._numba_linalg import _FM, _TINY, _absmax, _atv, _lu_inverse, _mul_t, _res_t
 
-#: a row whose one-shot orthogonal part² is below this fraction of its norm² is rejected at once
-_REJECT2 = 0.25 * INDEPENDENCE_RTOL * INDEPENDENCE_RTOL
-
-
 @njit(cache=True)
-def _independent(Phi, i, Q, v, k):
-    """Row ``i`` against the orthonormal rows ``Q[:k]``: True, and ``Q[k]`` set, when its part
-    orthogonal to them is more than ``INDEPENDENCE_RTOL`` of its norm.
-
-    Two rounds of classical Gram–Schmidt decide, as in the numpy engine (``v −= Qᵀ(Q v)``,
-    twice): the k coefficients of a round are independent sums (no chain through v from one to
-    the next, as modified Gram–Schmidt has). The first round's coefficients also reject at once,
-    when ``‖v‖² − ‖Q v‖²`` is below a quarter of the threshold (its rounding is ~1e-16 of ‖v‖²,
-    far inside that margin): on an ill-conditioned Φ most rows tried are dependent.
-    ``v``: scratch of 2n (the row, then the coefficients).
-    """
+def _independent(Phi, i, N, u, d):
+    """Row ``i`` against the rows taken so far, through ``N[:d]``, an orthonormal basis of their
+    orthogonal complement (``d = n − k`` for k rows taken): True, and ``N[:d−1]`` the
+    complement with row ``i`` taken too, when its part orthogonal to them, ``‖N φ_i‖``, is
+    more than ``INDEPENDENCE_RTOL`` of its norm — the numpy engine's test (Gram–Schmidt twice
+    against the rows taken) in exact arithmetic, here without its cancellation: the part is
+    computed directly, d dot products (few, late in a pick, where most rows tried are
+    dependent) instead of k twice. Taking the row reflects ``N[:d]`` (a Householder
+    reflection on the complement's coordinates) to turn its part onto the last coordinate,
+    which is dropped. ``u``: scratch of n."""
     n = Phi.shape[1]
-    s = v[n : 2 * n]
     norm2 = 0.0
     for j in range(n):
-        v[j] = Phi[i, j]
-        norm2 += v[j] * v[j]
+        norm2 += Phi[i, j] * Phi[i, j]
     if norm2 == 0.0:
         return False
-    for rnd in range(2):
-        for a in range(k):
-            t = 0.0
-            for j in range(n):
-                t += Q[a, j] * v[j]
-            s[a] = t
-        if rnd == 0:
-            c2 = 0.0
-            for a in range(k):
-                c2 += s[a] * s[a]
-            if norm2 - c2 < _REJECT2 * norm2:
-                return False
-        for a in range(k):
-            sa = s[a]
-            for j in range(n):
-                v[j] -= sa * Q[a, j]
-    nv = 0.0
-    for j in range(n):
-        nv += v[j] * v[j]
-    nv = np.sqrt(nv)
-    if nv <= INDEPENDENCE_RTOL * np.sqrt(norm2):
+    t2 = 0.0
+    for a in range(d):
+        s = 0.0
+        for j in range(n):
+            s += N[a, j] * Phi[i, j]
+        u[a] = s
+        t2 += s * s
+    nt = np.sqrt(t2)
+    if nt <= INDEPENDENCE_RTOL * np.sqrt(norm2):
         return False
-    for j in range(n):
-        Q[k, j] = v[j] / nv
+    # H = I − β w wᵀ, w = t + sign(t_last)‖t‖ e_last: H t = −sign(t_last)‖t‖ e_last
+    last = d - 1
+    u[last] += nt if u[last] >= 0.0 else -nt
+    beta = 0.0
+    for a in range(d):
+        beta += u[a] * u[a]
+    beta = 2.0 / beta
+    for j in range(n):  # N[:d−1] ← (H N)[:d−1]
+        c = 0.0
+        for a in range(d):
+            c += u[a] * N[a, j]
+        c *= beta
+        for a in range(last):
+            N[a, j] -= c * u[a]
     return True
 
 
 @njit(cache=True)
-def _offer(Phi, i, Q, v, basis, k):
+def _offer(Phi, i, N, u, basis, k):
     """Row ``i`` joins the ``k`` rows of ``basis`` unless it is one of them or depends on them
-    (:func:`_independent`): returns the new count."""
+    (:func:`_independent`, ``N``: their complement): returns the new count."""
     for a in range(k):
         if basis[a] == i:
             return k
-    if not _independent(Phi, i, Q, v, k):
+    if not _independent(Phi, i, N, u, Phi.shape[1] - k):
         return k
     basis[k] = i
     return k + 1
@@ -105,7 +98,10 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
     ``sf``, ``si``: float and int scratch (:func:`scratch_sizes`; ``pref`` has at most m rows).
     """
     m, n = Phi.shape
-    Q = sf[: n * n].reshape(n, n)
+    Q = sf[: n * n].reshape(n, n)  # the taken rows' orthogonal complement: all of Rⁿ at first
+    for a in range(n):
+        for j in range(n):
+            Q[a, j] = 1.0 if a == j else 0.0
     v = sf[n * n : n * n + 2 * n]
     k = 0
     # the candidates, valid and sorted by (score, index): insertion into a short list

@@ -34,6 +34,7 @@ from ._numba_simplex import (  # noqa: F401
     _long_step,
     _pick_basis,
     _pick_ws,
+    _refit,
     _weight_upto,
     scratch_sizes,
 )
@@ -169,8 +170,9 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         ok, p = _dual_simplex_ws(Phi, PhiT, r, pert, basis, max_pivots, bound_tol, w, PB, work,
                                  Binv, sf, si)
         piv += p
-        if not ok or not _fit_basis(Phi, r, basis, x, PB, work, Binv):
+        if not ok:
             return FAILED, piv, 0
+        _refit(Phi, r, basis, Binv, x, h)  # x on the final basis, from the simplex's Φ_B⁻¹
         _res_t(PhiT, r, x, res)
         nz = _count_zeros(res, ztol)
         if _figures(PhiT, r, w, col_scale, res, figs, rtol, h):

@@ -240,6 +240,30 @@ def _fit_basis(Phi, r, basis, x, PB, work, Binv):
         x[a] = s
     return True
 
+@njit(cache=True)
+def _refit(Phi, r, basis, Binv, x, d):
+    """x = Φ_B⁻¹ r_B from the simplex's final ``Binv`` (its updates since the last
+    refactorisation included), one step of iterative refinement on ``Φ_B x = r_B`` after:
+    what :func:`_fit_basis` gives, without inverting Φ_B anew. ``d``: scratch of n."""
+    n = Phi.shape[1]
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += Binv[a, b] * r[basis[b]]
+        x[a] = s
+    for b in range(n):
+        i = basis[b]
+        s = r[i]
+        for a in range(n):
+            s -= Phi[i, a] * x[a]
+        d[b] = s
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += Binv[a, b] * d[b]
+        x[a] += s
+
+
 #: the long step sorts the breakpoints outright once at most this many are left in its bracket
 STEP_SORT = 8
 

@@ -124,10 +124,7 @@ def _gram_weighted(PhiT, wts, G):
 
 @njit(cache=True)
 def _lu_inverse(M, out, work):
-    """out = M⁻¹ by Gauss–Jordan with partial pivoting (M is left intact). False if singular.
-    ``work``'s eliminated columns (up to the current one) are left as they are: no later step
-    reads them (the pivots and multipliers come from the columns after), so ``out`` is the
-    same to the bit as with the whole rows updated."""
+    """out = M⁻¹ by Gauss–Jordan with partial pivoting (M is left intact). False if singular."""
     n = M.shape[0]
     for a in range(n):
         for b in range(n):
@@ -155,17 +152,15 @@ def _lu_inverse(M, out, work):
                 out[c, b] = out[piv, b]
                 out[piv, b] = t
         inv = 1.0 / work[c, c]
-        for b in range(c + 1, n):  # (work's columns up to c are never read again)
-            work[c, b] *= inv
         for b in range(n):
+            work[c, b] *= inv
             out[c, b] *= inv
         for a in range(n):
             if a != c:
                 f = work[a, c]
                 if f != 0.0:
-                    for b in range(c + 1, n):
-                        work[a, b] -= f * work[c, b]
                     for b in range(n):
+                        work[a, b] -= f * work[c, b]
                         out[a, b] -= f * out[c, b]
     return True
 

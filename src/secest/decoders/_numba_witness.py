@@ -100,8 +100,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     ``‖Φ_Zᵀw_Z − h‖∞ ≤ WITNESS_RTOL · col_scale``. Returns (status, zero_rows): status
     ``FOUND`` (w holds the witness), ``FARKAS`` (an iterate proved that none exists; v then
     holds Φλ of that iterate on Z, the direction the start pick reads) or ``NONE``; fills x
-    (refitted), res (its residual: not on ``FARKAS``, where the caller starts a simplex that
-    reads neither, and the pass over Φ it costs is saved) and w.
+    (refitted), res and w.
 
     The zero rows are found in one pass (:func:`_zero_rows`) and Φ_Zᵀ is gathered once into
     ``FT`` (flat, n·m; used as (n, k)): the Gram matrix and every pass of the Newton steps run
@@ -126,6 +125,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     for a in range(n):
         x[a] += g[a]
         lam[a] = h[a]
+    _res_t(PhiT, r, x, res)
     _chol_solve(L, lam)  # λ = (Φ_ZᵀΦ_Z)⁻¹ h: the minimum-norm dual is Φ_Z λ
     tol = WITNESS_RTOL * col_scale
     # on the zero rows, compacted: vz = Φ_Z λ, wzz = clip(vz), free (indicator), uz = Φ_Z δ; G is
@@ -149,7 +149,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
         for a in range(n):
             hl += h[a] * lam[a]
             hab += abs(h[a] * lam[a])
-        if hl > l1 + FARKAS_RTOL * (l1 + hab):  # (res is not the refit's: no caller reads it)
+        if hl > l1 + FARKAS_RTOL * (l1 + hab):
             for c in range(k):
                 v[zi[c]] = vz[c]
             return FARKAS, nz
@@ -162,10 +162,8 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
         if worst <= tol:
             for c in range(k):
                 w[zi[c]] = wzz[c]
-            _res_t(PhiT, r, x, res)
             return FOUND, nz
         if it == newton_iters or nfree < n:
-            _res_t(PhiT, r, x, res)
             return NONE, nz
         # Newton on the free rows F: (Φ_FᵀΦ_F) δ = g, λ ← λ − δ
         for c in range(k):
@@ -178,7 +176,6 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
                         G[a, b] += pa * Phi[i, b]
                 held[c] = free[c]
         if not _cholesky(G, L):
-            _res_t(PhiT, r, x, res)
             return NONE, nz
         for a in range(n):
             dl[a] = g[a]
@@ -191,11 +188,9 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
             slope += g[a] * dl[a]
         t = _damped_step(vz, uz, hd, slope)
         if t == 0.0:
-            _res_t(PhiT, r, x, res)
             return NONE, nz
         for a in range(n):
             lam[a] -= t * dl[a]
-    _res_t(PhiT, r, x, res)
     return NONE, nz
 
 

@@ -301,8 +301,9 @@ def against(other_src: str, rounds: int = 7) -> dict:
     best of ``rounds``. Medians by the kernel's path and for the windows with ``x_alt`` whose
     guess is no exact fit (snapped), and how many windows end with the same (code, pivots,
     zeros) in both (each window's workspaces as long as the longer checkout's need); the
-    ``_paired_ratio``: the median over the windows of this kernel's time over the other's. (``bench.ab_step`` compares the Python around the compiled streaming step
-    in two processes; this, the window kernel itself by path, in one.)"""
+    ``_paired_ratio``: the median over the windows of this kernel's time over the other's.
+    (``bench.ab_step`` compares the Python around the compiled streaming step in two
+    processes; this, the window kernel itself by path, in one.)"""
     import atexit
     import importlib
     import shutil

@@ -15,6 +15,7 @@ from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint s
 from ._lad_numpy import INDEPENDENCE_RTOL, LU_RTOL, REFACTOR_EVERY
 from ._numba_linalg import _FM, _TINY, _absmax, _atv, _lu_inverse, _mul_t, _res_t
 
+
 @njit(cache=True)
 def _independent(Phi, i, N, u, d):
     """Row ``i`` against the rows taken so far, through ``N[:d]``, an orthonormal basis of their

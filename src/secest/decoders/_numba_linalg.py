@@ -124,44 +124,60 @@ def _gram_weighted(PhiT, wts, G):
 
 @njit(cache=True)
 def _lu_inverse(M, out, work):
-    """out = M⁻¹ by Gauss–Jordan with partial pivoting (M is left intact). False if singular."""
+    """out = M⁻¹ by Gauss–Jordan with partial pivoting (M is left intact). False if singular.
+
+    In place on ``work``: each step's pivot column becomes a column of the inverse (the
+    classical layout), so a row update is one pass of n instead of two (the eliminated
+    columns of M and the inverse's columns not yet begun are zeros and unit vectors that
+    the two-array form updated as well); the pivot search and the row swap select instead of
+    branch. The same operations on every entry the two-array form computes: its inverse to
+    the bit (a zero's sign aside, where M has zeros). ``out[n−1]`` holds the row permutation
+    until the inverse is written."""
     n = M.shape[0]
-    for a in range(n):
-        for b in range(n):
-            work[a, b] = M[a, b]
-            out[a, b] = 1.0 if a == b else 0.0
     big = 0.0
     for a in range(n):
         for b in range(n):
+            work[a, b] = M[a, b]
             big = max(big, abs(M[a, b]))
+    perm = out[n - 1]  # the inverse's column that each row of work began as (as floats)
+    for a in range(n):
+        perm[a] = a
     for c in range(n):
         piv = c
         pv = abs(work[c, c])
         for a in range(c + 1, n):
-            if abs(work[a, c]) > pv:
-                pv = abs(work[a, c])
-                piv = a
+            v = abs(work[a, c])
+            better = v > pv
+            piv = a if better else piv
+            pv = v if better else pv
         if pv <= LU_RTOL * big:
             return False
-        if piv != c:
-            for b in range(n):
-                t = work[c, b]
-                work[c, b] = work[piv, b]
-                work[piv, b] = t
-                t = out[c, b]
-                out[c, b] = out[piv, b]
-                out[piv, b] = t
+        for b in range(n):  # (a swap of row c with itself when piv = c)
+            t = work[c, b]
+            work[c, b] = work[piv, b]
+            work[piv, b] = t
+        t = perm[c]
+        perm[c] = perm[piv]
+        perm[piv] = t
         inv = 1.0 / work[c, c]
+        work[c, c] = 1.0
         for b in range(n):
             work[c, b] *= inv
-            out[c, b] *= inv
         for a in range(n):
             if a != c:
                 f = work[a, c]
+                work[a, c] = 0.0
                 if f != 0.0:
                     for b in range(n):
                         work[a, b] -= f * work[c, b]
-                        out[a, b] -= f * out[c, b]
+    # work's column c is the inverse's column perm[c]; the last row goes through work's first
+    for a in range(n - 1):
+        for c in range(n):
+            out[a, int(perm[c])] = work[a, c]
+    for c in range(n):
+        work[0, int(perm[c])] = work[n - 1, c]
+    for b in range(n):
+        out[n - 1, b] = work[0, b]
     return True
 
 

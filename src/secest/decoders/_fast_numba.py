@@ -143,12 +143,14 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
                          g, FT, v, wz, vl, u, dl, si, pert)
     if found == FOUND and _figures(PhiT, r, w, col_scale, res, figs, rtol, h):
         return PREDICTED, 0, nz
+    have_inv = have_basis  # Binv: the snap's Φ_B⁻¹, of the start basis unless picked anew
     if use_alt:
         if not have_basis:  # (else the snap above took the rows nearest x_alt already)
             _res_t(PhiT, r, x_alt, v)
             if not _pick_by_fit(Phi, v, rinv, v, pref, basis, sf, si):
                 return FAILED, 0, 0
     elif found == FARKAS:
+        have_inv = False
         # the exact fit is not optimal, and λ (v = Φλ) is a direction that proves it: its zero
         # rows whose residual λ moves least (per unit of distance) first (_lad_numpy.farkas_score)
         for i in range(m):
@@ -168,11 +170,11 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         for i in range(m):
             pert[i] = 0.0 if clean_up else perturb[i]
         ok, p = _dual_simplex_ws(Phi, PhiT, r, pert, basis, max_pivots, bound_tol, w, PB, work,
-                                 Binv, sf, si)
+                                 Binv, sf, si, have_inv and not clean_up)
         piv += p
         if not ok:
             return FAILED, piv, 0
-        _refit(Phi, r, basis, Binv, x, h)  # x on the final basis, from the simplex's Φ_B⁻¹
+        _refit(Phi, r, basis, Binv, x, v)  # x on the final basis, from the simplex's Φ_B⁻¹
         _res_t(PhiT, r, x, res)
         nz = _count_zeros(res, ztol)
         if _figures(PhiT, r, w, col_scale, res, figs, rtol, h):

@@ -234,35 +234,33 @@ def _fit_basis(Phi, r, basis, x, PB, work, Binv):
             PB[a, b] = Phi[basis[a], b]
     if not _lu_inverse(PB, Binv, work):
         return False
-    for a in range(n):
-        s = 0.0
-        for b in range(n):
-            s += Binv[a, b] * r[basis[b]]
-        x[a] = s
+    _inv_times(Binv, r, basis, x, False)
     return True
+
+
+@njit(cache=True)
+def _inv_times(Binv, r, basis, x, add):
+    """x = Φ_B⁻¹ r_B, or x += it (``add``)."""
+    for a in range(Binv.shape[0]):
+        s = 0.0
+        for b in range(Binv.shape[0]):
+            s += Binv[a, b] * r[basis[b]]
+        x[a] = s + x[a] if add else s
+
 
 @njit(cache=True)
 def _refit(Phi, r, basis, Binv, x, d):
-    """x = Φ_B⁻¹ r_B from the simplex's final ``Binv`` (its updates since the last
-    refactorisation included), one step of iterative refinement on ``Φ_B x = r_B`` after:
-    what :func:`_fit_basis` gives, without inverting Φ_B anew. ``d``: scratch of n."""
+    """:func:`_fit_basis`'s x from the simplex's final ``Binv`` (updates since the last
+    refactorisation included) and one step of iterative refinement. ``d``: scratch of m."""
     n = Phi.shape[1]
-    for a in range(n):
-        s = 0.0
-        for b in range(n):
-            s += Binv[a, b] * r[basis[b]]
-        x[a] = s
+    _inv_times(Binv, r, basis, x, False)
     for b in range(n):
         i = basis[b]
         s = r[i]
         for a in range(n):
             s -= Phi[i, a] * x[a]
-        d[b] = s
-    for a in range(n):
-        s = 0.0
-        for b in range(n):
-            s += Binv[a, b] * d[b]
-        x[a] += s
+        d[i] = s
+    _inv_times(Binv, d, basis, x, True)
 
 
 #: the long step sorts the breakpoints outright once at most this many are left in its bracket
@@ -390,15 +388,16 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w):
     nf, ni = scratch_sizes(m, n)
     return _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w,
                             np.empty((n, n)), np.empty((n, n)), np.empty((n, n)),
-                            np.empty(nf), np.empty(ni, np.int64))
+                            np.empty(nf), np.empty(ni, np.int64), False)
 
 
 @njit(cache=True)
 def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB, work, Binv,
-                     sf, si):
+                     sf, si, have_inv):
     """The bounded dual simplex (Barrodale–Roberts with long steps), without allocation (``PB``,
     ``work``, ``Binv``: n × n, ``sf``/``si``: :func:`scratch_sizes`), priced by exact dual
-    steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²: n is small)."""
+    steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²: n is small). ``have_inv``: ``Binv`` holds
+    :func:`_fit_basis`'s Φ_B⁻¹ of the start basis already (bitwise an inversion again)."""
     m, n = Phi.shape
     scale = max(_absmax(r0), _TINY)
     r = sf[:m]
@@ -417,7 +416,9 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
     flips = si[m : 2 * m]
     for i in range(m):
         r[i] = r0[i] + scale * perturb[i]
-    if not _fit_basis(Phi, r, basis, x, PB, work, Binv):  # Φ_B⁻¹ and x = Φ_B⁻¹ r_B
+    if have_inv:
+        _inv_times(Binv, r, basis, x, False)
+    elif not _fit_basis(Phi, r, basis, x, PB, work, Binv):  # Φ_B⁻¹ and x = Φ_B⁻¹ r_B
         return False, 0
     _res_t(PhiT, r, x, res)
     for i in range(m):

@@ -428,22 +428,26 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
         res[basis[a]] = 0.0
     _atv(PhiT, u, g)  # g = Φᵀu
     for pivot in range(max_pivots + 1):
+        # w_B = −Φ_B⁻ᵀ g and the columns' norms² (in z), a row of Φ_B⁻¹ at a time (each sum in
+        # the order of its column's entries, as a column at a time): the passes vectorise,
+        # and the pick by violation² / norm² selects (which rows violate is data)
+        for a in range(n):
+            wB[a] = 0.0
+            z[a] = 0.0
+        for b in range(n):
+            gb = g[b]
+            for a in range(n):
+                t = Binv[b, a]
+                wB[a] -= t * gb
+                z[a] += t * t
         lmax = -1
         best = 0.0
         for a in range(n):
-            s = 0.0
-            for b in range(n):
-                s -= Binv[b, a] * g[b]
-            wB[a] = s
-            v = abs(s) - 1.0
-            if v > bound_tol:
-                nrm = 0.0
-                for b in range(n):
-                    nrm += Binv[b, a] * Binv[b, a]
-                v = v * v / nrm
-                if v > best:
-                    best = v
-                    lmax = a
+            v = abs(wB[a]) - 1.0
+            q2 = v * v / z[a]
+            better = (v > bound_tol) & (q2 > best)
+            lmax = a if better else lmax
+            best = q2 if better else best
         if lmax < 0:
             for i in range(m):
                 w[i] = u[i]
@@ -492,13 +496,15 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
             for a in range(n):
                 res[basis[a]] = 0.0
         else:
+            for b in range(n):  # z = φ_qᵀ Φ_B⁻¹, a row of Φ_B⁻¹ at a time
+                z[b] = 0.0
+            for a in range(n):
+                pa = Phi[q, a]
+                for b in range(n):
+                    z[b] += pa * Binv[a, b]
             zmax = _TINY
             for b in range(n):
-                s = 0.0
-                for a in range(n):
-                    s += Phi[q, a] * Binv[a, b]
-                z[b] = s
-                zmax = max(zmax, abs(s))
+                zmax = max(zmax, abs(z[b]))
             zl = z[lv]
             if abs(zl) <= LU_RTOL * zmax:
                 return False, pivot + 1

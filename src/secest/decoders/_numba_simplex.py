@@ -18,15 +18,13 @@ from ._numba_linalg import _FM, _TINY, _absmax, _atv, _lu_inverse, _mul_t, _res_
 
 @njit(cache=True)
 def _independent(Phi, i, N, u, d):
-    """Row ``i`` against the rows taken so far, through ``N[:d]``, an orthonormal basis of their
-    orthogonal complement (``d = n − k`` for k rows taken): True, and ``N[:d−1]`` the
-    complement with row ``i`` taken too, when its part orthogonal to them, ``‖N φ_i‖``, is
-    more than ``INDEPENDENCE_RTOL`` of its norm — the numpy engine's test (Gram–Schmidt twice
-    against the rows taken) in exact arithmetic, here without its cancellation: the part is
-    computed directly, d dot products (few, late in a pick, where most rows tried are
-    dependent) instead of k twice. Taking the row reflects ``N[:d]`` (a Householder
-    reflection on the complement's coordinates) to turn its part onto the last coordinate,
-    which is dropped. ``u``: scratch of n."""
+    """Row ``i`` against the k rows taken, through ``N[:d]`` (d = n − k), an orthonormal basis
+    of their orthogonal complement: True, and ``N[:d−1]`` the complement with row i taken too,
+    when its part orthogonal to them, ``‖N φ_i‖``, is over ``INDEPENDENCE_RTOL`` of its norm:
+    the numpy engine's test (Gram–Schmidt twice) in exact arithmetic, without its
+    cancellation, in d dot products (few late in a pick, where most rows tried are dependent)
+    instead of 2k. Taking the row reflects ``N[:d]`` (Householder, on the complement's
+    coordinates) to turn its part onto the last one, dropped. ``u``: scratch of n."""
     n = Phi.shape[1]
     norm2 = 0.0
     for j in range(n):
@@ -396,8 +394,7 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
                      sf, si, have_inv):
     """The bounded dual simplex (Barrodale–Roberts with long steps), without allocation (``PB``,
     ``work``, ``Binv``: n × n, ``sf``/``si``: :func:`scratch_sizes`), priced by exact dual
-    steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²: n is small). ``have_inv``: ``Binv`` holds
-    :func:`_fit_basis`'s Φ_B⁻¹ of the start basis already (bitwise an inversion again)."""
+    steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²). ``have_inv``: ``Binv`` is the start's Φ_B⁻¹."""
     m, n = Phi.shape
     scale = max(_absmax(r0), _TINY)
     r = sf[:m]
@@ -428,12 +425,10 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
         res[basis[a]] = 0.0
     _atv(PhiT, u, g)  # g = Φᵀu
     for pivot in range(max_pivots + 1):
-        # w_B = −Φ_B⁻ᵀ g and the columns' norms² (in z), a row of Φ_B⁻¹ at a time (each sum in
-        # the order of its column's entries, as a column at a time): the passes vectorise,
-        # and the pick by violation² / norm² selects (which rows violate is data)
-        for a in range(n):
-            wB[a] = 0.0
-            z[a] = 0.0
+        # w_B = −Φ_B⁻ᵀ g and the column norms² (z) a row of Φ_B⁻¹ at a time (vectorised; each
+        # sum in its column's order), the leaving row by selects (which rows violate is data)
+        wB[:] = 0.0
+        z[:] = 0.0
         for b in range(n):
             gb = g[b]
             for a in range(n):
@@ -496,8 +491,7 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
             for a in range(n):
                 res[basis[a]] = 0.0
         else:
-            for b in range(n):  # z = φ_qᵀ Φ_B⁻¹, a row of Φ_B⁻¹ at a time
-                z[b] = 0.0
+            z[:] = 0.0  # z = φ_qᵀ Φ_B⁻¹, a row of Φ_B⁻¹ at a time
             for a in range(n):
                 pa = Phi[q, a]
                 for b in range(n):

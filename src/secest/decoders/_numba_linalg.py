@@ -95,15 +95,43 @@ def _atv(PhiT, v, out):
 
 @njit(cache=True, fastmath=_FM)
 def _gram(FT, G):
-    """G = F Fᵀ for F (n, k) (``FT``: the selected rows of Φ, transposed), full symmetric."""
+    """G = F Fᵀ for F (n, k) (``FT``: the selected rows of Φ, transposed), full symmetric;
+    two rows a, a+1 against each row b in one pass (three loads for two products)."""
     n, k = FT.shape
-    for a in range(n):
+    for a in range(0, n - 1, 2):
         for b in range(a, n):
-            s = 0.0
+            s0 = 0.0
+            s1 = 0.0
             for i in range(k):
-                s += FT[a, i] * FT[b, i]
-            G[a, b] = s
-            G[b, a] = s
+                fb = FT[b, i]
+                s0 += FT[a, i] * fb
+                s1 += FT[a + 1, i] * fb
+            G[a, b] = s0
+            G[b, a] = s0
+            if b > a:
+                G[a + 1, b] = s1
+                G[b, a + 1] = s1
+    if n % 2 == 1:
+        a = n - 1
+        s = 0.0
+        for i in range(k):
+            s += FT[a, i] * FT[a, i]
+        G[a, a] = s
+
+
+@njit(cache=True, fastmath=_FM)
+def _atv2(PhiT, v, w, out_v, out_w):
+    """out_v = Φᵀv and out_w = Φᵀw in one pass over Φ."""
+    n, m = PhiT.shape
+    for a in range(n):
+        s = 0.0
+        t = 0.0
+        for i in range(m):
+            p = PhiT[a, i]
+            s += p * v[i]
+            t += p * w[i]
+        out_v[a] = s
+        out_w[a] = t
 
 
 @njit(cache=True, fastmath=_FM)

@@ -19,6 +19,7 @@ from ._numba_linalg import (
     _TINY,
     _absmax,
     _atv,
+    _atv2,
     _chol_solve,
     _cholesky,
     _gram,
@@ -119,8 +120,7 @@ def _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h,
     _gram(PZt, G)
     if not _cholesky(G, L):
         return NONE, nz
-    _atv(PhiT, v, g)  # Φ_Zᵀ res_Z
-    _atv(PhiT, wz, h)  # h = −Φ_Nᵀ sign(res_N)
+    _atv2(PhiT, v, wz, g, h)  # g = Φ_Zᵀ res_Z, h = −Φ_Nᵀ sign(res_N)
     _chol_solve(L, g)  # refit on Z: x += (Φ_ZᵀΦ_Z)⁻¹ Φ_Zᵀ res_Z
     for a in range(n):
         x[a] += g[a]

@@ -34,6 +34,7 @@ from ._numba_simplex import (  # noqa: F401
     _long_step,
     _pick_basis,
     _pick_ws,
+    _refit,
     _weight_upto,
     scratch_sizes,
 )
@@ -42,6 +43,7 @@ from ._numba_witness import (  # noqa: F401
     FOUND,
     _clip_free,
     _count_zeros,
+    _figures,
     _figures_ok,
     _witness,
     irls_fast,
@@ -55,7 +57,7 @@ FAILED, PREDICTED, SIMPLEX = 0, 1, 2
 def work_sizes(m, n):
     """Lengths of the float and int workspaces of :func:`window_kernel` for m rows, n columns."""
     sf, si = scratch_sizes(m, n)
-    return 6 * m + n * m + 5 * n * n + 4 * n + sf, m + si
+    return 5 * m + n * m + 5 * n * n + 4 * n + sf, m + si
 
 
 @njit(cache=True)
@@ -94,12 +96,12 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
     scale = max(_absmax(r), _TINY)
     ztol = zero_rtol * scale
     nn = n * n
-    res = wf[:m]
-    v = wf[m : 2 * m]
-    wz = wf[2 * m : 3 * m]
-    pert = wf[3 * m : 4 * m]
-    o = 4 * m
-    FT = wf[o : o + n * m].reshape(n, m)
+    res = attack  # r − Φx of the current x: the answer's Ê when it certifies
+    v = wf[:m]
+    wz = wf[m : 2 * m]
+    pert = wf[2 * m : 3 * m]
+    o = 3 * m
+    FT = wf[o : o + n * m]  # the witness's Φ_Zᵀ (flat: it is (n, k) for k zero rows)
     o += n * m
     PB = wf[o : o + nn].reshape(n, n)
     work = wf[o + nn : o + 2 * nn].reshape(n, n)
@@ -138,15 +140,17 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
             return FAILED, 0, 0
         _res_t(PhiT, r, x, res)
     found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L, h, lam,
-                         g, FT, v, wz, vl, u, dl)
-    if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+                         g, FT, v, wz, vl, u, dl, si, pert)
+    if found == FOUND and _figures(PhiT, r, w, col_scale, res, figs, rtol, h):
         return PREDICTED, 0, nz
+    have_inv = have_basis  # Binv: the snap's Φ_B⁻¹, of the start basis unless picked anew
     if use_alt:
         if not have_basis:  # (else the snap above took the rows nearest x_alt already)
             _res_t(PhiT, r, x_alt, v)
             if not _pick_by_fit(Phi, v, rinv, v, pref, basis, sf, si):
                 return FAILED, 0, 0
     elif found == FARKAS:
+        have_inv = False
         # the exact fit is not optimal, and λ (v = Φλ) is a direction that proves it: its zero
         # rows whose residual λ moves least (per unit of distance) first (_lad_numpy.farkas_score)
         for i in range(m):
@@ -166,18 +170,19 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
         for i in range(m):
             pert[i] = 0.0 if clean_up else perturb[i]
         ok, p = _dual_simplex_ws(Phi, PhiT, r, pert, basis, max_pivots, bound_tol, w, PB, work,
-                                 Binv, sf, si)
+                                 Binv, sf, si, have_inv and not clean_up)
         piv += p
-        if not ok or not _fit_basis(Phi, r, basis, x, PB, work, Binv):
+        if not ok:
             return FAILED, piv, 0
+        _refit(Phi, r, basis, Binv, x, v)  # x on the final basis, from the simplex's Φ_B⁻¹
         _res_t(PhiT, r, x, res)
         nz = _count_zeros(res, ztol)
-        if _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+        if _figures(PhiT, r, w, col_scale, res, figs, rtol, h):
             return SIMPLEX, piv, nz
         if nz > n:  # a degenerate final vertex whose basis dual rounding spoilt: the Z witness
             found, nz = _witness(Phi, PhiT, r, x, res, ztol, w, newton_iters, col_scale, Z, G, L,
-                                 h, lam, g, FT, v, wz, vl, u, dl)
-            if found == FOUND and _figures_ok(PhiT, r, x, w, col_scale, attack, figs, rtol, h):
+                                 h, lam, g, FT, v, wz, vl, u, dl, si, pert)
+            if found == FOUND and _figures(PhiT, r, w, col_scale, res, figs, rtol, h):
                 return SIMPLEX, piv, nz
     return FAILED, piv, nz
 

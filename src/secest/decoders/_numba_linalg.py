@@ -94,22 +94,44 @@ def _atv(PhiT, v, out):
 
 
 @njit(cache=True, fastmath=_FM)
-def _gram_sel(PhiT, mask, G, FT):
-    """G = Φ_Sᵀ Φ_S over the rows S where mask holds (full symmetric); FT is workspace (n, m)."""
-    n, m = PhiT.shape
-    k = 0
-    for i in range(m):
-        if mask[i]:
-            for a in range(n):
-                FT[a, k] = PhiT[a, i]
-            k += 1
-    for a in range(n):
+def _gram(FT, G):
+    """G = F Fᵀ for F (n, k) (``FT``: the selected rows of Φ, transposed), full symmetric;
+    two rows a, a+1 against each row b in one pass (three loads for two products)."""
+    n, k = FT.shape
+    for a in range(0, n - 1, 2):
         for b in range(a, n):
-            s = 0.0
+            s0 = 0.0
+            s1 = 0.0
             for i in range(k):
-                s += FT[a, i] * FT[b, i]
-            G[a, b] = s
-            G[b, a] = s
+                fb = FT[b, i]
+                s0 += FT[a, i] * fb
+                s1 += FT[a + 1, i] * fb
+            G[a, b] = s0
+            G[b, a] = s0
+            if b > a:
+                G[a + 1, b] = s1
+                G[b, a + 1] = s1
+    if n % 2 == 1:
+        a = n - 1
+        s = 0.0
+        for i in range(k):
+            s += FT[a, i] * FT[a, i]
+        G[a, a] = s
+
+
+@njit(cache=True, fastmath=_FM)
+def _atv2(PhiT, v, w, out_v, out_w):
+    """out_v = Φᵀv and out_w = Φᵀw in one pass over Φ."""
+    n, m = PhiT.shape
+    for a in range(n):
+        s = 0.0
+        t = 0.0
+        for i in range(m):
+            p = PhiT[a, i]
+            s += p * v[i]
+            t += p * w[i]
+        out_v[a] = s
+        out_w[a] = t
 
 
 @njit(cache=True, fastmath=_FM)
@@ -130,44 +152,60 @@ def _gram_weighted(PhiT, wts, G):
 
 @njit(cache=True)
 def _lu_inverse(M, out, work):
-    """out = M⁻¹ by Gauss–Jordan with partial pivoting (M is left intact). False if singular."""
+    """out = M⁻¹ by Gauss–Jordan with partial pivoting (M is left intact). False if singular.
+
+    In place on ``work``: each step's pivot column becomes a column of the inverse (the
+    classical layout), so a row update is one pass of n instead of two (the eliminated
+    columns of M and the inverse's columns not yet begun are zeros and unit vectors that
+    the two-array form updated as well); the pivot search and the row swap select instead of
+    branch. The same operations on every entry the two-array form computes: its inverse to
+    the bit (a zero's sign aside, where M has zeros). ``out[n−1]`` holds the row permutation
+    until the inverse is written."""
     n = M.shape[0]
-    for a in range(n):
-        for b in range(n):
-            work[a, b] = M[a, b]
-            out[a, b] = 1.0 if a == b else 0.0
     big = 0.0
     for a in range(n):
         for b in range(n):
+            work[a, b] = M[a, b]
             big = max(big, abs(M[a, b]))
+    perm = out[n - 1]  # the inverse's column that each row of work began as (as floats)
+    for a in range(n):
+        perm[a] = a
     for c in range(n):
         piv = c
         pv = abs(work[c, c])
         for a in range(c + 1, n):
-            if abs(work[a, c]) > pv:
-                pv = abs(work[a, c])
-                piv = a
+            v = abs(work[a, c])
+            better = v > pv
+            piv = a if better else piv
+            pv = v if better else pv
         if pv <= LU_RTOL * big:
             return False
-        if piv != c:
-            for b in range(n):
-                t = work[c, b]
-                work[c, b] = work[piv, b]
-                work[piv, b] = t
-                t = out[c, b]
-                out[c, b] = out[piv, b]
-                out[piv, b] = t
+        for b in range(n):  # (a swap of row c with itself when piv = c)
+            t = work[c, b]
+            work[c, b] = work[piv, b]
+            work[piv, b] = t
+        t = perm[c]
+        perm[c] = perm[piv]
+        perm[piv] = t
         inv = 1.0 / work[c, c]
+        work[c, c] = 1.0
         for b in range(n):
             work[c, b] *= inv
-            out[c, b] *= inv
         for a in range(n):
             if a != c:
                 f = work[a, c]
+                work[a, c] = 0.0
                 if f != 0.0:
                     for b in range(n):
                         work[a, b] -= f * work[c, b]
-                        out[a, b] -= f * out[c, b]
+    # work's column c is the inverse's column perm[c]; the last row goes through work's first
+    for a in range(n - 1):
+        for c in range(n):
+            out[a, int(perm[c])] = work[a, c]
+    for c in range(n):
+        work[0, int(perm[c])] = work[n - 1, c]
+    for b in range(n):
+        out[n - 1, b] = work[0, b]
     return True
 
 

@@ -15,60 +15,57 @@ from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint s
 from ._lad_numpy import INDEPENDENCE_RTOL, LU_RTOL, REFACTOR_EVERY
 from ._numba_linalg import _FM, _TINY, _absmax, _atv, _lu_inverse, _mul_t, _res_t
 
-#: a row whose one-shot orthogonal part² is below this fraction of its norm² is rejected at once
-_REJECT2 = 0.25 * INDEPENDENCE_RTOL * INDEPENDENCE_RTOL
-
 
 @njit(cache=True)
-def _independent(Phi, i, Q, v, k):
-    """Row ``i`` against the orthonormal rows ``Q[:k]``: True, and ``Q[k]`` set, when its part
-    orthogonal to them is more than ``INDEPENDENCE_RTOL`` of its norm.
-
-    Two rounds of Gram–Schmidt decide, as in the numpy engine; a one-shot ``‖v‖² − ‖Q v‖²``
-    rejects first, cheaply, when it is below a quarter of the threshold (its rounding is ~1e-16
-    of ‖v‖², far inside that margin): on an ill-conditioned Φ most rows tried are dependent.
-    """
+def _independent(Phi, i, N, u, d):
+    """Row ``i`` against the k rows taken, through ``N[:d]`` (d = n − k), an orthonormal basis
+    of their orthogonal complement: True, and ``N[:d−1]`` the complement with row i taken too,
+    when its part orthogonal to them, ``‖N φ_i‖``, is over ``INDEPENDENCE_RTOL`` of its norm:
+    the numpy engine's test (Gram–Schmidt twice) in exact arithmetic, without its
+    cancellation, in d dot products (few late in a pick, where most rows tried are dependent)
+    instead of 2k. Taking the row reflects ``N[:d]`` (Householder, on the complement's
+    coordinates) to turn its part onto the last one, dropped. ``u``: scratch of n."""
     n = Phi.shape[1]
     norm2 = 0.0
     for j in range(n):
-        v[j] = Phi[i, j]
-        norm2 += v[j] * v[j]
+        norm2 += Phi[i, j] * Phi[i, j]
     if norm2 == 0.0:
         return False
-    c2 = 0.0
-    for a in range(k):
+    t2 = 0.0
+    for a in range(d):
         s = 0.0
         for j in range(n):
-            s += Q[a, j] * v[j]
-        c2 += s * s
-    if norm2 - c2 < _REJECT2 * norm2:
+            s += N[a, j] * Phi[i, j]
+        u[a] = s
+        t2 += s * s
+    nt = np.sqrt(t2)
+    if nt <= INDEPENDENCE_RTOL * np.sqrt(norm2):
         return False
-    for _ in range(2):
-        for a in range(k):
-            s = 0.0
-            for j in range(n):
-                s += Q[a, j] * v[j]
-            for j in range(n):
-                v[j] -= s * Q[a, j]
-    nv = 0.0
-    for j in range(n):
-        nv += v[j] * v[j]
-    nv = np.sqrt(nv)
-    if nv <= INDEPENDENCE_RTOL * np.sqrt(norm2):
-        return False
-    for j in range(n):
-        Q[k, j] = v[j] / nv
+    # H = I − β w wᵀ, w = t + sign(t_last)‖t‖ e_last: H t = −sign(t_last)‖t‖ e_last
+    last = d - 1
+    u[last] += nt if u[last] >= 0.0 else -nt
+    beta = 0.0
+    for a in range(d):
+        beta += u[a] * u[a]
+    beta = 2.0 / beta
+    for j in range(n):  # N[:d−1] ← (H N)[:d−1]
+        c = 0.0
+        for a in range(d):
+            c += u[a] * N[a, j]
+        c *= beta
+        for a in range(last):
+            N[a, j] -= c * u[a]
     return True
 
 
 @njit(cache=True)
-def _offer(Phi, i, Q, v, basis, k):
+def _offer(Phi, i, N, u, basis, k):
     """Row ``i`` joins the ``k`` rows of ``basis`` unless it is one of them or depends on them
-    (:func:`_independent`): returns the new count."""
+    (:func:`_independent`, ``N``: their complement): returns the new count."""
     for a in range(k):
         if basis[a] == i:
             return k
-    if not _independent(Phi, i, Q, v, k):
+    if not _independent(Phi, i, N, u, Phi.shape[1] - k):
         return k
     basis[k] = i
     return k + 1
@@ -100,8 +97,11 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
     ``sf``, ``si``: float and int scratch (:func:`scratch_sizes`; ``pref`` has at most m rows).
     """
     m, n = Phi.shape
-    Q = sf[: n * n].reshape(n, n)
-    v = sf[n * n : n * n + n]
+    Q = sf[: n * n].reshape(n, n)  # the taken rows' orthogonal complement: all of Rⁿ at first
+    for a in range(n):
+        for j in range(n):
+            Q[a, j] = 1.0 if a == j else 0.0
+    v = sf[n * n : n * n + 2 * n]
     k = 0
     # the candidates, valid and sorted by (score, index): insertion into a short list
     np_ = 0
@@ -232,12 +232,34 @@ def _fit_basis(Phi, r, basis, x, PB, work, Binv):
             PB[a, b] = Phi[basis[a], b]
     if not _lu_inverse(PB, Binv, work):
         return False
-    for a in range(n):
-        s = 0.0
-        for b in range(n):
-            s += Binv[a, b] * r[basis[b]]
-        x[a] = s
+    _inv_times(Binv, r, basis, x, False)
     return True
+
+
+@njit(cache=True)
+def _inv_times(Binv, r, basis, x, add):
+    """x = Φ_B⁻¹ r_B, or x += it (``add``)."""
+    for a in range(Binv.shape[0]):
+        s = 0.0
+        for b in range(Binv.shape[0]):
+            s += Binv[a, b] * r[basis[b]]
+        x[a] = s + x[a] if add else s
+
+
+@njit(cache=True)
+def _refit(Phi, r, basis, Binv, x, d):
+    """:func:`_fit_basis`'s x from the simplex's final ``Binv`` (updates since the last
+    refactorisation included) and one step of iterative refinement. ``d``: scratch of m."""
+    n = Phi.shape[1]
+    _inv_times(Binv, r, basis, x, False)
+    for b in range(n):
+        i = basis[b]
+        s = r[i]
+        for a in range(n):
+            s -= Phi[i, a] * x[a]
+        d[i] = s
+    _inv_times(Binv, d, basis, x, True)
+
 
 #: the long step sorts the breakpoints outright once at most this many are left in its bracket
 STEP_SORT = 8
@@ -364,15 +386,15 @@ def _dual_simplex2(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w):
     nf, ni = scratch_sizes(m, n)
     return _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w,
                             np.empty((n, n)), np.empty((n, n)), np.empty((n, n)),
-                            np.empty(nf), np.empty(ni, np.int64))
+                            np.empty(nf), np.empty(ni, np.int64), False)
 
 
 @njit(cache=True)
 def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB, work, Binv,
-                     sf, si):
+                     sf, si, have_inv):
     """The bounded dual simplex (Barrodale–Roberts with long steps), without allocation (``PB``,
     ``work``, ``Binv``: n × n, ``sf``/``si``: :func:`scratch_sizes`), priced by exact dual
-    steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²: n is small)."""
+    steepest edge (violation² over ‖Φ_B⁻¹ e_l‖²). ``have_inv``: ``Binv`` is the start's Φ_B⁻¹."""
     m, n = Phi.shape
     scale = max(_absmax(r0), _TINY)
     r = sf[:m]
@@ -391,7 +413,9 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
     flips = si[m : 2 * m]
     for i in range(m):
         r[i] = r0[i] + scale * perturb[i]
-    if not _fit_basis(Phi, r, basis, x, PB, work, Binv):  # Φ_B⁻¹ and x = Φ_B⁻¹ r_B
+    if have_inv:
+        _inv_times(Binv, r, basis, x, False)
+    elif not _fit_basis(Phi, r, basis, x, PB, work, Binv):  # Φ_B⁻¹ and x = Φ_B⁻¹ r_B
         return False, 0
     _res_t(PhiT, r, x, res)
     for i in range(m):
@@ -401,22 +425,24 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
         res[basis[a]] = 0.0
     _atv(PhiT, u, g)  # g = Φᵀu
     for pivot in range(max_pivots + 1):
+        # w_B = −Φ_B⁻ᵀ g and the column norms² (z) a row of Φ_B⁻¹ at a time (vectorised; each
+        # sum in its column's order), the leaving row by selects (which rows violate is data)
+        wB[:] = 0.0
+        z[:] = 0.0
+        for b in range(n):
+            gb = g[b]
+            for a in range(n):
+                t = Binv[b, a]
+                wB[a] -= t * gb
+                z[a] += t * t
         lmax = -1
         best = 0.0
         for a in range(n):
-            s = 0.0
-            for b in range(n):
-                s -= Binv[b, a] * g[b]
-            wB[a] = s
-            v = abs(s) - 1.0
-            if v > bound_tol:
-                nrm = 0.0
-                for b in range(n):
-                    nrm += Binv[b, a] * Binv[b, a]
-                v = v * v / nrm
-                if v > best:
-                    best = v
-                    lmax = a
+            v = abs(wB[a]) - 1.0
+            q2 = v * v / z[a]
+            better = (v > bound_tol) & (q2 > best)
+            lmax = a if better else lmax
+            best = q2 if better else best
         if lmax < 0:
             for i in range(m):
                 w[i] = u[i]
@@ -465,13 +491,14 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
             for a in range(n):
                 res[basis[a]] = 0.0
         else:
+            z[:] = 0.0  # z = φ_qᵀ Φ_B⁻¹, a row of Φ_B⁻¹ at a time
+            for a in range(n):
+                pa = Phi[q, a]
+                for b in range(n):
+                    z[b] += pa * Binv[a, b]
             zmax = _TINY
             for b in range(n):
-                s = 0.0
-                for a in range(n):
-                    s += Phi[q, a] * Binv[a, b]
-                z[b] = s
-                zmax = max(zmax, abs(s))
+                zmax = max(zmax, abs(z[b]))
             zl = z[lv]
             if abs(zl) <= LU_RTOL * zmax:
                 return False, pivot + 1

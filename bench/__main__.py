@@ -365,15 +365,18 @@ def memory_per_stream(system, T, Ys):
 
 
 def profile_streaming(T, streams):
-    """Where a streaming update's time goes: kernel (by path), certificate, the rest, pooled
+    """Where a streaming update's time goes: kernel (by path), certificate, pivots, pooled
     over ``streams`` (``(system, Ys, ...)`` tuples, one stream each).
 
     The compiled step runs the kernel inside one call, so the kernel is timed on a second pass
     over the same stream through the front end (``StreamingDecoder`` without its compiled step:
     the same guesses, tested equal), one Python-level ``window_kernel`` call per window; the
-    update time is the compiled step's. The certificate is computed inside the kernel; its cost
-    is timed separately afterwards on the same windows (one compiled call each, so it includes
-    numba's dispatch, ~0.3 µs).
+    update time is the compiled step's. The kernel's times include numba's dispatch of its
+    arguments (its dispatcher, called from Python), which the compiled step skips (it calls
+    the compiled entry point): they are not to be subtracted from the update's (the update's
+    own Python is ``bench.ab_step``'s figure). The certificate is computed inside the kernel;
+    its cost is timed separately afterwards on the same windows (one compiled call each, so it
+    includes numba's dispatch, ~0.3 µs).
     """
     k = fastmod._load_numba()
     if k is None:
@@ -427,7 +430,6 @@ def profile_streaming(T, streams):
         "kernel_median_us": float(np.median(kt)),
         "kernel_mean_us": float(kt.mean()),
         "certificate_in_kernel_mean_us": float(np.mean(cert_t) / 1e3),
-        "rest_of_update_median_us": float(np.median(t_upd) - np.median(kt)),
         "share_predicted": float(pred.mean()),
         "kernel_predicted_median_us": float(np.median(kt[pred])) if pred.any() else None,
         "share_simplex": float(simp.mean()),

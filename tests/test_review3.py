@@ -1,0 +1,60 @@
+"""Review 3 of the performance branches (one answer buffer per compiled step, packed results,
+compiled entry points): reproducers of the bugs found, each a small failing test."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from secest import DecodeResult, InputError, KalmanFilter, SecureKalmanFilter, StreamingDecoder
+
+from .helpers import random_system
+
+pytest.importorskip("numba")
+
+
+def _stream(rng, sysm, steps):
+    """One attacked sensor a step (50× the signal), noise-free."""
+    x = rng.normal(size=sysm.n_states)
+    Y = np.empty((steps, sysm.n_sensors))
+    for k in range(steps):
+        y = sysm.C @ x
+        y[k % sysm.n_sensors] += 50.0
+        Y[k], x = y, sysm.A @ x
+    return Y
+
+
+def test_the_kalman_step_calls_its_kernels_entry_point():
+    """``KalmanFilter`` looks up ``predict_update``'s compiled entry point (no type dispatch,
+    ``secest._compiled``), but numba (0.68) refuses ``Dispatcher.compile`` on a dispatcher
+    compiled for an explicit signature ("compilation disabled") before it looks the overload
+    up, and ``entry_point`` then silently falls back to the dispatcher: the filter step pays
+    the dispatch it was meant to skip."""
+    from secest.filters import _numba_kalman
+
+    sysm = random_system(np.random.default_rng(1), n=4, p=5)
+    kf = KalmanFilter(sysm, 0.01 * np.eye(4), 0.01 * np.eye(5))
+    assert kf._kernel is not None
+    assert kf._kernel is not _numba_kalman.predict_update
+
+
+@pytest.mark.parametrize("correction", ["subtract-all", "subtract-flagged"])
+def test_a_handed_in_result_with_a_non_numeric_attack_is_an_input_error(correction):
+    """A handed-in ``decoded=`` whose ``attack`` is an object array (of floats) makes the
+    corrected row ``y − ê`` an object array, which reaches the compiled filter step: numba's
+    dispatcher rejects it with a bare ``TypeError`` ("No matching definition"), and an entry
+    point (no dispatch; it checks an array's item size only, 8 bytes for an object pointer)
+    would read the pointers as floats. The result's arrays are checked (``_check_decoded``)."""
+    rng = np.random.default_rng(2)
+    sysm = random_system(rng, n=4, p=5)
+    T = 6
+    Y = _stream(rng, sysm, T + 2)
+    sd = StreamingDecoder(sysm, T, method="fast")
+    filt = SecureKalmanFilter(sysm, 0.01 * np.eye(4), 0.01 * np.eye(5), T, method=None,
+                              correction=correction)
+    for y in Y[:-1]:
+        filt.step(y, decoded=sd.update(y))
+    res = sd.update(Y[-1])
+    odd = dataclasses.replace(res, attack=np.array(res.attack, dtype=object))
+    with pytest.raises(InputError, match="attack"):
+        filt.step(Y[-1], decoded=odd)

@@ -58,3 +58,27 @@ def test_a_handed_in_result_with_a_non_numeric_attack_is_an_input_error(correcti
     odd = dataclasses.replace(res, attack=np.array(res.attack, dtype=object))
     with pytest.raises(InputError, match="attack"):
         filt.step(Y[-1], decoded=odd)
+
+
+@pytest.mark.parametrize("dtype", [np.longdouble, np.float32, np.int64])
+def test_a_handed_in_attack_of_another_precision_is_subtracted_as_float64(dtype):
+    """``y − ê`` with a handed-in ``attack`` of another real dtype: a long double one made the
+    corrected row long double, which the compiled filter step rejected (``TypeError``: numba's
+    "No matching definition", or the entry point's unboxing); the step runs on the float64
+    row, as with the same attack in float64."""
+    rng = np.random.default_rng(3)
+    sysm = random_system(rng, n=4, p=5)
+    T = 6
+    Y = _stream(rng, sysm, T + 2)
+    sd = StreamingDecoder(sysm, T, method="fast")
+    args = (sysm, 0.01 * np.eye(4), 0.01 * np.eye(5), T)
+    a = SecureKalmanFilter(*args, method=None, correction="subtract-all")
+    b = SecureKalmanFilter(*args, method=None, correction="subtract-all")
+    for y in Y:
+        res = sd.update(y)
+        other = None if res is None else dataclasses.replace(
+            res, attack=res.attack.astype(dtype).astype(np.float64))
+        odd = None if res is None else dataclasses.replace(res, attack=res.attack.astype(dtype))
+        ea, eb = a.step(y, decoded=other), b.step(y, decoded=odd)
+        np.testing.assert_allclose(eb.x, ea.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(eb.corrected, ea.corrected, rtol=1e-12, atol=1e-12)

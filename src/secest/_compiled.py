@@ -24,6 +24,11 @@ def entry_point(dispatcher, argtypes: tuple | None = None, args: tuple = ()) -> 
             from numba import typeof
 
             argtypes = tuple(typeof(a) for a in args)
+        # (an overload compiled already, first: numba refuses ``compile`` on a dispatcher
+        # compiled for explicit signatures, "compilation disabled", before it looks one up)
+        existing = dispatcher.overloads.get(tuple(argtypes))
+        if existing is not None:
+            return existing.entry_point
         return dispatcher.compile(argtypes)
     except Exception:  # (a numba whose dispatcher differs: the dispatcher, which types anew)
         return dispatcher

@@ -56,6 +56,7 @@ RESTART_AFTER = 10
 EXACT_METHODS = ("l0",)
 
 _OWN = object()  # step(): decode with the filter's own decoder
+_F64 = np.dtype(np.float64)  # (a float64 array's dtype is this object)
 
 
 class SecureKalmanFilter:
@@ -400,6 +401,8 @@ class SecureKalmanFilter:
         else:  # ỹ = y − ê; "subtract-flagged": ỹ_i = y_i − ê_i where flagged
             e_hat = res.last_attack if ok else kf._zeros
             y = y - (e_hat if correction == "subtract-all" else np.where(flagged, e_hat, 0.0))
+            if y.dtype is not _F64:  # (a handed-in attack of another precision: the compiled
+                y = y.astype(np.float64)  # step's entry point takes float64 rows only)
             est, n_missing, lost = kf._advance(y, u, flagged, False, record, predict)
         if self._fusion is not None and trusted:
             fused = self._fusion.fuse(res, kf.k - 1, test=self._started)
@@ -465,6 +468,9 @@ class SecureKalmanFilter:
         if (attacked := res.attacked).dtype != np.bool_ or attacked.shape != (T, p):  # (flags)
             raise InputError(f"decoded.attacked must be a boolean array of shape ({T}, {p}); "
                              f"got {attacked.dtype} of shape {attacked.shape}")
+        if res.attack.dtype.kind not in "biuf":  # (the corrected row y − ê: a real array)
+            raise InputError(f"decoded.attack must be a real numeric array; got dtype "
+                             f"{res.attack.dtype}")
 
     def _start_from_window(self, res: DecodeResult, trusted: bool) -> bool:
         fit = self._window_fit(res, trusted)

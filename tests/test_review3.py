@@ -82,3 +82,44 @@ def test_a_handed_in_attack_of_another_precision_is_subtracted_as_float64(dtype)
         ea, eb = a.step(y, decoded=other), b.step(y, decoded=odd)
         np.testing.assert_allclose(eb.x, ea.x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(eb.corrected, ea.corrected, rtol=1e-12, atol=1e-12)
+
+
+def _records():
+    """A stream's results of every kind (packed, plain) and a filter's records (packed,
+    plain: the numpy step), each twice (one to pickle, one to deep-copy)."""
+    rng = np.random.default_rng(4)
+    sysm = random_system(rng, n=4, p=5)
+    T = 6
+    Y = _stream(rng, sysm, T + 3)
+    out = {}
+    for name in ("packed", "plain"):
+        sd = StreamingDecoder(sysm, T, method="fast")
+        if name == "plain":
+            Y[-1, 0] = np.nan  # (a window with a missing entry: the front end's result)
+        out[f"{name} DecodeResult"] = [sd.update(y) for y in Y][-1]
+        kf = KalmanFilter(sysm, 0.01 * np.eye(4), 0.01 * np.eye(5))
+        if name == "plain":
+            kf._kernel = None  # the numpy step: a plain Estimate
+        out[f"{name} Estimate"] = kf.step(Y[0])
+    return out
+
+
+@pytest.mark.parametrize("name", ["packed DecodeResult", "plain DecodeResult",
+                                  "packed Estimate", "plain Estimate"])
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_a_records_pickle_and_deep_copy_have_read_only_arrays(name, how):
+    """A frozen record's arrays are read-only, its pickle's and deep copy's too: a packed
+    record's are (rebuilt through ``__init__``), a plain one's were writable (the default
+    reduction sets the unpickled, writable, arrays past ``__post_init__``), so the two kinds
+    of one record disagreed."""
+    import copy
+    import pickle
+
+    rec = _records()[name]
+    assert type(rec).__name__ == ("Packed" + name.split()[1] if name.startswith("packed")
+                                  else name.split()[1])
+    back = pickle.loads(pickle.dumps(rec)) if how == "pickle" else copy.deepcopy(rec)
+    for field in dataclasses.fields(rec):
+        value = getattr(back, field.name)
+        if isinstance(value, np.ndarray):
+            assert not value.flags.writeable, field.name

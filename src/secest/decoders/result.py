@@ -93,6 +93,10 @@ class DecodeResult:
     def __post_init__(self) -> None:
         freeze_arrays(self, "x0", "x_end", "attack", "attacked", "missing")
 
+    def __reduce__(self):  # pickle, copy: rebuilt by __init__, its arrays read-only (as a packed
+        # record's are; the default reduction would set the unpickled, writable, arrays)
+        return self.__class__, tuple(getattr(self, name) for name in self.__dataclass_fields__)
+
     @property
     def last_attack(self) -> np.ndarray:
         """``ê(T−1)``: the attack estimate at the newest step (what Algorithm 1 subtracts)."""

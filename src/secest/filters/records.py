@@ -106,6 +106,10 @@ class Estimate:
         if self.x_secure is not None:
             self.x_secure.setflags(False)
 
+    def __reduce__(self):  # pickle, copy: rebuilt by __init__, its arrays read-only (as a packed
+        # record's are; the default reduction would set the unpickled, writable, arrays)
+        return self.__class__, tuple(getattr(self, name) for name in self.__dataclass_fields__)
+
 
 class StepLayout:
     """Where one filter step's float buffer holds the step's arrays (the compiled step writes it,

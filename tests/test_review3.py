@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from secest import DecodeResult, InputError, KalmanFilter, SecureKalmanFilter, StreamingDecoder
+from secest import InputError, KalmanFilter, SecureKalmanFilter, StreamingDecoder
 
 from .helpers import random_system
 
@@ -60,12 +60,30 @@ def test_a_handed_in_result_with_a_non_numeric_attack_is_an_input_error(correcti
         filt.step(Y[-1], decoded=odd)
 
 
-@pytest.mark.parametrize("dtype", [np.longdouble, np.float32, np.int64])
-def test_a_handed_in_attack_of_another_precision_is_subtracted_as_float64(dtype):
-    """``y − ê`` with a handed-in ``attack`` of another real dtype: a long double one made the
-    corrected row long double, which the compiled filter step rejected (``TypeError``: numba's
-    "No matching definition", or the entry point's unboxing); the step runs on the float64
-    row, as with the same attack in float64."""
+def test_a_handed_in_long_double_attack_is_an_input_error():
+    """``y − ê`` with a handed-in long double ``attack`` is a long double row, which the
+    compiled filter step rejects with a bare ``TypeError`` (numba's "No matching definition",
+    or an entry point's unboxing: its item size)."""
+    rng = np.random.default_rng(3)
+    sysm = random_system(rng, n=4, p=5)
+    T = 6
+    Y = _stream(rng, sysm, T + 1)
+    sd = StreamingDecoder(sysm, T, method="fast")
+    filt = SecureKalmanFilter(sysm, 0.01 * np.eye(4), 0.01 * np.eye(5), T, method=None,
+                              correction="subtract-all")
+    for y in Y[:-1]:
+        filt.step(y, decoded=sd.update(y))
+    res = sd.update(Y[-1])
+    odd = dataclasses.replace(res, attack=res.attack.astype(np.longdouble))
+    with pytest.raises(InputError, match="attack"):
+        filt.step(Y[-1], decoded=odd)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.int64, np.dtype(">f8")])
+def test_a_handed_in_attack_of_another_dtype_is_subtracted_as_float64(dtype):
+    """``y − ê`` with a handed-in ``attack`` of another real dtype of at most 64 bits: the
+    step runs on the float64 row, as with the same attack in float64 (the compiled step's
+    entry point reads the row as float64, unchecked)."""
     rng = np.random.default_rng(3)
     sysm = random_system(rng, n=4, p=5)
     T = 6

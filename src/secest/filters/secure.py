@@ -56,7 +56,6 @@ RESTART_AFTER = 10
 EXACT_METHODS = ("l0",)
 
 _OWN = object()  # step(): decode with the filter's own decoder
-_F64 = np.dtype(np.float64)  # (a float64 array's dtype is this object)
 
 
 class SecureKalmanFilter:
@@ -401,8 +400,6 @@ class SecureKalmanFilter:
         else:  # ỹ = y − ê; "subtract-flagged": ỹ_i = y_i − ê_i where flagged
             e_hat = res.last_attack if ok else kf._zeros
             y = y - (e_hat if correction == "subtract-all" else np.where(flagged, e_hat, 0.0))
-            if y.dtype is not _F64:  # (a handed-in attack of another precision: the compiled
-                y = y.astype(np.float64)  # step's entry point takes float64 rows only)
             est, n_missing, lost = kf._advance(y, u, flagged, False, record, predict)
         if self._fusion is not None and trusted:
             fused = self._fusion.fuse(res, kf.k - 1, test=self._started)
@@ -439,8 +436,7 @@ class SecureKalmanFilter:
         on) and whether it is trusted: with the bound ``q``, whether it is within the attack
         model (judged on the flags the filter acts on: its own at per-sensor tolerances, a
         caller's as given); else whether an exact method gave it (``own``: the filter's)."""
-        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone;
-            # a handed-in result's attacked is made already, by _check_decoded)
+        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone)
             exact = (self.method if own else res.method) in EXACT_METHODS
             return (res.last_attacked if own else res.attacked[-1]), exact
         if self._shared_tol is not None:
@@ -468,9 +464,8 @@ class SecureKalmanFilter:
         if (attacked := res.attacked).dtype != np.bool_ or attacked.shape != (T, p):  # (flags)
             raise InputError(f"decoded.attacked must be a boolean array of shape ({T}, {p}); "
                              f"got {attacked.dtype} of shape {attacked.shape}")
-        if res.attack.dtype.kind not in "biuf":  # (the corrected row y − ê: a real array)
-            raise InputError(f"decoded.attack must be a real numeric array; got dtype "
-                             f"{res.attack.dtype}")
+        if (e := res.attack.dtype).kind not in "biuf" or e.itemsize > 8:  # (y − ê: float64)
+            raise InputError(f"decoded.attack must be a real array of at most 64 bits; got {e}")
 
     def _start_from_window(self, res: DecodeResult, trusted: bool) -> bool:
         fit = self._window_fit(res, trusted)

@@ -141,3 +141,53 @@ def test_a_records_pickle_and_deep_copy_have_read_only_arrays(name, how):
         value = getattr(back, field.name)
         if isinstance(value, np.ndarray):
             assert not value.flags.writeable, field.name
+
+
+def test_the_kalman_entry_point_reads_every_row_form_as_its_contiguous_float64_copy():
+    """With the entry point (no dispatch, no type check beyond the item size), the filter's
+    rows and drops of every form the public API takes — strided, read-only, big-endian,
+    unaligned, lists, ints — give the records of their contiguous float64 copies (a guard for
+    the fix above: each is checked, or converted, before the compiled call)."""
+    from secest.filters import _numba_kalman
+
+    rng = np.random.default_rng(5)
+    sysm = random_system(rng, n=4, p=5, m=2)
+    a, b = (KalmanFilter(sysm, 0.01 * np.eye(4), 0.01 * np.eye(5)) for _ in range(2))
+    assert b._kernel is not _numba_kalman.predict_update
+
+    def odd(v, i):
+        if i == 0:
+            big = np.empty(2 * v.size, v.dtype)
+            big[::2] = v
+            return big[::2]
+        if i == 1:
+            ro = v.copy()
+            ro.setflags(write=False)
+            return ro
+        if i == 2:
+            return v.astype(v.dtype.newbyteorder(">")) if v.dtype != bool else list(v)
+        if i == 3 and v.dtype != bool:
+            raw = bytearray(v.size * 8 + 1)
+            un = np.ndarray(v.size, np.float64, buffer=raw, offset=1)
+            un[:] = v
+            return un
+        return list(v)
+
+    for k in range(60):
+        y, u = np.round(rng.normal(size=5), 2), rng.normal(size=2)
+        if k % 7 == 0:
+            y[k % 5] = np.nan
+        drop = rng.random(5) < 0.2
+        i = k % 5
+        if k % 2:
+            ea, eb = a.step(y.copy(), u.copy()), b.step(odd(y, i), odd(u, i))
+        else:
+            a.predict(u.copy())
+            b.predict(odd(u, i))
+            ea, eb = a.update(y.copy(), drop=drop.copy()), b.update(odd(y, i), drop=odd(drop, i))
+        for field in dataclasses.fields(ea):
+            want, got = getattr(ea, field.name), getattr(eb, field.name)
+            if isinstance(want, np.ndarray):
+                np.testing.assert_array_equal(got, want, err_msg=f"{k} {field.name}")
+            else:
+                assert got == want, (k, field.name)

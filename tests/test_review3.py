@@ -191,3 +191,26 @@ def test_the_kalman_entry_point_reads_every_row_form_as_its_contiguous_float64_c
                 np.testing.assert_array_equal(got, want, err_msg=f"{k} {field.name}")
             else:
                 assert got == want, (k, field.name)
+
+
+def test_a_packed_field_read_while_the_record_is_filled_is_made():
+    """``_packed``'s fill (repr, ==, hash, pickle, copy) pops the record's source before it
+    makes the missing fields, so a field read meanwhile (another thread: a monitor printing a
+    record while the filter reads it; here, deterministically, a maker that reads another
+    field) finds no source: ``AttributeError: ... no attribute '_source'``. (Seen with two
+    threads over 20000 ``PackedEstimate`` records at a 1 µs switch interval.)"""
+    from secest._packed import pack, packed_class
+
+    @dataclasses.dataclass(frozen=True)
+    class Pair:
+        a: int
+        b: int
+
+    # the source holds the record: maker ``a`` reads field ``b`` as another thread would
+    Packed = packed_class(Pair, {"a": lambda s: s[0].b + 1, "b": lambda s: 41}, name="Packed",
+                          doc="")
+    source = [None]
+    rec = source[0] = pack(Packed, source)
+    assert repr(rec) == "test_a_packed_field_read_while_the_record_is_filled_is_made.<locals>." \
+                        "Pair(a=42, b=41)"
+    assert (rec.a, rec.b) == (42, 41)

@@ -39,7 +39,11 @@ class _Field:
         # (no ``obj.__dict__``: reading it makes a dict of the instance's inline values, which
         # costs more than the rest of the read; the field is set past the frozen __setattr__,
         # into the instance, where the next read finds it before this non-data descriptor)
-        value = self.make(obj._source)
+        try:
+            source = obj._source
+        except AttributeError:  # filled meanwhile (another thread): the field is made
+            return obj.__dict__[self.name]
+        value = self.make(source)
         _SET(obj, self.name, value)
         return value
 
@@ -61,11 +65,14 @@ def packed_class(base: type, makers: Mapping[str, Callable[[object], object]], *
     def fill(obj) -> None:
         """Every field not yet made; ``obj`` is then a plain ``base``."""
         d = obj.__dict__
-        source = d.pop(_SOURCE)
+        source = d.get(_SOURCE, d)
+        if source is d:  # (filled already, by another thread)
+            return
         for field, make in order:
             if field not in d:
                 d[field] = make(source)
         _SET(obj, "__class__", base)
+        d.pop(_SOURCE, None)  # (after: a field read meanwhile still finds its source)
 
     def __new__(cls, *args, **kwargs):  # dataclasses.replace: a plain record
         return base(*args, **kwargs)

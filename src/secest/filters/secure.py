@@ -436,8 +436,7 @@ class SecureKalmanFilter:
         on) and whether it is trusted: with the bound ``q``, whether it is within the attack
         model (judged on the flags the filter acts on: its own at per-sensor tolerances, a
         caller's as given); else whether an exact method gave it (``own``: the filter's)."""
-        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone;
-            # a handed-in result's attacked is made already, by _check_decoded)
+        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone)
             exact = (self.method if own else res.method) in EXACT_METHODS
             return (res.last_attacked if own else res.attacked[-1]), exact
         if self._shared_tol is not None:
@@ -465,6 +464,8 @@ class SecureKalmanFilter:
         if (attacked := res.attacked).dtype != np.bool_ or attacked.shape != (T, p):  # (flags)
             raise InputError(f"decoded.attacked must be a boolean array of shape ({T}, {p}); "
                              f"got {attacked.dtype} of shape {attacked.shape}")
+        if (e := res.attack.dtype).kind not in "biuf" or e.itemsize > 8:  # (y − ê: float64)
+            raise InputError(f"decoded.attack must be a real array of at most 64 bits; got {e}")
 
     def _start_from_window(self, res: DecodeResult, trusted: bool) -> bool:
         fit = self._window_fit(res, trusted)

@@ -1,5 +1,6 @@
-"""Review 3 of the performance branches (one answer buffer per compiled step, packed results,
-compiled entry points): reproducers of the bugs found, each a small failing test."""
+"""What reaches a compiled kernel's entry point (which checks an array argument no further than
+its item size): handed-in results and rows of every form read as their float64 copies; the
+records made from one answer buffer stay frozen through pickle, copy and a concurrent fill."""
 
 import dataclasses
 

@@ -276,7 +276,7 @@ def bench_case(name, systems, T, q, windows, rng, quick):
             total = []
             batch = None
             cpu = []
-            for _ in range(2 if quick else 3):
+            for _ in range(2 if quick else 7):  # (a batch takes ~40 ms: its median over 7)
                 c0, t0 = time.process_time_ns(), time.perf_counter_ns()
                 batch = dec.decode_many(W[order])
                 total.append((time.perf_counter_ns() - t0) / 1e3)

@@ -12,7 +12,7 @@ repeats (a wait for a core lands in one repeat, not all); the figures are median
 The filters are ``make bench``'s (``SecureKalmanFilter(system, 1e-6 I, 1e-6 I, T)``: method
 ``fast``, drop-flagged, the gate, the start from the first window).
 
-    .venv/bin/python -m bench.bench_filter_step [--repeats 5] [--only random|quadrotor]
+    .venv/bin/python -m bench.bench_filter_step [--repeats 5] [--only random|quadrotor] [--T 100]
 """
 
 from __future__ import annotations
@@ -78,11 +78,11 @@ def report(name, best, compiled) -> None:
           f"{med[2] - med[0]:.1f} µs with the numpy one (target ≤ 15 µs)")
 
 
-def cases(only):
+def cases(only, T=T_RANDOM):
     """``(label, [(system, T, Ys), ...])`` of the streams timed (those of
-    ``bench.bench_streaming``)."""
+    ``bench.bench_streaming``; the random systems' at window length ``T``)."""
     if only != "quadrotor":
-        yield f"random systems T={T_RANDOM}", [(s, T_RANDOM, Ys) for s, Ys in bench_streams()]
+        yield f"random systems T={T}", [(s, T, Ys) for s, Ys in bench_streams(T=T)]
     if only == "random":
         return
     case = quadrotor_case()
@@ -101,10 +101,12 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5,
                     help="passes over each stream (every row keeps its best time)")
     ap.add_argument("--only", choices=("random", "quadrotor"), help="one of the two cases")
+    ap.add_argument("--T", type=int, choices=(16, 46, 100), default=T_RANDOM,
+                    help="the random systems' window length (make bench's cases)")
     args = ap.parse_args(argv)
     print("load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
           + f"; best of {args.repeats} repeats per row")
-    for label, streams in cases(args.only):
+    for label, streams in cases(args.only, args.T):
         runs = [time_rows(system, T, Ys, args.repeats) for system, T, Ys in streams]
         report(label, np.concatenate([b for b, _ in runs], axis=1), runs[0][1])
     return 0

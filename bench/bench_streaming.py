@@ -39,14 +39,18 @@ T_RANDOM = 46
 PER_SYSTEM = 200
 
 
-def bench_streams(seed: int = 2016) -> list[tuple]:
-    """``make bench``'s T = 46 streams: its rng draws the T = 16 case's systems and streams
-    first, then these (``(system, Ys)`` pairs, one per system)."""
+def bench_streams(seed: int = 2016, T: int = T_RANDOM) -> list[tuple]:
+    """``make bench``'s streams of its random-systems case at ``T`` (46 or 100): its rng draws
+    the cases before it (T = 16, then 46) first, then these (``(system, Ys)`` pairs, one per
+    system)."""
+    if T not in (16, 46, 100):
+        raise ValueError(f"T must be one of make bench's window lengths 16, 46, 100; got {T}")
     rng = np.random.default_rng(seed)
-    for system in [random_system(rng) for _ in range(5)]:
-        attacked_stream(rng, system, PER_SYSTEM + 16 - 1, 2)
+    for before in (16, 46)[: (16, 46, 100).index(T)]:
+        for system in [random_system(rng) for _ in range(5)]:
+            attacked_stream(rng, system, PER_SYSTEM + before - 1, 2)
     systems = [random_system(rng) for _ in range(5)]
-    return [(s, attacked_stream(rng, s, PER_SYSTEM + T_RANDOM - 1, 2)) for s in systems]
+    return [(s, attacked_stream(rng, s, PER_SYSTEM + T - 1, 2)) for s in systems]
 
 
 def time_stream(system, T, Ys, repeats):

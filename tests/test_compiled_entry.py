@@ -39,13 +39,16 @@ def test_the_kalman_step_calls_its_kernels_entry_point():
     assert kf._kernel is not _numba_kalman.predict_update
 
 
-@pytest.mark.parametrize("correction", ["subtract-all", "subtract-flagged"])
-def test_a_handed_in_result_with_a_non_numeric_attack_is_an_input_error(correction):
-    """A handed-in ``decoded=`` whose ``attack`` is an object array (of floats) makes the
-    corrected row ``y − ê`` an object array, which reaches the compiled filter step: numba's
-    dispatcher rejects it with a bare ``TypeError`` ("No matching definition"), and an entry
-    point (no dispatch; it checks an array's item size only, 8 bytes for an object pointer)
-    would read the pointers as floats. The result's arrays are checked (``_check_decoded``)."""
+@pytest.mark.parametrize(("correction", "dtype"), [
+    ("subtract-all", object), ("subtract-flagged", object), ("subtract-all", np.longdouble)])
+def test_a_handed_in_attack_that_is_not_a_real_float_of_64_bits_or_less_is_an_input_error(
+        correction, dtype):
+    """A handed-in ``decoded=`` whose ``attack`` is an object array (of floats) or long double
+    makes the corrected row ``y − ê`` of that dtype, which would reach the compiled filter
+    step: numba's dispatcher rejects it with a bare ``TypeError`` ("No matching definition"),
+    and an entry point (no dispatch; it checks an array's item size only, 8 bytes for an
+    object pointer) would read the pointers as floats. The result's arrays are checked
+    (``_check_decoded``)."""
     rng = np.random.default_rng(2)
     sysm = random_system(rng, n=4, p=5)
     T = 6
@@ -56,26 +59,7 @@ def test_a_handed_in_result_with_a_non_numeric_attack_is_an_input_error(correcti
     for y in Y[:-1]:
         filt.step(y, decoded=sd.update(y))
     res = sd.update(Y[-1])
-    odd = dataclasses.replace(res, attack=np.array(res.attack, dtype=object))
-    with pytest.raises(InputError, match="attack"):
-        filt.step(Y[-1], decoded=odd)
-
-
-def test_a_handed_in_long_double_attack_is_an_input_error():
-    """``y − ê`` with a handed-in long double ``attack`` is a long double row, which the
-    compiled filter step rejects with a bare ``TypeError`` (numba's "No matching definition",
-    or an entry point's unboxing: its item size)."""
-    rng = np.random.default_rng(3)
-    sysm = random_system(rng, n=4, p=5)
-    T = 6
-    Y = _stream(rng, sysm, T + 1)
-    sd = StreamingDecoder(sysm, T, method="fast")
-    filt = SecureKalmanFilter(sysm, 0.01 * np.eye(4), 0.01 * np.eye(5), T, method=None,
-                              correction="subtract-all")
-    for y in Y[:-1]:
-        filt.step(y, decoded=sd.update(y))
-    res = sd.update(Y[-1])
-    odd = dataclasses.replace(res, attack=res.attack.astype(np.longdouble))
+    odd = dataclasses.replace(res, attack=np.array(res.attack, dtype=dtype))
     with pytest.raises(InputError, match="attack"):
         filt.step(Y[-1], decoded=odd)
 

@@ -32,3 +32,18 @@ def entry_point(dispatcher, argtypes: tuple | None = None, args: tuple = ()) -> 
         return dispatcher.compile(argtypes)
     except Exception:  # (a numba whose dispatcher differs: the dispatcher, which types anew)
         return dispatcher
+
+
+class EntryPointCall:
+    """The compiled call of a streaming step (``fast``'s ``CompiledStep``, l0's ``L0Step``):
+    ``self._run`` starts as :meth:`_first_call`, which calls the kernel ``self._kernel``
+    through its dispatcher (which compiles it or loads it from the cache) and then puts the
+    kernel's :func:`entry_point` for that call's types in ``self._run``. A subclass declares
+    the two slots and guarantees that every later call passes the same types."""
+
+    __slots__ = ()
+
+    def _first_call(self, *args):
+        answer = self._kernel(*args)
+        self._run = entry_point(self._kernel, args=args)
+        return answer

@@ -439,7 +439,7 @@ def _dual_simplex_ws(Phi, PhiT, r0, perturb, basis, max_pivots, bound_tol, w, PB
         best = 0.0
         for a in range(n):
             v = abs(wB[a]) - 1.0
-            q2 = v * v / z[a]
+            q2 = v * v / max(z[a], _TINY)  # (z > 0 for an inverse; no division by an underflow)
             better = (v > bound_tol) & (q2 > best)
             lmax = a if better else lmax
             best = q2 if better else best

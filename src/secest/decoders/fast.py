@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._compiled import entry_point
+from .._compiled import EntryPointCall
 from .._validation import InputError, as_int
 from . import _lad_numpy
 from ._lad_numpy import (
@@ -347,7 +347,7 @@ class FastLAD(Method):
         return fig[:, 4]
 
 
-class CompiledStep:
+class CompiledStep(EntryPointCall):
     """One ``StreamingDecoder.update`` of a system without known inputs in one compiled call.
 
     Owns the stream's state (``state``: views ``(Y, ws, xs, bs)`` the ``StreamingDecoder``
@@ -392,21 +392,15 @@ class CompiledStep:
         wf, wi = _workspace(method._k, rows, n)
         self._m = method
         #: the compiled call: numba's dispatcher the first time, its entry point after
+        #: (:class:`secest._compiled.EntryPointCall`): every call's arguments have the first's
+        #: types (the step's buffers; a C-contiguous writeable float64 row of the stream's
+        #: length: ``StreamingDecoder`` passes no other)
         self._kernel = ks.stream_step
         self._run = self._first_call
         self._args = (method._prep, method._iopt, sf, si, wf, wi)
         #: the answer's buffer (x0, x_end, the attack, the figures, the flags): the result's
         self._size = answer_layout(rows, n)[-1]
         self.GENERAL, self._NOT_FINITE = ks.GENERAL, ks.NOT_FINITE
-
-    def _first_call(self, *args):
-        """The first call, through the dispatcher (which compiles or loads the kernel); the
-        later calls go to its entry point (:func:`secest._compiled.entry_point`): every call's
-        arguments have these types (the step's buffers; a C-contiguous writeable float64 row
-        of the stream's length: ``StreamingDecoder`` passes no other)."""
-        code = self._kernel(*args)
-        self._run = entry_point(self._kernel, args=args)
-        return code
 
     def __call__(self, y: np.ndarray) -> StepAnswer | StepOutcome | None:
         out = _empty(self._size)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._compiled import entry_point
+from .._compiled import EntryPointCall
 from ._numba_layout import answer_layout
 from .base import StepAnswer
 from .fast import StepOutcome
@@ -42,7 +42,7 @@ def single_message(total: int, worst: int, what: str, theorem: str | None, tol: 
     )
 
 
-class L0Step:
+class L0Step(EntryPointCall):
     """One ``StreamingDecoder.update`` of an l0 stream (no known inputs) in one compiled call.
 
     Owns the stream's state (``state``: views ``(Y, ws, xs, bs)``, the ring buffer and warm
@@ -88,8 +88,8 @@ class L0Step:
         #: the stream's ring buffer and warm state (views into the packed buffers)
         self.state = (sf[:m].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),
                       si[o_bs:o_st])
-        #: the compiled call: numba's dispatcher the first time, its entry point after (as
-        #: CompiledStep's)
+        #: the compiled call: numba's dispatcher the first time, its entry point after
+        #: (:class:`secest._compiled.EntryPointCall`; the row as CompiledStep's)
         self._kernel = k.stream_guess
         self._run = self._first_call
         self._args = (method._PhiT, sf, si)
@@ -98,13 +98,6 @@ class L0Step:
         self._theorem = method.theorem
         #: (total, worst, tol) -> the answer's (path, message)
         self._messages: dict[tuple, tuple[str, str]] = {}
-
-    def _first_call(self, *args):
-        """The first call, through the dispatcher; the later ones go to its entry point (see
-        :meth:`CompiledStep._first_call <secest.decoders.fast.CompiledStep._first_call>`)."""
-        answer = self._kernel(*args)
-        self._run = entry_point(self._kernel, args=args)
-        return answer
 
     def __call__(self, y: np.ndarray) -> StepAnswer | StepOutcome | None:
         out = np.empty(self._size)

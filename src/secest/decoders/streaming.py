@@ -161,9 +161,6 @@ class StreamingDecoder:
             # (read-only, strided: not ``carray``) is checked below and copied in _update:
             # numba would compile the step anew for its layout mid-stream (seconds)
             out = step(y)
-            if out.__class__ is StepAnswer and not self._n_nan:  # the common case
-                self._count += 1
-                return self._result(out, self._flat, None)
             if out is not None:
                 return self._stepped(out, y)
         y = as_row("y", y, self.system.n_sensors)
@@ -192,11 +189,7 @@ class StreamingDecoder:
         if step is not None and u is None and u_prev is None and self._count >= self._ready:
             if not y.flags.carray:  # the step is compiled for a contiguous, writeable row
                 y = y.copy()
-            out = step(y)
-            if out.__class__ is StepAnswer and not self._n_nan:  # (as in update)
-                self._count += 1
-                return self._result(out, self._flat, None)
-            return self._stepped(out, y)
+            return self._stepped(step(y), y)
         if nan_row is None:  # (a checked row: NaN entries make the sum NaN, nothing else does)
             total = sum(y.tolist())
             nan_row = total != total

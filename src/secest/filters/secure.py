@@ -436,16 +436,15 @@ class SecureKalmanFilter:
         on) and whether it is trusted: with the bound ``q``, whether it is within the attack
         model (judged on the flags the filter acts on: its own at per-sensor tolerances, a
         caller's as given); else whether an exact method gave it (``own``: the filter's)."""
-        if self._shared_tol is not None and self.q is None:  # (the newest step's flags alone)
-            exact = (self.method if own else res.method) in EXACT_METHODS
-            return (res.last_attacked if own else res.attacked[-1]), exact
-        if self._shared_tol is not None:
-            window = res.attacked
-        else:  # per-sensor tolerances: the decoder's flags are one number's
-            window = np.abs(res.attack) > self.attack_tol
-            window.setflags(False)  # the record's arrays are read-only
         if self.q is None:  # no bound: every answer's flags, l0's answers trusted
-            return window[-1], (self.method if own else res.method) in EXACT_METHODS
+            exact = (self.method if own else res.method) in EXACT_METHODS
+            if self._shared_tol is not None:  # the decoder's flags, the newest step's alone
+                return res.last_attacked, exact
+            return readonly(np.abs(res.last_attack) > self.attack_tol), exact  # per-sensor
+        # (per-sensor tolerances: the decoder's flags are one number's; the record's arrays are
+        # read-only)
+        window = res.attacked if self._shared_tol is not None else readonly(
+            np.abs(res.attack) > self.attack_tol)
         trusted = within_attack_model(window if self.decoder is not None else res.attacked,
                                       self.q)
         # an answer outside the attack model is not acted on: no flags (the gate alone), no

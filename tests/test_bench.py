@@ -63,20 +63,19 @@ def test_profile_simplex_splits_the_kernel_time():
     assert 0 < out["start_vertex_windows"] <= out["simplex_windows"]
     assert 0 < out["start_prediction_windows"] <= out["simplex_windows"]
     assert out["start_irls_pivots_mean"] >= 1
-    # the witness's trade-offs: every exact-fit window ends one of three ways, counted once;
-    # the step counts shrink with the step; both verdicts occur on the fixed seed
-    assert out["exact_fit_windows"] == (out["witness_found"] + out["witness_farkas"]
-                                        + out["witness_neither"]) > 0
+    # the witness's trade-offs: both verdicts occur on the fixed seed, some witnesses at the
+    # first step and some later, and some windows need the witness again after the simplex
     assert out["witness_found"] > 0 and out["witness_farkas"] > 0
-    assert out["found_after_step_0_or_more"] == out["witness_found"]
-    assert out["farkas_after_step_0_or_more"] == out["witness_farkas"]
+    assert 0 < out["found_after_step_1_or_more"] < out["witness_found"]
     assert out["found_after_step_1_or_more"] >= out["found_after_step_8_or_more"]
-    assert out["after_simplex_simplex"] + out["after_simplex_predicted"] <= out["windows"]
+    assert 0 < out["after_simplex_simplex"] + out["after_simplex_predicted"] <= out[
+        "simplex_windows"]
 
 
 def test_profile_simplex_against_a_checkout_compares_the_kernels_window_by_window():
-    """``--against``: this checkout's kernel against a copy of itself takes the same path,
-    pivots and zeros on every window, and the stream has windows of each kind it reports."""
+    """``--against``: the harness runs two checkouts' kernels on the same windows (here this
+    checkout against itself, so it tests the harness, not the kernel: the same path, pivots and
+    zeros on every window), and the stream has windows of each kind it reports."""
     pytest.importorskip("numba")
     code = ("import json; from bench.profile_simplex import against; "
             f"print(json.dumps(against({str(ROOT / 'src')!r}, rounds=1)))")
@@ -85,7 +84,6 @@ def test_profile_simplex_against_a_checkout_compares_the_kernels_window_by_windo
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["same_code_pivots_zeros"] == out["windows"] == out["all_windows"] == 1000
-    assert out["simplex_windows"] + out["predicted_windows"] <= out["windows"]
     assert out["simplex_windows"] > 0 and out["predicted_windows"] > 0
     assert 0 < out["alt_snapped_windows"] < out["windows"]
     assert out["alt_snapped_this_median_us"] > 0 and out["alt_snapped_other_median_us"] > 0

@@ -35,8 +35,7 @@ def test_the_kalman_step_calls_its_kernels_entry_point():
 
     sysm = random_system(np.random.default_rng(1), n=4, p=5)
     kf = KalmanFilter(sysm, 0.01 * np.eye(4), 0.01 * np.eye(5))
-    assert kf._kernel is not None
-    assert kf._kernel is not _numba_kalman.predict_update
+    assert kf._kernel in {o.entry_point for o in _numba_kalman.predict_update.overloads.values()}
 
 
 @pytest.mark.parametrize(("correction", "dtype"), [
@@ -89,7 +88,7 @@ def test_a_handed_in_attack_of_another_dtype_is_subtracted_as_float64(dtype):
 
 def _records():
     """A stream's results of every kind (packed, plain) and a filter's records (packed,
-    plain: the numpy step), each twice (one to pickle, one to deep-copy)."""
+    plain: the numpy step)."""
     rng = np.random.default_rng(4)
     sysm = random_system(rng, n=4, p=5)
     T = 6
@@ -138,7 +137,7 @@ def test_the_kalman_entry_point_reads_every_row_form_as_its_contiguous_float64_c
     rng = np.random.default_rng(5)
     sysm = random_system(rng, n=4, p=5, m=2)
     a, b = (KalmanFilter(sysm, 0.01 * np.eye(4), 0.01 * np.eye(5)) for _ in range(2))
-    assert b._kernel is not _numba_kalman.predict_update
+    assert b._kernel in {o.entry_point for o in _numba_kalman.predict_update.overloads.values()}
 
     def odd(v, i):
         if i == 0:

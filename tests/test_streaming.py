@@ -324,7 +324,7 @@ def test_the_compiled_step_calls_its_kernels_entry_point_after_the_first_call(me
     for y in Y[: T + 1]:
         a.update(y), b.update(y)
     step = a._step
-    assert step._run is not step._kernel and step._run != step._first_call
+    assert step._run in {o.entry_point for o in step._kernel.overloads.values()}
     b._step._run = b._step._kernel  # every call through the dispatcher
     F = np.asfortranarray(Y)
     for k in range(T + 1, len(Y)):

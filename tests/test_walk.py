@@ -76,7 +76,7 @@ def walk(monkeypatch):
         answered = isinstance(out, StepAnswer)
         if out is None or not answered and out.code == _numba_stream.GENERAL:
             return None
-        if answered:  # (HiGHS's fallback: carried by the front end)
+        if answered:  # (the step carried x0 to the window's end; HiGHS's fallback is no StepAnswer)
             c["end"][("fast", id(a[0]._m))] += 1
         return ("fast", id(a[0]._m))
 
@@ -86,7 +86,7 @@ def walk(monkeypatch):
         answered = isinstance(out, StepAnswer)
         if out is None or not answered and out.code == l0_step.L0Step.GENERAL:
             return None
-        if answered:  # (HiGHS's fallback: carried by the front end)
+        if answered:  # (the step carried x0 to the window's end; HiGHS's fallback is no StepAnswer)
             c["end"][("l0", id(a[0]._m))] += 1
         return ("l0", id(a[0]._m))
 

@@ -38,6 +38,7 @@ import argparse
 import os
 import platform
 import sys
+import threading
 import time
 import tracemalloc
 from pathlib import Path
@@ -281,6 +282,9 @@ def bench_case(name, systems, T, q, windows, rng, quick):
                 batch = dec.decode_many(W[order])
                 total.append((time.perf_counter_ns() - t0) / 1e3)
                 cpu.append((time.process_time_ns() - c0) / 1e3)
+                if isinstance(dec, _Pair):  # 2N windows in the time; CPU: the threads' mean
+                    total[-1] /= 2
+                    cpu[-1] = dec.thread_cpu_us
             ok = [_at_optimum(st, o, r) for st, o, r in
                   zip(batch.status, batch.objective, np.asarray(ref)[order], strict=True)]
             # one "time" per repeat: the batch's total, divided by the pooled N below
@@ -298,6 +302,11 @@ def bench_case(name, systems, T, q, windows, rng, quick):
             fast2.decode_many(W[:4])
             batched("batched decode_many, 2 threads", fast2, every,
                     per_mean + "; two cores, throughput")
+            other = secest.SecureDecoder(system, T, method="fast")
+            other.decode_many(W[:3])
+            batched("two decoders on two Python threads at once", _Pair(fast, other), every,
+                    per_mean + " (each thread decodes all N); each thread's CPU time / N: what"
+                    " the host gives a core while both run")
     rows = []
     N = per * len(systems)
     for label, e in acc.items():
@@ -325,6 +334,31 @@ def bench_case(name, systems, T, q, windows, rng, quick):
     return {"case": name, "T": T, "q": q, "n": systems[0].n_states, "p": systems[0].n_sensors,
             "windows": N, "systems": len(systems), "rows": rows,
             "filter_overhead_us": overhead}, data
+
+
+class _Pair:
+    """Two decoders, each on its own Python thread, decoding the same windows at once (the
+    compiled batch releases the GIL): ``decode_many`` returns the first's answer; the wall time
+    covers both (2N windows), ``thread_cpu_us`` is the mean of the two threads' CPU time."""
+
+    def __init__(self, a, b):
+        self.decoders = (a, b)
+        self.thread_cpu_us = 0.0
+
+    def decode_many(self, W):
+        out, cpu = [None, None], [0, 0]
+
+        def run(i):
+            c0 = time.thread_time_ns()
+            out[i] = self.decoders[i].decode_many(W)
+            cpu[i] = time.thread_time_ns() - c0
+
+        t = threading.Thread(target=run, args=(1,))
+        t.start()
+        run(0)
+        t.join()
+        self.thread_cpu_us = (cpu[0] + cpu[1]) / 2e3
+        return out[0]
 
 
 def _warm(fn, W):

@@ -6,6 +6,7 @@ equal to the truth where the optimum is the true attack (then the optimum is uni
 """
 
 import importlib.util
+import os
 
 import numpy as np
 import pytest
@@ -471,6 +472,69 @@ def test_batch_threads_order_and_shift_guess_agree():
         assert set(batch.path) <= FAST_PATHS | {"highs-fallback"}
     # consecutive windows find the exact fits by the shift guess, not by IRLS
     assert one.path.count("fast-predict") >= shuf.path.count("fast-predict")
+
+
+def _attacked_windows(rng, sys, T, N):
+    x = rng.normal(size=sys.n_states)
+    p = sys.n_sensors
+    Y = np.empty((T + N, p))
+    for k in range(T + N):
+        y = sys.C @ x
+        idx = rng.choice(p, size=2, replace=False)
+        y[idx] += rng.normal(size=2) * 100 * (1 + np.abs(y).max())
+        Y[k], x = y, sys.A @ x
+    return np.array([Y[i : i + T] for i in range(N)])
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_one_decoder_on_two_python_threads_gives_each_batch_its_own_answer():
+    """The compiled batch releases the GIL, so its scratch must be its own: one decoder shared
+    by two threads decoding different batches at once gives, every time, the answers it gives
+    each batch alone (a workspace shared between runs would mix the two)."""
+    import threading
+
+    from secest.decoders import _fast_numba
+
+    # nogil is what lets the threads run at once: the batch kernels must keep it
+    assert _fast_numba.batch_kernel.targetoptions.get("nogil") is True
+    assert _fast_numba.batch_kernel_parallel.targetoptions.get("nogil") is True
+    rng = np.random.default_rng(5)
+    sys = random_system(rng, n=10, p=5)
+    T = 46
+    dec = SecureDecoder(sys, T, method="fast", engine="numba")
+    batches = [_attacked_windows(rng, sys, T, 60) for _ in range(2)]
+    alone = [dec.decode_many(W) for W in batches]
+    got = [[], []]
+
+    def run(i):
+        for _ in range(6):
+            got[i].append(dec.decode_many(batches[i]))
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for i in range(2):
+        assert len(got[i]) == 6
+        for res in got[i]:
+            np.testing.assert_array_equal(res.x0, alone[i].x0)
+            np.testing.assert_array_equal(res.objective, alone[i].objective)
+            assert res.path == alone[i].path
+
+
+def test_numba_pool_threads_sleep_between_batches_unless_the_caller_chose(monkeypatch):
+    """libgomp spins an idle pool thread for milliseconds by default (a core taken from the
+    next batch): secest asks for PASSIVE before numba's pool starts, but keeps a caller's own
+    OMP_WAIT_POLICY."""
+    from secest.decoders import fast
+
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    fast._load_numba()
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    fast._load_numba()
+    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
 
 
 def test_bad_options_raise():

@@ -283,15 +283,17 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
                     npref = _next_rows(Bases[k], block, m, pref)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def batch_kernel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv):
-    """window_kernel over the rows of R, one window after another (one core)."""
+    """window_kernel over the rows of R, one window after another (one core). Releases the GIL
+    (its workspace is its own: :func:`_batch_range`), so decoders on several Python threads
+    decode at once; so does the parallel kernel below."""
     _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, 0, R.shape[0])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)
 def batch_kernel_parallel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt,
                           fopt, col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv,
                           chunks):

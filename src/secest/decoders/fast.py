@@ -35,6 +35,8 @@ compiled batch over cores. Measured speed: ``docs/performance.md`` (``make bench
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from .._compiled import EntryPointCall
@@ -105,8 +107,18 @@ def _numba_threads() -> int:
     return int(numba.config.NUMBA_NUM_THREADS)
 
 
+#: OpenMP's wait policy for numba's thread pool unless the caller chose one: ``PASSIVE`` puts a
+#: pool thread to sleep when a parallel batch ends; libgomp's default spins it for milliseconds,
+#: which took a core from whatever ran next (a single-threaded batch on another Python thread
+#: ran at ~0.4× its speed after a ``threads=2`` batch: docs/performance.md). Read by libgomp when
+#: it loads (numba's first parallel call), so it is set before that; an OpenMP runtime loaded
+#: earlier keeps its own.
+OMP_WAIT_POLICY = "PASSIVE"
+
+
 def _load_numba():
     """The compiled kernels, or None when numba is not installed (the numpy path then runs)."""
+    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
     try:
         from . import _fast_numba, _numba_stream  # noqa: F401  (the streaming step too)
     except ImportError:
@@ -114,9 +126,10 @@ def _load_numba():
     return _fast_numba
 
 
-#: The window kernel's workspaces by (rows, n): compiled kernels run holding the GIL (none is
-#: ``nogil``), so one workspace serves every decoder of a shape in a process, and it stays in
-#: cache across many streams (the batch loops carve their own, one per thread)
+#: The window kernel's workspaces by (rows, n): the single-window and streaming kernels run
+#: holding the GIL, so one workspace serves every decoder of a shape in a process, and it stays
+#: in cache across many streams (the batch kernels carve their own, one per run, and release the
+#: GIL: ``decode_many`` on several Python threads runs in parallel)
 _WORKSPACES: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
 
@@ -150,7 +163,8 @@ class FastLAD(Method):
     threads : int, optional
         Threads for :meth:`solve_batch` with numba (default 1: one core). More split the batch
         into that many contiguous runs of windows decoded in parallel (capped at numba's
-        thread count).
+        thread count). The compiled batch releases the GIL either way: decoders called from
+        separate Python threads (one per vehicle, say) decode at once.
 
     Raises
     ------

@@ -13,10 +13,13 @@ fast answers. Every decoder answers two windows (a stream: a window and two step
 timing, so imports, numba's cache load and HiGHS's first call are not in the figures.
 Batched rows: the sliding windows in order on one thread (``decode_many`` guesses each from its
 predecessor), the same windows shuffled (no window follows its predecessor: the figure for
-independent windows), and in order on two threads (windows/s on 2 cores); their time is the batch
-total / N (a mean, so only the median over repeats is shown). The CPU columns are thread CPU time (a
-batch: process CPU time, every thread) over the same calls: on a loaded machine the wall-time
-tail holds the waits for a core, the CPU tail only the decoder's own work.
+independent windows), in order on two threads (windows/s on 2 cores), and by two decoders at
+once, each on its own Python thread (the compiled batch releases the GIL: what a server with one
+decoder per vehicle gets from two cores; the time is the wall time / 2N, the CPU column each
+thread's); their time is the batch total / N (a mean, so only the median over repeats is
+shown). The CPU columns are thread CPU time (a batch: process CPU time, every thread) over the
+same calls: on a loaded machine the wall-time tail holds the waits for a core, the CPU tail only
+the decoder's own work.
 ``SecureKalmanFilter.step`` is timed on the streaming row's measurements: the difference of the
 medians is what the filter adds to its decode. Then the memory of one stream and a profile of
 where the streaming path's time goes. The table is also written as JSON (``--out``, default
@@ -25,7 +28,6 @@ solve and Φᵀw timed here).
 
 BLAS runs single-threaded (``OPENBLAS_NUM_THREADS=1``, ``OMP_NUM_THREADS=1``, set by the
 ``bench`` package before numpy is imported, for this process only): the figures are per window
-on one core.
 on one core.
 Timing is never a test: ``make test`` checks exactness only.
 
@@ -304,7 +306,7 @@ def bench_case(name, systems, T, q, windows, rng, quick):
                     per_mean + "; two cores, throughput")
             other = secest.SecureDecoder(system, T, method="fast")
             other.decode_many(W[:3])
-            batched("two decoders on two Python threads at once", _Pair(fast, other), every,
+            batched("batched, two decoders on two Python threads", _Pair(fast, other), every,
                     per_mean + " (each thread decodes all N); each thread's CPU time / N: what"
                     " the host gives a core while both run")
     rows = []

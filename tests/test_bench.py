@@ -117,3 +117,17 @@ def test_bench_mitm_decodes_counts_one_decode_per_window_and_method_when_shared(
     # and KF+SE with l0
     assert out["decodes_per_window"]["own"] == {"fast": 4.0, "l0": 2.0}
     assert out["kfse_position_rmse"]["shared"] == out["kfse_position_rmse"]["own"]
+
+
+def test_bench_threads_runs_every_row_with_every_answer_at_the_optimum():
+    pytest.importorskip("numba")
+    proc = subprocess.run([sys.executable, "-m", "bench.bench_threads", "--rounds", "1"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.splitlines()
+    rows = [ln for ln in lines if ln.startswith(("1 thread", "threads=2", "two decoders",
+                                                  "the same, after"))]
+    assert len(rows) == 4
+    assert all(ln.rstrip().endswith("100.0%") for ln in rows), rows
+    procs = next(ln for ln in lines if ln.startswith("two processes at once"))
+    assert len(procs.split()[-1].split("/")) == 2  # each worker's µs per window

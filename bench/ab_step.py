@@ -135,7 +135,8 @@ def _spawn(src: Path, windows: int) -> subprocess.Popen:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bench.ab_step",
+                                 description=__doc__.split("\n\n")[0])
     ap.add_argument("--old", type=Path, help="the other checkout's src directory")
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--windows", type=int, default=150)

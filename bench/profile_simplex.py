@@ -371,15 +371,24 @@ def against(other_src: str, rounds: int = 7) -> dict:
     return out
 
 
-if __name__ == "__main__":
-    import sys
+def cli(argv=None) -> int:
+    """``python -m bench.profile_simplex [--starts] [--against <checkout>/src [--rounds 7]]``."""
+    import argparse
 
-    argv = sys.argv[1:]
-    if "--against" in argv:
-        rounds = int(argv[argv.index("--rounds") + 1]) if "--rounds" in argv else 7
-        result = against(argv[argv.index("--against") + 1], rounds)
-    else:
-        result = main(starts="--starts" in argv)
+    ap = argparse.ArgumentParser(prog="python -m bench.profile_simplex",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--starts", action="store_true",
+                    help="also the pivots from every start the kernel could take")
+    ap.add_argument("--against", metavar="SRC",
+                    help="another checkout's src: an in-process A/B of the two kernels")
+    ap.add_argument("--rounds", type=int, default=7, help="rounds of the A/B (default 7)")
+    args = ap.parse_args(argv)
+    result = against(args.against, args.rounds) if args.against else main(starts=args.starts)
     for key, val in result.items():
         print(f"{key:34s} {val:10.3f}" if key.endswith("ratio") else f"{key:34s} {val:10.1f}"
               if isinstance(val, float) else f"{key:34s} {val:10d}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())

@@ -131,3 +131,21 @@ def test_bench_threads_runs_every_row_with_every_answer_at_the_optimum():
     assert all(ln.rstrip().endswith("100.0%") for ln in rows), rows
     procs = next(ln for ln in lines if ln.startswith("two processes at once"))
     assert len(procs.split()[-1].split("/")) == 2  # each worker's µs per window
+
+
+def test_pivot_rules_gain_kernel_with_one_candidate_is_the_decoders_simplex():
+    """bench._pivot_gain repeats the decoder's dual simplex with one rule changed; with one
+    candidate row its rule is the decoder's (dual steepest edge), so it must take the decoder's
+    pivots on every window, or its gain-k figures compare two implementations, not two rules."""
+    pytest.importorskip("numba")
+    import numpy as np
+    from bench._pivot_gain import gain_simplex, run_kernel
+    from bench.pivot_rules import capture
+
+    windows = capture(1, 60)
+    assert len(windows) >= 20
+    for Phi, r, pert, basis in windows:
+        PhiT = np.ascontiguousarray(Phi.T)
+        want = run_kernel(Phi, PhiT, r, pert, basis, 0)
+        assert want > 0
+        assert gain_simplex(Phi, PhiT, r, pert, basis, 1) == want

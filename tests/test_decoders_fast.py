@@ -495,6 +495,7 @@ def test_one_decoder_on_two_python_threads_gives_each_batch_its_own_answer():
 
     from secest.decoders import _fast_numba
 
+    repeats = 25  # a buffer shared between runs shows in most of them, not every one
     # nogil is what lets the threads run at once: the batch kernels must keep it
     assert _fast_numba.batch_kernel.targetoptions.get("nogil") is True
     assert _fast_numba.batch_kernel_parallel.targetoptions.get("nogil") is True
@@ -505,9 +506,11 @@ def test_one_decoder_on_two_python_threads_gives_each_batch_its_own_answer():
     batches = [_attacked_windows(rng, sys, T, 60) for _ in range(2)]
     alone = [dec.decode_many(W) for W in batches]
     got = [[], []]
+    start = threading.Barrier(2)
 
     def run(i):
-        for _ in range(6):
+        start.wait()  # both threads decode from the same moment
+        for _ in range(repeats):
             got[i].append(dec.decode_many(batches[i]))
 
     threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
@@ -516,9 +519,10 @@ def test_one_decoder_on_two_python_threads_gives_each_batch_its_own_answer():
     for t in threads:
         t.join()
     for i in range(2):
-        assert len(got[i]) == 6
+        assert len(got[i]) == repeats
         for res in got[i]:
             np.testing.assert_array_equal(res.x0, alone[i].x0)
+            np.testing.assert_array_equal(res.attack, alone[i].attack)
             np.testing.assert_array_equal(res.objective, alone[i].objective)
             assert res.path == alone[i].path
 

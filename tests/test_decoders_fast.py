@@ -527,6 +527,48 @@ def test_one_decoder_on_two_python_threads_gives_each_batch_its_own_answer():
             assert res.path == alone[i].path
 
 
+def test_one_decoder_on_threads_keeps_its_missing_row_cache():
+    """Windows with missing entries go through the decoder's cache of methods by missing pattern
+    (Python, between the compiled batches): threads sharing a decoder evict from it at once, and
+    one must not pop the oldest key another thread popped already (KeyError, or 'dictionary
+    changed size during iteration'). A short switch interval makes the interleaving likely."""
+    import sys as _sys
+    import threading
+
+    from secest.decoders import secure
+
+    rng = np.random.default_rng(0)
+    system = random_system(rng, n=4, p=5)
+    T = 8
+    dec = SecureDecoder(system, T, method="fast")
+    Y = rng.normal(size=(20, T, 5))
+    errors = []
+
+    def run(i):
+        r = np.random.default_rng(i)
+        try:
+            for _ in range(150):
+                W = Y.copy()
+                for k in range(W.shape[0]):
+                    W[k, r.integers(T), r.integers(5)] = np.nan
+                dec.decode_many(W)
+        except Exception as e:  # noqa: BLE001  (any error on a thread is the failure)
+            errors.append(repr(e))
+
+    interval = _sys.getswitchinterval()
+    _sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=run, args=(i,)) for i in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        _sys.setswitchinterval(interval)
+    assert errors == []
+    assert len(dec._by_mask) <= secure._MASK_CACHE_SIZE
+
+
 def test_numba_pool_threads_sleep_between_batches_unless_the_caller_chose(monkeypatch):
     """libgomp spins an idle pool thread for milliseconds by default (a core taken from the
     next batch): secest asks for PASSIVE before numba's pool starts, but keeps a caller's own

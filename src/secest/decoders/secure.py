@@ -11,6 +11,7 @@ carries ``x0`` itself).
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import numpy as np
 
@@ -43,6 +44,9 @@ DEFAULT_METHOD = "fast"
 #: Default threshold for ``attacked``: ``|Ê| > ATTACK_RTOL · ‖Y − ΓU‖∞`` of the window.
 ATTACK_RTOL = 1e-6
 _MASK_CACHE_SIZE = 32
+#: guards every decoder's mask cache while it evicts and inserts (a decoder shared by threads:
+#: the oldest key read by one thread could be popped by another; a module lock pickles)
+_MASK_LOCK = threading.Lock()
 _TINY = np.finfo(float).tiny
 #: ``x_end`` is computed without an overflow guard while ``max|x0| · max row sum |A^(T−1)|``
 #: stays below this (no partial sum can then overflow; the guard costs more than the product)
@@ -244,9 +248,10 @@ class SecureDecoder:
                 method = self._cls(
                     Window(Phi, rows, self.horizon, self.system.n_sensors), **self.options
                 )
-            if len(self._by_mask) >= _MASK_CACHE_SIZE:
-                self._by_mask.pop(next(iter(self._by_mask)))
-            self._by_mask[key] = method
+            with _MASK_LOCK:
+                if len(self._by_mask) >= _MASK_CACHE_SIZE:
+                    self._by_mask.pop(next(iter(self._by_mask)))
+                self._by_mask[key] = method
         return method
 
     # -- decoding -----------------------------------------------------------------------------

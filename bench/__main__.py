@@ -287,8 +287,9 @@ def bench_case(name, systems, T, q, windows, rng, quick):
                 if isinstance(dec, _Pair):  # 2N windows in the time; CPU: the threads' mean
                     total[-1] /= 2
                     cpu[-1] = dec.thread_cpu_us
-            ok = [_at_optimum(st, o, r) for st, o, r in
-                  zip(batch.status, batch.objective, np.asarray(ref)[order], strict=True)]
+            answers = [batch, dec.second] if isinstance(dec, _Pair) else [batch]
+            ok = [_at_optimum(st, o, r) for b in answers for st, o, r in
+                  zip(b.status, b.objective, np.asarray(ref)[order], strict=True)]
             # one "time" per repeat: the batch's total, divided by the pooled N below
             add(label, total, ok, list(batch.path), note, per_window=False, cpu=cpu)
 
@@ -340,12 +341,14 @@ def bench_case(name, systems, T, q, windows, rng, quick):
 
 class _Pair:
     """Two decoders, each on its own Python thread, decoding the same windows at once (the
-    compiled batch releases the GIL): ``decode_many`` returns the first's answer; the wall time
-    covers both (2N windows), ``thread_cpu_us`` is the mean of the two threads' CPU time."""
+    compiled batch releases the GIL): ``decode_many`` returns the first's answer (the second's
+    is ``second``); the wall time covers both (2N windows), ``thread_cpu_us`` is the mean of
+    the two threads' CPU time."""
 
     def __init__(self, a, b):
         self.decoders = (a, b)
         self.thread_cpu_us = 0.0
+        self.second = None  # the second decoder's answer of the last call (checked too)
 
     def decode_many(self, W):
         out, cpu = [None, None], [0, 0]
@@ -360,6 +363,7 @@ class _Pair:
         run(0)
         t.join()
         self.thread_cpu_us = (cpu[0] + cpu[1]) / 2e3
+        self.second = out[1]
         return out[0]
 
 

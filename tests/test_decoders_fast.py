@@ -569,18 +569,38 @@ def test_one_decoder_on_threads_keeps_its_missing_row_cache():
     assert len(dec._by_mask) <= secure._MASK_CACHE_SIZE
 
 
-def test_numba_pool_threads_sleep_between_batches_unless_the_caller_chose(monkeypatch):
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("caller", [None, "ACTIVE"])
+def test_numba_pool_starts_asleep_unless_the_caller_chose(monkeypatch, caller):
     """libgomp spins an idle pool thread for milliseconds by default (a core taken from the
-    next batch): secest asks for PASSIVE before numba's pool starts, but keeps a caller's own
-    OMP_WAIT_POLICY."""
-    from secest.decoders import fast
+    next batch) and reads OMP_WAIT_POLICY once, when numba's pool first launches: the first
+    threads=2 batch runs with PASSIVE unless the caller set the variable, and the caller's
+    environment is as it was afterwards (no PASSIVE left for child processes)."""
+    from secest.decoders import _fast_numba, fast
 
-    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
-    fast._load_numba()
-    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
-    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
-    fast._load_numba()
-    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+    seen = []
+    real = _fast_numba.batch_kernel_parallel
+
+    def spy(*args):
+        seen.append(os.environ.get("OMP_WAIT_POLICY"))
+        real(*args)
+
+    monkeypatch.setattr(_fast_numba, "batch_kernel_parallel", spy)
+    monkeypatch.setattr(fast, "_POOL_STARTED", False)
+    if caller is None:
+        monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    else:
+        monkeypatch.setenv("OMP_WAIT_POLICY", caller)
+    rng = np.random.default_rng(2)
+    sys = random_system(rng, n=4, p=5)
+    W = _attacked_windows(rng, sys, 8, 6)
+    dec = SecureDecoder(sys, 8, method="fast", engine="numba", threads=2)
+    if fast._numba_threads() < 2:
+        pytest.skip("numba has one thread here: no parallel batch")
+    for _ in range(2):
+        dec.decode_many(W)
+    assert seen == [caller or "PASSIVE", caller]  # the first launch only
+    assert os.environ.get("OMP_WAIT_POLICY") == caller
 
 
 def test_bad_options_raise():

@@ -36,6 +36,7 @@ compiled batch over cores. Measured speed: ``docs/performance.md`` (``make bench
 from __future__ import annotations
 
 import os
+import threading
 
 import numpy as np
 
@@ -109,16 +110,37 @@ def _numba_threads() -> int:
 
 #: OpenMP's wait policy for numba's thread pool unless the caller chose one: ``PASSIVE`` puts a
 #: pool thread to sleep when a parallel batch ends; libgomp's default spins it for milliseconds,
-#: which took a core from whatever ran next (a single-threaded batch on another Python thread
-#: ran at ~0.4× its speed after a ``threads=2`` batch: docs/performance.md). Read by libgomp when
-#: it loads (numba's first parallel call), so it is set before that; an OpenMP runtime loaded
-#: earlier keeps its own.
+#: which took a core from whatever ran next (two decoders on two Python threads ran at 0.58–0.73×
+#: right after a ``threads=2`` batch: docs/performance.md, "Two cores"). libgomp reads it once,
+#: when it loads (numba's first parallel launch), so it is set around that first launch only and
+#: the environment restored after it (child processes and later libraries see the caller's); an
+#: OpenMP runtime that another library loaded earlier keeps its own.
 OMP_WAIT_POLICY = "PASSIVE"
+_POOL_LOCK = threading.Lock()
+_POOL_STARTED = False
+
+
+def _parallel(kernel, *args) -> None:
+    """``kernel(*args)`` (a parallel batch kernel); the first in the process with
+    ``OMP_WAIT_POLICY`` set to :data:`OMP_WAIT_POLICY` when the caller has not set it."""
+    global _POOL_STARTED
+    if _POOL_STARTED:
+        kernel(*args)
+        return
+    with _POOL_LOCK:
+        ours = not _POOL_STARTED and "OMP_WAIT_POLICY" not in os.environ
+        if ours:
+            os.environ["OMP_WAIT_POLICY"] = OMP_WAIT_POLICY
+        try:
+            kernel(*args)
+        finally:
+            _POOL_STARTED = True
+            if ours:
+                os.environ.pop("OMP_WAIT_POLICY", None)
 
 
 def _load_numba():
     """The compiled kernels, or None when numba is not installed (the numpy path then runs)."""
-    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
     try:
         from . import _fast_numba, _numba_stream  # noqa: F401  (the streaming step too)
     except ImportError:
@@ -354,7 +376,7 @@ class FastLAD(Method):
                 self._rinv)
         chunks = min(self.threads, _numba_threads(), N)
         if chunks > 1:
-            k.batch_kernel_parallel(*args, chunks)
+            _parallel(k.batch_kernel_parallel, *args, chunks)
         else:
             k.batch_kernel(*args)
         gap[:] = fig[:, 3]  # (the batch loop re-checked each certificate: FAILED if not met)

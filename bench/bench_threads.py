@@ -115,7 +115,12 @@ def two_processes(rounds: int) -> list[float]:
     """Two single-threaded workers at once; each one's median µs per window."""
     cmd = [sys.executable, "-m", "bench.bench_threads", "--child", "--rounds", str(rounds)]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True) for _ in range(2)]
-    return [float(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+    outs = [p.communicate()[0].strip().splitlines() for p in procs]
+    for p, out in zip(procs, outs, strict=True):
+        if p.returncode != 0 or not out:
+            raise SystemExit(f"bench.bench_threads: a two-processes worker failed (exit code "
+                             f"{p.returncode}); run it alone: {' '.join(cmd)}")
+    return [float(out[-1]) for out in outs]
 
 
 def main(argv=None) -> int:

@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     print(f"{'two processes at once':36} {total:10.0f} {'/'.join(f'{p:.1f}' for p in per):>14}"
           f" {'':>15}")
     print("(CPU µs/window: CPU time per window decoded, of the threads that decoded it — "
-          "threads=2: the process's, a spinning pool thread included; two processes: each "
+          "threads=2: the process's, so a pool thread left spinning counts; two processes: each "
           "one's wall µs per window)")
     return 0
 

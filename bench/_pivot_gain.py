@@ -1,7 +1,13 @@
 """The compiled dual simplex of ``secest.decoders._numba_simplex`` with one change, for
 ``bench.pivot_rules``: the leaving row is the one, among the ``top`` best by dual steepest edge,
 whose long step gains the most dual objective (each tried: its direction, ``α = Φd`` and
-ratio test). ``top = 1`` is the decoder's rule. Bench only: the decoder does not use it."""
+ratio test). ``top = 1`` is the decoder's rule. Bench only: the decoder does not use it.
+
+The pivot's update after the ratio test repeats ``_dual_simplex_ws``'s lines. Sharing them as
+one compiled function cost the decoder's simplex windows 0.7–1.0% inlined and 1.9% as a call
+(``python -m bench.profile_simplex --against``, paired), so the copy stays here;
+``tests/test_bench.py::test_pivot_rules_gain_kernel_with_one_candidate_is_the_decoders_simplex``
+holds it to the decoder's pivots."""
 
 from __future__ import annotations
 

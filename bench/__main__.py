@@ -286,7 +286,7 @@ def bench_case(name, systems, T, q, windows, rng, quick):
                 cpu.append((time.process_time_ns() - c0) / 1e3)
                 if isinstance(dec, _Pair):  # 2N windows in the time; CPU: the threads' mean
                     total[-1] /= 2
-                    cpu[-1] = dec.thread_cpu_us
+                    cpu[-1] = sum(dec.cpu_ns) / 2e3
             answers = [batch, dec.second] if isinstance(dec, _Pair) else [batch]
             ok = [_at_optimum(st, o, r) for b in answers for st, o, r in
                   zip(b.status, b.objective, np.asarray(ref)[order], strict=True)]
@@ -341,14 +341,14 @@ def bench_case(name, systems, T, q, windows, rng, quick):
 
 class _Pair:
     """Two decoders, each on its own Python thread, decoding the same windows at once (the
-    compiled batch releases the GIL): ``decode_many`` returns the first's answer (the second's
-    is ``second``); the wall time covers both (2N windows), ``thread_cpu_us`` is the mean of
-    the two threads' CPU time."""
+    compiled batch releases the GIL): ``decode_many`` returns the first's answer, ``second``
+    holds the second's and ``cpu_ns`` each thread's CPU time of the last call (the wall time
+    covers both: 2N windows)."""
 
     def __init__(self, a, b):
         self.decoders = (a, b)
-        self.thread_cpu_us = 0.0
-        self.second = None  # the second decoder's answer of the last call (checked too)
+        self.second = None
+        self.cpu_ns = (0, 0)
 
     def decode_many(self, W):
         out, cpu = [None, None], [0, 0]
@@ -362,8 +362,7 @@ class _Pair:
         t.start()
         run(0)
         t.join()
-        self.thread_cpu_us = (cpu[0] + cpu[1]) / 2e3
-        self.second = out[1]
+        self.second, self.cpu_ns = out[1], tuple(cpu)
         return out[0]
 
 

@@ -31,7 +31,6 @@ import argparse
 import os
 import subprocess
 import sys
-import threading
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -40,7 +39,7 @@ import numpy as np  # noqa: E402
 
 import secest  # noqa: E402
 
-from .__main__ import sliding_windows  # noqa: E402
+from .__main__ import _Pair, sliding_windows  # noqa: E402
 from .bench_streaming import T_RANDOM, bench_streams  # noqa: E402
 
 
@@ -59,22 +58,6 @@ def _cases(pool: bool = True):
     return out
 
 
-def _pair(a, b, W):
-    """a and b decode W at once on two Python threads: (answers, (cpu_a, cpu_b) ns)."""
-    res, cpu = [None, None], [0, 0]
-
-    def run(i, dec):
-        c0 = time.thread_time_ns()
-        res[i] = dec.decode_many(W)
-        cpu[i] = time.thread_time_ns() - c0
-
-    t = threading.Thread(target=run, args=(1, b))
-    t.start()
-    run(0, a)
-    t.join()
-    return res, cpu
-
-
 def _round(cases, row):
     """One round of ``row`` over every system: (wall ns, windows, [thread cpu ns], answers)."""
     wall, windows, cpu, answers = 0, 0, [], []
@@ -85,8 +68,9 @@ def _round(cases, row):
         clock = time.process_time_ns if row == "two" else time.thread_time_ns
         c0 = clock()
         if row in ("pair", "after"):
-            got, c = _pair(one, other, W)
-            cpu.extend(c)
+            pair = _Pair(one, other)
+            got = [pair.decode_many(W), pair.second]
+            cpu.extend(pair.cpu_ns)
             windows += 2 * len(W)
         else:
             got = [(one if row == "one" else two).decode_many(W)]

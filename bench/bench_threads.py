@@ -15,8 +15,8 @@ in rounds whose order alternates, one ``decode_many`` per system and round:
 
 Per row: windows/s from the median round, and each thread's CPU µs per window (thread CPU
 time: a thread slowed by the host or by a spinning neighbour shows it there, while the
-1-thread row's is the decoder alone). Every window of every row is checked at the optimum of
-the 1-thread answer (same objective to 1e-7).
+1-thread row's is the decoder alone). Every window of every row is checked at the l1 optimum
+that HiGHS finds (``method="lad"``, solved once before the timing: the same objective to 1e-7).
 
     .venv/bin/python -m bench.bench_threads [--rounds 9]
     OMP_WAIT_POLICY=ACTIVE GOMP_SPINCOUNT=300000 .venv/bin/python -m bench.bench_threads
@@ -123,7 +123,10 @@ def main(argv=None) -> int:
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {os.cpu_count()} cores; "
           f"numba {numba.__version__}, threading layer {numba.threading_layer()}; "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
-    ref = [one.decode_many(W).objective for W, one, _, _ in cases]
+    ref = []  # each window's l1 optimum by HiGHS (the LAD dual), independent of the fast path
+    for W, one, _, _ in cases:
+        lad = secest.SecureDecoder(one.system, T_RANDOM, method="lad")
+        ref.append(np.array([lad.decode(w).objective for w in W]))
     stats = {key: {"rate": [], "cpu": []} for key, _ in ROWS}
     ok = {key: [] for key, _ in ROWS}
     for rnd in range(args.rounds):

@@ -178,21 +178,18 @@ class StreamingDecoder:
         return self._update(y, u, u_prev)
 
     def _update(self, y: np.ndarray, u: np.ndarray | None = None,
-                u_prev: np.ndarray | None = None, nan_row: bool | None = None
-                ) -> DecodeResult | None:
+                u_prev: np.ndarray | None = None) -> DecodeResult | None:
         """:meth:`update` on a checked row and inputs: ``y`` float64 of shape (n_sensors,) with
         no infinite entry, ``u`` and ``u_prev`` of shape (n_inputs,) or None (and None without
-        ``B``); ``nan_row``, when known, whether ``y`` has a missing entry. The entry of callers
-        that checked them already (a filter's step, a batch run over a checked record), so that
-        no row is checked twice."""
+        ``B``). The entry of callers that checked them already (a filter's step, a batch run
+        over a checked record), so that no row is checked twice."""
         step = self._step
         if step is not None and u is None and u_prev is None and self._count >= self._ready:
             if not y.flags.carray:  # the step is compiled for a contiguous, writeable row
                 y = y.copy()
             return self._stepped(step(y), y)
-        if nan_row is None:  # (a checked row: NaN entries make the sum NaN, nothing else does)
-            total = sum(y.tolist())
-            nan_row = total != total
+        total = sum(y.tolist())  # (a checked row: NaN entries make the sum NaN, nothing else does)
+        nan_row = total != total
         B = self.system.B
         if u_prev is not None:
             self._U[-1] = u_prev

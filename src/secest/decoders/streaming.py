@@ -17,15 +17,13 @@ from collections import deque
 
 import numpy as np
 
-from .._validation import InputError, as_array, as_row
+from .._validation import _F64, InputError, as_array, as_row
 from ..systems import LTISystem
 from .base import Guess, Method, Solution, StepAnswer, next_rows
 from .result import DecodeResult, DecodeStatus
 from .secure import DEFAULT_METHOD, SecureDecoder
 
 __all__ = ["StreamingDecoder"]
-
-_F64 = np.dtype(np.float64)
 
 
 class StreamingDecoder:

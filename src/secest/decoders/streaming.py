@@ -26,6 +26,13 @@ from .secure import DEFAULT_METHOD, SecureDecoder
 __all__ = ["StreamingDecoder"]
 
 
+def _has_nan(y: np.ndarray) -> bool:
+    """Whether the checked row ``y`` (no infinite entry) has a missing entry: NaN entries make
+    its sum NaN, nothing else does (an overflow of the sum is infinite, not NaN)."""
+    total = sum(y.tolist())
+    return total != total
+
+
 class StreamingDecoder:
     """Sliding-window secure decoder for one measurement stream.
 
@@ -186,8 +193,7 @@ class StreamingDecoder:
             if not y.flags.carray:  # the step is compiled for a contiguous, writeable row
                 y = y.copy()
             return self._stepped(step(y), y)
-        total = sum(y.tolist())  # (a checked row: NaN entries make the sum NaN, nothing else does)
-        nan_row = total != total
+        nan_row = _has_nan(y)
         B = self.system.B
         if u_prev is not None:
             self._U[-1] = u_prev
@@ -212,7 +218,7 @@ class StreamingDecoder:
         self._count += 1
         answered = out.__class__ is StepAnswer  # the step's own answer
         if not answered and out.code == self._step.GENERAL:  # a missing entry, a zero scale
-            nan_row = bool(np.isnan(y).any())
+            nan_row = _has_nan(y)
             self._n_nan += int(nan_row) - int(self._nan_rows[0])
             self._nan_rows.append(nan_row)
             return self._decode(None)

@@ -75,7 +75,7 @@ def _offer(Phi, i, N, u, basis, k):
 def scratch_sizes(m, n):
     """Float and int scratch of :func:`_pick_ws` and :func:`_dual_simplex_ws` for m rows and n
     columns (the window kernel carves them from its workspace)."""
-    return max(n * n + 4 * n, 6 * m + 5 * n), max(m + 3 * n, 2 * m)
+    return max(n * n + n, 6 * m + 5 * n), max(m + 3 * n, 2 * m)
 
 
 @njit(cache=True)
@@ -101,7 +101,7 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
     for a in range(n):
         for j in range(n):
             Q[a, j] = 1.0 if a == j else 0.0
-    v = sf[n * n : n * n + 2 * n]
+    u = sf[n * n : n * n + n]  # (:func:`_independent`'s scratch)
     k = 0
     # the candidates, valid and sorted by (score, index): insertion into a short list
     np_ = 0
@@ -123,7 +123,7 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
         cand[pos] = i
         np_ += 1
     for c in range(np_):
-        k = _offer(Phi, cand[c], Q, v, basis, k)
+        k = _offer(Phi, cand[c], Q, u, basis, k)
         if k == n:
             return True
     # then every row in sorted order, a chunk at a time: the rows whose score lies in the next
@@ -170,7 +170,7 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
                 b -= 1
             order[b] = i
         for c in range(filled):
-            k = _offer(Phi, order[c], Q, v, basis, k)
+            k = _offer(Phi, order[c], Q, u, basis, k)
             if k == n:
                 return True
         done += filled
@@ -179,7 +179,7 @@ def _pick_ws(Phi, score, pref, basis, sf, si):
     if done < m:  # rows no comparison reaches (a NaN score): the rest of the stable order
         full = np.argsort(score, kind="mergesort")
         for c in range(done, m):
-            k = _offer(Phi, full[c], Q, v, basis, k)
+            k = _offer(Phi, full[c], Q, u, basis, k)
             if k == n:
                 return True
     return False

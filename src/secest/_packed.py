@@ -18,11 +18,18 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
-__all__ = ["pack", "packed_class"]
+__all__ = ["by_init", "pack", "packed_class"]
 
 _SET = object.__setattr__  # (past the frozen __setattr__)
 _NEW = object.__new__
 _SOURCE = "_source"
+
+
+def by_init(record) -> tuple:
+    """``__reduce__`` of a frozen dataclass (pickle, copy): ``record`` rebuilt by its class's
+    ``__init__`` from its fields, so with its checks and read-only arrays (the default reduction
+    would set the unpickled, writable, arrays)."""
+    return record.__class__, tuple(getattr(record, name) for name in record.__dataclass_fields__)
 
 
 class _Field:
@@ -91,8 +98,7 @@ def packed_class(base: type, makers: Mapping[str, Callable[[object], object]], *
 
     def __reduce_ex__(self, protocol):  # pickle, copy: a plain record, built (and checked) anew
         fill(self)
-        d = self.__dict__
-        return base, tuple(d[field] for field in fields)
+        return by_init(self)
 
     namespace = {"__slots__": (), "__module__": base.__module__, "__qualname__": name,
                  "__doc__": doc, "__new__": __new__, "__repr__": __repr__, "__eq__": __eq__,

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._packed import packed_class
+from .._packed import by_init, packed_class
 from .._validation import freeze_arrays
 
 __all__ = ["DecodeStatus", "DecodeResult", "BatchDecodeResult", "SUCCESS_STATUSES",
@@ -93,9 +93,8 @@ class DecodeResult:
     def __post_init__(self) -> None:
         freeze_arrays(self, "x0", "x_end", "attack", "attacked", "missing")
 
-    def __reduce__(self):  # pickle, copy: rebuilt by __init__, its arrays read-only (as a packed
-        # record's are; the default reduction would set the unpickled, writable, arrays)
-        return self.__class__, tuple(getattr(self, name) for name in self.__dataclass_fields__)
+    __reduce__ = by_init  # pickle, copy: rebuilt by __init__, its arrays read-only (as a packed
+    # record's are)
 
     @property
     def last_attack(self) -> np.ndarray:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._packed import packed_class
+from .._packed import by_init, packed_class
 from .._validation import freeze_arrays
 
 __all__ = ["Estimate", "FilterTrace", "SteadyState"]
@@ -106,9 +106,8 @@ class Estimate:
         if self.x_secure is not None:
             self.x_secure.setflags(False)
 
-    def __reduce__(self):  # pickle, copy: rebuilt by __init__, its arrays read-only (as a packed
-        # record's are; the default reduction would set the unpickled, writable, arrays)
-        return self.__class__, tuple(getattr(self, name) for name in self.__dataclass_fields__)
+    __reduce__ = by_init  # pickle, copy: rebuilt by __init__, its arrays read-only (as a packed
+    # record's are)
 
 
 class StepLayout:

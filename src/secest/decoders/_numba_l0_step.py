@@ -15,7 +15,7 @@ from numba import njit
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._numba_l0 import OK, _polish, _predict, _refit, _workspace
 from ._numba_layout import FIG_GAP, FIG_OBJECTIVE
-from ._numba_stream import GENERAL, NOT_FINITE, _answer_layout, push_row
+from ._numba_stream import GENERAL, NOT_FINITE, answer_views, push_row
 
 __all__ = ["GENERAL", "NOT_FINITE", "STEP_HEAD", "STEP_OPTS", "step_layout", "stream_guess"]
 
@@ -96,11 +96,7 @@ def stream_guess(PhiT, sf, si, y, out):
         if not abs(g[j]) <= limit:
             return GENERAL, 0, 0, 0.0
     tol = tol_user if tol_user >= 0.0 else l0_rtol * max(s, tiny)
-    o_xe, o_at, o_figs, o_flags, _ = _answer_layout(m, n)
-    x = out[:o_xe]
-    x_end = out[o_xe:o_at]
-    attack = out[o_at:o_figs]  # Φx0 first, then r − Φx0
-    attacked = out[o_flags:].view(np.bool_)  # (m flags, then the bytes of the last float)
+    x, x_end, attack, figs, attacked = answer_views(out, m, n)  # attack: Φx0, then r − Φx0
     clean = np.empty(m, np.bool_)
     counts = np.empty(2, np.int64)
     good, rows, AT, bt, R, Rinv, xn = _workspace(n, m)
@@ -118,8 +114,8 @@ def stream_guess(PhiT, sf, si, y, out):
         attack[i] = a
         attacked[i] = abs(a) > atol
         objective += abs(a)
-    out[o_figs + FIG_GAP] = np.nan  # (l0 has no duality gap)
-    out[o_figs + FIG_OBJECTIVE] = objective
+    figs[FIG_GAP] = np.nan  # (l0 has no duality gap)
+    figs[FIG_OBJECTIVE] = objective
     _predict(PwT, x, x_end)  # (an overflow is the answer's: infinite, as in the front end)
     ws[0] = 1
     ws[1] = 1

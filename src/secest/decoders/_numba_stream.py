@@ -32,6 +32,16 @@ _answer_layout = njit(cache=True)(answer_layout)
 
 
 @njit(cache=True)
+def answer_views(out, m, n):
+    """The views of a compiled streaming step's answer buffer ``out``
+    (:func:`._numba_layout.answer_layout`): ``(x0, x_end, attack, figs, attacked)``, the flags
+    as bools (m flags, then the bytes of the last float)."""
+    o_xe, o_at, o_figs, o_flags, _ = _answer_layout(m, n)
+    return (out[:o_xe], out[o_xe:o_at], out[o_at:o_figs], out[o_figs:o_flags],
+            out[o_flags:].view(np.bool_))
+
+
+@njit(cache=True)
 def push_row(y, r, T, p, rescale_exp):
     """The front of a compiled streaming step (``fast``'s and ``l0``'s): ``y`` (p,) into the
     ring ``r`` (the window's T·p entries, oldest step first) unless it holds an infinite
@@ -104,12 +114,7 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out):
     bs = si[o_bs:o_basis]
     basis = si[o_basis:o_pref]
     pref = si[o_pref:ni]
-    o_xe, o_at, o_figs, o_flags, _ = _answer_layout(m, n)
-    x = out[:o_xe]
-    x_end = out[o_xe:o_at]
-    attack = out[o_at:o_figs]
-    figs = out[o_figs:o_flags]
-    attacked = out[o_flags:].view(np.bool_)  # (m flags, then the bytes of the last float)
+    x, x_end, attack, figs, attacked = answer_views(out, m, n)
     code, s = push_row(y, r, T, p, rescale_exp)
     if code != 0:
         return code

@@ -9,8 +9,8 @@ Plain Python, so that the numpy engine needs no numba.
 
 from __future__ import annotations
 
-#: the int state's header: T, p, rescale_exp
-INT_HEAD = 3
+#: the int state's header: T, p, rescale_exp, n
+INT_HEAD = 4
 
 
 def prep_layout(m: int, n: int) -> tuple[int, int, int, int, int, int]:
@@ -64,7 +64,7 @@ def answer_layout(m: int, n: int) -> tuple[int, int, int, int, int]:
 
 
 def int_state_layout(n: int, p: int) -> tuple[int, int, int, int, int]:
-    """A stream's int state: the header (T, p, rescale_exp) from 0, then ``ws`` (4: have the
+    """A stream's int state: the header (T, p, rescale_exp, n) from 0, then ``ws`` (4: have the
     track, have the previous x0, it was a generic vertex, its basis is known), ``bs`` (n: that
     vertex's basis), the basis of this window (n) and the start's candidates (n + p).
 

@@ -89,9 +89,8 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out):
     ``StreamingDecoder._remember`` does, and ``attacked = |attack| > tol`` with ``tol = tol_abs``
     (or ``tol_rel · ‖r‖∞`` when ``tol_abs < 0``).
     """
-    T, p, rescale_exp = si[0], si[1], si[2]
+    T, p, rescale_exp, n = si[0], si[1], si[2], si[3]
     m = T * p
-    n = (out.shape[0] - m - 6 - (m + 7) // 8) // 2  # (answer_layout's length, solved for n)
     # the method's prepared matrices (``prep``: :func:`._numba_layout.prep_layout`)
     o_phit, o_pert, o_fopt, o_cs, o_rinv, o_end = _prep_layout(m, n)
     Phi = prep[:o_phit].reshape(m, n)

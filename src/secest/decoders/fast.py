@@ -421,7 +421,7 @@ class CompiledStep(EntryPointCall):
         sf[o_pw:o_tol] = decoder.window_end.power.ravel()
         sf[o_tol] = -1.0 if decoder.attack_tol is None else float(decoder.attack_tol)
         sf[o_tol + 1] = ATTACK_RTOL
-        si[:INT_HEAD] = (T, p, RESCALE_EXP)
+        si[:INT_HEAD] = (T, p, RESCALE_EXP, n)
         #: the stream's ring buffer and warm state (views into the packed buffers)
         self.state = (sf[:rows].reshape(T, p), si[o_ws:o_bs], sf[o_xs:o_a].reshape(2, n),
                       si[o_bs:o_basis])

@@ -110,20 +110,6 @@ class DecodeResult:
 
 _BOOL = np.dtype(np.bool_)
 
-
-def _attack(source) -> np.ndarray:
-    (out, _), fixed = source
-    return out[fixed[4]].reshape(fixed[5])
-
-
-def _objective(source) -> float:
-    objective = source[0][0].item(source[1][7])
-    if objective != objective:  # NaN: not computed by the step (‖Ê‖₁, infinite on overflow)
-        with np.errstate(over="ignore"):
-            objective = float(np.abs(_attack(source)).sum())
-    return objective
-
-
 # how a PackedDecodeResult makes each field from its source ``(answer, fixed)``: the step's
 # StepAnswer ``(out, (path, message))``, ``out`` its read-only answer buffer
 # (:func:`secest.decoders._numba_layout.answer_layout`), and the decoder's fixed fields
@@ -133,9 +119,9 @@ def _objective(source) -> float:
 _MAKE = {
     "x0": lambda s: s[0][0][s[1][2]],
     "x_end": lambda s: s[0][0][s[1][3]],
-    "attack": _attack,
+    "attack": lambda s: s[0][0][s[1][4]].reshape(s[1][5]),
     "attacked": lambda s: s[0][0].view(_BOOL)[s[1][8]].reshape(s[1][5]),
-    "objective": _objective,
+    "objective": lambda s: s[0][0].item(s[1][7]),  # (‖Ê‖₁ as both steps write it)
     "message": lambda s: s[0][1][1],
     "method": lambda s: s[1][0],
     "path": lambda s: s[0][1][0],

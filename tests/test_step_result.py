@@ -200,3 +200,20 @@ def test_replace_of_a_packed_result_is_a_plain_result_with_the_change():
     assert not new.attack.flags.writeable and new.message == res.message
     with pytest.raises(dataclasses.FrozenInstanceError):
         res.path = "x"
+
+
+def test_last_attacked_of_a_record_filled_meanwhile_falls_back_to_its_made_fields():
+    """A thread may hold a packed record's ``last_attacked`` property while another fills the
+    record (it then has no source): the property answers from the filled fields, as a packed
+    field does, instead of raising AttributeError."""
+    rng = np.random.default_rng(3)
+    sysm = random_system(rng, n=4, p=5)
+    s = StreamingDecoder(sysm, 8)
+    res = None
+    for y in _stream(rng, sysm, 12, 1):
+        res = s.update(y) or res
+    assert type(res) is PackedDecodeResult
+    prop = PackedDecodeResult.last_attacked.fget  # the packed class's, as the other thread has
+    repr(res)  # fills it: a plain DecodeResult without its source
+    assert type(res) is DecodeResult
+    np.testing.assert_array_equal(prop(res), res.attacked[-1])

@@ -142,7 +142,10 @@ PackedDecodeResult = packed_class(DecodeResult, _MAKE, constants={
 
 
 def _last_attacked(self) -> np.ndarray:
-    (out, _), fixed = self._source
+    try:
+        (out, _), fixed = self._source
+    except AttributeError:  # filled meanwhile (another thread), as a packed field falls back
+        return self.attacked[-1]
     return out.view(_BOOL)[fixed[9]]  # (attacked[-1] without the whole (T, p) view first)
 
 

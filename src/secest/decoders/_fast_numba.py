@@ -27,6 +27,7 @@ from numba import njit, prange
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._numba_linalg import _TINY, _absmax, _res_t  # noqa: F401  (bench/ uses _res_t here)
+from ._numba_share import MAX_WINDOWS, runs, take  # noqa: F401  (fast.py splits by it)
 from ._numba_simplex import (  # noqa: F401
     _dual_simplex2,
     _dual_simplex_ws,
@@ -218,17 +219,19 @@ def _propagate(A, x, out):
 
 
 @njit(cache=True)
-def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, lo, hi):
-    """window_kernel over windows lo..hi−1 in order, each answer's certificate re-checked here
+def _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
+                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, state, me):
+    """window_kernel over the windows thread ``me`` takes (:func:`._numba_share.take`: its own
+    run in order, then the back halves of others'), each answer's certificate re-checked here
     (its code FAILED unless ``figures[k, 1:4]`` are within ``fopt[2]``; ``figures`` (N, 6) also
     hold ``‖Ê‖₁`` and ``‖r‖∞``), inside the (parallel) loop rather than after it.
 
     With ``use_shift`` (consecutive windows of one trajectory are likely) each window's guess is
     the last exact fit propagated by ``A_shift`` (``Φ[p:] = Φ[:−p] A``) when that fits more than
     n rows exactly, else IRLS; a generic vertex's x propagated seeds the simplex's basis, its
-    basis one step on (``block = iopt[3]`` rows a step) the candidates. A wrong guess only costs
-    the test: every answer is certified the same way.
+    basis one step on (``block = iopt[3]`` rows a step) the candidates. A window that does not
+    follow the one this thread decoded last (a run's first) starts cold. A wrong guess only
+    costs the test: every answer is certified the same way.
     """
     m, n = Phi.shape
     block = iopt[3]
@@ -239,14 +242,23 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
     res = np.empty(m)
     pref = np.empty(n + max(block, 0), dtype=np.int64)
     nf, ni = work_sizes(m, n)
-    wf = np.empty(nf)  # this run's workspace (one per thread)
+    wf = np.empty(nf)  # this thread's workspace
     wi = np.empty(ni, dtype=np.int64)
     none = pref[:0]
     npref = 0
     have_t = False
     have_a = False
     ztol_rel = fopt[0]
-    for k in range(lo, hi):
+    last = -2
+    while True:
+        k = take(state, me)
+        if k < 0:
+            return
+        if k != last + 1:  # a run's first window: nothing to carry
+            have_t = False
+            have_a = False
+            npref = 0
+        last = k
         r = R[k]
         use = use_guess
         if use_guess:
@@ -287,20 +299,22 @@ def _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
 def batch_kernel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv):
     """window_kernel over the rows of R, one window after another (one core). Releases the GIL
-    (its workspace is its own: :func:`_batch_range`), so decoders on several Python threads
+    (its workspace is its own: :func:`_batch_worker`), so decoders on several Python threads
     decode at once; so does the parallel kernel below."""
-    _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                 col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, 0, R.shape[0])
+    _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
+                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv,
+                  runs(R.shape[0], 1), 0)
 
 
 @njit(cache=True, parallel=True, nogil=True)
 def batch_kernel_parallel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt,
                           fopt, col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv,
                           chunks):
-    """The same over ``chunks`` contiguous runs of windows, spread over numba's threads."""
-    N = R.shape[0]
+    """The same on ``chunks`` of numba's threads, each starting on its own contiguous run of
+    windows and taking the back half of the longest run left when done
+    (:mod:`._numba_share`): which thread decodes a window, and so whether it starts warm,
+    depends on timing."""
+    state = runs(R.shape[0], chunks)
     for c in prange(chunks):
-        lo = (N * c) // chunks
-        hi = (N * (c + 1)) // chunks
-        _batch_range(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                     col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, lo, hi)
+        _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
+                      col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, state, c)

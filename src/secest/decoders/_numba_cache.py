@@ -18,9 +18,9 @@ from pathlib import Path
 #: The modules of the compiled fast path, and the numpy module whose constants (tolerances,
 #: iteration limits) the kernels take as compile-time constants, and l0's kernels (its step
 #: calls the verification's helpers): an edit to any recompiles all.
-FILES = ("_lad_numpy.py", "_numba_layout.py", "_numba_linalg.py", "_numba_simplex.py",
-         "_numba_witness.py", "_fast_numba.py", "_numba_stream.py", "_numba_l0.py",
-         "_numba_l0_step.py")
+FILES = ("_lad_numpy.py", "_numba_layout.py", "_numba_linalg.py", "_numba_share.py",
+         "_numba_simplex.py", "_numba_witness.py", "_fast_numba.py", "_numba_stream.py",
+         "_numba_l0.py", "_numba_l0_step.py")
 _HERE = Path(__file__).resolve().parent
 
 

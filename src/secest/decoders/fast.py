@@ -29,8 +29,8 @@ The algorithm is written once in numpy (:mod:`secest.decoders._lad_numpy`, ``eng
 and compiled by numba (:mod:`secest.decoders._fast_numba`, ``engine="numba"``, the default when
 installed) as the same steps in loops; the two agree window by window (tested). A batch of
 consecutive windows guesses each window's ``x0`` from the last exact fit propagated one step
-(``Φ[p:] = Φ[:−p] A``), trying IRLS when that guess fits too few rows; ``threads`` spreads a
-compiled batch over cores. Measured speed: ``docs/performance.md`` (``make bench``).
+(``Φ[p:] = Φ[:−p] A``), trying IRLS when that guess fits too few rows; ``threads`` shares a
+compiled batch out among cores as they go. Measured speed: ``docs/performance.md`` (``make bench``).
 """
 
 from __future__ import annotations
@@ -183,10 +183,14 @@ class FastLAD(Method):
         the same algorithm in numpy; ``"auto"`` (default) numba when installed. Both certify
         every answer the same way.
     threads : int, optional
-        Threads for :meth:`solve_batch` with numba (default 1: one core). More split the batch
-        into that many contiguous runs of windows decoded in parallel (capped at numba's
-        thread count). The compiled batch releases the GIL either way: decoders called from
-        separate Python threads (one per vehicle, say) decode at once.
+        Threads for :meth:`solve_batch` with numba (default 1: one core). More start on that
+        many contiguous runs of windows (capped at numba's thread count); a thread whose run is
+        done takes the back half of the longest run left, so a slower core or costlier windows
+        do not hold the batch up. A run's first window starts cold, and where the runs split
+        depends on timing: every answer is certified the same way, but one at an optimum may
+        differ in its last bits from run to run (``threads=1`` gives the same bits every
+        time). The compiled batch releases the GIL either way: decoders called from separate
+        Python threads (one per vehicle, say) decode at once.
 
     Raises
     ------
@@ -323,8 +327,8 @@ class FastLAD(Method):
         the batch propagated one step (right when the batch holds consecutive windows of one
         trajectory; otherwise the guess fits too few rows and IRLS runs). With numba one compiled
         loop runs the whole fast path and the certificate window after window, and
-        ``threads > 1`` decodes contiguous runs of windows in parallel. What does not certify
-        goes to HiGHS.
+        ``threads > 1`` decodes runs of windows in parallel, shared out as the threads go. What
+        does not certify goes to HiGHS.
         """
         R = np.ascontiguousarray(R, dtype=float)
         N, rows = R.shape
@@ -371,14 +375,17 @@ class FastLAD(Method):
         fig = np.full((N, 6), np.inf)
         use_shift = self._shift is not None
         A_shift = self._shift if use_shift else np.eye(n)
-        args = (self._Phi, self._PhiT, self._pert, R, X, False, A_shift, use_shift, self._iopt,
-                self._fopt, self._col_scale, X, W, E, bases, codes, pivots, zeros, fig,
-                self._rinv)
-        chunks = min(self.threads, _numba_threads(), N)
-        if chunks > 1:
-            _parallel(k.batch_kernel_parallel, *args, chunks)
-        else:
-            k.batch_kernel(*args)
+        outs = (X, W, E, bases, codes, pivots, zeros, fig)
+        for lo in range(0, N, k.MAX_WINDOWS):  # (a run's window indices are 32-bit)
+            part = slice(lo, lo + k.MAX_WINDOWS)
+            args = (self._Phi, self._PhiT, self._pert, R[part], X[part], False, A_shift,
+                    use_shift, self._iopt, self._fopt, self._col_scale,
+                    *(a[part] for a in outs), self._rinv)
+            chunks = min(self.threads, _numba_threads(), len(R[part]))
+            if chunks > 1:
+                _parallel(k.batch_kernel_parallel, *args, chunks)
+            else:
+                k.batch_kernel(*args)
         gap[:] = fig[:, 3]  # (the batch loop re-checked each certificate: FAILED if not met)
         return fig[:, 4]
 

@@ -4,7 +4,10 @@ On ``make bench``'s T = 46 random systems (n = 10, p = 5, q = 2; 200 consecutive
 in rounds whose order alternates, one ``decode_many`` per system and round:
 
 - ``1 thread``: ``method="fast"``, one core;
-- ``threads=2``: the same batch split in two halves over numba's thread pool;
+- ``threads=2``: the same batch on numba's thread pool, each thread starting on its half and
+  the one done first taking the back half of what the other has left (the decoder's schedule);
+- ``threads=2, static halves``: the same kernel with the steals turned off — each thread its
+  half, the split the decoder used before: the reference for the schedule, side by side;
 - ``two decoders, two threads``: two single-threaded decoders, each on its own Python thread,
   decode the same batch at once (the compiled batch releases the GIL); windows/s counts both;
 - the same ``after a threads=2 batch``: right after a ``threads=2`` call, as a program that
@@ -44,28 +47,30 @@ from .bench_streaming import T_RANDOM, bench_streams  # noqa: E402
 
 
 def _cases(pool: bool = True):
-    """(windows, decoder, a second decoder, a threads=2 decoder) per system (no thread pool
-    started when not ``pool``: the two-processes row's workers)."""
+    """(windows, decoder, a second decoder, a threads=2 decoder, one with static halves) per
+    system (no thread pool started when not ``pool``: the two-processes row's workers)."""
     out = []
     for system, Ys in bench_streams():
         W = sliding_windows(Ys, T_RANDOM)
         one = secest.SecureDecoder(system, T_RANDOM, method="fast")
         other = secest.SecureDecoder(system, T_RANDOM, method="fast")
         two = secest.SecureDecoder(system, T_RANDOM, method="fast", threads=2 if pool else 1)
-        for d in (one, other, two):
+        static = secest.SecureDecoder(system, T_RANDOM, method="fast", threads=2 if pool else 1)
+        static.method_for(None)._min_steal = 2**62  # no run is ever that long: no steal
+        for d in (one, other, two, static):
             d.decode_many(W[:4])  # compiled (or loaded) outside the timing
-        out.append((W, one, other, two))
+        out.append((W, one, other, two, static))
     return out
 
 
 def _round(cases, row):
     """One round of ``row`` over every system: (wall ns, windows, [thread cpu ns], answers)."""
     wall, windows, cpu, answers = 0, 0, [], []
-    for W, one, other, two in cases:
+    for W, one, other, two, static in cases:
         if row == "after":
             two.decode_many(W[:20])  # a short threads=2 batch just before (not timed)
         t0 = time.perf_counter_ns()
-        clock = time.process_time_ns if row == "two" else time.thread_time_ns
+        clock = time.process_time_ns if row in ("two", "static") else time.thread_time_ns
         c0 = clock()
         if row in ("pair", "after"):
             pair = _Pair(one, other)
@@ -73,7 +78,7 @@ def _round(cases, row):
             cpu.extend(pair.cpu_ns)
             windows += 2 * len(W)
         else:
-            got = [(one if row == "one" else two).decode_many(W)]
+            got = [{"one": one, "two": two, "static": static}[row].decode_many(W)]
             cpu.append(clock() - c0)  # threads=2: every thread's (the process's)
             windows += len(W)
         wall += time.perf_counter_ns() - t0
@@ -82,6 +87,7 @@ def _round(cases, row):
 
 
 ROWS = (("one", "1 thread"), ("two", "threads=2 (numba's pool)"),
+        ("static", "threads=2, static halves"),
         ("pair", "two decoders, two threads"), ("after", "the same, after a threads=2 batch"))
 
 
@@ -124,7 +130,7 @@ def main(argv=None) -> int:
           f"numba {numba.__version__}, threading layer {numba.threading_layer()}; "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     ref = []  # each window's l1 optimum by HiGHS (the LAD dual), independent of the fast path
-    for W, one, _, _ in cases:
+    for W, one, *_ in cases:
         lad = secest.SecureDecoder(one.system, T_RANDOM, method="lad")
         ref.append(np.array([lad.decode(w).objective for w in W]))
     stats = {key: {"rate": [], "cpu": []} for key, _ in ROWS}

@@ -127,7 +127,7 @@ def test_bench_threads_runs_every_row_with_every_answer_at_the_optimum():
     lines = proc.stdout.splitlines()
     rows = [ln for ln in lines if ln.startswith(("1 thread", "threads=2", "two decoders",
                                                   "the same, after"))]
-    assert len(rows) == 4
+    assert len(rows) == 5  # (threads=2 twice: the decoder's schedule and static halves)
     assert all(ln.rstrip().endswith("100.0%") for ln in rows), rows
     procs = next(ln for ln in lines if ln.startswith("two processes at once"))
     assert len(procs.split()[-1].split("/")) == 2  # each worker's µs per window

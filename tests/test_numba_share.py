@@ -18,10 +18,10 @@ pytestmark = pytest.mark.skipif(importlib.util.find_spec("numba") is None,
 
 
 def _taken(state, c):
-    from secest.decoders._numba_share import take
+    from secest.decoders._numba_share import MIN_STEAL, take
 
     out = []
-    while (k := take(state, c)) >= 0:
+    while (k := take(state, c, MIN_STEAL)) >= 0:
         out.append(int(k))
     return out
 
@@ -49,7 +49,7 @@ def test_threads_taking_at_once_take_every_window_exactly_once():
     import numba
     from numba import njit, prange
 
-    from secest.decoders._numba_share import runs, take
+    from secest.decoders._numba_share import MIN_STEAL, runs, take
 
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one thread: nothing runs at once")
@@ -60,7 +60,7 @@ def test_threads_taking_at_once_take_every_window_exactly_once():
         for c in prange(chunks):
             s = 0.0
             while True:
-                k = take(state, c)
+                k = take(state, c, MIN_STEAL)
                 if k < 0:
                     break
                 count[k] += 1

@@ -27,7 +27,7 @@ from numba import njit, prange
 
 from . import _numba_cache  # noqa: F401  (before any cached kernel: one joint stamp)
 from ._numba_linalg import _TINY, _absmax, _res_t  # noqa: F401  (bench/ uses _res_t here)
-from ._numba_share import MAX_WINDOWS, runs, take  # noqa: F401  (fast.py splits by it)
+from ._numba_share import MAX_WINDOWS, MIN_STEAL, runs, take  # noqa: F401  (fast.py's)
 from ._numba_simplex import (  # noqa: F401
     _dual_simplex2,
     _dual_simplex_ws,
@@ -220,7 +220,8 @@ def _propagate(A, x, out):
 
 @njit(cache=True)
 def _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, state, me):
+                  col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, state, me,
+                  min_steal):
     """window_kernel over the windows thread ``me`` takes (:func:`._numba_share.take`: its own
     run in order, then the back halves of others'), each answer's certificate re-checked here
     (its code FAILED unless ``figures[k, 1:4]`` are within ``fopt[2]``; ``figures`` (N, 6) also
@@ -251,7 +252,7 @@ def _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift,
     ztol_rel = fopt[0]
     last = -2
     while True:
-        k = take(state, me)
+        k = take(state, me, min_steal)
         if k < 0:
             return
         if k != last + 1:  # a run's first window: nothing to carry
@@ -303,18 +304,19 @@ def batch_kernel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, 
     decode at once; so does the parallel kernel below."""
     _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
                   col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv,
-                  runs(R.shape[0], 1), 0)
+                  runs(R.shape[0], 1), 0, MIN_STEAL)
 
 
 @njit(cache=True, parallel=True, nogil=True)
 def batch_kernel_parallel(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt,
                           fopt, col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv,
-                          chunks):
+                          chunks, min_steal):
     """The same on ``chunks`` of numba's threads, each starting on its own contiguous run of
-    windows and taking the back half of the longest run left when done
-    (:mod:`._numba_share`): which thread decodes a window, and so whether it starts warm,
-    depends on timing."""
+    windows and taking the back half of the longest run left when done (:mod:`._numba_share`;
+    a run is split while ``min_steal`` windows are left in it): which thread decodes a window,
+    and so whether it starts warm, depends on timing."""
     state = runs(R.shape[0], chunks)
     for c in prange(chunks):
         _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift, iopt, fopt,
-                      col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, state, c)
+                      col_scale, X, W, E, Bases, codes, pivots, zeros, figures, rinv, state, c,
+                      min_steal)

@@ -85,10 +85,11 @@ def runs(N, chunks):
 
 
 @njit(cache=True)
-def take(state, c):
+def take(state, c, min_steal):
     """The next window for thread ``c``: the next of its own run; when that is done, the first
     of the back half of the longest run left (which becomes its run); −1 when no run has
-    :data:`MIN_STEAL` windows left (their owners finish them)."""
+    ``min_steal`` windows left (their owners finish them; :data:`MIN_STEAL`, or more than the
+    batch for the static split)."""
     chunks = state.shape[0] // STRIDE
     own = c * STRIDE
     while True:
@@ -109,7 +110,7 @@ def take(state, c):
                 rem = (o & _LOW) - (o >> 32)
                 if rem > left:
                     best, bold, left = t, o, rem
-        if best < 0 or left < MIN_STEAL:
+        if best < 0 or left < min_steal:
             return -1
         nxt = bold >> 32
         end = bold & _LOW

@@ -223,6 +223,9 @@ class FastLAD(Method):
             raise InputError("engine='numba' needs numba: pip install 'secest[fast]'")
         self._k = kernels
         self.engine = "numba" if kernels is not None else "numpy"
+        #: a thread's run of windows is split while this many are left in it (a batch on more
+        #: than one thread; ``bench.bench_threads`` sets more than a batch holds: static halves)
+        self._min_steal = kernels.MIN_STEAL if kernels is not None else 0
         self._fallback: LAD | None = None
         rows, n = window.Phi.shape
         # Φ, Φᵀ, the perturbation, fopt, the column scale and the rows' inverse norms in one
@@ -383,7 +386,7 @@ class FastLAD(Method):
                     *(a[part] for a in outs), self._rinv)
             chunks = min(self.threads, _numba_threads(), len(R[part]))
             if chunks > 1:
-                _parallel(k.batch_kernel_parallel, *args, chunks)
+                _parallel(k.batch_kernel_parallel, *args, chunks, self._min_steal)
             else:
                 k.batch_kernel(*args)
         gap[:] = fig[:, 3]  # (the batch loop re-checked each certificate: FAILED if not met)

@@ -305,6 +305,11 @@ def bench_case(name, systems, T, q, windows, rng, quick):
             fast2.decode_many(W[:4])
             batched("batched decode_many, 2 threads", fast2, every,
                     per_mean + "; two cores, throughput")
+            static = static_halves(system, T)
+            static.decode_many(W[:4])
+            batched("batched, 2 threads, static halves", static, every,
+                    per_mean + "; the same kernel with steals off: each thread its half, the "
+                    "split before the balanced schedule (the reference for it)")
             other = secest.SecureDecoder(system, T, method="fast")
             other.decode_many(W[:3])
             batched("batched, two decoders on two Python threads", _Pair(fast, other), every,
@@ -364,6 +369,15 @@ class _Pair:
         t.join()
         self.second, self.cpu_ns = out[1], tuple(cpu)
         return out[0]
+
+
+def static_halves(system, T, threads=2):
+    """A ``threads`` decoder whose batch kernel never steals (a run would have to be longer
+    than any batch): each thread decodes its contiguous share, the split before the balanced
+    schedule — the reference the 2-thread rows are set beside."""
+    dec = secest.SecureDecoder(system, T, method="fast", threads=threads)
+    dec.method_for(None)._min_steal = 2**62
+    return dec
 
 
 def _warm(fn, W):

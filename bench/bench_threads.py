@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 
 import secest  # noqa: E402
 
-from .__main__ import _Pair, sliding_windows  # noqa: E402
+from .__main__ import _Pair, sliding_windows, static_halves  # noqa: E402
 from .bench_streaming import T_RANDOM, bench_streams  # noqa: E402
 
 
@@ -55,8 +55,7 @@ def _cases(pool: bool = True):
         one = secest.SecureDecoder(system, T_RANDOM, method="fast")
         other = secest.SecureDecoder(system, T_RANDOM, method="fast")
         two = secest.SecureDecoder(system, T_RANDOM, method="fast", threads=2 if pool else 1)
-        static = secest.SecureDecoder(system, T_RANDOM, method="fast", threads=2 if pool else 1)
-        static.method_for(None)._min_steal = 2**62  # no run is ever that long: no steal
+        static = static_halves(system, T_RANDOM, threads=2 if pool else 1)
         for d in (one, other, two, static):
             d.decode_many(W[:4])  # compiled (or loaded) outside the timing
         out.append((W, one, other, two, static))

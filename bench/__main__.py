@@ -275,46 +275,54 @@ def bench_case(name, systems, T, q, windows, rng, quick):
             add(FILTER_ROW, t_kf, [np.nan] * len(t_kf),
                 note="Algorithm 1 per measurement: its streaming decode + the filter's work")
 
-        def batched(label, dec, order, note, W=W, ref=ref):
-            total = []
-            batch = None
-            cpu = []
-            for _ in range(2 if quick else 7):  # (a batch takes ~40 ms: its median over 7)
-                c0, t0 = time.process_time_ns(), time.perf_counter_ns()
-                batch = dec.decode_many(W[order])
-                total.append((time.perf_counter_ns() - t0) / 1e3)
-                cpu.append((time.process_time_ns() - c0) / 1e3)
-                if isinstance(dec, _Pair):  # 2N windows in the time; CPU: the threads' mean
-                    total[-1] /= 2
-                    cpu[-1] = sum(dec.cpu_ns) / 2e3
-            answers = [batch, dec.second] if isinstance(dec, _Pair) else [batch]
-            ok = [_at_optimum(st, o, r) for b in answers for st, o, r in
-                  zip(b.status, b.objective, np.asarray(ref)[order], strict=True)]
-            # one "time" per repeat: the batch's total, divided by the pooled N below
-            add(label, total, ok, list(batch.path), note, per_window=False, cpu=cpu)
+        def batched(rows, order, W=W, ref=ref):
+            """Each ``(label, decoder, note)`` of ``rows`` decodes ``W[order]`` 7 times, the
+            rows taking turns within each repeat (their order alternating), so that rows set
+            side by side meet the same moments of the host."""
+            total = {label: [] for label, _, _ in rows}
+            cpu = {label: [] for label, _, _ in rows}
+            batch = {}
+            for rep in range(2 if quick else 7):  # (a batch takes ~40 ms: its median over 7)
+                for label, dec, _ in (rows if rep % 2 == 0 else rows[::-1]):
+                    c0, t0 = time.process_time_ns(), time.perf_counter_ns()
+                    batch[label] = dec.decode_many(W[order])
+                    total[label].append((time.perf_counter_ns() - t0) / 1e3)
+                    cpu[label].append((time.process_time_ns() - c0) / 1e3)
+                    if isinstance(dec, _Pair):  # 2N windows in the time; CPU: the threads' mean
+                        total[label][-1] /= 2
+                        cpu[label][-1] = sum(dec.cpu_ns) / 2e3
+            for label, dec, note in rows:
+                b = batch[label]
+                answers = [b, dec.second] if isinstance(dec, _Pair) else [b]
+                ok = [_at_optimum(st, o, r) for a in answers for st, o, r in
+                      zip(a.status, a.objective, np.asarray(ref)[order], strict=True)]
+                # one "time" per repeat: the batch's total, divided by the pooled N below
+                add(label, total[label], ok, list(b.path), note, per_window=False,
+                    cpu=cpu[label])
 
         fast.decode_many(W[:3])  # compile / load the batch kernel outside the timing
         every = np.arange(len(W))
-        batched(f"batched decode_many (N={per * len(systems)}), 1 thread", fast, every,
-                per_mean + "; consecutive windows: the shift guess applies")
+        batched([(f"batched decode_many (N={per * len(systems)}), 1 thread", fast,
+                  per_mean + "; consecutive windows: the shift guess applies")], every)
         shuffled = np.random.default_rng(0).permutation(len(W))
-        batched("batched, windows shuffled, 1 thread", fast, shuffled,
-                per_mean + "; no window follows its predecessor: cold IRLS starts")
+        batched([("batched, windows shuffled, 1 thread", fast,
+                  per_mean + "; no window follows its predecessor: cold IRLS starts")], shuffled)
         if fast.full.engine == "numba":
             fast2 = secest.SecureDecoder(system, T, method="fast", threads=2)
-            fast2.decode_many(W[:4])
-            batched("batched decode_many, 2 threads", fast2, every,
-                    per_mean + "; two cores, throughput")
             static = static_halves(system, T)
-            static.decode_many(W[:4])
-            batched("batched, 2 threads, static halves", static, every,
-                    per_mean + "; the same kernel with steals off: each thread its half, the "
-                    "split before the balanced schedule (the reference for it)")
             other = secest.SecureDecoder(system, T, method="fast")
-            other.decode_many(W[:3])
-            batched("batched, two decoders on two Python threads", _Pair(fast, other), every,
-                    per_mean + " (each thread decodes all N); each thread's CPU time / N: what"
-                    " the host gives a core while both run")
+            for dec in (fast2, static, other):
+                dec.decode_many(W[:4])
+            batched([
+                ("batched decode_many, 2 threads", fast2, per_mean + "; two cores, throughput"),
+                ("batched, 2 threads, static halves", static,
+                 per_mean + "; the same kernel with steals off: each thread its half, the split "
+                 "before the balanced schedule (the reference for it; repeats alternate with "
+                 "the row above)"),
+            ], every)
+            batched([("batched, two decoders on two Python threads", _Pair(fast, other),
+                      per_mean + " (each thread decodes all N); each thread's CPU time / N: "
+                      "what the host gives a core while both run")], every)
     rows = []
     N = per * len(systems)
     for label, e in acc.items():

@@ -32,6 +32,20 @@ def attacked_window(rng, system, T, q, scale=1e2, x0=None, U=None):
     return x0, Y + E, E
 
 
+def attacked_windows(rng, sys, T, N):
+    """N sliding windows (N, T, p) of one trajectory, two sensors a step attacked at ~100× the
+    signal, drawn anew each step."""
+    x = rng.normal(size=sys.n_states)
+    p = sys.n_sensors
+    Y = np.empty((T + N, p))
+    for k in range(T + N):
+        y = sys.C @ x
+        idx = rng.choice(p, size=2, replace=False)
+        y[idx] += rng.normal(size=2) * 100 * (1 + np.abs(y).max())
+        Y[k], x = y, sys.A @ x
+    return np.array([Y[i : i + T] for i in range(N)])
+
+
 def independent_lad(Phi, r):
     """min_x ‖r − Φx‖₁ in its t-form, by HiGHS's interior-point method (another form and solver)."""
     rows, n = Phi.shape

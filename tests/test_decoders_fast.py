@@ -20,7 +20,7 @@ from secest.decoders.base import Window
 from secest.decoders.certificate import certify_l1_many
 from secest.decoders.fast import FastLAD
 
-from .helpers import attacked_window, random_system
+from .helpers import attacked_window, attacked_windows, random_system
 
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 ENGINES = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
@@ -474,18 +474,6 @@ def test_batch_threads_order_and_shift_guess_agree():
     assert one.path.count("fast-predict") >= shuf.path.count("fast-predict")
 
 
-def _attacked_windows(rng, sys, T, N):
-    x = rng.normal(size=sys.n_states)
-    p = sys.n_sensors
-    Y = np.empty((T + N, p))
-    for k in range(T + N):
-        y = sys.C @ x
-        idx = rng.choice(p, size=2, replace=False)
-        y[idx] += rng.normal(size=2) * 100 * (1 + np.abs(y).max())
-        Y[k], x = y, sys.A @ x
-    return np.array([Y[i : i + T] for i in range(N)])
-
-
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 def test_one_decoder_on_two_python_threads_gives_each_batch_its_own_answer():
     """The compiled batch releases the GIL, so its scratch must be its own: one decoder shared
@@ -503,7 +491,7 @@ def test_one_decoder_on_two_python_threads_gives_each_batch_its_own_answer():
     sys = random_system(rng, n=10, p=5)
     T = 46
     dec = SecureDecoder(sys, T, method="fast", engine="numba")
-    batches = [_attacked_windows(rng, sys, T, 60) for _ in range(2)]
+    batches = [attacked_windows(rng, sys, T, 60) for _ in range(2)]
     alone = [dec.decode_many(W) for W in batches]
     got = [[], []]
     start = threading.Barrier(2)
@@ -593,7 +581,7 @@ def test_numba_pool_starts_asleep_unless_the_caller_chose(monkeypatch, caller):
         monkeypatch.setenv("OMP_WAIT_POLICY", caller)
     rng = np.random.default_rng(2)
     sys = random_system(rng, n=4, p=5)
-    W = _attacked_windows(rng, sys, 8, 6)
+    W = attacked_windows(rng, sys, 8, 6)
     dec = SecureDecoder(sys, 8, method="fast", engine="numba", threads=2)
     if fast._numba_threads() < 2:
         pytest.skip("numba has one thread here: no parallel batch")

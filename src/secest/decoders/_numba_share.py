@@ -32,19 +32,29 @@ MAX_WINDOWS = 2**31 - 1
 _LOW = (1 << 32) - 1
 
 
-def _pointer(context, builder, aryty, ary, idx):
+def _typed(arr, idx):
+    """The intrinsics take an aligned 1-d int64 array and an integer index (else no match)."""
+    return (isinstance(arr, types.Array) and arr.dtype == types.int64 and arr.ndim == 1
+            and arr.aligned and isinstance(idx, types.Integer))
+
+
+def _pointer(context, builder, signature, args):
+    aryty, idxty = signature.args[0], signature.args[1]
+    idx = context.cast(builder, args[1], idxty, types.intp)
     return cgutils.get_item_pointer(context, builder, aryty,
-                                    context.make_array(aryty)(context, builder, ary), [idx])
+                                    context.make_array(aryty)(context, builder, args[0]), [idx])
 
 
 @intrinsic
 def cas(typingctx, arr, idx, expected, new):
     """``arr[idx] = new`` if it holds ``expected``, atomically; returns what it held."""
+    if not _typed(arr, idx):
+        return None
     sig = types.int64(arr, idx, types.int64, types.int64)
 
     def codegen(context, builder, signature, args):
-        ptr = _pointer(context, builder, signature.args[0], args[0], args[1])
-        out = builder.cmpxchg(ptr, args[2], args[3], "seq_cst", "seq_cst")
+        out = builder.cmpxchg(_pointer(context, builder, signature, args), args[2], args[3],
+                              "seq_cst", "seq_cst")
         return builder.extract_value(out, 0)
 
     return sig, codegen
@@ -53,11 +63,12 @@ def cas(typingctx, arr, idx, expected, new):
 @intrinsic
 def load(typingctx, arr, idx):
     """``arr[idx]``, read atomically (never a value kept from before)."""
+    if not _typed(arr, idx):
+        return None
     sig = types.int64(arr, idx)
 
     def codegen(context, builder, signature, args):
-        ptr = _pointer(context, builder, signature.args[0], args[0], args[1])
-        return builder.load_atomic(ptr, "seq_cst", 8)
+        return builder.load_atomic(_pointer(context, builder, signature, args), "seq_cst", 8)
 
     return sig, codegen
 
@@ -65,11 +76,12 @@ def load(typingctx, arr, idx):
 @intrinsic
 def store(typingctx, arr, idx, value):
     """``arr[idx] = value``, written atomically."""
+    if not _typed(arr, idx):
+        return None
     sig = types.void(arr, idx, types.int64)
 
     def codegen(context, builder, signature, args):
-        ptr = _pointer(context, builder, signature.args[0], args[0], args[1])
-        builder.store_atomic(args[2], ptr, "seq_cst", 8)
+        builder.store_atomic(args[2], _pointer(context, builder, signature, args), "seq_cst", 8)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -78,6 +90,8 @@ def store(typingctx, arr, idx, value):
 @njit(cache=True)
 def runs(N, chunks):
     """The words of ``chunks`` contiguous runs over windows 0..N−1 (N ≤ :data:`MAX_WINDOWS`)."""
+    if N > MAX_WINDOWS:
+        raise ValueError("runs: more windows than a run's 32-bit word holds (MAX_WINDOWS)")
     state = np.zeros(chunks * STRIDE, dtype=np.int64)
     for c in range(chunks):
         state[c * STRIDE] = (((N * c) // chunks) << 32) | ((N * (c + 1)) // chunks)
@@ -89,7 +103,9 @@ def take(state, c, min_steal):
     """The next window for thread ``c``: the next of its own run; when that is done, the first
     of the back half of the longest run left (which becomes its run); −1 when no run has
     ``min_steal`` windows left (their owners finish them; :data:`MIN_STEAL`, or more than the
-    batch for the static split)."""
+    batch for the static split). With three or more threads a thread can give up while the
+    others still split runs among themselves (a run in no word between a thief's swap and its
+    store): never a wrong answer, at worst an idle core near the end."""
     chunks = state.shape[0] // STRIDE
     own = c * STRIDE
     while True:

@@ -186,11 +186,12 @@ class FastLAD(Method):
         Threads for :meth:`solve_batch` with numba (default 1: one core). More start on that
         many contiguous runs of windows (capped at numba's thread count); a thread whose run is
         done takes the back half of the longest run left, so a slower core or costlier windows
-        do not hold the batch up. A run's first window starts cold, and where the runs split
-        depends on timing: every answer is certified the same way, but one at an optimum may
-        differ in its last bits from run to run (``threads=1`` gives the same bits every
-        time). The compiled batch releases the GIL either way: decoders called from separate
-        Python threads (one per vehicle, say) decode at once.
+        hold the batch up less. A run's first window starts cold, and where the runs split
+        depends on timing, so a window's path can change from run to run: the objective is the
+        same (every answer certified), ``x0`` may differ in its last bits (or be another optimal
+        point where the optimum is not unique). ``threads=1`` gives the same bits every time.
+        The compiled batch releases the GIL either way: decoders called from separate Python
+        threads (one per vehicle, say) decode at once.
 
     Raises
     ------
@@ -224,7 +225,7 @@ class FastLAD(Method):
         self._k = kernels
         self.engine = "numba" if kernels is not None else "numpy"
         #: a thread's run of windows is split while this many are left in it (a batch on more
-        #: than one thread; ``bench.bench_threads`` sets more than a batch holds: static halves)
+        #: than one thread; ``bench.static_halves`` sets more than a batch holds: static halves)
         self._min_steal = kernels.MIN_STEAL if kernels is not None else 0
         self._fallback: LAD | None = None
         rows, n = window.Phi.shape
@@ -379,7 +380,7 @@ class FastLAD(Method):
         use_shift = self._shift is not None
         A_shift = self._shift if use_shift else np.eye(n)
         outs = (X, W, E, bases, codes, pivots, zeros, fig)
-        for lo in range(0, N, k.MAX_WINDOWS):  # (a run's window indices are 32-bit)
+        for lo in range(0, N, k.MAX_WINDOWS):  # (a run's indices are 32-bit; each call cold)
             part = slice(lo, lo + k.MAX_WINDOWS)
             args = (self._Phi, self._PhiT, self._pert, R[part], X[part], False, A_shift,
                     use_shift, self._iopt, self._fopt, self._col_scale,

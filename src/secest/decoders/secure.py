@@ -398,7 +398,9 @@ class SecureDecoder:
 
         Complete windows go to the method's ``solve_batch`` in their order (consecutive windows
         of one trajectory help a ``batch`` method's guess); windows with missing entries are
-        decoded one by one.
+        decoded one by one. With ``method="fast", threads=k`` the batch is shared out among k
+        cores as they go: the objectives are the same every run, but a window's path and the
+        last bits of its ``x0`` can differ from run to run (``threads=1``: the same bits).
 
         Parameters
         ----------

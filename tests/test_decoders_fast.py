@@ -7,6 +7,7 @@ equal to the truth where the optimum is the true attack (then the optimum is uni
 
 import importlib.util
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -259,10 +260,11 @@ def test_witness_farkas_exit_changes_no_verdict(monkeypatch):
 
 
 def test_next_rows_shifts_the_basis_one_step():
-    """Rows of step k+1 in the next window are rows of step k here: ``b − p``; step 0 leaves;
-    the entering step's rows close the list."""
+    """Rows of step k+1 in the next window are rows of step k here: ``b − p``; step 0 leaves
+    (rows 0 and 4 of a window of 4 steps of 5 rows); the entering step's rows are not
+    candidates."""
     got = _lad_numpy.next_rows(np.array([12, 0, 7, 4, 5]), 5, 20)
-    assert got.tolist() == [7, 2, 0, 15, 16, 17, 18, 19]
+    assert got.tolist() == [7, 2, 0]
 
 
 @pytest.mark.parametrize("engine", ENGINES)
@@ -633,6 +635,41 @@ def test_the_cache_stamp_covers_every_module_the_kernels_import():
                     if mod != "_numba_cache" and f"{mod}.py" not in _numba_cache.FILES:
                         missing.add(f"{name} imports {mod}")
     assert not missing
+
+
+def test_a_second_copy_of_the_kernels_gets_its_own_joint_stamp(tmp_path):
+    """Two checkouts in one process (``bench.profile_simplex --against``): the copy imported
+    second must register a joint-stamp locator for its own files; one registration for
+    both left the second copy's kernels on numba's per-file stamps, so a kernel whose own file
+    was unchanged could load a stale compiled helper."""
+    import importlib.util
+
+    from numba.core import caching
+
+    from secest.decoders import _numba_cache
+
+    if not _numba_cache.REGISTERED:
+        pytest.skip("this numba keeps its cache locators elsewhere")
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+    before = list(impl._locator_classes)
+    src = Path(_numba_cache.__file__)
+    (tmp_path / src.name).write_text(src.read_text())
+    spec = importlib.util.spec_from_file_location("secest_copy_numba_cache", tmp_path / src.name)
+    copy = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(copy)
+        heres = [getattr(c, "secest_here", None) for c in impl._locator_classes]
+        assert copy.REGISTERED
+        assert tmp_path.resolve() in heres and src.resolve().parent in heres
+        # and a file of the copy is the copy's: its locator stamps it, the original's does not
+        ours = [c for c in impl._locator_classes if getattr(c, "secest_here", None) is not None]
+        py = tmp_path / "_fast_numba.py"
+        py.write_text("")
+        py = str(py)
+        takes = [c.secest_here for c in ours if c.from_function(_numba_cache._stamp, py)]
+        assert takes and set(takes) == {tmp_path.resolve()}
+    finally:
+        impl._locator_classes[:] = before
 
 
 def test_the_start_pick_scores_a_row_by_the_distance_to_its_hyperplane():

@@ -62,6 +62,8 @@ def _register() -> bool:
         class _Joint(base):  # type: ignore[misc, valid-type]
             """``base`` with the fast path's joint stamp."""
 
+            secest_here = _HERE  # (a second copy of the package registers its own)
+
             def get_source_stamp(self):
                 return _stamp()
 
@@ -71,7 +73,9 @@ def _register() -> bool:
 
         _Joint.__name__ = _Joint.__qualname__ = f"SecestJoint{base.__name__}"
         added.append(_Joint)
-    if not any(c.__name__.startswith("SecestJoint") for c in impl._locator_classes):
+    # once per copy of these files: a copy imported beside this one (an A/B of two checkouts
+    # in one process) must stamp its own kernels, not fall back to numba's per-file stamps
+    if not any(getattr(c, "secest_here", None) == _HERE for c in impl._locator_classes):
         impl._locator_classes[:0] = added
     return True
 

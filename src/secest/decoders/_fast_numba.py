@@ -190,16 +190,12 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
 
 @njit(cache=True)
 def _next_rows(basis, block, m, out):
-    """``_lad_numpy.next_rows`` into ``out``: the basis rows one step on, then the entering
-    step's rows; returns how many."""
+    """``_lad_numpy.next_rows`` into ``out``: the basis rows one step on; returns how many."""
     c = 0
     for a in range(basis.shape[0]):
         if basis[a] >= block:
             out[c] = basis[a] - block
             c += 1
-    for i in range(m - block, m):
-        out[c] = i
-        c += 1
     return c
 
 

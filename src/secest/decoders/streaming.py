@@ -265,7 +265,7 @@ class StreamingDecoder:
         """The previous answers propagated one step: the exact-fit track is the better guess
         after a window whose optimum was not an exact fit of the data (an l1 "spontaneous
         error" jumps; the true state does not); such a generic vertex, propagated, is where a
-        simplex starts if needed, its basis one step on (with the entering step's rows) the
+        simplex starts if needed, its basis one step on the
         rows that start takes first when this window is ``complete`` too. (The compiled step
         does the same in ``stream_step``.)"""
         ws, xs = self._ws, self._xs

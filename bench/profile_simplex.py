@@ -315,7 +315,10 @@ def against(other_src: str, rounds: int = 7) -> dict:
 
     tmp = tempfile.mkdtemp()
     atexit.register(shutil.rmtree, tmp, True)  # the copy (and its numba cache) at exit
-    shutil.copytree(Path(other_src) / "secest", Path(tmp) / "secest_other")
+    # without its numba cache: kernels compiled as ``secest`` would define the same symbols as
+    # this checkout's, and this checkout's kernels would then call the other's helpers
+    shutil.copytree(Path(other_src) / "secest", Path(tmp) / "secest_other",
+                    ignore=shutil.ignore_patterns("__pycache__"))
     sys.path.insert(0, tmp)
     other = importlib.import_module("secest_other.decoders.fast")._load_numba()
     k = fastmod._load_numba()

@@ -30,9 +30,11 @@ def _count(monkeypatch, owner, name, key):
     returned Counter."""
     counts: Counter = Counter()
     real = getattr(owner, name)
+    alive = []  # the objects keys name by id(): kept, so that no freed one's id is reused
 
     def wrapped(*args, **kwargs):
         out = real(*args, **kwargs)
+        alive.append(args[:1])
         k = key(args, kwargs, out)
         if k is not None:
             counts[k] += 1

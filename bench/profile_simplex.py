@@ -273,14 +273,14 @@ def _warm_basis(k, calls, p):
             k._res_t(PhiT, r, x_alt, score)
             score = fit_score(score, inverse_row_norms(Phi))
             starts = []
-            for pref in (none, next_rows(prev, p, m)):
+            for pref in (none, next_rows(prev, p)):
                 b = np.empty(n, np.int64)
                 k._pick_basis(Phi, score, pref, b)
                 w = np.empty(m)
                 starts.append(b.copy())
                 (piv_with if pref.size else piv_without).append(
                     k._dual_simplex2(Phi, PhiT, r, pert, b, iopt[0], fopt[1], w)[1])
-            prev_rows = next_rows(prev, p, m)[: len(stay)]
+            prev_rows = next_rows(prev, p)[: len(stay)]
             same += set(prev_rows.tolist()) <= set(starts[0].tolist())
         prev = basis if out[0] == k.SIMPLEX else None
     if not kept:

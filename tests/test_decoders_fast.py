@@ -263,7 +263,7 @@ def test_next_rows_shifts_the_basis_one_step():
     """Rows of step k+1 in the next window are rows of step k here: ``b − p``; step 0 leaves
     (rows 0 and 4 of a window of 4 steps of 5 rows); the entering step's rows are not
     candidates."""
-    got = _lad_numpy.next_rows(np.array([12, 0, 7, 4, 5]), 5, 20)
+    got = _lad_numpy.next_rows(np.array([12, 0, 7, 4, 5]), 5)
     assert got.tolist() == [7, 2, 0]
 
 

@@ -189,7 +189,7 @@ def window_kernel(Phi, PhiT, perturb, r, x_guess, use_guess, x_alt, use_alt, pre
 
 
 @njit(cache=True)
-def _next_rows(basis, block, m, out):
+def _next_rows(basis, block, out):
     """``_lad_numpy.next_rows`` into ``out``: the basis rows one step on; returns how many."""
     c = 0
     for a in range(basis.shape[0]):
@@ -237,7 +237,7 @@ def _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift,
     xg = np.empty(n)
     xs = np.empty(n)
     res = np.empty(m)
-    pref = np.empty(n + max(block, 0), dtype=np.int64)
+    pref = np.empty(n, dtype=np.int64)  # the start's candidates (:func:`_next_rows`)
     nf, ni = work_sizes(m, n)
     wf = np.empty(nf)  # this thread's workspace
     wi = np.empty(ni, dtype=np.int64)
@@ -289,7 +289,7 @@ def _batch_worker(Phi, PhiT, perturb, R, X_guess, use_guess, A_shift, use_shift,
                 xa[:] = X[k]
                 have_a = True
                 if c == SIMPLEX and block > 0:
-                    npref = _next_rows(Bases[k], block, m, pref)
+                    npref = _next_rows(Bases[k], block, pref)
 
 
 @njit(cache=True, nogil=True)

@@ -477,5 +477,5 @@ def solve_consecutive(Phi, R, perturb, col_scale, A_shift, block=0,
             else:
                 x_gen = sol.x0
                 if sol.basis is not None and block > 0:
-                    pref = next_rows(sol.basis, block, m)
+                    pref = next_rows(sol.basis, block)
     return out

@@ -63,10 +63,11 @@ def answer_layout(m: int, n: int) -> tuple[int, int, int, int, int]:
     return o_xe, o_at, o_figs, o_flags, o_flags + (m + 7) // 8
 
 
-def int_state_layout(n: int, p: int) -> tuple[int, int, int, int, int]:
+def int_state_layout(n: int) -> tuple[int, int, int, int, int]:
     """A stream's int state: the header (T, p, rescale_exp, n) from 0, then ``ws`` (4: have the
     track, have the previous x0, it was a generic vertex, its basis is known), ``bs`` (n: that
-    vertex's basis), the basis of this window (n) and the start's candidates (n + p).
+    vertex's basis), the basis of this window (n) and the start's candidates (n: that basis
+    one step on).
 
     Returns the offsets ``(ws, bs, basis, pref)`` and the length.
     """
@@ -74,4 +75,4 @@ def int_state_layout(n: int, p: int) -> tuple[int, int, int, int, int]:
     o_bs = o_ws + 4
     o_basis = o_bs + n
     o_pref = o_basis + n
-    return o_ws, o_bs, o_basis, o_pref, o_pref + n + p
+    return o_ws, o_bs, o_basis, o_pref, o_pref + n

@@ -108,7 +108,7 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out):
     power = sf[o_pw:o_tol].reshape(n, n)
     tol_abs, tol_rel = sf[o_tol], sf[o_tol + 1]
     w = sf[o_w:nf]
-    o_ws, o_bs, o_basis, o_pref, ni = _int_state_layout(n, p)
+    o_ws, o_bs, o_basis, o_pref, ni = _int_state_layout(n)
     ws = si[o_ws:o_bs]
     bs = si[o_bs:o_basis]
     basis = si[o_basis:o_pref]
@@ -133,7 +133,7 @@ def stream_step(prep, iopt, sf, si, wf, wi, y, out):
     limit = s * 2.0**rescale_exp  # a guess off the data's scale would only overflow
     use_t = have_t and _within(xt, limit)  # (NaN: no guess)
     use_p = use_p and _within(xp, limit)
-    npref = _next_rows(bs, p, m, pref) if ws[3] == 1 else 0  # the previous basis one step on
+    npref = _next_rows(bs, p, pref) if ws[3] == 1 else 0  # the previous basis one step on
     if use_t:
         code, piv, zeros = window_kernel(Phi, PhiT, perturb, r, xt, True, xp, use_p and generic,
                                          pref[:npref], iopt, fopt, col_scale, x, w, attack,

@@ -91,13 +91,12 @@ class Guess:
     basis: np.ndarray | None = None
 
 
-def next_rows(basis: np.ndarray, block: int, rows: int) -> np.ndarray:
+def next_rows(basis: np.ndarray, block: int) -> np.ndarray:
     """The start-basis candidates of the next window from this window's optimal ``basis``:
     its rows one step on (``b − block`` for ``b ≥ block``; the first step's rows leave). The
     step that enters is not among them: offered first, its attacked rows took places in the
     start that the window's best-scored rows fill better (18.03 → 17.44 pivots a simplex window
-    without them: docs/performance.md, "The start's candidates"). ``rows``: the window's (the
-    rows one step on are below it)."""
+    without them: docs/performance.md, "The start's candidates")."""
     return (basis[basis >= block] - block).astype(np.int64)
 
 

@@ -425,7 +425,7 @@ class CompiledStep(EntryPointCall):
         T, p = win.horizon, win.n_sensors
         rows, n = method._Phi.shape
         o_xs, o_a, o_pw, o_tol, _, nf = float_state_layout(rows, n)
-        o_ws, o_bs, o_basis, _, ni = int_state_layout(n, p)
+        o_ws, o_bs, o_basis, _, ni = int_state_layout(n)
         sf, si = np.zeros(nf), np.zeros(ni, np.int64)
         sf[:rows] = np.nan  # the ring buffer starts all NaN
         sf[o_a:o_pw] = np.asarray(A, dtype=float).ravel()

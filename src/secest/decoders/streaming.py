@@ -272,7 +272,7 @@ class StreamingDecoder:
         basis = None
         if complete and ws[3]:
             p = self.system.n_sensors
-            basis = next_rows(self._bs, p, self.horizon * p)
+            basis = next_rows(self._bs, p)
         x_track = self._propagate(xs[0] if ws[0] else None, u_first)
         ws[0] = x_track is not None
         if x_track is not None:

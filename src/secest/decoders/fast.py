@@ -385,7 +385,7 @@ class FastLAD(Method):
             args = (self._Phi, self._PhiT, self._pert, R[part], X[part], False, A_shift,
                     use_shift, self._iopt, self._fopt, self._col_scale,
                     *(a[part] for a in outs), self._rinv)
-            chunks = min(self.threads, _numba_threads(), len(R[part]))
+            chunks = min(self.threads, _numba_threads(), min(N - lo, k.MAX_WINDOWS))
             if chunks > 1:
                 _parallel(k.batch_kernel_parallel, *args, chunks, self._min_steal)
             else:

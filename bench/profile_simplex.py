@@ -16,7 +16,8 @@ where there is one), of the exact-fit track's prediction, and of IRLS (the cold 
 the witness search's trade-offs (the Newton step at which it finds a witness or a Farkas proof,
 how windows after a simplex window end, the Farkas start against ``x_alt``'s). With
 ``--against <other checkout>/src``: an in-process A/B of the two checkouts' kernels on the
-streams of ``bench.bench_streaming`` (:func:`against`). Needs numba.
+streams of ``bench.bench_streaming`` (:func:`against`): the window kernel by path, then the
+one-thread batch kernel (its pivots and time). Needs numba.
 """
 
 from __future__ import annotations
@@ -371,7 +372,51 @@ def against(other_src: str, rounds: int = 7) -> dict:
             out[f"{name}_other_median_us"] = float(np.median(t[0][sel]))
             out[f"{name}_this_median_us"] = float(np.median(t[1][sel]))
             out[f"{name}_paired_ratio"] = float(np.median(t[1][sel] / t[0][sel]))
+    out.update(_batch_against(other, k, bench_streams(), T_RANDOM, 3 * rounds))
     return out
+
+
+def _batch_against(other, k, streams, T, rounds) -> dict:
+    """The two checkouts' one-thread batch kernels (``batch_kernel``: the shift guess and the
+    start's candidates, which the window A/B above feeds both the same) on each stream's sliding
+    windows, in turn within each round: the pivots of their simplex windows, whether every
+    ``‖Ê‖₁`` agrees to 1e-9, and the median over rounds of this checkout's batch time over the
+    other's (``batch_paired_ratio``)."""
+    from .__main__ import sliding_windows
+
+    batches = []
+    for system, Ys in streams:
+        fl = secest.SecureDecoder(system, T, method="fast").method_for(None)
+        W = np.asarray(sliding_windows(Ys, T), float)
+        R = np.ascontiguousarray(W.reshape(W.shape[0], -1))
+        batches.append((fl, R))
+
+    def run(kern, fl, R):
+        N, m = R.shape
+        n = fl._Phi.shape[1]
+        X, B = np.empty((N, n)), np.empty((N, n), np.int64)
+        codes, piv, z = np.zeros(N, np.int64), np.empty(N, np.int64), np.empty(N, np.int64)
+        fig = np.full((N, 6), np.inf)
+        t0 = time.perf_counter_ns()
+        kern.batch_kernel(fl._Phi, fl._PhiT, fl._pert, R, X, False, fl._shift, True, fl._iopt,
+                          fl._fopt, fl._col_scale, X, np.empty((N, m)), np.empty((N, m)), B,
+                          codes, piv, z, fig, fl._rinv)
+        return time.perf_counter_ns() - t0, int(piv[codes == k.SIMPLEX].sum()), fig[:, 4]
+
+    kernels = (other, k)
+    first = [[run(kern, fl, R) for fl, R in batches] for kern in kernels]  # (compiles, too)
+    ratio = []
+    for rnd in range(rounds):
+        t = [0, 0]
+        for j in (0, 1) if rnd % 2 == 0 else (1, 0):
+            t[j] = sum(run(kernels[j], fl, R)[0] for fl, R in batches)
+        ratio.append(t[1] / t[0])
+    same = all(np.allclose(a[2], b[2], rtol=1e-9, atol=0.0)
+               for a, b in zip(*first, strict=True))
+    return {"batch_other_simplex_pivots": sum(r[1] for r in first[0]),
+            "batch_this_simplex_pivots": sum(r[1] for r in first[1]),
+            "batch_same_objectives": int(same),
+            "batch_paired_ratio": float(np.median(ratio))}
 
 
 def cli(argv=None) -> int:

@@ -4,9 +4,9 @@ Each thread starts on its own contiguous run of windows and takes them one at a 
 order, so that each window is warm-started from the one before (the shift guess); a thread whose
 run is done takes the back half of the longest run left, and starts that half cold. Contiguous
 halves, not a static split, because neither the windows nor the cores are equal: a window the
-dual simplex solves costs three or four of one a prediction certifies, and this host slows one
-busy core by up to 1.6× while the other is busy — with a static split the slower half sets the
-wall time (docs/performance.md, "Two cores, balanced"). A steal costs one cold start (~56 µs,
+dual simplex solves costs three or four of one a prediction certifies, and a busy core can run
+slower than the other (``python -m bench.bench_threads``'s two processes) — with a static split
+the slower half sets the wall time (docs/performance.md, "Two cores, balanced"). A steal costs one cold start (~56 µs,
 about 1.5 windows), so only a run of at least :data:`MIN_STEAL` windows is split.
 
 A run is one int64 word, ``(next << 32) | end``, changed only by compare-and-swap: the owner

@@ -6,8 +6,9 @@ run is done takes the back half of the longest run left, and starts that half co
 halves, not a static split, because neither the windows nor the cores are equal: a window the
 dual simplex solves costs three or four of one a prediction certifies, and a busy core can run
 slower than the other (``python -m bench.bench_threads``'s two processes) — with a static split
-the slower half sets the wall time (docs/performance.md, "Two cores, balanced"). A steal costs one cold start (~56 µs,
-about 1.5 windows), so only a run of at least :data:`MIN_STEAL` windows is split.
+the slower half sets the wall time (docs/performance.md, "Two cores, balanced"). A steal costs
+one cold start (~56 µs, about 1.5 windows), so only a run of at least :data:`MIN_STEAL`
+windows is split.
 
 A run is one int64 word, ``(next << 32) | end``, changed only by compare-and-swap: the owner
 moves ``next`` on, a thief moves ``end`` back, so each window is taken exactly once whatever
